@@ -44,11 +44,12 @@ if str(Path(__file__).resolve().parent) not in sys.path:
 import common  # noqa: E402  (bench/ helper, found through sys.path)
 from common import fmt, table, verdict  # noqa: E402
 
-from viscobeam_ros.integrators import (ExponentialIntegrator, ImplicitMidpoint,  # noqa: E402
-                                       make_stepper)
-from viscobeam_ros.parameters import ArmParameters  # noqa: E402
-from viscobeam_ros.simulation import TorquePulse, VoltageSquare, simulate  # noqa: E402
-from viscobeam_ros.system import ArmSystem  # noqa: E402
+from viscobeam_ros.model.parameters import ArmParameters  # noqa: E402
+from viscobeam_ros.model.system import ArmSystem  # noqa: E402
+from viscobeam_ros.sim.integrators import (ExponentialIntegrator, ImplicitMidpoint,  # noqa: E402
+                                           make_stepper)
+from viscobeam_ros.sim.signals import TorquePulse, VoltageSquare  # noqa: E402
+from viscobeam_ros.sim.simulator import simulate  # noqa: E402
 
 # -- real-time factor ----------------------------------------------------------------------
 #: Segment counts of the real-time-factor table.

@@ -1,6 +1,6 @@
 """Benchmark of the simulator node: pacing, drift, CPU, command latency, top speed.
 
-The simulator runs as its own process (``python -m viscobeam_ros.simulator_node``, the code of
+The simulator runs as its own process (``python -m viscobeam_ros.ros.simulator_node``, the code of
 the installed ``simulator`` executable); this process is the separate subscriber that
 measures it.  Both keep DDS on the loopback interface in a ROS domain of their own.
 
@@ -140,7 +140,7 @@ class _Probe:
 
 
 def _start_simulator(env: dict, **params) -> subprocess.Popen:
-    args = [sys.executable, "-m", "viscobeam_ros.simulator_node", "--ros-args"]
+    args = [sys.executable, "-m", "viscobeam_ros.ros.simulator_node", "--ros-args"]
     for key, value in params.items():
         text = str(value).lower() if isinstance(value, bool) else repr(value)
         args += ["-p", f"{key}:={text}"]
@@ -323,7 +323,7 @@ def _report(p: dict, unpaced: dict, quick: bool, load: list[float]) -> str:
             rows.append((f"same, from received stamps ({u['received']} messages)",
                          f"{u['rtf']:.1f} x", "-", "-"))
     how = (
-        f"How measured: the simulator (`python -m viscobeam_ros.simulator_node`, n = "
+        f"How measured: the simulator (`python -m viscobeam_ros.ros.simulator_node`, n = "
         f"{SEGMENTS}, {RATE_HZ} Hz, marker 30 Hz) runs in its own process; this benchmark's "
         f"process subscribes to `joint_states` and records the receive time "
         f"(`CLOCK_MONOTONIC`) and stamp of every message for {p['seconds']:.0f} s "
@@ -366,10 +366,10 @@ def _loop_variant(variant: str, seconds: float) -> dict:
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
 
-    import viscobeam_ros.simulator_node as sn
-    from viscobeam_ros.parameters import ArmParameters
-    from viscobeam_ros.simulation import Simulator
-    from viscobeam_ros.system import ArmSystem
+    import viscobeam_ros.ros.simulator_node as sn
+    from viscobeam_ros.model.parameters import ArmParameters
+    from viscobeam_ros.sim.simulator import Simulator
+    from viscobeam_ros.model.system import ArmSystem
 
     if variant == "thread+switch":
         sys.setswitchinterval(sn.SWITCH_INTERVAL)

@@ -1,6 +1,6 @@
 # viscobeam_ros model parameters (SI units).
-# Generated from viscobeam_ros/parameters.py, the one source of truth:
-#   python -c 'from viscobeam_ros.parameters import render_yaml; print(render_yaml(), end="")'
+# Generated from viscobeam_ros/model/parameters.py, the one source of truth:
+#   python -c 'from viscobeam_ros.io.config import render_config_yaml; print(render_config_yaml(), end="")'
 # Any key may be overridden on the command line: --set beam.viscosity=0
 beam:
   # link length L; allowed: > 0 (m)
@@ -35,6 +35,6 @@ motor:
   load_inertia: 0.02
 model:
   # root condition: central (w_-1 = w_1, 2nd order) or paper (backward difference of Eq. 18, 1st order); allowed: one of central, paper
-  stencil: central
+  stencil: "central"
   # include the centrifugal axial-force (foreshortening) stiffening of model notes 9; allowed: true or false
   geometric_stiffening: true

@@ -1,7 +1,7 @@
 # Parameters of the viscobeam_ros simulator node (ROS 2 params-file format, SI units).
-# Generated from viscobeam_ros/ros_parameters.py and the model core
-# (viscobeam_ros/parameters.py), the one source of truth for defaults and ranges:
-#   python -m viscobeam_ros.ros_parameters > config/params.yaml
+# Generated from viscobeam_ros/ros/parameters.py and the model core
+# (viscobeam_ros/model/parameters.py), the one source of truth for defaults and ranges:
+#   python -m viscobeam_ros.ros.parameters > config/params.yaml
 # Use: ros2 run viscobeam_ros simulator --ros-args --params-file <this file>
 # Floating-point parameters must be written with a '.', e.g. 2.0 (ROS types are strict).
 viscobeam_simulator:

@@ -16,10 +16,11 @@
 #   (cantilever, 1.875^2 sqrt(EI / (rho L^4)) / 2 pi).  Rigid-body inertia about the hub
 #   axis 0.181 kg m^2 (hub 0.0174, reflected rotor N^2 J_m 0.115, strip 0.048).
 # Only the beam keys differ from config/default.yaml.  The lines below are generated from
-# viscobeam_ros/parameters.py (the one source of truth of keys, units and ranges):
-#   python -c 'from viscobeam_ros.parameters import load_config, render_yaml;
-#              print(render_yaml(load_config("config/soft_arm.yaml")).split("\n", 4)[4], end="")'
-# and test/test_controllers.py checks that they still are.
+# viscobeam_ros/model/parameters.py (the one source of truth of keys, units and ranges):
+#   python -c 'from viscobeam_ros.io.config import load_config, render_config_yaml;
+#              print(render_config_yaml(load_config("config/soft_arm.yaml"), header=()),
+#                    end="")'
+# and test/control/test_controllers.py checks that they still are.
 beam:
   # link length L; allowed: > 0 (m)
   length: 0.8
@@ -53,6 +54,6 @@ motor:
   load_inertia: 0.02
 model:
   # root condition: central (w_-1 = w_1, 2nd order) or paper (backward difference of Eq. 18, 1st order); allowed: one of central, paper
-  stencil: central
+  stencil: "central"
   # include the centrifugal axial-force (foreshortening) stiffening of model notes 9; allowed: true or false
   geometric_stiffening: true

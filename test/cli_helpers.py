@@ -1,10 +1,7 @@
 """Helpers shared by the CLI test modules."""
 
-import csv
-
-import numpy as np
-
-from viscobeam_ros import cli
+from viscobeam_ros.cli import main as cli
+from viscobeam_ros.io.tables import read_table
 
 
 def run(capsys, *argv):
@@ -15,10 +12,8 @@ def run(capsys, *argv):
 
 
 def read_csv(path):
-    """Header (list of str) and float rows (``nan`` allowed) of a CSV written by the CLI."""
-    with open(path, newline="") as fh:
-        rows = list(csv.reader(fh))
-    return rows[0], np.array(rows[1:], dtype=float)
+    """Header (list of str) and float rows (``nan`` for empty cells) of a CSV of the CLI."""
+    return read_table(path)
 
 
 def read_columns(path):

@@ -1,0 +1,474 @@
+"""In-process tests of the simulator node with real rclpy.
+
+Each test gets a private ``rclpy.context.Context`` in the ``ros_domain`` fixture's domain and
+its own executor, which spins both the simulator and a probe node (subscriptions to every
+output, command publishers, service clients) from the test thread.  Deterministic timing
+comes from ``start_paused`` + ``~/step`` or from ``real_time_factor`` 0; no wall-clock
+threshold is asserted.
+"""
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rcl_interfaces.msg import ParameterType
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from std_srvs.srv import SetBool, Trigger
+from visualization_msgs.msg import Marker
+
+from viscobeam_ros.io.config import read_yaml_text
+from viscobeam_ros.ros import parameters as rp
+from viscobeam_ros.model.parameters import ArmParameters, ParameterError, parameter_specs
+from viscobeam_ros.model.system import ArmSystem
+from viscobeam_ros.sim.signals import VoltageTable
+from viscobeam_ros.sim.simulator import Simulator, simulate
+from viscobeam_ros.ros.simulator_node import NODE_NAME, SimulatorNode
+
+ROOT = Path(__file__).resolve().parents[2]
+PARAMS_FILE = ROOT / "config" / "params.yaml"
+DOC_FILE = ROOT / "docs" / "simulator.md"
+DT_NS = 1_000_000  # rate_hz 1000
+#: Small, fast model for the tests.
+SMALL = {"beam.segments": 4}
+#: Every stamped output (topic -> type); tip and current are unstamped Float64.
+STAMPED = {"joint_states": JointState, "beam/deflection": JointState,
+           "beam/marker": Marker, "/clock": Clock}
+UNSTAMPED = {"tip_deflection": Float64, "motor/current": Float64}
+TIMEOUT = 10.0
+
+
+def stamp_of(msg) -> int:
+    stamp = msg.clock if isinstance(msg, Clock) else msg.header.stamp
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+class Probe:
+    """Test-side node: records every output and calls the simulator's services."""
+
+    def __init__(self, ctx, sim: SimulatorNode) -> None:
+        self.sim = sim
+        self.node = rclpy.create_node("probe", context=ctx)
+        self.executor = SingleThreadedExecutor(context=ctx)
+        self.executor.add_node(self.node)
+        self.executor.add_node(sim)
+        self.msgs = {topic: [] for topic in {**STAMPED, **UNSTAMPED, "diagnostics": 0}}
+        for topic, msg_type in {**STAMPED, **UNSTAMPED}.items():
+            self.node.create_subscription(msg_type, topic, self.msgs[topic].append, 1000)
+        self.node.create_subscription(DiagnosticArray, "diagnostics",
+                                      self.msgs["diagnostics"].append, 10)
+        self.voltage = self.node.create_publisher(Float64, "motor/voltage", 10)
+        self.disturbance = self.node.create_publisher(Float64, "hub/disturbance_torque", 10)
+        self.clients = {name: self.node.create_client(srv, f"{NODE_NAME}/{name}")
+                        for name, srv in (("reset", Trigger), ("pause", SetBool),
+                                          ("step", Trigger))}
+
+    def spin_until(self, predicate, timeout: float = TIMEOUT) -> bool:
+        end = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() > end:
+                return False
+            self.executor.spin_once(timeout_sec=0.01)
+        return True
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def call(self, name: str, data: bool | None = None):
+        client = self.clients[name]
+        assert client.wait_for_service(timeout_sec=TIMEOUT)
+        request = client.srv_type.Request()
+        if data is not None:
+            request.data = data
+        future = client.call_async(request)
+        assert self.spin_until(future.done), f"~/{name} did not answer"
+        return future.result()
+
+    def clear(self) -> None:
+        for msgs in self.msgs.values():
+            msgs.clear()
+
+    def warm_up(self, topics) -> None:
+        """Step (paused) or spin (running) until every topic in ``topics`` has delivered."""
+        def ready():
+            return all(self.msgs[t] for t in topics)
+        end = time.monotonic() + TIMEOUT
+        while not ready():
+            missing = [t for t in topics if not self.msgs[t]]
+            assert time.monotonic() < end, f"no messages on {missing}"
+            if self.sim.paused:
+                self.call("step")
+            self.spin_for(0.02)
+        self.clear()
+
+    def send(self, publisher, value: float, check=None) -> None:
+        """Publish ``value`` until ``check()`` holds (the best-effort subscription matched)."""
+        end = time.monotonic() + TIMEOUT
+        while True:
+            publisher.publish(Float64(data=value))
+            if self.spin_until(check, 0.2):
+                return
+            assert time.monotonic() < end, f"command {value} never arrived"
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+
+@pytest.fixture
+def ctx(ros_domain):
+    context = rclpy.context.Context()
+    rclpy.init(context=context, domain_id=ros_domain)
+    yield context
+    rclpy.try_shutdown(context=context)
+
+
+@pytest.fixture
+def make_sim(ctx):
+    made = []
+
+    def factory(**params):
+        overrides = [Parameter(k, value=v) for k, v in {**SMALL, **params}.items()]
+        node = SimulatorNode(context=ctx, parameter_overrides=overrides)
+        probe = Probe(ctx, node)
+        made.append((node, probe))
+        return node, probe
+
+    yield factory
+    for node, probe in made:
+        probe.close()
+        node.destroy_node()
+
+
+def offline_states(params: dict, signal, steps: int, x0=None) -> np.ndarray:
+    """States at t_0..t_steps of the offline simulate() with the node's model."""
+    model = ArmParameters().with_values({k: v for k, v in {**SMALL, **params}.items()
+                                         if k in parameter_specs()})
+    result = simulate(ArmSystem(model), signal, steps * 1e-3, 1e-3, x0=x0)
+    return result.states
+
+
+# -- parameters, params file, docs --------------------------------------------------------
+def test_every_parameter_declared_with_descriptor_from_the_specs(make_sim):
+    node, _ = make_sim()
+    for name, param in rp.ros_parameters().items():
+        spec = param.spec
+        assert node.has_parameter(name)
+        value = node.get_parameter(name).value
+        expected = SMALL.get(name, spec.default)
+        assert value == expected and type(value) is spec.kind, name
+        desc = node.describe_parameter(name)
+        assert desc.read_only == (param.policy == rp.READ_ONLY), name
+        assert spec.description in desc.description
+        if spec.unit:
+            assert f"({spec.unit})" in desc.description, name
+        assert rp.allowed_text(spec) in desc.additional_constraints
+        if spec.kind is float and spec.low is not None:
+            rng = desc.floating_point_range[0]
+            assert rng.from_value == spec.low
+            assert rng.to_value == (math.inf if spec.high is None else spec.high)
+        if spec.kind is int:
+            rng = desc.integer_range[0]
+            assert (rng.from_value, rng.to_value) == (spec.low, spec.high)
+    assert node.describe_parameter("beam.segments").read_only
+    assert node.describe_parameter("rate_hz").read_only
+    assert not node.describe_parameter("beam.viscosity").read_only
+
+
+def test_params_file_is_generated_and_matches_the_core_defaults():
+    assert PARAMS_FILE.read_text(encoding="utf-8") == rp.render_params_yaml(), \
+        "config/params.yaml drifted: python -m viscobeam_ros.ros.parameters > config/params.yaml"
+    data = read_yaml_text(PARAMS_FILE.read_text(encoding="utf-8"), "test")
+    flat = {}
+
+    def walk(d, prefix=""):
+        for k, v in d.items():
+            if isinstance(v, dict):
+                walk(v, f"{prefix}{k}.")
+            else:
+                flat[prefix + k] = v
+    walk(data[NODE_NAME]["ros__parameters"])
+    assert flat == rp.defaults()
+    for key, spec in parameter_specs().items():
+        assert flat[key] == spec.default and type(flat[key]) is spec.kind, key
+
+
+def test_params_file_loads_through_rcl_with_the_right_types(ctx):
+    node = SimulatorNode(context=ctx, cli_args=["--ros-args", "--params-file", str(PARAMS_FILE)])
+    try:
+        for name, default in rp.defaults().items():
+            value = node.get_parameter(name).value
+            assert value == default and type(value) is type(default), name
+    finally:
+        node.destroy_node()
+
+
+def test_docs_parameter_table_is_generated():
+    assert rp.markdown_table() in DOC_FILE.read_text(encoding="utf-8"), \
+        "docs/simulator.md: paste python -m viscobeam_ros.ros.parameters --markdown"
+
+
+#: Without the reflected rotor inertia a tiny hub makes the lumped mass matrix indefinite.
+NO_ROTOR = {"motor.rotor_inertia": 0.0}
+
+
+@pytest.mark.parametrize("name, value, words, extra", [
+    ("beam.length", -1.0, "out of range", {}),        # refused by the descriptor range
+    ("beam.length", 0.0, "> 0", {}),                   # open bound: the core's spec.check
+    ("beam.length", 2, "write 2.0", {}),               # integer for a double
+    ("integrator", "rk4", "not allowed", {}),
+    ("rate_hz", 0, "out of range", {}),
+    ("hub.inertia", 1e-9, "too small", NO_ROTOR),      # consistency of the model
+])
+def test_bad_parameter_at_start_raises_naming_it(ctx, name, value, words, extra):
+    overrides = [Parameter(k, value=v) for k, v in {**extra, name: value}.items()]
+    with pytest.raises(ParameterError) as info:
+        SimulatorNode(context=ctx, parameter_overrides=overrides)
+    text = str(info.value)
+    assert name in text and words in text and "\n" not in text
+
+
+def test_run_time_parameters_refused_with_reason_and_old_value_kept(make_sim):
+    node, probe = make_sim(start_paused=True, **NO_ROTOR)
+    cases = [("beam.length", -1.0), ("beam.length", 0.0), ("beam.length", "long"),
+             ("integrator", "rk4"), ("beam.segments", 16), ("rate_hz", 500),
+             ("hub.inertia", 1e-9), ("voltage_limit", 0.0), ("initial_angle", math.nan)]
+    for name, value in cases:
+        before = node.get_parameter(name).value
+        result = node.set_parameters([Parameter(name, value=value)])[0]
+        assert not result.successful, (name, value)
+        assert result.reason, (name, value)
+        assert node.get_parameter(name).value == before
+    assert "hub.inertia" in node.set_parameters(
+        [Parameter("hub.inertia", value=1e-9)])[0].reason
+    # the same through the ROS parameter services
+    client = AsyncParameterClient(probe.node, NODE_NAME)
+    assert client.wait_for_services(timeout_sec=TIMEOUT)
+    future = client.set_parameters([Parameter("motor.gear_ratio", value=-3.0)])
+    assert probe.spin_until(future.done)
+    assert not future.result().results[0].successful
+    assert node.get_parameter("motor.gear_ratio").value == 12.0
+
+
+def test_model_change_is_applied_at_the_current_state(make_sim):
+    node, probe = make_sim(start_paused=True)
+    probe.warm_up(["joint_states"])
+    probe.send(probe.voltage, 6.0, lambda: node.latched_input[0] == 6.0)
+    for _ in range(20):
+        assert probe.call("step").success
+    x_before, ticks = node.state, node.ticks
+    result = node.set_parameters([Parameter("beam.viscosity", value=0.0),
+                                  Parameter("motor.resistance", value=2.0)])
+    assert all(r.successful for r in result)
+    assert node.ticks == ticks and np.array_equal(node.state, x_before)
+    assert probe.call("step").success
+    model = ArmParameters().with_values({**SMALL, "beam.viscosity": 0.0,
+                                         "motor.resistance": 2.0})
+    expected = Simulator(ArmSystem(model), 1e-3, x0=x_before).step([6.0, 0.0])
+    np.testing.assert_allclose(node.state, expected, rtol=1e-12, atol=1e-15)
+    assert node.set_parameters([Parameter("substeps", value=4)])[0].successful
+    assert node.set_parameters([Parameter("real_time_factor", value=0.0)])[0].successful
+
+
+# -- outputs and stamps ---------------------------------------------------------------------
+def test_outputs_of_one_tick_share_one_stamp_and_advance_by_dt(make_sim):
+    node, probe = make_sim(start_paused=True, publish_clock=True, marker_rate_hz=1000.0,
+                           joint_name="hub", frame_id="world")
+    probe.warm_up(list(STAMPED) + list(UNSTAMPED))
+    probe.send(probe.voltage, 5.0, lambda: node.latched_input[0] == 5.0)
+    probe.clear()
+    k0 = node.ticks
+    n_steps = 5
+    for _ in range(n_steps):
+        assert probe.call("step").success
+    assert probe.spin_until(lambda: all(len(probe.msgs[t]) >= n_steps
+                                        for t in {**STAMPED, **UNSTAMPED}))
+    probe.spin_for(0.1)
+    expected = [(k0 + j) * DT_NS for j in range(1, n_steps + 1)]  # origin 0 with /clock
+    for topic in STAMPED:
+        assert [stamp_of(m) for m in probe.msgs[topic]] == expected, topic
+    for topic in UNSTAMPED:
+        assert len(probe.msgs[topic]) == n_steps, topic
+    x = node.state
+    lay = node.layout
+    js = probe.msgs["joint_states"][-1]
+    assert list(js.name) == ["hub"]
+    assert js.position[0] == x[lay.theta] and js.velocity[0] == x[lay.omega]
+    gain = ArmParameters().motor.torque_gain
+    assert js.effort[0] == pytest.approx(gain * x[0], rel=1e-15) and js.effort[0] != 0.0
+    assert probe.msgs["tip_deflection"][-1].data == x[lay.tip]
+    assert probe.msgs["motor/current"][-1].data == x[0]
+    profile = probe.msgs["beam/deflection"][-1]
+    n = SMALL["beam.segments"]
+    assert list(profile.name) == [f"w_{i}" for i in range(n + 1)]
+    assert list(profile.position) == [0.0, *x[lay.w]]
+    assert list(profile.velocity) == [0.0, *x[lay.wdot]]
+    marker = probe.msgs["beam/marker"][-1]
+    assert marker.header.frame_id == "world" and marker.type == Marker.LINE_STRIP
+    assert len(marker.points) == n + 1
+    r, theta = ArmParameters().beam.hub_radius, x[lay.theta]
+    assert marker.points[0].x == pytest.approx(r * math.cos(theta))
+    assert marker.points[0].y == pytest.approx(r * math.sin(theta))
+    # paused: nothing more is published
+    probe.clear()
+    probe.spin_for(0.1)
+    assert not probe.msgs["joint_states"]
+
+
+def test_unpaced_sim_time_is_ticks_times_dt(make_sim):
+    node, probe = make_sim(real_time_factor=0.0, publish_clock=True)
+    assert probe.spin_until(lambda: len(probe.msgs["joint_states"]) > 200)
+    assert probe.call("pause", True).success        # no tick in flight after the answer
+    ticks = node.ticks
+    topics = ("joint_states", "/clock", "beam/deflection")
+    # The newest samples are delivered reliably, possibly after a repair round of the
+    # protocol (the reader dropped some of the flood).
+    assert probe.spin_until(lambda: all(
+        probe.msgs[t] and stamp_of(probe.msgs[t][-1]) == ticks * DT_NS for t in topics))
+    for topic in topics:
+        stamps = np.array([stamp_of(m) for m in probe.msgs[topic]])
+        assert np.all(stamps % DT_NS == 0), topic   # origin 0 with /clock: ticks * dt
+        assert np.all(np.diff(stamps) > 0), topic
+        assert stamps[-1] == ticks * DT_NS, topic   # the last tick's stamp
+    assert ticks > 200
+
+
+def test_voltage_commands_follow_the_offline_model(make_sim):
+    node, probe = make_sim(start_paused=True)
+    probe.warm_up(["joint_states", "beam/deflection"])
+    probe.send(probe.voltage, 3.0, lambda: node.latched_input[0] == 3.0)
+    probe.clear()
+    k0 = node.ticks
+    steps = 40
+    for _ in range(steps):
+        assert probe.call("step").success
+    assert probe.spin_until(lambda: len(probe.msgs["beam/deflection"]) >= steps)
+    ref = offline_states({}, VoltageTable(np.array([0.0]), np.array([3.0])), steps)
+    lay = node.layout
+    by_stamp = {stamp_of(m): m for m in probe.msgs["joint_states"]}
+    tips = {stamp_of(m): m.position[-1] for m in probe.msgs["beam/deflection"]}
+    assert len(by_stamp) == steps
+    for stamp, msg in by_stamp.items():
+        k = (stamp - node.stamp_ns(0)) // DT_NS - k0
+        assert msg.position[0] == pytest.approx(ref[k, lay.theta], rel=1e-12, abs=1e-15)
+        assert msg.velocity[0] == pytest.approx(ref[k, lay.omega], rel=1e-12, abs=1e-15)
+        assert tips[stamp] == pytest.approx(ref[k, lay.tip], rel=1e-12, abs=1e-18)
+    assert ref[-1, lay.omega] > 0
+
+
+# -- commands: watchdog, non-finite and huge values -----------------------------------------
+def test_watchdog_drops_the_voltage_after_the_timeout(make_sim):
+    node, probe = make_sim(start_paused=True, command_timeout=0.01)
+    probe.warm_up(["joint_states"])
+    probe.send(probe.voltage, 5.0, lambda: node.latched_input[0] == 5.0)
+    x0 = node.state
+    assert not np.any(x0)
+    for _ in range(30):
+        assert probe.call("step").success
+    ref = offline_states({}, VoltageTable(np.array([0.0, 0.01]), np.array([5.0, 0.0])), 30)
+    np.testing.assert_allclose(node.state, ref[-1], rtol=1e-12, atol=1e-15)
+    assert node.latched_input[0] == 0.0
+
+
+def test_non_finite_commands_are_rejected_and_huge_ones_clipped(make_sim, capfd):
+    node, probe = make_sim(start_paused=True, voltage_limit=4.0, disturbance_limit=0.5)
+    probe.warm_up(["joint_states"])
+    for bad in (math.nan, math.inf, -math.inf):
+        probe.voltage.publish(Float64(data=bad))
+        probe.disturbance.publish(Float64(data=bad))
+    probe.spin_for(0.3)
+    assert node.latched_input == (0.0, 0.0)
+    for _ in range(5):
+        assert probe.call("step").success
+    assert not np.any(node.state)
+    probe.send(probe.voltage, 1e300, lambda: node.latched_input[0] == 4.0)
+    probe.send(probe.disturbance, -1e300, lambda: node.latched_input[1] == -0.5)
+    steps = 20
+    for _ in range(steps):
+        assert probe.call("step").success
+    ref = offline_states({}, lambda t: np.array([4.0, -0.5]), steps)
+    np.testing.assert_allclose(node.state, ref[-1], rtol=1e-12, atol=1e-15)
+    assert np.all(np.isfinite(node.state))
+    err = capfd.readouterr().err
+    assert "rejected non-finite voltage command" in err
+    assert "clipped to 4 V" in err
+
+
+# -- services, non-finite state -------------------------------------------------------------
+def test_pause_step_and_reset_services(make_sim):
+    node, probe = make_sim()
+    assert probe.spin_until(lambda: len(probe.msgs["joint_states"]) > 5)
+    response = probe.call("step")
+    assert not response.success and "not paused" in response.message
+    assert probe.call("pause", True).success and node.paused
+    probe.spin_for(0.05)
+    probe.clear()
+    ticks = node.ticks
+    probe.spin_for(0.1)
+    assert node.ticks == ticks and not probe.msgs["joint_states"]
+    for j in range(3):
+        response = probe.call("step")
+        assert response.success and f"{(ticks + j + 1) * 1e-3:.6f}" in response.message
+    assert node.ticks == ticks + 3
+    probe.send(probe.voltage, 2.0, lambda: node.latched_input[0] == 2.0)
+    for _ in range(10):
+        probe.call("step")
+    assert node.state[node.layout.omega] != 0.0
+    assert node.set_parameters([Parameter("initial_angle", value=0.5)])[0].successful
+    response = probe.call("reset")
+    assert response.success
+    x = node.state
+    assert x[node.layout.theta] == 0.5 and np.count_nonzero(x) == 1
+    assert node.latched_input == (0.0, 0.0)
+    assert node.ticks == ticks + 13           # simulation time never jumps back
+    assert probe.call("pause", False).success and not node.paused
+    assert probe.spin_until(lambda: node.ticks > ticks + 20)
+
+
+def test_non_finite_state_stops_integration_and_reset_recovers(make_sim, capfd):
+    node, probe = make_sim(real_time_factor=0.0)
+    assert probe.spin_until(lambda: node.ticks > 10)
+    # the explicit scheme at dt = 1 ms is far above its stability limit: it overflows
+    assert node.set_parameters([Parameter("integrator", value="central-difference")])[0] \
+        .successful
+    probe.send(probe.voltage, 10.0, lambda: node.latched_input[0] == 10.0)
+    assert probe.spin_until(lambda: node.failure is not None)
+    assert np.all(np.isfinite(node.state))        # the last finite state is kept
+    ticks = node.ticks
+    probe.spin_for(0.1)
+    assert node.ticks == ticks                    # stopped, node still up
+    assert probe.spin_until(lambda: any(
+        m.status[0].level == DiagnosticStatus.ERROR for m in probe.msgs["diagnostics"]), 3.0)
+    assert probe.call("pause", True).success
+    response = probe.call("step")
+    assert not response.success and "~/reset" in response.message
+    assert "integration stopped" in capfd.readouterr().err
+    response = probe.call("reset")
+    assert response.success and "resumed" in response.message
+    assert node.failure is None
+    assert probe.call("step").success and np.all(np.isfinite(node.state))
+    assert node.ticks == ticks + 1
+
+
+def test_diagnostics_report_the_loop(make_sim):
+    node, probe = make_sim()
+    assert probe.spin_until(lambda: probe.msgs["diagnostics"], 3.0)
+    status = probe.msgs["diagnostics"][-1].status[0]
+    values = {kv.key: kv.value for kv in status.values}
+    for key in ("sim_time_s", "ticks", "overruns_total", "period_p99_ms", "slips_total",
+                "real_time_factor_achieved", "voltage_applied_v", "commands_rejected"):
+        assert key in values
+    assert int(values["overruns_total"]) >= 0
+    assert status.level in (DiagnosticStatus.OK, DiagnosticStatus.WARN)
+    assert ParameterType.PARAMETER_DOUBLE == node.describe_parameter("beam.length").type

@@ -1,0 +1,173 @@
+"""``viscobeam control``: a PD or LQG controller closed around the model offline.
+
+The same controller objects as the ROS nodes, at their own rate around the simulator, the
+voltage held between samples; metrics and design parameters: docs/control.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+
+from ..control.closed_loop import (DEFAULT_SETTLING_BAND, ClosedLoopResult, closed_loop,
+                                   controller_steps, manoeuvre_metrics)
+from ..control.controllers import make_controller
+from ..control.design import CONTROLLERS
+from ..io.config import parse_overrides
+from ..io.tables import write_table
+from ..model.parameters import ParameterError
+from ..model.system import ArmSystem
+from ..sim.integrators import IntegrationError
+from ..viz.runs import MM_PER_M, plot_manoeuvre
+from .common import (DEFAULT_DT, EXIT_FAILURE, EXIT_OK, CliError, Command, add_model_options,
+                     finite_float, model_parameters, output_path, positive_float, progress,
+                     write_error)
+
+
+def _control_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--controller", choices=CONTROLLERS, required=True,
+                        help="pd: hub-angle PD (PID with --design ki=...); lqg: LQR on the "
+                             "full state with a Kalman filter, designed from the model")
+    add_model_options(parser)
+    group = parser.add_argument_group("controller")
+    group.add_argument("--design", metavar="NAME=VALUE", dest="design", action="append",
+                       default=[],
+                       help="design parameter of the controller, e.g. kp=5 or "
+                            "tip_weight=1e5 or rate_hz=200 (repeatable; names and defaults: "
+                            "viscobeam_ros.control.design.PDDesign / LQGDesign, docs/control.md)")
+    run = parser.add_argument_group("manoeuvre")
+    run.add_argument("--target", metavar="ANGLE", type=finite_float, required=True,
+                     help="hub-angle reference from t = 0, rad (the arm starts at rest at 0)")
+    run.add_argument("--duration", metavar="T", type=positive_float, required=True,
+                     help="simulated time, s")
+    run.add_argument("--dt", metavar="DT", type=positive_float, default=DEFAULT_DT,
+                     help=f"simulator step (and CSV row interval), s (default {DEFAULT_DT:g}); "
+                          f"the controller period must be a multiple of it")
+    run.add_argument("--residual-from", metavar="T0", type=finite_float,
+                     help="start of the residual-vibration window, s (default: half the "
+                          "duration)")
+    run.add_argument("--band", metavar="FRACTION", type=positive_float,
+                     default=DEFAULT_SETTLING_BAND,
+                     help="settling band, fraction of the step (default %(default)g)")
+    out = parser.add_argument_group("output")
+    out.add_argument("--output", metavar="FILE.csv", type=Path,
+                     help="write one CSV row per step: "
+                          + ", ".join(ClosedLoopResult.COLUMNS))
+    out.add_argument("--plot", metavar="FILE.png", type=Path,
+                     help="draw hub angle, tip deflection and voltage to a PNG file")
+
+
+def _design_values(args: argparse.Namespace) -> dict:
+    values = {}
+    for item in args.design:
+        try:
+            values.update(parse_overrides([item]))
+        except ParameterError as exc:
+            raise CliError(f"argument --design: {exc}") from None
+    return values
+
+
+def run_control(args: argparse.Namespace) -> int:
+    """``viscobeam control``: build, run, summarise, write the CSV and the plot.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed options of :func:`_control_arguments`.
+
+    Returns
+    -------
+    int
+        :data:`~viscobeam_ros.cli.EXIT_OK`, or :data:`~viscobeam_ros.cli.EXIT_FAILURE` if the
+        integration diverged.
+
+    Raises
+    ------
+    CliError
+        For bad parameters, design values, timing or output paths (status 2).
+    """
+    params = model_parameters(args)
+    output = output_path(args.output, (".csv",))
+    plot = output_path(args.plot, (".png",))
+    try:
+        system = ArmSystem(params, drive="motor")
+        controller = make_controller(args.controller, params,
+                                     _design_values(args))
+        controller_steps(controller.period, args.dt)
+    except ParameterError as exc:
+        raise CliError(f"{args.controller} design: {exc}") from None
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    if args.target == 0.0:
+        raise CliError("argument --target: must differ from the initial hub angle 0 rad")
+    residual_from = args.duration / 2 if args.residual_from is None else args.residual_from
+    if not 0.0 <= residual_from < args.duration:
+        raise CliError(f"argument --residual-from: {residual_from:g} s is not within the run "
+                       f"[0, {args.duration:g}) s")
+    start = time.perf_counter()
+    try:
+        with progress(args._parser.prog) as bar:
+            result = closed_loop(system, controller, args.target, args.duration, args.dt,
+                                 progress=bar)
+    except IntegrationError as exc:
+        raise CliError(f"integration failed: {exc}", status=EXIT_FAILURE) from None
+    wall = time.perf_counter() - start
+    metrics = manoeuvre_metrics(result.t, result.theta, result.tip_deflection,
+                                result.voltage, args.target, residual_from,
+                                args.band)
+    if output is not None:
+        try:
+            write_table(output, result.columns())
+        except OSError as exc:
+            raise write_error(output, exc) from None
+    if plot is not None:
+        try:
+            plot_manoeuvre(result, metrics, f"{args.controller.upper()} controller",
+                           controller.voltage_limit, plot)
+        except OSError as exc:
+            raise CliError(f"argument --plot: cannot write {plot}: "
+                           f"{exc.strerror or exc}") from None
+    _print_summary(args, controller, metrics, result, wall, output, plot)
+    return EXIT_OK
+
+
+def _print_summary(args, controller, metrics, result, wall, output, plot) -> None:
+    m = metrics
+    settling = ("not settled" if math.isnan(m.settling_time)
+                else f"{m.settling_time:.3f} s")
+    design = ", ".join(f"{k} = {v:g}" if isinstance(v, float) else f"{k} = {v}"
+                       for k, v in controller.design.to_flat().items())
+    rows = [
+        ("controller", f"{args.controller} ({design})"),
+        ("manoeuvre", f"0 -> {m.target:g} rad in {args.duration:g} s, simulator step "
+                      f"{args.dt:g} s, controller every {controller.period:g} s"),
+        ("final angle", f"{m.final_theta:.6f} rad (error {100 * m.final_error:.3g} % of the "
+                        f"step)"),
+        ("settling time", f"{settling} ({100 * m.band:g} % band)"),
+        ("overshoot", f"{100 * m.overshoot:.3g} %"),
+        ("peak tip deflection", f"{MM_PER_M * m.tip_peak:.4g} mm"),
+        ("residual tip", f"RMS {MM_PER_M * m.residual_rms:.4g} mm, peak "
+                         f"{MM_PER_M * m.residual_peak:.4g} mm for t >= {m.residual_from:g} s"),
+        ("peak voltage", f"{m.voltage_peak:.4g} V (limit {controller.voltage_limit:g} V)"),
+        ("wall time", f"{wall:.3g} s"),
+        ("csv", "not written (use --output FILE.csv)" if output is None
+         else f"{output} ({result.t.size} rows)"),
+    ]
+    if plot is not None:
+        rows.append(("plot", str(plot)))
+    width = max(len(name) for name, _ in rows)
+    for name, text in rows:
+        print(f"{name + ':':<{width + 1}}  {text}")
+
+
+COMMAND = Command(
+    "control", help="close a PD or LQG controller around the model; manoeuvre metrics",
+    add_arguments=_control_arguments,
+    description="Run a rest-to-rest hub manoeuvre offline: the controller of the ROS "
+                "nodes (pd or lqg) at its own rate around the model stepping at --dt, "
+                "voltage held between samples.  Prints settling time, overshoot, final "
+                "error, peak and residual tip deflection and peak voltage; optionally "
+                "writes a CSV (--output) and a plot (--plot).",
+    run=run_control)

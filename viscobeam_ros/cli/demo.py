@@ -1,0 +1,293 @@
+"""``viscobeam demo``: the product at work on ROS: a hub manoeuvre recorded, plotted, measured.
+
+Starts the recorder, the simulator and the LQG controller as processes on the local ROS
+graph (:mod:`viscobeam_ros.ros.launcher`), commands a manoeuvre ``0 -> --target`` rad, then
+reads the bag back and measures it.  Files and the sequence: docs/recording.md, "The demo".
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..control.closed_loop import manoeuvre_metrics
+from ..io import topics
+from ..io.config import find_config, load_config, model_params_yaml
+from ..io.runs import read_run
+from ..io.tables import RunLogError, RunTable
+from ..model.parameters import ArmParameters, ParameterError
+from ..viz.runs import MM_PER_M, plot_run
+from .common import (EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, CliError, Command, finite_float,
+                     positive_float)
+
+#: Default manoeuvre: hub angle reference, rad, and seconds recorded after the step.
+DEMO_TARGET = 1.0
+DEMO_DURATION = 6.0
+#: Default plant: the soft-arm preset (first flexible mode ~3 Hz, lightly damped).
+DEMO_CONFIG = "soft_arm.yaml"
+#: Seconds recorded at rest before the reference step.
+DEMO_LEAD = 1.0
+#: Fraction of the time after the step, at its end, where residual vibration is measured.
+RESIDUAL_FRACTION = 0.5
+#: Fewest samples after the reference step for a measurable manoeuvre.
+MIN_SAMPLES = 10
+#: Largest ROS domain id.
+MAX_DOMAIN_ID = 232
+_NS = 1e9
+
+
+def _demo_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--duration", metavar="T", type=positive_float, default=DEMO_DURATION,
+                        help="seconds recorded after the reference step (default "
+                             "%(default)g)")
+    parser.add_argument("--outdir", metavar="DIR", type=Path,
+                        help="directory to create for the bag, plot, summary and logs (must "
+                             "not exist; default viscobeam_demo_<date>-<time>)")
+    parser.add_argument("--config", metavar="FILE", type=Path,
+                        help=f"model config of simulator and controller (default "
+                             f"config/{DEMO_CONFIG}, the soft arm)")
+    parser.add_argument("--set", metavar="KEY=VALUE", dest="overrides", action="append",
+                        default=[], help="override one model parameter (repeatable)")
+    parser.add_argument("--target", metavar="ANGLE", type=finite_float, default=DEMO_TARGET,
+                        help="hub-angle reference of the manoeuvre, rad (default %(default)g; "
+                             "the arm starts at rest at 0)")
+    parser.add_argument("--real-time-factor", metavar="RTF", type=positive_float, default=1.0,
+                        help="simulated seconds per wall-clock second of the simulator "
+                             "(default %(default)g: real time; the controller follows its "
+                             "/clock)")
+    parser.add_argument("--domain-id", metavar="ID", type=int,
+                        help="ROS_DOMAIN_ID of the demo's processes (default: a free one)")
+
+
+def demo_config_path(path: Path | None) -> Path:
+    """The model config of the demo: ``path``, or the shipped ``soft_arm.yaml``."""
+    if path is not None:
+        return path
+    found = find_config(DEMO_CONFIG)
+    if not found.is_file():
+        raise CliError(f"argument --config: cannot find the shipped {DEMO_CONFIG}; name a "
+                       f"config file")
+    return found
+
+
+def _demo_outdir(path: Path | None) -> Path:
+    path = path or Path(time.strftime("viscobeam_demo_%Y_%m_%d-%H_%M_%S"))
+    if path.exists() or path.is_symlink():
+        raise CliError(f"argument --outdir: {path} exists already; the demo never overwrites "
+                       f"(choose another --outdir or remove it)")
+    if not path.parent.is_dir():
+        raise CliError(f"argument --outdir: directory {path.parent} does not exist")
+    return path
+
+
+def _checked_inputs(args: argparse.Namespace) -> tuple[Path, ArmParameters]:
+    """The config file and its parameters, after checking every option."""
+    config = demo_config_path(args.config)
+    try:
+        params = load_config(config, args.overrides)
+    except ParameterError as exc:
+        raise CliError(f"argument --config: {exc}") from None
+    if args.target == 0.0:
+        raise CliError("argument --target: must differ from the initial hub angle 0 rad")
+    if args.domain_id is not None and not 0 <= args.domain_id <= MAX_DOMAIN_ID:
+        raise CliError(f"argument --domain-id: {args.domain_id} is not in 0..{MAX_DOMAIN_ID}")
+    return config, params
+
+
+def _domain(args: argparse.Namespace) -> int:
+    """``--domain-id``, or a free domain other than this process's own."""
+    from ..ros.launcher import LaunchError, pick_domain_id
+    if args.domain_id is not None:
+        return args.domain_id
+    own = os.environ.get("ROS_DOMAIN_ID", "")
+    try:
+        return pick_domain_id([int(own)] if own.isdigit() else [])
+    except LaunchError as exc:
+        raise CliError(str(exc)) from None
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    """``viscobeam demo``: launch, manoeuvre, record, stop, plot, summarise.
+
+    The model config is written as one ROS params file for the simulator and the controller
+    (one plant for both); :func:`~viscobeam_ros.ros.launcher.run_manoeuvre` runs the
+    processes; the bag is read back, measured (:func:`demo_metrics`), plotted and summarised
+    on stdout and in ``summary.json``.
+
+    Returns
+    -------
+    int
+        ``EXIT_OK``; ``EXIT_FAILURE`` if a process failed or the bag holds no usable run;
+        ``EXIT_INTERRUPTED`` after Ctrl-C (the processes are stopped all the same).
+
+    Raises
+    ------
+    CliError
+        For a bad option, config or output directory (status 2).
+    """
+    # rclpy is imported only when the demo runs, not by every viscobeam command
+    from ..ros.launcher import demo_processes, run_manoeuvre
+    config, params = _checked_inputs(args)
+    outdir = _demo_outdir(args.outdir)
+    domain = _domain(args)
+    prog = args._parser.prog
+    logs = outdir / "logs"
+    outdir.mkdir()
+    logs.mkdir()
+    params_file = outdir / "params.yaml"
+    params_file.write_text(model_params_yaml(params), encoding="utf-8")
+    bag = outdir / "bag"
+    children = demo_processes(params_file, bag, logs, args.real_time_factor)
+    print(f"{prog}: ROS domain {domain} (localhost only); starting recorder, simulator and "
+          f"LQG controller ({config.name}); files in {outdir}", file=sys.stderr)
+    try:
+        failure = run_manoeuvre(children, domain, DEMO_LEAD / args.real_time_factor,
+                                args.duration / args.real_time_factor, args.target,
+                                say=lambda text: print(f"{prog}: {text}", file=sys.stderr))
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted; processes stopped, files in {outdir}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    bad = [c for c in children if c.status != 0 or c.escalated]
+    if failure or bad:
+        details = failure or "; ".join(
+            f"{c.name} exited with status {c.status}"
+            + (f" after {c.escalated}" if c.escalated else "") for c in bad)
+        culprit = next((c for c in children if c.name in details), children[0])
+        raise CliError(f"demo failed: {details}; see {culprit.log}:\n{culprit.tail()}",
+                       status=EXIT_FAILURE)
+    return _report(args, outdir, bag, config, domain)
+
+
+def _rate(received: tuple[int, int, int] | None) -> float | None:
+    """Messages per wall-clock second of a topic from ``(count, first, last)`` (ns)."""
+    if received is None or received[0] < 2 or received[2] <= received[1]:
+        return None
+    return (received[0] - 1) / ((received[2] - received[1]) / _NS)
+
+
+def demo_metrics(run: RunTable, target: float,
+                 residual_fraction: float = RESIDUAL_FRACTION) -> dict:
+    """Manoeuvre figures of a demo recording ``run``.
+
+    The manoeuvre starts at the first recorded reference (column ``reference``); the residual
+    window is the last ``residual_fraction`` of the time recorded after it.
+
+    Returns
+    -------
+    dict
+        ``step_time`` (s on the run's axis), the fields of
+        :class:`~viscobeam_ros.control.closed_loop.ManoeuvreMetrics` (times relative to the
+        step), ``initial_theta``, ``samples``, ``simulator_rate_hz``, ``real_time_factor``,
+        ``controller_rate_hz``, ``gaps``.
+
+    Raises
+    ------
+    ValueError
+        If the run has no reference step or too few samples after it.
+    """
+    if not run.has("reference"):
+        raise ValueError("the bag holds no reference message: no manoeuvre to measure")
+    k0 = int(np.argmax(np.isfinite(run["reference"])))
+    t = run.t[k0:] - run.t[k0]
+    if t.size < MIN_SAMPLES:
+        raise ValueError(f"only {t.size} samples after the reference step")
+    volts = np.nan_to_num(run["voltage"][k0:], nan=0.0)  # no command yet: the arm gets 0 V
+    metrics = manoeuvre_metrics(t, run["theta"][k0:], run["tip_deflection"][k0:], volts,
+                                target, (1 - residual_fraction) * t[-1])
+    out = {"step_time": float(run.t[k0]), "initial_theta": float(run["theta"][k0]),
+           "samples": len(run), **metrics.as_dict()}
+    joint = run.received.get(topics.JOINT_STATES)
+    simulator_rate = _rate(joint)
+    if simulator_rate is not None:
+        out["simulator_rate_hz"] = simulator_rate
+        out["real_time_factor"] = float(run.t[-1] - run.t[0]) / ((joint[2] - joint[1]) / _NS)
+    controller_rate = _rate(run.received.get(topics.VOLTAGE))
+    if controller_rate is not None:
+        out["controller_rate_hz"] = controller_rate
+    out["gaps"] = run.gaps
+    return out
+
+
+def _report(args, outdir: Path, bag: Path, config: Path, domain: int) -> int:
+    """Read the bag, measure, plot, print the summary and write ``summary.json``."""
+    try:
+        run = read_run(bag)
+        m = demo_metrics(run, args.target)
+    except (RunLogError, ValueError) as exc:
+        raise CliError(f"demo failed: {exc} (bag {bag}, logs in {outdir / 'logs'})",
+                       status=EXIT_FAILURE) from None
+    step = m["step_time"]
+    view = run.window(step - min(DEMO_LEAD, step), origin=step)
+    plot = plot_run(view, outdir / "demo.png",
+                    f"viscobeam demo: LQG hub manoeuvre 0 → {args.target:g} rad on "
+                    f"{config.stem} (ROS: simulator, controller, recorder)",
+                    f"bag {bag} (time axis: joint_states stamps); residual vibration "
+                    f"measured from t = {m['residual_from']:.3g} s to the end",
+                    marks=((0.0, "reference step"),),
+                    xlabel="time after the reference step t [s]")
+    rows = _summary_rows(args, m, run, bag, config, domain) + [
+        ("plot", str(plot)), ("logs", str(outdir / "logs"))]
+    width = max(len(name) for name, _ in rows)
+    for name, text in rows:
+        print(f"{name + ':':<{width + 1}}  {text}")
+    record = {"domain_id": domain, "config": str(config), "target": args.target,
+              "duration": args.duration, "bag": str(bag), "plot": str(plot),
+              "topics": {name: {"type": ty, "messages": n}
+                         for name, (ty, n) in run.topics.items()},
+              **{k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                 for k, v in m.items()}}
+    (outdir / "summary.json").write_text(json.dumps(record, indent=1) + "\n", encoding="utf-8")
+    return EXIT_OK
+
+
+def _summary_rows(args, m: dict, run: RunTable, bag: Path, config: Path,
+                  domain: int) -> list[tuple[str, str]]:
+    """The printed summary: (label, text) per line."""
+    settling = ("not settled" if math.isnan(m["settling_time"])
+                else f"{m['settling_time']:.3f} s after the step")
+    files = len(list(bag.glob("*.mcap")))
+    rates = []
+    if "simulator_rate_hz" in m:
+        rates.append(f"simulator {m['simulator_rate_hz']:.1f} Hz (real-time factor "
+                     f"{m['real_time_factor']:.4f})")
+    if "controller_rate_hz" in m:
+        rates.append(f"controller {m['controller_rate_hz']:.1f} Hz")
+    return [
+        ("processes", f"simulator, lqg_controller, recorder on ROS domain {domain} "
+                      f"(localhost); plant {config}"),
+        ("manoeuvre", f"hub 0 -> {args.target:g} rad, reference at t = {m['step_time']:.3f} s, "
+                      f"{args.duration:g} s recorded after it"),
+        ("final angle", f"{m['final_theta']:.5f} rad (error {100 * m['final_error']:.3g} % of "
+                        f"the step)"),
+        ("settling time", f"{settling} ({100 * m['band']:g} % band), overshoot "
+                          f"{100 * m['overshoot']:.3g} %"),
+        ("tip vibration", f"peak {MM_PER_M * m['tip_peak']:.4g} mm during the manoeuvre"),
+        ("residual vibration", f"RMS {MM_PER_M * m['residual_rms']:.4g} mm, peak "
+                               f"{MM_PER_M * m['residual_peak']:.4g} mm for t >= "
+                               f"{m['residual_from']:.3g} s after the step"),
+        ("peak voltage", f"{m['voltage_peak']:.4g} V"),
+        ("achieved rate", ", ".join(rates) + f"; {m['gaps']} gaps in the joint_states stamps"),
+        ("bag", f"{bag} ({sum(n for _, n in run.topics.values())} messages in {files} "
+                f"file{'s' if files != 1 else ''}: "
+                + ", ".join(f"{name} {n}" for name, (_, n) in run.topics.items()) + ")"),
+    ]
+
+
+COMMAND = Command(
+    "demo", help="simulator + LQG controller + recorder on ROS: a hub manoeuvre, its bag, "
+                 "plot and summary",
+    add_arguments=_demo_arguments,
+    description="Start the simulator, the LQG controller and the recorder as separate "
+                "processes on the local ROS graph (localhost discovery, a ROS domain of "
+                "their own), command a hub manoeuvre from 0 to --target rad, record it "
+                "for --duration s, stop the processes, then plot the bag and print the "
+                "final angle, settling time, peak and residual tip vibration and the "
+                "rates achieved.  Everything goes into --outdir.",
+    run=run_demo)

@@ -1,0 +1,215 @@
+"""``viscobeam reproduce``, ``validate`` and ``discrepancies``: the paper, regenerated and checked.
+
+Options are parsed and results printed here; the studies are :mod:`viscobeam_ros.paper`, the
+drawing :mod:`viscobeam_ros.viz.render`.  What each reproduces: docs/paper-notes.md and
+docs/validation.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+from ..io.tables import write_table
+from ..paper.common import settings_for
+from ..paper.discrepancies import DISCREPANCIES, discrepancy_rows
+from ..paper.figures import FIGURES
+from ..paper.validation import (VALIDATION_CASES, VALIDATION_HEADER, validation_markdown,
+                                validation_rows)
+from ..viz import render
+from .common import EXIT_FAILURE, EXIT_OK, CliError, Command
+
+#: ``--figure`` values; ``all`` is every figure of :data:`viscobeam_ros.paper.figures.FIGURES`.
+FIGURE_CHOICES = tuple(FIGURES) + ("all",)
+#: Default output directory of ``reproduce``.
+DEFAULT_OUTDIR = Path("figures")
+
+
+def _quick_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--quick", action="store_true",
+                        help="coarse grids and short sweeps (seconds; for tests, not for "
+                             "the published numbers)")
+
+
+def _print_summary(summary: dict, indent: str = "    ") -> None:
+    width = max((len(key) for key in summary), default=0)
+    for key, value in summary.items():
+        text = f"{value:.6g}" if isinstance(value, float) else str(value)
+        print(f"{indent}{key + ':':<{width + 1}} {text}")
+
+
+# -- reproduce -----------------------------------------------------------------------------
+def _reproduce_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--figure", choices=FIGURE_CHOICES, action="append",
+                        metavar="{" + ",".join(FIGURE_CHOICES) + "}",
+                        help="figure to make (repeatable; default all): 3 pulse, 4 elastic "
+                             "arm, 5 several η, 6 tip at 2 s against η, 7 DC motor alone, "
+                             "coupled motor + beam (Section 7), spinup (Kane et al. 1987)")
+    parser.add_argument("--outdir", metavar="DIR", type=Path, default=DEFAULT_OUTDIR,
+                        help="directory for the PNG and CSV files (created if missing; "
+                             "default %(default)s)")
+    _quick_option(parser)
+
+
+def _output_directory(path: Path) -> Path:
+    if path.exists() and not path.is_dir():
+        raise CliError(f"argument --outdir: {path} exists and is not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CliError(f"argument --outdir: cannot create {path}: "
+                       f"{exc.strerror or exc}") from None
+    return path
+
+
+def selected_figures(choices: list[str] | None) -> list[str]:
+    """Figure keys in :data:`~viscobeam_ros.FIGURES` order, without repeats."""
+    if not choices or "all" in choices:
+        return list(FIGURES)
+    return [key for key in FIGURES if key in choices]
+
+
+def run_reproduce(args: argparse.Namespace) -> int:
+    """``viscobeam reproduce``: compute, draw and save the selected figures.
+
+    Returns
+    -------
+    int
+        :data:`~viscobeam_ros.cli.common.EXIT_OK`.
+
+    Raises
+    ------
+    CliError
+        If the output directory cannot be used (status 2) or a file cannot be written.
+    """
+    outdir = _output_directory(args.outdir)
+    settings = settings_for(args.quick)
+    for key in selected_figures(args.figure):
+        start = time.perf_counter()
+        data = FIGURES[key](settings)
+        png, csv = outdir / f"{data.name}.png", outdir / f"{data.name}.csv"
+        try:
+            render.render(data, png)
+            write_table(csv, data.columns)
+        except OSError as exc:
+            raise CliError(f"cannot write to {outdir}: {exc.strerror or exc}") from None
+        label = f"fig. {key}" if key.isdigit() else key
+        print(f"{label}: {data.title}")
+        rows = len(next(iter(data.columns.values())))
+        print(f"    wrote {png} and {csv} ({rows} rows, {len(data.columns)} columns) "
+              f"in {time.perf_counter() - start:.1f} s")
+        _print_summary(data.summary)
+        sys.stdout.flush()
+    return EXIT_OK
+
+
+# -- validate ------------------------------------------------------------------------------
+def _validate_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--case", choices=tuple(VALIDATION_CASES), action="append",
+                        metavar="CASE",
+                        help="case group to run (repeatable; default all): "
+                             + ", ".join(VALIDATION_CASES))
+    parser.add_argument("--markdown", metavar="FILE", type=Path,
+                        help="also write the table, the convergence tables and the "
+                             "tolerance notes as Markdown (docs/validation.md)")
+    _quick_option(parser)
+
+
+def run_validate(args: argparse.Namespace) -> int:
+    """``viscobeam validate``: print (and optionally write) the validation table.
+
+    Returns
+    -------
+    int
+        :data:`~viscobeam_ros.cli.common.EXIT_OK` if every row passes, else
+        :data:`~viscobeam_ros.cli.common.EXIT_FAILURE`.
+    """
+    if args.markdown is not None and not args.markdown.parent.is_dir():
+        raise CliError(f"argument --markdown: directory {args.markdown.parent} does not "
+                       f"exist")
+    settings = settings_for(args.quick)
+    rows = validation_rows(settings, args.case)
+    header = VALIDATION_HEADER
+    cells = [row.cells() for row in rows]
+    keep = [k for k in range(len(header)) if header[k] != "source"]
+    widths = [max(len(header[k]), *(len(c[k]) for c in cells)) for k in keep]
+    print("  ".join(f"{header[k]:<{w}}" for k, w in zip(keep, widths)).rstrip())
+    for c in cells:
+        print("  ".join(f"{c[k]:<{w}}" for k, w in zip(keep, widths)).rstrip())
+    failed = [row for row in rows if not row.passed]
+    print(f"{len(rows) - len(failed)} of {len(rows)} rows within tolerance"
+          + (" (quick settings)" if args.quick else ""))
+    if args.markdown is not None:
+        text = validation_markdown(rows, settings, convergence=not args.case
+                                   or "clamped" in args.case)
+        try:
+            args.markdown.write_text(text, encoding="utf-8")
+        except OSError as exc:
+            raise CliError(f"argument --markdown: cannot write {args.markdown}: "
+                           f"{exc.strerror or exc}") from None
+        print(f"wrote {args.markdown}")
+    return EXIT_FAILURE if failed else EXIT_OK
+
+
+# -- discrepancies -------------------------------------------------------------------------
+def _discrepancies_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--item", choices=tuple(DISCREPANCIES), action="append",
+                        metavar="ITEM",
+                        help="discrepancy to measure (repeatable; default all): "
+                             + ", ".join(DISCREPANCIES))
+    _quick_option(parser)
+
+
+def run_discrepancies(args: argparse.Namespace) -> int:
+    """``viscobeam discrepancies``: print one block per discrepancy.
+
+    Returns
+    -------
+    int
+        :data:`~viscobeam_ros.cli.common.EXIT_OK`.
+    """
+    for row in discrepancy_rows(settings_for(args.quick), args.item):
+        print(f"{row.item}")
+        print(textwrap.fill(f"paper: {row.paper}", width=96, initial_indent="    ",
+                            subsequent_indent="      "))
+        print(textwrap.fill(f"measured: {row.measured}", width=96, initial_indent="    ",
+                            subsequent_indent="      "))
+        print(f"    see: {row.source}")
+    return EXIT_OK
+
+
+REPRODUCE_COMMAND = Command(
+    "reproduce", help="regenerate the paper's figures (PNG + CSV each)",
+    add_arguments=_reproduce_arguments,
+    description="Regenerate Figs. 3-7 of Esfandiar & Daneshmand (2013), the coupled "
+                "motor + beam response of Section 7 and the Kane-Ryan-Banerjee spin-up "
+                "from the model: one PNG and one CSV per figure in --outdir, with the "
+                "paper's runnable model (stencil paper, no stiffening) overlaid on the "
+                "consistent default where it matters.  Prints the files and the "
+                "headline numbers of each figure.",
+    run=run_reproduce)
+
+
+VALIDATE_COMMAND = Command(
+    "validate", help="compare the model with published and closed-form results",
+    add_arguments=_validate_arguments,
+    description="Run the validation cases (clamped and free-hub frequencies and their "
+                "convergence in n for both root stencils, rotating-cantilever "
+                "frequencies, the Kane-Ryan-Banerjee spin-up, energy conservation, the "
+                "power balance, the DC motor against its closed form) and print "
+                "reference, source, computed value, error and tolerance per row.  "
+                "Exit status 1 if a row is outside its tolerance.",
+    run=run_validate)
+
+
+DISCREPANCIES_COMMAND = Command(
+    "discrepancies", help="measure where the paper's printed model is wrong",
+    add_arguments=_discrepancies_arguments,
+    description="Measure each discrepancy between the paper's printed model and the "
+                "consistent model (docs/paper-notes.md): Table 1, the printed mass and "
+                "stiffness matrices, the root stencil, the 'virtual damper', the η = 35 "
+                "limit, the averaged motor coupling and the missing stiffening.",
+    run=run_discrepancies)

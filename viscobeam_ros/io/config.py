@@ -1,0 +1,288 @@
+"""YAML in and out: model configs, ``--set`` overrides, and every YAML file the package writes.
+
+One library (``ruamel.yaml``, YAML 1.2: ``1e6`` is a number) reads, and one generator
+(:func:`render_yaml`) writes: ``config/default.yaml``, the simulator's ``config/params.yaml``
+and the params files handed to the nodes.  Keys and ranges: docs/model.md, docs/simulator.md.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+from ruamel.yaml import YAML
+from ruamel.yaml.error import YAMLError
+
+from ..model.parameters import ArmParameters, ParameterError, parameter_specs
+
+#: Key of a node's section in a ROS params file that matches every node, in any namespace.
+ALL_NODES = "/**"
+#: Key under a node's section that holds its parameters (ROS params-file format).
+ROS_PARAMETERS = "ros__parameters"
+#: Indentation of one nesting level, spaces.
+INDENT = 2
+#: Name of the package (its share directory holds ``config/``).
+PACKAGE = "viscobeam_ros"
+
+
+@dataclass(frozen=True)
+class YamlEntry:
+    """One key of a YAML mapping for :func:`render_yaml`.
+
+    Attributes
+    ----------
+    key : str
+        Mapping key.
+    value : scalar or tuple of YamlEntry
+        A bool, int, float or str (written by :func:`yaml_scalar`), or the entries of a
+        nested mapping.
+    comments : tuple of str
+        Comment lines written above the key (without the ``#``).
+    """
+
+    key: str
+    value: Any
+    comments: tuple[str, ...] = ()
+
+
+def yaml_scalar(value: Any) -> str:
+    """``value`` as a YAML scalar read back with the same type by ``ruamel.yaml`` and by
+    rcl's params-file parser (floats always carry a ``.``, strings are quoted)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isinf(value):
+            return ".inf" if value > 0 else "-.inf"
+        if math.isnan(value):
+            return ".nan"
+        mantissa, sep, exponent = repr(value).partition("e")
+        if "." not in mantissa:
+            mantissa += ".0"
+        if sep and exponent[0] not in "+-":
+            exponent = "+" + exponent
+        return mantissa + (sep + exponent if sep else "")
+    text = str(value).replace("\\", "\\\\").replace('"', '\\"')
+    return f'"{text}"'
+
+
+def render_yaml(entries: Sequence[YamlEntry], header: Sequence[str] = ()) -> str:
+    """The one YAML writer of the package: nested mappings with comments.
+
+    Parameters
+    ----------
+    entries : sequence of YamlEntry
+        Top-level keys in order.
+    header : sequence of str
+        Comment lines at the top of the file (without the ``#``).
+
+    Returns
+    -------
+    str
+        The document, ending with a newline.
+    """
+    lines = [f"# {line}".rstrip() for line in header]
+
+    def emit(items: Sequence[YamlEntry], depth: int) -> None:
+        pad = " " * (INDENT * depth)
+        for item in items:
+            lines.extend(f"{pad}# {line}".rstrip() for line in item.comments)
+            if isinstance(item.value, tuple):
+                lines.append(f"{pad}{item.key}:")
+                emit(item.value, depth + 1)
+            else:
+                lines.append(f"{pad}{item.key}: {yaml_scalar(item.value)}")
+
+    emit(entries, 0)
+    return "\n".join(lines) + "\n"
+
+
+def dotted_entries(values: Mapping[str, Any],
+                   comments: Mapping[str, Sequence[str]] | None = None) -> tuple[YamlEntry, ...]:
+    """Group dotted keys (``beam.length``) into nested :class:`YamlEntry` mappings.
+
+    Keys keep their order; a key without a dot stays at the top level.  ``comments`` maps a
+    dotted key to the comment lines written above it.
+    """
+    comments = comments or {}
+    tree: dict[str, Any] = {}
+    for key, value in values.items():
+        node = tree
+        *heads, leaf = key.split(".")
+        for head in heads:
+            node = node.setdefault(head, {})
+        node[leaf] = (key, value)
+
+    def build(node: dict) -> tuple[YamlEntry, ...]:
+        out = []
+        for name, child in node.items():
+            if isinstance(child, dict):
+                out.append(YamlEntry(name, build(child)))
+            else:
+                key, value = child
+                out.append(YamlEntry(name, value, tuple(comments.get(key, ()))))
+        return tuple(out)
+
+    return build(tree)
+
+
+def ros_params_file(node: str, values: Mapping[str, Any],
+                    comments: Mapping[str, Sequence[str]] | None = None,
+                    header: Sequence[str] = ()) -> str:
+    """A ROS 2 params file giving ``node`` the dotted ``values``.
+
+    Parameters
+    ----------
+    node : str
+        The node's key: its name, or :data:`ALL_NODES` for every node in every namespace.
+    values : mapping of str to scalar
+        Parameter values by (dotted) name.
+    comments : mapping of str to sequence of str, optional
+        Comment lines above a parameter.
+    header : sequence of str, optional
+        Comment lines at the top.
+    """
+    body = (YamlEntry(ROS_PARAMETERS, dotted_entries(values, comments)),)
+    return render_yaml((YamlEntry(node, body),), header)
+
+
+def model_params_yaml(params: ArmParameters, node: str = ALL_NODES) -> str:
+    """A ROS params file setting every model key of ``params`` for ``node`` (default: every
+    node), so that one file gives the simulator and the LQG controller the same plant."""
+    return ros_params_file(node, params.to_flat())
+
+
+def render_config_yaml(params: ArmParameters | None = None,
+                       header: Sequence[str] | None = None) -> str:
+    """A documented model config with every key, its unit and range (``config/default.yaml``).
+
+    Parameters
+    ----------
+    params : ArmParameters, optional
+        Values to write (default: the defaults).
+    header : sequence of str, optional
+        Comment lines on top (default: how the file was generated).
+    """
+    params = params or ArmParameters()
+    if header is None:
+        header = ("viscobeam_ros model parameters (SI units).",
+                  "Generated from viscobeam_ros/model/parameters.py, the one source of truth:",
+                  "  python -c 'from viscobeam_ros.io.config import render_config_yaml; "
+                  "print(render_config_yaml(), end=\"\")'",
+                  "Any key may be overridden on the command line: --set beam.viscosity=0")
+    notes = {key: (f"{spec.description}; allowed: {spec.range_text()}",)
+             for key, spec in parameter_specs().items()}
+    return render_yaml(dotted_entries(params.to_flat(), notes), header)
+
+
+def config_folders() -> list[Path]:
+    """Where the shipped config files are, in search order: the ament share directory (a
+    colcon install), the pip data directory (``<prefix>/share``), the source tree."""
+    folders = []
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        folders.append(Path(get_package_share_directory(PACKAGE)) / "config")
+    except (ImportError, LookupError, OSError, ValueError):  # not installed through ament
+        pass
+    folders.append(Path(sys.prefix) / "share" / PACKAGE / "config")
+    folders.append(Path(__file__).resolve().parents[2] / "config")
+    return folders
+
+
+def find_config(name: str | Path) -> Path:
+    """A config file by path, or a shipped one by name (``soft_arm.yaml``).
+
+    Returns ``name`` itself if it exists (or is absolute), else the first shipped file of
+    that name in :func:`config_folders`, else ``name`` unchanged (reading it then names it
+    in the error).
+    """
+    given = Path(name).expanduser()
+    if given.exists() or given.is_absolute():
+        return given
+    for folder in config_folders():
+        if (folder / given).is_file():
+            return folder / given
+    return given
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _yaml() -> YAML:
+    """A safe YAML 1.2 loader (pure Python, so behaviour does not depend on the C library)."""
+    return YAML(typ="safe", pure=True)
+
+
+def read_yaml_text(text: str, source: str) -> Any:
+    """Parse YAML ``text``; errors become :class:`ParameterError` naming ``source``."""
+    try:
+        return _yaml().load(text)
+    except YAMLError as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ParameterError(f"{source} is not valid YAML: {first}") from None
+
+
+def load_config(path: str | Path | None = None,
+                overrides: Iterable[str] = ()) -> ArmParameters:
+    """Read a YAML config (or the defaults) and apply ``KEY=VALUE`` overrides.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        YAML file with the keys of :func:`~viscobeam_ros.model.parameters.parameter_specs`;
+        ``None`` uses the defaults.
+    overrides : iterable of str
+        ``"beam.viscosity=0"`` style strings, applied after the file.
+
+    Raises
+    ------
+    ParameterError
+        For a missing or unreadable file, bad YAML, an unknown key or an invalid value.
+    """
+    params = ArmParameters()
+    if path is not None:
+        path = Path(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise ParameterError(f"cannot read config file {path}: {exc.strerror}") from None
+        data = read_yaml_text(text, f"config file {path}")
+        params = ArmParameters.from_mapping(data if data is not None else {}, str(path))
+    return params.with_values(parse_overrides(overrides))
+
+
+def parse_overrides(items: Iterable[str]) -> dict[str, Any]:
+    """Parse ``KEY=VALUE`` strings; values are read as YAML 1.2 scalars (``1e-3``, ``true``).
+
+    Raises
+    ------
+    ParameterError
+        For an item without ``=`` or without a key.
+    """
+    values: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ParameterError(f"override '{item}' is not of the form KEY=VALUE")
+        value: Any = text
+        if text.strip():
+            try:
+                value = _yaml().load(text)
+            except YAMLError:
+                value = text
+        if isinstance(value, (dict, list)) or value is None:
+            value = text  # not a scalar: keep the text, the spec check names the key
+        if isinstance(value, str) and _is_number(value):
+            value = float(value)  # "nan", "inf": numbers, refused by the range check by name
+        values[key] = value
+    return values

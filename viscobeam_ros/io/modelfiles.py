@@ -1,0 +1,190 @@
+"""State-space model files: ``.npz`` (numpy), ``.mat`` (MATLAB / Octave) and ``.json``.
+
+:func:`save` writes a :class:`~viscobeam_ros.model.statespace.StateSpaceModel`,
+:func:`load` reads it back, :func:`save_models` adds a zero-order-hold discretisation
+(``Ad``, ``Bd``, ``sample_time``) to the same file.  Formats: docs/model.md.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import scipy.io
+
+from ..model.statespace import StateSpaceModel
+
+#: File suffixes understood by :func:`save` and :func:`load`.
+SUFFIXES = (".npz", ".mat", ".json")
+#: Tag written into ``.json`` files and checked on loading.
+JSON_FORMAT = "viscobeam_ros.statespace/1"
+_MATRICES = ("A", "B", "C", "D")
+_NAMES = ("state_names", "input_names", "output_names")
+_POINT = ("x_eq", "u_eq")
+
+
+def _suffix(path: str | Path) -> str:
+    suffix = Path(path).suffix.lower()
+    if suffix not in SUFFIXES:
+        raise ValueError(f"unsupported state-space file suffix {Path(path).suffix!r} of "
+                         f"{str(path)!r}; allowed: {', '.join(SUFFIXES)}")
+    return suffix
+
+
+def save(model: StateSpaceModel, path: str | Path) -> None:
+    """Write ``model`` to ``path``, format chosen by the suffix.
+
+    ``.npz``
+        ``numpy.savez``: arrays ``A, B, C, D, x_eq, u_eq``, the names as string arrays and
+        ``dt`` (0 for a continuous model, the convention of MATLAB's ``Ts``).
+    ``.mat``
+        ``scipy.io.savemat``: the same variables; names as cell arrays, vectors as columns,
+        so ``ss(A, B, C, D, dt)`` works in MATLAB / Octave.
+    ``.json``
+        An object with ``"format"``, the matrices as nested lists (row-major), the names,
+        ``x_eq``, ``u_eq`` and ``dt`` (``null`` for continuous).
+
+    Parameters
+    ----------
+    model : StateSpaceModel
+        Model to write.
+    path : str or Path
+        Destination file; its suffix must be one of :data:`SUFFIXES`.
+
+    Raises
+    ------
+    ValueError
+        For any other suffix (the message names the allowed ones).
+    """
+    suffix = _suffix(path)
+    path = Path(path)
+    arrays = {name: np.asarray(getattr(model, name)) for name in _MATRICES + _POINT}
+    names = {name: list(getattr(model, name)) for name in _NAMES}
+    dt = 0.0 if model.dt is None else model.dt
+    if suffix == ".npz":
+        np.savez(path, dt=np.float64(dt), **arrays,
+                 **{k: np.array(v, dtype=str) for k, v in names.items()})
+    elif suffix == ".mat":
+        cells = {k: np.array(v, dtype=object) for k, v in names.items()}
+        scipy.io.savemat(path, {**arrays, **cells, "dt": dt}, oned_as="column")
+    else:
+        data = {"format": JSON_FORMAT, "dt": model.dt,
+                **{k: v.tolist() for k, v in arrays.items()}, **names}
+        path.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
+
+
+def load(path: str | Path) -> StateSpaceModel:
+    """Read a model written by :func:`save` (format by suffix).
+
+    Parameters
+    ----------
+    path : str or Path
+        ``.npz``, ``.mat`` or ``.json`` file.
+
+    Returns
+    -------
+    StateSpaceModel
+        The model; ``dt = 0`` in ``.npz`` / ``.mat`` (``null`` in JSON) reads as continuous.
+
+    Raises
+    ------
+    ValueError
+        For an unknown suffix, a missing entry or inconsistent shapes.
+    """
+    suffix = _suffix(path)
+    path = Path(path)
+    if suffix == ".npz":
+        with np.load(path, allow_pickle=False) as data:
+            raw = {key: data[key] for key in data.files}
+        names = {k: [str(s) for s in _required(raw, k, path).ravel()] for k in _NAMES}
+        dt = float(_required(raw, "dt", path))
+    elif suffix == ".mat":
+        raw = scipy.io.loadmat(path)
+        names = {k: _mat_strings(_required(raw, k, path)) for k in _NAMES}
+        dt = float(np.asarray(_required(raw, "dt", path)).ravel()[0])
+    else:
+        raw = json.loads(path.read_text(encoding="utf-8"))
+        if not isinstance(raw, dict) or raw.get("format") != JSON_FORMAT:
+            raise ValueError(f"{path}: not a state-space JSON file (expected \"format\": "
+                             f"\"{JSON_FORMAT}\")")
+        names = {k: [str(s) for s in _required(raw, k, path)] for k in _NAMES}
+        dt = _required(raw, "dt", path)
+        dt = 0.0 if dt is None else float(dt)
+    n, m, p = (len(names[k]) for k in _NAMES)
+    shapes = {"A": (n, n), "B": (n, m), "C": (p, n), "D": (p, m), "x_eq": (n,), "u_eq": (m,)}
+    arrays = {}
+    for key, shape in shapes.items():
+        array = np.asarray(_required(raw, key, path), dtype=float)
+        if len(shape) == 1 or array.size == 0:
+            # .mat stores vectors as columns; empty lists lose their shape in JSON
+            array = array.reshape(-1) if len(shape) == 1 else array.reshape(shape)
+        arrays[key] = array
+    return StateSpaceModel(**arrays, **{k: tuple(v) for k, v in names.items()},
+                           dt=None if dt == 0.0 else dt)
+
+
+def _required(data: dict, key: str, path: Path):
+    if key not in data:
+        raise ValueError(f"{path}: missing entry {key!r}")
+    return data[key]
+
+
+def _mat_strings(cell: np.ndarray) -> list[str]:
+    """Names from a MATLAB cell array (object array of 1-element string arrays)."""
+    out = []
+    for item in np.asarray(cell, dtype=object).ravel():
+        item = np.asarray(item).ravel()
+        out.append(str(item[0]) if item.size else "")
+    return out
+
+
+def save_models(model: StateSpaceModel, discrete: StateSpaceModel | None,
+                path: Path) -> None:
+    """Write the continuous model, plus ``Ad``/``Bd`` of ``discrete`` if given, to ``path``.
+
+    The continuous model is written by :func:`save` (so
+    :func:`load` still reads it back, with ``dt = 0`` / ``null``:
+    continuous); the discrete matrices are added to the same file as ``Ad`` (n, n),
+    ``Bd`` (n, m) and their zero-order-hold sample time ``sample_time`` (s).  ``C``, ``D``,
+    the names and the operating point are shared by both models.
+
+    Parameters
+    ----------
+    model : StateSpaceModel
+        Continuous-time model.
+    discrete : StateSpaceModel or None
+        Its discretisation (:func:`~viscobeam_ros.model.statespace.discretize`), or ``None``.
+    path : Path
+        Destination; the suffix (one of :data:`SUFFIXES`) picks
+        the format.
+
+    Raises
+    ------
+    ValueError
+        For an unknown suffix.
+    OSError
+        If the file cannot be written.
+    """
+    save(model, path)
+    if discrete is None:
+        return
+    extra = {"Ad": np.asarray(discrete.A), "Bd": np.asarray(discrete.B),
+             "sample_time": float(discrete.dt)}
+    suffix = path.suffix.lower()
+    if suffix == ".npz":
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {key: data[key] for key in data.files}
+        np.savez(path, **arrays, **extra)
+    elif suffix == ".mat":
+        # MAT v5 is a header and a sequence of variables: savemat on a stream positioned at
+        # the end writes no second header.  Not "ab": the writer seeks back to fill sizes.
+        with open(path, "r+b") as fh:
+            fh.seek(0, os.SEEK_END)
+            scipy.io.savemat(fh, extra, oned_as="column")
+    else:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        data.update({key: value.tolist() if isinstance(value, np.ndarray) else value
+                     for key, value in extra.items()})
+        path.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")

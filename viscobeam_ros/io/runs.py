@@ -1,0 +1,236 @@
+"""Reading recorded runs: a bag directory, a single ``.mcap``/``.db3`` file or a run CSV.
+
+:func:`read_run` turns any of them into one :class:`~viscobeam_ros.io.tables.RunTable`
+(``rosbags``' :class:`~rosbags.highlevel.AnyReader` for bags); how the topics of a bag are put
+on one time axis: :func:`table_from_bag` and docs/recording.md.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from pathlib import Path
+from typing import Iterable, Mapping
+
+import numpy as np
+from rosbags.typesys import Stores, get_typestore
+
+from . import topics as tp
+from .tables import COLUMNS, RunLogError, RunTable, table_from_csv
+
+#: Topics a bag is searched for, and the keys of ``read_run``'s ``topics`` argument.
+DEFAULT_TOPICS = tp.RECORDED
+_NS = 1_000_000_000
+
+
+def read_run(path: str | Path, topics: Mapping[str, str] | None = None) -> RunTable:
+    """Read a bag directory, a single ``.mcap``/``.db3`` file or a CSV file.
+
+    Parameters
+    ----------
+    path : str or Path
+        What to read: a directory holding ``metadata.yaml``, a storage file, or a ``.csv``.
+    topics : mapping of str to str, optional
+        For a bag: topic names to use for ``joint_states``, ``tip_deflection``,
+        ``motor/voltage``, ``motor/current`` (keys as in :data:`DEFAULT_TOPICS`); by default a
+        topic is found by its name (the default name with any namespace in front).
+
+    Returns
+    -------
+    RunTable
+
+    Raises
+    ------
+    RunLogError
+        If the path does not exist, is of an unknown kind, cannot be parsed or holds no
+        usable data; the message names the file.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise RunLogError(f"{path} does not exist")
+    if path.is_dir():
+        if not (path / "metadata.yaml").is_file():
+            raise RunLogError(f"{path} is a directory without metadata.yaml, not a rosbag2 bag")
+        return table_from_bag(path, topics)
+    suffix = path.suffix.lower()
+    if suffix in (".mcap", ".db3"):
+        return table_from_bag(path, topics)
+    if suffix == ".csv":
+        return table_from_csv(path)
+    raise RunLogError(f"{path}: unknown kind of file {suffix or '(no suffix)'!r}; expected a "
+                      f"bag directory, a .mcap or .db3 file, or a .csv file")
+
+
+def _match_topic(names: Iterable[str], wanted: str) -> str | None:
+    """The topic among ``names`` that is ``wanted`` or ends with ``/wanted``."""
+    wanted = wanted.lstrip("/")
+    candidates = [n for n in names if n.lstrip("/") == wanted or n.endswith("/" + wanted)]
+    candidates.sort(key=lambda n: (n.count("/"), n))  # the least namespaced first
+    return candidates[0] if candidates else None
+
+
+def _float64_value(data: bytes) -> float:
+    """``data`` of a CDR-serialised ``std_msgs/msg/Float64``."""
+    endian = "<" if data[1] & 1 else ">"
+    return struct.unpack_from(endian + "d", data, 4)[0]  # after the 4-byte header
+
+
+def table_from_bag(path: str | Path, topics: Mapping[str, str] | None = None) -> RunTable:
+    """Read a bag (directory or single storage file) into a :class:`RunTable`.
+
+    Time axis: the ``header.stamp`` of the ``joint_states`` messages (the simulator's
+    simulation time), shifted so that the first is ``t = 0`` (:attr:`RunTable.t0`); ``theta``
+    and ``omega`` are their first joint's position and velocity.  The ``std_msgs/Float64``
+    topics carry no stamp, so they are placed by their bag timestamps (receive times) relative
+    to those of the ``joint_states`` messages: ``tip_deflection`` and ``current``, published
+    by the simulator in the same tick as ``joint_states``, take the value received nearest in
+    time; ``voltage`` (and ``reference``), commands held until the next one, the last value
+    received at or before (``nan`` before the first).  Without ``joint_states`` the bag
+    timestamps of the most frequent topic are the time axis.
+
+    Parameters
+    ----------
+    path : str or Path
+        Bag directory or ``.mcap``/``.db3`` file.
+    topics : mapping of str to str, optional
+        See :func:`read_run`.
+
+    Raises
+    ------
+    RunLogError
+        If ``rosbags`` cannot open or decode it, or it holds none of the topics.
+    """
+    from rosbags.highlevel import AnyReader
+    from rosbags.highlevel.anyreader import AnyReaderError
+    from rosbags.rosbag2.errors import ReaderError
+
+    path = Path(path)
+    kind = "bag" if path.is_dir() else path.suffix.lower().lstrip(".")
+    chosen = dict(topics or {})
+    try:
+        with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+            by_topic: dict[str, list] = {}
+            for conn in reader.connections:
+                by_topic.setdefault(conn.topic, []).append(conn)
+            listing = {name: (conns[0].msgtype, sum(c.msgcount for c in conns))
+                       for name, conns in by_topic.items()}
+            found = {}
+            for key in DEFAULT_TOPICS:
+                name = chosen.get(key) or _match_topic(by_topic, key)
+                if name is not None and name in by_topic:
+                    found[key] = name
+            ref = _match_topic([n for n, (ty, _) in listing.items() if ty == tp.FLOAT64],
+                               tp.REFERENCE_NAME)
+            if ref is not None and ref not in found.values():
+                found[tp.REFERENCE_NAME] = ref
+            series = _read_series(reader, by_topic, found, path)
+    except (AnyReaderError, ReaderError, OSError, KeyError, ValueError, struct.error) as exc:
+        if isinstance(exc, RunLogError):
+            raise
+        raise RunLogError(f"cannot read bag {path}: {exc}") from None
+    return _align(series, found, listing, path, kind)
+
+
+def _read_series(reader, by_topic, found, path) -> dict[str, dict[str, np.ndarray]]:
+    """Per wanted topic: bag times (ns) and values, in bag-time order."""
+    wanted = {name: key for key, name in found.items()}
+    conns = [c for name in wanted for c in by_topic[name]]
+    raw: dict[str, dict[str, list]] = {key: {"recv": [], "stamp": [], "a": [], "b": []}
+                                       for key in found}
+    for conn, timestamp, data in reader.messages(connections=conns):
+        key = wanted[conn.topic]
+        out = raw[key]
+        if conn.msgtype == tp.FLOAT64:
+            out["recv"].append(timestamp)
+            out["a"].append(_float64_value(data))
+        elif conn.msgtype == tp.JOINT_STATE:
+            msg = _deserialize(reader.typestore, data, conn.msgtype)
+            out["recv"].append(timestamp)
+            out["stamp"].append(msg.header.stamp.sec * _NS + msg.header.stamp.nanosec)
+            out["a"].append(msg.position[0] if len(msg.position) else math.nan)
+            out["b"].append(msg.velocity[0] if len(msg.velocity) else math.nan)
+        else:
+            raise RunLogError(f"bag {path}: topic {conn.topic} has type {conn.msgtype}, "
+                              f"expected {tp.RECORDED_TYPES.get(key, tp.FLOAT64)}")
+    return {key: {k: np.asarray(v, dtype=np.int64 if k in ("recv", "stamp") else float)
+                  for k, v in series.items()} for key, series in raw.items()}
+
+
+def _deserialize(typestore, data: bytes, msgtype: str):
+    """``typestore.deserialize_cdr``, tolerant of trailing alignment padding.
+
+    Fast CDR 2 (Jazzy) aligns an empty sequence of 8-byte elements, so a ``JointState``
+    with an empty ``effort`` ends with 4 bytes of padding, one more than ``rosbags`` accepts
+    after the last field; such a message is decoded with ``rosbags``' own field decoder.
+    """
+    from rosbags.serde import SerdeError
+    try:
+        return typestore.deserialize_cdr(data, msgtype)
+    except SerdeError:
+        if len(data) < 4 or bytes(data[:2]) not in (b"\x00\x00", b"\x00\x01"):
+            raise
+        msgdef = typestore.get_msgdef(msgtype)
+        decode = msgdef.deserialize_cdr_le if data[1] else msgdef.deserialize_cdr_be
+        message, end = decode(data[4:], 0, msgdef.cls, typestore)
+        if len(data) - 4 - end > 7:  # more than alignment padding: not this type
+            raise
+        return message
+
+
+def _sample(recv: np.ndarray, values: np.ndarray, at: np.ndarray, nearest: bool) -> np.ndarray:
+    """``values`` (received at ``recv``, increasing) at the times ``at``."""
+    if recv.size == 0:
+        return np.full(at.size, math.nan)
+    right = np.searchsorted(recv, at, side="right")
+    if nearest:
+        hi = np.clip(right, 0, recv.size - 1)
+        lo = np.clip(right - 1, 0, recv.size - 1)
+        pick = np.where(np.abs(recv[hi] - at) < np.abs(at - recv[lo]), hi, lo)
+        return values[pick]
+    out = values[np.clip(right - 1, 0, recv.size - 1)].copy()
+    out[right == 0] = math.nan
+    return out
+
+
+def _align(series, found, listing, path: Path, kind: str) -> RunTable:
+    notes = [f"no topic {key} in the bag" for key in DEFAULT_TOPICS if key not in found]
+    received = {key: (int(s["recv"].size), int(s["recv"][0]), int(s["recv"][-1]))
+                for key, s in series.items() if s["recv"].size}
+    gaps = 0
+    joint = series.get(tp.JOINT_STATES)
+    if joint is not None and joint["recv"].size:
+        base_recv = joint["recv"]
+        t0_ns = int(joint["stamp"][0])
+        t = (joint["stamp"] - t0_ns) / _NS
+        theta, omega = joint["a"], joint["b"]
+        steps = np.diff(joint["stamp"])
+        if steps.size > 2:
+            typical = float(np.median(steps))
+            gaps = int(np.sum(np.round(steps[steps > 1.5 * typical] / typical) - 1)) \
+                if typical > 0 else 0
+            if gaps:
+                notes.append(f"{gaps} samples missing in the joint_states stamps (not "
+                             f"recorded, or not published)")
+    else:
+        others = [s for s in series.values() if s["recv"].size]
+        if not others:
+            raise RunLogError(f"bag {path} holds no message of the topics "
+                              f"{', '.join(DEFAULT_TOPICS)} (it has: "
+                              f"{', '.join(listing) or 'no topics'})")
+        base_recv = max(others, key=lambda s: s["recv"].size)["recv"]
+        t0_ns = int(base_recv[0])
+        t = (base_recv - t0_ns) / _NS
+        theta = omega = np.full(base_recv.size, math.nan)
+    columns = {"t": t, "theta": theta, "omega": omega}
+    for key, column, nearest in ((tp.TIP, "tip_deflection", True),
+                                 (tp.VOLTAGE, "voltage", False),
+                                 (tp.CURRENT, "current", True),
+                                 (tp.REFERENCE_NAME, tp.REFERENCE_NAME, False)):
+        s = series.get(key)
+        if s is None:
+            if column != tp.REFERENCE_NAME:
+                columns[column] = np.full(t.size, math.nan)
+            continue
+        columns[column] = _sample(s["recv"], s["a"], base_recv, nearest)
+    columns = {name: columns[name] for name in COLUMNS + (tp.REFERENCE_NAME,) if name in columns}
+    return RunTable(columns, path, kind, t0_ns / _NS, listing, received, gaps, tuple(notes))

@@ -1,0 +1,232 @@
+"""Run tables: one CSV writer (:func:`write_table`, full float precision) and one reader.
+
+Every CSV the package writes (``simulate``, ``control``, ``export``, the figures' data) is a
+header line of column names and one row of numbers per sample, SI units, empty cells for
+unknown values; :func:`read_table` reads any of them back, and :class:`RunTable` is the table
+of a recorded run that ``plot`` and ``export`` work on.  Columns: docs/recording.md.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+
+from ..sim.signals import InputError, VoltageTable
+from . import topics
+
+#: Columns of a :class:`RunTable` (and of ``viscobeam export``), in order.
+COLUMNS = ("t", "theta", "omega", "tip_deflection", "voltage", "current")
+#: SI unit of each column.
+UNITS = {"t": "s", "theta": "rad", "omega": "rad/s", "tip_deflection": "m", "voltage": "V",
+         "current": "A", topics.REFERENCE_NAME: "rad"}
+
+
+class RunLogError(ValueError):
+    """A run log cannot be read or holds no usable data (the message names the file)."""
+
+
+def write_table(path: str | Path, columns: Mapping[str, np.ndarray]) -> None:
+    """Write equal-length columns as CSV: a header line, then one row per sample.
+
+    Cells are the shortest decimal that reads back as the same float64 (Python's ``repr``);
+    ``nan`` and infinities are empty cells.
+
+    Parameters
+    ----------
+    path : str or Path
+        File to write.
+    columns : mapping of str to array_like, each shape (N,)
+        Column name to values.
+
+    Raises
+    ------
+    ValueError
+        If the columns differ in length or a name holds a comma or a line break.
+    OSError
+        If the file cannot be written.
+    """
+    names = list(columns)
+    if any("," in name or "\n" in name for name in names):
+        raise ValueError(f"column names must not contain commas or line breaks: {names}")
+    arrays = [np.asarray(columns[name], dtype=float).reshape(-1) for name in names]
+    if len({a.size for a in arrays}) > 1:
+        raise ValueError(f"columns of one table differ in length: "
+                         f"{dict(zip(names, (a.size for a in arrays)))}")
+    data = np.column_stack(arrays) if arrays else np.empty((0, 0))
+    finite = np.isfinite(data).all(axis=1)
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        fh.write(",".join(names) + "\n")
+        for row, clean in zip(data.tolist(), finite):
+            cells = map(repr, row) if clean else (
+                repr(v) if math.isfinite(v) else "" for v in row)
+            fh.write(",".join(cells) + "\n")
+
+
+def read_table(path: str | Path) -> tuple[list[str], np.ndarray]:
+    """Read a CSV written by :func:`write_table` (or any header-plus-numbers CSV).
+
+    Returns
+    -------
+    header : list of str
+        Column names.
+    data : ndarray, shape (rows, len(header))
+        The cells; empty cells are ``nan``.
+
+    Raises
+    ------
+    RunLogError
+        If the file is not readable CSV text, has no data rows, or a cell is not a number.
+    """
+    path = Path(path)
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            reader = csv.reader(fh)
+            header = [h.strip() for h in next(reader, [])]
+            rows = [row for row in reader if row]
+    except OSError as exc:
+        raise RunLogError(f"cannot read {path}: {exc.strerror or exc}") from None
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise RunLogError(f"{path} is not a readable CSV text file: {exc}") from None
+    if not rows:
+        raise RunLogError(f"{path}: no data rows")
+    if any(len(row) != len(header) for row in rows):
+        bad = next(len(row) for row in rows if len(row) != len(header))
+        raise RunLogError(f"{path}: rows have {bad} cells, the header {len(header)} names")
+    try:
+        data = np.array([[float(c) if c.strip() else math.nan for c in row] for row in rows],
+                        dtype=float).reshape(len(rows), len(header))
+    except ValueError:
+        raise RunLogError(f"{path}: every cell must be a number") from None
+    return header, data
+
+
+@dataclass(frozen=True)
+class RunTable:
+    """One run as a table: the columns :data:`COLUMNS` (plus ``reference`` if recorded).
+
+    Attributes
+    ----------
+    columns : dict of str to ndarray
+        Equal-length float arrays keyed by column name, SI units (:data:`UNITS`); a quantity
+        the log does not hold is all ``nan``.
+    source : Path
+        The file or bag directory read.
+    kind : str
+        ``"bag"`` (directory), ``"mcap"``/``"db3"`` (single storage file) or ``"csv"``.
+    t0 : float
+        Absolute time of ``t = 0``, s: the first ``joint_states`` stamp of a bag (the bag's
+        first message time if it has none), 0 for a CSV.
+    topics : dict of str to tuple
+        For a bag: ``{topic: (message type, message count)}`` of every topic in it.
+    received : dict of str to tuple of int
+        For a bag: ``{key: (messages, first, last bag timestamp in ns)}`` of each quantity's
+        topic found (keys of :data:`~viscobeam_ros.io.topics.RECORDED`, and ``reference``).
+    gaps : int
+        Missing samples in the ``joint_states`` stamps: steps longer than 1.5 times the
+        median step (messages not recorded, or not published).
+    notes : tuple of str
+        What a reader should know (missing topics, gaps in the stamps, ...).
+    """
+
+    columns: dict[str, np.ndarray]
+    source: Path
+    kind: str
+    t0: float = 0.0
+    topics: dict[str, tuple[str, int]] = field(default_factory=dict)
+    received: dict[str, tuple[int, int, int]] = field(default_factory=dict)
+    gaps: int = 0
+    notes: tuple[str, ...] = ()
+
+    def __len__(self) -> int:
+        return int(self.columns["t"].size)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+    @property
+    def t(self) -> np.ndarray:
+        """Time since :attr:`t0`, s."""
+        return self.columns["t"]
+
+    def has(self, name: str) -> bool:
+        """``True`` if column ``name`` exists and holds at least one finite value."""
+        values = self.columns.get(name)
+        return values is not None and bool(np.any(np.isfinite(values)))
+
+    def window(self, start: float, origin: float = 0.0) -> "RunTable":
+        """The samples with ``t >= start``, their time axis moved to ``t - origin``.
+
+        Parameters
+        ----------
+        start : float
+            First time kept, s (on this table's axis).
+        origin : float
+            Time that becomes ``t = 0``, s (on this table's axis); :attr:`t0` moves with it.
+        """
+        keep = self.t >= start
+        columns = {name: values[keep] for name, values in self.columns.items()}
+        columns["t"] = columns["t"] - origin
+        return RunTable(columns, self.source, self.kind, self.t0 + origin, self.topics,
+                        self.received, self.gaps, self.notes)
+
+    def write_csv(self, path: str | Path) -> None:
+        """Write the columns with :func:`write_table` (reads back with :func:`read_run
+        <viscobeam_ros.io.runs.read_run>`)."""
+        write_table(path, self.columns)
+
+
+def table_from_csv(path: str | Path) -> RunTable:
+    """Read a run CSV (``viscobeam simulate --output``, ``export``, ``control``).
+
+    Column ``t`` is required; the other :data:`COLUMNS` are taken if present (``nan``
+    otherwise); a ``reference`` column is kept too.
+
+    Raises
+    ------
+    RunLogError
+        If the file is not readable CSV text, has no ``t`` column, or a cell is not a number.
+    """
+    path = Path(path)
+    header, data = read_table(path)
+    if "t" not in header:
+        raise RunLogError(f"{path}: the header line must name a column t (found "
+                          f"{', '.join(header[:8]) or 'nothing'})")
+    columns = {}
+    notes = []
+    for name in COLUMNS + (topics.REFERENCE_NAME,):
+        if name in header:
+            columns[name] = data[:, header.index(name)]
+        elif name != topics.REFERENCE_NAME:
+            columns[name] = np.full(len(data), math.nan)
+            notes.append(f"no column {name}")
+    return RunTable(columns, path, "csv", notes=tuple(notes))
+
+
+def read_voltage_table(path: str | Path) -> VoltageTable:
+    """A piecewise-constant voltage from a CSV with columns ``t`` (s) and ``voltage`` (V).
+
+    Raises
+    ------
+    InputError
+        If the file cannot be read, lacks a column, or its values are not finite or ``t``
+        does not increase; the message names the file.
+    """
+    path = Path(path)
+    try:
+        header, data = read_table(path)
+    except RunLogError as exc:
+        raise InputError(f"voltage file: {exc}") from None
+    if not {"t", "voltage"} <= set(header):
+        raise InputError(f"voltage file {path} needs a header with columns t and voltage")
+    times = data[:, header.index("t")]
+    volts = data[:, header.index("voltage")]
+    if not (np.all(np.isfinite(times)) and np.all(np.isfinite(volts))):
+        raise InputError(f"voltage file {path}: values must be finite")
+    if np.any(np.diff(times) <= 0):
+        raise InputError(f"voltage file {path}: t must be strictly increasing")
+    return VoltageTable(times, volts)

@@ -1,0 +1,39 @@
+"""Names and message types of the topics of the ROS interface, in one place.
+
+ROS-free, so the nodes (:mod:`viscobeam_ros.ros`), the recorder's defaults and the bag reader
+(:mod:`viscobeam_ros.io.runs`) share them.  Relative names (the node's namespace applies);
+the interface itself: docs/simulator.md and docs/recording.md.
+"""
+
+#: Motor voltage command, ``std_msgs/msg/Float64``, V.
+VOLTAGE = "motor/voltage"
+#: External hub disturbance torque command, ``std_msgs/msg/Float64``, N m.
+DISTURBANCE = "hub/disturbance_torque"
+#: Hub joint state (angle, rate, torque), ``sensor_msgs/msg/JointState``.
+JOINT_STATES = "joint_states"
+#: Tip deflection, ``std_msgs/msg/Float64``, m.
+TIP = "tip_deflection"
+#: Armature current, ``std_msgs/msg/Float64``, A.
+CURRENT = "motor/current"
+#: Deflection profile along the link, ``sensor_msgs/msg/JointState``.
+PROFILE = "beam/deflection"
+#: RViz marker of the bent link, ``visualization_msgs/msg/Marker``.
+MARKER = "beam/marker"
+#: Node status, ``diagnostic_msgs/msg/DiagnosticArray``.
+DIAGNOSTICS = "diagnostics"
+#: Simulation time, ``rosgraph_msgs/msg/Clock`` (absolute name).
+CLOCK = "/clock"
+#: A controller's hub-angle reference, ``std_msgs/msg/Float64``, rad (private name).
+REFERENCE = "~/reference"
+#: Last name component of a controller's reference topic in a bag.
+REFERENCE_NAME = "reference"
+
+#: ``std_msgs/msg/Float64``.
+FLOAT64 = "std_msgs/msg/Float64"
+#: ``sensor_msgs/msg/JointState``.
+JOINT_STATE = "sensor_msgs/msg/JointState"
+
+#: The topics the recorder records by default.
+RECORDED = (JOINT_STATES, TIP, VOLTAGE, CURRENT)
+#: Message type of each recorded topic.
+RECORDED_TYPES = {JOINT_STATES: JOINT_STATE, TIP: FLOAT64, VOLTAGE: FLOAT64, CURRENT: FLOAT64}

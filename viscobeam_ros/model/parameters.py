@@ -1,0 +1,318 @@
+"""Physical parameters of the flexible arm: frozen, validated, one source of truth.
+
+Each parameter's default, unit, description and range live in one field's metadata here and
+nowhere else; YAML configs, ``--set`` overrides and the ROS parameter declarations use its
+dotted key (``beam.length``) and are generated from or checked against
+:func:`parameter_specs`.  Reading and writing YAML is :mod:`viscobeam_ros.io.config`.
+Defaults and their reading of the paper: docs/model.md and docs/paper-notes.md (model notes
+1 and 2).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import numbers
+from dataclasses import dataclass, field
+from typing import Any, Iterable, Mapping
+
+
+#: Allowed values of ``model.stencil``.
+STENCILS = ("central", "paper")
+#: Fewest segments for which the five-point fourth-difference stencil is defined (paper, Sec. 4).
+MIN_SEGMENTS = 4
+#: Most segments accepted; the cost of one step grows linearly, the stiffest mode as n^2.
+MAX_SEGMENTS = 4096
+
+
+class ParameterError(ValueError):
+    """A parameter key, type or value is not acceptable; the message names the key."""
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """Description of one dotted parameter key.
+
+    Attributes
+    ----------
+    key : str
+        Dotted name, ``"<section>.<field>"``.
+    default : float, int, bool or str
+        Default value (SI units).
+    kind : type
+        ``float``, ``int``, ``bool`` or ``str``.
+    unit : str
+        SI unit, ``""`` for dimensionless.
+    description : str
+        One line for humans (YAML comments, ROS parameter descriptors, ``--help``).
+    low, high : float or None
+        Range bounds; ``None`` means unbounded.
+    low_open : bool
+        ``True`` if the lower bound itself is excluded (``value > low``).
+    choices : tuple of str or None
+        Allowed values of a string parameter.
+    """
+
+    key: str
+    default: Any
+    kind: type
+    unit: str
+    description: str
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    choices: tuple[str, ...] | None = None
+
+    def range_text(self) -> str:
+        """Human-readable allowed range, e.g. ``"> 0 (m)"`` or ``"one of central, paper"``."""
+        if self.kind is bool:
+            return "true or false"
+        if self.choices is not None:
+            return "one of " + ", ".join(self.choices)
+        parts = []
+        if self.low is not None:
+            parts.append(f"{'>' if self.low_open else '>='} {self.low:g}")
+        if self.high is not None:
+            parts.append(f"<= {self.high:g}")
+        text = " and ".join(parts) if parts else "any finite value"
+        if self.kind is int:
+            text = "an integer " + text
+        return f"{text} ({self.unit})" if self.unit else text
+
+    def check(self, value: Any) -> Any:
+        """Return ``value`` converted to :attr:`kind`, or raise :class:`ParameterError`."""
+        value = _coerce(self, value)
+        if self.kind in (int, float):
+            if not math.isfinite(value):
+                raise ParameterError(f"{self.key} = {value!r} is not finite; "
+                                     f"allowed: {self.range_text()}")
+            too_low = self.low is not None and (
+                value <= self.low if self.low_open else value < self.low)
+            too_high = self.high is not None and value > self.high
+            if too_low or too_high:
+                raise ParameterError(f"{self.key} = {value!r} is out of range; "
+                                     f"allowed: {self.range_text()}")
+        if self.choices is not None and value not in self.choices:
+            raise ParameterError(f"{self.key} = {value!r} is not allowed; "
+                                 f"allowed: {self.range_text()}")
+        return value
+
+
+def _coerce(spec: ParameterSpec, value: Any) -> Any:
+    wrong = ParameterError(f"{spec.key} must be {_kind_name(spec.kind)}, got "
+                           f"{type(value).__name__} {value!r}; allowed: {spec.range_text()}")
+    if spec.kind is bool:
+        if isinstance(value, bool):
+            return value
+        raise wrong
+    if isinstance(value, bool):
+        raise wrong
+    if spec.kind is int:
+        if isinstance(value, numbers.Integral):
+            return int(value)
+        if isinstance(value, numbers.Real) and float(value).is_integer():
+            return int(value)
+        raise wrong
+    if spec.kind is float:
+        if isinstance(value, numbers.Real):
+            return float(value)
+        raise wrong
+    if isinstance(value, str):
+        return value
+    raise wrong
+
+
+def _kind_name(kind: type) -> str:
+    return {float: "a number", int: "an integer", bool: "a boolean", str: "a string"}[kind]
+
+
+def _param(default: Any, unit: str, description: str, **limits: Any) -> Any:
+    """Declare one parameter field: its default plus the spec metadata."""
+    return field(default=default, metadata={"unit": unit, "description": description,
+                                            **limits})
+
+
+class _Section:
+    """Mixin: validate every field against its spec when the frozen object is built."""
+
+    SECTION = ""
+
+    def __post_init__(self) -> None:
+        for spec in _section_specs(type(self)):
+            name = spec.key.split(".", 1)[1]
+            object.__setattr__(self, name, spec.check(getattr(self, name)))
+
+
+@dataclass(frozen=True)
+class BeamParameters(_Section):
+    """Euler-Bernoulli link with Kelvin-Voigt material (paper, Table 1)."""
+
+    SECTION = "beam"
+    length: float = _param(1.0, "m", "link length L", low=0.0, low_open=True)
+    mass_per_length: float = _param(1.0, "kg/m", "mass per unit length rho",
+                                    low=0.0, low_open=True)
+    youngs_modulus: float = _param(1.0e6, "Pa", "Young's modulus E", low=0.0, low_open=True)
+    second_moment: float = _param(1.48e-3, "m^4", "area moment of the cross-section I (EI = E*I)",
+                                  low=0.0, low_open=True)
+    viscosity: float = _param(35.0, "Pa s", "Kelvin-Voigt viscosity eta (damping C = eta/E * K)",
+                              low=0.0)
+    hub_radius: float = _param(0.075, "m", "hub radius r (the beam root is at x = r)", low=0.0)
+    segments: int = _param(8, "", "finite-difference segments n (nodes 0..n, node 0 clamped)",
+                           low=MIN_SEGMENTS, high=MAX_SEGMENTS)
+
+    @property
+    def flexural_rigidity(self) -> float:
+        """EI in N m^2."""
+        return self.youngs_modulus * self.second_moment
+
+    @property
+    def step(self) -> float:
+        """Node spacing h = L / n in m."""
+        return self.length / self.segments
+
+
+@dataclass(frozen=True)
+class HubParameters(_Section):
+    """Rigid hub the link is clamped to."""
+
+    SECTION = "hub"
+    inertia: float = _param(0.0174, "kg m^2", "hub moment of inertia I_H",
+                            low=0.0, low_open=True)
+
+
+@dataclass(frozen=True)
+class MotorParameters(_Section):
+    """Armature-controlled DC motor and gearbox (paper, Section 6)."""
+
+    SECTION = "motor"
+    torque_constant: float = _param(0.05, "N m/A", "torque and back-emf constant K_m",
+                                    low=0.0, low_open=True)
+    resistance: float = _param(1.2, "ohm", "armature resistance R", low=0.0, low_open=True)
+    inductance: float = _param(0.05, "H", "armature inductance L'", low=0.0, low_open=True)
+    rotor_inertia: float = _param(8.0e-4, "kg m^2", "rotor inertia J_m", low=0.0)
+    gear_ratio: float = _param(12.0, "", "gear ratio N (motor speed / hub speed)",
+                               low=0.0, low_open=True)
+    load_inertia: float = _param(0.02, "kg m^2",
+                                 "rigid load J of the motor-alone model (Fig. 7) only",
+                                 low=0.0, low_open=True)
+
+    @property
+    def effective_inertia(self) -> float:
+        """J_e = J + N^2 J_m of the motor-alone model (Eq. 35), kg m^2."""
+        return self.load_inertia + self.gear_ratio ** 2 * self.rotor_inertia
+
+    @property
+    def torque_gain(self) -> float:
+        """N K_m: hub torque per ampere and back-emf per hub rad/s."""
+        return self.gear_ratio * self.torque_constant
+
+
+@dataclass(frozen=True)
+class ModelOptions(_Section):
+    """Discretisation choices (model notes 5 and 9)."""
+
+    SECTION = "model"
+    stencil: str = _param("central", "",
+                          "root condition: central (w_-1 = w_1, 2nd order) or paper "
+                          "(backward difference of Eq. 18, 1st order)", choices=STENCILS)
+    geometric_stiffening: bool = _param(True, "",
+                                        "include the centrifugal axial-force (foreshortening) "
+                                        "stiffening of model notes 9")
+
+
+_SECTIONS = {cls.SECTION: cls for cls in
+             (BeamParameters, HubParameters, MotorParameters, ModelOptions)}
+
+
+def _section_specs(cls: type) -> list[ParameterSpec]:
+    specs = []
+    for f in dataclasses.fields(cls):
+        meta = dict(f.metadata)
+        specs.append(ParameterSpec(key=f"{cls.SECTION}.{f.name}", default=f.default,
+                                   kind=type(f.default), unit=meta.pop("unit"),
+                                   description=meta.pop("description"), **meta))
+    return specs
+
+
+def parameter_specs() -> dict[str, ParameterSpec]:
+    """All model parameter specs by dotted key, in declaration order."""
+    return {spec.key: spec for cls in _SECTIONS.values() for spec in _section_specs(cls)}
+
+
+@dataclass(frozen=True)
+class ArmParameters:
+    """Complete, validated parameter set of the flexible arm.
+
+    Build it with :meth:`from_mapping`, :func:`load_config` or by replacing sections; every
+    section validates itself when built, so an ``ArmParameters`` is always consistent.
+    """
+
+    beam: BeamParameters = field(default_factory=BeamParameters)
+    hub: HubParameters = field(default_factory=HubParameters)
+    motor: MotorParameters = field(default_factory=MotorParameters)
+    model: ModelOptions = field(default_factory=ModelOptions)
+
+    def to_flat(self) -> dict[str, Any]:
+        """Return ``{dotted key: value}`` for every parameter."""
+        return {key: getattr(getattr(self, key.split(".")[0]), key.split(".")[1])
+                for key in parameter_specs()}
+
+    def with_values(self, values: Mapping[str, Any]) -> "ArmParameters":
+        """Return a copy with the given dotted keys replaced (validated).
+
+        Raises
+        ------
+        ParameterError
+            For an unknown key or an invalid value; the message names the key.
+        """
+        specs = parameter_specs()
+        per_section: dict[str, dict[str, Any]] = {}
+        for key, value in values.items():
+            if key not in specs:
+                raise ParameterError(_unknown_key_message(key, specs))
+            section, name = key.split(".", 1)
+            per_section.setdefault(section, {})[name] = specs[key].check(value)
+        changes = {section: dataclasses.replace(getattr(self, section), **fields)
+                   for section, fields in per_section.items()}
+        return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any], source: str = "config") -> "ArmParameters":
+        """Build from a nested (``{"beam": {"length": 1}}``) or dotted mapping.
+
+        Errors name ``source`` (e.g. the file) as well as the key.
+        """
+        flat = flatten_mapping(data, source)
+        try:
+            return cls().with_values(flat)
+        except ParameterError as exc:
+            raise ParameterError(f"{source}: {exc}") from None
+
+
+def _unknown_key_message(key: str, specs: Iterable[str]) -> str:
+    close = difflib.get_close_matches(key, list(specs), n=1)
+    hint = f" (did you mean {close[0]}?)" if close else ""
+    return (f"unknown parameter '{key}'{hint}; known keys: " + ", ".join(specs))
+
+
+def flatten_mapping(data: Any, source: str = "config", prefix: str = "") -> dict[str, Any]:
+    """Flatten nested dicts into dotted keys.
+
+    Raises
+    ------
+    ParameterError
+        If ``data`` (or a section of it) is not a mapping.
+    """
+    if not isinstance(data, Mapping):
+        where = f"'{prefix[:-1]}'" if prefix else "the top level"
+        raise ParameterError(f"{source}: {where} must be a mapping of keys to values, "
+                             f"got {type(data).__name__}")
+    flat: dict[str, Any] = {}
+    for key, value in data.items():
+        dotted = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            flat.update(flatten_mapping(value, source, dotted + "."))
+        else:
+            flat[dotted] = value
+    return flat

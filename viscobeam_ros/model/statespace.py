@@ -1,0 +1,541 @@
+"""State-space form of the arm: the paper's quasi-linear ``A(X), B(X)`` and the linearisation.
+
+The equations of motion of :mod:`~viscobeam_ros.system` in the second-order form of the
+paper (Eq. 28 / 39), with ``q = [theta, w_1..w_n]``::
+
+    M(q) q'' + C(q, q') q' + K q = e_theta T_ext
+
+    M(q)  = [[J_0 + w^T S w, b^T], [b, M_w]]                  (kg m^2, kg m, kg)
+    C     = [[0, 2 theta' (S w)^T], [-theta' S w, (eta/E) K_b]] (Coriolis/centrifugal + KV)
+    K     = [[0, 0], [0, K_b]]                                 (bending stiffness, N/m)
+
+with ``S = M_w - K_G`` (:attr:`BeamHubModel.spin <viscobeam_ros.beam.BeamHubModel.spin>`) and
+``J_0 = system.hub_inertia`` (hub, beam and, for the motor drive, the reflected rotor inertia
+``N^2 J_m``).  ``T_ext = N K_m i + T_dist`` for the motor drive and ``T_ext = T`` for the
+torque drive.  Solving for ``q''`` and appending the armature equation
+``L' i' = V - R i - N K_m theta'`` gives the quasi-linear form of Eq. 40-44,
+``X' = A(X) X + B(X) U`` (:func:`quasi_linear`), corrected as model notes 8 says: the motor
+equation and the hub equation are not averaged (no factor 1/2), the motor torque ``N K_m i``
+acts on the hub row and the reflected rotor inertia is part of ``J_0``.
+
+The quasi-linear factorisation is not unique (the centrifugal force ``theta'^2 S w`` may be
+written as ``C`` acting on ``q'`` or as a stiffness acting on ``q``); this module follows the
+paper and puts it into ``C``.  Consequently ``A(X)`` at a spinning state is *not* the
+Jacobian: :func:`linearize` computes the Jacobian analytically about
+:func:`equilibrium` (rest or steady spin ``theta' = Omega``, ``w = 0``), where the quadratic
+terms ``w^T S w`` and ``2 theta' w^T S w'`` drop out and the beam rows read::
+
+    M_0 [theta''; w''] = [T_ext; (Omega^2 S - K_b) w - (eta/E) K_b w']
+
+The resulting :class:`StateSpaceModel` is in deviation variables ``x - x_eq``, ``u - u_eq``.
+:func:`discretize` applies a zero-order hold and :func:`modal_summary` lists the modes;
+:mod:`viscobeam_ros.io.modelfiles` writes and reads ``.npz``, ``.mat`` and ``.json`` files.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Iterable
+
+import numpy as np
+from scipy.linalg import cho_factor, cho_solve
+
+from .motor import zoh_discretise
+from .system import ArmSystem
+
+__all__ = ["OUTPUTS", "StateSpaceModel", "Mode", "second_order_matrices",
+           "quasi_linear", "output_matrices", "equilibrium", "linearize", "discretize",
+           "modal_summary", "rigid_body_modes"]
+
+#: Output names accepted by :func:`output_matrices` ("current" only for the motor drive).
+OUTPUTS = ("theta", "tip_deflection", "omega", "current")
+#: Default outputs: hub angle and tip deflection (Eq. 45).
+DEFAULT_OUTPUTS = ("theta", "tip_deflection")
+#: A column of ``A - s I`` (``s = 0`` continuous, ``s = 1`` discrete) whose entries are all
+#: below this multiple of ``eps * max|A - s I|`` is zero to working precision: it carries an
+#: exact eigenvalue ``s`` (a rigid-body mode), see :func:`rigid_body_modes`.
+RIGID_COLUMN_TOLERANCE = 16.0
+
+
+# -- the model container -------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class StateSpaceModel:
+    """Linear time-invariant model ``x' = A x + B u``, ``y = C x + D u`` (or its ZOH form).
+
+    ``x``, ``u`` are deviations from the operating point ``x_eq``, ``u_eq``; the outputs are
+    ``y = C x + D u`` in the same deviation sense (``y_eq = C x_eq + D u_eq``).
+
+    Attributes
+    ----------
+    A : ndarray, shape (n, n)
+        State matrix, 1/s (continuous) or dimensionless (discrete).
+    B : ndarray, shape (n, m)
+        Input matrix.
+    C : ndarray, shape (p, n)
+        Output matrix.
+    D : ndarray, shape (p, m)
+        Feedthrough matrix.
+    state_names, input_names, output_names : tuple of str
+        Names of the ``n`` states, ``m`` inputs and ``p`` outputs (they fix ``n, m, p``).
+    x_eq : ndarray, shape (n,)
+        State of the operating point (SI units of each state).
+    u_eq : ndarray, shape (m,)
+        Input of the operating point (V and N m, or N m).
+    dt : float or None
+        ``None`` for a continuous model, else the zero-order-hold sample time in s.
+
+    Raises
+    ------
+    ValueError
+        If a shape does not match the name counts, e.g.
+        ``"B: expected (19, 2) but found (19, 3)"``, or ``dt`` is not ``None`` or positive.
+
+    Notes
+    -----
+    The arrays are copied and made read-only, so a model cannot change after it is built.
+    Models compare by identity (``eq=False``); compare the arrays to compare contents.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    state_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+    output_names: tuple[str, ...]
+    x_eq: np.ndarray
+    u_eq: np.ndarray
+    dt: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("state_names", "input_names", "output_names"):
+            value = getattr(self, name)
+            if isinstance(value, str):
+                raise ValueError(f"{name}: expected a sequence of names, got the string "
+                                 f"{value!r}")
+            object.__setattr__(self, name, tuple(str(v) for v in value))
+        n, m, p = len(self.state_names), len(self.input_names), len(self.output_names)
+        expected = {"A": (n, n), "B": (n, m), "C": (p, n), "D": (p, m),
+                    "x_eq": (n,), "u_eq": (m,)}
+        for name, shape in expected.items():
+            array = np.array(getattr(self, name), dtype=float)
+            if array.shape != shape:
+                raise ValueError(f"{name}: expected {shape} but found {array.shape}")
+            array.setflags(write=False)
+            object.__setattr__(self, name, array)
+        if self.dt is not None:
+            dt = self.dt
+            if isinstance(dt, bool) or not isinstance(dt, (int, float, np.floating)) \
+                    or not math.isfinite(dt) or dt <= 0.0:
+                raise ValueError(f"dt: expected None (continuous) or a positive finite "
+                                 f"sample time in s, got {dt!r}")
+            object.__setattr__(self, "dt", float(dt))
+
+    @property
+    def n_states(self) -> int:
+        """Number of states ``n``."""
+        return len(self.state_names)
+
+    @property
+    def n_inputs(self) -> int:
+        """Number of inputs ``m``."""
+        return len(self.input_names)
+
+    @property
+    def n_outputs(self) -> int:
+        """Number of outputs ``p``."""
+        return len(self.output_names)
+
+    @property
+    def is_discrete(self) -> bool:
+        """``True`` for a zero-order-hold discrete model (``dt`` set)."""
+        return self.dt is not None
+
+
+# -- second-order and quasi-linear forms ---------------------------------------------------
+def _split_state(system: ArmSystem, x: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+    x = np.asarray(x, dtype=float)
+    size = system.layout.size
+    if x.shape != (size,):
+        raise ValueError(f"x: expected ({size},) but found {x.shape}")
+    lay = system.layout
+    return x[lay.w], float(x[lay.omega]), x[lay.wdot]
+
+
+def second_order_matrices(system: ArmSystem,
+                          x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Matrices ``M(q)``, ``C(q, q')``, ``K`` of Eq. 39 at state ``x``.
+
+    ``M q'' + C q' + K q = e_theta T_ext`` holds exactly for the equations of
+    :class:`~viscobeam_ros.system.ArmSystem` (see the module docstring).
+
+    Parameters
+    ----------
+    system : ArmSystem
+        The arm (either drive).
+    x : ndarray, shape (system.layout.size,)
+        State (SI units).
+
+    Returns
+    -------
+    M : ndarray, shape (n+1, n+1)
+        Mass matrix, SPD (kg m^2 on the hub row, kg m coupling, kg on the beam).
+    C : ndarray, shape (n+1, n+1)
+        Coriolis/centrifugal terms ``[[0, 2 theta' (S w)^T], [-theta' S w, 0]]`` plus the
+        Kelvin-Voigt damping ``(eta/E) K_b`` on the beam block.
+    K : ndarray, shape (n+1, n+1)
+        Bending stiffness ``K_b`` (N/m) bordered by a zero hub row and column.
+    """
+    w, omega, _ = _split_state(system, x)
+    beam = system.beam
+    size = beam.n + 1
+    mass = beam.mass_matrix(w, system.hub_inertia - beam.rigid_inertia)
+    kb = beam.stiffness.dense()
+    sw = beam.spin.matvec(w)
+    damping = np.zeros((size, size))
+    damping[0, 1:] = 2.0 * omega * sw
+    damping[1:, 0] = -omega * sw
+    damping[1:, 1:] = beam.damping_factor * kb
+    stiffness = np.zeros((size, size))
+    stiffness[1:, 1:] = kb
+    return mass, damping, stiffness
+
+
+def _assemble(system: ArmSystem, mass: np.ndarray, damping: np.ndarray,
+              stiffness: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``A, B`` of ``q' = v``, ``M v' = e_theta T_ext - C v - K q`` plus the armature."""
+    lay = system.layout
+    size = mass.shape[0]
+    hub = np.zeros((size, 1))
+    hub[0, 0] = 1.0
+    factor = cho_factor(mass)
+    solved = cho_solve(factor, np.hstack([hub, damping, stiffness]))
+    minv_hub, minv_c, minv_k = solved[:, :1], solved[:, 1:1 + size], solved[:, 1 + size:]
+    a = np.zeros((lay.size, lay.size))
+    b = np.zeros((lay.size, system.n_inputs))
+    a[lay.q, lay.v] = np.eye(size)
+    a[lay.v, lay.q] = -minv_k
+    a[lay.v, lay.v] = -minv_c
+    if lay.has_current:
+        motor = system.params.motor
+        gain = motor.torque_gain
+        a[0, 0] = -motor.resistance / motor.inductance
+        a[0, lay.omega] = -gain / motor.inductance
+        a[lay.v, 0] = gain * minv_hub[:, 0]
+        b[0, 0] = 1.0 / motor.inductance
+        b[lay.v, 1] = minv_hub[:, 0]
+    else:
+        b[lay.v, 0] = minv_hub[:, 0]
+    return a, b
+
+
+def quasi_linear(system: ArmSystem, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's quasi-linear form ``A(X), B(X)`` (Eq. 40-44, corrected by model notes 8).
+
+    ``system.f(t, X, U) == A(X) @ X + B(X) @ U`` for every state ``X`` and input ``U``, up to
+    rounding.  The rows are::
+
+        i'  = (V - R i - N K_m theta') / L'                   (motor drive only)
+        q'  = v
+        v'  = M(q)^-1 (e_theta (N K_m i + T_dist) - C(q, v) v - K q)
+
+    (``e_theta T`` for the torque drive), with ``M, C, K`` of :func:`second_order_matrices`.
+    The centrifugal force is carried by ``C`` as in the paper, so ``A(X)`` is not the
+    Jacobian of ``f`` at a spinning state (use :func:`linearize`); at rest it is.
+
+    Parameters
+    ----------
+    system : ArmSystem
+        The arm (either drive).
+    x : ndarray, shape (2n+3,) or (2n+2,)
+        State ``X`` (SI units) at which ``A`` and ``B`` are evaluated.
+
+    Returns
+    -------
+    A : ndarray, shape (2n+3, 2n+3) or (2n+2, 2n+2)
+        State matrix, 1/s and mixed units.
+    B : ndarray, shape (2n+3, 2) or (2n+2, 1)
+        Input matrix for ``U = [V, T_dist]`` (motor) or ``U = [T]`` (torque).
+    """
+    return _assemble(system, *second_order_matrices(system, x))
+
+
+# -- outputs, operating point, linearisation ------------------------------------------------
+def output_matrices(system: ArmSystem,
+                    outputs: Iterable[str] = DEFAULT_OUTPUTS) -> tuple[np.ndarray, np.ndarray]:
+    """Output matrices ``C, D`` of Eq. 45 for the named outputs.
+
+    Parameters
+    ----------
+    system : ArmSystem
+        The arm.
+    outputs : sequence of str
+        Names from :data:`OUTPUTS`: ``"theta"`` (hub angle, rad), ``"tip_deflection"``
+        (``w_n``, m), ``"omega"`` (hub rate, rad/s), ``"current"`` (armature current, A,
+        motor drive only).  A single string is one output.
+
+    Returns
+    -------
+    C : ndarray, shape (p, size)
+        One unit row per output.
+    D : ndarray, shape (p, m)
+        Zero (no feedthrough).
+
+    Raises
+    ------
+    ValueError
+        For an unknown, unavailable or repeated name, or no outputs at all.
+    """
+    outputs = _check_outputs(system, outputs)
+    lay = system.layout
+    index = {"theta": lay.theta, "tip_deflection": lay.tip, "omega": lay.omega,
+             "current": lay.current}
+    c = np.zeros((len(outputs), lay.size))
+    for row, name in enumerate(outputs):
+        c[row, index[name]] = 1.0
+    return c, np.zeros((len(outputs), system.n_inputs))
+
+
+def _check_outputs(system: ArmSystem, outputs: Iterable[str]) -> tuple[str, ...]:
+    outputs = (outputs,) if isinstance(outputs, str) else tuple(outputs)
+    allowed = OUTPUTS if system.layout.has_current else OUTPUTS[:-1]
+    if not outputs:
+        raise ValueError(f"outputs: name at least one of {', '.join(allowed)}")
+    for name in outputs:
+        if name not in allowed:
+            why = (" (the torque drive has no armature current)"
+                   if name == "current" else "")
+            raise ValueError(f"outputs: unknown output {name!r}{why}; allowed: "
+                             f"{', '.join(allowed)}")
+    if len(set(outputs)) != len(outputs):
+        raise ValueError(f"outputs: repeated names in {outputs}")
+    return outputs
+
+
+def equilibrium(system: ArmSystem, omega: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Operating point: rest (``omega = 0``) or steady spin ``theta' = omega`` with ``w = 0``.
+
+    An undeformed beam spinning at constant rate is an exact equilibrium of the deflection
+    (``f`` is zero except ``theta' = omega``).  The motor drive needs the back-emf
+    voltage ``V = N K_m omega`` and no current (``i = 0``, no torque); the torque drive
+    needs no torque.
+
+    Parameters
+    ----------
+    system : ArmSystem
+        The arm.
+    omega : float
+        Hub rate, rad/s.
+
+    Returns
+    -------
+    x_eq : ndarray, shape (size,)
+        State with ``theta = 0`` (the dynamics do not depend on ``theta``) and
+        ``theta_dot = omega``.
+    u_eq : ndarray, shape (m,)
+        ``[N K_m omega, 0]`` (V, N m) for the motor drive, ``[0]`` (N m) for the torque drive.
+    """
+    omega = float(omega)
+    if not math.isfinite(omega):
+        raise ValueError(f"omega must be a finite hub rate in rad/s, got {omega!r}")
+    x_eq = system.rest_state()
+    x_eq[system.layout.omega] = omega
+    u_eq = np.zeros(system.n_inputs)
+    if system.layout.has_current:
+        u_eq[0] = system.params.motor.torque_gain * omega
+    return x_eq, u_eq
+
+
+def linearize(system: ArmSystem, omega: float = 0.0,
+              outputs: Iterable[str] = DEFAULT_OUTPUTS) -> StateSpaceModel:
+    """Continuous linear model about :func:`equilibrium` ``(system, omega)``, analytically.
+
+    At ``w = 0, w' = 0, theta' = Omega`` the quadratic terms ``w^T S w`` (in ``M``) and
+    ``2 theta' w^T S w'`` (hub row) have zero derivative, the centrifugal force
+    ``theta'^2 S w`` linearises to ``Omega^2 S w`` (its ``theta'`` derivative ``2 Omega S w``
+    vanishes), and the residual ``e_theta T_ext - C v - K q`` is zero so the derivative of
+    ``M(q)^-1`` does not contribute.  Hence::
+
+        M_0 [theta''; w''] = [T_ext; (Omega^2 S - K_b) w - (eta/E) K_b w']
+
+    with ``M_0 = M(0)``, plus the (linear) armature equation for the motor drive.
+
+    Parameters
+    ----------
+    system : ArmSystem
+        The arm.
+    omega : float
+        Hub rate of the operating point, rad/s.
+    outputs : sequence of str
+        Output names, see :func:`output_matrices`.
+
+    Returns
+    -------
+    StateSpaceModel
+        ``A = df/dx``, ``B = df/du`` at ``(x_eq, u_eq)``, continuous (``dt = None``); states,
+        inputs and outputs are deviations from the operating point.
+    """
+    x_eq, u_eq = equilibrium(system, omega)
+    beam = system.beam
+    size = beam.n + 1
+    mass = beam.mass_matrix(np.zeros(beam.n), system.hub_inertia - beam.rigid_inertia)
+    kb = beam.stiffness.dense()
+    stiffness = np.zeros((size, size))
+    stiffness[1:, 1:] = kb - x_eq[system.layout.omega] ** 2 * beam.spin.dense()
+    damping = np.zeros((size, size))
+    damping[1:, 1:] = beam.damping_factor * kb
+    a, b = _assemble(system, mass, damping, stiffness)
+    c, d = output_matrices(system, outputs)
+    return StateSpaceModel(A=a, B=b, C=c, D=d, state_names=tuple(system.layout.names()),
+                           input_names=system.input_names,
+                           output_names=_check_outputs(system, outputs),
+                           x_eq=x_eq, u_eq=u_eq)
+
+
+def discretize(model: StateSpaceModel, dt: float) -> StateSpaceModel:
+    """Zero-order-hold discretisation ``x[k+1] = A_d x[k] + B_d u[k]``.
+
+    Exact for inputs held constant over each sample (one matrix exponential,
+    :func:`viscobeam_ros.motor.zoh_discretise`).  ``C``, ``D``, the names and the operating
+    point are unchanged.
+
+    Parameters
+    ----------
+    model : StateSpaceModel
+        Continuous model (``dt is None``).
+    dt : float
+        Sample time, s.
+
+    Returns
+    -------
+    StateSpaceModel
+        Discrete model with ``dt`` set.
+
+    Raises
+    ------
+    ValueError
+        If ``model`` is already discrete or ``dt`` is not a positive finite number.
+    """
+    if model.is_discrete:
+        raise ValueError(f"model is already discrete (dt = {model.dt:g} s)")
+    if isinstance(dt, bool) or not isinstance(dt, (int, float, np.floating)) \
+            or not math.isfinite(dt) or dt <= 0.0:
+        raise ValueError(f"dt must be a positive finite sample time in s, got {dt!r}")
+    ad, bd = zoh_discretise(np.asarray(model.A), np.asarray(model.B), float(dt))
+    return dataclasses.replace(model, A=ad, B=bd, dt=float(dt))
+
+
+# -- modes ---------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Mode:
+    """One mode (eigenvalue) of a linear model.
+
+    Attributes
+    ----------
+    eigenvalue : complex
+        Continuous-time eigenvalue ``lambda``, 1/s (for a discrete model
+        ``log(z) / dt``, valid below the Nyquist frequency ``pi / dt``).
+    frequency : float
+        Undamped natural frequency ``|lambda|``, rad/s.
+    frequency_hz : float
+        ``|lambda| / (2 pi)``, Hz.
+    damping_ratio : float
+        ``-Re(lambda) / |lambda|``: in (0, 1) for a damped oscillation, 0 undamped, 1 for a
+        decaying real mode, negative for an unstable one.
+    """
+
+    eigenvalue: complex
+    frequency: float
+    frequency_hz: float
+    damping_ratio: float
+
+    @property
+    def oscillatory(self) -> bool:
+        """``True`` for a complex (oscillating) mode, ``False`` for a real one."""
+        return self.eigenvalue.imag != 0.0
+
+
+def _deflate(model: StateSpaceModel) -> tuple[int, np.ndarray]:
+    """Split off the exact rigid-body eigenvalues; return their count and the rest (1/s).
+
+    A state whose column of ``A - s I`` is zero (``s = 0`` continuous, ``s = 1`` discrete)
+    carries the eigenvalue ``s`` exactly: permuted first, the matrix is block triangular
+    ``[[s, r^T], [0, A']]``, so ``eig(A) = {s} U eig(A')``.  Repeated until no column is
+    zero this removes the defective double zero of a free hub (``theta``, ``theta'``)
+    without the ``sqrt(eps)`` splitting an eigenvalue solver would give it.
+    """
+    shift = 1.0 if model.is_discrete else 0.0
+    shifted = np.array(model.A, dtype=float) - shift * np.eye(model.n_states)
+    tol = RIGID_COLUMN_TOLERANCE * np.finfo(float).eps * max(1.0, float(np.max(
+        np.abs(shifted), initial=0.0)))
+    keep = list(range(model.n_states))
+    removed = True
+    while removed and keep:
+        removed = False
+        sub = shifted[np.ix_(keep, keep)]
+        for position, column in enumerate(sub.T):
+            if np.all(np.abs(column) <= tol):
+                del keep[position]
+                removed = True
+                break
+    rigid = model.n_states - len(keep)
+    eig = np.linalg.eigvals(shifted[np.ix_(keep, keep)]).astype(complex) if keep \
+        else np.zeros(0, dtype=complex)
+    if model.is_discrete:
+        # lambda = log(z) / dt with z = 1 + eig, accurate for z near 1 (slow modes);
+        # z = 0 (impossible for a ZOH model) would be an infinitely fast decay
+        with np.errstate(divide="ignore"):
+            eig = np.log1p(eig) / model.dt
+    exact_zero = eig == 0.0
+    return rigid + int(np.count_nonzero(exact_zero)), eig[~exact_zero]
+
+
+def rigid_body_modes(model: StateSpaceModel) -> int:
+    """Number of zero eigenvalues (``z = 1`` for a discrete model) skipped by
+    :func:`modal_summary`: rigid-body modes such as a free hub angle.
+
+    Parameters
+    ----------
+    model : StateSpaceModel
+        Continuous or discrete model.
+
+    Returns
+    -------
+    int
+        For :func:`linearize` models: 2 for the torque drive (hub angle and rate, at rest
+        or spinning), 1 for the motor drive (the back-emf damps the hub rate).
+    """
+    return _deflate(model)[0]
+
+
+def modal_summary(model: StateSpaceModel) -> list[Mode]:
+    """Modes of ``model``: oscillatory ones by frequency, then real ones by ``|lambda|``.
+
+    Each complex-conjugate pair is reported once (``Im lambda > 0``).  Rigid-body (zero)
+    eigenvalues are skipped; :func:`rigid_body_modes` counts them.  A discrete model's
+    eigenvalues ``z`` are mapped to ``lambda = log(z) / dt``.
+
+    Parameters
+    ----------
+    model : StateSpaceModel
+        Continuous or discrete model.
+
+    Returns
+    -------
+    list of Mode
+        ``frequency`` ``|lambda|`` in rad/s, ``damping_ratio`` ``-Re(lambda) / |lambda|``.
+    """
+    _, eig = _deflate(model)
+    oscillatory = sorted((lam for lam in eig if lam.imag > 0.0), key=abs)
+    real = sorted((lam for lam in eig if lam.imag == 0.0), key=abs)
+    modes = []
+    for lam in oscillatory + real:
+        lam = complex(lam)
+        magnitude = abs(lam)
+        modes.append(Mode(eigenvalue=lam, frequency=magnitude,
+                          frequency_hz=magnitude / (2.0 * math.pi),
+                          damping_ratio=-lam.real / magnitude if math.isfinite(magnitude)
+                          else 1.0))
+    return modes

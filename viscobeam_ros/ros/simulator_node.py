@@ -1,0 +1,767 @@
+"""ROS 2 hardware-in-the-loop simulator node of the viscoelastic flexible arm.
+
+``ros2 run viscobeam_ros simulator`` starts :class:`SimulatorNode` (name
+``viscobeam_simulator``).  It integrates the model core (:class:`~viscobeam_ros.simulation.
+Simulator` on an :class:`~viscobeam_ros.system.ArmSystem` with the motor drive) at a fixed
+rate, takes the motor voltage from a topic and publishes what the sensors of the hardware
+would.  The interface is documented in ``docs/simulator.md``; in short (relative names):
+
+======================================  ==========================================  ==========
+name                                    type                                        unit
+======================================  ==========================================  ==========
+sub ``motor/voltage``                   ``std_msgs/msg/Float64``                    V
+sub ``hub/disturbance_torque``          ``std_msgs/msg/Float64``                    N m
+pub ``joint_states``                    ``sensor_msgs/msg/JointState``              rad, rad/s, N m
+pub ``tip_deflection``                  ``std_msgs/msg/Float64``                    m
+pub ``motor/current``                   ``std_msgs/msg/Float64``                    A
+pub ``beam/deflection``                 ``sensor_msgs/msg/JointState`` (profile)    m, m/s
+pub ``beam/marker``                     ``visualization_msgs/msg/Marker``           m
+pub ``diagnostics``                     ``diagnostic_msgs/msg/DiagnosticArray``
+pub ``/clock`` (``publish_clock``)      ``rosgraph_msgs/msg/Clock``
+srv ``~/reset`` ``~/step``              ``std_srvs/srv/Trigger``
+srv ``~/pause``                         ``std_srvs/srv/SetBool``
+======================================  ==========================================  ==========
+
+Threads: a dedicated loop thread paces the ticks on absolute ``CLOCK_MONOTONIC`` deadlines,
+steps the core and publishes; the executor (in the caller's thread) serves subscriptions,
+services, parameters and the diagnostics timer.  A state lock serialises everything that
+changes the simulation (ticks, ``~/step``, ``~/pause``, ``~/reset``, rebuilds); a command lock
+guards latched commands, flags and counters for microseconds.  Commands are latched and
+applied from the next tick (zero-order hold).  Only node modules import rclpy; the physics is
+the ROS-free core.
+"""
+
+from __future__ import annotations
+
+import array
+import difflib
+import math
+import sys
+import threading
+import time
+from contextlib import contextmanager
+from typing import Any, Sequence
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.utilities import remove_ros_args
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from std_srvs.srv import SetBool, Trigger
+from visualization_msgs.msg import Marker
+
+from ..io import topics
+from ..io.config import yaml_scalar
+from ..model.parameters import ArmParameters, ParameterError
+from ..model.system import ArmSystem
+from ..sim.integrators import IntegrationError
+from ..sim.simulator import Simulator
+from . import parameters as rp
+from .process import EXIT_BAD_PARAMETER, run_node
+
+NODE_NAME = rp.NODE_NAME
+
+# -- interface names (relative, so a namespace or remapping moves them) ---------------------
+#: Absolute: use_sim_time nodes listen to /clock whatever their namespace.
+SERVICE_RESET = "~/reset"
+SERVICE_PAUSE = "~/pause"
+SERVICE_STEP = "~/step"
+
+# -- named constants ------------------------------------------------------------------------
+#: History depth of the commands (only the newest matters: zero-order hold).
+QUEUE_DEPTH = 10
+#: History depth of the per-tick sensor publications: 0.1 s at 1 kHz, so a reliable
+#: subscriber that falls behind for a moment (a loaded machine, a recorder) loses nothing.
+SENSOR_QUEUE_DEPTH = 100
+#: Wall-clock period of the diagnostics message and of the overrun log check, s.
+DIAGNOSTICS_PERIOD = 1.0
+#: Minimum interval between two warnings of the same kind (rejected commands, overruns), s.
+WARN_THROTTLE = 5.0
+#: A backlog longer than this (wall time, s) is not caught up: the schedule is re-anchored
+#: at the current time and the lost time counted as a slip (e.g. after a SIGSTOP).  Shorter
+#: stalls (the scheduler of a loaded machine: tens of ms) are caught up, so no drift.
+MAX_BACKLOG = 1.0
+#: Sleeps longer than this (s) wait on the stop event, so shutdown never waits for them.
+LONG_SLEEP = 0.02
+#: How long an unpaced loop steps aside when the executor waits for the state lock, s.
+YIELD_SLEEP = 5e-5
+#: Poll period of an idle (paused or stopped) loop thread and of main()'s spin loop, s.
+IDLE_POLL = 0.05
+#: Python thread switch interval set by main(): lets the loop thread take the GIL from the
+#: executor thread within this time (the default, 5 ms, would be 5 ticks of jitter).
+SWITCH_INTERVAL = 2.5e-4
+#: Parameters rclpy declares itself, and override prefixes that are not parameters of ours.
+_FOREIGN_PARAMETERS = ("use_sim_time", "start_type_description_service")
+_FOREIGN_PREFIXES = ("qos_overrides.",)
+_NS = 1_000_000_000
+#: Bytes of the root deflection (w_0 = 0, clamped) prepended to the profile arrays.
+_ZERO_DOUBLE = bytes(8)
+
+
+class SimulatorNode(Node):
+    """The simulator: the model core driven at a fixed rate on the ROS graph.
+
+    Parameters
+    ----------
+    node_name : str, optional
+        Node name (default ``viscobeam_simulator``).
+    **kwargs
+        Passed to :class:`rclpy.node.Node` (``context``, ``namespace``,
+        ``parameter_overrides``, ``cli_args``, ...).
+
+    Raises
+    ------
+    ParameterError
+        If a parameter given at start (params file, ``-p``, ``parameter_overrides``) has the
+        wrong type or an invalid value, or the model they describe is inconsistent; the message
+        is one line that names the parameter.
+
+    Notes
+    -----
+    The loop thread starts at the end of the constructor; :meth:`destroy_node` stops it.
+    Simulation time is ``ticks * dt`` (``dt = 1 / rate_hz``); every message of one tick
+    carries the stamp ``origin + ticks * dt`` where ``origin`` is 0 with ``publish_clock``
+    and the node clock's time at start otherwise.
+    """
+
+    def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        self._params = rp.ros_parameters()
+        # _state_lock: the simulation (Simulator object, tick count, publication order); held
+        # for a whole tick by whoever ticks (loop thread, ~/step) and by reset and rebuilds.
+        # _lock: commands, flags and counters; only ever held briefly.
+        self._state_lock = threading.Lock()
+        self._state_wanted = threading.Event()
+        self._lock = threading.RLock()
+        self._stop = threading.Event()
+        self._wake = threading.Event()
+        values = self._declare_parameters()
+        self._values = values
+        self._model = ArmParameters().with_values(
+            {k: v for k, v in values.items() if self._params[k].model})
+        system = ArmSystem(self._model, drive="motor")  # ParameterError names the key
+        self._rate = values["rate_hz"]
+        self._dt = 1.0 / self._rate
+        self._sim = self._make_simulator(system, system.rest_state(values["initial_angle"]))
+        self._ticks = 0
+        self._origin_ns = 0 if values["publish_clock"] else self.get_clock().now().nanoseconds
+        self._paused = values["start_paused"]
+        self._failure: str | None = None
+        self._reanchor = True
+        self._apply_live_values()
+        self._clear_commands()
+        self._stats = _LoopStats()
+        self._make_interface()
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+        self._publish(self._sim.x, np.zeros(2), 0)
+        self._thread = threading.Thread(target=self._run, name="viscobeam-loop", daemon=True)
+        self._thread.start()
+        self.get_logger().info(
+            f"simulating n = {self._model.beam.segments} segments at {self._rate} Hz "
+            f"(dt = {self._dt:g} s, {self._sim.stepper.name} integrator, "
+            f"substeps {values['substeps']}), "
+            f"real_time_factor {values['real_time_factor']:g}"
+            f"{', paused' if self._paused else ''}")
+        if values["real_time_factor"] != 1.0 and not values["publish_clock"]:
+            self.get_logger().warn("real_time_factor != 1 without publish_clock: nodes on "
+                                   "the wall clock will see stamps drift from their time")
+
+    # -- public helpers ---------------------------------------------------------------------
+    @property
+    def dt(self) -> float:
+        """Simulation time step, s."""
+        return self._dt
+
+    @property
+    def ticks(self) -> int:
+        """Ticks integrated since start (simulation time is ``ticks * dt``)."""
+        with self._lock:
+            return self._ticks
+
+    @property
+    def state(self) -> np.ndarray:
+        """Copy of the current state vector ``[i, theta, w, theta_dot, w_dot]``."""
+        with self._exclusive_state():
+            return self._sim.x.copy()
+
+    @property
+    def layout(self):
+        """:class:`~viscobeam_ros.system.StateLayout` of :attr:`state`."""
+        return self._sim.system.layout
+
+    @property
+    def latched_input(self) -> tuple[float, float]:
+        """Latched (validated, clipped) commands ``(voltage V, disturbance N m)``."""
+        with self._lock:
+            return self._voltage, self._disturbance
+
+    @property
+    def paused(self) -> bool:
+        with self._lock:
+            return self._paused
+
+    @property
+    def failure(self) -> str | None:
+        """Why integration stopped (non-finite state), or ``None`` while it runs."""
+        with self._lock:
+            return self._failure
+
+    def stamp_ns(self, ticks: int) -> int:
+        """Stamp (ns) of the messages of tick ``ticks``: ``origin + round(ticks * 1e9 / rate)``.
+
+        Exactly ``dt`` apart when ``rate_hz`` divides 1e9 (1000 Hz does); otherwise within
+        1 ns of ``ticks * dt``.
+        """
+        return self._origin_ns + (ticks * _NS + self._rate // 2) // self._rate
+
+    def destroy_node(self) -> None:
+        """Stop the loop thread, then destroy the node."""
+        self._stop.set()
+        self._wake.set()
+        thread = getattr(self, "_thread", None)
+        if thread is not None and thread.is_alive() and thread is not threading.current_thread():
+            thread.join(timeout=2.0)
+        super().destroy_node()
+
+    # -- parameters -------------------------------------------------------------------------
+    def _declare_parameters(self) -> dict[str, Any]:
+        """Declare every parameter with its descriptor; return the validated values."""
+        overrides = getattr(self, "_parameter_overrides", {})
+        values = {}
+        for name, param in self._params.items():
+            try:
+                value = self.declare_parameter(name, param.spec.default,
+                                               param.descriptor()).value
+            except InvalidParameterTypeException:
+                given = overrides[name].value if name in overrides else None
+                hint = (f" (write {given}.0)" if isinstance(given, int) and
+                        not isinstance(given, bool) and param.spec.kind is float else "")
+                raise ParameterError(
+                    f"parameter {name} = {given!r} has type {_ros_type_name(given)}, expected "
+                    f"{param.type_name}{hint}; allowed: {rp.allowed_text(param.spec)}"
+                ) from None
+            except InvalidParameterValueException as exc:
+                given = overrides[name].value if name in overrides else None
+                try:
+                    param.spec.check(given)
+                except ParameterError as err:
+                    raise ParameterError(str(err)) from None
+                raise ParameterError(f"parameter {name}: {exc}") from None
+            values[name] = param.spec.check(value)  # open bounds, choices, finiteness
+        unknown = [k for k in overrides if k not in self._params and
+                   k not in _FOREIGN_PARAMETERS and not k.startswith(_FOREIGN_PREFIXES)]
+        for key in unknown:
+            close = difflib.get_close_matches(key, list(self._params), n=1)
+            hint = f" (did you mean {close[0]}?)" if close else ""
+            self.get_logger().warn(f"ignoring unknown parameter '{key}'{hint}")
+        return values
+
+    def _validate_parameters(self, parameters: Sequence[Parameter]) -> SetParametersResult:
+        """on-set callback: check values with the core's specs and build the new model."""
+        changes = {}
+        for p in parameters:
+            param = self._params.get(p.name)
+            if param is None:
+                continue
+            try:
+                changes[p.name] = param.spec.check(p.value)
+            except ParameterError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        model_changes = {k: v for k, v in changes.items() if self._params[k].model}
+        if model_changes:
+            try:
+                ArmSystem(self._model.with_values(model_changes), drive="motor")
+            except ParameterError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, parameters: Sequence[Parameter]) -> None:
+        """post-set callback: apply accepted values (rebuild the model where needed)."""
+        changes = {p.name: self._params[p.name].spec.check(p.value)
+                   for p in parameters if p.name in self._params}
+        if not changes:
+            return
+        model_changes = {k: v for k, v in changes.items() if self._params[k].model}
+        rebuild = [k for k in changes if self._params[k].policy == rp.REBUILD]
+        with self._exclusive_state(), self._lock:
+            self._values.update(changes)
+            if model_changes:
+                self._model = self._model.with_values(model_changes)
+            if rebuild:
+                system = ArmSystem(self._model, drive="motor") if model_changes \
+                    else self._sim.system
+                self._sim = self._make_simulator(system, self._sim.x)
+            self._apply_live_values()
+        for key, value in changes.items():
+            what = "model rebuilt at the current state" if key in rebuild else \
+                rp.POLICY_TEXT[self._params[key].policy]
+            self.get_logger().info(f"parameter {key} = {value!r} ({what})")
+
+    @contextmanager
+    def _exclusive_state(self):
+        """Take the state lock from the executor side.
+
+        An unpaced loop thread re-takes the lock right after releasing it, so a plain
+        ``acquire`` could wait for a long time; :attr:`_state_wanted` makes the loop step aside.
+        """
+        self._state_wanted.set()
+        with self._state_lock:
+            self._state_wanted.clear()
+            yield
+
+    def _make_simulator(self, system: ArmSystem, x0: np.ndarray) -> Simulator:
+        return Simulator(system, self._dt, self._values["integrator"],
+                         self._values["substeps"], x0)
+
+    def _apply_live_values(self) -> None:
+        """Copy the live parameters into plain attributes (lock held or in __init__)."""
+        v = self._values
+        if getattr(self, "_rtf", None) != v["real_time_factor"]:
+            self._reanchor = True
+            self._wake.set()
+        self._rtf = v["real_time_factor"]
+        timeout = v["command_timeout"]
+        self._timeout_ticks = math.ceil(timeout * self._rate - 1e-9) if timeout > 0 else 0
+        self._voltage_limit = v["voltage_limit"]
+        self._disturbance_limit = v["disturbance_limit"]
+        marker_rate = v["marker_rate_hz"]
+        self._marker_every = max(1, round(self._rate / marker_rate)) if marker_rate > 0 else 0
+        self._marker_scale = v["marker_deflection_scale"]
+        self._joint_name = v["joint_name"]
+        self._frame_id = v["frame_id"]
+
+    # -- interface --------------------------------------------------------------------------
+    def _make_interface(self) -> None:
+        qos = QoSProfile(depth=SENSOR_QUEUE_DEPTH)
+        # Best effort accepts reliable and best-effort publishers alike.
+        cmd_qos = QoSProfile(depth=QUEUE_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT)
+        self._pub_joint = self.create_publisher(JointState, topics.JOINT_STATES, qos)
+        self._pub_tip = self.create_publisher(Float64, topics.TIP, qos)
+        self._pub_current = self.create_publisher(Float64, topics.CURRENT, qos)
+        self._pub_profile = self.create_publisher(JointState, topics.PROFILE, qos)
+        self._pub_marker = self.create_publisher(Marker, topics.MARKER, qos)
+        self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos)
+        self._pub_clock = (self.create_publisher(ClockMsg, topics.CLOCK, QoSProfile(depth=1))
+                           if self._values["publish_clock"] else None)
+        self.create_subscription(Float64, topics.VOLTAGE, self._on_voltage, cmd_qos)
+        self.create_subscription(Float64, topics.DISTURBANCE, self._on_disturbance, cmd_qos)
+        self.create_service(Trigger, SERVICE_RESET, self._on_reset)
+        self.create_service(SetBool, SERVICE_PAUSE, self._on_pause)
+        self.create_service(Trigger, SERVICE_STEP, self._on_step)
+        # Steady clock: diagnostics report wall-clock behaviour even with use_sim_time.
+        self._diag_timer = self.create_timer(DIAGNOSTICS_PERIOD, self._on_diagnostics,
+                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
+        n = self._sim.system.layout.n
+        self._msg_joint = JointState()
+        self._msg_tip = Float64()
+        self._msg_current = Float64()
+        self._msg_clock = ClockMsg()
+        self._msg_profile = JointState(name=[f"w_{i}" for i in range(n + 1)])
+        self._msg_marker = Marker(ns="viscobeam", id=0, type=Marker.LINE_STRIP,
+                                  action=Marker.ADD)
+        self._msg_marker.pose.orientation.w = 1.0
+        self._msg_marker.scale.x = 0.01
+        self._msg_marker.color.r, self._msg_marker.color.g = 0.1, 0.6
+        self._msg_marker.color.b, self._msg_marker.color.a = 0.9, 1.0
+
+    def _clear_commands(self) -> None:
+        """Latched inputs back to zero (lock held or in __init__)."""
+        self._voltage = 0.0
+        self._disturbance = 0.0
+        self._voltage_tick = self._ticks
+        self._watchdog_tripped = False
+        self._applied = (0.0, 0.0)
+
+    def _command(self, value: float, limit: float, what: str, unit: str) -> float | None:
+        """Validate one command: reject non-finite, clip to ``limit``; warn throttled."""
+        if not math.isfinite(value):
+            self._stats.rejected += 1
+            self.get_logger().warn(f"rejected non-finite {what} command {value!r} "
+                                   f"({self._stats.rejected} so far)",
+                                   throttle_duration_sec=WARN_THROTTLE)
+            return None
+        if abs(value) > limit:
+            self._stats.clipped += 1
+            clipped = math.copysign(limit, value)
+            self.get_logger().warn(f"{what} command {value:g} {unit} clipped to {clipped:g} "
+                                   f"{unit} ({self._stats.clipped} so far)",
+                                   throttle_duration_sec=WARN_THROTTLE)
+            return clipped
+        return value
+
+    def _on_voltage(self, msg: Float64) -> None:
+        value = self._command(msg.data, self._voltage_limit, "voltage", "V")
+        if value is None:
+            return
+        with self._lock:
+            self._voltage = value
+            self._voltage_tick = self._ticks
+            if self._watchdog_tripped:
+                self._watchdog_tripped = False
+                self.get_logger().info("voltage commands resumed")
+
+    def _on_disturbance(self, msg: Float64) -> None:
+        value = self._command(msg.data, self._disturbance_limit, "disturbance torque", "N m")
+        if value is not None:
+            with self._lock:
+                self._disturbance = value
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response):
+        with self._exclusive_state(), self._lock:
+            theta = self._values["initial_angle"]
+            self._sim = self._make_simulator(self._sim.system,
+                                             self._sim.system.rest_state(theta))
+            recovered = self._failure is not None
+            self._failure = None
+            self._clear_commands()
+            self._reanchor = True
+            t = self._ticks * self._dt
+        self._wake.set()
+        response.success = True
+        response.message = (f"reset to rest at theta = {theta:g} rad, t = {t:.6f} s"
+                            + (" (integration resumed)" if recovered else ""))
+        self.get_logger().info(response.message)
+        return response
+
+    def _on_pause(self, request: SetBool.Request, response: SetBool.Response):
+        # The state lock: a tick in progress finishes first, none starts after the answer.
+        with self._exclusive_state(), self._lock:
+            self._paused = bool(request.data)
+            self._reanchor = True
+            t = self._ticks * self._dt
+            failure = self._failure
+        self._wake.set()
+        response.success = True
+        response.message = f"{'paused' if request.data else 'running'} at t = {t:.6f} s"
+        if failure:
+            response.message += f"; integration stopped ({failure}): call ~/reset"
+        return response
+
+    def _on_step(self, request: Trigger.Request, response: Trigger.Response):
+        with self._exclusive_state():
+            with self._lock:
+                paused, failure = self._paused, self._failure
+            if not paused:
+                response.success = False
+                response.message = "not paused: call ~/pause with data: true first"
+            elif failure is not None:
+                response.success = False
+                response.message = f"integration stopped ({failure}): call ~/reset"
+            else:
+                response.success = self._tick(from_loop=False)
+                response.message = (f"t = {self._ticks * self._dt:.6f} s" if response.success
+                                    else f"integration stopped ({self._failure})")
+        return response
+
+    # -- the loop ---------------------------------------------------------------------------
+    def _run(self) -> None:
+        """Loop thread body; an unexpected exception stops integration, the node stays up."""
+        try:
+            self._loop()
+        except Exception as exc:  # pragma: no cover - a bug; report it instead of dying mute
+            with self._lock:
+                self._failure = f"loop thread failed: {type(exc).__name__}: {exc}"
+            self.get_logger().error(self._failure)
+            raise
+
+    def _loop(self) -> None:
+        """Pace ticks on absolute monotonic deadlines, step, publish.
+
+        Tick ``k`` after an anchor ``(t_a, k_a)`` is released at ``t_a + (k - k_a) dt / rtf``
+        (integer nanoseconds, no accumulated rounding).  Its deadline is the next release: a
+        tick that starts after it is an overrun.  Late ticks run back to back until the
+        schedule is caught up; a backlog above :data:`MAX_BACKLOG` re-anchors the schedule at
+        the current time and counts a slip instead.  Pausing, resuming, a reset or a new
+        ``real_time_factor`` re-anchor too.
+        """
+        stats = self._stats
+        release = anchor_ns = anchor_tick = 0
+        period = 0.0
+        while not self._stop.is_set():
+            with self._lock:
+                runnable = not self._paused and self._failure is None
+                if self._reanchor or not runnable:
+                    self._reanchor = False
+                    anchor_ns, anchor_tick = time.monotonic_ns(), self._ticks
+                    period = _NS / self._rate / self._rtf if self._rtf > 0 else 0.0
+                    release = anchor_ns + round(period)
+            if not runnable:
+                self._wake.wait(IDLE_POLL)
+                self._wake.clear()
+                continue
+            if period > 0.0:
+                remaining = (release - time.monotonic_ns()) / _NS
+                if remaining > LONG_SLEEP:
+                    self._wake.wait(remaining - LONG_SLEEP / 2)
+                    self._wake.clear()
+                    continue  # re-evaluate: woken for a change, or close to the release
+                if remaining > 0:
+                    time.sleep(remaining)
+            start = time.monotonic_ns()
+            with self._state_lock:
+                ticked = self._tick(from_loop=True)
+            busy = time.monotonic_ns() - start
+            if self._state_wanted.is_set():
+                time.sleep(YIELD_SLEEP)  # let reset/rebuild/~/step take the state lock
+            if not ticked:
+                continue
+            with self._lock:
+                if period > 0.0:
+                    late = start - release
+                    if late > MAX_BACKLOG * _NS:
+                        stats.slips += 1
+                        stats.slipped_ns += late
+                        self._reanchor = True
+                    elif late >= period:
+                        stats.overruns += 1
+                    stats.max_late_ns = max(stats.max_late_ns, late)
+                    release = anchor_ns + round((self._ticks - anchor_tick + 1) * period)
+                stats.record(start, busy)
+
+    def _tick(self, from_loop: bool) -> bool:
+        """One tick (state lock held): latch the input, step by dt, publish.
+
+        Returns False, without ticking, after an integration failure and -- for the loop
+        thread -- when paused meanwhile.
+        """
+        with self._lock:
+            if self._failure is not None or (from_loop and self._paused):
+                return False
+            k = self._ticks
+            voltage = self._voltage
+            if self._timeout_ticks and k - self._voltage_tick >= self._timeout_ticks:
+                if not self._watchdog_tripped and voltage != 0.0:
+                    self.get_logger().warn(
+                        f"watchdog: no valid {topics.VOLTAGE} command for "
+                        f"{self._values['command_timeout']:g} s of simulation time; "
+                        f"voltage 0 V")
+                self._watchdog_tripped = True
+                voltage = self._voltage = 0.0
+            u = np.array([voltage, self._disturbance])
+        try:
+            x = self._sim.step(u)
+        except IntegrationError as exc:
+            with self._lock:
+                self._failure = f"{exc} at t = {k * self._dt:.6f} s"
+            self.get_logger().error(f"integration stopped: {self._failure}; the last finite "
+                                    f"state is kept, call ~/reset to recover")
+            return False
+        with self._lock:
+            self._ticks = k + 1
+            self._applied = (float(u[0]), float(u[1]))
+        self._publish(x, u, k + 1)
+        return True
+
+    def _publish(self, x: np.ndarray, u: np.ndarray, tick: int) -> None:
+        """Publish every output of state ``x`` (tick ``tick``) with one stamp (state lock held).
+
+        Messages are reused (rclpy serialises them in ``publish``); a topic without any
+        subscriber is skipped, which costs nothing observable and saves the serialisation.
+        """
+        system = self._sim.system
+        lay = system.layout
+        sec, nanosec = divmod(self.stamp_ns(tick), _NS)
+        if self._pub_joint.get_subscription_count():
+            js = self._msg_joint
+            js.header.stamp.sec, js.header.stamp.nanosec = sec, nanosec
+            js.name = [self._joint_name]
+            js.position = array.array("d", (x[lay.theta],))
+            js.velocity = array.array("d", (x[lay.omega],))
+            js.effort = array.array("d", (system.hub_torque(x, u),))
+            self._pub_joint.publish(js)
+        if self._pub_tip.get_subscription_count():
+            self._msg_tip.data = float(x[lay.tip])
+            self._pub_tip.publish(self._msg_tip)
+        if self._pub_current.get_subscription_count():
+            self._msg_current.data = float(x[0])
+            self._pub_current.publish(self._msg_current)
+        if self._pub_profile.get_subscription_count():
+            profile = self._msg_profile
+            profile.header.stamp.sec, profile.header.stamp.nanosec = sec, nanosec
+            profile.position = array.array("d", _ZERO_DOUBLE + x[lay.w].tobytes())
+            profile.velocity = array.array("d", _ZERO_DOUBLE + x[lay.wdot].tobytes())
+            self._pub_profile.publish(profile)
+        if (self._marker_every and tick % self._marker_every == 0
+                and self._pub_marker.get_subscription_count()):
+            self._publish_marker(x, sec, nanosec)
+        if self._pub_clock is not None and self._pub_clock.get_subscription_count():
+            clock = self._msg_clock
+            clock.clock.sec, clock.clock.nanosec = sec, nanosec
+            self._pub_clock.publish(clock)
+
+    def _publish_marker(self, x: np.ndarray, sec: int, nanosec: int) -> None:
+        system = self._sim.system
+        xs, ws = system.deflection_profile(x)
+        theta = x[system.layout.theta]
+        c, s = math.cos(theta), math.sin(theta)
+        ws = ws * self._marker_scale
+        marker = self._msg_marker
+        marker.header.stamp.sec, marker.header.stamp.nanosec = sec, nanosec
+        marker.header.frame_id = self._frame_id
+        marker.points = [Point(x=float(c * a - s * b), y=float(s * a + c * b), z=0.0)
+                         for a, b in zip(xs, ws)]
+        self._pub_marker.publish(marker)
+
+    # -- diagnostics ------------------------------------------------------------------------
+    def _on_diagnostics(self) -> None:
+        now = time.monotonic_ns()
+        with self._lock:
+            ticks, paused, failure = self._ticks, self._paused, self._failure
+            applied, rtf = self._applied, self._rtf
+            x = self._sim.x
+            lay = self._sim.system.layout
+            theta, omega, tip = x[lay.theta], x[lay.omega], x[lay.tip]
+            iterations = self._sim.stepper.stats
+            window = self._stats.take(now, ticks, self._dt)
+        stats = self._stats
+        if failure is not None:
+            level, message = DiagnosticStatus.ERROR, f"integration stopped: {failure}"
+        elif window.overruns:
+            level = DiagnosticStatus.WARN
+            message = f"{window.overruns} overruns in the last {window.wall:.1f} s"
+            self.get_logger().warn(
+                f"{window.overruns} overrun(s) in the last {window.wall:.1f} s "
+                f"({stats.overruns} total, max lateness {stats.max_late_ns / 1e6:.2f} ms)",
+                throttle_duration_sec=WARN_THROTTLE)
+        elif paused:
+            level, message = DiagnosticStatus.OK, "paused"
+        else:
+            level, message = DiagnosticStatus.OK, f"running at {window.rtf:.3f}x real time"
+        values = {
+            "sim_time_s": f"{ticks * self._dt:.6f}", "ticks": str(ticks),
+            "rate_hz": str(self._rate), "real_time_factor_target": f"{rtf:g}",
+            "real_time_factor_achieved": f"{window.rtf:.4f}",
+            "ticks_in_window": str(window.ticks),
+            "period_p50_ms": f"{window.p50 * 1e3:.4f}", "period_p99_ms": f"{window.p99 * 1e3:.4f}",
+            "period_max_ms": f"{window.pmax * 1e3:.4f}",
+            "tick_busy_mean_ms": f"{window.busy * 1e3:.4f}",
+            "overruns_total": str(stats.overruns), "overruns_in_window": str(window.overruns),
+            "max_lateness_ms": f"{stats.max_late_ns / 1e6:.4f}",
+            "slips_total": str(stats.slips), "slipped_s": f"{stats.slipped_ns / _NS:.6f}",
+            "paused": str(paused).lower(), "integration_ok": str(failure is None).lower(),
+            "voltage_applied_v": f"{applied[0]:.6g}",
+            "disturbance_applied_nm": f"{applied[1]:.6g}",
+            "watchdog_tripped": str(self._watchdog_tripped).lower(),
+            "commands_rejected": str(stats.rejected), "commands_clipped": str(stats.clipped),
+            "theta_rad": f"{theta:.9g}", "theta_dot_rad_s": f"{omega:.9g}",
+            "tip_deflection_m": f"{tip:.9g}",
+            "newton_iterations_mean": f"{iterations.mean_iterations:.3f}",
+            "newton_unconverged": str(iterations.unconverged),
+        }
+        status = DiagnosticStatus(level=level, name=f"{self.get_name()}: simulation loop",
+                                  message=message, hardware_id="viscobeam_ros simulator",
+                                  values=[KeyValue(key=k, value=v) for k, v in values.items()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._pub_diag.publish(msg)
+
+
+def _ros_type_name(value: Any) -> str:
+    for kind, name in ((bool, "bool"), (int, "integer"), (float, "double"), (str, "string")):
+        if isinstance(value, kind):
+            return name
+    return type(value).__name__
+
+
+class _Window:
+    """Loop statistics over one diagnostics period."""
+
+    def __init__(self, starts: np.ndarray, busy: np.ndarray, wall: float, ticks: int,
+                 overruns: int, dt: float) -> None:
+        periods = np.diff(starts) / _NS if starts.size > 1 else np.zeros(1)
+        self.wall = wall
+        self.ticks = ticks
+        self.overruns = overruns
+        self.rtf = ticks * dt / wall if wall > 0 else 0.0
+        self.p50 = float(np.percentile(periods, 50))
+        self.p99 = float(np.percentile(periods, 99))
+        self.pmax = float(periods.max())
+        self.busy = float(busy.mean()) / _NS if busy.size else 0.0
+
+
+class _LoopStats:
+    """Counters of the loop thread (written by it; read under the node lock)."""
+
+    def __init__(self) -> None:
+        self.overruns = 0
+        self.slips = 0
+        self.slipped_ns = 0
+        self.max_late_ns = 0
+        self.rejected = 0
+        self.clipped = 0
+        self._starts: list[int] = []
+        self._busy: list[int] = []
+        self._last_ns = time.monotonic_ns()
+        self._last_ticks = 0
+        self._last_overruns = 0
+
+    def record(self, start_ns: int, busy_ns: int) -> None:
+        self._starts.append(start_ns)
+        self._busy.append(busy_ns)
+
+    def take(self, now_ns: int, ticks: int, dt: float) -> _Window:
+        """Statistics since the previous call (call with the node lock held)."""
+        starts, busy = self._starts, self._busy
+        self._starts, self._busy = [], []
+        window = _Window(np.array(starts, dtype=np.int64), np.array(busy, dtype=np.int64),
+                         (now_ns - self._last_ns) / _NS, ticks - self._last_ticks,
+                         self.overruns - self._last_overruns, dt)
+        self._last_ns, self._last_ticks, self._last_overruns = now_ns, ticks, self.overruns
+        return window
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``ros2 run viscobeam_ros simulator``; returns the exit status.
+
+    SIGINT and SIGTERM stop the node cleanly (status 0); a bad parameter at start prints one
+    line naming it and returns :data:`EXIT_BAD_PARAMETER`.
+    """
+    argv = list(sys.argv if args is None else args)
+    try:
+        plain = remove_ros_args(argv)[1:]
+    except _rclpy.RCLInvalidROSArgsError as exc:  # e.g. a params file that does not parse
+        print(f"{NODE_NAME}: error: {_rcl_message(exc)}", file=sys.stderr)
+        return EXIT_BAD_PARAMETER
+    if any(a in ("-h", "--help") for a in plain):
+        print(_usage())
+        return 0
+    if plain:
+        print(f"{NODE_NAME}: error: unexpected argument(s) {' '.join(plain)} (parameters go "
+              f"after --ros-args, see --help)", file=sys.stderr)
+        return EXIT_BAD_PARAMETER
+    sys.setswitchinterval(SWITCH_INTERVAL)
+    return run_node(argv, NODE_NAME, SimulatorNode, errors=(ParameterError,), poll=IDLE_POLL)
+
+
+def _rcl_message(exc: Exception) -> str:
+    """First line of an rcl error without its C source locations."""
+    text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    return text.split(", at /")[0]
+
+
+def _usage() -> str:
+    lines = ["usage: simulator [--ros-args --params-file FILE | -p NAME:=VALUE ...]",
+             "",
+             f"Node {NODE_NAME}: HIL simulator of the viscoelastic flexible arm "
+             "(see docs/simulator.md).",
+             "Parameters (ROS type, default, allowed values):"]
+    for name, param in rp.ros_parameters().items():
+        spec = param.spec
+        unit = f" {spec.unit}" if spec.unit else ""
+        lines.append(f"  {name} ({param.type_name}, default {yaml_scalar(spec.default)}"
+                     f"{unit}): {rp.allowed_text(spec)}")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

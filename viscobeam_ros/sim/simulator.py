@@ -1,0 +1,190 @@
+"""The fixed-step simulator and recorded runs.
+
+:class:`Simulator` is the one loop of the offline commands and the ROS node: mutable state
+(state vector, step count) around an immutable :class:`~viscobeam_ros.model.system.ArmSystem`,
+advanced by exactly ``dt`` per :meth:`Simulator.step` with the input held over the step;
+:func:`simulate` records a run.  Timing and integrators: docs/model.md.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+
+from ..model.system import ArmSystem
+from .integrators import make_stepper
+from .signals import InputSignal, held_input
+
+#: Columns of a recorded run (CSV header), all SI.
+RESULT_COLUMNS = ("t", "theta", "omega", "tip_deflection", "current", "voltage",
+                  "disturbance_torque", "hub_torque", "energy", "input_work",
+                  "dissipated_energy")
+RESULT_UNITS = ("s", "rad", "rad/s", "m", "A", "V", "N m", "N m", "J", "J", "J")
+
+
+@dataclass
+class EnergyLedger:
+    """Energy book-keeping: ``E - E_0 = input_work - dissipated`` up to the integrator's
+    error (the flows come from the integrator, see ``enable_energy_ledger``)."""
+
+    initial: float = 0.0
+    input_work: float = 0.0
+    dissipated: float = 0.0
+
+    def residual(self, energy: float) -> float:
+        """Balance error ``E - E_0 - W_in + D`` in J."""
+        return energy - self.initial - self.input_work + self.dissipated
+
+
+class Simulator:
+    """Fixed-step simulation of an :class:`ArmSystem` (mutable state, immutable model).
+
+    Parameters
+    ----------
+    system : ArmSystem
+        The model.
+    dt : float
+        Step, s.
+    integrator : str, optional
+        One of :data:`~viscobeam_ros.integrators.INTEGRATORS`; ``"auto"`` (default) is
+        the exponential integrator for small ``n`` and the implicit midpoint rule above.
+    substeps : int, optional
+        Integrator substeps per step.
+    x0 : ndarray, optional
+        Initial state (default: rest).
+    track_energy : bool, optional
+        Keep an :class:`EnergyLedger` (costs three energy evaluations per step).
+    """
+
+    def __init__(self, system: ArmSystem, dt: float, integrator: str = "auto",
+                 substeps: int = 1, x0: np.ndarray | None = None,
+                 track_energy: bool = False) -> None:
+        self.system = system
+        self.stepper = make_stepper(system, dt, integrator, substeps)
+        self.dt = self.stepper.dt
+        self.track_energy = track_energy
+        self.reset(x0)
+
+    def reset(self, x0: np.ndarray | None = None) -> None:
+        """Back to ``x0`` (default: rest) at ``t = 0``."""
+        x = self.system.rest_state() if x0 is None else np.array(x0, dtype=float)
+        if x.shape != (self.system.layout.size,):
+            raise ValueError(f"x0 must have shape ({self.system.layout.size},), "
+                             f"got {x.shape}")
+        self.x = x
+        self.steps = 0
+        self.ledger = EnergyLedger(initial=self.system.energy(x))
+        if self.track_energy:
+            self._flows = self.stepper.enable_energy_ledger()
+
+    @property
+    def time(self) -> float:
+        """Simulation time ``steps * dt``, s."""
+        return self.steps * self.dt
+
+    def step(self, u: Sequence[float] | np.ndarray) -> np.ndarray:
+        """Advance by ``dt`` with ``u`` held; returns the new state.
+
+        Raises
+        ------
+        IntegrationError
+            If the state would become non-finite (the state is kept as it was).
+        """
+        x_new = self.stepper.advance(self.x, u)
+        if self.track_energy:
+            self.ledger.input_work = self._flows.input_work
+            self.ledger.dissipated = self._flows.dissipated
+        self.x = x_new
+        self.steps += 1
+        return x_new
+
+
+@dataclass
+class SimulationResult:
+    """A recorded run: one row per step, columns :data:`RESULT_COLUMNS`.
+
+    Attributes
+    ----------
+    data : ndarray, shape (N + 1, len(RESULT_COLUMNS))
+        Row ``k`` is the state at ``t_k`` and the input held on ``[t_k, t_k + dt)``.
+    states : ndarray, shape (N + 1, state size)
+        Full state vectors.
+    """
+
+    data: np.ndarray
+    states: np.ndarray
+    system: ArmSystem
+    dt: float
+    integrator: str
+    extras: dict = field(default_factory=dict)
+
+    def column(self, name: str) -> np.ndarray:
+        """Column ``name`` of :data:`RESULT_COLUMNS`, shape (N + 1,)."""
+        return self.data[:, RESULT_COLUMNS.index(name)]
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """Every column of :data:`RESULT_COLUMNS` by name (for a run table)."""
+        return {name: self.data[:, k] for k, name in enumerate(RESULT_COLUMNS)}
+
+    def summary(self) -> dict[str, float]:
+        """Headline numbers: final angle and rate, peak tip deflection, energy balance."""
+        tip = self.column("tip_deflection")
+        energy = self.column("energy")
+        residual = (energy[-1] - energy[0] - self.column("input_work")[-1]
+                    + self.column("dissipated_energy")[-1])
+        scale = max(abs(energy).max(), self.column("input_work")[-1], 1e-300)
+        k = int(np.argmax(np.abs(tip)))
+        return {"t_end": float(self.column("t")[-1]),
+                "theta_end": float(self.column("theta")[-1]),
+                "omega_end": float(self.column("omega")[-1]),
+                "tip_peak": float(tip[k]), "tip_peak_time": float(self.column("t")[k]),
+                "tip_end": float(tip[-1]),
+                "energy_start": float(energy[0]), "energy_end": float(energy[-1]),
+                "input_work": float(self.column("input_work")[-1]),
+                "dissipated_energy": float(self.column("dissipated_energy")[-1]),
+                "energy_residual": float(residual),
+                "energy_residual_relative": float(abs(residual) / scale)}
+
+
+def simulate(system: ArmSystem, signal: InputSignal, duration: float, dt: float,
+             integrator: str = "auto", substeps: int = 1,
+             x0: np.ndarray | None = None,
+             progress: Callable[[int, int], None] | None = None) -> SimulationResult:
+    """Run ``system`` for ``duration`` s driven by ``signal(t)`` (sampled at each ``t_k``).
+
+    Parameters
+    ----------
+    progress : callable, optional
+        Called as ``progress(done_steps, total_steps)`` now and then.
+
+    Returns
+    -------
+    SimulationResult
+    """
+    if not (math.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
+    sim = Simulator(system, dt, integrator, substeps, x0, track_energy=True)
+    n_steps = int(round(duration / sim.dt))
+    lay = system.layout
+    states = np.empty((n_steps + 1, lay.size))
+    data = np.empty((n_steps + 1, len(RESULT_COLUMNS)))
+    every = max(1, n_steps // 200)
+    for k in range(n_steps + 1):
+        t = sim.time
+        u = held_input(signal, t, sim.dt)
+        x = sim.x
+        states[k] = x
+        voltage, dist = (u[0], u[1]) if lay.has_current else (0.0, 0.0)
+        data[k] = (t, x[lay.theta], x[lay.omega], x[lay.tip],
+                   x[0] if lay.has_current else 0.0, voltage, dist,
+                   system.hub_torque(x, u), system.energy(x), sim.ledger.input_work,
+                   sim.ledger.dissipated)
+        if k < n_steps:
+            sim.step(u)
+        if progress is not None and (k % every == 0 or k == n_steps):
+            progress(k, n_steps)
+    return SimulationResult(data, states, system, sim.dt, integrator,
+                            {"stats": sim.stepper.stats})

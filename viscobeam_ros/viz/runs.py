@@ -1,0 +1,135 @@
+"""Figures of runs: a recorded run (bag, MCAP or CSV) and an offline closed-loop manoeuvre.
+
+Both are panels of :mod:`viscobeam_ros.viz.spec` drawn by :mod:`viscobeam_ros.viz.render`;
+what ``viscobeam plot``, ``viscobeam control --plot`` and the demo show: docs/recording.md and
+docs/control.md.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from . import render
+from .spec import Curve, Panel
+
+#: Panels of a run plot: (column, axis label, scale to the unit of the label).
+RUN_QUANTITIES = (("theta", "hub angle θ [rad]", 1.0),
+                  ("omega", "hub rate θ̇ [rad/s]", 1.0),
+                  ("tip_deflection", "tip deflection [mm]", 1e3),
+                  ("voltage", "motor voltage [V]", 1.0),
+                  ("current", "motor current [A]", 1.0))
+#: Millimetres per metre (tip deflections are drawn in mm).
+MM_PER_M = 1e3
+#: Palette index of the reference and limit lines (black).
+REFERENCE_COLOR_INDEX = 6
+#: Width of thin reference lines, points.
+THIN = 1.0
+
+
+def default_plot_path(path: Path) -> Path:
+    """``run.csv`` -> ``run.png``; bag directory ``run/`` -> ``run.png`` beside it."""
+    path = Path(path)
+    if path.is_dir():
+        return path.parent / f"{path.resolve().name}.png"
+    return path.with_suffix(".png")
+
+
+def run_caption(run) -> str:
+    """One line on where the samples of ``run`` (a :class:`~viscobeam_ros.io.tables.
+    RunTable`) come from."""
+    kind = {"bag": "bag", "mcap": "MCAP file", "db3": "sqlite3 file", "csv": "CSV"}[run.kind]
+    text = f"{kind} {run.source}: {len(run)} samples over {run.t[-1] - run.t[0]:.3g} s"
+    if run.kind != "csv":
+        text += " (time axis: joint_states stamps)"
+    return text
+
+
+def plot_run(run, path: Path, title: str = "", caption: str = "",
+             marks: Sequence[tuple[float, str]] = (), xlabel: str = "time t [s]") -> Path:
+    """Draw the five time histories of ``run`` (a :class:`~viscobeam_ros.io.tables.RunTable`).
+
+    Parameters
+    ----------
+    run : viscobeam_ros.io.tables.RunTable
+        The run; a column that is all ``nan`` is drawn as an empty panel saying so.
+    path : Path
+        PNG file to write.
+    title, caption : str
+        Figure title and the line under the panels.
+    marks : sequence of (float, str)
+        Vertical lines (time, label) drawn on every panel.
+    xlabel : str
+        Label of the time axes.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    t = run.t
+    xlim = (float(t[0]), float(t[-1])) if len(run) > 1 and t[-1] > t[0] else None
+    panels = []
+    for column, label, scale in RUN_QUANTITIES:
+        curves = []
+        if column == "theta" and run.has("reference"):
+            curves.append(Curve(t, run["reference"], "reference", color=REFERENCE_COLOR_INDEX,
+                                line="--", width=THIN))
+        curves.append(Curve(t, scale * run[column], "hub angle" if curves else "", color=0,
+                            width=1.2))
+        text = "" if run.has(column) else f"no {column.replace('_', ' ')} in this log"
+        panels.append(Panel(label, tuple(curves), xlabel=xlabel, vlines=tuple(marks),
+                            xlim=xlim, text=text))
+    return render.save(render.build_figure(panels, title, caption), path)
+
+
+def plot_manoeuvre(result, metrics, title: str, voltage_limit: float, path: Path) -> Path:
+    """Hub angle and reference, tip deflection and voltage of a closed-loop run.
+
+    Parameters
+    ----------
+    result : viscobeam_ros.control.closed_loop.ClosedLoopResult
+        The run.
+    metrics : viscobeam_ros.control.closed_loop.ManoeuvreMetrics
+        Its metrics (settling time and the residual window are marked).
+    title : str
+        Figure title.
+    voltage_limit : float
+        Saturation, drawn as dashed lines, V.
+    path : Path
+        PNG file to write.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    m = metrics
+    t = result.t
+    marks = [(m.residual_from, "residual window from")]
+    if not math.isnan(m.settling_time):
+        marks.insert(0, (m.settling_time, f"settled ({100 * m.band:g} % band)"))
+    limit = np.full(t.size, voltage_limit)
+    panels = (
+        Panel("hub angle θ [rad]",
+              (Curve(t, result.reference, "reference", color=REFERENCE_COLOR_INDEX, line="--",
+                     width=THIN),
+               Curve(t, result.theta, "hub angle", color=0)), vlines=tuple(marks)),
+        Panel("tip deflection [mm]",
+              (Curve(t, MM_PER_M * result.tip_deflection, "tip deflection", color=1,
+                     width=THIN),), vlines=tuple(marks)),
+        Panel("voltage [V]",
+              (Curve(t, result.voltage, "voltage", color=2, width=THIN),
+               Curve(t, limit, f"limit ±{voltage_limit:g} V", color=REFERENCE_COLOR_INDEX,
+                     line="--", width=THIN),
+               Curve(t, -limit, "", color=REFERENCE_COLOR_INDEX, line="--", width=THIN)),
+              vlines=tuple(marks)),
+    )
+    caption = (f"settling {m.settling_time:.2f} s ({100 * m.band:g} %), overshoot "
+               f"{100 * m.overshoot:.2g} %, peak tip {MM_PER_M * m.tip_peak:.3g} mm, residual "
+               f"RMS {MM_PER_M * m.residual_rms:.3g} mm (t ≥ {m.residual_from:g} s), peak "
+               f"{m.voltage_peak:.3g} V")
+    return render.save(render.build_figure(panels, title, caption), path)
