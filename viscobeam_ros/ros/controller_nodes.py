@@ -44,20 +44,18 @@ import math
 import sys
 from typing import Any, Sequence
 
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from ..control.controllers import make_controller
 from ..control.design import CONTROLLERS, Measurement, design_class
 from ..io import topics
-from ..io.config import find_config, load_config, yaml_scalar
+from ..io.config import find_config, load_config
 from ..model.parameters import ArmParameters, ParameterError, ParameterSpec, parameter_specs
 from . import parameters as rp
-from .process import EXIT_BAD_PARAMETER, run_node
+from .process import EXIT_BAD_PARAMETER, StartupError, plain_arguments, run_node
 
 
 # -- named constants -------------------------------------------------------------------------
@@ -173,26 +171,11 @@ class ControllerNode(Node):
         ``default`` replaces ``spec.default`` as the value used without an override.
         """
         param = rp.RosParameter(spec, rp.READ_ONLY)
-        name = spec.key
-        self._declared.add(name)
+        self._declared.add(spec.key)
         descriptor = param.descriptor()
         descriptor.additional_constraints = (f"allowed: {rp.allowed_text(spec)}; at run "
                                              f"time: {READ_ONLY_TEXT}")
-        try:
-            value = self.declare_parameter(name, spec.default if default is None else default,
-                                           descriptor).value
-        except InvalidParameterTypeException:
-            given = self._overrides[name].value if name in self._overrides else None
-            hint = (f" (write {given}.0)" if isinstance(given, int)
-                    and not isinstance(given, bool) and spec.kind is float else "")
-            raise ParameterError(f"parameter {name} = {given!r} has the wrong type, expected "
-                                 f"{param.type_name}{hint}; allowed: "
-                                 f"{rp.allowed_text(spec)}") from None
-        except InvalidParameterValueException as exc:
-            given = self._overrides[name].value if name in self._overrides else None
-            spec.check(given)  # raises the core's message naming the parameter
-            raise ParameterError(f"parameter {name}: {exc}") from None
-        return spec.check(value)
+        return rp.declare(self, param, default, descriptor)
 
     def _declare_model(self) -> ArmParameters:
         """``config_file`` and the dotted model keys (file values as defaults)."""
@@ -340,11 +323,16 @@ def main(kind: str, args: Sequence[str] | None = None) -> int:
     """Run controller node ``kind`` until SIGINT/SIGTERM; return the exit status.
 
     Returns 0 after a signal, :data:`EXIT_BAD_PARAMETER` (after one line on stderr naming the
-    parameter) for a bad parameter at start.
+    parameter or the malformed ROS argument) for a bad start.
     """
     argv = list(sys.argv if args is None else args)
     name = default_node_name(kind)
-    if any(a in ("-h", "--help") for a in remove_ros_args(argv)[1:]):
+    try:
+        plain = plain_arguments(argv)
+    except StartupError as exc:  # e.g. a params file that does not parse
+        print(f"{name}: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_PARAMETER
+    if any(a in ("-h", "--help") for a in plain):
         print(_usage(kind))
         return 0
     return run_node(argv, name, lambda: ControllerNode(kind), errors=(ParameterError,),
@@ -367,39 +355,22 @@ def _node_specs(kind: str) -> list[ParameterSpec]:
             + ([_CONFIG_SPEC] if kind == "lqg" else []))
 
 
-def markdown_table(kind: str) -> str:
-    """Markdown table of the parameters of node ``kind`` (docs/control.md), model keys aside.
+def _node_parameters(kind: str, model: bool = False) -> list[rp.RosParameter]:
+    """The parameters node ``kind`` declares (the model keys only with ``model``)."""
+    specs = _node_specs(kind) + (list(parameter_specs().values()) if model else [])
+    return [rp.RosParameter(spec, rp.READ_ONLY) for spec in specs]
 
-    Columns: parameter, ROS type, default, unit, allowed values, description.
-    """
-    rows = ["| parameter | type | default | unit | allowed | description |",
-            "|---|---|---|---|---|---|"]
-    for spec in _node_specs(kind):
-        param = rp.RosParameter(spec, rp.READ_ONLY)
-        allowed = rp.allowed_text(spec)
-        if spec.unit and allowed.endswith(f" ({spec.unit})"):
-            allowed = allowed[:-len(spec.unit) - 3]
-        default = yaml_scalar(spec.default)
-        if spec.kind is str and spec.default:
-            default = default.strip('"')
-        cells = (f"`{spec.key}`", param.type_name, f"`{default}`",
-                 spec.unit or "-", allowed, spec.description)
-        rows.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
-    return "\n".join(rows) + "\n"
+
+def markdown_table(kind: str) -> str:
+    """Markdown table of the parameters of node ``kind`` (docs/control.md), model keys aside."""
+    return rp.markdown_table(_node_parameters(kind), runtime=False)
 
 
 def _usage(kind: str) -> str:
-    name = default_node_name(kind)
-    lines = [f"usage: {name} [--ros-args --params-file FILE | -p NAME:=VALUE ...]", "",
-             f"Node {name}: {kind.upper()} controller of the flexible arm (see "
-             "docs/control.md).", "Parameters (ROS type, default, allowed values):"]
-    specs = _node_specs(kind) + (list(parameter_specs().values()) if kind == "lqg" else [])
-    for spec in specs:
-        param = rp.RosParameter(spec, rp.READ_ONLY)
-        unit = f" {spec.unit}" if spec.unit else ""
-        lines.append(f"  {spec.key} ({param.type_name}, default "
-                     f"{yaml_scalar(spec.default)}{unit}): {rp.allowed_text(spec)}")
-    return "\n".join(lines)
+    return rp.usage_text(default_node_name(kind),
+                         f"Node {default_node_name(kind)}: {kind.upper()} controller of the "
+                         f"flexible arm (see docs/control.md).",
+                         _node_parameters(kind, model=kind == "lqg"))
 
 
 if __name__ == "__main__":

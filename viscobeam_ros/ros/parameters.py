@@ -30,12 +30,14 @@ import inspect
 import math
 import sys
 from dataclasses import dataclass
+from typing import Any, Iterable
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, \
     ParameterType
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 
 from ..io.config import ros_params_file, yaml_scalar
-from ..model.parameters import ParameterSpec, parameter_specs
+from ..model.parameters import ParameterError, ParameterSpec, parameter_specs
 from ..sim.integrators import INTEGRATORS
 from ..sim.simulator import Simulator
 
@@ -190,6 +192,86 @@ class RosParameter:
         return desc
 
 
+def declare(node, param: RosParameter, default: Any = None,
+            descriptor: ParameterDescriptor | None = None) -> Any:
+    """Declare ``param`` on ``node`` and return its value, checked by the core's spec.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node (its ``_parameter_overrides`` name what was given at start).
+    param : RosParameter
+        What to declare.
+    default : optional
+        Value used without an override (default ``param.spec.default``).
+    descriptor : ParameterDescriptor, optional
+        Replaces ``param.descriptor()``.
+
+    Raises
+    ------
+    ParameterError
+        For a value of the wrong ROS type or out of range; one line naming the parameter.
+    """
+    spec = param.spec
+    overrides = getattr(node, "_parameter_overrides", {})
+    given = overrides[spec.key].value if spec.key in overrides else None
+    try:
+        value = node.declare_parameter(spec.key, spec.default if default is None else default,
+                                       descriptor or param.descriptor()).value
+    except InvalidParameterTypeException:
+        hint = (f" (write {given}.0)" if isinstance(given, int) and not isinstance(given, bool)
+                and spec.kind is float else "")
+        raise ParameterError(f"parameter {spec.key} = {given!r} has type "
+                             f"{ros_type_name(given)}, expected {param.type_name}{hint}; "
+                             f"allowed: {allowed_text(spec)}") from None
+    except InvalidParameterValueException as exc:
+        spec.check(given)  # raises the core's message naming the parameter
+        raise ParameterError(f"parameter {spec.key}: {exc}") from None
+    return spec.check(value)  # open bounds, choices, finiteness
+
+
+def ros_type_name(value: Any) -> str:
+    """The ROS parameter type name of a Python value (``double``, ``integer``, ...)."""
+    for kind, name in ((bool, "bool"), (int, "integer"), (float, "double"), (str, "string")):
+        if isinstance(value, kind):
+            return name
+    return type(value).__name__
+
+
+def usage_text(name: str, summary: str, params: Iterable[RosParameter]) -> str:
+    """``--help`` text of a node executable: usage line, summary, one line per parameter."""
+    lines = [f"usage: {name} [--ros-args --params-file FILE | -p NAME:=VALUE ...]", "",
+             summary, "Parameters (ROS type, default, allowed values):"]
+    for param in params:
+        spec = param.spec
+        unit = f" {spec.unit}" if spec.unit else ""
+        lines.append(f"  {spec.key} ({param.type_name}, default {yaml_scalar(spec.default)}"
+                     f"{unit}): {allowed_text(spec)}")
+    return "\n".join(lines)
+
+
+def markdown_table(params: Iterable[RosParameter] | None = None,
+                   runtime: bool = True) -> str:
+    """Markdown table of parameters (default: the simulator's): name, type, default, unit,
+    allowed values, (what a change at run time does,) description."""
+    params = list(ros_parameters().values() if params is None else params)
+    head = ["parameter", "type", "default", "unit", "allowed"] + (
+        ["at run time"] if runtime else []) + ["description"]
+    rows = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for param in params:
+        spec = param.spec
+        default = yaml_scalar(spec.default)
+        if spec.kind is str and spec.default:
+            default = default.strip('"')
+        allowed = allowed_text(spec)
+        if spec.unit and allowed.endswith(f" ({spec.unit})"):
+            allowed = allowed[:-len(spec.unit) - 3]
+        cells = [f"`{spec.key}`", param.type_name, f"`{default}`", spec.unit or "-",
+                 allowed] + ([param.runtime_text()] if runtime else []) + [spec.description]
+        rows.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
+    return "\n".join(rows) + "\n"
+
+
 def allowed_text(spec: ParameterSpec) -> str:
     """The allowed values of ``spec`` in words (the core's text; strings: any string)."""
     if spec.kind is str and spec.choices is None:
@@ -227,22 +309,6 @@ def render_params_yaml() -> str:
                 for name, p in params.items()}
     return ros_params_file(NODE_NAME, {name: p.spec.default for name, p in params.items()},
                            comments, header)
-
-
-def markdown_table() -> str:
-    """Markdown table of every parameter: name, type, default, unit, range, run time."""
-    rows = ["| parameter | type | default | unit | allowed | at run time | description |",
-            "|---|---|---|---|---|---|---|"]
-    for name, param in ros_parameters().items():
-        spec = param.spec
-        default = yaml_scalar(spec.default).strip('"')
-        allowed = allowed_text(spec)
-        if spec.unit and allowed.endswith(f" ({spec.unit})"):
-            allowed = allowed[:-len(spec.unit) - 3]
-        cells = (f"`{name}`", param.type_name, f"`{default}`", spec.unit or "-", allowed,
-                 param.runtime_text(), spec.description)
-        rows.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
-    return "\n".join(rows) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -22,6 +22,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.utilities import remove_ros_args
 
 #: Exit status after a clean stop.
 EXIT_OK = 0
@@ -33,6 +34,26 @@ EXIT_BAD_PARAMETER = 2
 SPIN_POLL = 0.05
 
 SpinStep = Callable[[SingleThreadedExecutor, Node, threading.Event], None]
+
+
+class StartupError(Exception):
+    """The command line of a node cannot be used (one line, said before rclpy starts)."""
+
+
+def plain_arguments(argv: Sequence[str]) -> list[str]:
+    """The words of ``argv`` after the program name that are not ROS arguments.
+
+    Raises
+    ------
+    StartupError
+        If a ROS argument is malformed (e.g. a params file that does not parse): rcl's
+        first line without its C source locations.
+    """
+    try:
+        return remove_ros_args(list(argv))[1:]
+    except RuntimeError as exc:  # rclpy's RCLInvalidROSArgsError is a RuntimeError
+        text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise StartupError(text.split(", at /")[0]) from None
 
 
 def run_node(argv: Sequence[str], name: str, build: Callable[[], Node], *,

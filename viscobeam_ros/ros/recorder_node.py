@@ -65,11 +65,11 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.utilities import remove_ros_args
 from rosbags.typesys import Stores, get_typestore
 
 from ..io import bags, topics
-from .process import EXIT_BAD_PARAMETER, EXIT_FAILURE, EXIT_OK, run_node
+from .process import (EXIT_BAD_PARAMETER, EXIT_FAILURE, EXIT_OK, StartupError,
+                      plain_arguments, run_node)
 
 NODE_NAME = "recorder"
 #: Period of the graph poll that finds the types of topics given without one, s (steady).
@@ -519,7 +519,10 @@ def main(args: Sequence[str] | None = None) -> int:
     """
     argv = list(sys.argv if args is None else args)
     try:
-        options = _parser().parse_args(remove_ros_args(argv)[1:])
+        options = _parser().parse_args(plain_arguments(argv))
+    except StartupError as exc:  # e.g. a params file that does not parse
+        print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_PARAMETER
     except SystemExit as exc:  # --help, or a bad option (argparse printed it)
         return EXIT_OK if exc.code in (0, None) else EXIT_BAD_PARAMETER
 

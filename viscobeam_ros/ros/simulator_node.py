@@ -47,12 +47,9 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -60,13 +57,13 @@ from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker
 
 from ..io import topics
-from ..io.config import yaml_scalar
 from ..model.parameters import ArmParameters, ParameterError
 from ..model.system import ArmSystem
 from ..sim.integrators import IntegrationError
 from ..sim.simulator import Simulator
 from . import parameters as rp
-from .process import EXIT_BAD_PARAMETER, run_node
+from .loop_stats import LoopStats
+from .process import EXIT_BAD_PARAMETER, StartupError, plain_arguments, run_node
 
 NODE_NAME = rp.NODE_NAME
 
@@ -159,7 +156,7 @@ class SimulatorNode(Node):
         self._reanchor = True
         self._apply_live_values()
         self._clear_commands()
-        self._stats = _LoopStats()
+        self._stats = LoopStats()
         self._make_interface()
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
@@ -236,28 +233,8 @@ class SimulatorNode(Node):
     # -- parameters -------------------------------------------------------------------------
     def _declare_parameters(self) -> dict[str, Any]:
         """Declare every parameter with its descriptor; return the validated values."""
+        values = {name: rp.declare(self, param) for name, param in self._params.items()}
         overrides = getattr(self, "_parameter_overrides", {})
-        values = {}
-        for name, param in self._params.items():
-            try:
-                value = self.declare_parameter(name, param.spec.default,
-                                               param.descriptor()).value
-            except InvalidParameterTypeException:
-                given = overrides[name].value if name in overrides else None
-                hint = (f" (write {given}.0)" if isinstance(given, int) and
-                        not isinstance(given, bool) and param.spec.kind is float else "")
-                raise ParameterError(
-                    f"parameter {name} = {given!r} has type {_ros_type_name(given)}, expected "
-                    f"{param.type_name}{hint}; allowed: {rp.allowed_text(param.spec)}"
-                ) from None
-            except InvalidParameterValueException as exc:
-                given = overrides[name].value if name in overrides else None
-                try:
-                    param.spec.check(given)
-                except ParameterError as err:
-                    raise ParameterError(str(err)) from None
-                raise ParameterError(f"parameter {name}: {exc}") from None
-            values[name] = param.spec.check(value)  # open bounds, choices, finiteness
         unknown = [k for k in overrides if k not in self._params and
                    k not in _FOREIGN_PARAMETERS and not k.startswith(_FOREIGN_PREFIXES)]
         for key in unknown:
@@ -666,60 +643,6 @@ class SimulatorNode(Node):
         self._pub_diag.publish(msg)
 
 
-def _ros_type_name(value: Any) -> str:
-    for kind, name in ((bool, "bool"), (int, "integer"), (float, "double"), (str, "string")):
-        if isinstance(value, kind):
-            return name
-    return type(value).__name__
-
-
-class _Window:
-    """Loop statistics over one diagnostics period."""
-
-    def __init__(self, starts: np.ndarray, busy: np.ndarray, wall: float, ticks: int,
-                 overruns: int, dt: float) -> None:
-        periods = np.diff(starts) / _NS if starts.size > 1 else np.zeros(1)
-        self.wall = wall
-        self.ticks = ticks
-        self.overruns = overruns
-        self.rtf = ticks * dt / wall if wall > 0 else 0.0
-        self.p50 = float(np.percentile(periods, 50))
-        self.p99 = float(np.percentile(periods, 99))
-        self.pmax = float(periods.max())
-        self.busy = float(busy.mean()) / _NS if busy.size else 0.0
-
-
-class _LoopStats:
-    """Counters of the loop thread (written by it; read under the node lock)."""
-
-    def __init__(self) -> None:
-        self.overruns = 0
-        self.slips = 0
-        self.slipped_ns = 0
-        self.max_late_ns = 0
-        self.rejected = 0
-        self.clipped = 0
-        self._starts: list[int] = []
-        self._busy: list[int] = []
-        self._last_ns = time.monotonic_ns()
-        self._last_ticks = 0
-        self._last_overruns = 0
-
-    def record(self, start_ns: int, busy_ns: int) -> None:
-        self._starts.append(start_ns)
-        self._busy.append(busy_ns)
-
-    def take(self, now_ns: int, ticks: int, dt: float) -> _Window:
-        """Statistics since the previous call (call with the node lock held)."""
-        starts, busy = self._starts, self._busy
-        self._starts, self._busy = [], []
-        window = _Window(np.array(starts, dtype=np.int64), np.array(busy, dtype=np.int64),
-                         (now_ns - self._last_ns) / _NS, ticks - self._last_ticks,
-                         self.overruns - self._last_overruns, dt)
-        self._last_ns, self._last_ticks, self._last_overruns = now_ns, ticks, self.overruns
-        return window
-
-
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``ros2 run viscobeam_ros simulator``; returns the exit status.
 
@@ -728,12 +651,14 @@ def main(args: list[str] | None = None) -> int:
     """
     argv = list(sys.argv if args is None else args)
     try:
-        plain = remove_ros_args(argv)[1:]
-    except _rclpy.RCLInvalidROSArgsError as exc:  # e.g. a params file that does not parse
-        print(f"{NODE_NAME}: error: {_rcl_message(exc)}", file=sys.stderr)
+        plain = plain_arguments(argv)
+    except StartupError as exc:  # e.g. a params file that does not parse
+        print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_PARAMETER
     if any(a in ("-h", "--help") for a in plain):
-        print(_usage())
+        print(rp.usage_text("simulator", f"Node {NODE_NAME}: HIL simulator of the viscoelastic "
+                            "flexible arm (see docs/simulator.md).",
+                            rp.ros_parameters().values()))
         return 0
     if plain:
         print(f"{NODE_NAME}: error: unexpected argument(s) {' '.join(plain)} (parameters go "
@@ -741,26 +666,6 @@ def main(args: list[str] | None = None) -> int:
         return EXIT_BAD_PARAMETER
     sys.setswitchinterval(SWITCH_INTERVAL)
     return run_node(argv, NODE_NAME, SimulatorNode, errors=(ParameterError,), poll=IDLE_POLL)
-
-
-def _rcl_message(exc: Exception) -> str:
-    """First line of an rcl error without its C source locations."""
-    text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-    return text.split(", at /")[0]
-
-
-def _usage() -> str:
-    lines = ["usage: simulator [--ros-args --params-file FILE | -p NAME:=VALUE ...]",
-             "",
-             f"Node {NODE_NAME}: HIL simulator of the viscoelastic flexible arm "
-             "(see docs/simulator.md).",
-             "Parameters (ROS type, default, allowed values):"]
-    for name, param in rp.ros_parameters().items():
-        spec = param.spec
-        unit = f" {spec.unit}" if spec.unit else ""
-        lines.append(f"  {name} ({param.type_name}, default {yaml_scalar(spec.default)}"
-                     f"{unit}): {rp.allowed_text(spec)}")
-    return "\n".join(lines)
 
 
 if __name__ == "__main__":
