@@ -22,7 +22,8 @@ setup(
         "numpy>=1.24",
         "scipy>=1.10",
         "matplotlib>=3.7",
-        "rosbags>=0.11",
+        # bags.py subclasses rosbags' MCAP writer (channel metadata): pinned to the tested minor
+        "rosbags>=0.11,<0.12",
         "ruamel.yaml>=0.17",
         "tqdm>=4.66",
         "ros-jazzy-rclpy",

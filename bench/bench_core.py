@@ -3,7 +3,7 @@
 Two measurements, all in one run, reported as ratios against baselines of the same run:
 
 1. **Real-time factor** (simulated seconds per wall second) of
-   :meth:`ImplicitMidpoint.advance <viscobeam_ros.integrators.ImplicitMidpoint.advance>` in a
+   :meth:`ImplicitMidpoint.advance <viscobeam_ros.sim.integrators.ImplicitMidpoint.advance>` in a
    bare loop at ``dt = 1 ms`` for ``n = 8 .. 256`` segments, motor drive (the product) and
    torque drive, with inputs that make the arm rotate so the nonlinear terms are active.
    Baselines: one ``system.f`` evaluation and one small numpy call, so a reader can rescale.
@@ -76,7 +76,7 @@ SOLVER_SECONDS = 1.0
 SOLVER_REPEATS = 5
 
 # -- accuracy and cost ---------------------------------------------------------------------
-#: Table 1 case (model notes, "Hub pulse"): parameters, pulse, duration.
+#: Table 1 case (docs/paper-notes.md, reference numbers, "hub pulse"): parameters, pulse, duration.
 CASE_VALUES = {"beam.viscosity": 35.0, "beam.segments": 8}
 CASE_PULSE = TorquePulse(0.55, 2.0)
 CASE_DURATION = 5.0
@@ -86,7 +86,8 @@ GRID_DT = 1e-3
 MIDPOINT_DTS = (4e-3, 2e-3, 1e-3, 5e-4, 2.5e-4, 1e-4, 5e-5, 2.5e-5)
 #: Timed repeats of each midpoint run (best of).
 MIDPOINT_REPEATS = 3
-#: Radau runs ``(rtol, atol)``: scipy's default atol (the model notes' anchor), an atol
+#: Radau runs ``(rtol, atol)``: scipy's default atol (the anchor cost of docs/paper-notes.md,
+#: reference numbers), an atol
 #: scaled to the deflection (``1e-4 m * rtol``) so that the tolerance governs the tip, and
 #: two loose runs whose error lies in the midpoint's real-time range.
 RADAU_RUNS = ((1e-3, 1e-6), (1e-4, 1e-6), (1e-6, 1e-6),
@@ -640,7 +641,7 @@ def report(settings: Settings, base: dict, rtf: list[RtfResult], solvers: list[R
         f"pulse edge is exact, dense output on a {GRID_DT * 1e3:g} ms grid; it took "
         f"{ref['time']:.1f} s ({ref['calls']} f calls). At t = {CASE_PULSE.width:g} s it "
         f"gives theta = {th:.5f} rad, theta_dot = {om:.5f} rad/s, tip = {tip2:.4e} m "
-        f"(model notes: {NOTES_AT_PULSE_END[0]}, {NOTES_AT_PULSE_END[1]}, "
+        f"(reference numbers: {NOTES_AT_PULSE_END[0]}, {NOTES_AT_PULSE_END[1]}, "
         f"{NOTES_AT_PULSE_END[2]:g}); peak |tip| = {ref['tip_peak']:.4e} m."]
     chk = acc.get("cross_check")
     if chk:

@@ -36,5 +36,5 @@ motor:
 model:
   # root condition: central (w_-1 = w_1, 2nd order) or paper (backward difference of Eq. 18, 1st order); allowed: one of central, paper
   stencil: "central"
-  # include the centrifugal axial-force (foreshortening) stiffening of model notes 9; allowed: true or false
+  # include the centrifugal axial-force (foreshortening) stiffening of docs/paper-notes.md, item 9; allowed: true or false
   geometric_stiffening: true

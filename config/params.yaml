@@ -97,6 +97,6 @@ viscobeam_simulator:
       # root condition: central (w_-1 = w_1, 2nd order) or paper (backward difference of Eq. 18, 1st order)
       #   allowed: one of central, paper; applied by rebuilding the model at the current state
       stencil: "central"
-      # include the centrifugal axial-force (foreshortening) stiffening of model notes 9
+      # include the centrifugal axial-force (foreshortening) stiffening of docs/paper-notes.md, item 9
       #   allowed: true or false; applied by rebuilding the model at the current state
       geometric_stiffening: true

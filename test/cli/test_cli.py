@@ -1,4 +1,4 @@
-"""Tests of the ``viscobeam`` command line (:mod:`viscobeam_ros.cli`) and the progress bar.
+"""Tests of the ``viscobeam`` command line (:mod:`viscobeam_ros.cli.main`) and the progress bar.
 
 Most runs call :func:`viscobeam_ros.cli.main` in-process (``capsys`` captures stdout and
 stderr); a few start the real console script as a subprocess to check what a user sees: exit

@@ -1,5 +1,5 @@
 """Offline tests of the controllers (:mod:`viscobeam_ros.controllers`), the soft-arm preset
-and ``viscobeam control`` (:mod:`viscobeam_ros.cli_control`).  No ROS."""
+and ``viscobeam control`` (:mod:`viscobeam_ros.cli.control`).  No ROS."""
 
 from __future__ import annotations
 

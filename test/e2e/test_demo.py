@@ -2,7 +2,7 @@
 cli_runs`).
 
 ``plot`` and ``export`` run in-process on a bag written with
-:class:`~viscobeam_ros.runlog.BagWriter` and on a CSV of ``viscobeam simulate``.  ``demo`` runs
+:class:`~viscobeam_ros.io.bags.BagWriter` and on a CSV of ``viscobeam simulate``.  ``demo`` runs
 in-process too (its launcher node gets a private rclpy context), starting the simulator, the
 LQG controller and the recorder as subprocesses in the ``ros_domain`` fixture's domain; its
 summary numbers are checked against what the offline closed loop of the same controller gives

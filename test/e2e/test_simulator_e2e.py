@@ -5,7 +5,7 @@ the package is installed there, else the environment's ``bin/simulator`` console
 else ``python -m viscobeam_ros.ros.simulator_node`` (the same ``main()``);
 ``test_colcon_build.py`` runs the ``lib/`` one of a colcon install.  The subprocess inherits
 the ``ros_domain`` fixture's ``ROS_DOMAIN_ID`` and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``;
-trajectories are matched to the offline :func:`~viscobeam_ros.simulation.simulate` by stamp.
+trajectories are matched to the offline :func:`~viscobeam_ros.sim.simulator.simulate` by stamp.
 """
 
 import math

@@ -1,5 +1,5 @@
 """Tests of :mod:`viscobeam_ros.runlog` without a ROS graph: bags written by
-:class:`~viscobeam_ros.runlog.BagWriter` read back by ``rosbags`` and, independently, by the
+:class:`~viscobeam_ros.io.bags.BagWriter` read back by ``rosbags`` and, independently, by the
 ``mcap`` package with its ROS 2 decoder; the metadata rosbag2 needs; splitting; the reader of
 bags and CSV files into one table.
 

@@ -7,7 +7,8 @@ from scipy.linalg import eigh
 from viscobeam_ros.model.beam import BeamHubModel
 from viscobeam_ros.model.parameters import ArmParameters
 
-#: Cantilever roots beta_1 L and the free-hub root lambda_1 (model notes, reference numbers).
+#: Cantilever roots beta_1 L and the free-hub root lambda_1 (docs/paper-notes.md, reference
+#: numbers).
 BETA_1 = 1.875104
 LAMBDA_FREE_HUB = 3.3484
 EI, RHO, L = 1480.0, 1.0, 1.0

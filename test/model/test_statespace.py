@@ -1,7 +1,7 @@
 """State-space form: quasi-linear identity, analytic Jacobian, ZOH, modes, files.
 
-Reference numbers are from ``shared/notes/model-notes.md`` (public results for the cantilever
-and the rotating cantilever); each tolerance is justified next to its assertion.
+Reference numbers are public results for the cantilever and the rotating cantilever
+(docs/paper-notes.md, reference numbers); each tolerance is justified next to its assertion.
 """
 
 import dataclasses
@@ -270,7 +270,8 @@ def test_motor_drive_steady_speed_is_the_motor_alone_value():
 
 # -- modes -------------------------------------------------------------------------------------
 def test_first_flexible_frequency_of_the_torque_drive():
-    # Hub free, Table 1: 434.6 rad/s at n = 8 (model notes), converging to the continuum
+    # Hub free, Table 1: 434.6 rad/s at n = 8 (docs/paper-notes.md, reference numbers),
+    # converging to the continuum
     # value lambda_1^2 sqrt(EI / (rho L^4)) with lambda_1 = 3.3484, i.e. 431.3 rad/s.
     model = linearize(make("torque"))
     modes = modal_summary(model)
@@ -343,7 +344,8 @@ def _inplane(n, gamma, stiffening):
                                                   (10.0, 5.0490, 32.1197)])
 def test_rotating_cantilever_stiffens(gamma, first, second):
     # Hub inertia 1e6 kg m^2 clamps the root (frequency shift ~ I_b / I_H ~ 3e-7), r = 0,
-    # eta = 0.  The FD frequencies converge from below as h^2 (model notes 5: -0.083 % at
+    # eta = 0.  The FD frequencies converge from below as h^2 (docs/paper-notes.md, item 5:
+    # -0.083 % at
     # n = 32, -0.021 % at n = 64 for gamma = 0), and more slowly with spin (measured at
     # n = 64: -0.021 %, -0.051 %, -0.127 % for the first mode at gamma = 1, 5, 10, -0.10 %
     # for the second).  Richardson extrapolation (4 f_64 - f_32) / 3 removes the h^2 term:
@@ -363,7 +365,8 @@ def test_rotating_cantilever_stiffens(gamma, first, second):
 def test_rotating_cantilever_without_stiffening_softens():
     # Without the axial force only -theta'^2 M_w w remains: omega^2 = omega_0^2 - Omega^2
     # per clamped mode (exact for M_w-proportional softening, up to the 3e-7 hub coupling),
-    # below the non-rotating 3.5160, and divergence once Omega > omega_1 (model notes 9).
+    # below the non-rotating 3.5160, and divergence once Omega > omega_1 (docs/paper-notes.md,
+    # item 9).
     _, rest = _inplane(32, 0.0, False)
     _, soft = _inplane(32, 1.0, False)
     _, stiff = _inplane(32, 1.0, True)

@@ -76,7 +76,7 @@ def test_dissipation_is_non_negative_and_zero_without_damping():
 
 def test_rigid_rotation_is_exact():
     # A torque T on the undeformed arm accelerates the hub at T / (I_H + I_b + N^2 J_m)
-    # (exact beam inertia: model notes, reference numbers) and does not bend it at once.
+    # (exact beam inertia: docs/paper-notes.md, reference numbers) and does not bend it at once.
     system = make("torque")
     acc = system.accelerations(system.rest_state(), np.array([0.55]))
     assert acc[0] > 0.55 / system.hub_inertia      # the beam's reaction helps at t = 0

@@ -6,7 +6,7 @@ the rotating in-plane frequencies match the published values to the tolerance th
 convergence table justifies; the spin-up tip stays bounded with stiffening and grows without
 it.  Plus the independent references these rest on (closed forms, assumed modes) and the
 documents generated from them.  Tolerances are explained next to each assertion; coarse
-(:data:`~viscobeam_ros.studies.QUICK`) settings keep the file to a few seconds.
+(:data:`~viscobeam_ros.paper.common.QUICK`) settings keep the file to a few seconds.
 """
 
 import math
@@ -16,20 +16,22 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from viscobeam_ros.io.config import load_config
 from viscobeam_ros.io.tables import write_table
 from viscobeam_ros.model.motor import DCMotor
-from viscobeam_ros.model.parameters import MotorParameters
-from viscobeam_ros.paper.common import (CANTILEVER_ROOTS, FIG6_TIME, FULL, MODELS, PULSE_AMPLITUDE,
-                                        QUICK, ROTATING_GAMMAS, ROTATING_REFERENCE,
-                                        ROTATING_REFERENCE_ROUNDING, SPINUP_PERIOD, StudySettings,
-                                        arm)
+from viscobeam_ros.model.parameters import ArmParameters, MotorParameters
+from viscobeam_ros.paper.common import (CANTILEVER_ROOTS, FIG6_TIME, FULL, KANE_BEAM, MODELS,
+                                        PULSE_AMPLITUDE, QUICK, ROTATING_GAMMAS,
+                                        ROTATING_REFERENCE, ROTATING_REFERENCE_ROUNDING,
+                                        SPINUP_PERIOD, StudySettings, arm)
 from viscobeam_ros.paper.discrepancies import CHEAP_DISCREPANCIES, DISCREPANCIES, discrepancy_rows
 from viscobeam_ros.paper.figures import (explicit_pulse_run, explicit_step_for_eta, figure_3,
                                          figure_4, figure_6, figure_coupled, motor_alone_response,
                                          motor_closed_form, paper_coupled_response,
                                          square_wave_switches)
-from viscobeam_ros.paper.spinup import (_cantilever_modes, growth_rate, kane_first_frequency,
-                                        spinup_modal_reference, spinup_tip)
+from viscobeam_ros.paper.spinup import (_cantilever_modes, growth_rate, kane_config_yaml,
+                                        kane_first_frequency, spinup_modal_reference,
+                                        spinup_tip)
 from viscobeam_ros.paper.validation import (VALIDATION_CASES, rotating_frequencies, unstable_root,
                                             validation_rows)
 from viscobeam_ros.sim.integrators import explicit_stability_limit
@@ -49,8 +51,9 @@ def test_fig6_default_integrator_is_bounded_for_every_eta(fig6):
     tip = fig6.columns["tip_2s_midpoint_dt0.001 [m]"]
     peak = fig6.columns["peak_tip_midpoint_dt0.001 [m]"]
     assert np.all(np.isfinite(tip)) and np.all(np.isfinite(peak))
-    # quasi-static deflection under the pulse's 1.27 rad/s^2 is -8.9e-5 m (model notes);
-    # an undamped step response overshoots to twice that: 2e-4 m bounds every eta
+    # quasi-static deflection under the pulse's 1.27 rad/s^2 is -8.9e-5 m
+    # (docs/paper-notes.md, reference numbers); an undamped step response overshoots to twice
+    # that: 2e-4 m bounds every eta
     assert np.all(peak < 2e-4)
     # damped cases sit at the quasi-static value at t = 2 s (notes: -8.9e-5 m at eta = 35)
     damped = etas >= 35.0
@@ -60,7 +63,7 @@ def test_fig6_default_integrator_is_bounded_for_every_eta(fig6):
 
 def test_fig6_explicit_scheme_diverges_above_its_limit_only(fig6):
     limit = fig6.summary["explicit stability limit crossed at eta [Pa s]"]
-    assert 35.0 < limit < 35.1            # the step was chosen so (model notes 7)
+    assert 35.0 < limit < 35.1            # the step was chosen so (docs/paper-notes.md, item 7)
     etas = fig6.columns["eta [Pa s]"]
     diverged_at = fig6.columns["explicit_diverged_at [s]"]
     below, above = etas < limit, etas > limit
@@ -85,7 +88,7 @@ def test_explicit_step_is_the_limit_at_eta_35():
 
 def test_explicit_run_near_the_limit():
     # half a Pa s on either side of the computed limit: stable through 2 s below, diverged
-    # within 2 s above (growth ~ 1.05 per step at +1 Pa s, model notes 7)
+    # within 2 s above (growth ~ 1.05 per step at +1 Pa s, docs/paper-notes.md, item 7)
     dt, eta_limit = explicit_step_for_eta(35.0)
     for eta, diverges in ((eta_limit - 0.5, False), (eta_limit + 0.5, True)):
         run = explicit_pulse_run(arm("torque", eta), dt, FIG6_TIME, bound=2e-3)
@@ -254,3 +257,11 @@ def test_figure_data_is_consistent():
     with pytest.raises(ValueError, match="differ in length"):
         write_table("unused.csv", {"a": np.zeros(2), "b": np.zeros(3)})
     assert re.fullmatch(r"fig\d_\w+", fig.name)
+
+
+def test_shipped_kane_config_is_generated_from_the_kane_beam():
+    # README's spin-up example runs on config/kane.yaml; one source of truth: KANE_BEAM
+    shipped = Path(__file__).resolve().parents[2] / "config" / "kane.yaml"
+    assert shipped.read_text(encoding="utf-8") == kane_config_yaml(), \
+        "config/kane.yaml is stale: regenerate it with paper.spinup.kane_config_yaml()"
+    assert load_config(shipped) == ArmParameters().with_values(KANE_BEAM)

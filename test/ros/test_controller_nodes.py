@@ -7,7 +7,7 @@ a ROS domain of this module's own), the controller on the simulator's ``/clock``
 manoeuvres (``~/reset`` between them).  In-process tests (private ``Context``) cover stale
 measurements and bad parameters; subprocess tests cover the exit status.
 
-Offline vs ROS: the ROS run is compared with :func:`viscobeam_ros.controllers.closed_loop`
+Offline vs ROS: the ROS run is compared with :func:`viscobeam_ros.control.closed_loop.closed_loop`
 shifted to the sample at which the reference took effect.  They agree to rounding when each
 voltage reaches the simulator before its next tick (the simulator at ``real_time_factor``
 :data:`REAL_TIME_FACTOR` leaves a tick of wall time for the round trip); a command that misses

@@ -22,7 +22,7 @@ from tqdm import tqdm
 from ..io.config import load_config, parse_overrides
 from ..model.parameters import ArmParameters, ParameterError
 
-#: Name of the console script (``setup.py``: ``viscobeam = viscobeam_ros.cli:main``).
+#: Name of the console script (``setup.py``: ``viscobeam = viscobeam_ros.cli.main:main``).
 PROG = "viscobeam"
 #: Exit status of a successful run.
 EXIT_OK = 0

@@ -80,8 +80,7 @@ def run_control(args: argparse.Namespace) -> int:
     Returns
     -------
     int
-        :data:`~viscobeam_ros.cli.EXIT_OK`, or :data:`~viscobeam_ros.cli.EXIT_FAILURE` if the
-        integration diverged.
+        ``EXIT_OK``, or ``EXIT_FAILURE`` if the integration diverged.
 
     Raises
     ------

@@ -83,7 +83,7 @@ def closed_loop(system: ArmSystem, controller: Controller, target: float, durati
                 progress: Callable[[int, int], None] | None = None) -> ClosedLoopResult:
     """Close ``controller`` around the model: a reference step to ``target`` at ``t = 0``.
 
-    The :class:`~viscobeam_ros.simulation.Simulator` advances by ``dt``; every
+    The :class:`~viscobeam_ros.sim.simulator.Simulator` advances by ``dt``; every
     ``period / dt`` steps the controller is given the (noise-free) measurement of the state
     and its voltage is held until its next sample (zero-order hold).  No disturbance torque.
 

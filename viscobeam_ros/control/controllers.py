@@ -168,7 +168,7 @@ class LQGController(Controller):
 
     Attributes
     ----------
-    model : viscobeam_ros.statespace.StateSpaceModel
+    model : viscobeam_ros.model.statespace.StateSpaceModel
         Discrete (ZOH, ``dt = period``) model, inputs ``[V, T_dist]``, outputs the
         :attr:`LQGDesign.measured_outputs`.
     gain : ndarray, shape (n,)

@@ -52,7 +52,7 @@ class Measurement:
     theta_dot: float = math.nan
     current: float = math.nan
 
-    #: Measurement attribute of each output name of :data:`viscobeam_ros.statespace.OUTPUTS`.
+    #: Measurement attribute of each output name of :data:`viscobeam_ros.model.statespace.OUTPUTS`.
     OUTPUT_FIELDS: ClassVar[dict[str, str]] = {
         "theta": "theta", "tip_deflection": "tip_deflection", "omega": "theta_dot",
         "current": "current"}

@@ -1,30 +1,9 @@
 """Finite-difference Euler-Bernoulli link on a rotating hub: the structural matrices.
 
-Nodes ``x_i = r + i h``, ``h = L / n``, ``i = 0..n``; node 0 is the clamped root
-(``w_0 = 0``), so the beam unknowns are ``w = [w_1 .. w_n]``.  Kinetic and potential energy
-are discretised with one nodal quadrature (model notes 3): lumped masses ``m_i = rho h``
-(``m_n = rho h / 2`` at the free end) and the bending energy
-``V = 1/2 EI sum_i c_i h kappa_i^2`` with nodal curvatures ``kappa_i`` (second differences,
-ghost nodes eliminated by the boundary conditions).  Hence ``K = (EI / h^3) D^T W D`` is
-symmetric positive semi-definite by construction, and the equations of motion derived from
-these energies (Lagrange) conserve energy when ``eta = 0``.
-
-Root condition ``w'(r) = 0`` (model notes 5):
-
-* ``central``: ghost ``w_-1 = w_1``, ``kappa_0 = 2 w_1 / h^2``, weight ``h / 2``; row 1 of
-  ``h^3 K / EI`` is ``[7 -4 1]`` -- second-order accurate.
-* ``paper``: backward difference of Eq. 18, ghost ``w_-1 = w_0 = 0``, ``kappa_0 = w_1 / h^2``,
-  weight ``h``; row 1 is ``[6 -4 1]`` -- first-order accurate.
-
-Free end (``w''(L) = w'''(L) = 0``, notes 4): ``kappa_n = 0``; rows ``n-1`` and ``n`` are
-``[1 -4 5 -2]`` and ``[1 -2 1]``.
-
-Geometric stiffening (notes 9): the centrifugal axial force per unit ``theta_dot^2``,
-``N(x) = rho ((r + L)^2 - x^2) / 2``, enters through ``K_G = sum_j (N_j / h) e_j e_j^T`` with
-``e_j`` the slope operator of segment ``j`` and ``N_j`` the mean of ``N`` over the segment.
-The rotation couples to the deflection through ``S = M_w - K_G`` (``S = M_w`` without
-stiffening): the hub inertia is ``J(w) = J_0 + w^T S w`` and the beam feels
-``theta_dot^2 S w``.
+Nodes ``x_i = r + i h`` (``h = L / n``, node 0 clamped), lumped masses, the bending stiffness
+``K = (EI / h^3) D^T W D`` (symmetric positive semi-definite by construction, root row by
+``model.stencil``) and the geometric stiffness ``K_G`` of the centrifugal axial force, all
+banded, O(n).  The discretisation and its boundary rows: docs/model.md, "Discretisation".
 """
 
 from __future__ import annotations
@@ -146,7 +125,8 @@ class BeamHubModel:
         ``b_i = m_i x_i``: coupling of hub acceleration and nodal acceleration, kg m.
     rigid_inertia : float
         ``I_H + I_b`` with the exact beam inertia ``I_b = rho ((r+L)^3 - r^3) / 3``, kg m^2.
-        The rigid-body mode is therefore exact at every ``n`` (model notes, reference numbers).
+        The rigid-body mode is therefore exact at every ``n`` (docs/paper-notes.md, reference
+        numbers).
     stiffness : SymmetricBanded
         Bending stiffness ``K``, N/m, half-bandwidth 2.
     geometric : SymmetricBanded

@@ -8,7 +8,7 @@ State ``[theta, omega, i]`` (load angle rad, load rate rad/s, armature current A
 
 The model is linear and time invariant, so its response to a piecewise-constant input is
 exact through the matrix exponential (:meth:`DCMotor.simulate`).  The coupled arm
-(:mod:`viscobeam_ros.system`) uses the same electrical equation with the beam and hub in
+(:mod:`viscobeam_ros.model.system`) uses the same electrical equation with the beam and hub in
 place of the rigid load ``J``.
 """
 

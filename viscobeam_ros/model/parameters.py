@@ -4,8 +4,8 @@ Each parameter's default, unit, description and range live in one field's metada
 nowhere else; YAML configs, ``--set`` overrides and the ROS parameter declarations use its
 dotted key (``beam.length``) and are generated from or checked against
 :func:`parameter_specs`.  Reading and writing YAML is :mod:`viscobeam_ros.io.config`.
-Defaults and their reading of the paper: docs/model.md and docs/paper-notes.md (model notes
-1 and 2).
+Defaults and their reading of the paper: docs/model.md and docs/paper-notes.md (items 1
+and 2).
 """
 
 from __future__ import annotations
@@ -210,7 +210,7 @@ class MotorParameters(_Section):
 
 @dataclass(frozen=True)
 class ModelOptions(_Section):
-    """Discretisation choices (model notes 5 and 9)."""
+    """Discretisation choices (docs/paper-notes.md, items 5 and 9)."""
 
     SECTION = "model"
     stencil: str = _param("central", "",
@@ -218,7 +218,7 @@ class ModelOptions(_Section):
                           "(backward difference of Eq. 18, 1st order)", choices=STENCILS)
     geometric_stiffening: bool = _param(True, "",
                                         "include the centrifugal axial-force (foreshortening) "
-                                        "stiffening of model notes 9")
+                                        "stiffening of docs/paper-notes.md, item 9")
 
 
 _SECTIONS = {cls.SECTION: cls for cls in

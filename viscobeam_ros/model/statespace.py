@@ -1,35 +1,11 @@
-"""State-space form of the arm: the paper's quasi-linear ``A(X), B(X)`` and the linearisation.
+"""State-space form of the arm: the paper's quasi-linear ``A(X), B(X)``, the Jacobian
+linearisation, zero-order-hold discretisation and the modal summary.
 
-The equations of motion of :mod:`~viscobeam_ros.system` in the second-order form of the
-paper (Eq. 28 / 39), with ``q = [theta, w_1..w_n]``::
-
-    M(q) q'' + C(q, q') q' + K q = e_theta T_ext
-
-    M(q)  = [[J_0 + w^T S w, b^T], [b, M_w]]                  (kg m^2, kg m, kg)
-    C     = [[0, 2 theta' (S w)^T], [-theta' S w, (eta/E) K_b]] (Coriolis/centrifugal + KV)
-    K     = [[0, 0], [0, K_b]]                                 (bending stiffness, N/m)
-
-with ``S = M_w - K_G`` (:attr:`BeamHubModel.spin <viscobeam_ros.beam.BeamHubModel.spin>`) and
-``J_0 = system.hub_inertia`` (hub, beam and, for the motor drive, the reflected rotor inertia
-``N^2 J_m``).  ``T_ext = N K_m i + T_dist`` for the motor drive and ``T_ext = T`` for the
-torque drive.  Solving for ``q''`` and appending the armature equation
-``L' i' = V - R i - N K_m theta'`` gives the quasi-linear form of Eq. 40-44,
-``X' = A(X) X + B(X) U`` (:func:`quasi_linear`), corrected as model notes 8 says: the motor
-equation and the hub equation are not averaged (no factor 1/2), the motor torque ``N K_m i``
-acts on the hub row and the reflected rotor inertia is part of ``J_0``.
-
-The quasi-linear factorisation is not unique (the centrifugal force ``theta'^2 S w`` may be
-written as ``C`` acting on ``q'`` or as a stiffness acting on ``q``); this module follows the
-paper and puts it into ``C``.  Consequently ``A(X)`` at a spinning state is *not* the
-Jacobian: :func:`linearize` computes the Jacobian analytically about
-:func:`equilibrium` (rest or steady spin ``theta' = Omega``, ``w = 0``), where the quadratic
-terms ``w^T S w`` and ``2 theta' w^T S w'`` drop out and the beam rows read::
-
-    M_0 [theta''; w''] = [T_ext; (Omega^2 S - K_b) w - (eta/E) K_b w']
-
-The resulting :class:`StateSpaceModel` is in deviation variables ``x - x_eq``, ``u - u_eq``.
-:func:`discretize` applies a zero-order hold and :func:`modal_summary` lists the modes;
-:mod:`viscobeam_ros.io.modelfiles` writes and reads ``.npz``, ``.mat`` and ``.json`` files.
+:func:`quasi_linear` is Eq. 40-44 corrected (docs/paper-notes.md, item 8); :func:`linearize`
+gives the Jacobian about rest or a steady spin (:func:`equilibrium`) as a
+:class:`StateSpaceModel` in deviation variables; :func:`discretize` and
+:func:`modal_summary` follow.  Definitions: docs/model.md, "State space"; files:
+:mod:`viscobeam_ros.io.modelfiles`.
 """
 
 from __future__ import annotations
@@ -169,7 +145,7 @@ def second_order_matrices(system: ArmSystem,
     """Matrices ``M(q)``, ``C(q, q')``, ``K`` of Eq. 39 at state ``x``.
 
     ``M q'' + C q' + K q = e_theta T_ext`` holds exactly for the equations of
-    :class:`~viscobeam_ros.system.ArmSystem` (see the module docstring).
+    :class:`~viscobeam_ros.model.system.ArmSystem` (see the module docstring).
 
     Parameters
     ----------
@@ -232,7 +208,8 @@ def _assemble(system: ArmSystem, mass: np.ndarray, damping: np.ndarray,
 
 
 def quasi_linear(system: ArmSystem, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The paper's quasi-linear form ``A(X), B(X)`` (Eq. 40-44, corrected by model notes 8).
+    """The paper's quasi-linear form ``A(X), B(X)`` (Eq. 40-44, corrected as in
+    docs/paper-notes.md, item 8).
 
     ``system.f(t, X, U) == A(X) @ X + B(X) @ U`` for every state ``X`` and input ``U``, up to
     rounding.  The rows are::
@@ -398,7 +375,7 @@ def discretize(model: StateSpaceModel, dt: float) -> StateSpaceModel:
     """Zero-order-hold discretisation ``x[k+1] = A_d x[k] + B_d u[k]``.
 
     Exact for inputs held constant over each sample (one matrix exponential,
-    :func:`viscobeam_ros.motor.zoh_discretise`).  ``C``, ``D``, the names and the operating
+    :func:`viscobeam_ros.model.motor.zoh_discretise`).  ``C``, ``D``, the names and the operating
     point are unchanged.
 
     Parameters

@@ -1,28 +1,10 @@
-"""The flexible arm as one ODE system ``dx/dt = f(t, x, u)``.
+"""The flexible arm as one ODE system ``dx/dt = f(t, x, u)``: equations of motion and energy.
 
-Three drives share the same mechanics (:class:`~viscobeam_ros.beam.BeamHubModel`):
-
-``"motor"`` (the product, paper Sections 6-7 as corrected by model notes 8)
-    State ``X = [i, theta, w_1..w_n, theta_dot, w_dot_1..w_dot_n]`` (2n+3, the paper's
-    order), input ``U = [V, T_dist]``.  The motor applies ``N K_m i`` to the hub, its
-    reflected rotor inertia ``N^2 J_m`` adds to the hub, and the armature obeys
-    ``L' i' = V - R i - N K_m theta_dot``.  ``T_dist`` is an external torque at the hub.
-``"torque"`` (paper Section 5)
-    State ``[theta, w, theta_dot, w_dot]`` (2n+2), input ``U = [T]``: a hub torque drives the
-    beam and hub alone.
-``"prescribed"`` (hub motion given, e.g. the spin-up manoeuvre of Kane, Ryan & Banerjee)
-    State ``[theta, w, theta_dot, w_dot]``, input ``U = [theta'']``: the hub acceleration
-    (rad/s^2) is imposed and the hub equation, instead of being integrated, gives the torque
-    the hub must supply (:meth:`ArmSystem.hub_torque`).
-
-Equations of motion, from the discrete Lagrangian of :mod:`~viscobeam_ros.beam`::
-
-    J(w) theta'' + b^T w''         = T_hub - 2 theta' w^T S w'
-    b theta''    + M_w w''         = theta'^2 S w - K w - (eta/E) K w'
-
-with ``J(w) = J_0 + w^T S w``.  The mass matrix is an arrow matrix, so accelerations cost
-O(n) (Schur complement on the hub row).  With ``eta = 0`` and no input the total energy
-:meth:`ArmSystem.energy` is an exact invariant of these equations.
+:class:`ArmSystem` couples hub, viscoelastic link and, for the ``"motor"`` drive, the DC
+motor (state ``[i, theta, w, theta_dot, w_dot]``, input ``[V, T_dist]``); the ``"torque"``
+drive takes a hub torque and ``"prescribed"`` imposes the hub acceleration.  Accelerations
+cost O(n) (arrow mass matrix); with ``eta = 0`` and no input :meth:`ArmSystem.energy` is an
+exact invariant.  Equations and drives: docs/model.md.
 """
 
 from __future__ import annotations

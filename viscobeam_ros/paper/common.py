@@ -21,7 +21,7 @@ from ..sim.simulator import SimulationResult, simulate
 #: frequency and mode shape, Table 8-1).
 CANTILEVER_ROOTS = (1.875104, 4.694091, 7.854757, 10.995541, 14.137168, 17.278760)
 #: First flexible root lambda of the free-hub (hub inertia ratio I_H / I_b = 0.042) beam of
-#: Table 1, omega = lambda^2 sqrt(EI / (rho L^4)) (model notes, reference numbers).
+#: Table 1, omega = lambda^2 sqrt(EI / (rho L^4)) (docs/paper-notes.md, reference numbers).
 FREE_HUB_ROOT = 3.3484
 #: Relative rounding of the exact first frequencies: beta_1 L to 7 digits, lambda to 5.
 REFERENCE_ROUNDING = {"clamped": 5e-7, "free-hub": 3e-5}
@@ -30,7 +30,7 @@ ROTATING_GAMMAS = (0.0, 1.0, 5.0, 10.0)
 #: In-plane frequencies / sqrt(EI / (rho L^4)) of the rotating cantilever (r = 0): first and
 #: second mode at each gamma of :data:`ROTATING_GAMMAS`.  Flapwise values of Wright, Smith,
 #: Thresher & Wang (1982, J. Appl. Mech. 49:197) converted by omega_in^2 = omega_flap^2 -
-#: gamma^2 (model notes, reference numbers).
+#: gamma^2 (docs/paper-notes.md, reference numbers).
 ROTATING_REFERENCE = {0.0: (3.5160, 22.0345), 1.0: (3.5432, 22.1585),
                       5.0: (4.0739, 24.9500), 10.0: (5.0490, 32.1197)}
 #: Relative rounding of the 4-decimal references (half a unit in the last place on 3.5).

@@ -37,7 +37,7 @@ def printed_stiffness(segments: int = 8, free_end: str = "printed",
     ----------
     free_end : {"printed", "consistent"}
         Rows ``n-1, n``: ``[1 -4 5 -6], [1 -2 5]`` as printed, or the ghost-node elimination
-        ``[1 -4 5 -2], [1 -2 1]`` (model notes 4).
+        ``[1 -4 5 -2], [1 -2 1]`` (docs/paper-notes.md, item 4).
     root : {"paper", "central"}
         Row 1: ``[6 -4 1]`` (Eq. 24) or ``[7 -4 1]``.
     """

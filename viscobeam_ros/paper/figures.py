@@ -208,9 +208,9 @@ def explicit_pulse_run(system: ArmSystem, dt: float, t_end: float,
 
 def explicit_step_for_eta(eta: float = 35.0, segments: int = 8,
                           t_end: float = FIG6_TIME) -> tuple[float, float]:
-    """The explicit step whose stability limit falls at ``eta`` (model notes 7).
+    """The explicit step whose stability limit falls at ``eta`` (docs/paper-notes.md, item 7).
 
-    The limit :func:`~viscobeam_ros.integrators.explicit_stability_limit` at ``eta`` is
+    The limit :func:`~viscobeam_ros.sim.integrators.explicit_stability_limit` at ``eta`` is
     shortened to the next step that divides ``t_end`` (so the evaluation time is a step
     point); the viscosity at which that step is exactly the limit is then found by root
     finding.
@@ -230,14 +230,33 @@ def explicit_step_for_eta(eta: float = 35.0, segments: int = 8,
     return dt, float(eta_limit)
 
 
-def figure_6(settings: StudySettings = FULL) -> FigureData:
-    """Fig. 6: tip deflection at t = 2 s against eta, default and explicit integrators.
+@dataclass(frozen=True)
+class Fig6Sweep:
+    """The runs of Fig. 6: tip at t = 2 s against eta, midpoint and explicit integrators.
 
-    The midpoint rule (A-stable) is bounded at every eta.  The paper's explicit central
-    difference at the step whose stability limit falls at eta ~ 35 agrees with it below the
-    limit and diverges above it: the paper's "beyond eta = 35 the tip deflection cannot be
-    stable" is the integrator's limit, not the arm's.
+    Attributes
+    ----------
+    etas : ndarray, shape (k,)
+        Viscosities, Pa s.
+    dt_explicit, eta_limit : float
+        The explicit step (s) and the viscosity (Pa s) at which it is the stability limit.
+    tip_mid, peak_mid : dict of float to ndarray
+        Per midpoint step (s): tip deflection at t = 2 s and peak ``|tip|`` (m) at each eta.
+    explicit : tuple of ExplicitRun
+        The explicit run at each eta.
     """
+
+    etas: np.ndarray
+    dt_explicit: float
+    eta_limit: float
+    tip_mid: dict
+    peak_mid: dict
+    explicit: tuple
+
+
+def fig6_sweep(settings: StudySettings = FULL) -> Fig6Sweep:
+    """Run the Fig. 6 sweep: midpoint at the product step (and ``settings.dt``), explicit at
+    the step whose stability limit falls at eta = 35."""
     dt_explicit, eta_limit = explicit_step_for_eta(35.0, settings.segments)
     etas = np.array(settings.sweep_etas, dtype=float)
     midpoint_dts = [PRODUCT_DT] + ([settings.dt] if settings.dt != PRODUCT_DT else [])
@@ -253,20 +272,41 @@ def figure_6(settings: StudySettings = FULL) -> FigureData:
             tip_mid[dt][k], peak_mid[dt][k] = tip[-1], np.abs(tip).max()
         bound = DIVERGENCE_FACTOR * peak_mid[PRODUCT_DT][k]
         explicit.append(explicit_pulse_run(system, dt_explicit, FIG6_TIME, bound))
-    tip_exp = np.array([r.tip for r in explicit])
-    peak_exp = np.array([r.peak for r in explicit])
-    diverged_at = np.array([r.diverged_at if r.diverged else math.nan for r in explicit])
-    stable = ~np.array([r.diverged for r in explicit])
-    first_div = next((float(e) for e, r in zip(etas, explicit) if r.diverged), math.nan)
-    last_stable = max((float(e) for e, r in zip(etas, explicit) if not r.diverged),
-                      default=math.nan)
+    return Fig6Sweep(etas, dt_explicit, eta_limit, tip_mid, peak_mid, tuple(explicit))
 
-    curves_a = []
-    for i, dt in enumerate(midpoint_dts):
-        curves_a.append(Curve(etas, 1e6 * tip_mid[dt],
-                              f"implicit midpoint (A-stable), dt = {dt:g} s", color=i,
-                              marker="o", width=1.6))
-    explicit_label = f"explicit central difference (paper), dt = {dt_explicit:.4g} s"
+
+def figure_6(settings: StudySettings = FULL) -> FigureData:
+    """Fig. 6: tip deflection at t = 2 s against eta, default and explicit integrators.
+
+    The midpoint rule (A-stable) is bounded at every eta.  The paper's explicit central
+    difference at the step whose stability limit falls at eta ~ 35 agrees with it below the
+    limit and diverges above it: the paper's "beyond eta = 35 the tip deflection cannot be
+    stable" is the integrator's limit, not the arm's.
+    """
+    sweep = fig6_sweep(settings)
+    return FigureData("6", FIGURE_FILES["6"], "Fig. 6: tip deflection at t = 2 s against η "
+                      f"(n = {settings.segments})", _fig6_panels(sweep),
+                      _fig6_columns(sweep), _fig6_summary(sweep, settings),
+                      "The arm is stable at every η; only the explicit scheme at a fixed step "
+                      "diverges once η passes the value where that step is its stability "
+                      "limit.")
+
+
+def _fig6_explicit(sweep: Fig6Sweep) -> tuple[np.ndarray, ...]:
+    """Explicit runs as arrays: tip at 2 s, peak, divergence time (nan), stable mask."""
+    runs = sweep.explicit
+    return (np.array([r.tip for r in runs]), np.array([r.peak for r in runs]),
+            np.array([r.diverged_at if r.diverged else math.nan for r in runs]),
+            ~np.array([r.diverged for r in runs]))
+
+
+def _fig6_panels(sweep: Fig6Sweep) -> tuple[Panel, ...]:
+    etas = sweep.etas
+    tip_exp, _, diverged_at, stable = _fig6_explicit(sweep)
+    curves_a = [Curve(etas, 1e6 * sweep.tip_mid[dt],
+                      f"implicit midpoint (A-stable), dt = {dt:g} s", color=i, marker="o",
+                      width=1.6) for i, dt in enumerate(sweep.tip_mid)]
+    explicit_label = f"explicit central difference (paper), dt = {sweep.dt_explicit:.4g} s"
     curves_a.append(Curve(etas[stable], 1e6 * tip_exp[stable], explicit_label, color=3,
                           line="--", marker="s"))
     curves_b = [Curve(etas[stable], np.full(int(stable.sum()), FIG6_TIME),
@@ -275,48 +315,56 @@ def figure_6(settings: StudySettings = FULL) -> FigureData:
                 Curve(etas[~stable], diverged_at[~stable],
                       f"explicit: time at which |tip| > {DIVERGENCE_FACTOR:g} × midpoint "
                       "peak (or overflow)", color=3, line="--", marker="x", width=1.6)]
-    limit_line = ((eta_limit, f"explicit stability limit at this dt: η = {eta_limit:.3f}"),)
-    panels = (Panel("tip deflection at t = 2 s [µm]", tuple(curves_a),
-                    xlabel="Kelvin-Voigt viscosity η [Pa s]", vlines=limit_line,
-                    title="(a) tip deflection at t = 2 s (explicit points only where stable)",
-                    legend_loc="lower right"),
-              Panel("explicit run: divergence time [s]", tuple(curves_b),
-                    xlabel="Kelvin-Voigt viscosity η [Pa s]", yscale="log",
-                    vlines=limit_line, ylim=(1e-3, 5.0), legend_loc="upper right",
-                    title="(b) when the explicit run diverges (the midpoint rule never "
-                          "does)"))
-    columns = {"eta [Pa s]": etas}
-    for dt in midpoint_dts:
-        columns[f"tip_2s_midpoint_dt{dt:g} [m]"] = tip_mid[dt]
-        columns[f"peak_tip_midpoint_dt{dt:g} [m]"] = peak_mid[dt]
+    limit_line = ((sweep.eta_limit,
+                   f"explicit stability limit at this dt: η = {sweep.eta_limit:.3f}"),)
+    return (Panel("tip deflection at t = 2 s [µm]", tuple(curves_a),
+                  xlabel="Kelvin-Voigt viscosity η [Pa s]", vlines=limit_line,
+                  title="(a) tip deflection at t = 2 s (explicit points only where stable)",
+                  legend_loc="lower right"),
+            Panel("explicit run: divergence time [s]", tuple(curves_b),
+                  xlabel="Kelvin-Voigt viscosity η [Pa s]", yscale="log",
+                  vlines=limit_line, ylim=(1e-3, 5.0), legend_loc="upper right",
+                  title="(b) when the explicit run diverges (the midpoint rule never does)"))
+
+
+def _fig6_columns(sweep: Fig6Sweep) -> dict[str, np.ndarray]:
+    tip_exp, peak_exp, diverged_at, _ = _fig6_explicit(sweep)
+    columns = {"eta [Pa s]": sweep.etas}
+    for dt in sweep.tip_mid:
+        columns[f"tip_2s_midpoint_dt{dt:g} [m]"] = sweep.tip_mid[dt]
+        columns[f"peak_tip_midpoint_dt{dt:g} [m]"] = sweep.peak_mid[dt]
     columns["tip_2s_explicit [m]"] = tip_exp
     columns["peak_tip_explicit [m]"] = peak_exp
     columns["explicit_diverged_at [s]"] = diverged_at
+    return columns
+
+
+def _fig6_summary(sweep: Fig6Sweep, settings: StudySettings) -> dict[str, float | str]:
+    etas, runs = sweep.etas, sweep.explicit
+    first_div = next((float(e) for e, r in zip(etas, runs) if r.diverged), math.nan)
+    last_stable = max((float(e) for e, r in zip(etas, runs) if not r.diverged),
+                      default=math.nan)
     # "bounded": finite and below 1 cm (50x the largest physical peak, 0.2 mm)
     bounded = all(bool(np.all(np.isfinite(v)) and np.all(v < 1e-2))
-                  for v in peak_mid.values())
+                  for v in sweep.peak_mid.values())
     summary: dict[str, float | str] = {
-        "explicit step [s]": dt_explicit,
-        "explicit stability limit crossed at eta [Pa s]": eta_limit,
+        "explicit step [s]": sweep.dt_explicit,
+        "explicit stability limit crossed at eta [Pa s]": sweep.eta_limit,
         "largest stable eta of the sweep (explicit) [Pa s]": last_stable,
         "smallest diverging eta of the sweep (explicit) [Pa s]": first_div,
         "midpoint bounded at every eta": str(bounded),
         "midpoint peak |tip| over the sweep, max [m]": float(
-            max(v.max() for v in peak_mid.values())),
+            max(v.max() for v in sweep.peak_mid.values())),
     }
     for k, eta in enumerate(etas):
-        text = f"{tip_mid[PRODUCT_DT][k]:.4e}"
+        text = f"{sweep.tip_mid[PRODUCT_DT][k]:.4e}"
         if settings.dt != PRODUCT_DT:
-            text += f" (dt {settings.dt:g}: {tip_mid[settings.dt][k]:.4e})"
-        r = explicit[k]
+            text += f" (dt {settings.dt:g}: {sweep.tip_mid[settings.dt][k]:.4e})"
+        r = runs[k]
         text += (f"; explicit diverged at t = {r.diverged_at:.3g} s" if r.diverged
                  else f"; explicit {r.tip:.4e}")
         summary[f"eta {eta:g}: tip(2 s) midpoint [m]"] = text
-    return FigureData("6", FIGURE_FILES["6"], "Fig. 6: tip deflection at t = 2 s against η "
-                      f"(n = {settings.segments})", panels, columns, summary,
-                      "The arm is stable at every η; only the explicit scheme at a fixed step "
-                      "diverges once η passes the value where that step is its stability "
-                      "limit.")
+    return summary
 
 
 # -- Fig. 7: the motor alone, and its closed form -------------------------------------------
@@ -520,7 +568,8 @@ def figure_coupled(settings: StudySettings = FULL) -> FigureData:
     """The coupled motor + beam response to +-5 V (Section 7), which the paper never shows.
 
     Overlaid: the consistent coupled model (motor torque on the hub, reflected rotor
-    inertia, model notes 8), the paper's model (stencil, no stiffening) coupled the same way,
+    inertia, docs/paper-notes.md, item 8), the paper's model (stencil, no stiffening) coupled
+    the same way,
     and the paper's Eq. 44 as printed (averaged equations): a rigid motor with doubled
     inertia and a beam that never deflects.
     """

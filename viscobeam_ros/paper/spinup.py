@@ -12,6 +12,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
+from ..io.config import render_config_yaml
 from ..model.parameters import ArmParameters
 from ..model.system import ArmSystem
 from ..sim.integrators import IntegrationError
@@ -29,6 +30,23 @@ def kane_system(segments: int, stiffening: bool = True) -> ArmSystem:
     return ArmSystem(ArmParameters().with_values(
         {**KANE_BEAM, "beam.segments": segments, "model.geometric_stiffening": stiffening}),
         "prescribed")
+
+
+def kane_config_yaml() -> str:
+    """``config/kane.yaml``: the beam of :data:`KANE_BEAM` as a model config file, so that
+    ``viscobeam simulate --hub-angle-profile spinup:6,15 --config config/kane.yaml`` runs the
+    spin-up of Kane, Ryan & Banerjee (1987) (test/paper checks the shipped file)."""
+    header = ("viscobeam_ros model parameters (SI units): the beam of Kane, Ryan & Banerjee "
+              "(1987),",
+              "J. Guidance 10(2):139-151 -- L = 10 m, rho = 1.2 kg/m, EI = 7e10 * 2e-7 = 14000 "
+              "N m^2,",
+              "clamped on the hub axis (r = 0), undamped; for the prescribed spin-up:",
+              "  viscobeam simulate --hub-angle-profile spinup:6,15 --duration 20 "
+              "--config config/kane.yaml",
+              "Generated from viscobeam_ros/paper/common.py (KANE_BEAM):",
+              "  python -c 'from viscobeam_ros.paper.spinup import kane_config_yaml; "
+              "print(kane_config_yaml(), end=\"\")' > config/kane.yaml")
+    return render_config_yaml(ArmParameters().with_values(KANE_BEAM), header)
 
 
 def spinup_run(omega: float, settings: StudySettings = FULL, stiffening: bool = True,
@@ -111,7 +129,7 @@ def spinup_modal_reference(omega: float, duration: float = 20.0, modes: int = 6,
                            ) -> tuple[np.ndarray, np.ndarray]:
     """Independent reference for the spin-up: assumed modes of the continuum equations.
 
-    The beam equation of the consistent model (model notes 9, ``r = 0``)::
+    The beam equation of the consistent model (docs/paper-notes.md, item 9, ``r = 0``)::
 
         rho w'' + EI w'''' + rho x theta'' = theta'^2 [rho w + (N(x) w')'],
         N(x) = rho (L^2 - x^2) / 2

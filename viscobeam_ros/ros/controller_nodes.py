@@ -1,41 +1,10 @@
 """ROS 2 nodes ``pd_controller`` and ``lqg_controller``: the controllers of
-:mod:`viscobeam_ros.controllers` on the ROS graph, driving the arm only through topics.
+:mod:`viscobeam_ros.control` on the ROS graph, driving the arm only through topics.
 
-``ros2 run viscobeam_ros pd_controller`` / ``lqg_controller`` start :class:`ControllerNode`
-(names ``pd_controller`` / ``lqg_controller``).  Interface (names relative, so a namespace or
-remapping moves them; the same as the simulator's, see ``docs/simulator.md``):
-
-======================================  ==========================================  ==========
-name                                    type                                        unit
-======================================  ==========================================  ==========
-sub ``joint_states``                    ``sensor_msgs/msg/JointState``              rad, rad/s
-sub ``tip_deflection``                  ``std_msgs/msg/Float64``                    m
-sub ``motor/current`` (LQG with         ``std_msgs/msg/Float64``                    A
-``use_current`` only)
-sub ``~/reference``                     ``std_msgs/msg/Float64``                    rad
-pub ``motor/voltage``                   ``std_msgs/msg/Float64``                    V
-======================================  ==========================================  ==========
-
-Timing: a timer on the node's clock calls :meth:`Controller.update
-<viscobeam_ros.controllers.Controller.update>` every ``1 / rate_hz`` with the latest
-measurement and publishes the voltage.  With ``use_sim_time`` the clock is the ``/clock`` of a
-simulator started with ``publish_clock``, so the controller samples on the simulation-time grid
-``k / rate_hz`` (in lock-step with the simulation: see ``docs/control.md`` for when the voltage
-reaches the simulator within one tick).  Until the first reference arrives the controller
-holds the hub angle it first measures.
-
-Stale measurements: if a required topic has not been received for ``stale_timeout`` (node
-clock), the node publishes 0 V and warns (throttled); when measurements come back the
-controller is reset (estimate re-initialised at rest at the measured angle, integral cleared).
-
-Parameters are declared with descriptors (description, range, read-only): the design
-parameters of :class:`~viscobeam_ros.controllers.PDDesign` / :class:`~viscobeam_ros.
-controllers.LQGDesign` under their field names, ``stale_timeout``, ``joint_name`` and, for the
-LQG node, the plant model: ``config_file`` (a core YAML config such as
-``config/soft_arm.yaml``; empty: the core defaults) and every model key of the core under the
-simulator's dotted names (``beam.length``, ...), which override the file.  A bad value at start
-makes :func:`main_pd` / :func:`main_lqg` print one line naming the parameter and return
-:data:`EXIT_BAD_PARAMETER`; SIGINT and SIGTERM end them with status 0.
+:class:`ControllerNode` samples ``joint_states`` and ``tip_deflection`` (``motor/current``
+for an LQG that uses it) on its clock's grid, takes the reference on ``~/reference`` and
+publishes ``motor/voltage``; a stale measurement gives 0 V.  Interface, timing and
+parameters: docs/control.md.
 """
 
 from __future__ import annotations
@@ -117,7 +86,7 @@ class ControllerNode(Node):
 
     Attributes
     ----------
-    controller : viscobeam_ros.controllers.Controller
+    controller : viscobeam_ros.control.controllers.Controller
         The controller object (the same code as offline).
     samples : int
         Samples at which the controller's voltage was published.
@@ -374,11 +343,11 @@ def _usage(kind: str) -> str:
 
 
 if __name__ == "__main__":
-    # python -m viscobeam_ros.controller_nodes {pd,lqg} [--ros-args ...]: run a node;
+    # python -m viscobeam_ros.ros.controller_nodes {pd,lqg} [--ros-args ...]: run a node;
     # ... {pd,lqg} --markdown: print its parameter table (docs/control.md)
     _kind = sys.argv[1] if len(sys.argv) > 1 and sys.argv[1] in CONTROLLERS else None
     if _kind is None:
-        print(f"usage: python -m viscobeam_ros.controller_nodes {{{','.join(CONTROLLERS)}}} "
+        print(f"usage: python -m viscobeam_ros.ros.controller_nodes {{{','.join(CONTROLLERS)}}} "
               f"[--markdown | --ros-args ...]", file=sys.stderr)
         sys.exit(EXIT_BAD_PARAMETER)
     if sys.argv[2:3] == ["--markdown"]:

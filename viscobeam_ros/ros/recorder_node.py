@@ -1,52 +1,9 @@
 """ROS 2 node ``recorder``: topics of the ROS graph into a rosbag2 bag (``rosbags``, no rosbag2).
 
-``ros2 run viscobeam_ros recorder [-o BAG] [TOPIC ...]`` starts :class:`RecorderNode` (name
-``recorder``).  It records the topics :data:`~viscobeam_ros.topics.RECORDED`
-(``joint_states``, ``tip_deflection``, ``motor/voltage``, ``motor/current``) or those given,
-into a bag directory written by :class:`~viscobeam_ros.io.bags.BagWriter`: rosbag2 metadata
-version 9, MCAP storage (or sqlite3), each topic with its type, type hash, message definition
-and the QoS profiles its publishers offer, so that ``ros2 bag info`` / ``ros2 bag play`` of
-ROS 2 Jazzy read it.
-
-Behaviour
----------
-* Types: a topic given with a type (``--type TOPIC=TYPE``, parameter ``types``) is subscribed
-  at once; any other topic when the graph first shows a publisher of it (polled every
-  :data:`DISCOVERY_PERIOD` s; its type is the graph's).  Topics are resolved like any topic
-  name of the node (relative names go into its namespace; remapping applies).
-* QoS: as ``ros2 bag record`` adapts its request to the offers: reliable if every publisher
-  known at subscription offers reliable, else best effort; transient local if every publisher
-  does; keep last ``qos_depth``.  A topic subscribed before any publisher is known (a given
-  type) requests reliable, volatile; when a best-effort publisher of a reliably subscribed
-  topic appears (checked every :data:`DISCOVERY_PERIOD` s) the topic is subscribed again best
-  effort, so that it matches (messages already taken are kept).  The offered profiles written
-  to the bag are those of the publishers when the topic's first message arrives (a topic
-  that carried no message is not in the bag).
-* Messages are written as the CDR bytes received (raw subscriptions), stamped with their
-  receive time: the DDS reception time (system clock) of each message, or with
-  ``use_sim_time`` the node's simulation time (``/clock``) when the message is taken.  Within
-  a topic stamps are kept strictly increasing (a tie is moved on by 1 ns), so readers that
-  sort by time keep each topic's order.
-* Cost: each executor wake-up takes every message waiting in every subscription
-  (:meth:`RecorderNode.drain`), and with receive-time stamps main() pauses
-  :data:`BATCH_PERIOD` after a take so that messages gather (DDS queues them, up to
-  ``qos_depth``); three 1 kHz topics then cost about 10 % of a core instead of 50 %.
-* SIGINT and SIGTERM end the recording: every message taken so far is written, the last file
-  is completed and ``metadata.yaml`` written, and the process exits 0.  The bag is closed on
-  every other exit path too (an error while recording closes it and exits 1).
-* The output path must not exist: an existing path is an error (one line, exit status 2),
-  never overwritten.  Default: ``viscobeam_YYYY_MM_DD-HH_MM_SS`` in the working directory.
-* Splitting (``--max-bag-size BYTES``, ``--max-bag-duration SECONDS``): one bag whose files
-  are ``<name>_0.mcap``, ``<name>_1.mcap``, ... (see :class:`~viscobeam_ros.io.bags.BagWriter`).
-
-Status: ``diagnostics`` (``diagnostic_msgs/msg/DiagnosticArray``, one status named
-``<node>: recording`` whose values are the messages written per topic, the bag and its file
-count) every :data:`STATUS_PERIOD` s and whenever a topic's first message is written.
-
-Parameters (read-only, set at start; the command-line options above set them too and win):
-``output`` (string), ``topics`` (string array), ``types`` (string array of ``TOPIC=TYPE``),
-``storage`` (``mcap`` or ``sqlite3``), ``max_bag_size`` (integer, bytes, 0 = no limit),
-``max_bag_duration`` (double, s, 0 = no limit), ``qos_depth`` (integer), ``use_sim_time``.
+``ros2 run viscobeam_ros recorder [-o BAG] [TOPIC ...]`` records the topics of
+:data:`~viscobeam_ros.io.topics.RECORDED` (or those given) with their types, type hashes and
+offered QoS into a bag written by :class:`~viscobeam_ros.io.bags.BagWriter`, adapting its QoS
+as ``ros2 bag record`` does.  Behaviour, stamps, splitting and parameters: docs/recording.md.
 """
 
 from __future__ import annotations

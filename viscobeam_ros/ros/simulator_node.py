@@ -1,34 +1,10 @@
 """ROS 2 hardware-in-the-loop simulator node of the viscoelastic flexible arm.
 
-``ros2 run viscobeam_ros simulator`` starts :class:`SimulatorNode` (name
-``viscobeam_simulator``).  It integrates the model core (:class:`~viscobeam_ros.simulation.
-Simulator` on an :class:`~viscobeam_ros.system.ArmSystem` with the motor drive) at a fixed
-rate, takes the motor voltage from a topic and publishes what the sensors of the hardware
-would.  The interface is documented in ``docs/simulator.md``; in short (relative names):
-
-======================================  ==========================================  ==========
-name                                    type                                        unit
-======================================  ==========================================  ==========
-sub ``motor/voltage``                   ``std_msgs/msg/Float64``                    V
-sub ``hub/disturbance_torque``          ``std_msgs/msg/Float64``                    N m
-pub ``joint_states``                    ``sensor_msgs/msg/JointState``              rad, rad/s, N m
-pub ``tip_deflection``                  ``std_msgs/msg/Float64``                    m
-pub ``motor/current``                   ``std_msgs/msg/Float64``                    A
-pub ``beam/deflection``                 ``sensor_msgs/msg/JointState`` (profile)    m, m/s
-pub ``beam/marker``                     ``visualization_msgs/msg/Marker``           m
-pub ``diagnostics``                     ``diagnostic_msgs/msg/DiagnosticArray``
-pub ``/clock`` (``publish_clock``)      ``rosgraph_msgs/msg/Clock``
-srv ``~/reset`` ``~/step``              ``std_srvs/srv/Trigger``
-srv ``~/pause``                         ``std_srvs/srv/SetBool``
-======================================  ==========================================  ==========
-
-Threads: a dedicated loop thread paces the ticks on absolute ``CLOCK_MONOTONIC`` deadlines,
-steps the core and publishes; the executor (in the caller's thread) serves subscriptions,
-services, parameters and the diagnostics timer.  A state lock serialises everything that
-changes the simulation (ticks, ``~/step``, ``~/pause``, ``~/reset``, rebuilds); a command lock
-guards latched commands, flags and counters for microseconds.  Commands are latched and
-applied from the next tick (zero-order hold).  Only node modules import rclpy; the physics is
-the ROS-free core.
+``ros2 run viscobeam_ros simulator`` starts :class:`SimulatorNode`: the model core
+(:class:`~viscobeam_ros.sim.simulator.Simulator`, motor drive) stepped at a fixed rate by a
+loop thread on absolute deadlines, the motor voltage taken from ``motor/voltage`` and the
+sensors published every tick.  Topics, services, parameters, threads and timing:
+docs/simulator.md.
 """
 
 from __future__ import annotations
@@ -193,7 +169,7 @@ class SimulatorNode(Node):
 
     @property
     def layout(self):
-        """:class:`~viscobeam_ros.system.StateLayout` of :attr:`state`."""
+        """:class:`~viscobeam_ros.model.system.StateLayout` of :attr:`state`."""
         return self._sim.system.layout
 
     @property

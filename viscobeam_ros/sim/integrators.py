@@ -529,7 +529,8 @@ def explicit_stability_limit(system: ArmSystem) -> float:
 
     For each mode of the linearised system (frequency ``w_k``, damping ratio
     ``z_k = (eta/E) w_k / 2``) the lagged-damping central difference is stable for
-    ``dt <= (2 / w_k) (sqrt(1 + z_k^2) - z_k)`` (model notes 7); the limit is the minimum.
+    ``dt <= (2 / w_k) (sqrt(1 + z_k^2) - z_k)`` (docs/paper-notes.md, item 7); the limit is the
+    minimum.
     """
     beam = system.beam
     m = beam.n + 1

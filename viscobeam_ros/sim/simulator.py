@@ -49,7 +49,7 @@ class Simulator:
     dt : float
         Step, s.
     integrator : str, optional
-        One of :data:`~viscobeam_ros.integrators.INTEGRATORS`; ``"auto"`` (default) is
+        One of :data:`~viscobeam_ros.sim.integrators.INTEGRATORS`; ``"auto"`` (default) is
         the exponential integrator for small ``n`` and the implicit midpoint rule above.
     substeps : int, optional
         Integrator substeps per step.

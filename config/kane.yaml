@@ -1,0 +1,42 @@
+# viscobeam_ros model parameters (SI units): the beam of Kane, Ryan & Banerjee (1987),
+# J. Guidance 10(2):139-151 -- L = 10 m, rho = 1.2 kg/m, EI = 7e10 * 2e-7 = 14000 N m^2,
+# clamped on the hub axis (r = 0), undamped; for the prescribed spin-up:
+#   viscobeam simulate --hub-angle-profile spinup:6,15 --duration 20 --config config/kane.yaml
+# Generated from viscobeam_ros/paper/common.py (KANE_BEAM):
+#   python -c 'from viscobeam_ros.paper.spinup import kane_config_yaml; print(kane_config_yaml(), end="")' > config/kane.yaml
+beam:
+  # link length L; allowed: > 0 (m)
+  length: 10.0
+  # mass per unit length rho; allowed: > 0 (kg/m)
+  mass_per_length: 1.2
+  # Young's modulus E; allowed: > 0 (Pa)
+  youngs_modulus: 70000000000.0
+  # area moment of the cross-section I (EI = E*I); allowed: > 0 (m^4)
+  second_moment: 2.0e-07
+  # Kelvin-Voigt viscosity eta (damping C = eta/E * K); allowed: >= 0 (Pa s)
+  viscosity: 0.0
+  # hub radius r (the beam root is at x = r); allowed: >= 0 (m)
+  hub_radius: 0.0
+  # finite-difference segments n (nodes 0..n, node 0 clamped); allowed: an integer >= 4 and <= 4096
+  segments: 8
+hub:
+  # hub moment of inertia I_H; allowed: > 0 (kg m^2)
+  inertia: 100.0
+motor:
+  # torque and back-emf constant K_m; allowed: > 0 (N m/A)
+  torque_constant: 0.05
+  # armature resistance R; allowed: > 0 (ohm)
+  resistance: 1.2
+  # armature inductance L'; allowed: > 0 (H)
+  inductance: 0.05
+  # rotor inertia J_m; allowed: >= 0 (kg m^2)
+  rotor_inertia: 0.0008
+  # gear ratio N (motor speed / hub speed); allowed: > 0
+  gear_ratio: 12.0
+  # rigid load J of the motor-alone model (Fig. 7) only; allowed: > 0 (kg m^2)
+  load_inertia: 0.02
+model:
+  # root condition: central (w_-1 = w_1, 2nd order) or paper (backward difference of Eq. 18, 1st order); allowed: one of central, paper
+  stencil: "central"
+  # include the centrifugal axial-force (foreshortening) stiffening of docs/paper-notes.md, item 9; allowed: true or false
+  geometric_stiffening: true
