@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rclpy
-from conftest import next_domain_id
+from conftest import reserved_domain
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -211,37 +211,37 @@ def ros_runs(tmp_path_factory):
         "    start_paused: true\n    marker_rate_hz: 0.0\n    command_timeout: 0.0\n"
         + "".join(f"{kind}_controller:\n  ros__parameters:\n    use_sim_time: true\n"
                   for kind in CONTROLLERS))
-    domain = next_domain_id()
-    env = _env(domain)
-    ros_args = ["--ros-args", "--params-file", str(params_file)]
-    sim = _start(["viscobeam_ros.ros.simulator_node", *ros_args], env, tmp / "simulator.log")
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    recorder = Recorder(context=ctx)
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(recorder)
-    runs = {"exit": {}, "wall": {}, "logs": tmp}
-    stop_signal = {"pd": signal.SIGTERM, "lqg": signal.SIGINT}
-    try:
-        for client in (recorder.reset_client, recorder.step_client):
-            assert client.wait_for_service(timeout_sec=START_TIMEOUT), \
-                (tmp / "simulator.log").read_text()
-        for kind in CONTROLLERS:
-            _call(recorder, executor, recorder.reset_client, Trigger.Request(), "~/reset")
-            wall = time.monotonic()
-            proc = _start(["viscobeam_ros.ros.controller_nodes", kind, *ros_args], env,
-                          tmp / f"{kind}.log")
-            try:
-                runs[kind] = _manoeuvre(recorder, executor, kind)
-            finally:
-                runs["exit"][kind] = _stop(proc, stop_signal[kind])
-            runs["wall"][kind] = time.monotonic() - wall
-    finally:
-        executor.shutdown()
-        recorder.destroy_node()
-        rclpy.try_shutdown(context=ctx)
-        runs["exit"]["simulator"] = _stop(sim, signal.SIGINT)
-    return runs
+    with reserved_domain() as domain:
+        env = _env(domain)
+        ros_args = ["--ros-args", "--params-file", str(params_file)]
+        sim = _start(["viscobeam_ros.ros.simulator_node", *ros_args], env, tmp / "simulator.log")
+        ctx = Context()
+        rclpy.init(context=ctx, domain_id=domain)
+        recorder = Recorder(context=ctx)
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(recorder)
+        runs = {"exit": {}, "wall": {}, "logs": tmp}
+        stop_signal = {"pd": signal.SIGTERM, "lqg": signal.SIGINT}
+        try:
+            for client in (recorder.reset_client, recorder.step_client):
+                assert client.wait_for_service(timeout_sec=START_TIMEOUT), \
+                    (tmp / "simulator.log").read_text()
+            for kind in CONTROLLERS:
+                _call(recorder, executor, recorder.reset_client, Trigger.Request(), "~/reset")
+                wall = time.monotonic()
+                proc = _start(["viscobeam_ros.ros.controller_nodes", kind, *ros_args], env,
+                              tmp / f"{kind}.log")
+                try:
+                    runs[kind] = _manoeuvre(recorder, executor, kind)
+                finally:
+                    runs["exit"][kind] = _stop(proc, stop_signal[kind])
+                runs["wall"][kind] = time.monotonic() - wall
+        finally:
+            executor.shutdown()
+            recorder.destroy_node()
+            rclpy.try_shutdown(context=ctx)
+            runs["exit"]["simulator"] = _stop(sim, signal.SIGINT)
+        return runs
 
 
 def _aligned(run: dict) -> tuple[dict, float]:

@@ -23,6 +23,7 @@ from ..io.config import find_config, load_config, model_params_yaml
 from ..io.runs import read_run
 from ..io.tables import RunLogError, RunTable
 from ..model.parameters import ArmParameters, ParameterError
+from ..ros.domains import DomainReservation, NoFreeDomainError, reserve_domain
 from ..viz.runs import MM_PER_M, plot_run
 from .common import (EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, CliError, Command, finite_float,
                      positive_float)
@@ -101,16 +102,15 @@ def _checked_inputs(args: argparse.Namespace) -> tuple[Path, ArmParameters]:
     return config, params
 
 
-def _domain(args: argparse.Namespace) -> int:
-    """``--domain-id``, or a free domain other than this process's own."""
-    from ..ros.launcher import LaunchError, pick_domain_id
+def _domain(args: argparse.Namespace) -> DomainReservation:
+    """``--domain-id``, or a reserved free domain other than this process's own."""
     if args.domain_id is not None:
-        return args.domain_id
+        return DomainReservation(args.domain_id)
     own = os.environ.get("ROS_DOMAIN_ID", "")
     try:
-        return pick_domain_id([int(own)] if own.isdigit() else [])
-    except LaunchError as exc:
-        raise CliError(str(exc)) from None
+        return reserve_domain(exclude=[int(own)] if own.isdigit() else [])
+    except NoFreeDomainError as exc:
+        raise CliError(f"{exc} (use --domain-id)") from None
 
 
 def run_demo(args: argparse.Namespace) -> int:
@@ -132,11 +132,16 @@ def run_demo(args: argparse.Namespace) -> int:
     CliError
         For a bad option, config or output directory (status 2).
     """
-    # rclpy is imported only when the demo runs, not by every viscobeam command
-    from ..ros.launcher import demo_processes, run_manoeuvre
     config, params = _checked_inputs(args)
     outdir = _demo_outdir(args.outdir)
-    domain = _domain(args)
+    with _domain(args) as reservation:
+        return _run(args, config, params, outdir, reservation.domain)
+
+
+def _run(args, config: Path, params: ArmParameters, outdir: Path, domain: int) -> int:
+    """Write the params file, run the processes in ``domain``, report."""
+    # rclpy is imported only when the demo runs, not by every viscobeam command
+    from ..ros.launcher import demo_processes, run_manoeuvre
     prog = args._parser.prog
     logs = outdir / "logs"
     outdir.mkdir()

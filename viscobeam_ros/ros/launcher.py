@@ -9,9 +9,7 @@ from __future__ import annotations
 
 import ctypes
 import os
-import random
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -32,8 +30,6 @@ from .parameters import NODE_NAME as SIMULATOR_NODE
 STARTUP_TIMEOUT = 60.0
 #: Waits after SIGINT, then after SIGTERM, before escalating, s.
 STOP_TIMEOUTS = (10.0, 5.0)
-#: Domain ids picked from (0..101 are free of ephemeral-port clashes on Linux).
-DOMAIN_IDS = range(1, 102)
 #: Node names started by :func:`demo_processes`.
 CONTROLLER_NODE = "lqg_controller"
 RECORDER_NODE = "recorder"
@@ -41,35 +37,6 @@ RECORDER_NODE = "recorder"
 RECORDED_AT_START = tuple(f"/{name}" for name in topics.RECORDED)
 #: Lines of a failed process's log shown in an error.
 LOG_TAIL = 8
-
-
-class LaunchError(RuntimeError):
-    """The processes cannot be launched as asked (the message says why)."""
-
-
-def _domain_in_use(domain: int) -> bool:
-    """``True`` if a DDS participant on this host holds a unicast port of ``domain``.
-
-    Fast DDS binds the unicast metatraffic port ``7410 + 250 domain + 2 k`` of its k-th
-    participant; the first few are probed.
-    """
-    for k in range(4):
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-            try:
-                sock.bind(("0.0.0.0", 7410 + 250 * domain + 2 * k))
-            except OSError:
-                return True
-    return False
-
-
-def pick_domain_id(exclude: Sequence[int] = ()) -> int:
-    """A ROS domain id of :data:`DOMAIN_IDS` no participant on this host uses."""
-    candidates = [d for d in DOMAIN_IDS if d not in exclude]
-    random.shuffle(candidates)
-    for domain in candidates:
-        if not _domain_in_use(domain):
-            return domain
-    raise LaunchError("no free ROS domain id in 1..101 on this host; use --domain-id")
 
 
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
