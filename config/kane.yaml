@@ -5,35 +5,35 @@
 # Generated from viscobeam_ros/paper/common.py (KANE_BEAM):
 #   python -c 'from viscobeam_ros.paper.spinup import kane_config_yaml; print(kane_config_yaml(), end="")' > config/kane.yaml
 beam:
-  # link length L; allowed: > 0 (m)
+  # link length L; allowed: >= 0.001 and <= 1000 (m)
   length: 10.0
-  # mass per unit length rho; allowed: > 0 (kg/m)
+  # mass per unit length rho; allowed: >= 1e-06 and <= 100000 (kg/m)
   mass_per_length: 1.2
-  # Young's modulus E; allowed: > 0 (Pa)
+  # Young's modulus E; allowed: >= 1000 and <= 1e+13 (Pa)
   youngs_modulus: 70000000000.0
-  # area moment of the cross-section I (EI = E*I); allowed: > 0 (m^4)
+  # area moment of the cross-section I (EI = E*I); allowed: >= 1e-24 and <= 10 (m^4)
   second_moment: 2.0e-07
-  # Kelvin-Voigt viscosity eta (damping C = eta/E * K); allowed: >= 0 (Pa s)
+  # Kelvin-Voigt viscosity eta (damping C = eta/E * K); allowed: >= 0 and <= 1e+16 (Pa s)
   viscosity: 0.0
-  # hub radius r (the beam root is at x = r); allowed: >= 0 (m)
+  # hub radius r (the beam root is at x = r); allowed: >= 0 and <= 100 (m)
   hub_radius: 0.0
   # finite-difference segments n (nodes 0..n, node 0 clamped); allowed: an integer >= 4 and <= 4096
   segments: 8
 hub:
-  # hub moment of inertia I_H; allowed: > 0 (kg m^2)
+  # hub moment of inertia I_H; allowed: >= 1e-09 and <= 1e+09 (kg m^2)
   inertia: 100.0
 motor:
-  # torque and back-emf constant K_m; allowed: > 0 (N m/A)
+  # torque and back-emf constant K_m; allowed: >= 1e-06 and <= 1000 (N m/A)
   torque_constant: 0.05
-  # armature resistance R; allowed: > 0 (ohm)
+  # armature resistance R; allowed: >= 1e-06 and <= 1e+06 (ohm)
   resistance: 1.2
-  # armature inductance L'; allowed: > 0 (H)
+  # armature inductance L'; allowed: >= 1e-09 and <= 1000 (H)
   inductance: 0.05
-  # rotor inertia J_m; allowed: >= 0 (kg m^2)
+  # rotor inertia J_m; allowed: >= 0 and <= 1000 (kg m^2)
   rotor_inertia: 0.0008
-  # gear ratio N (motor speed / hub speed); allowed: > 0
+  # gear ratio N (motor speed / hub speed); allowed: >= 0.001 and <= 100000
   gear_ratio: 12.0
-  # rigid load J of the motor-alone model (Fig. 7) only; allowed: > 0 (kg m^2)
+  # rigid load J of the motor-alone model (Fig. 7) only; allowed: >= 1e-09 and <= 1e+09 (kg m^2)
   load_inertia: 0.02
 model:
   # root condition: central (w_-1 = w_1, 2nd order) or paper (backward difference of Eq. 18, 1st order); allowed: one of central, paper

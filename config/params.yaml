@@ -16,7 +16,7 @@ viscobeam_simulator:
     #   allowed: one of auto, exponential, midpoint, central-difference; applied by rebuilding the model at the current state
     integrator: "auto"
     # simulated seconds per wall-clock second; 0 = as fast as possible
-    #   allowed: >= 0 and <= 1000; applied at the next tick
+    #   allowed: 0 (off) or >= 0.001 and <= 1000; applied at the next tick
     real_time_factor: 1.0
     # publish /clock with the simulation time (stamps then start at 0); needed by use_sim_time nodes whenever real_time_factor != 1
     #   allowed: true or false; read-only (set at start): it fixes the time origin of the stamps (0 with /clock, else start time)
@@ -25,10 +25,10 @@ viscobeam_simulator:
     #   allowed: true or false; read-only (set at start): it only describes the start
     start_paused: false
     # watchdog: the voltage drops to 0 after this much simulation time without a valid command; 0 disables it
-    #   allowed: >= 0 and <= 3600 (s); applied at the next tick
+    #   allowed: 0 (off) or >= 0.001 and <= 3600 (s); applied at the next tick
     command_timeout: 1.0
     # motor voltage commands are clipped to +-voltage_limit
-    #   allowed: > 0 and <= 10000 (V); applied at the next tick
+    #   allowed: >= 0.001 and <= 10000 (V); applied at the next tick
     voltage_limit: 24.0
     # hub disturbance torque commands are clipped to +-disturbance_limit
     #   allowed: >= 0 and <= 1e+06 (N m); applied at the next tick
@@ -40,58 +40,58 @@ viscobeam_simulator:
     #   allowed: any string; applied at the next tick
     frame_id: "base_link"
     # hub angle of the rest state at start and after ~/reset
-    #   allowed: any finite value (rad); used at the next ~/reset
+    #   allowed: >= -10000 and <= 10000 (rad); used at the next ~/reset
     initial_angle: 0.0
     # rate of the beam marker in simulation time (every round(rate_hz / marker_rate_hz) ticks); 0 disables it
-    #   allowed: >= 0 and <= 1000 (Hz); applied at the next tick
+    #   allowed: 0 (off) or >= 0.01 and <= 1000 (Hz); applied at the next tick
     marker_rate_hz: 30.0
     # exaggeration of the deflection drawn by the marker (marker only)
     #   allowed: >= 0 and <= 1e+06; applied at the next tick
     marker_deflection_scale: 1.0
     beam:
       # link length L
-      #   allowed: > 0 (m); applied by rebuilding the model at the current state
+      #   allowed: >= 0.001 and <= 1000 (m); applied by rebuilding the model at the current state
       length: 1.0
       # mass per unit length rho
-      #   allowed: > 0 (kg/m); applied by rebuilding the model at the current state
+      #   allowed: >= 1e-06 and <= 100000 (kg/m); applied by rebuilding the model at the current state
       mass_per_length: 1.0
       # Young's modulus E
-      #   allowed: > 0 (Pa); applied by rebuilding the model at the current state
+      #   allowed: >= 1000 and <= 1e+13 (Pa); applied by rebuilding the model at the current state
       youngs_modulus: 1000000.0
       # area moment of the cross-section I (EI = E*I)
-      #   allowed: > 0 (m^4); applied by rebuilding the model at the current state
+      #   allowed: >= 1e-24 and <= 10 (m^4); applied by rebuilding the model at the current state
       second_moment: 0.00148
       # Kelvin-Voigt viscosity eta (damping C = eta/E * K)
-      #   allowed: >= 0 (Pa s); applied by rebuilding the model at the current state
+      #   allowed: >= 0 and <= 1e+16 (Pa s); applied by rebuilding the model at the current state
       viscosity: 35.0
       # hub radius r (the beam root is at x = r)
-      #   allowed: >= 0 (m); applied by rebuilding the model at the current state
+      #   allowed: >= 0 and <= 100 (m); applied by rebuilding the model at the current state
       hub_radius: 0.075
       # finite-difference segments n (nodes 0..n, node 0 clamped)
       #   allowed: an integer >= 4 and <= 4096; read-only (set at start): it changes the size of the state vector
       segments: 8
     hub:
       # hub moment of inertia I_H
-      #   allowed: > 0 (kg m^2); applied by rebuilding the model at the current state
+      #   allowed: >= 1e-09 and <= 1e+09 (kg m^2); applied by rebuilding the model at the current state
       inertia: 0.0174
     motor:
       # torque and back-emf constant K_m
-      #   allowed: > 0 (N m/A); applied by rebuilding the model at the current state
+      #   allowed: >= 1e-06 and <= 1000 (N m/A); applied by rebuilding the model at the current state
       torque_constant: 0.05
       # armature resistance R
-      #   allowed: > 0 (ohm); applied by rebuilding the model at the current state
+      #   allowed: >= 1e-06 and <= 1e+06 (ohm); applied by rebuilding the model at the current state
       resistance: 1.2
       # armature inductance L'
-      #   allowed: > 0 (H); applied by rebuilding the model at the current state
+      #   allowed: >= 1e-09 and <= 1000 (H); applied by rebuilding the model at the current state
       inductance: 0.05
       # rotor inertia J_m
-      #   allowed: >= 0 (kg m^2); applied by rebuilding the model at the current state
+      #   allowed: >= 0 and <= 1000 (kg m^2); applied by rebuilding the model at the current state
       rotor_inertia: 0.0008
       # gear ratio N (motor speed / hub speed)
-      #   allowed: > 0; applied by rebuilding the model at the current state
+      #   allowed: >= 0.001 and <= 100000; applied by rebuilding the model at the current state
       gear_ratio: 12.0
       # rigid load J of the motor-alone model (Fig. 7) only
-      #   allowed: > 0 (kg m^2); applied by rebuilding the model at the current state
+      #   allowed: >= 1e-09 and <= 1e+09 (kg m^2); applied by rebuilding the model at the current state
       load_inertia: 0.02
     model:
       # root condition: central (w_-1 = w_1, 2nd order) or paper (backward difference of Eq. 18, 1st order)

@@ -112,7 +112,9 @@ def test_config_set_substeps_and_explicit_integrator(capsys, tmp_path):
                            "--integrator", "central-difference", "--substeps", "20",
                            "--output", out_csv)
     assert status == 0, err
-    assert err == ""  # 1 ms / 20 is below the explicit stability limit: no warning
+    # 1 ms / 20 is below the explicit stability limit: no stability warning (the first-order
+    # scheme's power balance does miss by ~1e-3, and the run says so)
+    assert "stability limit" not in err
     assert "4 segments" in out and "central-difference" in out and "20 substeps" in out
     assert read_csv(out_csv)[1].shape[0] == 51
 
@@ -484,3 +486,13 @@ def test_progress_silent_for_a_short_run_on_a_terminal(monkeypatch):
 
 def test_progress_never_written_to_a_pipe_or_file(monkeypatch):
     assert drive(monkeypatch, io.StringIO(), seconds_per_step=1.0) == ""  # 1000 s, a pipe
+
+
+@pytest.mark.parametrize("integrator, warned", [("auto", False), ("exponential", True)])
+def test_simulate_checks_its_own_power_balance(capsys, integrator, warned):
+    # eta = 1e15 Pa s: the exponential integrator loses accuracy (auto avoids it); the run
+    # that misses its power balance says so instead of printing a silently wrong result
+    status, out, err = run(capsys, "simulate", "--voltage-square", "5,0.5", "--duration", "1",
+                           "--set", "beam.viscosity=1e15", "--integrator", integrator)
+    assert status == 0
+    assert ("power balance misses" in err) == warned

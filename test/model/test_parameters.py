@@ -1,13 +1,17 @@
 """Parameters: defaults, YAML config, overrides and every bad-input message."""
 
 import dataclasses
+import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from viscobeam_ros.io.config import load_config, parse_overrides, render_config_yaml
-from viscobeam_ros.model.parameters import ArmParameters, ParameterError, parameter_specs
+from viscobeam_ros.model.parameters import (MIN_SEGMENTS, ArmParameters, ParameterError,
+                                            parameter_specs)
 from viscobeam_ros.model.system import ArmSystem
+from viscobeam_ros.sim.integrators import IntegrationError, make_stepper
 
 ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_YAML = ROOT / "config" / "default.yaml"
@@ -72,25 +76,37 @@ def test_round_trip_flat():
 BAD_VALUES = [
     ("beam.segments=3", "beam.segments", ">= 4"),
     ("beam.segments=8.5", "beam.segments", "integer"),
-    ("beam.length=0", "beam.length", "> 0"),
-    ("beam.length=-1", "beam.length", "> 0"),
+    ("beam.length=0", "beam.length", "out of range"),
+    ("beam.length=-1", "beam.length", "out of range"),
     ("beam.length=nan", "beam.length", "not finite"),
     ("beam.length=inf", "beam.length", "not finite"),
-    ("beam.mass_per_length=0", "beam.mass_per_length", "> 0"),
-    ("beam.youngs_modulus=-5", "beam.youngs_modulus", "> 0"),
-    ("beam.second_moment=0", "beam.second_moment", "> 0"),
+    ("beam.mass_per_length=0", "beam.mass_per_length", "out of range"),
+    ("beam.youngs_modulus=-5", "beam.youngs_modulus", "out of range"),
+    ("beam.second_moment=0", "beam.second_moment", "out of range"),
     ("beam.viscosity=-1", "beam.viscosity", ">= 0"),
     ("beam.hub_radius=-0.1", "beam.hub_radius", ">= 0"),
-    ("hub.inertia=0", "hub.inertia", "> 0"),
-    ("motor.resistance=0", "motor.resistance", "> 0"),
-    ("motor.inductance=-1", "motor.inductance", "> 0"),
+    ("hub.inertia=0", "hub.inertia", "out of range"),
+    ("motor.resistance=0", "motor.resistance", "out of range"),
+    ("motor.inductance=-1", "motor.inductance", "out of range"),
     ("motor.rotor_inertia=-1", "motor.rotor_inertia", ">= 0"),
-    ("motor.gear_ratio=0", "motor.gear_ratio", "> 0"),
-    ("motor.load_inertia=0", "motor.load_inertia", "> 0"),
+    ("motor.gear_ratio=0", "motor.gear_ratio", "out of range"),
+    ("motor.load_inertia=0", "motor.load_inertia", "out of range"),
     ("motor.torque_constant=abc", "motor.torque_constant", "must be a number"),
     ("model.stencil=upwind", "model.stencil", "central, paper"),
     ("model.geometric_stiffening=3", "model.geometric_stiffening", "boolean"),
     ("beam.length=true", "beam.length", "must be a number"),
+    # absurd values the ranges used to let through (they crashed the model build)
+    ("beam.length=1e-300", "beam.length", ">= 0.001"),
+    ("beam.length=1e308", "beam.length", "<= 1000"),
+    ("beam.viscosity=1e308", "beam.viscosity", "<= 1e+16"),
+    ("beam.second_moment=1e300", "beam.second_moment", "<= 10"),
+    ("beam.youngs_modulus=1e300", "beam.youngs_modulus", "<= 1e+13"),
+    ("beam.mass_per_length=1e-300", "beam.mass_per_length", ">= 1e-06"),
+    ("beam.hub_radius=1e300", "beam.hub_radius", "<= 100"),
+    ("motor.inductance=1e-300", "motor.inductance", ">= 1e-09"),
+    ("motor.torque_constant=1e300", "motor.torque_constant", "<= 1000"),
+    ("motor.rotor_inertia=1e308", "motor.rotor_inertia", "<= 1000"),
+    ("motor.gear_ratio=1e200", "motor.gear_ratio", "<= 100000"),
 ]
 
 
@@ -145,3 +161,69 @@ def test_hub_too_light_for_the_discretisation():
     p = ArmParameters().with_values({"hub.inertia": 1e-4, "beam.segments": 4})
     with pytest.raises(ParameterError, match="hub.inertia"):
         ArmSystem(p, "torque")
+
+
+# -- every range is finite, and every value in it builds a model or is refused by name -------
+def _numeric_specs():
+    """Every numeric spec a user can set: model keys, controller designs, node parameters."""
+    from viscobeam_ros.control.design import LQGDesign, PDDesign
+    specs = list(parameter_specs().values())
+    for design in (PDDesign, LQGDesign):
+        specs += list(design.specs().values())
+    return [s for s in specs if s.kind in (int, float)]
+
+
+def test_every_numeric_range_has_finite_bounds():
+    unbounded = [s.key for s in _numeric_specs()
+                 if s.low is None or s.high is None
+                 or not (math.isfinite(s.low) and math.isfinite(s.high))]
+    assert unbounded == []
+
+
+def _corner_values():
+    """(key, value) at each end of each model key's range (n kept small except once)."""
+    for key, spec in parameter_specs().items():
+        if spec.kind is float:
+            yield key, float(spec.low)
+            yield key, float(spec.high)
+    yield "beam.segments", MIN_SEGMENTS
+
+
+@pytest.mark.parametrize("key,value", list(_corner_values()))
+@pytest.mark.parametrize("drive", ["motor", "torque"])
+def test_range_ends_build_or_are_refused_by_name(key, value, drive):
+    # Absurd but in-range values (a 1 mm beam of 1e13 Pa, a 1e-9 H armature, ...) either give
+    # a model and a stepper, or the package's ParameterError naming what to change; never
+    # ZeroDivisionError, OverflowError, LinAlgError or a non-finite matrix.
+    params = ArmParameters().with_values({key: value})
+    try:
+        system = ArmSystem(params, drive)
+        stepper = make_stepper(system, 1e-3)
+    except ParameterError as exc:
+        assert "=" in str(exc) or key in str(exc)
+        return
+    x = system.rest_state()
+    u = np.ones(system.n_inputs)
+    try:
+        x = stepper.advance(x, u)
+    except IntegrationError:
+        return                           # refused at run time with the package's error
+    assert np.all(np.isfinite(x))
+
+
+def test_any_numeric_failure_of_the_build_becomes_a_parameter_error(monkeypatch):
+    # The translation net under every build: an arithmetic failure inside the matrices (here
+    # forced) reaches the user as the package's ParameterError naming the parameters farthest
+    # from their defaults, not as ZeroDivisionError.
+    from viscobeam_ros.model import beam
+
+    def fail(params):
+        raise ZeroDivisionError("float division by zero")
+
+    monkeypatch.setattr(beam.BeamHubModel, "from_parameters", fail)
+    params = ArmParameters().with_values({"beam.length": 1e-3, "motor.inductance": 10.0})
+    with pytest.raises(ParameterError) as err:
+        ArmSystem(params, "motor")
+    text = str(err.value)
+    assert "cannot be built" in text and "division by zero" in text
+    assert "beam.length = 0.001" in text and "motor.inductance = 10" in text

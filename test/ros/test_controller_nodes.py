@@ -410,8 +410,8 @@ def test_lqg_node_uses_the_configured_plant(ros_context):
 @pytest.mark.parametrize("kind, name, value, needles", [
     ("pd", "kp", -1.0, ("kp", "out of range")),
     ("pd", "kp", 5, ("kp", "expected double", "5.0")),
-    ("pd", "stale_timeout", 0.0, ("stale_timeout", "> 0")),
-    ("lqg", "tip_noise", 0.0, ("tip_noise", "> 0")),
+    ("pd", "stale_timeout", 0.0, ("stale_timeout", ">= 0.001")),
+    ("lqg", "tip_noise", 0.0, ("tip_noise", ">= 1e-12")),
     ("lqg", "beam.length", -0.5, ("beam.length",)),
     ("lqg", "config_file", "/nonexistent/arm.yaml", ("config_file", "/nonexistent/arm.yaml")),
 ])

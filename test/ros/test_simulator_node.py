@@ -175,8 +175,9 @@ def test_every_parameter_declared_with_descriptor_from_the_specs(make_sim):
             assert f"({spec.unit})" in desc.description, name
         assert rp.allowed_text(spec) in desc.additional_constraints
         if spec.kind is float and spec.low is not None:
+            # the descriptor's closed range also admits the value that switches a feature off
             rng = desc.floating_point_range[0]
-            assert rng.from_value == spec.low
+            assert rng.from_value == (spec.low if spec.off is None else min(spec.low, spec.off))
             assert rng.to_value == (math.inf if spec.high is None else spec.high)
         if spec.kind is int:
             rng = desc.integer_range[0]
@@ -225,11 +226,16 @@ NO_ROTOR = {"motor.rotor_inertia": 0.0}
 
 @pytest.mark.parametrize("name, value, words, extra", [
     ("beam.length", -1.0, "out of range", {}),        # refused by the descriptor range
-    ("beam.length", 0.0, "> 0", {}),                   # open bound: the core's spec.check
+    ("beam.length", 0.0, ">= 0.001", {}),              # physical bound of the core's spec
     ("beam.length", 2, "write 2.0", {}),               # integer for a double
     ("integrator", "rk4", "not allowed", {}),
     ("rate_hz", 0, "out of range", {}),
     ("hub.inertia", 1e-9, "too small", NO_ROTOR),      # consistency of the model
+    # in range before, they killed the loop thread or the node: now below the physical bound
+    ("real_time_factor", 1e-20, "0 (off) or >= 0.001", {}),
+    ("real_time_factor", 5e-324, "0 (off) or >= 0.001", {}),
+    ("marker_rate_hz", 5e-324, "0 (off) or >= 0.01", {}),
+    ("beam.viscosity", 1e308, "<= 1e+16", {}),
 ])
 def test_bad_parameter_at_start_raises_naming_it(ctx, name, value, words, extra):
     overrides = [Parameter(k, value=v) for k, v in {**extra, name: value}.items()]

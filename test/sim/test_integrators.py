@@ -8,8 +8,9 @@ from viscobeam_ros.model.parameters import ArmParameters
 from viscobeam_ros.model.system import ArmSystem
 from viscobeam_ros.sim.integrators import (ExplicitCentralDifference, ExponentialIntegrator,
                                            ImplicitMidpoint, IntegrationError,
-                                           explicit_stability_limit, make_stepper)
-from viscobeam_ros.sim.signals import SpinUpProfile
+                                           explicit_stability_limit, make_stepper,
+                                           resolve_integrator)
+from viscobeam_ros.sim.signals import SpinUpProfile, VoltageSquare, VoltageTable
 from viscobeam_ros.sim.simulator import Simulator, simulate
 
 PULSE = 0.55          # N m, Table 1 / Fig. 3
@@ -239,25 +240,25 @@ def test_substeps_equal_smaller_steps(cls):
 
 
 def test_zero_order_hold_is_causal():
-    """The state at t_k depends only on the inputs held before t_k (no look-ahead)."""
+    """The state at t_k depends only on the inputs held before t_k: a voltage that switches
+    at t = 0.1 s changes nothing up to and including the state at 0.1 s, and the next one."""
     system = make("motor")
-    a = Simulator(system, 1e-3)
-    b = Simulator(system, 1e-3)
-    for k in range(100):
-        a.step([5.0, 0.0])
-        b.step([5.0, 0.0])
-    assert np.array_equal(a.x, b.x)
-    a.step([-5.0, 0.0])
-    b.step([5.0, 0.0])
-    assert not np.array_equal(a.x, b.x)
-    assert a.time == b.time == pytest.approx(0.101, abs=0)
+    steady = simulate(system, VoltageTable(np.array([0.0]), np.array([5.0])), 0.2, 1e-3)
+    switched = simulate(system, VoltageTable(np.array([0.0, 0.1]), np.array([5.0, -5.0])),
+                        0.2, 1e-3)
+    k = 100                                  # t_k = 0.1 s, where the second input starts
+    assert np.array_equal(steady.states[:k + 1], switched.states[:k + 1])
+    assert not np.allclose(steady.states[k + 1], switched.states[k + 1], rtol=0, atol=1e-12)
 
 
-def test_sim_time_is_steps_times_dt():
+def test_sim_time_is_steps_times_dt_without_accumulated_rounding():
     sim = Simulator(make(), 1e-3)
+    accumulated = 0.0
     for _ in range(12345):
-        sim.steps += 1              # the clock, not the physics, is under test
-    assert sim.time == 12345 * 1e-3
+        sim.step([0.0])
+        accumulated += 1e-3
+    assert sim.steps == 12345 and sim.time == 12345 * 1e-3
+    assert accumulated != 12345 * 1e-3     # a summed clock would have drifted by rounding
 
 
 def test_non_finite_state_raises_and_keeps_state():
@@ -268,6 +269,45 @@ def test_non_finite_state_raises_and_keeps_state():
     with pytest.raises(IntegrationError):
         sim.step([np.nan, 0.0])
     assert np.array_equal(sim.x, before) and sim.steps == 1
+
+
+@pytest.mark.parametrize("integrator", ["exponential", "midpoint", "central-difference"])
+def test_a_failed_step_leaves_the_stepper_usable(integrator):
+    # A step that overflows must not poison the stepper (force history, counters, energy
+    # ledger): the next valid steps give exactly what a stepper that never failed gives.
+    system = make("motor")
+    dt = 1e-3 if integrator != "central-difference" else 1e-4
+    failed = Simulator(system, dt, integrator, track_energy=True)
+    clean = Simulator(system, dt, integrator, track_energy=True)
+    for sim in (failed, clean):
+        for _ in range(20):
+            sim.step([5.0, 0.0])
+    with pytest.raises(IntegrationError):
+        failed.step([np.inf, 0.0])
+    for sim in (failed, clean):
+        for _ in range(20):
+            sim.step([-5.0, 0.0])
+    assert np.array_equal(failed.x, clean.x)
+    assert failed.ledger == clean.ledger and failed.stepper.stats == clean.stepper.stats
+
+
+def test_auto_avoids_the_exponential_where_it_loses_accuracy():
+    # eta/E = 1e9 s: the stiff damped modes make scaling-and-squaring lose ~eps ||hA|| = 2e-2
+    # of e^{hA}; auto hands over to the midpoint rule, which an independent finer run
+    # confirms, and every run checks its own power balance.
+    stiff = make("motor", **{"beam.viscosity": 1e15})
+    assert resolve_integrator(stiff, "auto", 1e-3) == "midpoint"
+    assert resolve_integrator(make("motor"), "auto", 1e-3) == "exponential"
+    square = VoltageSquare(5.0, 0.5)
+    auto = simulate(stiff, square, 1.0, 1e-3)
+    fine = simulate(stiff, square, 1.0, 1e-4, "midpoint")
+    # the 1 ms and 0.1 ms midpoint runs differ by 4.1e-8 rad (truncation, O(dt^2)); 1e-6 rad
+    # leaves room for it and is 1e4 times below the exponential's 1.7e-2 rad
+    assert auto.column("theta")[-1] == pytest.approx(fine.column("theta")[-1], abs=1e-6)
+    assert auto.power_balance_warning() is None
+    forced = simulate(stiff, square, 1.0, 1e-3, "exponential")
+    assert abs(forced.column("theta")[-1] - fine.column("theta")[-1]) > 1e-3
+    assert "power balance" in forced.power_balance_warning()
 
 
 def test_explicit_scheme_stability_limit_matches_notes():

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..io.tables import read_voltage_table, write_table
+from ..model.parameters import ParameterError
 from ..model.system import ArmSystem
 from ..sim.integrators import INTEGRATORS, IntegrationError, explicit_stability_limit
 from ..sim.signals import InputError, SpinUpProfile, TorquePulse, VoltageSquare, \
@@ -157,6 +158,9 @@ def run_simulate(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     result = _run(args, system, signal, n_steps, limit)
     wall = time.perf_counter() - start
+    balance = result.power_balance_warning()
+    if balance is not None:
+        warn(args, balance)
     if output is not None:
         try:
             write_table(output, result.columns())
@@ -219,6 +223,8 @@ def _run(args: argparse.Namespace, system: ArmSystem, signal, n_steps: int,
         with progress(args._parser.prog) as bar, np.errstate(over="ignore", invalid="ignore"):
             return simulate(system, signal, n_steps * dt, dt, args.integrator,
                             args.substeps, progress=bar)
+    except ParameterError as exc:  # the step's matrices cannot be built for this dt
+        raise CliError(str(exc)) from None
     except IntegrationError as exc:
         hint = ""
         if limit is not None:

@@ -16,7 +16,7 @@ import numpy as np
 from scipy.linalg import solve_discrete_are
 
 from ..model import statespace
-from ..model.parameters import ArmParameters, ParameterError
+from ..model.parameters import NUMERIC_ERRORS, ArmParameters, ParameterError, build_error
 from ..model.system import ArmSystem
 from .design import LQGDesign, Measurement, PDDesign, design_class
 
@@ -193,8 +193,12 @@ class LQGController(Controller):
         design = design or LQGDesign()
         self.system = ArmSystem(params, drive="motor")
         self.outputs = design.measured_outputs
-        continuous = statespace.linearize(self.system, outputs=self.outputs)
-        self.model = statespace.discretize(continuous, design.period)
+        try:
+            with np.errstate(over="raise", divide="raise", invalid="raise"):
+                continuous = statespace.linearize(self.system, outputs=self.outputs)
+                self.model = statespace.discretize(continuous, design.period)
+        except NUMERIC_ERRORS as exc:
+            raise build_error(params, "the LQG design model", exc) from None
         a, b, c = (np.asarray(m) for m in (self.model.A, self.model.B, self.model.C))
         self._a, self._bv, self._c = a, b[:, 0], c
         self.gain = _lqr_gain(a, b[:, :1], _state_weights(self.system, design),

@@ -140,9 +140,12 @@ class _Design:
         return 1.0 / self.rate_hz  # type: ignore[attr-defined]
 
 
-_RATE = dict(low=0.0, low_open=True, high=MAX_RATE_HZ)
-_POSITIVE = dict(low=0.0, low_open=True)
-_NONNEGATIVE = dict(low=0.0)
+#: Finite bounds of the design fields: rates from 0.1 Hz; gains, weights and noise levels
+#: over 12 decades, beyond any design that makes sense for a rig of this size.
+MIN_RATE_HZ = 0.1
+_RATE = dict(low=MIN_RATE_HZ, high=MAX_RATE_HZ)
+_POSITIVE = dict(low=1e-12, high=1e12)
+_NONNEGATIVE = dict(low=0.0, high=1e12)
 
 
 @dataclass(frozen=True)

@@ -17,6 +17,8 @@ import numbers
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Mapping
 
+import numpy as np
+
 
 #: Allowed values of ``model.stencil``.
 STENCILS = ("central", "paper")
@@ -52,6 +54,9 @@ class ParameterSpec:
         ``True`` if the lower bound itself is excluded (``value > low``).
     choices : tuple of str or None
         Allowed values of a string parameter.
+    off : float or None
+        A value outside ``[low, high]`` that is allowed too because it switches the feature
+        off (``0`` for "no limit", "disabled", "as fast as possible").
     """
 
     key: str
@@ -63,6 +68,7 @@ class ParameterSpec:
     high: float | None = None
     low_open: bool = False
     choices: tuple[str, ...] | None = None
+    off: float | None = None
 
     def range_text(self) -> str:
         """Human-readable allowed range, e.g. ``"> 0 (m)"`` or ``"one of central, paper"``."""
@@ -78,6 +84,8 @@ class ParameterSpec:
         text = " and ".join(parts) if parts else "any finite value"
         if self.kind is int:
             text = "an integer " + text
+        if self.off is not None:
+            text = f"{self.off:g} (off) or {text}"
         return f"{text} ({self.unit})" if self.unit else text
 
     def check(self, value: Any) -> Any:
@@ -90,7 +98,7 @@ class ParameterSpec:
             too_low = self.low is not None and (
                 value <= self.low if self.low_open else value < self.low)
             too_high = self.high is not None and value > self.high
-            if too_low or too_high:
+            if (too_low or too_high) and value != self.off:
                 raise ParameterError(f"{self.key} = {value!r} is out of range; "
                                      f"allowed: {self.range_text()}")
         if self.choices is not None and value not in self.choices:
@@ -149,15 +157,18 @@ class BeamParameters(_Section):
     """Euler-Bernoulli link with Kelvin-Voigt material (paper, Table 1)."""
 
     SECTION = "beam"
-    length: float = _param(1.0, "m", "link length L", low=0.0, low_open=True)
+    # Bounds: finite and physical, wide enough for every arm from a 1 mm MEMS cantilever to a
+    # 1 km boom (the Kane beam is 10 m, the soft arm 0.8 m); docs/model.md, "Parameters".
+    length: float = _param(1.0, "m", "link length L", low=1e-3, high=1e3)
     mass_per_length: float = _param(1.0, "kg/m", "mass per unit length rho",
-                                    low=0.0, low_open=True)
-    youngs_modulus: float = _param(1.0e6, "Pa", "Young's modulus E", low=0.0, low_open=True)
+                                    low=1e-6, high=1e5)
+    youngs_modulus: float = _param(1.0e6, "Pa", "Young's modulus E", low=1e3, high=1e13)
     second_moment: float = _param(1.48e-3, "m^4", "area moment of the cross-section I (EI = E*I)",
-                                  low=0.0, low_open=True)
+                                  low=1e-24, high=10.0)
     viscosity: float = _param(35.0, "Pa s", "Kelvin-Voigt viscosity eta (damping C = eta/E * K)",
-                              low=0.0)
-    hub_radius: float = _param(0.075, "m", "hub radius r (the beam root is at x = r)", low=0.0)
+                              low=0.0, high=1e16)
+    hub_radius: float = _param(0.075, "m", "hub radius r (the beam root is at x = r)",
+                               low=0.0, high=100.0)
     segments: int = _param(8, "", "finite-difference segments n (nodes 0..n, node 0 clamped)",
                            low=MIN_SEGMENTS, high=MAX_SEGMENTS)
 
@@ -178,7 +189,7 @@ class HubParameters(_Section):
 
     SECTION = "hub"
     inertia: float = _param(0.0174, "kg m^2", "hub moment of inertia I_H",
-                            low=0.0, low_open=True)
+                            low=1e-9, high=1e9)
 
 
 @dataclass(frozen=True)
@@ -186,16 +197,17 @@ class MotorParameters(_Section):
     """Armature-controlled DC motor and gearbox (paper, Section 6)."""
 
     SECTION = "motor"
+    # Bounds: from micro-motors (K_m ~ 1 mN m/A, L' ~ 10 uH) to industrial drives, with margin.
     torque_constant: float = _param(0.05, "N m/A", "torque and back-emf constant K_m",
-                                    low=0.0, low_open=True)
-    resistance: float = _param(1.2, "ohm", "armature resistance R", low=0.0, low_open=True)
-    inductance: float = _param(0.05, "H", "armature inductance L'", low=0.0, low_open=True)
-    rotor_inertia: float = _param(8.0e-4, "kg m^2", "rotor inertia J_m", low=0.0)
+                                    low=1e-6, high=1e3)
+    resistance: float = _param(1.2, "ohm", "armature resistance R", low=1e-6, high=1e6)
+    inductance: float = _param(0.05, "H", "armature inductance L'", low=1e-9, high=1e3)
+    rotor_inertia: float = _param(8.0e-4, "kg m^2", "rotor inertia J_m", low=0.0, high=1e3)
     gear_ratio: float = _param(12.0, "", "gear ratio N (motor speed / hub speed)",
-                               low=0.0, low_open=True)
+                               low=1e-3, high=1e5)
     load_inertia: float = _param(0.02, "kg m^2",
                                  "rigid load J of the motor-alone model (Fig. 7) only",
-                                 low=0.0, low_open=True)
+                                 low=1e-9, high=1e9)
 
     @property
     def effective_inertia(self) -> float:
@@ -258,6 +270,18 @@ class ArmParameters:
         return {key: getattr(getattr(self, key.split(".")[0]), key.split(".")[1])
                 for key in parameter_specs()}
 
+    def extreme_keys(self, count: int = 3) -> list[str]:
+        """The ``count`` numeric keys farthest from their defaults (in decades), as
+        ``"key = value"``: the suspects when a model cannot be built from these values."""
+        specs = parameter_specs()
+        distance = {}
+        for key, value in self.to_flat().items():
+            default = specs[key].default
+            if specs[key].kind is float and value > 0 and default > 0 and value != default:
+                distance[key] = abs(math.log10(value / default))
+        ranked = sorted(distance, key=distance.get, reverse=True)[:count]
+        return [f"{key} = {self.to_flat()[key]:g}" for key in ranked]
+
     def with_values(self, values: Mapping[str, Any]) -> "ArmParameters":
         """Return a copy with the given dotted keys replaced (validated).
 
@@ -288,6 +312,19 @@ class ArmParameters:
             return cls().with_values(flat)
         except ParameterError as exc:
             raise ParameterError(f"{source}: {exc}") from None
+
+
+#: Errors of numpy, scipy and float arithmetic that mean "these numbers make no model".
+NUMERIC_ERRORS = (ArithmeticError, FloatingPointError, ValueError, np.linalg.LinAlgError)
+
+
+def build_error(params: ArmParameters, what: str, exc: BaseException) -> ParameterError:
+    """The :class:`ParameterError` for a model (``what``) that cannot be built from
+    ``params``, naming the keys farthest from their defaults."""
+    suspects = params.extreme_keys()
+    hint = f"; check {', '.join(suspects)}" if suspects else ""
+    reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    return ParameterError(f"{what} cannot be built from these parameters ({reason}){hint}")
 
 
 def _unknown_key_message(key: str, specs: Iterable[str]) -> str:

@@ -9,12 +9,13 @@ exact invariant.  Equations and drives: docs/model.md.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .beam import BeamHubModel
-from .parameters import ArmParameters
+from .parameters import NUMERIC_ERRORS, ArmParameters, ParameterError, build_error
 
 #: Drives: which actuator turns the hub.
 DRIVES = ("motor", "torque", "prescribed")
@@ -108,6 +109,15 @@ class ArmSystem:
             raise ValueError(f"drive must be one of {', '.join(DRIVES)}, got {drive!r}")
         self.params = params
         self.drive = drive
+        try:
+            with np.errstate(over="raise", divide="raise", invalid="raise"):
+                self._build(params, drive)
+        except ParameterError:
+            raise
+        except NUMERIC_ERRORS as exc:
+            raise build_error(params, "the arm's matrices", exc) from None
+
+    def _build(self, params: ArmParameters, drive: str) -> None:
         self.beam = BeamHubModel.from_parameters(params)
         self.layout = StateLayout(self.beam.n, drive == "motor")
         motor = params.motor
@@ -118,6 +128,10 @@ class ArmSystem:
             self.beam.check_hub_inertia(params, reflected)
         # Schur complement of the mass matrix at w = 0: J_0 - b^T M_w^-1 b.
         self._schur0 = self.hub_inertia - float(np.sum(self.beam.coupling * self.beam.x))
+        scales = (self.hub_inertia, self._schur0, self.beam.damping_factor,
+                  float(np.max(self.beam.stiffness.diagonals[0])))
+        if not all(math.isfinite(v) for v in scales):
+            raise FloatingPointError("a matrix entry is not finite")
 
     # -- description -------------------------------------------------------------------
     @property

@@ -51,7 +51,7 @@ _FOREIGN_PREFIXES = ("qos_overrides.",)
 NODE_SPECS = (
     ParameterSpec("stale_timeout", 0.1, float, "s",
                   "publish 0 V (and warn) when a measurement topic has been silent this "
-                  "long on the node clock", low=0.0, low_open=True, high=3600.0),
+                  "long on the node clock", low=1e-3, high=3600.0),
     ParameterSpec("joint_name", "hub_joint", str, "", "hub joint in joint_states"),
 )
 _CONFIG_SPEC = ParameterSpec(CONFIG_FILE, "", str, "",

@@ -57,6 +57,15 @@ READ_ONLY_REASONS = {
     "beam.segments": "it changes the size of the state vector",
 }
 
+#: Slowest pacing accepted (a simulated second per 1000 wall seconds); 0 is "unpaced".
+MIN_REAL_TIME_FACTOR = 1e-3
+#: Shortest watchdog timeout, s (one tick at the highest rate is 1e-5 s); 0 disables it.
+MIN_TIMEOUT = 1e-3
+#: Slowest marker, Hz; 0 disables it.
+MIN_MARKER_RATE_HZ = 0.01
+#: Largest initial hub angle, rad (about 1600 turns: beyond it float64 angles lose mrad).
+MAX_ANGLE = 1e4
+
 #: The node's own parameters (the model keys follow from the core).
 NODE_SPECS = (
     (ParameterSpec("rate_hz", 1000, int, "Hz",
@@ -70,7 +79,7 @@ NODE_SPECS = (
      REBUILD),
     (ParameterSpec("real_time_factor", 1.0, float, "",
                    "simulated seconds per wall-clock second; 0 = as fast as possible",
-                   low=0.0, high=1000.0),
+                   low=MIN_REAL_TIME_FACTOR, high=1000.0, off=0.0),
      LIVE),
     (ParameterSpec("publish_clock", False, bool, "",
                    "publish /clock with the simulation time (stamps then start at 0); "
@@ -81,11 +90,11 @@ NODE_SPECS = (
      READ_ONLY),
     (ParameterSpec("command_timeout", 1.0, float, "s",
                    "watchdog: the voltage drops to 0 after this much simulation time without "
-                   "a valid command; 0 disables it", low=0.0, high=3600.0),
+                   "a valid command; 0 disables it", low=MIN_TIMEOUT, high=3600.0, off=0.0),
      LIVE),
     (ParameterSpec("voltage_limit", 24.0, float, "V",
                    "motor voltage commands are clipped to +-voltage_limit",
-                   low=0.0, high=1.0e4, low_open=True),
+                   low=1e-3, high=1.0e4),
      LIVE),
     (ParameterSpec("disturbance_limit", 20.0, float, "N m",
                    "hub disturbance torque commands are clipped to +-disturbance_limit",
@@ -98,11 +107,13 @@ NODE_SPECS = (
                    "fixed frame at the hub axis for the beam marker"),
      LIVE),
     (ParameterSpec("initial_angle", 0.0, float, "rad",
-                   "hub angle of the rest state at start and after ~/reset"),
+                   "hub angle of the rest state at start and after ~/reset", low=-MAX_ANGLE,
+                   high=MAX_ANGLE),
      NEXT_RESET),
     (ParameterSpec("marker_rate_hz", 30.0, float, "Hz",
                    "rate of the beam marker in simulation time (every round(rate_hz / "
-                   "marker_rate_hz) ticks); 0 disables it", low=0.0, high=1000.0),
+                   "marker_rate_hz) ticks); 0 disables it", low=MIN_MARKER_RATE_HZ,
+                   high=1000.0, off=0.0),
      LIVE),
     (ParameterSpec("marker_deflection_scale", 1.0, float, "",
                    "exaggeration of the deflection drawn by the marker (marker only)",
@@ -166,13 +177,14 @@ class RosParameter:
             additional_constraints=f"allowed: {allowed_text(spec)}; at run time: "
                                    f"{self.runtime_text()}",
             read_only=self.read_only)
-        if spec.kind is float and (spec.low is not None or spec.high is not None):
+        low = spec.low if spec.off is None or spec.low is None else min(spec.low, spec.off)
+        if spec.kind is float and (low is not None or spec.high is not None):
             desc.floating_point_range = [FloatingPointRange(
-                from_value=-math.inf if spec.low is None else float(spec.low),
+                from_value=-math.inf if low is None else float(low),
                 to_value=math.inf if spec.high is None else float(spec.high), step=0.0)]
         elif spec.kind is int:
             desc.integer_range = [IntegerRange(
-                from_value=_INT64[0] if spec.low is None else int(spec.low),
+                from_value=_INT64[0] if low is None else int(low),
                 to_value=_INT64[1] if spec.high is None else int(spec.high), step=1)]
         return desc
 

@@ -7,6 +7,7 @@ docs/model.md, section "Integrators".
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -14,6 +15,7 @@ import numpy as np
 from scipy.linalg import cho_solve_banded, cholesky_banded, eigh, expm
 
 from ..model.beam import SymmetricBanded
+from ..model.parameters import NUMERIC_ERRORS, ParameterError, build_error
 from ..model.statespace import linearize
 from ..model.system import ArmSystem
 
@@ -28,6 +30,15 @@ DEFAULT_TOLERANCE = 1e-6
 DEFAULT_MAX_ITERATIONS = 30
 #: Beam size from which the banded solver is faster than the dense inverse (bench/).
 DENSE_SOLVER_MAX_SEGMENTS = 64
+#: Largest rounding error of the exponential integrator that ``auto`` accepts.  Scaling and
+#: squaring loses about ``eps * ||h A||_1`` of the matrix exponential (measured on the
+#: coupled arm, 1 s of +-5 V: relative energy residual 5.7e-17 ||h A||_1, hub-angle error of
+#: the same order), so very stiff damping (``eta / E`` of 1e2 s and more) or very fine
+#: beams make the "exact" flow inexact; the midpoint rule has no such loss.  At 1e-7 the
+#: exponential integrator stays the default for the Table 1 arm up to n = 64 at 1 ms
+#: (``eps ||h A||_1`` = 9e-8) and hands over long before its error reaches the midpoint
+#: rule's truncation error (2e-5 m at the tip, docs/model.md).
+EXPONENTIAL_MAX_ROUNDING = 1e-7
 
 
 class IntegrationError(RuntimeError):
@@ -310,7 +321,26 @@ class _TabulatedEvaluator:
         return self._z0 + self._resp @ force
 
 
-class _IteratedStepper:
+class _Rollback:
+    """A failed step leaves a stepper as it was: counters and energy flows are restored (in
+    place: owners hold references to them), so the next valid step gives what it would have."""
+
+    stats: StepStatistics
+    flows: EnergyFlows | None
+
+    def _save(self) -> tuple:
+        flows = self.flows
+        return (dataclasses.replace(self.stats),
+                None if flows is None else dataclasses.replace(flows))
+
+    def _restore(self, saved: tuple) -> None:
+        stats, flows = saved
+        self.stats.__dict__.update(stats.__dict__)
+        if flows is not None:
+            self.flows.__dict__.update(flows.__dict__)
+
+
+class _IteratedStepper(_Rollback):
     """Fixed-step integrator: a linear step map iterated on the rotational force.
 
     Subclasses choose the map (:meth:`_build`).  One iteration evaluates the map with the
@@ -376,13 +406,24 @@ class _IteratedStepper:
         """
         z = self._z
         nx = x.shape[0]
-        z[nx:] = u
-        for _ in range(self.substeps):
-            z[:nx] = x
-            x = self._substep(z, abs(x[self._omega]))
-        if not math.isfinite(float(x @ x)):
+        saved = self._save()
+        with np.errstate(over="ignore", invalid="ignore"):
+            z[nx:] = u
+            for _ in range(self.substeps):
+                z[:nx] = x
+                x = self._substep(z, abs(x[self._omega]))
+            finite = math.isfinite(float(x @ x))
+        if not finite:
+            self._restore(saved)  # the stepper stays usable: the failed step never happened
             raise IntegrationError("state became non-finite")
         return x
+
+    def _save(self) -> tuple:
+        return (self._force, self._force_old) + super()._save()
+
+    def _restore(self, saved: tuple) -> None:
+        self._force, self._force_old = saved[:2]
+        super()._restore(saved[2:])
 
     def _substep(self, z: np.ndarray, omega: float) -> np.ndarray:
         m, ev = self._map, self._eval
@@ -467,7 +508,7 @@ class ExponentialIntegrator(_IteratedStepper):
         return _ExponentialMap(system, h), "dense"
 
 
-class ExplicitCentralDifference:
+class ExplicitCentralDifference(_Rollback):
     """The paper's explicit central-difference scheme (lagged velocity).
 
     Parameters
@@ -507,6 +548,7 @@ class ExplicitCentralDifference:
         """Return the state ``dt`` after ``x`` (see class notes)."""
         u = np.asarray(u, dtype=float)
         lay, h, sys = self.system.layout, self._h, self.system
+        saved = self._save()
         with np.errstate(over="ignore", invalid="ignore"):
             for _ in range(self.substeps):
                 new = np.empty_like(x)
@@ -519,6 +561,7 @@ class ExplicitCentralDifference:
                 x = new
                 self.stats.steps += 1
         if not np.all(np.isfinite(x)):
+            self._restore(saved)
             raise IntegrationError("state became non-finite (explicit step above its "
                                    "stability limit?)")
         return x
@@ -543,27 +586,56 @@ def explicit_stability_limit(system: ArmSystem) -> float:
     return float(np.min(2.0 / omega * (np.sqrt(1.0 + zeta ** 2) - zeta)))
 
 
-def resolve_integrator(system: ArmSystem, integrator: str = "auto") -> str:
+def exponential_rounding(system: ArmSystem, h: float) -> float:
+    """Estimated relative rounding error ``eps ||h A||_1`` of the exponential integrator's
+    step ``h`` (s) on ``system`` (see :data:`EXPONENTIAL_MAX_ROUNDING`)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        norm = float(np.linalg.norm(linearize(system, 0.0).A, 1)) * h
+    return float(np.finfo(float).eps) * norm if math.isfinite(norm) else math.inf
+
+
+def resolve_integrator(system: ArmSystem, integrator: str = "auto",
+                       h: float | None = None) -> str:
     """The integrator ``"auto"`` stands for: ``exponential`` where its dense matrices are
-    cheap (``n <= DENSE_SOLVER_MAX_SEGMENTS``, free hub), else ``midpoint``."""
+    cheap (``n <= DENSE_SOLVER_MAX_SEGMENTS``, free hub) and, for a step ``h`` (s), its
+    rounding error is below :data:`EXPONENTIAL_MAX_ROUNDING`; else ``midpoint``."""
     if integrator != "auto":
         return integrator
-    if system.beam.n <= DENSE_SOLVER_MAX_SEGMENTS and system.drive != "prescribed":
+    if (system.beam.n <= DENSE_SOLVER_MAX_SEGMENTS and system.drive != "prescribed"
+            and (h is None or exponential_rounding(system, h) <= EXPONENTIAL_MAX_ROUNDING)):
         return "exponential"
     return "midpoint"
 
 
+_STEPPERS = {"exponential": lambda: ExponentialIntegrator,
+             "midpoint": lambda: ImplicitMidpoint,
+             "central-difference": lambda: ExplicitCentralDifference}
+
+
 def make_stepper(system: ArmSystem, dt: float, integrator: str = "auto",
                  substeps: int = 1):
-    """Build a stepper by name (see :data:`INTEGRATORS` and :func:`resolve_integrator`)."""
-    integrator = resolve_integrator(system, integrator)
-    if integrator == "exponential":
-        return ExponentialIntegrator(system, dt, substeps)
-    if integrator == "midpoint":
-        return ImplicitMidpoint(system, dt, substeps)
-    if integrator == "central-difference":
-        return ExplicitCentralDifference(system, dt, substeps)
-    raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}, got {integrator!r}")
+    """Build a stepper by name (see :data:`INTEGRATORS` and :func:`resolve_integrator`).
+
+    Raises
+    ------
+    ValueError
+        For an unknown integrator or a bad ``dt`` / ``substeps``.
+    ParameterError
+        If the step's matrices cannot be computed for these parameters and ``dt`` (the
+        message names the parameters farthest from their defaults).
+    """
+    dt, substeps = _check_step(dt, substeps)
+    name = resolve_integrator(system, integrator, dt / substeps)
+    if name not in _STEPPERS:
+        raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}, got "
+                         f"{integrator!r}")
+    try:
+        with np.errstate(over="raise", divide="raise", invalid="raise"):
+            return _STEPPERS[name]()(system, dt, substeps)
+    except ParameterError:
+        raise
+    except NUMERIC_ERRORS as exc:
+        raise build_error(system.params, f"the {name} step of dt = {dt:g} s", exc) from None
 
 
 def _check_step(dt: float, substeps: int) -> tuple[float, int]:

@@ -18,6 +18,13 @@ from ..model.system import ArmSystem
 from .integrators import make_stepper
 from .signals import InputSignal, held_input
 
+#: A run whose power balance ``E - E_0 - W_in + D`` misses by more than this fraction of its
+#: energy scale is not resolved by its step or integrator and is reported (CLI warning, node
+#: diagnostics).  Measured at dt = 1 ms: 1e-15..1e-8 for damped runs, up to 2e-5 for
+#: undamped ones (the bounded O(dt^2) energy oscillation, docs/model.md); 2e-2 for the
+#: exponential integrator chosen by hand at eta = 1e15 Pa s, where it loses accuracy.
+ENERGY_RESIDUAL_BOUND = 1e-4
+
 #: Columns of a recorded run (CSV header), all SI.
 RESULT_COLUMNS = ("t", "theta", "omega", "tip_deflection", "current", "voltage",
                   "disturbance_torque", "hub_torque", "energy", "input_work",
@@ -128,6 +135,16 @@ class SimulationResult:
     def columns(self) -> dict[str, np.ndarray]:
         """Every column of :data:`RESULT_COLUMNS` by name (for a run table)."""
         return {name: self.data[:, k] for k, name in enumerate(RESULT_COLUMNS)}
+
+    def power_balance_warning(self) -> str | None:
+        """A sentence if the run's relative energy residual exceeds
+        :data:`ENERGY_RESIDUAL_BOUND`, else ``None``."""
+        residual = self.summary()["energy_residual_relative"]
+        if residual <= ENERGY_RESIDUAL_BOUND:
+            return None
+        return (f"the power balance misses by {residual:.2e} of the run's energy (bound "
+                f"{ENERGY_RESIDUAL_BOUND:g}): the step or the integrator does not resolve "
+                f"this run; reduce the step or use --integrator midpoint")
 
     def summary(self) -> dict[str, float]:
         """Headline numbers: final angle and rate, peak tip deflection, energy balance."""
