@@ -36,6 +36,9 @@ viscobeam_simulator:
     # name of the hub joint in joint_states
     #   allowed: any string; applied at the next tick
     joint_name: "hub_joint"
+    # name of the motor-side joint (gearbox output) in joint_states, published after the hub joint when joint.flexible is true
+    #   allowed: any string; applied at the next tick
+    motor_joint_name: "motor_joint"
     # fixed frame at the hub axis for the beam marker
     #   allowed: any string; applied at the next tick
     frame_id: "base_link"
@@ -100,3 +103,30 @@ viscobeam_simulator:
       # include the centrifugal axial-force (foreshortening) stiffening of docs/paper-notes.md, item 9
       #   allowed: true or false; applied by rebuilding the model at the current state
       geometric_stiffening: true
+    payload:
+      # point mass at the tip x = r + L
+      #   allowed: 0 (off) or >= 1e-06 and <= 1e+06 (kg); applied by rebuilding the model at the current state
+      mass: 0.0
+      # payload moment of inertia about the vertical axis through the tip; it turns with the tip slope
+      #   allowed: 0 (off) or >= 1e-12 and <= 1e+09 (kg m^2); applied by rebuilding the model at the current state
+      inertia: 0.0
+    joint:
+      # torsional spring and damper between the gearbox output (motor side, inertia N^2 J_m) and the hub; false: rigid joint
+      #   allowed: true or false; read-only (set at start): it changes the size of the state vector
+      flexible: false
+      # torsional stiffness k_j of the flexible joint
+      #   allowed: >= 1e-06 and <= 1e+12 (N m/rad); applied by rebuilding the model at the current state
+      stiffness: 500.0
+      # torsional damping c_j of the flexible joint
+      #   allowed: 0 (off) or >= 1e-12 and <= 1e+09 (N m s/rad); applied by rebuilding the model at the current state
+      damping: 0.0
+    friction:
+      # Coulomb (sliding) friction torque T_c at the gearbox output
+      #   allowed: 0 (off) or >= 1e-09 and <= 1e+06 (N m); applied by rebuilding the model at the current state
+      coulomb: 0.0
+      # viscous friction coefficient c_v at the gearbox output
+      #   allowed: 0 (off) or >= 1e-12 and <= 1e+06 (N m s/rad); applied by rebuilding the model at the current state
+      viscous: 0.0
+      # breakaway (static friction) torque T_s, at least friction.coulomb (0: equal to friction.coulomb)
+      #   allowed: 0 (off) or >= 1e-09 and <= 1e+06 (N m); applied by rebuilding the model at the current state
+      stiction: 0.0

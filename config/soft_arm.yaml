@@ -57,3 +57,22 @@ model:
   stencil: "central"
   # include the centrifugal axial-force (foreshortening) stiffening of docs/paper-notes.md, item 9; allowed: true or false
   geometric_stiffening: true
+payload:
+  # point mass at the tip x = r + L; allowed: 0 (off) or >= 1e-06 and <= 1e+06 (kg)
+  mass: 0.0
+  # payload moment of inertia about the vertical axis through the tip; it turns with the tip slope; allowed: 0 (off) or >= 1e-12 and <= 1e+09 (kg m^2)
+  inertia: 0.0
+joint:
+  # torsional spring and damper between the gearbox output (motor side, inertia N^2 J_m) and the hub; false: rigid joint; allowed: true or false
+  flexible: false
+  # torsional stiffness k_j of the flexible joint; allowed: >= 1e-06 and <= 1e+12 (N m/rad)
+  stiffness: 500.0
+  # torsional damping c_j of the flexible joint; allowed: 0 (off) or >= 1e-12 and <= 1e+09 (N m s/rad)
+  damping: 0.0
+friction:
+  # Coulomb (sliding) friction torque T_c at the gearbox output; allowed: 0 (off) or >= 1e-09 and <= 1e+06 (N m)
+  coulomb: 0.0
+  # viscous friction coefficient c_v at the gearbox output; allowed: 0 (off) or >= 1e-12 and <= 1e+06 (N m s/rad)
+  viscous: 0.0
+  # breakaway (static friction) torque T_s, at least friction.coulomb (0: equal to friction.coulomb); allowed: 0 (off) or >= 1e-09 and <= 1e+06 (N m)
+  stiction: 0.0

@@ -36,7 +36,9 @@ def test_keys_are_exactly_the_documented_ones():
         "beam.viscosity", "beam.hub_radius", "beam.segments", "hub.inertia",
         "motor.torque_constant", "motor.resistance", "motor.inductance", "motor.rotor_inertia",
         "motor.gear_ratio", "motor.load_inertia", "model.stencil",
-        "model.geometric_stiffening"]
+        "model.geometric_stiffening", "payload.mass", "payload.inertia", "joint.flexible",
+        "joint.stiffness", "joint.damping", "friction.coulomb", "friction.viscous",
+        "friction.stiction"]
 
 
 def test_default_yaml_is_generated_from_the_specs():

@@ -18,7 +18,7 @@ from ..model.system import ArmSystem
 from ..sim.integrators import INTEGRATORS, IntegrationError, explicit_stability_limit
 from ..sim.signals import InputError, SpinUpProfile, TorquePulse, VoltageSquare, \
     off_grid_switches
-from ..sim.simulator import RESULT_COLUMNS, simulate
+from ..sim.simulator import MOTOR_SIDE_COLUMNS, RESULT_COLUMNS, simulate
 from .common import (DEFAULT_DT, EXIT_OK, EXIT_FAILURE, CliError, Command, add_model_options,
                      fmt, model_parameters, number_pair, output_path, parse_finite,
                      parse_positive, positive_float, positive_int, progress, warn,
@@ -243,7 +243,7 @@ def _print_simulation_summary(args, signal, system, result, n_steps, wall, outpu
     if output is None:
         csv_line = "not written (use --output FILE.csv)"
     else:
-        csv_line = f"{output} ({n_steps + 1} rows, {len(RESULT_COLUMNS)} columns)"
+        csv_line = f"{output} ({n_steps + 1} rows, {len(result.columns())} columns)"
     rows = [
         ("input", f"{_describe_signal(signal)} (drive {system.drive}, "
                   f"{system.params.beam.segments} segments)"),
@@ -266,5 +266,6 @@ COMMAND = Command(
     "simulate", help="run the model for a given input; summary and optional CSV",
     description="Simulate the arm at a fixed step and print a summary: final angle and "
                 "rate, peak tip deflection, energy balance, cost.  With --output, write every "
-                "step to a CSV file (columns: " + ", ".join(RESULT_COLUMNS) + "; SI units).",
+                "step to a CSV file (columns: " + ", ".join(RESULT_COLUMNS) + ", and "
+                + ", ".join(MOTOR_SIDE_COLUMNS) + " with a flexible joint; SI units).",
     add_arguments=_simulate_arguments, run=run_simulate)

@@ -184,7 +184,11 @@ class LQGController(Controller):
     estimate is first propagated over the ``m - 1`` missed periods with the voltage that was
     held meanwhile (at most :data:`MAX_CATCH_UP_PERIODS`).  The model is in deviations about
     rest at ``theta = 0`` with ``V = 0``; the dynamics do not depend on ``theta``, so the
-    deviation of the hub angle is the hub angle itself.
+    deviation of the hub angle is the hub angle itself.  The plant may carry the model
+    extensions: a payload and a flexible joint are designed for (the joint's motor-side angle
+    and rate are estimated, the reference is the untwisted arm at rest); of friction the
+    design sees the viscous part (the linearisation, docs/model.md), so Coulomb friction
+    leaves a stuck offset that only integral action would remove.
     """
 
     name: ClassVar[str] = "lqg"
@@ -228,7 +232,8 @@ class LQGController(Controller):
     # -- interface ---------------------------------------------------------------------------
     def set_reference(self, theta_ref: float) -> None:
         super().set_reference(theta_ref)
-        self._x_ref[self.system.layout.theta] = self._reference
+        # the arm at rest at theta_ref (a flexible joint untwisted: phi = theta_ref too)
+        self._x_ref = self.system.rest_state(self._reference)
 
     def reset(self, measurement: Measurement | None = None) -> None:
         """Estimate: at rest, at the measured hub angle (0 without a measurement)."""

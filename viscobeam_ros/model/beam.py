@@ -3,7 +3,8 @@
 Nodes ``x_i = r + i h`` (``h = L / n``, node 0 clamped), lumped masses, the bending stiffness
 ``K = (EI / h^3) D^T W D`` (symmetric positive semi-definite by construction, root row by
 ``model.stencil``) and the geometric stiffness ``K_G`` of the centrifugal axial force, all
-banded, O(n).  The discretisation and its boundary rows: docs/model.md, "Discretisation".
+banded, O(n); a tip payload adds its mass, rotary inertia and axial force.  The
+discretisation and its boundary rows: docs/model.md, "Discretisation" and "Extensions".
 """
 
 from __future__ import annotations
@@ -76,7 +77,8 @@ def _banded_from_dense(a: np.ndarray, bandwidth: int) -> SymmetricBanded:
     return SymmetricBanded(tuple(np.diag(a, k).copy() for k in range(bandwidth + 1)))
 
 
-def curvature_operator(n: int, stencil: str) -> tuple[np.ndarray, np.ndarray]:
+def curvature_operator(n: int, stencil: str,
+                       tip_moment: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Second-difference operator and quadrature weights of the bending energy.
 
     Parameters
@@ -85,6 +87,11 @@ def curvature_operator(n: int, stencil: str) -> tuple[np.ndarray, np.ndarray]:
         Number of segments.
     stencil : {"central", "paper"}
         Root condition, see the module docstring.
+    tip_moment : bool, optional
+        The tip carries a bending moment (a payload with rotary inertia): the trapezoid
+        rule's tip term ``h/2 kappa_n^2`` is kept, with ``kappa_n`` taken as the last
+        interior curvature (an O(h) error in a term of weight h/2, so the energy stays
+        second order).  Without a tip moment ``kappa_n = 0`` exactly and the term is dropped.
 
     Returns
     -------
@@ -104,6 +111,8 @@ def curvature_operator(n: int, stencil: str) -> tuple[np.ndarray, np.ndarray]:
             d[i, i - 2] = 1.0
         d[i, i - 1] = -2.0
         d[i, i] = 1.0
+    if tip_moment:
+        weights[-1] += 0.5
     return d, weights
 
 
@@ -120,21 +129,31 @@ class BeamHubModel:
     x : ndarray, shape (n,)
         Node positions ``x_1..x_n`` from the hub axis, m.
     mass : ndarray, shape (n,)
-        Lumped nodal masses ``m_1..m_n``, kg.
+        Lumped nodal masses ``m_1..m_n`` (the payload mass added to the tip node), kg.
     coupling : ndarray, shape (n,)
-        ``b_i = m_i x_i``: coupling of hub acceleration and nodal acceleration, kg m.
+        ``b = M_w x``: coupling of hub acceleration and nodal acceleration, kg m
+        (``b_i = m_i x_i`` plus the payload's rotary term ``J_p c``).
     rigid_inertia : float
-        ``I_H + I_b`` with the exact beam inertia ``I_b = rho ((r+L)^3 - r^3) / 3``, kg m^2.
-        The rigid-body mode is therefore exact at every ``n`` (docs/paper-notes.md, reference
-        numbers).
+        ``I_H + I_b + m_p (r+L)^2 + J_p`` with the exact beam inertia
+        ``I_b = rho ((r+L)^3 - r^3) / 3``, kg m^2.  The rigid-body mode is therefore exact at
+        every ``n`` (docs/paper-notes.md, reference numbers).
+    tip_inertia : float
+        Payload moment of inertia ``J_p`` (kg m^2); 0 without one.
+    tip_slope : ndarray, shape (n,)
+        ``c`` with ``w'(L) = c^T w``: the second-order one-sided difference
+        ``(3 w_n - 4 w_{n-1} + w_{n-2}) / (2h)``, 1/m.  ``c^T x = 1``, so ``M_w x = b``.
     stiffness : SymmetricBanded
         Bending stiffness ``K``, N/m, half-bandwidth 2.
     geometric : SymmetricBanded
         Geometric stiffness ``K_G`` per unit ``theta_dot^2``, kg m (zero if disabled).
     spin : SymmetricBanded
-        ``S = M_w - K_G``, kg.
+        ``S = diag(m) - K_G``, kg (the payload's rotary inertia does not turn with
+        ``theta'^2``).
     damping_factor : float
         ``eta / E`` in s: Kelvin-Voigt damping ``C = (eta / E) K``.
+    beam_mass : SymmetricBanded
+        ``M_w = diag(m) + J_p c c^T``, kg: diagonal without a rotary payload, else
+        half-bandwidth 2.
     """
 
     n: int
@@ -147,26 +166,63 @@ class BeamHubModel:
     geometric: SymmetricBanded
     spin: SymmetricBanded
     damping_factor: float
+    tip_inertia: float
+    tip_slope: np.ndarray
+    beam_mass: SymmetricBanded
+
+    def __post_init__(self) -> None:
+        # Sherman-Morrison pieces of M_w^-1 = (D + J_p c c^T)^-1, D = diag(m)
+        d_inv_c = self.tip_slope / self.mass
+        object.__setattr__(self, "_d_inv_c", d_inv_c)
+        object.__setattr__(self, "_sm_denominator",
+                           1.0 + self.tip_inertia * float(self.tip_slope @ d_inv_c))
 
     @classmethod
     def from_parameters(cls, params: ArmParameters) -> "BeamHubModel":
         """Build the matrices of ``params`` (see :meth:`check_hub_inertia`)."""
-        beam = params.beam
+        beam, payload = params.beam, params.payload
         n, h, r, rho = beam.segments, beam.step, beam.hub_radius, beam.mass_per_length
         x = r + h * np.arange(1, n + 1)
         mass = np.full(n, rho * h)
         mass[-1] = 0.5 * rho * h
-        d, weights = curvature_operator(n, params.model.stencil)
+        tip_inertia = payload.inertia
+        d, weights = curvature_operator(n, params.model.stencil, tip_inertia > 0.0)
         k_dense = beam.flexural_rigidity / h ** 3 * (d.T @ (weights[:, None] * d))
         stiffness = _banded_from_dense(k_dense, STIFFNESS_BANDWIDTH)
         geometric = _geometric_stiffness(n, h, r, beam.length, rho,
-                                         params.model.geometric_stiffening)
-        spin = SymmetricBanded((mass.copy(),)).scaled_sum(1.0, geometric, -1.0)
+                                         params.model.geometric_stiffening, payload.mass)
         rigid = params.hub.inertia + rho * ((r + beam.length) ** 3 - r ** 3) / 3.0
-        model = cls(n=n, h=h, x=x, mass=mass, coupling=mass * x, rigid_inertia=rigid,
+        slope = np.zeros(n)
+        slope[-3:] = np.array([1.0, -4.0, 3.0]) / (2.0 * h)
+        if payload.mass > 0.0 or tip_inertia > 0.0:
+            mass[-1] += payload.mass
+            rigid += payload.mass * (r + beam.length) ** 2 + tip_inertia
+        spin = SymmetricBanded((mass.copy(),)).scaled_sum(1.0, geometric, -1.0)
+        coupling = mass * x
+        beam_mass = SymmetricBanded((mass.copy(),))
+        if tip_inertia > 0.0:
+            coupling = coupling + tip_inertia * slope
+            beam_mass = _banded_from_dense(np.diag(mass) + tip_inertia * np.outer(slope, slope),
+                                           STIFFNESS_BANDWIDTH)
+        model = cls(n=n, h=h, x=x, mass=mass, coupling=coupling, rigid_inertia=rigid,
                     stiffness=stiffness, geometric=geometric, spin=spin,
-                    damping_factor=beam.viscosity / beam.youngs_modulus)
+                    damping_factor=beam.viscosity / beam.youngs_modulus,
+                    tip_inertia=tip_inertia, tip_slope=slope, beam_mass=beam_mass)
         return model
+
+    def mass_matvec(self, v: np.ndarray) -> np.ndarray:
+        """``M_w v`` in O(n), shape (n,)."""
+        if self.tip_inertia == 0.0:
+            return self.mass * v
+        return self.mass * v + (self.tip_inertia * float(self.tip_slope @ v)) * self.tip_slope
+
+    def mass_solve(self, r: np.ndarray) -> np.ndarray:
+        """``M_w^-1 r`` in O(n) (Sherman-Morrison for the rotary payload), shape (n,)."""
+        if self.tip_inertia == 0.0:
+            return r / self.mass
+        y = r / self.mass
+        return y - (self.tip_inertia * float(self.tip_slope @ y) / self._sm_denominator) \
+            * self._d_inv_c
 
     def check_hub_inertia(self, params: ArmParameters, extra: float = 0.0) -> None:
         """Raise ParameterError if ``M(0)`` with hub inertia ``rigid + extra`` is not
@@ -189,25 +245,28 @@ class BeamHubModel:
         m = np.zeros((self.n + 1, self.n + 1))
         m[0, 0] = self.rigid_inertia + extra_hub_inertia + w @ self.spin.matvec(w)
         m[0, 1:] = m[1:, 0] = self.coupling
-        m[1:, 1:] = np.diag(self.mass)
+        m[1:, 1:] = self.beam_mass.dense()
         return m
 
     def natural_frequencies_clamped(self) -> np.ndarray:
         """Frequencies of the beam with the hub held fixed (theta clamped), rad/s, ascending."""
         from scipy.linalg import eigh
-        lam = eigh(self.stiffness.dense(), np.diag(self.mass), eigvals_only=True)
+        lam = eigh(self.stiffness.dense(), self.beam_mass.dense(), eigvals_only=True)
         return np.sqrt(np.clip(lam, 0.0, None))
 
 
 def _geometric_stiffness(n: int, h: float, r: float, length: float, rho: float,
-                         enabled: bool) -> SymmetricBanded:
-    """``K_G`` of the centrifugal axial force per unit theta_dot^2 (tridiagonal)."""
+                         enabled: bool, tip_mass: float = 0.0) -> SymmetricBanded:
+    """``K_G`` of the centrifugal axial force per unit theta_dot^2 (tridiagonal); a tip mass
+    ``m_p`` adds its centrifugal pull ``m_p (r+L)`` along the whole link."""
     if not enabled:
         return SymmetricBanded((np.zeros(n), np.zeros(n - 1)))
     edges = r + h * np.arange(n + 1)
     a, b = edges[:-1], edges[1:]
     # mean of N(x) = rho ((r+L)^2 - x^2) / 2 over each segment [a, b]
     n_mean = 0.5 * rho * ((r + length) ** 2 - (a * a + a * b + b * b) / 3.0)
+    if tip_mass > 0.0:
+        n_mean = n_mean + tip_mass * (r + length)
     k = n_mean / h
     # segment j (1..n) has slope (w_j - w_{j-1}) / h with w_0 = 0
     diag = k.copy()

@@ -233,8 +233,74 @@ class ModelOptions(_Section):
                                         "stiffening of docs/paper-notes.md, item 9")
 
 
+# The three extensions (docs/model.md, "Extensions"): each is off by default, and then the
+# model is exactly the one without them.  Bounds: finite and physical, from a gram on a MEMS
+# cantilever to a tonne on a boom; 0 switches a term off (``off``).
+
+
+@dataclass(frozen=True)
+class PayloadParameters(_Section):
+    """Rigid payload at the tip ``x = r + L``: point mass and moment of inertia."""
+
+    SECTION = "payload"
+    mass: float = _param(0.0, "kg", "point mass at the tip x = r + L",
+                         low=1e-6, high=1e6, off=0.0)
+    inertia: float = _param(0.0, "kg m^2", "payload moment of inertia about the vertical axis "
+                            "through the tip; it turns with the tip slope",
+                            low=1e-12, high=1e9, off=0.0)
+
+
+@dataclass(frozen=True)
+class JointParameters(_Section):
+    """Torsional flexibility of the joint (the paper's alpha, Section 2): a spring and damper
+    between the gearbox output (motor side, inertia ``N^2 J_m``) and the hub."""
+
+    SECTION = "joint"
+    flexible: bool = _param(False, "", "torsional spring and damper between the gearbox output "
+                            "(motor side, inertia N^2 J_m) and the hub; false: rigid joint")
+    # a small planetary gearbox: 500 N m/rad (the Table 1 arm's joint mode near 17 Hz)
+    stiffness: float = _param(500.0, "N m/rad", "torsional stiffness k_j of the flexible joint",
+                              low=1e-6, high=1e12)
+    damping: float = _param(0.0, "N m s/rad", "torsional damping c_j of the flexible joint",
+                            low=1e-12, high=1e9, off=0.0)
+
+
+@dataclass(frozen=True)
+class FrictionParameters(_Section):
+    """Bearing and gearbox friction at the gearbox output (hub side of a rigid joint, motor
+    side of a flexible one): Coulomb with stiction, plus viscous (docs/model.md, "Friction")."""
+
+    SECTION = "friction"
+    coulomb: float = _param(0.0, "N m", "Coulomb (sliding) friction torque T_c at the gearbox "
+                            "output", low=1e-9, high=1e6, off=0.0)
+    viscous: float = _param(0.0, "N m s/rad", "viscous friction coefficient c_v at the gearbox "
+                            "output", low=1e-12, high=1e6, off=0.0)
+    stiction: float = _param(0.0, "N m", "breakaway (static friction) torque T_s, at least "
+                             "friction.coulomb (0: equal to friction.coulomb)",
+                             low=1e-9, high=1e6, off=0.0)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.stiction != 0.0 and self.stiction < self.coulomb:
+            raise ParameterError(
+                f"friction.stiction = {self.stiction!r} is below friction.coulomb = "
+                f"{self.coulomb!r}; allowed: 0 (equal to friction.coulomb) or >= "
+                f"friction.coulomb (N m)")
+
+    @property
+    def breakaway(self) -> float:
+        """Torque a stuck output must see to break away, ``T_s`` (``T_c`` if unset), N m."""
+        return self.stiction if self.stiction != 0.0 else self.coulomb
+
+    @property
+    def set_valued(self) -> bool:
+        """``True`` if there is a Coulomb or stiction torque (set-valued at zero rate)."""
+        return self.breakaway > 0.0
+
+
 _SECTIONS = {cls.SECTION: cls for cls in
-             (BeamParameters, HubParameters, MotorParameters, ModelOptions)}
+             (BeamParameters, HubParameters, MotorParameters, ModelOptions, PayloadParameters,
+              JointParameters, FrictionParameters)}
 
 
 def _section_specs(cls: type) -> list[ParameterSpec]:
@@ -264,6 +330,9 @@ class ArmParameters:
     hub: HubParameters = field(default_factory=HubParameters)
     motor: MotorParameters = field(default_factory=MotorParameters)
     model: ModelOptions = field(default_factory=ModelOptions)
+    payload: PayloadParameters = field(default_factory=PayloadParameters)
+    joint: JointParameters = field(default_factory=JointParameters)
+    friction: FrictionParameters = field(default_factory=FrictionParameters)
 
     def to_flat(self) -> dict[str, Any]:
         """Return ``{dotted key: value}`` for every parameter."""

@@ -144,8 +144,10 @@ def second_order_matrices(system: ArmSystem,
                           x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Matrices ``M(q)``, ``C(q, q')``, ``K`` of Eq. 39 at state ``x``.
 
-    ``M q'' + C q' + K q = e_theta T_ext`` holds exactly for the equations of
-    :class:`~viscobeam_ros.model.system.ArmSystem` (see the module docstring).
+    ``M q'' + C q' + K q = e_0 T_act + e_theta T_dist`` holds exactly for the equations of
+    :class:`~viscobeam_ros.model.system.ArmSystem` without Coulomb friction (``e_0``: the
+    gearbox output, ``q[0]``; see the module docstring).  The viscous friction is in ``C``;
+    the Coulomb friction and stiction are not linear and are left out.
 
     Parameters
     ----------
@@ -156,39 +158,60 @@ def second_order_matrices(system: ArmSystem,
 
     Returns
     -------
-    M : ndarray, shape (n+1, n+1)
-        Mass matrix, SPD (kg m^2 on the hub row, kg m coupling, kg on the beam).
-    C : ndarray, shape (n+1, n+1)
+    M : ndarray, shape (c, c)
+        Mass matrix, SPD (kg m^2 on the hub row, kg m coupling, kg on the beam; the motor
+        side ``N^2 J_m`` first with a flexible joint), ``c = layout.coordinates``.
+    C : ndarray, shape (c, c)
         Coriolis/centrifugal terms ``[[0, 2 theta' (S w)^T], [-theta' S w, 0]]`` plus the
-        Kelvin-Voigt damping ``(eta/E) K_b`` on the beam block.
-    K : ndarray, shape (n+1, n+1)
-        Bending stiffness ``K_b`` (N/m) bordered by a zero hub row and column.
+        Kelvin-Voigt damping ``(eta/E) K_b`` on the beam block, the viscous friction ``c_v``
+        on ``q[0]`` and the joint damper ``c_j`` between ``phi`` and ``theta``.
+    K : ndarray, shape (c, c)
+        Bending stiffness ``K_b`` (N/m) bordered by a zero hub row and column, plus the
+        joint spring ``k_j`` between ``phi`` and ``theta``.
     """
     w, omega, _ = _split_state(system, x)
     beam = system.beam
-    size = beam.n + 1
-    mass = beam.mass_matrix(w, system.hub_inertia - beam.rigid_inertia)
+    hub = system.layout.hub
+    size = system.layout.coordinates
+    mass = system.mass_matrix(w)
     kb = beam.stiffness.dense()
     sw = beam.spin.matvec(w)
     damping = np.zeros((size, size))
-    damping[0, 1:] = 2.0 * omega * sw
-    damping[1:, 0] = -omega * sw
-    damping[1:, 1:] = beam.damping_factor * kb
+    damping[hub, hub + 1:] = 2.0 * omega * sw
+    damping[hub + 1:, hub] = -omega * sw
+    damping[hub + 1:, hub + 1:] = beam.damping_factor * kb
     stiffness = np.zeros((size, size))
-    stiffness[1:, 1:] = kb
+    stiffness[hub + 1:, hub + 1:] = kb
+    _add_joint_and_friction(system, damping, stiffness)
     return mass, damping, stiffness
+
+
+def _add_joint_and_friction(system: ArmSystem, damping: np.ndarray,
+                            stiffness: np.ndarray) -> None:
+    """Add the joint spring and damper (between ``q[0] = phi`` and ``q[1] = theta``) and the
+    viscous friction on ``q[0]`` to the second-order matrices, in place."""
+    if system.flexible:
+        coupling = np.array([[1.0, -1.0], [-1.0, 1.0]])
+        stiffness[:2, :2] += system.joint_stiffness * coupling
+        damping[:2, :2] += system.joint_damping * coupling
+    damping[0, 0] += system.viscous_friction
 
 
 def _assemble(system: ArmSystem, mass: np.ndarray, damping: np.ndarray,
               stiffness: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``A, B`` of ``q' = v``, ``M v' = e_theta T_ext - C v - K q`` plus the armature."""
+    """``A, B`` of ``q' = v``, ``M v' = e_0 T_act + e_theta T_dist - C v - K q`` plus the
+    armature (its back-emf from the gearbox-output rate ``v[0]``)."""
     lay = system.layout
     size = mass.shape[0]
-    hub = np.zeros((size, 1))
-    hub[0, 0] = 1.0
+    # the actuator acts on q[0] (the hub if the joint is rigid), the disturbance on the hub
+    forcing = np.zeros((size, 2 if system.flexible else 1))
+    forcing[0, 0] = 1.0
+    forcing[lay.hub, -1] = 1.0
+    width = forcing.shape[1]
     factor = cho_factor(mass)
-    solved = cho_solve(factor, np.hstack([hub, damping, stiffness]))
-    minv_hub, minv_c, minv_k = solved[:, :1], solved[:, 1:1 + size], solved[:, 1 + size:]
+    solved = cho_solve(factor, np.hstack([forcing, damping, stiffness]))
+    minv_act, minv_hub = solved[:, 0], solved[:, width - 1]
+    minv_c, minv_k = solved[:, width:width + size], solved[:, width + size:]
     a = np.zeros((lay.size, lay.size))
     b = np.zeros((lay.size, system.n_inputs))
     a[lay.q, lay.v] = np.eye(size)
@@ -198,12 +221,12 @@ def _assemble(system: ArmSystem, mass: np.ndarray, damping: np.ndarray,
         motor = system.params.motor
         gain = motor.torque_gain
         a[0, 0] = -motor.resistance / motor.inductance
-        a[0, lay.omega] = -gain / motor.inductance
-        a[lay.v, 0] = gain * minv_hub[:, 0]
+        a[0, lay.output_rate] = -gain / motor.inductance
+        a[lay.v, 0] = gain * minv_act
         b[0, 0] = 1.0 / motor.inductance
-        b[lay.v, 1] = minv_hub[:, 0]
+        b[lay.v, 1] = minv_hub
     else:
-        b[lay.v, 0] = minv_hub[:, 0]
+        b[lay.v, 0] = minv_act
     return a, b
 
 
@@ -214,13 +237,15 @@ def quasi_linear(system: ArmSystem, x: np.ndarray) -> tuple[np.ndarray, np.ndarr
     ``system.f(t, X, U) == A(X) @ X + B(X) @ U`` for every state ``X`` and input ``U``, up to
     rounding.  The rows are::
 
-        i'  = (V - R i - N K_m theta') / L'                   (motor drive only)
+        i'  = (V - R i - N K_m v_0) / L'                       (motor drive only)
         q'  = v
-        v'  = M(q)^-1 (e_theta (N K_m i + T_dist) - C(q, v) v - K q)
+        v'  = M(q)^-1 (e_0 N K_m i + e_theta T_dist - C(q, v) v - K q)
 
-    (``e_theta T`` for the torque drive), with ``M, C, K`` of :func:`second_order_matrices`.
-    The centrifugal force is carried by ``C`` as in the paper, so ``A(X)`` is not the
-    Jacobian of ``f`` at a spinning state (use :func:`linearize`); at rest it is.
+    (``e_0 T`` for the torque drive; ``v_0`` the gearbox-output rate, ``theta'`` with a
+    rigid joint), with ``M, C, K`` of :func:`second_order_matrices`.  The centrifugal force is
+    carried by ``C`` as in the paper, so ``A(X)`` is not the Jacobian of ``f`` at a spinning
+    state (use :func:`linearize`); at rest it is.  Coulomb friction and stiction are not in
+    this form (with them ``f`` is not ``A(X) X + B(X) U``).
 
     Parameters
     ----------
@@ -295,9 +320,11 @@ def equilibrium(system: ArmSystem, omega: float = 0.0) -> tuple[np.ndarray, np.n
     """Operating point: rest (``omega = 0``) or steady spin ``theta' = omega`` with ``w = 0``.
 
     An undeformed beam spinning at constant rate is an exact equilibrium of the deflection
-    (``f`` is zero except ``theta' = omega``).  The motor drive needs the back-emf
-    voltage ``V = N K_m omega`` and no current (``i = 0``, no torque); the torque drive
-    needs no torque.
+    (``f`` is zero except ``theta' = omega``, and ``phi' = omega`` with an untwisted flexible
+    joint).  Without friction the motor drive needs the back-emf voltage ``V = N K_m omega``
+    and no current (``i = 0``, no torque) and the torque drive no torque; friction at the
+    gearbox output needs the torque ``T_f = c_v omega + T_c sign(omega)`` (0 at rest), i.e.
+    the current ``T_f / (N K_m)`` and ``V = N K_m omega + R T_f / (N K_m)``.
 
     Parameters
     ----------
@@ -312,16 +339,26 @@ def equilibrium(system: ArmSystem, omega: float = 0.0) -> tuple[np.ndarray, np.n
         State with ``theta = 0`` (the dynamics do not depend on ``theta``) and
         ``theta_dot = omega``.
     u_eq : ndarray, shape (m,)
-        ``[N K_m omega, 0]`` (V, N m) for the motor drive, ``[0]`` (N m) for the torque drive.
+        ``[N K_m omega, 0]`` (V, N m) for the motor drive, ``[0]`` (N m) for the torque drive
+        (plus what overcomes the friction).
     """
     omega = float(omega)
     if not math.isfinite(omega):
         raise ValueError(f"omega must be a finite hub rate in rad/s, got {omega!r}")
+    lay = system.layout
     x_eq = system.rest_state()
-    x_eq[system.layout.omega] = omega
+    x_eq[lay.omega] = omega
+    x_eq[lay.output_rate] = omega
     u_eq = np.zeros(system.n_inputs)
-    if system.layout.has_current:
-        u_eq[0] = system.params.motor.torque_gain * omega
+    friction = -system.sliding_friction(omega)
+    if lay.has_current:
+        motor = system.params.motor
+        current = friction / motor.torque_gain
+        if current:
+            x_eq[0] = current
+        u_eq[0] = motor.torque_gain * omega + motor.resistance * current
+    elif system.drive == "torque":
+        u_eq[0] = friction
     return x_eq, u_eq
 
 
@@ -337,7 +374,10 @@ def linearize(system: ArmSystem, omega: float = 0.0,
 
         M_0 [theta''; w''] = [T_ext; (Omega^2 S - K_b) w - (eta/E) K_b w']
 
-    with ``M_0 = M(0)``, plus the (linear) armature equation for the motor drive.
+    with ``M_0 = M(0)``, plus the (linear) armature equation for the motor drive, and the
+    motor side, joint spring and damper of a flexible joint.  Friction: its viscous part
+    ``c_v`` is linear and kept; the Coulomb torque is constant while sliding (zero
+    derivative) and set-valued at rest, and is left out (docs/model.md, "Friction").
 
     Parameters
     ----------
@@ -356,13 +396,15 @@ def linearize(system: ArmSystem, omega: float = 0.0,
     """
     x_eq, u_eq = equilibrium(system, omega)
     beam = system.beam
-    size = beam.n + 1
-    mass = beam.mass_matrix(np.zeros(beam.n), system.hub_inertia - beam.rigid_inertia)
+    size = system.layout.coordinates
+    hub = system.layout.hub
+    mass = system.mass_matrix(np.zeros(beam.n))
     kb = beam.stiffness.dense()
     stiffness = np.zeros((size, size))
-    stiffness[1:, 1:] = kb - x_eq[system.layout.omega] ** 2 * beam.spin.dense()
+    stiffness[hub + 1:, hub + 1:] = kb - x_eq[system.layout.omega] ** 2 * beam.spin.dense()
     damping = np.zeros((size, size))
-    damping[1:, 1:] = beam.damping_factor * kb
+    damping[hub + 1:, hub + 1:] = beam.damping_factor * kb
+    _add_joint_and_friction(system, damping, stiffness)
     a, b = _assemble(system, mass, damping, stiffness)
     c, d = output_matrices(system, outputs)
     return StateSpaceModel(A=a, B=b, C=c, D=d, state_names=tuple(system.layout.names()),
@@ -444,7 +486,7 @@ def _deflate(model: StateSpaceModel) -> tuple[int, np.ndarray]:
     without the ``sqrt(eps)`` splitting an eigenvalue solver would give it.
     """
     shift = 1.0 if model.is_discrete else 0.0
-    shifted = np.array(model.A, dtype=float) - shift * np.eye(model.n_states)
+    shifted = _twist_coordinates(model) - shift * np.eye(model.n_states)
     tol = RIGID_COLUMN_TOLERANCE * np.finfo(float).eps * max(1.0, float(np.max(
         np.abs(shifted), initial=0.0)))
     keep = list(range(model.n_states))
@@ -467,6 +509,26 @@ def _deflate(model: StateSpaceModel) -> tuple[int, np.ndarray]:
             eig = np.log1p(eig) / model.dt
     exact_zero = eig == 0.0
     return rigid + int(np.count_nonzero(exact_zero)), eig[~exact_zero]
+
+
+def _twist_coordinates(model: StateSpaceModel) -> np.ndarray:
+    """``A`` with a flexible joint's motor-side angle and rate replaced by the twist
+    ``phi - theta`` and its rate (a similarity transform with entries 0 and +-1).
+
+    A free arm turns as a whole with ``phi = theta``: in the twist coordinates that rigid
+    rotation is the ``theta`` column alone, which :func:`_deflate` then splits off exactly
+    (the spring's ``+-k`` entries cancel to zero); in ``[phi, theta]`` no column is zero.
+    """
+    a = np.array(model.A, dtype=float)
+    names = model.state_names
+    pairs = [(names.index(motor), names.index(hub))
+             for motor, hub in (("motor_angle", "theta"), ("motor_angle_dot", "theta_dot"))
+             if motor in names and hub in names]
+    for motor, hub in pairs:
+        # x' = T x with T = I - e_motor e_hub^T: A' = T A T^-1, T^-1 = I + e_motor e_hub^T
+        a[:, hub] += a[:, motor]
+        a[motor, :] -= a[hub, :]
+    return a
 
 
 def rigid_body_modes(model: StateSpaceModel) -> int:

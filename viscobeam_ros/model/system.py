@@ -2,9 +2,11 @@
 
 :class:`ArmSystem` couples hub, viscoelastic link and, for the ``"motor"`` drive, the DC
 motor (state ``[i, theta, w, theta_dot, w_dot]``, input ``[V, T_dist]``); the ``"torque"``
-drive takes a hub torque and ``"prescribed"`` imposes the hub acceleration.  Accelerations
-cost O(n) (arrow mass matrix); with ``eta = 0`` and no input :meth:`ArmSystem.energy` is an
-exact invariant.  Equations and drives: docs/model.md.
+drive takes a hub torque and ``"prescribed"`` imposes the hub acceleration.  Options: a tip
+payload, a flexible joint (motor-side angle and rate join the state) and friction at the
+gearbox output.  Accelerations cost O(n) (arrow mass matrix); with ``eta = 0``, no joint
+damping, no friction and no input :meth:`ArmSystem.energy` is an exact invariant.  Equations,
+drives and extensions: docs/model.md.
 """
 
 from __future__ import annotations
@@ -25,63 +27,105 @@ DRIVES = ("motor", "torque", "prescribed")
 class StateLayout:
     """Index map of the state vector.
 
+    ``X = [i, phi, theta, w_1..w_n, phi_dot, theta_dot, w_dot_1..w_dot_n]``: the armature
+    current (motor drive only), then the generalised coordinates ``q`` and their rates ``v``.
+    ``q = [phi, theta, w]`` with a flexible joint (``phi``: the motor-side angle, i.e. the
+    gearbox output), ``[theta, w]`` with a rigid one.  ``q[0]`` is always the gearbox output,
+    where the actuator torque and the friction act.
+
     Attributes
     ----------
     n : int
         Number of beam unknowns.
     has_current : bool
         ``True`` for the motor drive (armature current first).
+    flexible_joint : bool
+        ``True`` if the motor-side angle ``phi`` and rate are states.
     """
 
     n: int
     has_current: bool
+    flexible_joint: bool = False
 
     @property
     def offset(self) -> int:
+        """Index of the first generalised coordinate."""
         return 1 if self.has_current else 0
 
     @property
+    def hub(self) -> int:
+        """Position of ``theta`` in ``q`` (0 rigid, 1 with a flexible joint)."""
+        return 1 if self.flexible_joint else 0
+
+    @property
+    def coordinates(self) -> int:
+        """Number of generalised coordinates, ``n + 1`` (rigid) or ``n + 2``."""
+        return self.n + 1 + self.hub
+
+    @property
     def size(self) -> int:
-        return 2 * self.n + 2 + self.offset
+        return 2 * self.coordinates + self.offset
 
     @property
     def current(self) -> int | None:
         return 0 if self.has_current else None
 
     @property
+    def motor_angle(self) -> int | None:
+        """Index of the motor-side angle ``phi`` (``None`` with a rigid joint)."""
+        return self.offset if self.flexible_joint else None
+
+    @property
+    def motor_rate(self) -> int | None:
+        """Index of the motor-side rate ``phi_dot`` (``None`` with a rigid joint)."""
+        return self.offset + self.coordinates if self.flexible_joint else None
+
+    @property
     def theta(self) -> int:
-        return self.offset
+        return self.offset + self.hub
 
     @property
     def w(self) -> slice:
-        return slice(self.offset + 1, self.offset + 1 + self.n)
+        return slice(self.theta + 1, self.theta + 1 + self.n)
 
     @property
     def omega(self) -> int:
-        return self.offset + 1 + self.n
+        return self.offset + self.coordinates + self.hub
 
     @property
     def wdot(self) -> slice:
-        return slice(self.offset + 2 + self.n, self.size)
+        return slice(self.omega + 1, self.size)
 
     @property
     def q(self) -> slice:
-        """Generalised coordinates ``[theta, w]``."""
-        return slice(self.offset, self.offset + 1 + self.n)
+        """Generalised coordinates ``[phi, theta, w]`` (``[theta, w]`` rigid)."""
+        return slice(self.offset, self.offset + self.coordinates)
 
     @property
     def v(self) -> slice:
-        """Generalised velocities ``[theta_dot, w_dot]``."""
-        return slice(self.offset + 1 + self.n, self.size)
+        """Generalised velocities ``[phi_dot, theta_dot, w_dot]`` (``[theta_dot, w_dot]``)."""
+        return slice(self.offset + self.coordinates, self.size)
+
+    @property
+    def output_angle(self) -> int:
+        """Index of the gearbox-output angle ``q[0]`` (``phi``, or ``theta`` if rigid)."""
+        return self.offset
+
+    @property
+    def output_rate(self) -> int:
+        """Index of the gearbox-output rate ``v[0]``, where friction acts."""
+        return self.offset + self.coordinates
 
     @property
     def tip(self) -> int:
-        return self.offset + self.n
+        return self.theta + self.n
 
     def names(self) -> list[str]:
-        """State names with units, in order."""
+        """State names, in order."""
         names = ["current"] if self.has_current else []
-        names += ["theta"] + [f"w_{i}" for i in range(1, self.n + 1)]
+        motor = ["motor_angle"] if self.flexible_joint else []
+        names += motor + ["theta"] + [f"w_{i}" for i in range(1, self.n + 1)]
+        names += [f"{m}_dot" for m in motor]
         names += ["theta_dot"] + [f"w_dot_{i}" for i in range(1, self.n + 1)]
         return names
 
@@ -95,6 +139,12 @@ class ArmSystem:
         Validated parameters.
     drive : {"motor", "torque", "prescribed"}
         Actuator, see the module docstring.
+
+    Raises
+    ------
+    ParameterError
+        For parameters no model can be built from, e.g. a flexible joint without a
+        motor-side inertia or with a prescribed hub motion.
 
     Notes
     -----
@@ -119,17 +169,42 @@ class ArmSystem:
 
     def _build(self, params: ArmParameters, drive: str) -> None:
         self.beam = BeamHubModel.from_parameters(params)
-        self.layout = StateLayout(self.beam.n, drive == "motor")
-        motor = params.motor
-        reflected = motor.gear_ratio ** 2 * motor.rotor_inertia if drive == "motor" else 0.0
-        #: Hub-axis inertia with the beam undeformed, kg m^2.
-        self.hub_inertia = self.beam.rigid_inertia + reflected
+        joint, motor, friction = params.joint, params.motor, params.friction
+        self.flexible = joint.flexible
+        self.layout = StateLayout(self.beam.n, drive == "motor", self.flexible)
+        reflected = motor.gear_ratio ** 2 * motor.rotor_inertia
+        if self.flexible:
+            if drive == "prescribed":
+                raise ParameterError("joint.flexible = true needs a free hub (drive motor or "
+                                     "torque): a prescribed hub motion leaves the joint "
+                                     "nothing to do")
+            if reflected <= 0.0:
+                raise ParameterError("joint.flexible = true needs a motor-side inertia: "
+                                     "motor.rotor_inertia must be > 0 (the motor side is "
+                                     "N^2 J_m)")
+        #: Motor-side (gearbox output) inertia ``N^2 J_m`` of a flexible joint, kg m^2.
+        self.motor_inertia = reflected if self.flexible else 0.0
+        #: Joint stiffness and damping (0 with a rigid joint), N m/rad and N m s/rad.
+        self.joint_stiffness = joint.stiffness if self.flexible else 0.0
+        self.joint_damping = joint.damping if self.flexible else 0.0
+        #: Friction at the gearbox output: Coulomb and breakaway torque (N m), viscous
+        #: coefficient (N m s/rad).
+        self.coulomb, self.breakaway = friction.coulomb, friction.breakaway
+        self.viscous_friction = friction.viscous
+        #: ``True`` if Coulomb friction or stiction make the friction torque set-valued.
+        self.set_valued_friction = friction.set_valued
+        rigid_motor = drive == "motor" and not self.flexible
+        extra = reflected if rigid_motor else 0.0
+        #: Hub-axis inertia with the beam undeformed (the motor side excluded with a
+        #: flexible joint), kg m^2.
+        self.hub_inertia = self.beam.rigid_inertia + extra
         if drive != "prescribed":        # a prescribed hub's inertia plays no role
-            self.beam.check_hub_inertia(params, reflected)
+            self.beam.check_hub_inertia(params, extra)
         # Schur complement of the mass matrix at w = 0: J_0 - b^T M_w^-1 b.
         self._schur0 = self.hub_inertia - float(np.sum(self.beam.coupling * self.beam.x))
         scales = (self.hub_inertia, self._schur0, self.beam.damping_factor,
-                  float(np.max(self.beam.stiffness.diagonals[0])))
+                  float(np.max(self.beam.stiffness.diagonals[0])),
+                  float(np.max(self.beam.beam_mass.diagonals[0])))
         if not all(math.isfinite(v) for v in scales):
             raise FloatingPointError("a matrix entry is not finite")
 
@@ -144,18 +219,42 @@ class ArmSystem:
         return len(self.input_names)
 
     def rest_state(self, theta: float = 0.0) -> np.ndarray:
-        """State at rest with hub angle ``theta`` (rad)."""
+        """State at rest with hub angle ``theta`` (rad); a flexible joint unloaded
+        (``phi = theta``)."""
         x = np.zeros(self.layout.size)
         x[self.layout.theta] = theta
+        if self.flexible:
+            x[self.layout.motor_angle] = theta
         return x
 
     # -- dynamics ----------------------------------------------------------------------
-    def hub_torque(self, x: np.ndarray, u: np.ndarray) -> float:
-        """Torque applied to the hub by the actuator, N m.
+    def actuator_torque(self, x: np.ndarray, u: np.ndarray) -> float:
+        """Torque of the drive at the gearbox output, N m: ``N K_m i`` (motor) or ``T``
+        (torque); for a prescribed motion the torque that produces it (:meth:`hub_torque`)."""
+        if self.drive == "motor":
+            return self.params.motor.torque_gain * x[0]
+        if self.drive == "prescribed":
+            return self.hub_torque(x, u)
+        return float(u[0])
 
-        ``N K_m i`` (motor), ``T`` (torque), or for a prescribed motion the torque that
-        produces it: ``J(w) theta'' + b^T w'' + 2 theta' w^T S w'``.
+    def joint_torque(self, x: np.ndarray) -> float:
+        """Torque of a flexible joint on the hub, ``k_j (phi - theta) + c_j (phi' - theta')``,
+        N m (0 with a rigid joint)."""
+        if not self.flexible:
+            return 0.0
+        lay = self.layout
+        return (self.joint_stiffness * (x[lay.motor_angle] - x[lay.theta])
+                + self.joint_damping * (x[lay.motor_rate] - x[lay.omega]))
+
+    def hub_torque(self, x: np.ndarray, u: np.ndarray) -> float:
+        """Torque the drive applies to the hub, N m (friction and disturbance excluded).
+
+        ``N K_m i`` (motor) or ``T`` (torque) with a rigid joint, the joint torque with a
+        flexible one; for a prescribed motion the torque that produces it,
+        ``J(w) theta'' + b^T w'' + 2 theta' w^T S w'`` plus what overcomes the friction.
         """
+        if self.flexible:
+            return self.joint_torque(x)
         if self.drive == "motor":
             return self.params.motor.torque_gain * x[0]
         if self.drive == "prescribed":
@@ -163,35 +262,78 @@ class ArmSystem:
             w, om, wd = x[lay.w], x[lay.omega], x[lay.wdot]
             sw = beam.spin.matvec(w)
             acc = self.accelerations(x, u)
-            return float((self.hub_inertia + w @ sw) * acc[0] + beam.coupling @ acc[1:]
-                         + 2.0 * om * (wd @ sw))
+            torque = float((self.hub_inertia + w @ sw) * acc[0] + beam.coupling @ acc[1:]
+                           + 2.0 * om * (wd @ sw))
+            return torque - self.sliding_friction(om)
         return float(u[0])
 
     def external_hub_torque(self, x: np.ndarray, u: np.ndarray) -> float:
-        """All torque on the hub: actuator plus disturbance, N m (not for ``prescribed``)."""
+        """All torque on the hub but friction: drive (or joint) plus disturbance, N m (not
+        for ``prescribed``)."""
+        if self.flexible:
+            torque = self.joint_torque(x)
+            return torque + float(u[1]) if self.drive == "motor" else torque
         if self.drive == "motor":
             return self.params.motor.torque_gain * x[0] + float(u[1])
         return float(u[0])
 
+    def sliding_friction(self, rate: float) -> float:
+        """Friction torque at a gearbox-output rate ``rate`` (rad/s) that is not zero,
+        ``-T_c sign(rate) - c_v rate`` (0 at rest), N m."""
+        if rate == 0.0:
+            return 0.0
+        return -math.copysign(self.coulomb, rate) - self.viscous_friction * rate
+
+    def friction_torque(self, rate: float, driving: float) -> float:
+        """Friction torque at the gearbox output, N m (docs/model.md, "Friction").
+
+        Sliding (``rate != 0``): :meth:`sliding_friction`.  At rest it holds the output while
+        the torque ``driving`` that would otherwise accelerate it stays within the breakaway
+        torque ``T_s`` (returns ``-driving``), and opposes it with ``T_c`` beyond.
+
+        Parameters
+        ----------
+        rate : float
+            Gearbox-output rate, rad/s.
+        driving : float
+            Generalised force on the output without friction, N m (per unit of the
+            output's effective inertia, it is the acceleration friction has to cancel).
+        """
+        if rate != 0.0:
+            return self.sliding_friction(rate)
+        if abs(driving) <= self.breakaway:
+            return -driving
+        return -math.copysign(self.coulomb, driving)
+
     def accelerations(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """Generalised accelerations ``[theta'', w'']``, shape (n+1,), O(n)."""
+        """Generalised accelerations ``q''`` (``[phi'', theta'', w'']`` or
+        ``[theta'', w'']``), shape (coordinates,), O(n)."""
         lay, beam = self.layout, self.beam
         w, om, wd = x[lay.w], x[lay.omega], x[lay.wdot]
         sw = beam.spin.matvec(w)
         tau_w = om * om * sw - beam.stiffness.matvec(w + beam.damping_factor * wd)
+        acc = np.empty(lay.coordinates)
+        hub = lay.hub
         if self.drive == "prescribed":
             theta_dd = float(u[0])
         else:
             tau_theta = self.external_hub_torque(x, u) - 2.0 * om * float(wd @ sw)
             schur = self._schur0 + float(w @ sw)
-            theta_dd = (tau_theta - float(beam.x @ tau_w)) / schur
-        acc = np.empty(beam.n + 1)
-        acc[0] = theta_dd
-        acc[1:] = tau_w / beam.mass - beam.x * theta_dd
+            driving = tau_theta - float(beam.x @ tau_w)
+            if self.flexible:
+                motor = self.actuator_torque(x, u) - self.joint_torque(x)
+                if self.viscous_friction or self.set_valued_friction:
+                    motor += self.friction_torque(x[lay.motor_rate], motor)
+                acc[0] = motor / self.motor_inertia
+            elif self.viscous_friction or self.set_valued_friction:
+                driving += self.friction_torque(om, driving)
+            theta_dd = driving / schur
+        acc[hub] = theta_dd
+        acc[hub + 1:] = beam.mass_solve(tau_w) - beam.x * theta_dd
         return acc
 
     def f(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """Right-hand side ``dx/dt`` for state ``x`` (shape (2n+2|3,)) and input ``u``.
+        """Right-hand side ``dx/dt`` for state ``x`` (shape ``(layout.size,)``) and input ``u``.
 
         ``t`` (s) is accepted for the ``f(t, x, u)`` contract; the system is autonomous.
         """
@@ -201,35 +343,81 @@ class ArmSystem:
         dx[lay.v] = self.accelerations(x, u)
         if lay.has_current:
             m = self.params.motor
-            dx[0] = (u[0] - m.resistance * x[0] - m.torque_gain * x[lay.omega]) / m.inductance
+            dx[0] = (u[0] - m.resistance * x[0]
+                     - m.torque_gain * x[lay.output_rate]) / m.inductance
         return dx
+
+    # -- generalised matrices ------------------------------------------------------------
+    def mass_matrix(self, w: np.ndarray) -> np.ndarray:
+        """Dense mass matrix ``M(q)`` of all generalised coordinates (the motor side's
+        ``N^2 J_m`` first with a flexible joint), shape (coordinates, coordinates)."""
+        beam = self.beam
+        inner = beam.mass_matrix(w, self.hub_inertia - beam.rigid_inertia)
+        if not self.flexible:
+            return inner
+        m = np.zeros((self.layout.coordinates,) * 2)
+        m[0, 0] = self.motor_inertia
+        m[1:, 1:] = inner
+        return m
 
     # -- energy ------------------------------------------------------------------------
     def energy(self, x: np.ndarray) -> float:
-        """Total stored energy, J: kinetic + bending + magnetic ``L' i^2 / 2``."""
+        """Total stored energy, J: kinetic + bending + magnetic ``L' i^2 / 2`` (+ motor side
+        ``N^2 J_m phi'^2 / 2`` and joint spring ``k_j (phi - theta)^2 / 2``)."""
         lay, beam = self.layout, self.beam
         w, om, wd = x[lay.w], x[lay.omega], x[lay.wdot]
         j = self.hub_inertia + float(w @ beam.spin.matvec(w))
         kinetic = 0.5 * j * om * om + om * float(beam.coupling @ wd) \
-            + 0.5 * float(wd @ (beam.mass * wd))
+            + 0.5 * float(wd @ beam.mass_matvec(wd))
         bending = 0.5 * float(w @ beam.stiffness.matvec(w))
         magnetic = 0.5 * self.params.motor.inductance * x[0] ** 2 if lay.has_current else 0.0
-        return kinetic + bending + magnetic
+        total = kinetic + bending + magnetic
+        if self.flexible:
+            twist = x[lay.motor_angle] - x[lay.theta]
+            total += 0.5 * (self.motor_inertia * x[lay.motor_rate] ** 2
+                            + self.joint_stiffness * twist * twist)
+        return total
 
     def input_power(self, x: np.ndarray, u: np.ndarray) -> float:
-        """Power delivered by the inputs, W (``V i + T_dist theta'``, else hub torque times
-        ``theta'``)."""
+        """Power delivered by the inputs, W (``V i + T_dist theta'``, else the drive torque
+        times the gearbox-output rate)."""
         om = x[self.layout.omega]
         if self.drive == "motor":
             return float(u[0]) * x[0] + float(u[1]) * om
-        return self.hub_torque(x, u) * om
+        if self.drive == "prescribed":
+            return self.hub_torque(x, u) * om
+        return float(u[0]) * x[self.layout.output_rate]
 
-    def dissipation(self, x: np.ndarray) -> float:
-        """Power dissipated by Kelvin-Voigt damping and armature resistance, W (>= 0)."""
+    def dissipation_parts(self, x: np.ndarray, coulomb: bool = True) -> dict[str, float]:
+        """Dissipated power by mechanism, W (each >= 0).
+
+        Keys: ``viscoelastic`` (Kelvin-Voigt), ``resistive`` (armature), ``joint`` (joint
+        damper), ``friction`` (viscous, plus sliding Coulomb ``T_c |rate|`` if
+        ``coulomb``; the integrators book the Coulomb work of each step themselves).
+        """
+        lay, beam = self.layout, self.beam
+        wd = x[lay.wdot]
+        parts = {"viscoelastic": beam.damping_factor * float(wd @ beam.stiffness.matvec(wd)),
+                 "resistive": (self.params.motor.resistance * x[0] ** 2
+                               if lay.has_current else 0.0),
+                 "joint": 0.0, "friction": 0.0}
+        if self.flexible:
+            parts["joint"] = self.joint_damping * (x[lay.motor_rate] - x[lay.omega]) ** 2
+        rate = x[lay.output_rate]
+        parts["friction"] = self.viscous_friction * rate * rate \
+            + (self.coulomb * abs(rate) if coulomb else 0.0)
+        return parts
+
+    def dissipation(self, x: np.ndarray, coulomb: bool = True) -> float:
+        """Power dissipated by damping, armature resistance and friction, W (>= 0); see
+        :meth:`dissipation_parts`."""
         wd = x[self.layout.wdot]
         power = self.beam.damping_factor * float(wd @ self.beam.stiffness.matvec(wd))
         if self.layout.has_current:
             power += self.params.motor.resistance * x[0] ** 2
+        if self.flexible or self.viscous_friction or self.set_valued_friction:
+            parts = self.dissipation_parts(x, coulomb)
+            power += parts["joint"] + parts["friction"]
         return power
 
     # -- outputs -----------------------------------------------------------------------

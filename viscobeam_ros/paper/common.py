@@ -123,7 +123,7 @@ QUICK = StudySettings(dt=1e-3, duration=3.0, sweep_etas=(0.0, 10.0, 35.0, 40.0, 
 #: File stem (PNG and CSV) of each figure by ``--figure`` key.
 FIGURE_FILES = {"3": "fig3_pulse", "4": "fig4_elastic", "5": "fig5_viscoelastic",
                 "6": "fig6_damping", "7": "fig7_motor", "coupled": "coupled_motor_beam",
-                "spinup": "spinup_kane"}
+                "spinup": "spinup_kane", "extensions": "extensions_frequencies"}
 
 #: Default step of the product (the CLI and the ROS node), s.
 PRODUCT_DT = 1e-3

@@ -1,4 +1,4 @@
-"""The paper's figures 3-7 and the coupled motor + beam response, as data.
+"""The paper's figures 3-7, the coupled motor + beam response and the extensions, as data.
 
 Each ``figure_*`` returns a :class:`~viscobeam_ros.viz.spec.FigureData` (what to draw, the CSV
 columns, headline numbers); :data:`FIGURES` lists them by ``--figure`` key.  What each figure
@@ -25,6 +25,7 @@ from .common import (DIVERGENCE_FACTOR, FIG6_TIME, FIGURE_FILES, FULL, INTEGRATO
                      MODELS, PRODUCT_DT, PULSE_AMPLITUDE, PULSE_WIDTH, VOLTAGE_AMPLITUDE,
                      VOLTAGE_HALF_PERIOD, StudySettings, arm, csv_rows, oscillation_amplitude,
                      pulse_run)
+from .extensions import figure_extensions
 from .spinup import figure_spinup
 
 # -- Fig. 3: the pulse ---------------------------------------------------------------------
@@ -622,4 +623,4 @@ def figure_coupled(settings: StudySettings = FULL) -> FigureData:
 #: Figure builders by ``--figure`` key, in ``all`` order.
 FIGURES: dict[str, Callable[[StudySettings], FigureData]] = {
     "3": figure_3, "4": figure_4, "5": figure_5, "6": figure_6, "7": figure_7,
-    "coupled": figure_coupled, "spinup": figure_spinup}
+    "coupled": figure_coupled, "spinup": figure_spinup, "extensions": figure_extensions}

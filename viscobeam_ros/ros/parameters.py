@@ -55,6 +55,7 @@ READ_ONLY_REASONS = {
     "publish_clock": "it fixes the time origin of the stamps (0 with /clock, else start time)",
     "start_paused": "it only describes the start",
     "beam.segments": "it changes the size of the state vector",
+    "joint.flexible": "it changes the size of the state vector",
 }
 
 #: Slowest pacing accepted (a simulated second per 1000 wall seconds); 0 is "unpaced".
@@ -102,6 +103,10 @@ NODE_SPECS = (
      LIVE),
     (ParameterSpec("joint_name", "hub_joint", str, "",
                    "name of the hub joint in joint_states"),
+     LIVE),
+    (ParameterSpec("motor_joint_name", "motor_joint", str, "",
+                   "name of the motor-side joint (gearbox output) in joint_states, published "
+                   "after the hub joint when joint.flexible is true"),
      LIVE),
     (ParameterSpec("frame_id", "base_link", str, "",
                    "fixed frame at the hub axis for the beam marker"),

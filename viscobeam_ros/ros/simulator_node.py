@@ -35,8 +35,9 @@ from visualization_msgs.msg import Marker
 from ..io import topics
 from ..model.parameters import ArmParameters, ParameterError
 from ..model.system import ArmSystem
-from ..sim.integrators import IntegrationError
+from ..sim.integrators import IntegrationError, make_stepper
 from ..sim.simulator import Simulator
+from . import arm_messages
 from . import parameters as rp
 from .loop_stats import LoopStats
 from .process import EXIT_BAD_PARAMETER, StartupError, plain_arguments, run_node
@@ -231,10 +232,14 @@ class SimulatorNode(Node):
             except ParameterError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
         model_changes = {k: v for k, v in changes.items() if self._params[k].model}
-        if model_changes:
+        if any(self._params[k].policy == rp.REBUILD for k in changes):
             try:
-                ArmSystem(self._model.with_values(model_changes), drive="motor")
-            except ParameterError as exc:
+                system = ArmSystem(self._model.with_values(model_changes), drive="motor") \
+                    if model_changes else self._sim.system
+                # the new step too: e.g. central-difference has no Coulomb friction step
+                values = {**self._values, **changes}
+                make_stepper(system, self._dt, values["integrator"], values["substeps"])
+            except (ParameterError, ValueError) as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
 
@@ -291,6 +296,7 @@ class SimulatorNode(Node):
         self._marker_every = max(1, round(self._rate / marker_rate)) if marker_rate > 0 else 0
         self._marker_scale = v["marker_deflection_scale"]
         self._joint_name = v["joint_name"]
+        self._motor_joint_name = v["motor_joint_name"]
         self._frame_id = v["frame_id"]
 
     # -- interface --------------------------------------------------------------------------
@@ -527,10 +533,8 @@ class SimulatorNode(Node):
         if self._pub_joint.get_subscription_count():
             js = self._msg_joint
             js.header.stamp.sec, js.header.stamp.nanosec = sec, nanosec
-            js.name = [self._joint_name]
-            js.position = array.array("d", (x[lay.theta],))
-            js.velocity = array.array("d", (x[lay.omega],))
-            js.effort = array.array("d", (system.hub_torque(x, u),))
+            js.name, js.position, js.velocity, js.effort = arm_messages.joint_arrays(
+                system, x, u, self._joint_name, self._motor_joint_name)
             self._pub_joint.publish(js)
         if self._pub_tip.get_subscription_count():
             self._msg_tip.data = float(x[lay.tip])
@@ -564,6 +568,9 @@ class SimulatorNode(Node):
         marker.points = [Point(x=float(c * a - s * b), y=float(s * a + c * b), z=0.0)
                          for a, b in zip(xs, ws)]
         self._pub_marker.publish(marker)
+        if arm_messages.has_payload(system):
+            self._pub_marker.publish(arm_messages.payload_marker(system, marker,
+                                                                 marker.points[-1]))
 
     # -- diagnostics ------------------------------------------------------------------------
     def _on_diagnostics(self) -> None:

@@ -14,9 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import cho_solve_banded, cholesky_banded, eigh, expm
 
-from ..model.beam import SymmetricBanded
 from ..model.parameters import NUMERIC_ERRORS, ParameterError, build_error
-from ..model.statespace import linearize
+from ..model.statespace import linearize, second_order_matrices
 from ..model.system import ArmSystem
 
 #: Integrator names accepted by :func:`make_stepper` and the CLI.
@@ -39,6 +38,10 @@ DENSE_SOLVER_MAX_SEGMENTS = 64
 #: (``eps ||h A||_1`` = 9e-8) and hands over long before its error reaches the midpoint
 #: rule's truncation error (2e-5 m at the tip, docs/model.md).
 EXPONENTIAL_MAX_ROUNDING = 1e-7
+
+
+#: Friction modes of a step (:meth:`_IteratedStepper._friction_step`); sliding is +1 or -1.
+_STICK, _STOP = 0, 2
 
 
 class IntegrationError(RuntimeError):
@@ -65,47 +68,105 @@ class EnergyFlows:
     Attributes
     ----------
     input_work : float
-        Work done by the inputs (``V i + T_dist theta'``, or hub torque times rate).
+        Work done by the inputs (``V i + T_dist theta'``, or the drive torque times rate).
     dissipated : float
-        Energy dissipated by Kelvin-Voigt damping and armature resistance (>= 0).
+        All energy dissipated (>= 0): Kelvin-Voigt damping, armature resistance, joint
+        damper and friction.
+    joint : float
+        The part dissipated by the joint damper (flexible joint).
+    friction : float
+        The part dissipated by friction at the gearbox output (viscous and Coulomb).
     """
 
     input_work: float = 0.0
     dissipated: float = 0.0
+    joint: float = 0.0
+    friction: float = 0.0
+
+
+def _extended(system: ArmSystem) -> bool:
+    """``True`` if a joint damper or friction adds dissipation terms of their own."""
+    return system.flexible or bool(system.viscous_friction) or system.set_valued_friction
 
 
 def _midpoint_flows(system: ArmSystem, flows: EnergyFlows, x: np.ndarray, u: np.ndarray,
-                    x_new: np.ndarray, h: float) -> None:
+                    x_new: np.ndarray, h: float, friction: float = 0.0) -> None:
     """Add one step's flows with power and dissipation taken at the average state
-    (exact for the linear part of the implicit midpoint rule)."""
+    (exact for the linear part of the implicit midpoint rule); ``friction`` (N m) is the
+    set-valued friction torque held over the step, whose work is booked exactly."""
     mid = 0.5 * (x + x_new)
     flows.input_work += h * system.input_power(mid, u)
-    flows.dissipated += h * system.dissipation(mid)
+    if not _extended(system):
+        flows.dissipated += h * system.dissipation(mid)
+        return
+    # a prescribed hub's drive pays the Coulomb friction (hub_torque): it is in the power
+    parts = system.dissipation_parts(mid, coulomb=system.drive == "prescribed")
+    _book_extended(system, flows, h * sum(parts.values()), h * parts["joint"],
+                   h * parts["friction"], friction, x, x_new)
+
+
+def _book_extended(system: ArmSystem, flows: EnergyFlows, dissipated: float, joint: float,
+                   friction: float, coulomb_torque: float, x: np.ndarray,
+                   x_new: np.ndarray) -> None:
+    """Book the dissipation of one step; the Coulomb torque held over the step does the
+    work ``T_f (q0_new - q0)`` on the gearbox output (exact: ``q0' = v0``)."""
+    output = system.layout.output_angle
+    coulomb = -coulomb_torque * (x_new[output] - x[output]) if coulomb_torque else 0.0
+    flows.dissipated += dissipated + coulomb
+    flows.joint += joint
+    flows.friction += friction + coulomb
 
 
 class _StepMap:
-    """Layout of ``Z``, the stacked output of a step map (see :class:`_MidpointMap`)."""
+    """Layout of ``Z``, the stacked output of a step map (see :class:`_MidpointMap`).
+
+    Every map is linear in ``(z, F)``, ``z = [x_k, u_k]`` and ``F`` one generalised force
+    per coordinate (the rotational forces, plus friction on ``q[0]``), and offers
+    :meth:`locked`: the same step with the gearbox output ``q[0]`` held at rest.
+    """
 
     def __init__(self, system: ArmSystem, h: float) -> None:
         lay = system.layout
         self.lay, self.h, self.n = lay, h, system.beam.n
         self.nx, self.nu = lay.size, system.n_inputs
-        n, nx = self.n, self.nx
+        #: Number of generalised forces (= coordinates).
+        self.nf = lay.coordinates
+        n, nx, nf = self.n, self.nx, self.nf
+        self.hub = lay.hub
         self.x_new = slice(0, nx)
-        self.v_m = slice(nx, nx + n + 1)
-        self.w_m = slice(nx + n + 1, nx + 2 * n + 1)
-        self.sw_m = slice(nx + 2 * n + 1, nx + 3 * n + 1)
-        self.theta_dd = nx + 3 * n + 1
-        self.size = nx + 3 * n + 2
+        self.v_m = slice(nx, nx + nf)
+        self.w_m = slice(nx + nf, nx + nf + n)
+        self.sw_m = slice(nx + nf + n, nx + nf + 2 * n)
+        self.theta_dd = nx + nf + 2 * n
+        self.size = nx + nf + 2 * n + 1
         # w_dot_m and w_m are adjacent: both dot products with S w_m in one call
-        self.rates_and_deflections = slice(nx + 1, nx + 2 * n + 1)
-        self.omega_m = nx
+        self.rates_and_deflections = slice(nx + self.hub + 1, nx + nf + n)
+        self.omega_m = nx + self.hub
+        #: Gearbox output (where friction acts): its rate and angle in ``Z`` (= in x_new)
+        #: and its midpoint rate.
+        self.out_rate, self.out_angle = lay.output_rate, lay.output_angle
+        self.out_rate_m = nx
         self.system = system
 
+    def __call__(self, z: np.ndarray, force: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def friction_column(self) -> np.ndarray:
+        """``Z`` per unit torque on the gearbox output (the response to ``F = e_0``)."""
+        unit = np.zeros(self.nf)
+        unit[0] = 1.0
+        return self(np.zeros(self.nx + self.nu), unit)
+
+    def locked(self, z: np.ndarray, force: np.ndarray) -> tuple[np.ndarray, float]:
+        """The step with the gearbox output held (its rate 0 over the step; needs
+        ``z``'s output rate 0): ``Z`` and the mean reaction torque on the output (N m)."""
+        raise NotImplementedError
+
     def add_flows(self, flows: EnergyFlows, z: np.ndarray, force: np.ndarray,
-                  x_new: np.ndarray) -> None:
-        """Add the energy flows of the step ``z = [x_k, u_k] -> x_new`` to ``flows``."""
-        _midpoint_flows(self.system, flows, z[:self.nx], z[self.nx:], x_new, self.h)
+                  x_new: np.ndarray, friction: float = 0.0, locked: bool = False) -> None:
+        """Add the energy flows of the step ``z = [x_k, u_k] -> x_new`` to ``flows``
+        (``friction``: the set-valued friction torque held over it, N m)."""
+        _midpoint_flows(self.system, flows, z[:self.nx], z[self.nx:], x_new, self.h, friction)
 
 
 class _MidpointMap(_StepMap):
@@ -115,14 +176,15 @@ class _MidpointMap(_StepMap):
     beam rows: centrifugal ``theta'^2 S w``) given, the midpoint equations are linear::
 
         A v_m = (2/h) M_0 v_k - K w_k + e_theta (N K_m i_m + T_dist) + F
-        A = [[(2/h) J_0 + N K_m kappa, (2/h) b^T], [(2/h) b, P]],
+        A = [[(2/h) J_0 + N K_m kappa + c_v, (2/h) b^T], [(2/h) b, P]],
         P = (2/h) M_w + (h/2 + eta/E) K   (banded, symmetric positive definite, constant)
 
-    (the armature current ``i_m = g_V V + g_i i_k - kappa theta_dot_m`` is eliminated
-    exactly).  :meth:`__call__` returns the stacked vector ``Z`` of everything the iteration
-    needs: the new state, the midpoint velocities ``v_m``, deflections ``w_m``, ``S w_m`` and
-    the hub acceleration ``theta''_m``; ``Z`` is linear in ``(z, F)``.  Cost O(n): one banded
-    Cholesky solve and a Schur complement on the hub row.
+    (the armature current ``i_m = g_V V + g_i i_k - kappa v0_m`` is eliminated exactly; a
+    flexible joint adds the motor-side row, coupled to the hub row by the joint spring and
+    damper: a 2 x 2 system after the beam).  :meth:`__call__` returns the stacked vector
+    ``Z`` of everything the iteration needs: the new state, the midpoint velocities ``v_m``,
+    deflections ``w_m``, ``S w_m`` and the hub acceleration ``theta''_m``; ``Z`` is linear in
+    ``(z, F)``.  Cost O(n): one banded Cholesky solve and a Schur complement on the hub row.
     """
 
     def __init__(self, system: ArmSystem, h: float) -> None:
@@ -130,6 +192,7 @@ class _MidpointMap(_StepMap):
         lay, beam = system.layout, system.beam
         motor = system.params.motor
         self.prescribed = system.drive == "prescribed"
+        self.flexible = system.flexible
         c = 2.0 / h
         if lay.has_current:
             denom = 2.0 * motor.inductance / h + motor.resistance
@@ -137,14 +200,29 @@ class _MidpointMap(_StepMap):
             self.kappa, self.gain = motor.torque_gain / denom, motor.torque_gain
         else:
             self.gv = self.gi = self.kappa = self.gain = 0.0
-        p = SymmetricBanded((c * beam.mass,)).scaled_sum(
-            1.0, beam.stiffness, 0.5 * h + beam.damping_factor)
+        p = beam.beam_mass.scaled_sum(c, beam.stiffness, 0.5 * h + beam.damping_factor)
         self._factor = cholesky_banded(p.upper_ab(), lower=False)
-        self._b, self._m, self._j0 = beam.coupling, beam.mass, system.hub_inertia
+        self._b, self._mv, self._j0 = beam.coupling, beam.mass_matvec, system.hub_inertia
+        self._m, self._diagonal = beam.mass, beam.tip_inertia == 0.0
         self._z = self._solve_p(self._b)
-        self._schur = (c * self._j0 + self.gain * self.kappa
-                       - c * c * float(self._b @ self._z))
+        hub_schur = c * self._j0 - c * c * float(self._b @ self._z)
+        actuator = self.gain * self.kappa + system.viscous_friction
+        if self.flexible:
+            # joint spring and damper at the midpoint: k (phi_m - theta_m) + c_j (rates)
+            self._k = system.joint_stiffness
+            self._beta = 0.5 * h * system.joint_stiffness + system.joint_damping
+            self._s_motor = c * system.motor_inertia + actuator + self._beta
+            self._s_hub = hub_schur + self._beta
+            self._det = self._s_motor * self._s_hub - self._beta ** 2
+            self._jm = system.motor_inertia
+        else:
+            self._schur = c * self._j0 + self.gain * self.kappa \
+                - c * c * float(self._b @ self._z)
+            if system.viscous_friction:
+                self._schur += system.viscous_friction
         self._spin, self._stiff = beam.spin.matvec, beam.stiffness.matvec
+        if not (math.isfinite(self._s_hub if self.flexible else self._schur)):
+            raise FloatingPointError("the midpoint map's hub row is not finite")
 
     def _solve_p(self, r: np.ndarray) -> np.ndarray:
         return cho_solve_banded((self._factor, False), r, check_finite=False)
@@ -153,37 +231,62 @@ class _MidpointMap(_StepMap):
         lay, h, c = self.lay, self.h, 2.0 / self.h
         x, u = z[:self.nx], z[self.nx:]
         w, v = x[lay.w], x[lay.v]
-        om, wd = v[0], v[1:]
+        hub = self.hub
+        om, wd = v[hub], v[hub + 1:]
         out = np.empty(self.size)
         vm = out[self.v_m]
         if self.prescribed:
             # hub row replaced by theta''_m = u: only the beam rows are solved
             vm0 = om + 0.5 * h * u[0]
             vm[0] = vm0
-            vm[1:] = self._solve_p(c * self._m * wd - self._stiff(w) - self._b * u[0]
-                                   + force[1:])
+            inertia = c * self._m * wd if self._diagonal else c * self._mv(wd)
+            vm[1:] = self._solve_p(inertia - self._stiff(w) - self._b * u[0] + force[1:])
+            rate0 = vm0
         else:
-            r_theta = c * (self._j0 * om + float(self._b @ wd)) + force[0]
+            r_theta = c * (self._j0 * om + float(self._b @ wd)) + force[hub]
+            drive = 0.0
             if lay.has_current:
-                r_theta += self.gain * (self.gv * u[0] + self.gi * x[0]) + u[1]
-            else:
+                drive = self.gain * (self.gv * u[0] + self.gi * x[0])
+            elif not self.flexible:
                 r_theta += u[0]
-            r_w = c * (self._b * om + self._m * wd) - self._stiff(w) + force[1:]
+            r_w = c * (self._b * om + self._mv(wd)) - self._stiff(w) + force[hub + 1:]
             t = self._solve_p(r_w)
-            vm0 = (r_theta - c * float(self._b @ t)) / self._schur
-            vm[0] = vm0
-            vm[1:] = t - (c * vm0) * self._z
+            if not self.flexible:
+                if lay.has_current:
+                    r_theta += drive + u[1]
+                vm0 = (r_theta - c * float(self._b @ t)) / self._schur
+                rate0 = vm0
+            else:
+                twist = self._k * (x[lay.motor_angle] - x[lay.theta])
+                r_motor = c * self._jm * v[0] + force[0] - twist \
+                    + (drive if lay.has_current else u[0])
+                r_hub = r_theta + twist - c * float(self._b @ t)
+                if lay.has_current:
+                    r_hub += u[1]
+                rate0 = (self._s_hub * r_motor + self._beta * r_hub) / self._det
+                vm0 = (self._beta * r_motor + self._s_motor * r_hub) / self._det
+                vm[0] = rate0
+            vm[hub] = vm0
+            vm[hub + 1:] = t - (c * vm0) * self._z
         new = out[self.x_new]
         new[lay.q] = x[lay.q] + h * vm
         new[lay.v] = 2.0 * vm - v
         if lay.has_current:
-            i_m = self.gv * u[0] + self.gi * x[0] - self.kappa * vm0
+            i_m = self.gv * u[0] + self.gi * x[0] - self.kappa * rate0
             new[0] = 2.0 * i_m - x[0]
         w_m = out[self.w_m]
-        w_m[:] = w + 0.5 * h * vm[1:]
+        w_m[:] = w + 0.5 * h * vm[hub + 1:]
         out[self.sw_m] = self._spin(w_m)
         out[self.theta_dd] = c * (vm0 - om)
         return out
+
+    def locked(self, z: np.ndarray, force: np.ndarray) -> tuple[np.ndarray, float]:
+        """The held output: the torque that zeroes its end rate makes its midpoint rate zero
+        too (the start rate is zero), so it does not move over the step."""
+        free = self(z, force)
+        column = self.friction_column()
+        reaction = -free[self.out_rate] / column[self.out_rate]
+        return free + reaction * column, float(reaction)
 
 
 class _ExponentialMap(_StepMap):
@@ -195,9 +298,14 @@ class _ExponentialMap(_StepMap):
 
         x_{k+1} = e^{hA} x_k + (int_0^h e^{sA} ds) (B u_k + E F_m)
 
-    -- the linear flow (bending, damping, motor) is exact; ``F_m`` is evaluated at
-    ``(x_k + x_{k+1}) / 2`` like the midpoint rule's.  The three matrices come from one
-    block matrix exponential (Van Loan).  Dense: cost O(n^2) per evaluation.
+    -- the linear flow (bending, damping, motor, joint, viscous friction) is exact; ``F_m``
+    is evaluated at ``(x_k + x_{k+1}) / 2`` like the midpoint rule's.  The three matrices
+    come from one block matrix exponential (Van Loan).  Dense: cost O(n^2) per evaluation.
+
+    With a held gearbox output (:meth:`locked`, stiction) the flow is that of the
+    constrained system, ``y' = P A_b y`` with the projector ``P = I - E e_0 e_v0^T / E_00``
+    that removes the output's acceleration (the reaction ``-e_v0^T A_b y / E_00``), also
+    exact; its mean reaction over the step is linear in ``y = [x_k, u_k, F]``.
     """
 
     def __init__(self, system: ArmSystem, h: float) -> None:
@@ -207,8 +315,8 @@ class _ExponentialMap(_StepMap):
                              "torque); use midpoint for a prescribed hub motion")
         lay, beam = system.layout, system.beam
         lin = linearize(system, 0.0)
-        nx, nu, nf = self.nx, self.nu, self.n + 1
-        mass = beam.mass_matrix(np.zeros(self.n), system.hub_inertia - beam.rigid_inertia)
+        nx, nu, nf = self.nx, self.nu, self.nf
+        mass = system.mass_matrix(np.zeros(self.n))
         block = np.zeros((nx + nu + nf, nx + nu + nf))
         block[:nx, :nx] = lin.A
         block[:nx, nx:nx + nu] = lin.B
@@ -217,24 +325,58 @@ class _ExponentialMap(_StepMap):
         self._phi, self._gamma, self._pi = e[:nx, :nx], e[:nx, nx:nx + nu], e[:nx, nx + nu:]
         self._spin = beam.spin.dense()
         self._block = block
-        self._flow_forms: tuple[np.ndarray, np.ndarray] | None = None
+        self._flow_forms: list[np.ndarray] | None = None
+        self._locked_forms: list[np.ndarray] | None = None
+        if system.set_valued_friction:
+            self._locked_block, self._locked_step, self._reaction = self._locked_flow()
+
+    def _locked_flow(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Block, step matrix ``[x_new rows of e^{h P A_b}]`` and mean-reaction row of the
+        held output (see the class docstring)."""
+        nx, nu, block = self.nx, self.nu, self._block
+        size = block.shape[0]
+        row = block[self.out_rate].copy()           # the output's free acceleration
+        diagonal = row[nx + nu]                      # E_00 = (M_0^-1)_00 > 0
+        locked = block.copy()
+        locked[:nx] -= np.outer(block[:nx, nx + nu], row) / diagonal
+        vl = np.zeros((2 * size, 2 * size))
+        vl[:size, :size] = locked * self.h
+        vl[:size, size:] = np.eye(size) * self.h
+        e = expm(vl)                                 # [[e^{hL}, int_0^h e^{sL} ds], [0, I]]
+        reaction = -(row @ e[:size, size:]) / (diagonal * self.h)
+        return locked, e[:nx, :size], reaction
 
     def add_flows(self, flows: EnergyFlows, z: np.ndarray, force: np.ndarray,
-                  x_new: np.ndarray) -> None:
+                  x_new: np.ndarray, friction: float = 0.0, locked: bool = False) -> None:
         """Exact integrals over the step of input power and dissipation along the linear flow
-        with ``u`` and ``F`` held: quadratic forms in ``y = [x_k, u_k, F]``."""
-        if self._flow_forms is None:
-            self._flow_forms = self._quadratic_integrals()
-        y = np.concatenate((z, force))
-        work, dissipated = self._flow_forms
-        flows.input_work += float(y @ work @ y)
-        flows.dissipated += float(y @ dissipated @ y)
+        with ``u`` and ``F`` held: quadratic forms in ``y = [x_k, u_k, F]`` (``F`` with the
+        friction torque; the held flow's forms when ``locked``)."""
+        if locked:
+            if self._locked_forms is None:
+                self._locked_forms = self._quadratic_integrals(self._locked_block)
+            forms = self._locked_forms
+            y = np.concatenate((z, force))
+        else:
+            if self._flow_forms is None:
+                self._flow_forms = self._quadratic_integrals(self._block)
+            forms = self._flow_forms
+            y = np.concatenate((z, force))
+            if friction:
+                y[self.nx + self.nu] += friction
+        values = [float(y @ form @ y) for form in forms]
+        flows.input_work += values[0]
+        if not _extended(self.system):
+            flows.dissipated += values[1]
+            return
+        _book_extended(self.system, flows, values[1], values[2], values[3], friction,
+                       z[:self.nx], x_new)
 
-    def _quadratic_integrals(self) -> tuple[np.ndarray, np.ndarray]:
+    def _quadratic_integrals(self, block: np.ndarray) -> list[np.ndarray]:
         """``int_0^h e^{s Ab^T} Q e^{s Ab} ds`` for the power and dissipation forms ``Q``
-        of the augmented state ``y' = Ab y``, ``Ab`` = the block matrix above."""
+        of the augmented state ``y' = Ab y``, ``Ab`` = ``block``: input work, all
+        dissipation, and (extended models) the joint's and the friction's parts."""
         system, lay, nx = self.system, self.lay, self.nx
-        size = self._block.shape[0]
+        size = block.shape[0]
         q_work = np.zeros((size, size))
         q_diss = np.zeros((size, size))
         beam = system.beam
@@ -243,23 +385,39 @@ class _ExponentialMap(_StepMap):
             q_diss[0, 0] = system.params.motor.resistance
             pairs = ((0, nx), (lay.omega, nx + 1))        # V i, T_dist theta'
         else:
-            pairs = ((lay.omega, nx),)                     # T theta'
+            pairs = ((lay.output_rate, nx),)               # T times the output rate
         for a, b in pairs:
             q_work[a, b] = q_work[b, a] = 0.5
-        work, dissipated = _integrated_quadratic_forms(self._block, (q_work, q_diss), self.h)
-        return work, dissipated
+        forms = [q_work, q_diss]
+        if _extended(system):
+            q_joint = np.zeros((size, size))
+            if system.flexible:
+                rates = [lay.motor_rate, lay.omega]
+                q_joint[np.ix_(rates, rates)] = system.joint_damping * np.array(
+                    [[1.0, -1.0], [-1.0, 1.0]])
+            q_friction = np.zeros((size, size))
+            q_friction[lay.output_rate, lay.output_rate] = system.viscous_friction
+            q_diss += q_joint + q_friction
+            forms += [q_joint, q_friction]
+        return _integrated_quadratic_forms(block, tuple(forms), self.h)
+
+    def _outputs(self, x: np.ndarray, new_x: np.ndarray) -> np.ndarray:
+        lay = self.lay
+        out = np.empty(self.size)
+        out[self.x_new] = new_x
+        out[self.v_m] = 0.5 * (x[lay.v] + new_x[lay.v])
+        out[self.w_m] = 0.5 * (x[lay.w] + new_x[lay.w])
+        out[self.sw_m] = self._spin @ out[self.w_m]
+        out[self.theta_dd] = (new_x[lay.omega] - x[lay.omega]) / self.h
+        return out
 
     def __call__(self, z: np.ndarray, force: np.ndarray) -> np.ndarray:
-        lay = self.lay
         x, u = z[:self.nx], z[self.nx:]
-        out = np.empty(self.size)
-        new = out[self.x_new]
-        new[:] = self._phi @ x + self._gamma @ u + self._pi @ force
-        out[self.v_m] = 0.5 * (x[lay.v] + new[lay.v])
-        out[self.w_m] = 0.5 * (x[lay.w] + new[lay.w])
-        out[self.sw_m] = self._spin @ out[self.w_m]
-        out[self.theta_dd] = (new[lay.omega] - x[lay.omega]) / self.h
-        return out
+        return self._outputs(x, self._phi @ x + self._gamma @ u + self._pi @ force)
+
+    def locked(self, z: np.ndarray, force: np.ndarray) -> tuple[np.ndarray, float]:
+        y = np.concatenate((z, force))
+        return self._outputs(z[:self.nx], self._locked_step @ y), float(self._reaction @ y)
 
 
 def _integrated_quadratic_forms(a: np.ndarray, forms: tuple[np.ndarray, ...],
@@ -295,8 +453,9 @@ def _integrated_quadratic_forms(a: np.ndarray, forms: tuple[np.ndarray, ...],
 class _StructuredEvaluator:
     """Evaluate the map in O(n) each time (large n)."""
 
-    def __init__(self, step_map: _StepMap) -> None:
+    def __init__(self, step_map: _StepMap, locked: bool = False) -> None:
         self._map = step_map
+        self.friction = step_map.friction_column() if locked else None
 
     def begin(self, z: np.ndarray) -> None:
         self._zk = z
@@ -304,21 +463,40 @@ class _StructuredEvaluator:
     def evaluate(self, force: np.ndarray) -> np.ndarray:
         return self._map(self._zk, force)
 
+    def evaluate_locked(self, force: np.ndarray) -> tuple[np.ndarray, float]:
+        return self._map.locked(self._zk, force)
+
 
 class _TabulatedEvaluator:
-    """The same map as two precomputed matrices ``Z = L z + H F`` (small n: fewer calls)."""
+    """The same map as two precomputed matrices ``Z = L z + H F`` (small n: fewer calls);
+    with ``locked`` also the held-output map and its reaction row."""
 
-    def __init__(self, step_map: _StepMap) -> None:
-        zero_f = np.zeros(step_map.n + 1)
+    def __init__(self, step_map: _StepMap, locked: bool = False) -> None:
+        zero_f = np.zeros(step_map.nf)
         zero_z = np.zeros(step_map.nx + step_map.nu)
         self._lin = np.column_stack([step_map(e, zero_f) for e in np.eye(zero_z.size)])
         self._resp = np.column_stack([step_map(zero_z, e) for e in np.eye(zero_f.size)])
+        self.friction = self._resp[:, 0].copy() if locked else None
+        if locked:
+            held = [step_map.locked(e, zero_f) for e in np.eye(zero_z.size)]
+            held_f = [step_map.locked(zero_z, e) for e in np.eye(zero_f.size)]
+            self._lin_held = np.column_stack([z for z, _ in held])
+            self._resp_held = np.column_stack([z for z, _ in held_f])
+            self._react_z = np.array([r for _, r in held])
+            self._react_f = np.array([r for _, r in held_f])
 
     def begin(self, z: np.ndarray) -> None:
         self._z0 = self._lin @ z
+        if self.friction is not None:
+            self._z0_held = self._lin_held @ z
+            self._r0_held = float(self._react_z @ z)
 
     def evaluate(self, force: np.ndarray) -> np.ndarray:
         return self._z0 + self._resp @ force
+
+    def evaluate_locked(self, force: np.ndarray) -> tuple[np.ndarray, float]:
+        return (self._z0_held + self._resp_held @ force,
+                self._r0_held + float(self._react_f @ force))
 
 
 class _Rollback:
@@ -363,11 +541,13 @@ class _IteratedStepper(_Rollback):
         self.tol = tol
         self.max_iterations = max_iterations
         self.stats = StepStatistics()
+        #: Set-valued friction: each step resolves stick, stop or slip (docs/model.md).
+        self._friction = system.set_valued_friction and system.drive != "prescribed"
         step_map, solver = self._build(system, dt / substeps, solver)
         if solver == "dense":
-            self._eval = _TabulatedEvaluator(step_map)
+            self._eval = _TabulatedEvaluator(step_map, self._friction)
         elif solver == "banded":
-            self._eval = _StructuredEvaluator(step_map)
+            self._eval = _StructuredEvaluator(step_map, self._friction)
         else:
             raise ValueError(f"solver must be auto, dense or banded, got {solver!r}")
         self.solver = solver
@@ -375,7 +555,10 @@ class _IteratedStepper(_Rollback):
         # velocity change per unit force change: bounds the iteration error from |dF|
         resp = _TabulatedEvaluator(step_map)._resp if solver == "banded" else self._eval._resp
         self._gain = float(np.linalg.norm(resp[step_map.v_m], 2))
-        self._force = np.zeros(system.beam.n + 1)
+        if self._friction:
+            # end rate of the gearbox output per unit friction torque (> 0)
+            self._mobility = float(self._eval.friction[step_map.out_rate])
+        self._force = np.zeros(system.layout.coordinates)
         self._force_old = self._force
         self._z = np.empty(step_map.nx + step_map.nu)
         self._omega = system.layout.omega
@@ -426,22 +609,31 @@ class _IteratedStepper(_Rollback):
         super()._restore(saved[2:])
 
     def _substep(self, z: np.ndarray, omega: float) -> np.ndarray:
+        """One step ``h``: the linear map iterated on the rotational force ``F`` (see the
+        class docstring), with the friction mode of the step fixed at its first iteration."""
         m, ev = self._map, self._eval
         ev.begin(z)
         # predictor: the force extrapolated linearly from the last two steps
         force = 2.0 * self._force - self._force_old
         limit = (self.tol * (1.0 + omega) / self._gain) ** 2
         iterations, converged = 0, False
+        hub = m.hub
+        mode = None
         while iterations < self.max_iterations:
             iterations += 1
-            big = ev.evaluate(force)
+            if self._friction:
+                big, _, mode = self._friction_step(z, force, mode)
+            else:
+                big = ev.evaluate(force)
             sw = big[m.sw_m]
             om_m = big[m.omega_m]
             # [w_dot_m . S w_m, w_m . S w_m]
             coriolis, inertia = big[m.rates_and_deflections].reshape(2, -1) @ sw
             new = np.empty_like(force)
-            np.multiply(sw, om_m * om_m, out=new[1:])
-            new[0] = -2.0 * om_m * coriolis - inertia * big[m.theta_dd]
+            np.multiply(sw, om_m * om_m, out=new[hub + 1:])
+            new[hub] = -2.0 * om_m * coriolis - inertia * big[m.theta_dd]
+            if hub:
+                new[0] = 0.0             # no rotational force on the motor side
             delta = new - force
             force = new
             if float(delta @ delta) <= limit:
@@ -454,10 +646,67 @@ class _IteratedStepper(_Rollback):
         stats.iterations += iterations
         if not converged:
             stats.unconverged += 1
-        x_new = ev.evaluate(force)[m.x_new]
+        if self._friction:
+            big, friction, mode = self._friction_step(z, force, mode)
+        else:
+            big, friction = ev.evaluate(force), 0.0
+        x_new = big[m.x_new]
         if self.flows is not None:
-            m.add_flows(self.flows, z, force, x_new)
+            m.add_flows(self.flows, z, force, x_new, friction if mode != _STICK else 0.0,
+                        mode == _STICK)
         return x_new
+
+    def _friction_step(self, z: np.ndarray, force: np.ndarray,
+                       mode: int | None) -> tuple[np.ndarray, float, int]:
+        """The step with set-valued friction on the gearbox output: ``(Z, T_f, mode)``.
+
+        The mode (decided when ``mode`` is ``None``): a resting output (rate exactly 0)
+        whose holding torque -- the mean reaction of the held step -- is within the
+        breakaway torque sticks (:data:`_STICK`: held, rate and angle exactly unchanged); a
+        moving one whose end rate the Coulomb torque can zero stops (:data:`_STOP`: the
+        torque that zeroes it, rate exactly 0 at the end); otherwise it slides (``+1`` or
+        ``-1``: the direction) against ``T_c``.  ``Z`` is linear in ``T_f``: the free map
+        plus ``T_f`` times its response column.
+        """
+        m, ev, system = self._map, self._eval, self.system
+        rate = z[m.out_rate]
+        if mode is None:
+            if rate == 0.0:
+                big, reaction = ev.evaluate_locked(force)
+                if abs(reaction) <= system.breakaway:
+                    return self._hold(big, z), reaction, _STICK
+                mode = -1 if reaction > 0.0 else 1          # breakaway against it
+            else:
+                free = ev.evaluate(force)
+                stop = -free[m.out_rate] / self._mobility
+                mode = _STOP if abs(stop) <= system.coulomb else \
+                    (1 if free[m.out_rate] > 0.0 else -1)
+                return self._apply(free, z, mode)
+        if mode == _STICK:
+            big, reaction = ev.evaluate_locked(force)
+            return self._hold(big, z), reaction, _STICK
+        return self._apply(ev.evaluate(force), z, mode)
+
+    def _apply(self, free: np.ndarray, z: np.ndarray,
+               mode: int) -> tuple[np.ndarray, float, int]:
+        """Add the friction torque of a stopping or sliding step to the free map ``Z``."""
+        m = self._map
+        if mode == _STOP:
+            torque = -free[m.out_rate] / self._mobility
+            big = free + torque * self._eval.friction
+            big[m.out_rate] = 0.0                   # exact rest (the rest is rounding)
+            big[m.out_rate_m] = 0.5 * z[m.out_rate]
+            return big, float(torque), mode
+        torque = -self.system.coulomb * mode
+        return (free + torque * self._eval.friction if torque else free), torque, mode
+
+    def _hold(self, big: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """Make the held output exactly still (its angle, end and midpoint rate)."""
+        m = self._map
+        big[m.out_rate] = 0.0
+        big[m.out_angle] = z[m.out_angle]
+        big[m.out_rate_m] = 0.0
+        return big
 
 
 class ImplicitMidpoint(_IteratedStepper):
@@ -524,7 +773,9 @@ class ExplicitCentralDifference(_Rollback):
     -----
     Stable only for ``dt / substeps`` below :func:`explicit_stability_limit`; above it the
     state grows without bound (and :class:`IntegrationError` is raised once it overflows).
-    The armature current, when present, is advanced by forward Euler.
+    The armature current, when present, is advanced by forward Euler.  Payload, flexible
+    joint and viscous friction come through the accelerations; Coulomb friction and
+    stiction (set-valued) are refused.
     """
 
     name = "central-difference"
@@ -532,6 +783,10 @@ class ExplicitCentralDifference(_Rollback):
 
     def __init__(self, system: ArmSystem, dt: float, substeps: int = 1) -> None:
         dt, substeps = _check_step(dt, substeps)
+        if system.set_valued_friction and system.drive != "prescribed":
+            raise ParameterError("the central-difference scheme has no set-valued friction "
+                                 "step: friction.coulomb and friction.stiction must be 0 "
+                                 "(viscous friction is fine); use midpoint or exponential")
         self.system = system
         self.dt = dt
         self.substeps = substeps
@@ -576,10 +831,7 @@ def explicit_stability_limit(system: ArmSystem) -> float:
     minimum.
     """
     beam = system.beam
-    m = beam.n + 1
-    mass = beam.mass_matrix(np.zeros(beam.n), system.hub_inertia - beam.rigid_inertia)
-    stiff = np.zeros((m, m))
-    stiff[1:, 1:] = beam.stiffness.dense()
+    mass, _, stiff = second_order_matrices(system, system.rest_state())
     lam = eigh(stiff, mass, eigvals_only=True)
     omega = np.sqrt(lam[lam > 1e-9 * lam.max()])
     zeta = 0.5 * beam.damping_factor * omega

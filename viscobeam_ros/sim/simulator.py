@@ -22,7 +22,8 @@ from .signals import InputSignal, held_input
 #: energy scale is not resolved by its step or integrator and is reported (CLI warning, node
 #: diagnostics).  Measured at dt = 1 ms: 1e-15..1e-8 for damped runs, up to 2e-5 for
 #: undamped ones (the bounded O(dt^2) energy oscillation, docs/model.md); 2e-2 for the
-#: exponential integrator chosen by hand at eta = 1e15 Pa s, where it loses accuracy.
+#: exponential integrator chosen by hand at eta = 1e15 Pa s, where it loses accuracy.  With
+#: payload, flexible joint, joint damping and friction: 1e-13..2e-10 (docs/validation.md).
 ENERGY_RESIDUAL_BOUND = 1e-4
 
 #: Columns of a recorded run (CSV header), all SI.
@@ -32,14 +33,23 @@ RESULT_COLUMNS = ("t", "theta", "omega", "tip_deflection", "current", "voltage",
 RESULT_UNITS = ("s", "rad", "rad/s", "m", "A", "V", "N m", "N m", "J", "J", "J")
 
 
+#: Columns added to a run's table with a flexible joint (motor-side angle and rate).
+MOTOR_SIDE_COLUMNS = ("motor_angle", "motor_rate")
+MOTOR_SIDE_UNITS = ("rad", "rad/s")
+
+
 @dataclass
 class EnergyLedger:
     """Energy book-keeping: ``E - E_0 = input_work - dissipated`` up to the integrator's
-    error (the flows come from the integrator, see ``enable_energy_ledger``)."""
+    error (the flows come from the integrator, see ``enable_energy_ledger``);
+    ``joint_dissipated`` and ``friction_dissipated`` are the joint damper's and the
+    friction's parts of ``dissipated``."""
 
     initial: float = 0.0
     input_work: float = 0.0
     dissipated: float = 0.0
+    joint_dissipated: float = 0.0
+    friction_dissipated: float = 0.0
 
     def residual(self, energy: float) -> float:
         """Balance error ``E - E_0 - W_in + D`` in J."""
@@ -102,8 +112,10 @@ class Simulator:
         """
         x_new = self.stepper.advance(self.x, u)
         if self.track_energy:
-            self.ledger.input_work = self._flows.input_work
-            self.ledger.dissipated = self._flows.dissipated
+            flows, ledger = self._flows, self.ledger
+            ledger.input_work, ledger.dissipated = flows.input_work, flows.dissipated
+            ledger.joint_dissipated = flows.joint
+            ledger.friction_dissipated = flows.friction
         self.x = x_new
         self.steps += 1
         return x_new
@@ -133,8 +145,14 @@ class SimulationResult:
         return self.data[:, RESULT_COLUMNS.index(name)]
 
     def columns(self) -> dict[str, np.ndarray]:
-        """Every column of :data:`RESULT_COLUMNS` by name (for a run table)."""
-        return {name: self.data[:, k] for k, name in enumerate(RESULT_COLUMNS)}
+        """Every column of :data:`RESULT_COLUMNS` by name (for a run table), then
+        :data:`MOTOR_SIDE_COLUMNS` with a flexible joint."""
+        columns = {name: self.data[:, k] for k, name in enumerate(RESULT_COLUMNS)}
+        lay = self.system.layout
+        if lay.flexible_joint:
+            columns["motor_angle"] = self.states[:, lay.motor_angle]
+            columns["motor_rate"] = self.states[:, lay.motor_rate]
+        return columns
 
     def power_balance_warning(self) -> str | None:
         """A sentence if the run's relative energy residual exceeds

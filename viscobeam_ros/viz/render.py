@@ -79,6 +79,8 @@ def draw_panel(ax, panel: Panel, legend: bool = True) -> None:
         ax.axvline(x, color=REFERENCE_COLOR, linestyle="-.", linewidth=1.0, label=label)
     if log:
         ax.set_yscale("log")
+    if panel.xscale == "log":
+        ax.set_xscale("log")
     if panel.xlim is not None:
         ax.set_xlim(*panel.xlim)
         _autoscale_y(ax, panel, log)

@@ -54,6 +54,8 @@ class Panel:
         Quantity and unit of the abscissa.
     yscale : str
         ``"linear"`` or ``"log"``.
+    xscale : str
+        ``"linear"`` or ``"log"`` (abscissa).
     vlines : tuple of (float, str)
         Vertical reference lines and their legend labels.
     title : str
@@ -79,6 +81,7 @@ class Panel:
     text: str = ""
     text_loc: str = "upper left"
     legend_loc: str = "best"
+    xscale: str = "linear"
 
 
 @dataclass
