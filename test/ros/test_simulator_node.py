@@ -478,3 +478,61 @@ def test_diagnostics_report_the_loop(make_sim):
     assert int(values["overruns_total"]) >= 0
     assert status.level in (DiagnosticStatus.OK, DiagnosticStatus.WARN)
     assert ParameterType.PARAMETER_DOUBLE == node.describe_parameter("beam.length").type
+
+
+# -- model extensions: flexible joint, payload, friction (docs/simulator.md) ----------------
+#: A flexible joint and a payload on the small model.
+EXTENDED = {"joint.flexible": True, "joint.stiffness": 200.0, "payload.mass": 0.3,
+            "payload.inertia": 0.01}
+
+
+def test_flexible_joint_publishes_hub_then_motor_side_joint(make_sim):
+    node, probe = make_sim(start_paused=True, marker_rate_hz=1000.0, joint_name="hub",
+                           motor_joint_name="gearbox", **EXTENDED)
+    probe.warm_up(["joint_states", "beam/marker"])
+    probe.send(probe.voltage, 5.0, lambda: node.latched_input[0] == 5.0)
+    probe.clear()
+    for _ in range(30):
+        assert probe.call("step").success
+    assert probe.spin_until(lambda: len(probe.msgs["joint_states"]) >= 30)
+    by_stamp = {stamp_of(m): m for m in probe.msgs["joint_states"]}
+    js = by_stamp[max(by_stamp)]
+    x, lay = node.state, node.layout
+    assert list(js.name) == ["hub", "gearbox"]
+    assert list(js.position) == [x[lay.theta], x[lay.motor_angle]]
+    assert list(js.velocity) == [x[lay.omega], x[lay.motor_rate]]
+    twist = x[lay.motor_angle] - x[lay.theta]
+    assert js.effort[0] == pytest.approx(200.0 * twist, rel=1e-12) and js.effort[0] != 0.0
+    assert js.effort[1] == pytest.approx(ArmParameters().motor.torque_gain * x[0], rel=1e-15)
+    # the same trajectory as the offline model with the same options
+    states = offline_states(EXTENDED, VoltageTable(np.array([0.0]), np.array([5.0])), 30)
+    np.testing.assert_allclose(x, states[-1], rtol=1e-12, atol=1e-15)
+    # the payload is drawn as a sphere at the tip of the beam's line strip
+    assert probe.spin_until(lambda: any(m.id == 1 for m in probe.msgs["beam/marker"]))
+    sphere = [m for m in probe.msgs["beam/marker"] if m.id == 1][-1]
+    strip = [m for m in probe.msgs["beam/marker"] if m.id == 0 and
+             stamp_of(m) == stamp_of(sphere)][0]
+    assert sphere.type == Marker.SPHERE and sphere.ns == strip.ns
+    assert (sphere.pose.position.x, sphere.pose.position.y) == (strip.points[-1].x,
+                                                                strip.points[-1].y)
+    # a 0.3 kg steel ball is 4.2 cm across
+    assert sphere.scale.x == pytest.approx((6 * 0.3 / (math.pi * 7850)) ** (1 / 3))
+
+
+def test_joint_flexibility_is_read_only_and_friction_needs_an_implicit_step(make_sim):
+    node, probe = make_sim(start_paused=True)
+    assert node.describe_parameter("joint.flexible").read_only
+    assert list(node.layout.names()) == ArmSystem(
+        ArmParameters().with_values(SMALL)).layout.names()
+    assert node.set_parameters([Parameter("integrator", value="central-difference")])[0] \
+        .successful
+    result = node.set_parameters([Parameter("friction.coulomb", value=0.2)])[0]
+    assert not result.successful and "central-difference" in result.reason
+    assert node.get_parameter("friction.coulomb").value == 0.0
+    result = node.set_parameters([Parameter("friction.stiction", value=0.1),
+                                  Parameter("friction.coulomb", value=0.2)])
+    assert not any(r.successful for r in result)
+    assert node.set_parameters([Parameter("integrator", value="midpoint")])[0].successful
+    assert node.set_parameters([Parameter("friction.coulomb", value=0.2)])[0].successful
+    assert node.set_parameters([Parameter("payload.mass", value=0.5)])[0].successful
+    assert probe.call("step").success

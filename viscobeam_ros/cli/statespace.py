@@ -69,16 +69,23 @@ def run_statespace(args: argparse.Namespace) -> int:
         raise write_error(output, exc) from None
     except ValueError as exc:  # unknown suffix (checked above, kept for safety)
         raise CliError(f"argument --output: {exc}") from None
-    _print_modes(args, model, discrete, output)
+    _print_modes(args, model, discrete, output, system)
     return EXIT_OK
 
 
-def _print_modes(args: argparse.Namespace, model, discrete, output: Path) -> None:
+def _print_modes(args: argparse.Namespace, model, discrete, output: Path,
+                 system: ArmSystem) -> None:
     modes = statespace.modal_summary(model)
     print(f"linearised about theta_dot = {fmt(args.omega)} rad/s, drive {args.drive}: "
           f"{model.n_states} states, {model.n_inputs} inputs "
           f"({', '.join(model.input_names)}), {model.n_outputs} outputs "
           f"({', '.join(model.output_names)})")
+    friction = system.params.friction
+    if friction.set_valued:
+        print(f"friction: the viscous part (c_v = {fmt(friction.viscous)} N m s/rad) is "
+              f"linearised; the Coulomb torque ({fmt(friction.coulomb)} N m, breakaway "
+              f"{fmt(friction.breakaway)} N m) is set-valued at rest and constant while "
+              f"sliding, so it is not in A, B")
     rigid = statespace.rigid_body_modes(model)
     if rigid:
         print(f"{rigid} rigid-body (zero) eigenvalue{'s' if rigid > 1 else ''} not listed")

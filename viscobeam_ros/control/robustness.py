@@ -54,24 +54,30 @@ class RobustnessRow:
     stable: bool
 
 
-def loop_is_stable(controller: LQGController, plant: LQGController) -> bool:
-    """Whether ``controller``'s fixed gains stabilise the linear model of ``plant`` (another
-    :class:`LQGController`, used for its discrete model): eigenvalues of the plant with the
-    observer-based controller ``x_hat+ = A_c x_hat + B_c V + L_c (y - C_c x_hat)``."""
+def loop_matrix(controller: LQGController, plant: LQGController) -> np.ndarray:
+    """The discrete loop of ``controller``'s fixed gains around the linear model of
+    ``plant`` (another :class:`LQGController`, used for its discrete model), state
+    ``[x, x_prior]``: the plant with the observer-based controller
+    ``x_post = x_prior + L (C x - C_c x_prior)``, ``V = -K x_post``,
+    ``x_prior+ = A_c x_post + B_c V``.  Shape (n + m, n + m)."""
     a, bv, c = (np.asarray(plant.model.A), np.asarray(plant.model.B)[:, 0],
                 np.asarray(plant.model.C))
     ac, bc, cc = (np.asarray(controller.model.A), np.asarray(controller.model.B)[:, 0],
                   np.asarray(controller.model.C))
     gain, obs = controller.gain, controller.estimator_gain
     n, m = a.shape[0], ac.shape[0]
-    # V = -K x_post, x_post = x_prior + L (C x - C_c x_prior)
     post_x, post_e = obs @ c, np.eye(m) - obs @ cc
     closed = np.zeros((n + m, n + m))
     closed[:n, :n] = a - np.outer(bv, gain @ post_x)
     closed[:n, n:] = -np.outer(bv, gain @ post_e)
     closed[n:, :n] = (ac - np.outer(bc, gain)) @ post_x
     closed[n:, n:] = (ac - np.outer(bc, gain)) @ post_e
-    return bool(np.max(np.abs(np.linalg.eigvals(closed))) < 1.0)
+    return closed
+
+
+def loop_is_stable(controller: LQGController, plant: LQGController) -> bool:
+    """Whether every eigenvalue of :func:`loop_matrix` lies inside the unit circle."""
+    return bool(np.max(np.abs(np.linalg.eigvals(loop_matrix(controller, plant)))) < 1.0)
 
 
 def _manoeuvre(plant: ArmParameters, controller: LQGController) -> ManoeuvreMetrics:

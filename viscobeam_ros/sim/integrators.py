@@ -486,15 +486,17 @@ class _TabulatedEvaluator:
             self._react_f = np.array([r for _, r in held_f])
 
     def begin(self, z: np.ndarray) -> None:
+        self._zk = z
         self._z0 = self._lin @ z
-        if self.friction is not None:
-            self._z0_held = self._lin_held @ z
-            self._r0_held = float(self._react_z @ z)
+        self._z0_held = None              # the held map's part, when a step needs it
 
     def evaluate(self, force: np.ndarray) -> np.ndarray:
         return self._z0 + self._resp @ force
 
     def evaluate_locked(self, force: np.ndarray) -> tuple[np.ndarray, float]:
+        if self._z0_held is None:
+            self._z0_held = self._lin_held @ self._zk
+            self._r0_held = float(self._react_z @ self._zk)
         return (self._z0_held + self._resp_held @ force,
                 self._r0_held + float(self._react_f @ force))
 
