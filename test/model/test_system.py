@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from model_helpers import random_state
 from viscobeam_ros.model.motor import DCMotor
 from viscobeam_ros.model.parameters import ArmParameters
 from viscobeam_ros.model.system import ArmSystem
@@ -15,18 +16,6 @@ CASES = [(drive, stiff, stencil) for drive in ("motor", "torque")
 def make(drive, stiff=True, stencil="central", **values):
     values.update({"model.geometric_stiffening": stiff, "model.stencil": stencil})
     return ArmSystem(ArmParameters().with_values(values), drive)
-
-
-def random_state(system, rng, scale=0.01):
-    lay = system.layout
-    x = np.zeros(lay.size)
-    s = system.beam.x / system.beam.x[-1]
-    x[lay.w] = scale * rng.uniform(-1, 1) * s ** 2 + scale * rng.uniform(-1, 1) * s ** 3
-    x[lay.wdot] = scale * 100 * rng.normal(size=system.beam.n)
-    x[lay.theta], x[lay.omega] = rng.normal(size=2) * 3
-    if lay.has_current:
-        x[0] = rng.normal()
-    return x
 
 
 def random_input(system, rng):

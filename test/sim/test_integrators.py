@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from model_helpers import run
 from viscobeam_ros.model.parameters import ArmParameters
 from viscobeam_ros.model.system import ArmSystem
 from viscobeam_ros.sim.integrators import (ExplicitCentralDifference, ExponentialIntegrator,
@@ -28,14 +29,6 @@ def deflected_state(system, tip=0.01, omega=0.0):
     x[system.layout.w] = tip * s ** 2 * (3 - s) / 2
     x[system.layout.omega] = omega
     return x
-
-
-def run(stepper, x, u, steps):
-    out = [x]
-    for _ in range(steps):
-        x = stepper.advance(x, u)
-        out.append(x)
-    return np.array(out)
 
 
 @pytest.fixture(scope="module")
@@ -271,11 +264,19 @@ def test_non_finite_state_raises_and_keeps_state():
     assert np.array_equal(sim.x, before) and sim.steps == 1
 
 
-@pytest.mark.parametrize("integrator", ["exponential", "midpoint", "central-difference"])
-def test_a_failed_step_leaves_the_stepper_usable(integrator):
+#: Every model extension on, with the set-valued friction (test/sim/test_integrators_extensions.py).
+EXTENDED = {"payload.mass": 0.4, "payload.inertia": 0.02, "joint.flexible": True,
+            "joint.stiffness": 300.0, "joint.damping": 0.3, "friction.viscous": 0.02,
+            "friction.coulomb": 0.05, "friction.stiction": 0.08}
+
+
+@pytest.mark.parametrize("integrator, values", [
+    ("exponential", {}), ("midpoint", {}), ("central-difference", {}),
+    ("exponential", EXTENDED), ("midpoint", EXTENDED)])
+def test_a_failed_step_leaves_the_stepper_usable(integrator, values):
     # A step that overflows must not poison the stepper (force history, counters, energy
     # ledger): the next valid steps give exactly what a stepper that never failed gives.
-    system = make("motor")
+    system = make("motor", **values)
     dt = 1e-3 if integrator != "central-difference" else 1e-4
     failed = Simulator(system, dt, integrator, track_energy=True)
     clean = Simulator(system, dt, integrator, track_energy=True)

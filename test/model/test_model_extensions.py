@@ -10,6 +10,7 @@ import math
 import numpy as np
 import pytest
 
+from model_helpers import random_state
 from viscobeam_ros.model.parameters import ArmParameters, ParameterError
 from viscobeam_ros.model.statespace import (equilibrium, linearize, modal_summary,
                                             quasi_linear, rigid_body_modes)
@@ -26,21 +27,6 @@ EVERYTHING = {**SMOOTH, **COULOMB}
 
 def make(drive="torque", **values):
     return ArmSystem(ArmParameters().with_values(values), drive)
-
-
-def random_state(system, rng, scale=0.01):
-    lay = system.layout
-    x = np.zeros(lay.size)
-    s = system.beam.x / system.beam.x[-1]
-    x[lay.w] = scale * rng.uniform(-1, 1) * s ** 2 + scale * rng.uniform(-1, 1) * s ** 3
-    x[lay.wdot] = scale * 100 * rng.normal(size=system.beam.n)
-    x[lay.theta], x[lay.omega] = rng.normal(size=2) * 3
-    if lay.flexible_joint:
-        x[lay.motor_angle] = x[lay.theta] + 0.01 * rng.normal()
-        x[lay.motor_rate] = x[lay.omega] + rng.normal()
-    if lay.has_current:
-        x[0] = rng.normal()
-    return x
 
 
 # -- payload ----------------------------------------------------------------------------------

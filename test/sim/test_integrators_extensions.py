@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from model_helpers import run
 from viscobeam_ros.model.parameters import ArmParameters
 from viscobeam_ros.model.system import ArmSystem
-from viscobeam_ros.sim.integrators import (ExponentialIntegrator, ImplicitMidpoint,
-                                           IntegrationError, make_stepper)
+from viscobeam_ros.sim.integrators import ExponentialIntegrator, ImplicitMidpoint, make_stepper
 from viscobeam_ros.sim.signals import TorquePulse, VoltageSquare
 from viscobeam_ros.sim.simulator import Simulator, simulate
 
@@ -26,14 +26,6 @@ SIGNALS = {"torque": TorquePulse(0.55, 1.0), "motor": VoltageSquare(5.0, 1.0)}
 
 def make(drive="torque", **values):
     return ArmSystem(ArmParameters().with_values(values), drive)
-
-
-def run(stepper, x, u, steps):
-    out = [x]
-    for _ in range(steps):
-        x = stepper.advance(x, u)
-        out.append(x)
-    return np.array(out)
 
 
 @pytest.mark.parametrize("drive", ["torque", "motor"])
@@ -187,21 +179,6 @@ def test_coulomb_friction_stops_a_coasting_hub_in_closed_form(integrator):
                                               rel=1e-9)
     # friction took the kinetic energy; the link's damping only its small vibration
     assert 0.99 * ledger.dissipated < ledger.friction_dissipated < ledger.dissipated
-
-
-def test_a_failed_step_with_friction_leaves_the_stepper_usable():
-    system = make("motor", **EVERYTHING)
-    failed = Simulator(system, 1e-3, track_energy=True)
-    clean = Simulator(system, 1e-3, track_energy=True)
-    for sim in (failed, clean):
-        for _ in range(20):
-            sim.step([5.0, 0.0])
-    with pytest.raises(IntegrationError):
-        failed.step([np.inf, 0.0])
-    for sim in (failed, clean):
-        for _ in range(20):
-            sim.step([-5.0, 0.0])
-    assert np.array_equal(failed.x, clean.x) and failed.ledger == clean.ledger
 
 
 def test_central_difference_runs_payload_and_joint():
