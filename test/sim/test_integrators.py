@@ -264,7 +264,7 @@ def test_non_finite_state_raises_and_keeps_state():
     assert np.array_equal(sim.x, before) and sim.steps == 1
 
 
-#: Every model extension on, with the set-valued friction (test/sim/test_integrators_extensions.py).
+#: Every model extension on, with set-valued friction (test/sim/test_integrators_extensions.py).
 EXTENDED = {"payload.mass": 0.4, "payload.inertia": 0.02, "joint.flexible": True,
             "joint.stiffness": 300.0, "joint.damping": 0.3, "friction.viscous": 0.02,
             "friction.coulomb": 0.05, "friction.stiction": 0.08}

@@ -9,9 +9,10 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from model_helpers import run
-from viscobeam_ros.model.parameters import ArmParameters
+from viscobeam_ros.model.parameters import ArmParameters, parameter_specs
 from viscobeam_ros.model.system import ArmSystem
-from viscobeam_ros.sim.integrators import ExponentialIntegrator, ImplicitMidpoint, make_stepper
+from viscobeam_ros.sim.integrators import (ExponentialIntegrator, ImplicitMidpoint,
+                                           IntegrationError, make_stepper)
 from viscobeam_ros.sim.signals import TorquePulse, VoltageSquare
 from viscobeam_ros.sim.simulator import Simulator, simulate
 
@@ -193,3 +194,32 @@ def test_central_difference_runs_payload_and_joint():
     assert explicit[-1, lay.omega] == pytest.approx(implicit[-1, lay.omega], rel=1e-3)
     assert explicit[-1, lay.motor_rate] == pytest.approx(implicit[-1, lay.motor_rate],
                                                          rel=1e-3)
+
+
+def _extension_corners():
+    """(key, value) at each end of each extension key's range."""
+    for key, spec in parameter_specs().items():
+        if key.split(".")[0] in ("payload", "joint", "friction") and spec.kind is float:
+            yield key, spec.low
+            yield key, spec.high
+
+
+@pytest.mark.parametrize("key, value", list(_extension_corners()))
+@pytest.mark.parametrize("drive", ["motor", "torque"])
+def test_extension_range_ends_step_or_fail_with_the_package_errors(key, value, drive):
+    # with the joint flexible and some friction on, so every extension key matters
+    values = {"joint.flexible": True, "friction.coulomb": 0.01, key: value}
+    if key == "friction.stiction" and value < 0.01:
+        values["friction.coulomb"] = 0.0
+    system = make(drive, **values)
+    stepper = make_stepper(system, 1e-3)
+    x = system.rest_state()
+    try:
+        for _ in range(20):
+            x = stepper.advance(x, np.ones(system.n_inputs))
+    except IntegrationError as exc:
+        # only the 1e6 kg payload on the 0.0174 kg m^2 hub: the rotational-force iteration
+        # diverges (w^T S w of the payload exceeds the hub row's Schur complement)
+        assert (key, value) == ("payload.mass", 1e6) and "diverged" in str(exc)
+        return
+    assert np.all(np.isfinite(x))

@@ -40,6 +40,13 @@ DENSE_SOLVER_MAX_SEGMENTS = 64
 EXPONENTIAL_MAX_ROUNDING = 1e-7
 
 
+#: Why a step from a finite state and input can fail: the rotational forces (centrifugal,
+#: Coriolis, ``w^T S w theta''``) are iterated as weak forces against the Schur complement
+#: ``J_0 - b^T M_w^-1 b`` of the hub row; when ``w^T S w`` approaches it (e.g. a payload
+#: thousands of times the link's mass on a light hub) the iteration diverges.
+DIVERGED_HINT = ("; the iteration on the rotational forces diverged (w^T S w approaches the "
+                 "hub's inertia J_0 - b^T M^-1 b: a payload too heavy for the hub inertia, "
+                 "or a deflection too large for the model?)")
 #: Friction modes of a step (:meth:`_IteratedStepper._friction_step`); sliding is +1 or -1.
 _STICK, _STOP = 0, 2
 
@@ -211,9 +218,11 @@ class _MidpointMap(_StepMap):
             # joint spring and damper at the midpoint: k (phi_m - theta_m) + c_j (rates)
             self._k = system.joint_stiffness
             self._beta = 0.5 * h * system.joint_stiffness + system.joint_damping
-            self._s_motor = c * system.motor_inertia + actuator + self._beta
+            motor_row = c * system.motor_inertia + actuator
+            self._s_motor = motor_row + self._beta
             self._s_hub = hub_schur + self._beta
-            self._det = self._s_motor * self._s_hub - self._beta ** 2
+            # (a + beta)(b + beta) - beta^2 without cancelling the stiff joint's beta^2
+            self._det = self._beta * (motor_row + hub_schur) + motor_row * hub_schur
             self._jm = system.motor_inertia
         else:
             self._schur = c * self._j0 + self.gain * self.kappa \
@@ -599,8 +608,11 @@ class _IteratedStepper(_Rollback):
                 x = self._substep(z, abs(x[self._omega]))
             finite = math.isfinite(float(x @ x))
         if not finite:
+            diverged = self.stats.unconverged > saved[2].unconverged and \
+                math.isfinite(float(z @ z))
             self._restore(saved)  # the stepper stays usable: the failed step never happened
-            raise IntegrationError("state became non-finite")
+            raise IntegrationError("state became non-finite" + (DIVERGED_HINT if diverged
+                                                                else ""))
         return x
 
     def _save(self) -> tuple:
