@@ -202,7 +202,7 @@ def test_nan_duration(capsys):
 
 
 def test_negative_dt(capsys):
-    assert_usage_error(*run(capsys, *PULSE, "--dt", "-1e-3"), "--dt", "> 0")
+    assert_usage_error(*run(capsys, *PULSE, "--dt", "-1e-3"), "--dt", ">= 1e-09")
 
 
 def test_duration_shorter_than_one_step(capsys):

@@ -17,10 +17,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterator, Sequence
 
+import numpy as np
 from tqdm import tqdm
 
 from ..io.config import load_config, parse_overrides
 from ..model.parameters import ArmParameters, ParameterError
+from ..sim.integrators import MAX_SUBSTEPS
 
 #: Name of the console script (``setup.py``: ``viscobeam = viscobeam_ros.cli.main:main``).
 PROG = "viscobeam"
@@ -34,6 +36,33 @@ EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 #: Default step of ``simulate`` and of nothing else, s.
 DEFAULT_DT = 1e-3
+#: Environment variable that makes an unexpected error print its traceback (``=1``).
+DEBUG_VARIABLE = "VISCOBEAM_DEBUG"
+
+# -- bounds of the options: every subcommand takes its limits from here -------------------
+#: Shortest step or sample time (``--dt``), s: 1 ns, the resolution of ROS time stamps.
+MIN_STEP = 1e-9
+#: Longest step or sample time, s: a step of 1 s already passes over every flexible mode of
+#: an arm of the model's scale (the default arm's first mode: 0.2 s period).
+MAX_STEP = 1.0
+#: Longest simulated time of one run (``--duration``, profile times), s (11.6 days); the
+#: memory of the recorded run (:data:`MAX_RESULT_BYTES`) usually bounds it first.
+MAX_DURATION = 1e6
+#: Largest memory a recorded run may need (states + CSV columns, float64), bytes.
+MAX_RESULT_BYTES = 2 * 1024 ** 3
+#: Largest hub angle of a reference (``--target``), rad (160 turns).
+MAX_ANGLE = 1e3
+#: Largest hub rate (``--omega``, spin-up ``OMEGA``), rad/s (95,000 rpm): the centrifugal
+#: stiffening (omega^2) stays a finite number for every model of the parameter ranges.
+MAX_RATE = 1e4
+#: Largest motor voltage of an input (``--voltage-square``, ``--voltage-csv``), V: the upper
+#: bound of the simulator node's ``voltage_limit``.
+MAX_VOLTAGE = 1e4
+#: Largest hub torque of an input (``--torque-pulse``), N m: the upper bound of the
+#: simulator node's ``disturbance_limit``.
+MAX_TORQUE = 1e6
+#: Most integrator substeps per step (``--substeps``; the node's ``substeps`` too).
+MAX_SUBSTEPS = MAX_SUBSTEPS
 
 
 #: Runs expected to take at most this long (s, wall time) show no progress bar.
@@ -157,6 +186,7 @@ def model_parameters(args: argparse.Namespace) -> ArmParameters:
 
 
 def override_item(text: str) -> str:
+    """argparse type of ``--set``: ``KEY=VALUE`` with a non-empty key."""
     key, sep, _ = text.partition("=")
     if not sep or not key.strip():
         raise argparse.ArgumentTypeError(f"expected KEY=VALUE (e.g. beam.viscosity=0), "
@@ -164,46 +194,124 @@ def override_item(text: str) -> str:
     return text
 
 
-def parse_finite(text: str, what: str = "value") -> float:
+def range_text(low: float, high: float, unit: str = "", low_open: bool = False,
+               high_open: bool = False) -> str:
+    """The allowed range in words, e.g. ``> 0 and <= 1e+06 s`` (infinite ends left out)."""
+    parts = []
+    if math.isfinite(low):
+        parts.append(f"{'>' if low_open else '>='} {low:g}")
+    if math.isfinite(high):
+        parts.append(f"{'<' if high_open else '<='} {high:g}")
+    text = " and ".join(parts) or "finite"
+    return f"{text} {unit}" if unit else text
+
+
+def parse_number(text: str, what: str = "value", low: float = -math.inf,
+                 high: float = math.inf, unit: str = "", low_open: bool = False,
+                 high_open: bool = False) -> float:
+    """A finite float within ``[low, high]`` (ends open as flagged).
+
+    Raises
+    ------
+    argparse.ArgumentTypeError
+        One line naming ``what``, the text and the allowed range.
+    """
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{what} {text.strip()!r} is not a number") from None
     if not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"{what} must be a finite number, got {text!r}")
+    if (value < low or value > high or (low_open and value == low)
+            or (high_open and value == high)):
+        raise argparse.ArgumentTypeError(
+            f"{what} must be {range_text(low, high, unit, low_open, high_open)}, got {text!r}")
     return value
+
+
+def parse_finite(text: str, what: str = "value") -> float:
+    """A finite float (any sign)."""
+    return parse_number(text, what)
 
 
 def parse_positive(text: str, what: str = "value") -> float:
-    value = parse_finite(text, what)
-    if value <= 0.0:
-        raise argparse.ArgumentTypeError(f"{what} must be > 0, got {text!r}")
-    return value
+    """A finite float > 0."""
+    return parse_number(text, what, 0.0, math.inf, low_open=True)
 
 
-def finite_float(text: str) -> float:
-    """argparse type: a finite float."""
-    return parse_finite(text)
+def number(low: float, high: float, unit: str = "", low_open: bool = False,
+           high_open: bool = False) -> Callable[[str], float]:
+    """argparse type: a finite float within the range (see :func:`parse_number`)."""
+    def parse(text: str) -> float:
+        return parse_number(text, "value", low, high, unit, low_open, high_open)
+    parse.__name__ = "number"
+    return parse
 
 
-def positive_float(text: str) -> float:
-    """argparse type: a finite float > 0."""
-    return parse_positive(text)
+def integer(low: int, high: int) -> Callable[[str], int]:
+    """argparse type: an integer within ``[low, high]``."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {low} and <= {high}, "
+                                             f"got {text!r}")
+        return value
+    parse.__name__ = "integer"
+    return parse
 
 
-def positive_int(text: str) -> int:
-    """argparse type: an integer >= 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
-    return value
+#: argparse type of a run's ``--duration``, s.
+duration_type = number(0.0, MAX_DURATION, "s", low_open=True)
+#: argparse type of a step or sample time ``--dt``, s.
+step_type = number(MIN_STEP, MAX_STEP, "s")
+#: argparse type of a hub-angle reference, rad.
+angle_type = number(-MAX_ANGLE, MAX_ANGLE, "rad")
+#: argparse type of a hub rate, rad/s.
+rate_type = number(-MAX_RATE, MAX_RATE, "rad/s")
+#: argparse type of ``--substeps``.
+substeps_type = integer(1, MAX_SUBSTEPS)
 
 
-def number_pair(first: str, second: str, example: str) -> Callable[[str], tuple[float, float]]:
-    """argparse type for ``FIRST,SECOND``: a finite number and a positive one.
+def run_steps(args: argparse.Namespace, row_bytes: int) -> int:
+    """Steps of ``args.duration`` at ``args.dt``, checked against the memory of the run.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        With ``duration`` and ``dt`` (s).
+    row_bytes : int
+        Bytes the recorded run keeps per step.
+
+    Raises
+    ------
+    CliError
+        If the run would need more than :data:`MAX_RESULT_BYTES`, or is shorter than one
+        step.  A duration that is not a multiple of the step is a warning.
+    """
+    duration, dt = args.duration, args.dt
+    steps = duration / dt
+    if not (steps + 1) * row_bytes <= MAX_RESULT_BYTES:
+        raise CliError(f"argument --duration: {steps:.3g} steps of {fmt(dt)} s would need "
+                       f"{(steps + 1) * row_bytes / 1e9:.3g} GB for the recorded run "
+                       f"(limit {MAX_RESULT_BYTES / 1e9:.1f} GB); shorten --duration or "
+                       f"increase --dt")
+    n_steps = int(round(steps))
+    if n_steps < 1:
+        raise CliError(f"argument --duration: {fmt(duration)} s is shorter than one step "
+                       f"(--dt {fmt(dt)} s)")
+    if abs(n_steps * dt - duration) > 1e-9 * max(duration, dt):
+        warn(args, f"duration {fmt(duration)} s is not a multiple of dt = {fmt(dt)} s; "
+                   f"running {n_steps} steps to t = {fmt(n_steps * dt)} s")
+    return n_steps
+
+
+def number_pair(first: str, second: str, example: str, bound: float,
+                unit: str = "") -> Callable[[str], tuple[float, float]]:
+    """argparse type for ``FIRST,SECOND``: a number within ``[-bound, bound] unit`` and a
+    time within ``(0, MAX_DURATION]`` s.
 
     Parameters
     ----------
@@ -211,6 +319,10 @@ def number_pair(first: str, second: str, example: str) -> Callable[[str], tuple[
         Names of the two numbers for messages (``"AMP"``, ``"WIDTH"``).
     example : str
         A valid value shown when the form is wrong.
+    bound : float
+        Largest magnitude of the first number.
+    unit : str
+        Unit of the first number.
     """
     def parse(text: str) -> tuple[float, float]:
         parts = text.split(",")
@@ -218,24 +330,47 @@ def number_pair(first: str, second: str, example: str) -> Callable[[str], tuple[
             raise argparse.ArgumentTypeError(
                 f"expected {first},{second} (two numbers separated by a comma, e.g. "
                 f"{example}), got {text!r}")
-        return parse_finite(parts[0], first), parse_positive(parts[1], second)
+        return (parse_number(parts[0], first, -bound, bound, unit),
+                parse_number(parts[1], second, 0.0, MAX_DURATION, "s", low_open=True))
     parse.__name__ = f"{first},{second}"
     return parse
 
 
-def output_path(path: Path | None, suffixes: Sequence[str]) -> Path | None:
-    """Check an ``--output`` path before the work starts (suffix, existing directory)."""
+def finite_result(columns: dict) -> None:
+    """Refuse a run whose recorded columns hold a value that is not finite (never written).
+
+    Raises
+    ------
+    CliError
+        With :data:`EXIT_FAILURE`, naming the first column and time.
+    """
+    t = columns.get("t")
+    for name, values in columns.items():
+        bad = np.flatnonzero(~np.isfinite(np.asarray(values, dtype=float)))
+        if bad.size:
+            when = f" at t = {fmt(float(t[bad[0]]))} s" if t is not None else ""
+            raise CliError(f"the run produced a non-finite {name}{when}; nothing written "
+                           f"(the model or the step is out of its range)",
+                           status=EXIT_FAILURE)
+
+
+def output_path(path: Path | None, suffixes: Sequence[str],
+                option: str = "--output") -> Path | None:
+    """Check an output path before the work starts (suffix, existing directory, not a
+    directory, FIFO or device itself: outputs are regular files, replaced atomically)."""
     if path is None:
         return None
     if path.suffix not in suffixes:  # exact: np.savez would append ".npz" to ".NPZ"
-        raise CliError(f"argument --output: unknown suffix {path.suffix or '(none)'!r} of "
+        raise CliError(f"argument {option}: unknown suffix {path.suffix or '(none)'!r} of "
                        f"{path}; use one of {', '.join(suffixes)}")
     parent = path.parent
     if not parent.is_dir():
-        raise CliError(f"argument --output: cannot write {path}: directory {parent} "
+        raise CliError(f"argument {option}: cannot write {path}: directory {parent} "
                        f"does not exist")
     if path.is_dir():
-        raise CliError(f"argument --output: cannot write {path}: it is a directory")
+        raise CliError(f"argument {option}: cannot write {path}: it is a directory")
+    if path.exists() and not path.is_file():
+        raise CliError(f"argument {option}: cannot write {path}: it is not a regular file")
     return path
 
 

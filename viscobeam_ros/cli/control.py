@@ -21,8 +21,9 @@ from ..model.parameters import ParameterError
 from ..model.system import ArmSystem
 from ..sim.integrators import IntegrationError
 from ..viz.runs import MM_PER_M, plot_manoeuvre
-from .common import (DEFAULT_DT, EXIT_FAILURE, EXIT_OK, CliError, Command, add_model_options,
-                     finite_float, model_parameters, output_path, positive_float, progress,
+from .common import (DEFAULT_DT, EXIT_FAILURE, EXIT_OK, MAX_DURATION, CliError, Command,
+                     add_model_options, angle_type, duration_type, finite_result,
+                     model_parameters, number, output_path, progress, run_steps, step_type,
                      write_error)
 
 
@@ -38,19 +39,21 @@ def _control_arguments(parser: argparse.ArgumentParser) -> None:
                             "tip_weight=1e5 or rate_hz=200 (repeatable; names and defaults: "
                             "viscobeam_ros.control.design.PDDesign / LQGDesign, docs/control.md)")
     run = parser.add_argument_group("manoeuvre")
-    run.add_argument("--target", metavar="ANGLE", type=finite_float, required=True,
+    run.add_argument("--target", metavar="ANGLE", type=angle_type, required=True,
                      help="hub-angle reference from t = 0, rad (the arm starts at rest at 0)")
-    run.add_argument("--duration", metavar="T", type=positive_float, required=True,
-                     help="simulated time, s")
-    run.add_argument("--dt", metavar="DT", type=positive_float, default=DEFAULT_DT,
+    run.add_argument("--duration", metavar="T", type=duration_type, required=True,
+                     help=f"simulated time, s (at most {MAX_DURATION:g})")
+    run.add_argument("--dt", metavar="DT", type=step_type, default=DEFAULT_DT,
                      help=f"simulator step (and CSV row interval), s (default {DEFAULT_DT:g}); "
                           f"the controller period must be a multiple of it")
-    run.add_argument("--residual-from", metavar="T0", type=finite_float,
+    run.add_argument("--residual-from", metavar="T0", type=number(0.0, MAX_DURATION, "s"),
                      help="start of the residual-vibration window, s (default: half the "
                           "duration)")
-    run.add_argument("--band", metavar="FRACTION", type=positive_float,
+    run.add_argument("--band", metavar="FRACTION",
+                     type=number(0.0, 1.0, low_open=True, high_open=True),
                      default=DEFAULT_SETTLING_BAND,
-                     help="settling band, fraction of the step (default %(default)g)")
+                     help="settling band, fraction of the step, in (0, 1) (default "
+                          "%(default)g)")
     out = parser.add_argument_group("output")
     out.add_argument("--output", metavar="FILE.csv", type=Path,
                      help="write one CSV row per step: "
@@ -101,6 +104,8 @@ def run_control(args: argparse.Namespace) -> int:
         raise CliError(str(exc)) from None
     if args.target == 0.0:
         raise CliError("argument --target: must differ from the initial hub angle 0 rad")
+    # the recorded run: the states and the table's columns, float64
+    run_steps(args, 8 * (system.layout.size + len(ClosedLoopResult.COLUMNS)))
     residual_from = args.duration / 2 if args.residual_from is None else args.residual_from
     if not 0.0 <= residual_from < args.duration:
         raise CliError(f"argument --residual-from: {residual_from:g} s is not within the run "
@@ -113,6 +118,7 @@ def run_control(args: argparse.Namespace) -> int:
     except IntegrationError as exc:
         raise CliError(f"integration failed: {exc}", status=EXIT_FAILURE) from None
     wall = time.perf_counter() - start
+    finite_result(result.columns())
     metrics = manoeuvre_metrics(result.t, result.theta, result.tip_deflection,
                                 result.voltage, args.target, residual_from,
                                 args.band)

@@ -20,13 +20,14 @@ import numpy as np
 from ..control.closed_loop import manoeuvre_metrics
 from ..io import topics
 from ..io.config import find_config, load_config, model_params_yaml
+from ..io.files import write_text_atomic
 from ..io.runs import read_run
 from ..io.tables import RunLogError, RunTable
 from ..model.parameters import ArmParameters, ParameterError
 from ..ros.domains import DomainReservation, NoFreeDomainError, reserve_domain
 from ..viz.runs import MM_PER_M, plot_run
-from .common import (EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, CliError, Command, finite_float,
-                     positive_float)
+from .common import (EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, CliError, Command, angle_type,
+                     integer, number)
 
 #: Default manoeuvre: hub angle reference, rad, and seconds recorded after the step.
 DEMO_TARGET = 1.0
@@ -41,11 +42,20 @@ RESIDUAL_FRACTION = 0.5
 MIN_SAMPLES = 10
 #: Largest ROS domain id.
 MAX_DOMAIN_ID = 232
+#: Longest manoeuvre recorded (``--duration``), simulated s.
+MAX_DEMO_DURATION = 3600.0
+#: Range of ``--real-time-factor``: the simulator node's ``real_time_factor`` allows up to
+#: 1000; below 0.01 a default demo would take more than ten minutes.
+DEMO_RTF_RANGE = (0.01, 1000.0)
+#: Longest wall-clock time of the processes' run ((lead + duration) / real-time factor), s.
+MAX_DEMO_WALL = 3600.0
 _NS = 1e9
 
 
 def _demo_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--duration", metavar="T", type=positive_float, default=DEMO_DURATION,
+    parser.add_argument("--duration", metavar="T",
+                        type=number(0.0, MAX_DEMO_DURATION, "s", low_open=True),
+                        default=DEMO_DURATION,
                         help="seconds recorded after the reference step (default "
                              "%(default)g)")
     parser.add_argument("--outdir", metavar="DIR", type=Path,
@@ -56,14 +66,15 @@ def _demo_arguments(parser: argparse.ArgumentParser) -> None:
                              f"config/{DEMO_CONFIG}, the soft arm)")
     parser.add_argument("--set", metavar="KEY=VALUE", dest="overrides", action="append",
                         default=[], help="override one model parameter (repeatable)")
-    parser.add_argument("--target", metavar="ANGLE", type=finite_float, default=DEMO_TARGET,
+    parser.add_argument("--target", metavar="ANGLE", type=angle_type, default=DEMO_TARGET,
                         help="hub-angle reference of the manoeuvre, rad (default %(default)g; "
                              "the arm starts at rest at 0)")
-    parser.add_argument("--real-time-factor", metavar="RTF", type=positive_float, default=1.0,
+    parser.add_argument("--real-time-factor", metavar="RTF", type=number(*DEMO_RTF_RANGE),
+                        default=1.0,
                         help="simulated seconds per wall-clock second of the simulator "
                              "(default %(default)g: real time; the controller follows its "
                              "/clock)")
-    parser.add_argument("--domain-id", metavar="ID", type=int,
+    parser.add_argument("--domain-id", metavar="ID", type=integer(0, MAX_DOMAIN_ID),
                         help="ROS_DOMAIN_ID of the demo's processes (default: a free one)")
 
 
@@ -97,8 +108,11 @@ def _checked_inputs(args: argparse.Namespace) -> tuple[Path, ArmParameters]:
         raise CliError(f"argument --config: {exc}") from None
     if args.target == 0.0:
         raise CliError("argument --target: must differ from the initial hub angle 0 rad")
-    if args.domain_id is not None and not 0 <= args.domain_id <= MAX_DOMAIN_ID:
-        raise CliError(f"argument --domain-id: {args.domain_id} is not in 0..{MAX_DOMAIN_ID}")
+    wall = (DEMO_LEAD + args.duration) / args.real_time_factor
+    if wall > MAX_DEMO_WALL:
+        raise CliError(f"argument --real-time-factor: {args.duration:g} s at "
+                       f"{args.real_time_factor:g} times real time would run "
+                       f"{wall:.3g} s of wall-clock time (at most {MAX_DEMO_WALL:g})")
     return config, params
 
 
@@ -144,10 +158,14 @@ def _run(args, config: Path, params: ArmParameters, outdir: Path, domain: int) -
     from ..ros.launcher import demo_processes, run_manoeuvre
     prog = args._parser.prog
     logs = outdir / "logs"
-    outdir.mkdir()
-    logs.mkdir()
     params_file = outdir / "params.yaml"
-    params_file.write_text(model_params_yaml(params), encoding="utf-8")
+    try:
+        outdir.mkdir()
+        logs.mkdir()
+        write_text_atomic(params_file, model_params_yaml(params))
+    except OSError as exc:
+        raise CliError(f"argument --outdir: cannot create {outdir}: "
+                       f"{exc.strerror or exc}") from None
     bag = outdir / "bag"
     children = demo_processes(params_file, bag, logs, args.real_time_factor)
     print(f"{prog}: ROS domain {domain} (localhost only); starting recorder, simulator and "
@@ -230,6 +248,16 @@ def _report(args, outdir: Path, bag: Path, config: Path, domain: int) -> int:
                        status=EXIT_FAILURE) from None
     step = m["step_time"]
     view = run.window(step - min(DEMO_LEAD, step), origin=step)
+    try:
+        return _write_report(args, outdir, bag, config, domain, run, m, view)
+    except OSError as exc:
+        raise CliError(f"demo failed: cannot write to {outdir}: {exc.strerror or exc}",
+                       status=EXIT_FAILURE) from None
+
+
+def _write_report(args, outdir: Path, bag: Path, config: Path, domain: int, run: RunTable,
+                  m: dict, view: RunTable) -> int:
+    """Plot, print the summary, write ``summary.json`` (atomically)."""
     plot = plot_run(view, outdir / "demo.png",
                     f"viscobeam demo: LQG hub manoeuvre 0 → {args.target:g} rad on "
                     f"{config.stem} (ROS: simulator, controller, recorder)",
@@ -248,7 +276,7 @@ def _report(args, outdir: Path, bag: Path, config: Path, domain: int) -> int:
                          for name, (ty, n) in run.topics.items()},
               **{k: (None if isinstance(v, float) and not math.isfinite(v) else v)
                  for k, v in m.items()}}
-    (outdir / "summary.json").write_text(json.dumps(record, indent=1) + "\n", encoding="utf-8")
+    write_text_atomic(outdir / "summary.json", json.dumps(record, indent=1) + "\n")
     return EXIT_OK
 
 

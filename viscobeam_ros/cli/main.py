@@ -2,7 +2,8 @@
 
 Each subcommand lives in a module of its own and exposes a
 :class:`~viscobeam_ros.cli.common.Command`; :data:`COMMANDS` lists them in ``--help`` order.
-Errors are one line on stderr with exit status 2 (bad input) or 1 (a failed run); usage:
+Errors are one line on stderr with exit status 2 (bad input) or 1 (a failed run; an
+unexpected error too, its traceback only with ``VISCOBEAM_DEBUG=1``); usage:
 ``viscobeam --help`` and README.md.
 """
 
@@ -10,11 +11,21 @@ from __future__ import annotations
 
 import os
 import sys
+import traceback
 from typing import Sequence
 
 from .. import __version__
+from ..io.files import InputFileError, error_text
+from ..io.tables import RunLogError
+from ..model.parameters import ParameterError
+from ..sim.signals import InputError
 from . import control, demo, reproduce, runs, simulate, statespace
-from .common import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, PROG, CliError, Command, Parser
+from .common import (DEBUG_VARIABLE, EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, PROG,
+                     CliError, Command, Parser)
+
+#: Errors of the package that always mean bad input (the message names it): exit status 2
+#: even where a subcommand did not translate them into a CliError.
+INPUT_ERRORS = (ParameterError, InputError, InputFileError, RunLogError)
 
 #: Subcommands, in ``--help`` order.
 COMMANDS: tuple[Command, ...] = (
@@ -49,7 +60,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     -------
     int
         ``EXIT_OK``, ``EXIT_FAILURE``, ``EXIT_USAGE`` (bad command line or input, reported
-        as one line on stderr) or ``EXIT_INTERRUPTED``.
+        as one line on stderr) or ``EXIT_INTERRUPTED``.  Nothing raises: an unexpected
+        exception is one line on stderr and ``EXIT_FAILURE`` (with its traceback before it
+        if the environment sets ``VISCOBEAM_DEBUG=1``).
     """
     parser = build_parser()
     prog = PROG
@@ -71,6 +84,32 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # stdout closed early (``viscobeam ... | head``)
         _silence_stdout()
         return EXIT_FAILURE
+    except INPUT_ERRORS as exc:
+        print(f"{prog}: error: {error_text(exc)}", file=sys.stderr)
+        return EXIT_USAGE
+    except Exception as exc:  # noqa: BLE001 - the entry-point guard: nobody sees a traceback
+        return unexpected_error(prog, exc)
+
+
+def debugging() -> bool:
+    """``True`` if ``VISCOBEAM_DEBUG`` asks for tracebacks (set and not ``0``/empty)."""
+    return os.environ.get(DEBUG_VARIABLE, "") not in ("", "0")
+
+
+def unexpected_error(prog: str, exc: BaseException) -> int:
+    """Report an exception nobody expected: one line (and the traceback when debugging).
+
+    Returns
+    -------
+    int
+        :data:`~viscobeam_ros.cli.common.EXIT_FAILURE`.
+    """
+    if debugging():
+        traceback.print_exception(exc, file=sys.stderr)
+    hint = "" if debugging() else f" (run with {DEBUG_VARIABLE}=1 for the traceback)"
+    print(f"{prog}: error: unexpected {type(exc).__name__}: {error_text(exc)}{hint}",
+          file=sys.stderr)
+    return EXIT_FAILURE
 
 
 def _silence_stdout() -> None:

@@ -13,6 +13,7 @@ import textwrap
 import time
 from pathlib import Path
 
+from ..io.files import write_text_atomic
 from ..io.tables import write_table
 from ..paper.common import settings_for
 from ..paper.discrepancies import DISCREPANCIES, discrepancy_rows
@@ -20,7 +21,7 @@ from ..paper.figures import FIGURES
 from ..paper.validation import (VALIDATION_CASES, VALIDATION_HEADER, validation_markdown,
                                 validation_rows)
 from ..viz import render
-from .common import EXIT_FAILURE, EXIT_OK, CliError, Command
+from .common import EXIT_FAILURE, EXIT_OK, CliError, Command, output_path
 
 #: ``--figure`` values; ``all`` is every figure of :data:`viscobeam_ros.paper.figures.FIGURES`.
 FIGURE_CHOICES = tuple(FIGURES) + ("all",)
@@ -127,9 +128,8 @@ def run_validate(args: argparse.Namespace) -> int:
         :data:`~viscobeam_ros.cli.common.EXIT_OK` if every row passes, else
         :data:`~viscobeam_ros.cli.common.EXIT_FAILURE`.
     """
-    if args.markdown is not None and not args.markdown.parent.is_dir():
-        raise CliError(f"argument --markdown: directory {args.markdown.parent} does not "
-                       f"exist")
+    if args.markdown is not None:
+        output_path(args.markdown, (".md", ".markdown"), "--markdown")
     settings = settings_for(args.quick)
     rows = validation_rows(settings, args.case)
     header = VALIDATION_HEADER
@@ -146,7 +146,7 @@ def run_validate(args: argparse.Namespace) -> int:
         text = validation_markdown(rows, settings, convergence=not args.case
                                    or "clamped" in args.case)
         try:
-            args.markdown.write_text(text, encoding="utf-8")
+            write_text_atomic(args.markdown, text)
         except OSError as exc:
             raise CliError(f"argument --markdown: cannot write {args.markdown}: "
                            f"{exc.strerror or exc}") from None

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from ..io.runs import read_run
 from ..io.tables import RunLogError, RunTable
-from ..viz.runs import default_plot_path, plot_run, run_caption
+from ..viz.runs import default_plot_path, plot_run, run_caption, undrawn_notes
 from .common import EXIT_OK, CliError, Command, output_path, write_error
 
 
@@ -22,7 +22,23 @@ def _plot_arguments(parser: argparse.ArgumentParser) -> None:
                              "'viscobeam export'")
     parser.add_argument("--output", metavar="FILE.png", type=Path,
                         help="PNG to write (default: PATH with the suffix .png)")
-    parser.add_argument("--title", metavar="TEXT", help="figure title (default: the file name)")
+    parser.add_argument("--title", metavar="TEXT", type=title_text,
+                        help="figure title, plain text (default: the file name)")
+
+
+#: Longest ``--title``, characters.
+MAX_TITLE = 200
+
+
+def title_text(text: str) -> str:
+    """argparse type of ``--title``: one line of at most :data:`MAX_TITLE` printable
+    characters (drawn as plain text: ``$`` is a dollar sign)."""
+    if len(text) > MAX_TITLE:
+        raise argparse.ArgumentTypeError(f"a title of {len(text)} characters; at most "
+                                         f"{MAX_TITLE}")
+    if not text.isprintable():
+        raise argparse.ArgumentTypeError("a title must be one line of printable characters")
+    return text
 
 
 def read_input(path: Path) -> RunTable:
@@ -52,7 +68,7 @@ def run_plot(args: argparse.Namespace) -> int:
         written = plot_run(run, output, args.title or run.source.name, run_caption(run))
     except OSError as exc:
         raise write_error(output, exc) from None
-    for note in run.notes:
+    for note in run.notes + tuple(undrawn_notes(run)):
         print(f"{args._parser.prog}: note: {note}", file=sys.stderr)
     print(f"wrote {written} ({len(run)} samples, t = {run.t[0]:.6g} .. {run.t[-1]:.6g} s)")
     return EXIT_OK

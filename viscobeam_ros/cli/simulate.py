@@ -18,13 +18,11 @@ from ..sim.integrators import INTEGRATORS, IntegrationError, explicit_stability_
 from ..sim.signals import InputError, SpinUpProfile, TorquePulse, VoltageSquare, \
     off_grid_switches
 from ..sim.simulator import RESULT_COLUMNS, simulate
-from .common import (DEFAULT_DT, EXIT_OK, EXIT_FAILURE, CliError, Command, add_model_options,
-                     fmt, model_parameters, number_pair, output_path, parse_finite,
-                     parse_positive, positive_float, positive_int, progress, warn,
-                     write_error)
-
-#: Largest memory a recorded run may need (states + CSV columns, float64), bytes.
-MAX_RESULT_BYTES = 2 * 1024 ** 3
+from .common import (DEFAULT_DT, EXIT_OK, EXIT_FAILURE, MAX_DURATION, MAX_RATE, MAX_SUBSTEPS,
+                     MAX_TORQUE, MAX_VOLTAGE, CliError, Command, add_model_options,
+                     duration_type, finite_result, fmt, model_parameters, number_pair,
+                     output_path, parse_number, progress, run_steps, step_type, substeps_type,
+                     warn, write_error)
 
 
 def _simulate_arguments(parser: argparse.ArgumentParser) -> None:
@@ -38,10 +36,11 @@ def _simulate_arguments(parser: argparse.ArgumentParser) -> None:
         "so the hub rate is exact at every step).")
     inputs = group.add_mutually_exclusive_group(required=True)
     inputs.add_argument("--torque-pulse", metavar="AMP,WIDTH",
-                        type=number_pair("AMP", "WIDTH", "0.55,2"),
+                        type=number_pair("AMP", "WIDTH", "0.55,2", MAX_TORQUE, "N m"),
                         help="hub torque AMP (N m) for 0 <= t < WIDTH (s), then zero")
     inputs.add_argument("--voltage-square", metavar="AMP,HALF_PERIOD",
-                        type=number_pair("AMP", "HALF_PERIOD", "6,0.5"),
+                        type=number_pair("AMP", "HALF_PERIOD", "6,0.5", MAX_VOLTAGE,
+                                         "V"),
                         help="armature voltage +AMP (V) for HALF_PERIOD (s), then -AMP, "
                              "repeating")
     inputs.add_argument("--voltage-csv", metavar="FILE", type=Path,
@@ -55,15 +54,16 @@ def _simulate_arguments(parser: argparse.ArgumentParser) -> None:
                              "then OMEGA (t - T/2): rate OMEGA (rad/s) reached smoothly in "
                              "T (s), e.g. spinup:6,15")
     run = parser.add_argument_group("run")
-    run.add_argument("--duration", metavar="T", type=positive_float, required=True,
-                     help="simulated time, s")
-    run.add_argument("--dt", metavar="DT", type=positive_float, default=DEFAULT_DT,
+    run.add_argument("--duration", metavar="T", type=duration_type, required=True,
+                     help=f"simulated time, s (at most {MAX_DURATION:g})")
+    run.add_argument("--dt", metavar="DT", type=step_type, default=DEFAULT_DT,
                      help=f"step (and CSV row interval), s (default {DEFAULT_DT:g})")
     run.add_argument("--integrator", choices=INTEGRATORS, default=INTEGRATORS[0],
                      help="time integrator (default %(default)s; central-difference is the "
                           "paper's explicit scheme, conditionally stable)")
-    run.add_argument("--substeps", metavar="N", type=positive_int, default=1,
-                     help="integrator substeps per step (default %(default)s)")
+    run.add_argument("--substeps", metavar="N", type=substeps_type, default=1,
+                     help=f"integrator substeps per step, 1 to {MAX_SUBSTEPS} (default "
+                          f"%(default)s)")
     run.add_argument("--output", metavar="FILE.csv", type=Path,
                      help="write one CSV row per step (header, SI units); default: no file")
 
@@ -93,7 +93,8 @@ def hub_profile(text: str) -> SpinUpProfile:
     if len(parts) != 2 or not all(part.strip() for part in parts):
         raise argparse.ArgumentTypeError(f"expected spinup:OMEGA,T (two numbers separated "
                                          f"by a comma, e.g. spinup:6,15), got {text!r}")
-    return SpinUpProfile(parse_finite(parts[0], "OMEGA"), parse_positive(parts[1], "T"))
+    return SpinUpProfile(parse_number(parts[0], "OMEGA", -MAX_RATE, MAX_RATE, "rad/s"),
+                         parse_number(parts[1], "T", 0.0, MAX_DURATION, "s", low_open=True))
 
 
 def _input_signal(args: argparse.Namespace):
@@ -105,12 +106,20 @@ def _input_signal(args: argparse.Namespace):
     if args.voltage_square is not None:
         return VoltageSquare(*args.voltage_square)
     try:
-        return read_voltage_table(args.voltage_csv)
+        table = read_voltage_table(args.voltage_csv)
     except InputError as exc:
         message = str(exc)
         if str(args.voltage_csv) not in message:
             message = f"voltage file {args.voltage_csv}: {message}"
         raise CliError(f"argument --voltage-csv: {message}") from None
+    worst = float(np.max(np.abs(table.voltage)))
+    if worst > MAX_VOLTAGE:
+        raise CliError(f"argument --voltage-csv: voltage file {args.voltage_csv}: a voltage of "
+                       f"{fmt(worst)} V; at most {fmt(MAX_VOLTAGE)} V in magnitude")
+    if table.times[0] < -MAX_DURATION or table.times[-1] > MAX_DURATION:
+        raise CliError(f"argument --voltage-csv: voltage file {args.voltage_csv}: times must "
+                       f"be within [-{MAX_DURATION:g}, {MAX_DURATION:g}] s")
+    return table
 
 
 def _describe_signal(signal) -> str:
@@ -157,6 +166,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     result = _run(args, system, signal, n_steps, limit)
     wall = time.perf_counter() - start
+    finite_result(result.columns())
     if output is not None:
         try:
             write_table(output, result.columns())
@@ -168,22 +178,7 @@ def run_simulate(args: argparse.Namespace) -> int:
 
 def _step_count(args: argparse.Namespace, system: ArmSystem) -> int:
     """Steps of ``--duration`` at ``--dt``, checked against the memory limit of a run."""
-    duration, dt = args.duration, args.dt
-    steps = duration / dt  # may be huge or inf for absurd values: check before int()
-    row_bytes = 8 * (system.layout.size + len(RESULT_COLUMNS))
-    if not (steps + 1) * row_bytes <= MAX_RESULT_BYTES:
-        raise CliError(f"argument --duration: {steps:.3g} steps of {fmt(dt)} s would need "
-                       f"{(steps + 1) * row_bytes / 1e9:.3g} GB for the recorded run "
-                       f"(limit {MAX_RESULT_BYTES / 1e9:.1f} GB); shorten --duration or "
-                       f"increase --dt")
-    n_steps = int(round(steps))
-    if n_steps < 1:
-        raise CliError(f"argument --duration: {fmt(duration)} s is shorter than one step "
-                       f"(--dt {fmt(dt)} s)")
-    if abs(n_steps * dt - duration) > 1e-9 * max(duration, dt):
-        warn(args, f"duration {fmt(duration)} s is not a multiple of dt = {fmt(dt)} s; "
-                   f"running {n_steps} steps to t = {fmt(n_steps * dt)} s")
-    return n_steps
+    return run_steps(args, 8 * (system.layout.size + len(RESULT_COLUMNS)))
 
 
 def _warn_off_grid(args: argparse.Namespace, signal, n_steps: int) -> None:

@@ -12,8 +12,8 @@ from ..io import modelfiles
 from ..model import statespace
 from ..model.parameters import ParameterError
 from ..model.system import DRIVES, ArmSystem
-from .common import (EXIT_OK, CliError, Command, add_model_options, finite_float, fmt,
-                     model_parameters, output_path, positive_float, write_error)
+from .common import (EXIT_OK, CliError, Command, add_model_options, fmt, model_parameters,
+                     output_path, rate_type, step_type, write_error)
 
 #: Most modes printed; the file always holds the full model.
 MAX_MODE_ROWS = 30
@@ -26,10 +26,10 @@ def _statespace_arguments(parser: argparse.ArgumentParser) -> None:
                        help="motor: state [i, theta, w, theta_dot, w_dot] (2n+3), input "
                             "[V, T_dist]; torque: state without i (2n+2), input [T] "
                             "(default %(default)s)")
-    group.add_argument("--omega", metavar="OMEGA", type=finite_float, default=0.0,
+    group.add_argument("--omega", metavar="OMEGA", type=rate_type, default=0.0,
                        help="hub rate of the steady spin to linearise about, rad/s "
                             "(default 0: at rest)")
-    group.add_argument("--dt", metavar="DT", type=positive_float,
+    group.add_argument("--dt", metavar="DT", type=step_type,
                        help="also write the zero-order-hold discretisation Ad, Bd for "
                             "this sample time, s")
     group.add_argument("--output", metavar="FILE", type=Path, required=True,

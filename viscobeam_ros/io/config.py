@@ -17,6 +17,7 @@ from ruamel.yaml import YAML
 from ruamel.yaml.error import YAMLError
 
 from ..model.parameters import ArmParameters, ParameterError, parameter_specs
+from .files import MAX_CONFIG_BYTES, InputFileError, read_input_text
 
 #: Key of a node's section in a ROS params file that matches every node, in any namespace.
 ALL_NODES = "/**"
@@ -26,6 +27,12 @@ ROS_PARAMETERS = "ros__parameters"
 INDENT = 2
 #: Name of the package (its share directory holds ``config/``).
 PACKAGE = "viscobeam_ros"
+#: Deepest nesting of mappings and sequences accepted in a YAML file read (a config nests
+#: 2 levels, a ROS params file 4); deeper documents are refused, never recursed into.
+MAX_YAML_DEPTH = 32
+#: Most mapping keys, sequence items and scalars visited in a YAML document (aliases count
+#: each time they are used, so "billion laughs" documents are refused, not expanded).
+MAX_YAML_NODES = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -223,12 +230,50 @@ def _yaml() -> YAML:
 
 
 def read_yaml_text(text: str, source: str) -> Any:
-    """Parse YAML ``text``; errors become :class:`ParameterError` naming ``source``."""
+    """Parse YAML ``text``; errors become :class:`ParameterError` naming ``source``.
+
+    Documents nested deeper than :data:`MAX_YAML_DEPTH` (or too deep for the parser's
+    recursion), with more than :data:`MAX_YAML_NODES` nodes, or referring to themselves
+    through an alias are refused.
+    """
     try:
-        return _yaml().load(text)
+        data = _yaml().load(text)
     except YAMLError as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ParameterError(f"{source} is not valid YAML: {first}") from None
+    except RecursionError:
+        raise ParameterError(f"{source}: YAML nested deeper than {MAX_YAML_DEPTH} levels") \
+            from None
+    except (ValueError, TypeError, OverflowError) as exc:  # a scalar the constructor refuses
+        raise ParameterError(f"{source} is not valid YAML: {type(exc).__name__}: "
+                             f"{' '.join(str(exc).split())}") from None
+    _check_shape(data, source)
+    return data
+
+
+def _check_shape(data: Any, source: str) -> None:
+    """Refuse a parsed document nested too deeply, too large, or cyclic (see
+    :func:`read_yaml_text`).  Iterative: nothing here can exhaust the stack."""
+    stack = [(data, 1, ())]
+    visited = 0
+    while stack:
+        node, depth, parents = stack.pop()
+        visited += 1
+        if visited > MAX_YAML_NODES:
+            raise ParameterError(f"{source}: YAML document with more than {MAX_YAML_NODES} "
+                                 f"nodes (counting every use of an alias)")
+        if isinstance(node, dict):
+            children = list(node.keys()) + list(node.values())
+        elif isinstance(node, (list, tuple)):
+            children = list(node)
+        else:
+            continue
+        if depth > MAX_YAML_DEPTH:
+            raise ParameterError(f"{source}: YAML nested deeper than {MAX_YAML_DEPTH} levels")
+        if id(node) in parents:
+            raise ParameterError(f"{source}: YAML alias that refers to itself")
+        inner = parents + (id(node),)
+        stack.extend((child, depth + 1, inner) for child in children)
 
 
 def load_config(path: str | Path | None = None,
@@ -246,15 +291,17 @@ def load_config(path: str | Path | None = None,
     Raises
     ------
     ParameterError
-        For a missing or unreadable file, bad YAML, an unknown key or an invalid value.
+        For a missing, unreadable, non-regular or too large file (:data:`~viscobeam_ros.io.
+        files.MAX_CONFIG_BYTES`), a file that is not UTF-8 or not valid YAML (or nested too
+        deeply), an unknown key or an invalid value.
     """
     params = ArmParameters()
     if path is not None:
         path = Path(path)
         try:
-            text = path.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise ParameterError(f"cannot read config file {path}: {exc.strerror}") from None
+            text = read_input_text(path, "config file", MAX_CONFIG_BYTES)
+        except InputFileError as exc:
+            raise ParameterError(str(exc)) from None
         data = read_yaml_text(text, f"config file {path}")
         params = ArmParameters.from_mapping(data if data is not None else {}, str(path))
     return params.with_values(parse_overrides(overrides))
@@ -277,8 +324,8 @@ def parse_overrides(items: Iterable[str]) -> dict[str, Any]:
         value: Any = text
         if text.strip():
             try:
-                value = _yaml().load(text)
-            except YAMLError:
+                value = read_yaml_text(text, f"override '{item}'")
+            except ParameterError:
                 value = text
         if isinstance(value, (dict, list)) or value is None:
             value = text  # not a scalar: keep the text, the spec check names the key

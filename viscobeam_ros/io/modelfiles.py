@@ -7,14 +7,16 @@
 
 from __future__ import annotations
 
+import io
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 import scipy.io
 
 from ..model.statespace import StateSpaceModel
+from .files import (MAX_MODEL_FILE_BYTES, InputFileError, atomic_output, error_text,
+                    read_input_bytes)
 
 #: File suffixes understood by :func:`save` and :func:`load`.
 SUFFIXES = (".npz", ".mat", ".json")
@@ -23,6 +25,10 @@ JSON_FORMAT = "viscobeam_ros.statespace/1"
 _MATRICES = ("A", "B", "C", "D")
 _NAMES = ("state_names", "input_names", "output_names")
 _POINT = ("x_eq", "u_eq")
+
+
+class ModelFileError(ValueError):
+    """A state-space file cannot be read (the message names the file)."""
 
 
 def _suffix(path: str | Path) -> str:
@@ -56,23 +62,38 @@ def save(model: StateSpaceModel, path: str | Path) -> None:
     Raises
     ------
     ValueError
-        For any other suffix (the message names the allowed ones).
+        For any other suffix (the message names the allowed ones), or a matrix with a
+        value that is not finite (nothing is written).
+    OSError
+        If the file cannot be written (``path`` is then unchanged).
     """
+    _write(model, {}, path)
+
+
+def _write(model: StateSpaceModel, extra: dict, path: str | Path) -> None:
+    """Write ``model`` and the ``extra`` variables in one pass, atomically (a temporary
+    file renamed when complete: a failure leaves no partial file)."""
     suffix = _suffix(path)
-    path = Path(path)
     arrays = {name: np.asarray(getattr(model, name)) for name in _MATRICES + _POINT}
     names = {name: list(getattr(model, name)) for name in _NAMES}
+    for key, value in {**arrays, **extra}.items():
+        if not np.all(np.isfinite(np.asarray(value, dtype=float))):
+            raise ValueError(f"{key} holds values that are not finite: not written to {path}")
     dt = 0.0 if model.dt is None else model.dt
-    if suffix == ".npz":
-        np.savez(path, dt=np.float64(dt), **arrays,
-                 **{k: np.array(v, dtype=str) for k, v in names.items()})
-    elif suffix == ".mat":
-        cells = {k: np.array(v, dtype=object) for k, v in names.items()}
-        scipy.io.savemat(path, {**arrays, **cells, "dt": dt}, oned_as="column")
-    else:
-        data = {"format": JSON_FORMAT, "dt": model.dt,
-                **{k: v.tolist() for k, v in arrays.items()}, **names}
-        path.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
+    with atomic_output(path, binary=True) as fh:
+        if suffix == ".npz":
+            np.savez(fh, dt=np.float64(dt), **arrays,
+                     **{k: np.array(v, dtype=str) for k, v in names.items()}, **extra)
+        elif suffix == ".mat":
+            cells = {k: np.array(v, dtype=object) for k, v in names.items()}
+            scipy.io.savemat(fh, {**arrays, **cells, "dt": dt, **extra}, oned_as="column")
+        else:
+            data = {"format": JSON_FORMAT, "dt": model.dt,
+                    **{k: v.tolist() for k, v in arrays.items()}, **names,
+                    **{k: v.tolist() if isinstance(v, np.ndarray) else v
+                       for k, v in extra.items()}}
+            # allow_nan=False: no bare NaN in a JSON file (refused above already)
+            fh.write((json.dumps(data, indent=1, allow_nan=False) + "\n").encode("utf-8"))
 
 
 def load(path: str | Path) -> StateSpaceModel:
@@ -90,28 +111,28 @@ def load(path: str | Path) -> StateSpaceModel:
 
     Raises
     ------
-    ValueError
-        For an unknown suffix, a missing entry or inconsistent shapes.
+    ModelFileError
+        (a ValueError) For an unknown suffix, a file that is not a regular file of at most
+        :data:`~viscobeam_ros.io.files.MAX_MODEL_FILE_BYTES`, a damaged file, a missing
+        entry or inconsistent shapes; the message names the file.
     """
     suffix = _suffix(path)
     path = Path(path)
-    if suffix == ".npz":
-        with np.load(path, allow_pickle=False) as data:
-            raw = {key: data[key] for key in data.files}
-        names = {k: [str(s) for s in _required(raw, k, path).ravel()] for k in _NAMES}
-        dt = float(_required(raw, "dt", path))
-    elif suffix == ".mat":
-        raw = scipy.io.loadmat(path)
-        names = {k: _mat_strings(_required(raw, k, path)) for k in _NAMES}
-        dt = float(np.asarray(_required(raw, "dt", path)).ravel()[0])
-    else:
-        raw = json.loads(path.read_text(encoding="utf-8"))
-        if not isinstance(raw, dict) or raw.get("format") != JSON_FORMAT:
-            raise ValueError(f"{path}: not a state-space JSON file (expected \"format\": "
-                             f"\"{JSON_FORMAT}\")")
-        names = {k: [str(s) for s in _required(raw, k, path)] for k in _NAMES}
-        dt = _required(raw, "dt", path)
-        dt = 0.0 if dt is None else float(dt)
+    try:
+        data = read_input_bytes(path, "state-space file", MAX_MODEL_FILE_BYTES)
+    except InputFileError as exc:
+        raise ModelFileError(str(exc)) from None
+    try:
+        return _model(data, suffix, path)
+    except ModelFileError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - numpy, scipy and json on a damaged file
+        raise ModelFileError(f"{path}: not a readable {suffix} state-space file "
+                             f"({type(exc).__name__}: {error_text(exc, 200)})") from None
+
+
+def _model(data: bytes, suffix: str, path: Path) -> StateSpaceModel:
+    raw, names, dt = _parse(data, suffix, path)
     n, m, p = (len(names[k]) for k in _NAMES)
     shapes = {"A": (n, n), "B": (n, m), "C": (p, n), "D": (p, m), "x_eq": (n,), "u_eq": (m,)}
     arrays = {}
@@ -125,9 +146,31 @@ def load(path: str | Path) -> StateSpaceModel:
                            dt=None if dt == 0.0 else dt)
 
 
+def _parse(data: bytes, suffix: str, path: Path) -> tuple[dict, dict, float]:
+    """The entries, the names and ``dt`` of a state-space file's bytes."""
+    if suffix == ".npz":
+        with np.load(io.BytesIO(data), allow_pickle=False) as npz:
+            raw = {key: npz[key] for key in npz.files}
+        names = {k: [str(s) for s in _required(raw, k, path).ravel()] for k in _NAMES}
+        dt = float(_required(raw, "dt", path))
+    elif suffix == ".mat":
+        raw = scipy.io.loadmat(io.BytesIO(data))
+        names = {k: _mat_strings(_required(raw, k, path)) for k in _NAMES}
+        dt = float(np.asarray(_required(raw, "dt", path)).ravel()[0])
+    else:
+        raw = json.loads(data.decode("utf-8"))
+        if not isinstance(raw, dict) or raw.get("format") != JSON_FORMAT:
+            raise ModelFileError(f"{path}: not a state-space JSON file (expected \"format\": "
+                                 f"\"{JSON_FORMAT}\")")
+        names = {k: [str(s) for s in _required(raw, k, path)] for k in _NAMES}
+        dt = _required(raw, "dt", path)
+        dt = 0.0 if dt is None else float(dt)
+    return raw, names, dt
+
+
 def _required(data: dict, key: str, path: Path):
     if key not in data:
-        raise ValueError(f"{path}: missing entry {key!r}")
+        raise ModelFileError(f"{path}: missing entry {key!r}")
     return data[key]
 
 
@@ -163,28 +206,13 @@ def save_models(model: StateSpaceModel, discrete: StateSpaceModel | None,
     Raises
     ------
     ValueError
-        For an unknown suffix.
+        For an unknown suffix, or a matrix with a value that is not finite (nothing is
+        written).
     OSError
-        If the file cannot be written.
+        If the file cannot be written (``path`` is then unchanged, no partial file left).
     """
-    save(model, path)
-    if discrete is None:
-        return
-    extra = {"Ad": np.asarray(discrete.A), "Bd": np.asarray(discrete.B),
-             "sample_time": float(discrete.dt)}
-    suffix = path.suffix.lower()
-    if suffix == ".npz":
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {key: data[key] for key in data.files}
-        np.savez(path, **arrays, **extra)
-    elif suffix == ".mat":
-        # MAT v5 is a header and a sequence of variables: savemat on a stream positioned at
-        # the end writes no second header.  Not "ab": the writer seeks back to fill sizes.
-        with open(path, "r+b") as fh:
-            fh.seek(0, os.SEEK_END)
-            scipy.io.savemat(fh, extra, oned_as="column")
-    else:
-        data = json.loads(path.read_text(encoding="utf-8"))
-        data.update({key: value.tolist() if isinstance(value, np.ndarray) else value
-                     for key, value in extra.items()})
-        path.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
+    extra = {}
+    if discrete is not None:
+        extra = {"Ad": np.asarray(discrete.A), "Bd": np.asarray(discrete.B),
+                 "sample_time": float(discrete.dt)}
+    _write(model, extra, path)

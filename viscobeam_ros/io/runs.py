@@ -9,18 +9,27 @@ from __future__ import annotations
 
 import math
 import struct
-from pathlib import Path
+from array import array
+from pathlib import Path, PurePath
 from typing import Iterable, Mapping
 
 import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
+from ..model.parameters import ParameterError
 from . import topics as tp
-from .tables import COLUMNS, RunLogError, RunTable, table_from_csv
+from .config import read_yaml_text
+from .files import (MAX_BAG_BYTES, MAX_METADATA_BYTES, InputFileError, check_input, error_text,
+                    read_input_text)
+from .tables import COLUMNS, RunLogError, RunTable, finite_columns, table_from_csv
 
 #: Topics a bag is searched for, and the keys of ``read_run``'s ``topics`` argument.
 DEFAULT_TOPICS = tp.RECORDED
 _NS = 1_000_000_000
+#: Bytes of a CDR-serialised ``std_msgs/msg/Float64``: 4-byte encapsulation header, float64.
+FLOAT64_BYTES = 12
+#: Storage file suffixes read as a bag.
+STORAGE_SUFFIXES = (".mcap", ".db3")
 
 
 def read_run(path: str | Path, topics: Mapping[str, str] | None = None) -> RunTable:
@@ -48,17 +57,58 @@ def read_run(path: str | Path, topics: Mapping[str, str] | None = None) -> RunTa
     path = Path(path)
     if not path.exists():
         raise RunLogError(f"{path} does not exist")
-    if path.is_dir():
-        if not (path / "metadata.yaml").is_file():
-            raise RunLogError(f"{path} is a directory without metadata.yaml, not a rosbag2 bag")
-        return table_from_bag(path, topics)
-    suffix = path.suffix.lower()
-    if suffix in (".mcap", ".db3"):
-        return table_from_bag(path, topics)
-    if suffix == ".csv":
-        return table_from_csv(path)
+    try:
+        if path.is_dir():
+            return table_from_bag(path, topics)
+        suffix = path.suffix.lower()
+        if suffix in STORAGE_SUFFIXES:
+            return table_from_bag(path, topics)
+        if suffix == ".csv":
+            return table_from_csv(path)
+    except InputFileError as exc:
+        raise RunLogError(str(exc)) from None
     raise RunLogError(f"{path}: unknown kind of file {suffix or '(no suffix)'!r}; expected a "
                       f"bag directory, a .mcap or .db3 file, or a .csv file")
+
+
+def bag_files(path: Path) -> list[Path]:
+    """The storage files of a bag (directory: those its ``metadata.yaml`` lists), each
+    checked to be a regular file, all of them together at most
+    :data:`~viscobeam_ros.io.files.MAX_BAG_BYTES`.
+
+    Checked before ``rosbags`` opens anything, so a FIFO or a device in a bag is refused
+    instead of blocking the reader.
+
+    Raises
+    ------
+    RunLogError
+        For a directory without a readable ``metadata.yaml``, metadata without a list of
+        files, a listed file that is missing or not a regular file, or too many bytes.
+    """
+    if path.is_dir():
+        meta = path / "metadata.yaml"
+        if not meta.exists():
+            raise RunLogError(f"{path} is a directory without metadata.yaml, not a rosbag2 bag")
+        try:
+            info = read_yaml_text(read_input_text(meta, "bag metadata file",
+                                                  MAX_METADATA_BYTES), f"bag metadata {meta}")
+        except (InputFileError, ParameterError) as exc:
+            raise RunLogError(str(exc)) from None
+        names = info.get("rosbag2_bagfile_information") if isinstance(info, dict) else None
+        names = names.get("relative_file_paths") if isinstance(names, dict) else None
+        if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+            raise RunLogError(f"bag metadata {meta}: no list of file names "
+                              f"(rosbag2_bagfile_information.relative_file_paths)")
+        files = [path / PurePath(name).name for name in names]  # as rosbags resolves them
+    else:
+        files = [path]
+    total = 0
+    for file in files:
+        total += check_input(file, "bag storage file", MAX_BAG_BYTES).st_size
+    if total > MAX_BAG_BYTES:
+        raise RunLogError(f"bag {path}: its files hold {total / 1024 ** 3:.3g} GiB, more "
+                          f"than the {MAX_BAG_BYTES / 1024 ** 3:.3g} GiB limit of a recording")
+    return files
 
 
 def _match_topic(names: Iterable[str], wanted: str) -> str | None:
@@ -70,7 +120,17 @@ def _match_topic(names: Iterable[str], wanted: str) -> str | None:
 
 
 def _float64_value(data: bytes) -> float:
-    """``data`` of a CDR-serialised ``std_msgs/msg/Float64``."""
+    """``data`` of a CDR-serialised ``std_msgs/msg/Float64``.
+
+    Raises
+    ------
+    ValueError
+        If ``data`` is not :data:`FLOAT64_BYTES` long (up to 7 bytes of padding more) or
+        its header is not that of plain CDR.
+    """
+    if not FLOAT64_BYTES <= len(data) < FLOAT64_BYTES + 8 or data[0] != 0 or data[1] > 1:
+        raise ValueError(f"a std_msgs/msg/Float64 message of {len(data)} bytes (expected "
+                         f"{FLOAT64_BYTES}: a CDR header and one float64)")
     endian = "<" if data[1] & 1 else ">"
     return struct.unpack_from(endian + "d", data, 4)[0]  # after the 4-byte header
 
@@ -107,6 +167,7 @@ def table_from_bag(path: str | Path, topics: Mapping[str, str] | None = None) ->
     path = Path(path)
     kind = "bag" if path.is_dir() else path.suffix.lower().lstrip(".")
     chosen = dict(topics or {})
+    bag_files(path)
     try:
         with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
             by_topic: dict[str, list] = {}
@@ -123,37 +184,58 @@ def table_from_bag(path: str | Path, topics: Mapping[str, str] | None = None) ->
                                tp.REFERENCE_NAME)
             if ref is not None and ref not in found.values():
                 found[tp.REFERENCE_NAME] = ref
-            series = _read_series(reader, by_topic, found, path)
-    except (AnyReaderError, ReaderError, OSError, KeyError, ValueError, struct.error) as exc:
-        if isinstance(exc, RunLogError):
-            raise
-        raise RunLogError(f"cannot read bag {path}: {exc}") from None
-    return _align(series, found, listing, path, kind)
+            series, decode_notes = _read_series(reader, by_topic, found, path)
+    except RunLogError:
+        raise
+    except (AnyReaderError, ReaderError) as exc:
+        raise RunLogError(f"cannot read bag {path}: {error_text(exc)}") from None
+    except Exception as exc:  # noqa: BLE001 - any failure of the readers on corrupt data
+        # rosbags' and mcap's readers meet corrupt bytes with whatever the decoding step
+        # raises (IndexError, TypeError, OverflowError, MemoryError, sqlite3 errors, ...):
+        # every one is a damaged recording, reported as such
+        raise RunLogError(f"cannot read bag {path}: damaged or not a rosbag2 recording "
+                          f"({type(exc).__name__}: {error_text(exc)})") from None
+    return _align(series, found, listing, path, kind, decode_notes)
 
 
-def _read_series(reader, by_topic, found, path) -> dict[str, dict[str, np.ndarray]]:
-    """Per wanted topic: bag times (ns) and values, in bag-time order."""
+def _read_series(reader, by_topic, found,
+                 path) -> tuple[dict[str, dict[str, np.ndarray]], list[str]]:
+    """Per wanted topic: bag times (ns) and values, in bag-time order; notes on messages
+    that could not be decoded (left out)."""
     wanted = {name: key for key, name in found.items()}
     conns = [c for name in wanted for c in by_topic[name]]
-    raw: dict[str, dict[str, list]] = {key: {"recv": [], "stamp": [], "a": [], "b": []}
-                                       for key in found}
-    for conn, timestamp, data in reader.messages(connections=conns):
-        key = wanted[conn.topic]
-        out = raw[key]
-        if conn.msgtype == tp.FLOAT64:
-            out["recv"].append(timestamp)
-            out["a"].append(_float64_value(data))
-        elif conn.msgtype == tp.JOINT_STATE:
-            msg = _deserialize(reader.typestore, data, conn.msgtype)
-            out["recv"].append(timestamp)
-            out["stamp"].append(msg.header.stamp.sec * _NS + msg.header.stamp.nanosec)
-            out["a"].append(msg.position[0] if len(msg.position) else math.nan)
-            out["b"].append(msg.velocity[0] if len(msg.velocity) else math.nan)
-        else:
-            raise RunLogError(f"bag {path}: topic {conn.topic} has type {conn.msgtype}, "
+    # compact arrays, not lists of Python numbers: 8 bytes per value
+    raw: dict[str, dict[str, array]] = {
+        key: {"recv": array("q"), "stamp": array("q"), "a": array("d"), "b": array("d")}
+        for key in found}
+    for name, key in wanted.items():
+        msgtype = by_topic[name][0].msgtype
+        if msgtype not in (tp.FLOAT64, tp.JOINT_STATE):
+            raise RunLogError(f"bag {path}: topic {name} has type {msgtype}, "
                               f"expected {tp.RECORDED_TYPES.get(key, tp.FLOAT64)}")
-    return {key: {k: np.asarray(v, dtype=np.int64 if k in ("recv", "stamp") else float)
-                  for k, v in series.items()} for key, series in raw.items()}
+    undecodable: dict[str, int] = {}
+    for conn, timestamp, data in reader.messages(connections=conns):
+        out = raw[wanted[conn.topic]]
+        try:
+            if conn.msgtype == tp.FLOAT64:
+                values = (_float64_value(data),)
+            else:
+                msg = _deserialize(reader.typestore, data, conn.msgtype)
+                stamp = msg.header.stamp.sec * _NS + msg.header.stamp.nanosec
+                values = (float(msg.position[0]) if len(msg.position) else math.nan,
+                          float(msg.velocity[0]) if len(msg.velocity) else math.nan)
+                out["stamp"].append(stamp)
+        except Exception:  # noqa: BLE001 - one damaged message: left out and counted
+            undecodable[conn.topic] = undecodable.get(conn.topic, 0) + 1
+            continue
+        out["recv"].append(timestamp)
+        for column, value in zip("ab", values):
+            out[column].append(value)
+    series = {key: {k: np.frombuffer(v, dtype=np.int64 if v.typecode == "q" else float)
+                    for k, v in columns.items()} for key, columns in raw.items()}
+    notes = [f"{n} messages of {topic} could not be decoded and were left out"
+             for topic, n in undecodable.items()]
+    return series, notes
 
 
 def _deserialize(typestore, data: bytes, msgtype: str):
@@ -192,8 +274,9 @@ def _sample(recv: np.ndarray, values: np.ndarray, at: np.ndarray, nearest: bool)
     return out
 
 
-def _align(series, found, listing, path: Path, kind: str) -> RunTable:
+def _align(series, found, listing, path: Path, kind: str, decode_notes=()) -> RunTable:
     notes = [f"no topic {key} in the bag" for key in DEFAULT_TOPICS if key not in found]
+    notes += decode_notes
     received = {key: (int(s["recv"].size), int(s["recv"][0]), int(s["recv"][-1]))
                 for key, s in series.items() if s["recv"].size}
     gaps = 0
@@ -233,4 +316,6 @@ def _align(series, found, listing, path: Path, kind: str) -> RunTable:
             continue
         columns[column] = _sample(s["recv"], s["a"], base_recv, nearest)
     columns = {name: columns[name] for name in COLUMNS + (tp.REFERENCE_NAME,) if name in columns}
-    return RunTable(columns, path, kind, t0_ns / _NS, listing, received, gaps, tuple(notes))
+    columns, more = finite_columns(columns, path)
+    return RunTable(columns, path, kind, t0_ns / _NS, listing, received, gaps,
+                    tuple(notes + more))

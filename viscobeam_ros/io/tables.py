@@ -10,14 +10,16 @@ from __future__ import annotations
 
 import csv
 import math
+from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Mapping
+from typing import IO, Iterator, Mapping
 
 import numpy as np
 
 from ..sim.signals import InputError, VoltageTable
 from . import topics
+from .files import MAX_TABLE_BYTES, InputFileError, atomic_output, decode_error, open_input
 
 #: Columns of a :class:`RunTable` (and of ``viscobeam export``), in order.
 COLUMNS = ("t", "theta", "omega", "tip_deflection", "voltage", "current")
@@ -48,7 +50,9 @@ def write_table(path: str | Path, columns: Mapping[str, np.ndarray]) -> None:
     ValueError
         If the columns differ in length or a name holds a comma or a line break.
     OSError
-        If the file cannot be written.
+        If the file cannot be written; it is written to a temporary name and renamed when
+        complete (:func:`~viscobeam_ros.io.files.atomic_output`), so ``path`` is then
+        unchanged.
     """
     names = list(columns)
     if any("," in name or "\n" in name for name in names):
@@ -59,7 +63,7 @@ def write_table(path: str | Path, columns: Mapping[str, np.ndarray]) -> None:
                          f"{dict(zip(names, (a.size for a in arrays)))}")
     data = np.column_stack(arrays) if arrays else np.empty((0, 0))
     finite = np.isfinite(data).all(axis=1)
-    with open(path, "w", newline="", encoding="utf-8") as fh:
+    with atomic_output(path, newline="") as fh:
         fh.write(",".join(names) + "\n")
         for row, clean in zip(data.tolist(), finite):
             cells = map(repr, row) if clean else (
@@ -67,8 +71,18 @@ def write_table(path: str | Path, columns: Mapping[str, np.ndarray]) -> None:
             fh.write(",".join(cells) + "\n")
 
 
-def read_table(path: str | Path) -> tuple[list[str], np.ndarray]:
+def read_table(path: str | Path, what: str = "CSV file") -> tuple[list[str], np.ndarray]:
     """Read a CSV written by :func:`write_table` (or any header-plus-numbers CSV).
+
+    A regular file of at most :data:`~viscobeam_ros.io.files.MAX_TABLE_BYTES`, UTF-8; rows
+    are parsed one at a time into float64 columns (8 bytes per cell in memory).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    what : str, optional
+        What the file is, named in messages.
 
     Returns
     -------
@@ -80,29 +94,49 @@ def read_table(path: str | Path) -> tuple[list[str], np.ndarray]:
     Raises
     ------
     RunLogError
-        If the file is not readable CSV text, has no data rows, or a cell is not a number.
+        If the file is not a readable regular file, too large, not UTF-8 CSV text, has no
+        data rows, or a cell is not a number; the message names the file.
     """
     path = Path(path)
     try:
-        with path.open(newline="", encoding="utf-8") as fh:
-            reader = csv.reader(fh)
+        with open_input(path, what, MAX_TABLE_BYTES, text=False) as fh:
+            reader = csv.reader(_text_lines(fh, path, what))
             header = [h.strip() for h in next(reader, [])]
-            rows = [row for row in reader if row]
+            cells = array("d")
+            rows = 0
+            for row in reader:
+                if not row:
+                    continue
+                if len(row) != len(header):
+                    raise RunLogError(f"{what} {path}: line {reader.line_num} has {len(row)} "
+                                      f"cells, the header {len(header)} names")
+                try:
+                    cells.extend(float(c) if c.strip() else math.nan for c in row)
+                except ValueError:
+                    raise RunLogError(f"{what} {path}: line {reader.line_num}: every cell "
+                                      f"must be a number") from None
+                rows += 1
+    except InputFileError as exc:
+        raise RunLogError(str(exc)) from None
     except OSError as exc:
-        raise RunLogError(f"cannot read {path}: {exc.strerror or exc}") from None
-    except (UnicodeDecodeError, csv.Error) as exc:
-        raise RunLogError(f"{path} is not a readable CSV text file: {exc}") from None
+        raise RunLogError(f"cannot read {what} {path}: {exc.strerror or exc}") from None
+    except csv.Error as exc:
+        raise RunLogError(f"{what} {path} is not readable CSV text: {exc}") from None
     if not rows:
-        raise RunLogError(f"{path}: no data rows")
-    if any(len(row) != len(header) for row in rows):
-        bad = next(len(row) for row in rows if len(row) != len(header))
-        raise RunLogError(f"{path}: rows have {bad} cells, the header {len(header)} names")
-    try:
-        data = np.array([[float(c) if c.strip() else math.nan for c in row] for row in rows],
-                        dtype=float).reshape(len(rows), len(header))
-    except ValueError:
-        raise RunLogError(f"{path}: every cell must be a number") from None
-    return header, data
+        raise RunLogError(f"{what} {path}: no data rows")
+    return header, np.frombuffer(cells, dtype=float).reshape(rows, len(header))
+
+
+def _text_lines(fh: IO[bytes], path: Path, what: str) -> Iterator[str]:
+    """The lines of a binary file as text; a byte that is not UTF-8 is named with its
+    offset (:class:`RunLogError`)."""
+    offset = 0
+    for raw in fh:
+        try:
+            yield raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise RunLogError(str(decode_error(path, what, exc, offset))) from None
+        offset += len(raw)
 
 
 @dataclass(frozen=True)
@@ -192,7 +226,7 @@ def table_from_csv(path: str | Path) -> RunTable:
         If the file is not readable CSV text, has no ``t`` column, or a cell is not a number.
     """
     path = Path(path)
-    header, data = read_table(path)
+    header, data = read_table(path, "run file")
     if "t" not in header:
         raise RunLogError(f"{path}: the header line must name a column t (found "
                           f"{', '.join(header[:8]) or 'nothing'})")
@@ -204,7 +238,49 @@ def table_from_csv(path: str | Path) -> RunTable:
         elif name != topics.REFERENCE_NAME:
             columns[name] = np.full(len(data), math.nan)
             notes.append(f"no column {name}")
-    return RunTable(columns, path, "csv", notes=tuple(notes))
+    columns, more = finite_columns(columns, path)
+    return RunTable(columns, path, "csv", notes=tuple(notes + more))
+
+
+def finite_columns(columns: Mapping[str, np.ndarray],
+                   source: str | Path) -> tuple[dict[str, np.ndarray], list[str]]:
+    """The samples of a run with a finite time, other non-finite values as gaps (``nan``).
+
+    Parameters
+    ----------
+    columns : mapping of str to ndarray
+        Equal-length columns, ``"t"`` among them.
+    source : str or Path
+        The file, named in the error.
+
+    Returns
+    -------
+    columns : dict of str to ndarray
+        Rows whose ``t`` is not finite removed; ``inf`` elsewhere replaced by ``nan``.
+    notes : list of str
+        One line per kind of value dropped.
+
+    Raises
+    ------
+    RunLogError
+        If no row has a finite time.
+    """
+    t = np.asarray(columns["t"], dtype=float)
+    keep = np.isfinite(t)
+    notes = []
+    if not keep.all():
+        if not keep.any():
+            raise RunLogError(f"{source}: no sample has a finite time t")
+        notes.append(f"{int((~keep).sum())} rows without a finite time t left out")
+    out = {}
+    for name, values in columns.items():
+        values = np.asarray(values, dtype=float)[keep]
+        infinite = np.isinf(values)
+        if infinite.any():
+            values = np.where(infinite, math.nan, values)
+            notes.append(f"{int(infinite.sum())} infinite values of {name} left out")
+        out[name] = values
+    return out, notes
 
 
 def read_voltage_table(path: str | Path) -> VoltageTable:
@@ -218,9 +294,9 @@ def read_voltage_table(path: str | Path) -> VoltageTable:
     """
     path = Path(path)
     try:
-        header, data = read_table(path)
+        header, data = read_table(path, "voltage file")
     except RunLogError as exc:
-        raise InputError(f"voltage file: {exc}") from None
+        raise InputError(str(exc)) from None
     if not {"t", "voltage"} <= set(header):
         raise InputError(f"voltage file {path} needs a header with columns t and voltage")
     times = data[:, header.index("t")]

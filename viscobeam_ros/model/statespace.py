@@ -353,17 +353,31 @@ def linearize(system: ArmSystem, omega: float = 0.0,
     StateSpaceModel
         ``A = df/dx``, ``B = df/du`` at ``(x_eq, u_eq)``, continuous (``dt = None``); states,
         inputs and outputs are deviations from the operating point.
+
+    Raises
+    ------
+    ValueError
+        If ``omega`` is not finite, or the model about it is not finite in float64 (e.g.
+        ``omega^2`` overflows): never a model with ``inf`` or ``nan`` entries.
     """
     x_eq, u_eq = equilibrium(system, omega)
     beam = system.beam
     size = beam.n + 1
-    mass = beam.mass_matrix(np.zeros(beam.n), system.hub_inertia - beam.rigid_inertia)
-    kb = beam.stiffness.dense()
-    stiffness = np.zeros((size, size))
-    stiffness[1:, 1:] = kb - x_eq[system.layout.omega] ** 2 * beam.spin.dense()
-    damping = np.zeros((size, size))
-    damping[1:, 1:] = beam.damping_factor * kb
-    a, b = _assemble(system, mass, damping, stiffness)
+    with np.errstate(all="ignore"):  # an overflow is reported below, as one error
+        mass = beam.mass_matrix(np.zeros(beam.n), system.hub_inertia - beam.rigid_inertia)
+        kb = beam.stiffness.dense()
+        stiffness = np.zeros((size, size))
+        stiffness[1:, 1:] = kb - x_eq[system.layout.omega] ** 2 * beam.spin.dense()
+        damping = np.zeros((size, size))
+        damping[1:, 1:] = beam.damping_factor * kb
+        finite = all(np.all(np.isfinite(m)) for m in (mass, stiffness, damping, u_eq))
+        if finite:
+            a, b = _assemble(system, mass, damping, stiffness)
+            finite = bool(np.all(np.isfinite(a)) and np.all(np.isfinite(b)))
+    if not finite:
+        raise ValueError(f"the linear model about theta_dot = {float(omega):g} rad/s is not "
+                         f"finite in float64 (omega^2 or the parameters overflow); choose a "
+                         f"smaller |omega|")
     c, d = output_matrices(system, outputs)
     return StateSpaceModel(A=a, B=b, C=c, D=d, state_names=tuple(system.layout.names()),
                            input_names=system.input_names,
@@ -393,14 +407,21 @@ def discretize(model: StateSpaceModel, dt: float) -> StateSpaceModel:
     Raises
     ------
     ValueError
-        If ``model`` is already discrete or ``dt`` is not a positive finite number.
+        If ``model`` is already discrete, ``dt`` is not a positive finite number, or the
+        matrices over ``dt`` are not finite in float64 (``exp(A dt)`` or the held input's
+        integral overflows): never a model with ``inf`` or ``nan`` entries.
     """
     if model.is_discrete:
         raise ValueError(f"model is already discrete (dt = {model.dt:g} s)")
     if isinstance(dt, bool) or not isinstance(dt, (int, float, np.floating)) \
             or not math.isfinite(dt) or dt <= 0.0:
         raise ValueError(f"dt must be a positive finite sample time in s, got {dt!r}")
-    ad, bd = zoh_discretise(np.asarray(model.A), np.asarray(model.B), float(dt))
+    with np.errstate(all="ignore"):  # an overflow is reported below, as one error
+        ad, bd = zoh_discretise(np.asarray(model.A), np.asarray(model.B), float(dt))
+    if not (np.all(np.isfinite(ad)) and np.all(np.isfinite(bd))):
+        raise ValueError(f"the zero-order hold over dt = {float(dt):g} s is not finite in "
+                         f"float64 (exp(A dt) or the held input's integral overflows); "
+                         f"choose a shorter sample time")
     return dataclasses.replace(model, A=ad, B=bd, dt=float(dt))
 
 

@@ -23,7 +23,7 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 
 from ..io.config import ros_params_file, yaml_scalar
 from ..model.parameters import ParameterError, ParameterSpec, parameter_specs
-from ..sim.integrators import INTEGRATORS
+from ..sim.integrators import INTEGRATORS, MAX_SUBSTEPS
 from ..sim.simulator import Simulator
 
 #: The core's default integrator (that of ``Simulator`` and ``simulate``), not restated here.
@@ -62,7 +62,8 @@ NODE_SPECS = (
     (ParameterSpec("rate_hz", 1000, int, "Hz",
                    "integration and publication rate; dt = 1 / rate_hz", low=1, high=100000),
      READ_ONLY),
-    (ParameterSpec("substeps", 1, int, "", "integrator substeps per tick", low=1, high=1000),
+    (ParameterSpec("substeps", 1, int, "", "integrator substeps per tick", low=1,
+                   high=MAX_SUBSTEPS),
      REBUILD),
     (ParameterSpec("integrator", DEFAULT_INTEGRATOR, str, "",
                    "fixed-step integrator of the model core (default: the core's, as in "

@@ -20,6 +20,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
+from ..io.files import atomic_output
 from .spec import Curve, FigureData, Panel
 
 #: Line colours by curve colour index (Okabe & Ito 2008), cycled beyond its length.
@@ -37,6 +38,9 @@ FONT_SIZE = 10
 LEGEND_FONT_SIZE = 8.5
 #: Characters per caption line.
 CAPTION_WIDTH = 130
+#: Largest magnitude drawn, in the units of the axes: values beyond it are left out (the
+#: axis range, its margins and ticks of larger values overflow float64 inside matplotlib).
+MAX_DRAWN = 1e300
 #: rc settings of every figure (matplotlib.rc_context).
 RC = {"font.size": FONT_SIZE, "axes.titlesize": FONT_SIZE, "axes.labelsize": FONT_SIZE,
       "legend.fontsize": LEGEND_FONT_SIZE}
@@ -58,9 +62,16 @@ def _legend_key(panel: Panel) -> tuple[str, ...]:
         label for _, label in panel.vlines)
 
 
+def drawable(values) -> np.ndarray:
+    """``values`` as floats with what cannot be drawn (non-finite, beyond
+    :data:`MAX_DRAWN`) replaced by ``nan``, i.e. a gap in the line."""
+    values = np.asarray(values, dtype=float)
+    return np.where(np.abs(values) <= MAX_DRAWN, values, np.nan)
+
+
 def _draw_curve(ax, curve: Curve, log: bool) -> None:
-    x = np.asarray(curve.x, dtype=float)
-    y = np.asarray(curve.y, dtype=float)
+    x = drawable(curve.x)
+    y = drawable(curve.y)
     if log:  # log axes cannot show zeros or non-finite values: leave gaps
         y = np.where(np.isfinite(y) & (y > 0), y, np.nan)
     ax.plot(x, y, linestyle=curve.line or "none", marker=curve.marker or None,
@@ -84,16 +95,17 @@ def draw_panel(ax, panel: Panel, legend: bool = True) -> None:
         _autoscale_y(ax, panel, log)
     if panel.ylim is not None:
         ax.set_ylim(*panel.ylim)
-    ax.set_xlabel(panel.xlabel)
-    ax.set_ylabel(panel.ylabel)
+    # every text is plain: a '$' in a file name or a title is not mathtext
+    ax.set_xlabel(panel.xlabel, parse_math=False)
+    ax.set_ylabel(panel.ylabel, parse_math=False)
     if panel.title:
-        ax.set_title(panel.title, loc="left", fontsize=FONT_SIZE)
+        ax.set_title(panel.title, loc="left", fontsize=FONT_SIZE, parse_math=False)
     ax.grid(True, which="major", alpha=0.35)
     if panel.text:
         x, y, ha, va = _TEXT_PLACES.get(panel.text_loc, _TEXT_PLACES["upper left"])
         ax.text(x, y, panel.text, transform=ax.transAxes, va=va, ha=ha,
-                fontsize=LEGEND_FONT_SIZE, bbox={"facecolor": "white", "alpha": 0.8,
-                                                 "edgecolor": "0.8"})
+                fontsize=LEGEND_FONT_SIZE, parse_math=False,
+                bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "0.8"})
     if legend and _legend_key(panel):
         ax.legend(fontsize=LEGEND_FONT_SIZE, loc=panel.legend_loc, framealpha=0.85)
 
@@ -103,7 +115,7 @@ def _autoscale_y(ax, panel: Panel, log: bool) -> None:
     lo, hi = panel.xlim
     values = []
     for curve in panel.curves:
-        x, y = np.asarray(curve.x, float), np.asarray(curve.y, float)
+        x, y = drawable(curve.x), drawable(curve.y)
         inside = (x >= lo) & (x <= hi) & np.isfinite(y)
         if log:
             inside &= y > 0
@@ -114,8 +126,8 @@ def _autoscale_y(ax, panel: Panel, log: bool) -> None:
     bottom, top = float(values.min()), float(values.max())
     if log:
         ax.set_ylim(bottom / 1.5, top * 1.5)
-    else:
-        pad = 0.08 * (top - bottom) or 0.1 * abs(top) or 1.0
+    else:  # halves first: no overflow for values up to MAX_DRAWN
+        pad = 0.16 * (top / 2 - bottom / 2) or 0.1 * abs(top) or 1.0
         ax.set_ylim(bottom - pad, top + pad)
 
 
@@ -159,7 +171,8 @@ def build_figure(panels: Sequence[Panel], title: str = "", caption: str = "",
         for ax, panel in zip(axes, panels):
             draw_panel(ax, panel, legend=not shared)
         if title:
-            fig.suptitle(title, fontsize=FONT_SIZE + 2, y=1.0 - 0.08 / height, va="top")
+            fig.suptitle(title, fontsize=FONT_SIZE + 2, y=1.0 - 0.08 / height, va="top",
+                         parse_math=False)
         if shared:
             handles, labels = _shared_handles(panels[0])
             fig.legend(handles, labels, loc="upper center", ncol=legend_columns,
@@ -167,7 +180,7 @@ def build_figure(panels: Sequence[Panel], title: str = "", caption: str = "",
                        bbox_to_anchor=(0.5, 1.0 - title_space / height))
         if caption:
             fig.text(0.5, 0.06 / height, caption, ha="center", va="bottom",
-                     fontsize=LEGEND_FONT_SIZE + 0.5, style="italic")
+                     fontsize=LEGEND_FONT_SIZE + 0.5, style="italic", parse_math=False)
         fig.tight_layout(rect=(0, bottom_space / height, 1, 1 - top_space / height),
                          h_pad=1.0)
     return fig
@@ -188,11 +201,16 @@ def _shared_handles(panel: Panel) -> tuple[list, list[str]]:
 
 
 def save(fig: Figure, path: str | Path) -> Path:
-    """Write ``fig`` as PNG to ``path`` (suffix ``.png`` added if missing)."""
+    """Write ``fig`` as PNG to ``path`` (suffix ``.png`` added if missing).
+
+    Written to a temporary name and renamed when complete
+    (:func:`~viscobeam_ros.io.files.atomic_output`): a failure leaves no partial PNG.
+    """
     path = Path(path)
     if path.suffix.lower() != ".png":
         path = path.with_suffix(".png")
-    fig.savefig(path, dpi=DPI, format="png")
+    with atomic_output(path, binary=True) as fh:
+        fig.savefig(fh, dpi=DPI, format="png")
     return path
 
 

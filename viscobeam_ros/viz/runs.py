@@ -42,7 +42,8 @@ def run_caption(run) -> str:
     """One line on where the samples of ``run`` (a :class:`~viscobeam_ros.io.tables.
     RunTable`) come from."""
     kind = {"bag": "bag", "mcap": "MCAP file", "db3": "sqlite3 file", "csv": "CSV"}[run.kind]
-    text = f"{kind} {run.source}: {len(run)} samples over {run.t[-1] - run.t[0]:.3g} s"
+    span = float(run.t[-1]) - float(run.t[0])  # Python floats: no overflow warning
+    text = f"{kind} {run.source}: {len(run)} samples over {span:.3g} s"
     if run.kind != "csv":
         text += " (time axis: joint_states stamps)"
     return text
@@ -71,19 +72,40 @@ def plot_run(run, path: Path, title: str = "", caption: str = "",
         The file written.
     """
     t = run.t
-    xlim = (float(t[0]), float(t[-1])) if len(run) > 1 and t[-1] > t[0] else None
+    shown = render.drawable(t)
+    shown = shown[np.isfinite(shown)]
+    xlim = (float(shown.min()), float(shown.max())) if shown.size > 1 else None
+    if xlim is not None and not xlim[1] > xlim[0]:
+        xlim = None
     panels = []
     for column, label, scale in RUN_QUANTITIES:
         curves = []
         if column == "theta" and run.has("reference"):
             curves.append(Curve(t, run["reference"], "reference", color=REFERENCE_COLOR_INDEX,
                                 line="--", width=THIN))
-        curves.append(Curve(t, scale * run[column], "hub angle" if curves else "", color=0,
-                            width=1.2))
+        with np.errstate(over="ignore", invalid="ignore"):  # beyond MAX_DRAWN: not drawn
+            values = scale * run[column]
+        curves.append(Curve(t, values, "hub angle" if curves else "", color=0, width=1.2))
         text = "" if run.has(column) else f"no {column.replace('_', ' ')} in this log"
         panels.append(Panel(label, tuple(curves), xlabel=xlabel, vlines=tuple(marks),
                             xlim=xlim, text=text))
     return render.save(render.build_figure(panels, title, caption), path)
+
+
+def undrawn_notes(run) -> list[str]:
+    """What :func:`plot_run` cannot draw of ``run``: finite values beyond the drawable
+    range (:data:`~viscobeam_ros.viz.render.MAX_DRAWN` in the panel's unit), one line per
+    column, e.g. ``"2 values of theta beyond +-1e+300 rad not drawn"``."""
+    notes = []
+    for column, label, scale in (("t", "s", 1.0),) + tuple(
+            (c, lab[lab.rindex("[") + 1:-1], sc) for c, lab, sc in RUN_QUANTITIES):
+        raw = np.asarray(run[column], dtype=float)
+        with np.errstate(over="ignore", invalid="ignore"):
+            beyond = int(np.sum(np.isfinite(raw) & ~(np.abs(scale * raw) <= render.MAX_DRAWN)))
+        if beyond:
+            notes.append(f"{beyond} values of {column} beyond +-{render.MAX_DRAWN:g} {label} "
+                         f"not drawn")
+    return notes
 
 
 def plot_manoeuvre(result, metrics, title: str, voltage_limit: float, path: Path) -> Path:
