@@ -13,7 +13,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
-        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml") + glob("config/*.xml")),
     ],
     # 3.10-3.13: the ROS 2 Jazzy wheels (and argparse's private negative-number matcher,
     # see viscobeam_ros/cli/common.py)
@@ -32,7 +32,7 @@ setup(
     ],
     extras_require={
         "test": ["pytest>=7", "flake8>=6", "import-linter>=2.1", "colcon-common-extensions",
-                 "mcap", "mcap-ros2-support"],
+                 "mcap", "mcap-ros2-support", "hypothesis>=6.80"],
     },
     zip_safe=True,
     maintainer="viscobeam_ros maintainers",

@@ -3,7 +3,9 @@
 Every rclpy process started by the tests keeps its DDS traffic on the loopback interface
 (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) and runs in a ROS domain of its own, reserved
 across processes (:func:`viscobeam_ros.ros.domains.reserve_domain`: ids 1-100, a loopback
-port per id), so test runs side by side on one machine cannot hear each other.  The
+port per id), so test runs side by side on one machine cannot hear each other, and with the
+Fast DDS profile ``config/fastdds_loopback.xml`` (``FASTRTPS_DEFAULT_PROFILES_FILE``), which
+binds every receiving socket to 127.0.0.1 (docs/simulator.md, "Domains").  The
 environment is set here, at import, before any test module imports rclpy; the
 ``ros_domain`` fixture reserves a domain for one test and puts it into ``os.environ``
 (inherited by subprocesses); ``reserved_domain`` does the same for a module-scoped fixture.
@@ -11,12 +13,17 @@ environment is set here, at import, before any test module imports rclpy; the
 
 import contextlib
 import os
+from pathlib import Path
 
 import pytest
 
 from viscobeam_ros.ros.domains import reserve_domain
 
+#: The loopback profile of the source tree (the tests check this file, not an installed copy).
+LOOPBACK_PROFILE = Path(__file__).resolve().parents[1] / "config" / "fastdds_loopback.xml"
+
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(LOOPBACK_PROFILE)
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 

@@ -24,7 +24,7 @@ from ..io import topics
 from ..io.config import find_config, load_config
 from ..model.parameters import ArmParameters, ParameterError, ParameterSpec, parameter_specs
 from . import parameters as rp
-from .process import EXIT_BAD_PARAMETER, StartupError, plain_arguments, run_node
+from .process import EXIT_BAD_PARAMETER, StartupError, guarded, plain_arguments, run_node
 
 
 # -- named constants -------------------------------------------------------------------------
@@ -292,8 +292,13 @@ def main(kind: str, args: Sequence[str] | None = None) -> int:
     """Run controller node ``kind`` until SIGINT/SIGTERM; return the exit status.
 
     Returns 0 after a signal, :data:`EXIT_BAD_PARAMETER` (after one line on stderr naming the
-    parameter or the malformed ROS argument) for a bad start.
+    parameter or the malformed ROS argument) for a bad start, ``EXIT_FAILURE`` after one
+    line for anything unexpected (:func:`~viscobeam_ros.ros.process.guarded`).
     """
+    return guarded(default_node_name(kind))(_main)(kind, args)
+
+
+def _main(kind: str, args: Sequence[str] | None) -> int:
     argv = list(sys.argv if args is None else args)
     name = default_node_name(kind)
     try:

@@ -24,6 +24,7 @@ from rclpy.qos import QoSProfile
 from std_msgs.msg import Float64
 
 from ..io import topics
+from ..io.config import config_folders
 from .parameters import NODE_NAME as SIMULATOR_NODE
 
 #: Longest wait for the processes to appear on the graph, s.
@@ -37,6 +38,24 @@ RECORDER_NODE = "recorder"
 RECORDED_AT_START = tuple(f"/{name}" for name in topics.RECORDED)
 #: Lines of a failed process's log shown in an error.
 LOG_TAIL = 8
+#: Environment variable naming the Fast DDS XML profiles file (the only name Fast DDS 2.x,
+#: i.e. ROS 2 Jazzy, reads).
+PROFILES_VARIABLE = "FASTRTPS_DEFAULT_PROFILES_FILE"
+#: The shipped Fast DDS profile that binds the demo's receiving sockets to 127.0.0.1.
+LOOPBACK_PROFILE = "fastdds_loopback.xml"
+
+
+def loopback_environment() -> dict[str, str]:
+    """What the demo's processes (and its own node) add to the environment: localhost
+    discovery and, unless the user names a Fast DDS profile of their own
+    (``FASTRTPS_DEFAULT_PROFILES_FILE`` set: left alone), the shipped loopback profile."""
+    env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    if not os.environ.get(PROFILES_VARIABLE):
+        shipped = [folder / LOOPBACK_PROFILE for folder in config_folders()]
+        profile = next((path for path in shipped if path.is_file()), None)
+        if profile is not None:
+            env[PROFILES_VARIABLE] = str(profile)
+    return env
 
 
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
@@ -99,16 +118,18 @@ class GraphWatcher:
 
     def __init__(self, domain: int) -> None:
         self.context = rclpy.context.Context()
-        saved = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # read by rcl_init
+        extra = loopback_environment()  # read by rcl_init and Fast DDS
+        saved = {key: os.environ.get(key) for key in extra}
+        os.environ.update(extra)
         try:
             rclpy.init(context=self.context, domain_id=domain)
             self.node = rclpy.create_node("viscobeam_demo", context=self.context)
         finally:
-            if saved is None:
-                os.environ.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
-            else:
-                os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = saved
+            for key, value in saved.items():
+                if value is None:
+                    os.environ.pop(key, None)
+                else:
+                    os.environ[key] = value
         self.reference_topic = f"/{CONTROLLER_NODE}/reference"
         self.publisher = self.node.create_publisher(Float64, self.reference_topic,
                                                     QoSProfile(depth=10))
@@ -197,9 +218,10 @@ def demo_processes(params_file: Path, bag: Path, logs: Path,
 
 
 def launch_environment(domain: int) -> dict[str, str]:
-    """The environment of launched processes: localhost discovery in ``domain``."""
-    return dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-                ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0")
+    """The environment of launched processes: localhost discovery in ``domain``, receiving
+    sockets on 127.0.0.1 (:func:`loopback_environment`)."""
+    return dict(os.environ, **loopback_environment(), ROS_DOMAIN_ID=str(domain),
+                PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0")
 
 
 def run_manoeuvre(children: Sequence[Child], domain: int, lead: float, duration: float,

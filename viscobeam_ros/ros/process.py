@@ -8,14 +8,20 @@ Every executable of this package (``simulator``, ``pd_controller``, ``lqg_contro
 * a bad parameter at start (the node constructor raises one of ``errors``) prints one line
   ``<name>: error: <message>`` on stderr and exits with :data:`EXIT_BAD_PARAMETER`, no
   traceback;
-* ``finish(node)`` (e.g. closing a bag) runs on every exit path once the node was built.
+* ``finish(node)`` (e.g. closing a bag) runs on every exit path once the node was built;
+* any other exception, at start or while spinning, prints one line (what failed, and that
+  ``VISCOBEAM_DEBUG=1`` shows the traceback) and exits with :data:`EXIT_FAILURE`: nobody
+  sees a bare traceback.  :func:`guarded` gives a node's ``main`` the same guard.
 """
 
 from __future__ import annotations
 
+import functools
+import os
 import signal
 import sys
 import threading
+import traceback
 from typing import Callable, Sequence
 
 import rclpy
@@ -23,6 +29,8 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
+
+from ..io.files import error_text
 
 #: Exit status after a clean stop.
 EXIT_OK = 0
@@ -32,6 +40,9 @@ EXIT_FAILURE = 1
 EXIT_BAD_PARAMETER = 2
 #: Default executor poll period, s: the latency of noticing a stop signal.
 SPIN_POLL = 0.05
+#: Environment variable that makes an unexpected error print its traceback (``=1``); the
+#: same as the ``viscobeam`` command's.
+DEBUG_VARIABLE = "VISCOBEAM_DEBUG"
 
 SpinStep = Callable[[SingleThreadedExecutor, Node, threading.Event], None]
 
@@ -54,6 +65,45 @@ def plain_arguments(argv: Sequence[str]) -> list[str]:
     except RuntimeError as exc:  # rclpy's RCLInvalidROSArgsError is a RuntimeError
         text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise StartupError(text.split(", at /")[0]) from None
+
+
+def report_unexpected(name: str, what: str, exc: BaseException) -> int:
+    """One line on stderr for an exception nobody expected (the traceback before it when
+    ``VISCOBEAM_DEBUG=1``); returns :data:`EXIT_FAILURE`.
+
+    Parameters
+    ----------
+    name : str
+        Prefix of the line (the node or executable name).
+    what : str
+        What was going on (``"starting the node"``).
+    exc : BaseException
+        The exception.
+    """
+    debug = os.environ.get(DEBUG_VARIABLE, "") not in ("", "0")
+    if debug:
+        traceback.print_exception(exc, file=sys.stderr)
+    hint = "" if debug else f" (run with {DEBUG_VARIABLE}=1 for the traceback)"
+    print(f"{name}: error: {what} failed: unexpected {type(exc).__name__}: "
+          f"{error_text(exc)}{hint}", file=sys.stderr)
+    return EXIT_FAILURE
+
+
+def guarded(name: str) -> Callable[[Callable[..., int]], Callable[..., int]]:
+    """Decorator for a node executable's ``main``: an exception escaping it (after
+    :func:`run_node`'s own guard, e.g. while parsing the command line) is one line and
+    :data:`EXIT_FAILURE`; Ctrl-C before rclpy starts exits quietly with :data:`EXIT_OK`."""
+    def wrap(main: Callable[..., int]) -> Callable[..., int]:
+        @functools.wraps(main)
+        def run(*args, **kwargs) -> int:
+            try:
+                return main(*args, **kwargs)
+            except KeyboardInterrupt:
+                return EXIT_OK
+            except Exception as exc:  # noqa: BLE001 - the entry-point guard
+                return report_unexpected(name, "the executable", exc)
+        return run
+    return wrap
 
 
 def run_node(argv: Sequence[str], name: str, build: Callable[[], Node], *,
@@ -82,8 +132,9 @@ def run_node(argv: Sequence[str], name: str, build: Callable[[], Node], *,
         ``finish(node) -> status`` before the node is destroyed, on every exit path; a
         non-zero status is returned.
     catch_failures : bool, optional
-        Report an unexpected exception while spinning as one line and exit with
-        :data:`EXIT_FAILURE` (``finish`` still runs) instead of raising it.
+        Accepted for the callers written before every run was guarded; an unexpected
+        exception at start or while spinning is always one line and :data:`EXIT_FAILURE`
+        (``finish`` still runs).
     """
     stop = threading.Event()
 
@@ -91,17 +142,21 @@ def run_node(argv: Sequence[str], name: str, build: Callable[[], Node], *,
         stop.set()
 
     previous = {sig: signal.signal(sig, _handler) for sig in (signal.SIGINT, signal.SIGTERM)}
-    rclpy.init(args=list(argv), signal_handler_options=SignalHandlerOptions.NO)
     node = None
     status = EXIT_OK
-    executor = SingleThreadedExecutor()
+    executor = None
+    stage = "starting rclpy"
     try:
+        rclpy.init(args=list(argv), signal_handler_options=SignalHandlerOptions.NO)
+        executor = SingleThreadedExecutor()
+        stage = "starting the node"
         try:
             node = build()
         except errors as exc:
             print(f"{name}: error: {exc}", file=sys.stderr)
             return EXIT_BAD_PARAMETER
         executor.add_node(node)
+        stage = "running the node"
         while not stop.is_set() and rclpy.ok():
             if spin_step is None:
                 executor.spin_once(timeout_sec=poll)
@@ -109,19 +164,29 @@ def run_node(argv: Sequence[str], name: str, build: Callable[[], Node], *,
                 spin_step(executor, node, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except Exception as exc:  # noqa: BLE001 - only with catch_failures, see below
-        if not catch_failures:
-            raise
-        print(f"{name}: error: {type(exc).__name__}: {exc}", file=sys.stderr)
-        status = EXIT_FAILURE
+    except Exception as exc:  # noqa: BLE001 - the entry-point guard: one line, status 1
+        status = report_unexpected(name, stage, exc)
     finally:
+        status = _shut_down(name, node, executor, finish, status)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return status
+
+
+def _shut_down(name: str, node: Node | None, executor: SingleThreadedExecutor | None,
+               finish: Callable[[Node], int] | None, status: int) -> int:
+    """``finish``, then destroy the node and stop rclpy; the exit status (a failure of
+    any of these is reported like any other and makes it :data:`EXIT_FAILURE`)."""
+    try:
         if node is not None:
             if finish is not None:
                 status = finish(node) or status
-            executor.remove_node(node)
+            if executor is not None:
+                executor.remove_node(node)
             node.destroy_node()
-        executor.shutdown()
+        if executor is not None:
+            executor.shutdown()
         rclpy.try_shutdown()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+    except Exception as exc:  # noqa: BLE001 - the entry-point guard covers shutdown too
+        status = report_unexpected(name, "shutting down", exc)
     return status

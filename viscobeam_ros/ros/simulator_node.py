@@ -39,7 +39,7 @@ from ..sim.integrators import IntegrationError
 from ..sim.simulator import Simulator
 from . import parameters as rp
 from .loop_stats import LoopStats
-from .process import EXIT_BAD_PARAMETER, StartupError, plain_arguments, run_node
+from .process import EXIT_BAD_PARAMETER, StartupError, guarded, plain_arguments, run_node
 
 NODE_NAME = rp.NODE_NAME
 
@@ -619,6 +619,7 @@ class SimulatorNode(Node):
         self._pub_diag.publish(msg)
 
 
+@guarded(NODE_NAME)
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``ros2 run viscobeam_ros simulator``; returns the exit status.
 
