@@ -20,3 +20,14 @@ def read_columns(path):
     """``{column name: float array}`` of a CSV written by the CLI."""
     header, data = read_csv(path)
     return {name: data[:, k] for k, name in enumerate(header)}
+
+
+def assert_usage_error(status, out, err, *needles):
+    """Exit 2, nothing on stdout, one ``viscobeam <cmd>: error:`` line naming ``needles``."""
+    assert status == 2, err
+    assert out == ""
+    lines = err.splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("viscobeam") and ": error: " in lines[0], err
+    for needle in needles:
+        assert needle in lines[0], f"{needle!r} not in {lines[0]!r}"

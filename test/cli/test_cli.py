@@ -18,7 +18,7 @@ import pytest
 import scipy.io
 import tqdm.std
 
-from cli_helpers import read_csv, run
+from cli_helpers import assert_usage_error, read_csv, run
 from viscobeam_ros.cli import main as cli
 from viscobeam_ros.cli import simulate as simulate_command
 from viscobeam_ros.cli.common import progress
@@ -33,17 +33,6 @@ REQUIRED_COLUMNS = ("t", "theta", "omega", "tip_deflection", "current", "voltage
 PULSE = ["simulate", "--torque-pulse", "0.55,0.02", "--duration", "0.05"]
 #: Number of beam segments of the default parameters (sizes of the state-space model).
 SEGMENTS = load_config().beam.segments
-
-
-def assert_usage_error(status, out, err, *needles):
-    """Exit 2, nothing on stdout, one ``viscobeam <cmd>: error:`` line naming ``needles``."""
-    assert status == 2, err
-    assert out == ""
-    lines = err.splitlines()
-    assert len(lines) == 1, err
-    assert lines[0].startswith("viscobeam") and ": error: " in lines[0], err
-    for needle in needles:
-        assert needle in lines[0], f"{needle!r} not in {lines[0]!r}"
 
 
 # -- simulate: good runs -------------------------------------------------------------------

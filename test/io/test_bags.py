@@ -16,56 +16,21 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
-from rosbags.typesys import Stores, get_typestore
 from ruamel.yaml import YAML
 
+from recordings import NS, TS, float_cdr, joint_cdr, write_run
 from viscobeam_ros.io.bags import BagExistsError, BagWriter, STAGING_DIR, UnknownTypeError, qos
-from viscobeam_ros.io.runs import DEFAULT_TOPICS, _deserialize, _float64_value, read_run
+from viscobeam_ros.io.runs import _deserialize, _float64_value, read_run
 from viscobeam_ros.io.tables import COLUMNS, RunLogError, write_table
-from viscobeam_ros.io.topics import RECORDED_TYPES
 from viscobeam_ros.model.parameters import ArmParameters
 from viscobeam_ros.model.system import ArmSystem
 from viscobeam_ros.sim.signals import TorquePulse
 from viscobeam_ros.sim.simulator import simulate
 
-TS = get_typestore(Stores.ROS2_JAZZY)
-JointState = TS.types["sensor_msgs/msg/JointState"]
-Header = TS.types["std_msgs/msg/Header"]
-Time = TS.types["builtin_interfaces/msg/Time"]
-Float64 = TS.types["std_msgs/msg/Float64"]
-NS = 1_000_000_000
 #: RIHS01 hashes of the two types as ROS 2 Jazzy computes them (rclpy's graph reports these
 #: for publishers of the types; test_recorder.py checks that against a live publisher).
 HASH_FLOAT64 = "RIHS01_705ba9c3d1a09df43737eb67095534de36fd426c0587779bda2bc51fe790182a"
 HASH_JOINT_STATE = "RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e"
-
-
-def joint_cdr(k: int, stamp_ns: int, effort=True) -> bytes:
-    sec, nsec = divmod(stamp_ns, NS)
-    msg = JointState(header=Header(stamp=Time(sec=sec, nanosec=nsec), frame_id=""),
-                     name=["hub_joint"], position=np.array([0.01 * k]),
-                     velocity=np.array([-0.5 * k]),
-                     effort=np.array([2.0 * k] if effort else [], dtype=np.float64))
-    return bytes(TS.serialize_cdr(msg, "sensor_msgs/msg/JointState"))
-
-
-def float_cdr(value: float) -> bytes:
-    return bytes(TS.serialize_cdr(Float64(data=value), "std_msgs/msg/Float64"))
-
-
-def write_run(path, n=50, dt_ns=1_000_000, t0=5 * NS, **kwargs):
-    """A bag like the simulator's: joint_states + tip + current per tick, voltage at 1/10."""
-    with BagWriter(path, **kwargs) as bag:
-        ids = {name: bag.add_topic(f"/{name}", RECORDED_TYPES[name], [qos()])
-               for name in DEFAULT_TOPICS}
-        for k in range(n):
-            recv = t0 + k * dt_ns + 100_000
-            bag.write(ids["joint_states"], recv, joint_cdr(k, k * dt_ns))
-            bag.write(ids["tip_deflection"], recv + 20_000, float_cdr(1e-3 * k))
-            bag.write(ids["motor/current"], recv + 30_000, float_cdr(0.1 * k))
-            if k % 10 == 5:
-                bag.write(ids["motor/voltage"], recv + 50_000, float_cdr(float(k)))
-    return bag.summary()
 
 
 def read_rosbags(path):

@@ -61,7 +61,9 @@ def error_text(exc: BaseException, limit: int = 300) -> str:
 def _size_text(size: int) -> str:
     if size >= _GIB:
         return f"{size / _GIB:.3g} GiB"
-    return f"{size / _MIB:.3g} MiB" if size >= _MIB else f"{size / 1024:.3g} KiB"
+    if size >= _MIB:
+        return f"{size / _MIB:.3g} MiB"
+    return f"{size / 1024:.3g} KiB" if size >= 1024 else f"{size} bytes"
 
 
 def _check_mode(st: os.stat_result, path: Path, what: str, limit: int) -> None:
