@@ -175,18 +175,25 @@ def run_node(argv: Sequence[str], name: str, build: Callable[[], Node], *,
 
 def _shut_down(name: str, node: Node | None, executor: SingleThreadedExecutor | None,
                finish: Callable[[Node], int] | None, status: int) -> int:
-    """``finish``, then destroy the node and stop rclpy; the exit status (a failure of
-    any of these is reported like any other and makes it :data:`EXIT_FAILURE`)."""
-    try:
-        if node is not None:
-            if finish is not None:
-                status = finish(node) or status
-            if executor is not None:
-                executor.remove_node(node)
-            node.destroy_node()
+    """``finish``, then destroy the node and stop rclpy, each step whatever the one before
+    did; the exit status (a step that raises is reported like any other failure and makes
+    it :data:`EXIT_FAILURE`)."""
+    steps = []
+    if node is not None:
+        if finish is not None:
+            steps.append(("finishing the node", lambda: finish(node)))
         if executor is not None:
-            executor.shutdown()
-        rclpy.try_shutdown()
-    except Exception as exc:  # noqa: BLE001 - the entry-point guard covers shutdown too
-        status = report_unexpected(name, "shutting down", exc)
+            steps.append(("removing the node", lambda: executor.remove_node(node)))
+        steps.append(("destroying the node", node.destroy_node))
+    if executor is not None:
+        steps.append(("stopping the executor", executor.shutdown))
+    steps.append(("shutting down rclpy", rclpy.try_shutdown))
+    for what, step in steps:
+        try:
+            result = step()
+        except Exception as exc:  # noqa: BLE001 - the entry-point guard covers shutdown too
+            status = report_unexpected(name, what, exc)
+            continue
+        if what == "finishing the node" and result:
+            status = result
     return status
