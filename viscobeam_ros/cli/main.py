@@ -14,6 +14,8 @@ import sys
 import traceback
 from typing import Sequence
 
+import numpy as np
+
 from .. import __version__
 from ..io.files import InputFileError, error_text
 from ..io.tables import RunLogError
@@ -74,7 +76,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         prog = args._parser.prog
         if extras:
             args._parser.error(f"unrecognized arguments: {' '.join(extras)}")
-        return args._command.run(args)
+        # numpy's floating-point warnings would be lines of noise around the one-line
+        # error: the commands check their results for finiteness themselves
+        with np.errstate(all="ignore"):
+            return args._command.run(args)
     except CliError as exc:
         print(f"{exc.prog or prog}: error: {exc}", file=sys.stderr)
         return exc.status

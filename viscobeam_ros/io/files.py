@@ -31,6 +31,9 @@ MAX_METADATA_BYTES = _MIB
 #: 2 GiB of float64 (its CSV: ~1 GB); ``export`` of the largest bag below gives ~2 GB; a
 #: table is read into float64 columns (~0.4 bytes of memory per byte of text).
 MAX_TABLE_BYTES = 4 * _GIB
+#: Largest voltage table read (``simulate --voltage-csv``), bytes: ~3 million breakpoints;
+#: the input signal lists its switch times as Python floats (~100 bytes each).
+MAX_VOLTAGE_TABLE_BYTES = 64 * _MIB
 #: Largest recording read by ``plot`` / ``export`` (all storage files of a bag), bytes: the
 #: recorder writes ~1 GB per hour at 1 kHz; reading keeps ~80 bytes per sample in memory.
 MAX_BAG_BYTES = 16 * _GIB

@@ -19,7 +19,8 @@ import numpy as np
 
 from ..sim.signals import InputError, VoltageTable
 from . import topics
-from .files import MAX_TABLE_BYTES, InputFileError, atomic_output, decode_error, open_input
+from .files import (MAX_TABLE_BYTES, MAX_VOLTAGE_TABLE_BYTES, InputFileError, atomic_output,
+                    decode_error, open_input)
 
 #: Columns of a :class:`RunTable` (and of ``viscobeam export``), in order.
 COLUMNS = ("t", "theta", "omega", "tip_deflection", "voltage", "current")
@@ -71,11 +72,12 @@ def write_table(path: str | Path, columns: Mapping[str, np.ndarray]) -> None:
             fh.write(",".join(cells) + "\n")
 
 
-def read_table(path: str | Path, what: str = "CSV file") -> tuple[list[str], np.ndarray]:
+def read_table(path: str | Path, what: str = "CSV file",
+               limit: int = MAX_TABLE_BYTES) -> tuple[list[str], np.ndarray]:
     """Read a CSV written by :func:`write_table` (or any header-plus-numbers CSV).
 
-    A regular file of at most :data:`~viscobeam_ros.io.files.MAX_TABLE_BYTES`, UTF-8; rows
-    are parsed one at a time into float64 columns (8 bytes per cell in memory).
+    A regular UTF-8 file of at most ``limit`` bytes; rows are parsed one at a time into
+    float64 columns (8 bytes per cell in memory).
 
     Parameters
     ----------
@@ -83,6 +85,9 @@ def read_table(path: str | Path, what: str = "CSV file") -> tuple[list[str], np.
         The file.
     what : str, optional
         What the file is, named in messages.
+    limit : int, optional
+        Largest size accepted, bytes (default
+        :data:`~viscobeam_ros.io.files.MAX_TABLE_BYTES`).
 
     Returns
     -------
@@ -99,7 +104,7 @@ def read_table(path: str | Path, what: str = "CSV file") -> tuple[list[str], np.
     """
     path = Path(path)
     try:
-        with open_input(path, what, MAX_TABLE_BYTES, text=False) as fh:
+        with open_input(path, what, limit, text=False) as fh:
             reader = csv.reader(_text_lines(fh, path, what))
             header = [h.strip() for h in next(reader, [])]
             cells = array("d")
@@ -294,7 +299,7 @@ def read_voltage_table(path: str | Path) -> VoltageTable:
     """
     path = Path(path)
     try:
-        header, data = read_table(path, "voltage file")
+        header, data = read_table(path, "voltage file", MAX_VOLTAGE_TABLE_BYTES)
     except RunLogError as exc:
         raise InputError(str(exc)) from None
     if not {"t", "voltage"} <= set(header):
