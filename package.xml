@@ -25,10 +25,15 @@
   <exec_depend>python3-ruamel.yaml</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- viscobeam sweep; rosdistro has no key for dask or pyarrow: pip keys by the same
+       convention as python3-rosbags-pip (resolved from a local rosdep source list) -->
+  <exec_depend>python3-dask-pip</exec_depend>
+  <exec_depend>python3-pyarrow-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>ament_flake8</test_depend>
   <test_depend>python3-colcon-common-extensions</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -26,13 +26,17 @@ setup(
         "rosbags>=0.11,<0.12",
         "ruamel.yaml>=0.17",
         "tqdm>=4.66",
+        # viscobeam sweep: the Dask distributed scheduler (LocalCluster or an existing
+        # cluster) and Parquet output with the sweep definition in the schema metadata
+        "dask[distributed]>=2024.1",
+        "pyarrow>=14",
         "ros-jazzy-rclpy",
         "ros-jazzy-common-interfaces",
         "ros-jazzy-rmw-fastrtps-cpp",
     ],
     extras_require={
         "test": ["pytest>=7", "flake8>=6", "import-linter>=2.1", "colcon-common-extensions",
-                 "mcap", "mcap-ros2-support"],
+                 "mcap", "mcap-ros2-support", "hypothesis>=6"],
     },
     zip_safe=True,
     maintainer="viscobeam_ros maintainers",

@@ -19,8 +19,11 @@ from typing import Callable, Iterator, Sequence
 
 from tqdm import tqdm
 
+from ..control.closed_loop import DEFAULT_SETTLING_BAND
 from ..io.config import load_config, parse_overrides
+from ..io.tables import read_voltage_table
 from ..model.parameters import ArmParameters, ParameterError
+from ..sim.signals import InputError, SpinUpProfile, TorquePulse, VoltageSquare
 
 #: Name of the console script (``setup.py``: ``viscobeam = viscobeam_ros.cli.main:main``).
 PROG = "viscobeam"
@@ -223,6 +226,156 @@ def number_pair(first: str, second: str, example: str) -> Callable[[str], tuple[
     return parse
 
 
+#: Prescribed hub-motion profiles of ``--hub-angle-profile NAME:ARGS``.
+HUB_PROFILES = ("spinup",)
+
+
+def add_input_options(parser: argparse.ArgumentParser) -> None:
+    """Add the open-loop inputs, exactly one required: ``--torque-pulse``,
+    ``--voltage-square``, ``--voltage-csv``, ``--hub-angle-profile`` (see
+    :func:`input_signal`)."""
+    group = parser.add_argument_group(
+        "input (exactly one)",
+        "A torque pulse drives the beam and hub alone (drive 'torque', paper Section 5); a "
+        "voltage drives the coupled DC-motor model (drive 'motor'); a hub-angle profile "
+        "prescribes the hub motion (drive 'prescribed').  Inputs are sampled at the start "
+        "of each step and held over it (a profile as its mean acceleration over the step, "
+        "so the hub rate is exact at every step).")
+    inputs = group.add_mutually_exclusive_group(required=True)
+    add_open_loop_inputs(inputs)
+
+
+def add_open_loop_inputs(inputs) -> None:
+    """Add the four open-loop input options to a (mutually exclusive) group."""
+    inputs.add_argument("--torque-pulse", metavar="AMP,WIDTH",
+                        type=number_pair("AMP", "WIDTH", "0.55,2"),
+                        help="hub torque AMP (N m) for 0 <= t < WIDTH (s), then zero")
+    inputs.add_argument("--voltage-square", metavar="AMP,HALF_PERIOD",
+                        type=number_pair("AMP", "HALF_PERIOD", "6,0.5"),
+                        help="armature voltage +AMP (V) for HALF_PERIOD (s), then -AMP, "
+                             "repeating")
+    inputs.add_argument("--voltage-csv", metavar="FILE", type=Path,
+                        help="piecewise-constant voltage from a CSV with header columns "
+                             "t (s) and voltage (V)")
+    inputs.add_argument("--hub-angle-profile", metavar="spinup:OMEGA,T", type=hub_profile,
+                        help="prescribe the hub motion instead (drive 'prescribed'; the "
+                             "hub_torque column is the torque it needs): spinup:OMEGA,T is "
+                             "the spin-up of Kane, Ryan & Banerjee (1987), theta(t) = "
+                             "(OMEGA/T)[t^2/2 + (T/2pi)^2 (cos(2pi t/T) - 1)] for t <= T, "
+                             "then OMEGA (t - T/2): rate OMEGA (rad/s) reached smoothly in "
+                             "T (s), e.g. spinup:6,15")
+
+
+def hub_profile(text: str) -> SpinUpProfile:
+    """argparse type for ``--hub-angle-profile``: ``spinup:OMEGA,T``.
+
+    ``OMEGA`` is the final hub rate (rad/s, any finite number, negative turns the other
+    way) and ``T`` the spin-up time (s, > 0).
+
+    Raises
+    ------
+    argparse.ArgumentTypeError
+        For an unknown profile name or a malformed or out-of-range value.
+    """
+    name, sep, rest = text.partition(":")
+    name = name.strip().lower()
+    if not sep or name not in HUB_PROFILES:
+        known = ", ".join(f"{p}:OMEGA,T" for p in HUB_PROFILES)
+        raise argparse.ArgumentTypeError(f"expected a profile of the form {known} (e.g. "
+                                         f"spinup:6,15), got {text!r}")
+    parts = rest.split(",")
+    if len(parts) != 2 or not all(part.strip() for part in parts):
+        raise argparse.ArgumentTypeError(f"expected spinup:OMEGA,T (two numbers separated "
+                                         f"by a comma, e.g. spinup:6,15), got {text!r}")
+    return SpinUpProfile(parse_finite(parts[0], "OMEGA"), parse_positive(parts[1], "T"))
+
+
+def input_signal(args: argparse.Namespace):
+    """The open-loop input selected by :func:`add_input_options` (drive: ``signal.drive``);
+    ``None`` if none was given.
+
+    Raises
+    ------
+    CliError
+        If the ``--voltage-csv`` file cannot be read or is not a voltage table.
+    """
+    if args.hub_angle_profile is not None:
+        return args.hub_angle_profile
+    if args.torque_pulse is not None:
+        return TorquePulse(*args.torque_pulse)
+    if args.voltage_square is not None:
+        return VoltageSquare(*args.voltage_square)
+    if args.voltage_csv is None:
+        return None
+    try:
+        return read_voltage_table(args.voltage_csv)
+    except InputError as exc:
+        message = str(exc)
+        if str(args.voltage_csv) not in message:
+            message = f"voltage file {args.voltage_csv}: {message}"
+        raise CliError(f"argument --voltage-csv: {message}") from None
+
+
+def add_design_option(group) -> None:
+    """Add repeatable ``--design NAME=VALUE`` (see :func:`design_values`)."""
+    group.add_argument("--design", metavar="NAME=VALUE", dest="design", action="append",
+                       default=[],
+                       help="design parameter of the controller, e.g. kp=5 or "
+                            "tip_weight=1e5 or rate_hz=200 (repeatable; names and defaults: "
+                            "viscobeam_ros.control.design.PDDesign / LQGDesign, docs/control.md)")
+
+
+def design_values(args: argparse.Namespace) -> dict:
+    """``{name: value}`` of the ``--design`` items (names are checked by the design).
+
+    Raises
+    ------
+    CliError
+        For an item that is not ``NAME=VALUE``.
+    """
+    values = {}
+    for item in args.design:
+        try:
+            values.update(parse_overrides([item]))
+        except ParameterError as exc:
+            raise CliError(f"argument --design: {exc}") from None
+    return values
+
+
+def add_target_option(group, required: bool) -> None:
+    """Add ``--target ANGLE``, the hub-angle reference of a closed-loop manoeuvre."""
+    group.add_argument("--target", metavar="ANGLE", type=finite_float, required=required,
+                       help="hub-angle reference from t = 0, rad (the arm starts at rest at 0)")
+
+
+def add_window_options(group) -> None:
+    """Add ``--residual-from T0`` and ``--band FRACTION`` (see :func:`residual_window`)."""
+    group.add_argument("--residual-from", metavar="T0", type=finite_float,
+                       help="start of the residual-vibration window, s (default: half the "
+                            "duration)")
+    group.add_argument("--band", metavar="FRACTION", type=positive_float,
+                       default=DEFAULT_SETTLING_BAND,
+                       help="settling band, fraction of the step (default %(default)g)")
+
+
+def residual_window(args: argparse.Namespace) -> float:
+    """Start of the residual-vibration window (s), ``--residual-from`` or half of
+    ``--duration``, checked to lie within the run; a ``--target`` of 0 rad is refused.
+
+    Raises
+    ------
+    CliError
+        For a window outside ``[0, duration)`` or a zero step.
+    """
+    if getattr(args, "target", None) == 0.0:
+        raise CliError("argument --target: must differ from the initial hub angle 0 rad")
+    residual_from = args.duration / 2 if args.residual_from is None else args.residual_from
+    if not 0.0 <= residual_from < args.duration:
+        raise CliError(f"argument --residual-from: {residual_from:g} s is not within the run "
+                       f"[0, {args.duration:g}) s")
+    return residual_from
+
+
 def output_path(path: Path | None, suffixes: Sequence[str]) -> Path | None:
     """Check an ``--output`` path before the work starts (suffix, existing directory)."""
     if path is None:
@@ -252,18 +405,19 @@ def fmt(value: float) -> str:
 
 
 @contextmanager
-def progress(label: str) -> Iterator[Callable[[int, int], None]]:
+def progress(label: str, unit: str = "step") -> Iterator[Callable[[int, int], None]]:
     """A ``progress(done, total)`` callback drawing a bar on stderr, if stderr is a terminal.
 
     ``tqdm`` decides: nothing is drawn to a pipe or a file, nor for a run finished within
-    :data:`PROGRESS_DELAY`; the bar is removed when the block ends.
+    :data:`PROGRESS_DELAY`; the bar (done / total, rate and ETA in ``unit``) is removed when
+    the block ends.
     """
     bar: tqdm | None = None
 
     def report(done: int, total: int) -> None:
         nonlocal bar
         if bar is None:
-            bar = tqdm(total=total, desc=label, unit="step", unit_scale=True, leave=False,
+            bar = tqdm(total=total, desc=label, unit=unit, unit_scale=True, leave=False,
                        delay=PROGRESS_DELAY, mininterval=PROGRESS_INTERVAL, disable=None,
                        file=sys.stderr, dynamic_ncols=True)
         bar.update(done - bar.n)

@@ -11,18 +11,18 @@ import math
 import time
 from pathlib import Path
 
-from ..control.closed_loop import (DEFAULT_SETTLING_BAND, ClosedLoopResult, closed_loop,
-                                   controller_steps, manoeuvre_metrics)
+from ..control.closed_loop import (ClosedLoopResult, closed_loop, controller_steps,
+                                   manoeuvre_metrics)
 from ..control.controllers import make_controller
 from ..control.design import CONTROLLERS
-from ..io.config import parse_overrides
 from ..io.tables import write_table
 from ..model.parameters import ParameterError
 from ..model.system import ArmSystem
 from ..sim.integrators import IntegrationError
 from ..viz.runs import MM_PER_M, plot_manoeuvre
-from .common import (DEFAULT_DT, EXIT_FAILURE, EXIT_OK, CliError, Command, add_model_options,
-                     finite_float, model_parameters, output_path, positive_float, progress,
+from .common import (DEFAULT_DT, EXIT_FAILURE, EXIT_OK, CliError, Command, add_design_option,
+                     add_model_options, add_target_option, add_window_options, design_values,
+                     model_parameters, output_path, positive_float, progress, residual_window,
                      write_error)
 
 
@@ -31,42 +31,21 @@ def _control_arguments(parser: argparse.ArgumentParser) -> None:
                         help="pd: hub-angle PD (PID with --design ki=...); lqg: LQR on the "
                              "full state with a Kalman filter, designed from the model")
     add_model_options(parser)
-    group = parser.add_argument_group("controller")
-    group.add_argument("--design", metavar="NAME=VALUE", dest="design", action="append",
-                       default=[],
-                       help="design parameter of the controller, e.g. kp=5 or "
-                            "tip_weight=1e5 or rate_hz=200 (repeatable; names and defaults: "
-                            "viscobeam_ros.control.design.PDDesign / LQGDesign, docs/control.md)")
+    add_design_option(parser.add_argument_group("controller"))
     run = parser.add_argument_group("manoeuvre")
-    run.add_argument("--target", metavar="ANGLE", type=finite_float, required=True,
-                     help="hub-angle reference from t = 0, rad (the arm starts at rest at 0)")
+    add_target_option(run, required=True)
     run.add_argument("--duration", metavar="T", type=positive_float, required=True,
                      help="simulated time, s")
     run.add_argument("--dt", metavar="DT", type=positive_float, default=DEFAULT_DT,
                      help=f"simulator step (and CSV row interval), s (default {DEFAULT_DT:g}); "
                           f"the controller period must be a multiple of it")
-    run.add_argument("--residual-from", metavar="T0", type=finite_float,
-                     help="start of the residual-vibration window, s (default: half the "
-                          "duration)")
-    run.add_argument("--band", metavar="FRACTION", type=positive_float,
-                     default=DEFAULT_SETTLING_BAND,
-                     help="settling band, fraction of the step (default %(default)g)")
+    add_window_options(run)
     out = parser.add_argument_group("output")
     out.add_argument("--output", metavar="FILE.csv", type=Path,
                      help="write one CSV row per step: "
                           + ", ".join(ClosedLoopResult.COLUMNS))
     out.add_argument("--plot", metavar="FILE.png", type=Path,
                      help="draw hub angle, tip deflection and voltage to a PNG file")
-
-
-def _design_values(args: argparse.Namespace) -> dict:
-    values = {}
-    for item in args.design:
-        try:
-            values.update(parse_overrides([item]))
-        except ParameterError as exc:
-            raise CliError(f"argument --design: {exc}") from None
-    return values
 
 
 def run_control(args: argparse.Namespace) -> int:
@@ -93,18 +72,13 @@ def run_control(args: argparse.Namespace) -> int:
     try:
         system = ArmSystem(params, drive="motor")
         controller = make_controller(args.controller, params,
-                                     _design_values(args))
+                                     design_values(args))
         controller_steps(controller.period, args.dt)
     except ParameterError as exc:
         raise CliError(f"{args.controller} design: {exc}") from None
     except ValueError as exc:
         raise CliError(str(exc)) from None
-    if args.target == 0.0:
-        raise CliError("argument --target: must differ from the initial hub angle 0 rad")
-    residual_from = args.duration / 2 if args.residual_from is None else args.residual_from
-    if not 0.0 <= residual_from < args.duration:
-        raise CliError(f"argument --residual-from: {residual_from:g} s is not within the run "
-                       f"[0, {args.duration:g}) s")
+    residual_from = residual_window(args)
     start = time.perf_counter()
     try:
         with progress(args._parser.prog) as bar:

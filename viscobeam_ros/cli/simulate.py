@@ -12,16 +12,16 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io.tables import read_voltage_table, write_table
+from ..io.tables import write_table
 from ..model.system import ArmSystem
 from ..sim.integrators import INTEGRATORS, IntegrationError, explicit_stability_limit
-from ..sim.signals import InputError, SpinUpProfile, TorquePulse, VoltageSquare, \
-    off_grid_switches
+from ..sim.signals import SpinUpProfile, TorquePulse, VoltageSquare, off_grid_switches
 from ..sim.simulator import RESULT_COLUMNS, simulate
-from .common import (DEFAULT_DT, EXIT_OK, EXIT_FAILURE, CliError, Command, add_model_options,
-                     fmt, model_parameters, number_pair, output_path, parse_finite,
-                     parse_positive, positive_float, positive_int, progress, warn,
-                     write_error)
+from .common import (DEFAULT_DT, EXIT_OK, EXIT_FAILURE, CliError, Command, add_input_options,
+                     add_model_options, fmt, hub_profile, input_signal, model_parameters,
+                     output_path, positive_float, positive_int, progress, warn, write_error)
+
+__all__ = ["COMMAND", "hub_profile"]
 
 #: Largest memory a recorded run may need (states + CSV columns, float64), bytes.
 MAX_RESULT_BYTES = 2 * 1024 ** 3
@@ -29,31 +29,7 @@ MAX_RESULT_BYTES = 2 * 1024 ** 3
 
 def _simulate_arguments(parser: argparse.ArgumentParser) -> None:
     add_model_options(parser)
-    group = parser.add_argument_group(
-        "input (exactly one)",
-        "A torque pulse drives the beam and hub alone (drive 'torque', paper Section 5); a "
-        "voltage drives the coupled DC-motor model (drive 'motor'); a hub-angle profile "
-        "prescribes the hub motion (drive 'prescribed').  Inputs are sampled at the start "
-        "of each step and held over it (a profile as its mean acceleration over the step, "
-        "so the hub rate is exact at every step).")
-    inputs = group.add_mutually_exclusive_group(required=True)
-    inputs.add_argument("--torque-pulse", metavar="AMP,WIDTH",
-                        type=number_pair("AMP", "WIDTH", "0.55,2"),
-                        help="hub torque AMP (N m) for 0 <= t < WIDTH (s), then zero")
-    inputs.add_argument("--voltage-square", metavar="AMP,HALF_PERIOD",
-                        type=number_pair("AMP", "HALF_PERIOD", "6,0.5"),
-                        help="armature voltage +AMP (V) for HALF_PERIOD (s), then -AMP, "
-                             "repeating")
-    inputs.add_argument("--voltage-csv", metavar="FILE", type=Path,
-                        help="piecewise-constant voltage from a CSV with header columns "
-                             "t (s) and voltage (V)")
-    inputs.add_argument("--hub-angle-profile", metavar="spinup:OMEGA,T", type=hub_profile,
-                        help="prescribe the hub motion instead (drive 'prescribed'; the "
-                             "hub_torque column is the torque it needs): spinup:OMEGA,T is "
-                             "the spin-up of Kane, Ryan & Banerjee (1987), theta(t) = "
-                             "(OMEGA/T)[t^2/2 + (T/2pi)^2 (cos(2pi t/T) - 1)] for t <= T, "
-                             "then OMEGA (t - T/2): rate OMEGA (rad/s) reached smoothly in "
-                             "T (s), e.g. spinup:6,15")
+    add_input_options(parser)
     run = parser.add_argument_group("run")
     run.add_argument("--duration", metavar="T", type=positive_float, required=True,
                      help="simulated time, s")
@@ -66,51 +42,6 @@ def _simulate_arguments(parser: argparse.ArgumentParser) -> None:
                      help="integrator substeps per step (default %(default)s)")
     run.add_argument("--output", metavar="FILE.csv", type=Path,
                      help="write one CSV row per step (header, SI units); default: no file")
-
-
-#: Prescribed hub-motion profiles of ``--hub-angle-profile NAME:ARGS``.
-HUB_PROFILES = ("spinup",)
-
-
-def hub_profile(text: str) -> SpinUpProfile:
-    """argparse type for ``--hub-angle-profile``: ``spinup:OMEGA,T``.
-
-    ``OMEGA`` is the final hub rate (rad/s, any finite number, negative turns the other
-    way) and ``T`` the spin-up time (s, > 0).
-
-    Raises
-    ------
-    argparse.ArgumentTypeError
-        For an unknown profile name or a malformed or out-of-range value.
-    """
-    name, sep, rest = text.partition(":")
-    name = name.strip().lower()
-    if not sep or name not in HUB_PROFILES:
-        known = ", ".join(f"{p}:OMEGA,T" for p in HUB_PROFILES)
-        raise argparse.ArgumentTypeError(f"expected a profile of the form {known} (e.g. "
-                                         f"spinup:6,15), got {text!r}")
-    parts = rest.split(",")
-    if len(parts) != 2 or not all(part.strip() for part in parts):
-        raise argparse.ArgumentTypeError(f"expected spinup:OMEGA,T (two numbers separated "
-                                         f"by a comma, e.g. spinup:6,15), got {text!r}")
-    return SpinUpProfile(parse_finite(parts[0], "OMEGA"), parse_positive(parts[1], "T"))
-
-
-def _input_signal(args: argparse.Namespace):
-    """The input signal selected on the command line (drive given by ``signal.drive``)."""
-    if args.hub_angle_profile is not None:
-        return args.hub_angle_profile
-    if args.torque_pulse is not None:
-        return TorquePulse(*args.torque_pulse)
-    if args.voltage_square is not None:
-        return VoltageSquare(*args.voltage_square)
-    try:
-        return read_voltage_table(args.voltage_csv)
-    except InputError as exc:
-        message = str(exc)
-        if str(args.voltage_csv) not in message:
-            message = f"voltage file {args.voltage_csv}: {message}"
-        raise CliError(f"argument --voltage-csv: {message}") from None
 
 
 def _describe_signal(signal) -> str:
@@ -145,7 +76,7 @@ def run_simulate(args: argparse.Namespace) -> int:
         For bad parameters, input or output path (status 2).
     """
     params = model_parameters(args)
-    signal = _input_signal(args)
+    signal = input_signal(args)
     output = output_path(args.output, (".csv",))
     try:
         system = ArmSystem(params, signal.drive)

@@ -37,6 +37,10 @@ class ClosedLoopResult:
     reference, theta, theta_dot, tip_deflection, current, voltage : ndarray, shape (N + 1,)
         Hub-angle reference (rad), hub angle (rad), hub rate (rad/s), tip deflection (m),
         armature current (A) at ``t``, and the voltage (V) held on ``[t, t + dt)``.
+    dissipated_energy : ndarray, shape (N + 1,), or None
+        Energy dissipated from ``t = 0`` to ``t`` (J: beam damping, armature resistance), as
+        the integrator accounts it; only if the run was made with ``track_energy=True``
+        (not one of :attr:`COLUMNS`).
     """
 
     COLUMNS: ClassVar[tuple[str, ...]] = ("t", "reference", "theta", "theta_dot",
@@ -50,6 +54,7 @@ class ClosedLoopResult:
     tip_deflection: np.ndarray
     current: np.ndarray
     voltage: np.ndarray
+    dissipated_energy: np.ndarray | None = None
 
     def table(self) -> np.ndarray:
         """The columns :attr:`COLUMNS` side by side, shape (N + 1, 7)."""
@@ -80,7 +85,8 @@ def controller_steps(controller_period: float, dt: float) -> int:
 def closed_loop(system: ArmSystem, controller: Controller, target: float, duration: float,
                 dt: float = 1e-3, x0: np.ndarray | None = None,
                 measurement_delay: int | Sequence[int] = 0,
-                progress: Callable[[int, int], None] | None = None) -> ClosedLoopResult:
+                progress: Callable[[int, int], None] | None = None,
+                track_energy: bool = False) -> ClosedLoopResult:
     """Close ``controller`` around the model: a reference step to ``target`` at ``t = 0``.
 
     The :class:`~viscobeam_ros.sim.simulator.Simulator` advances by ``dt``; every
@@ -108,6 +114,9 @@ def closed_loop(system: ArmSystem, controller: Controller, target: float, durati
         (at least as many entries as samples).
     progress : callable, optional
         ``progress(done_steps, total_steps)``, called now and then.
+    track_energy : bool, optional
+        Also record the dissipated energy (the integrator's energy ledger; the trajectory
+        is the same either way).
 
     Returns
     -------
@@ -127,7 +136,7 @@ def closed_loop(system: ArmSystem, controller: Controller, target: float, durati
     every = controller_steps(controller.period, dt)
     n_steps = int(round(duration / dt))
     delays = _sample_delays(measurement_delay, n_steps // every + 1)
-    sim = Simulator(system, dt, x0=x0)
+    sim = Simulator(system, dt, x0=x0, track_energy=track_energy)
     controller.reset(Measurement.from_state(system, sim.x))
     controller.set_reference(target)
     rows = np.empty((n_steps + 1, len(ClosedLoopResult.COLUMNS)))
@@ -135,6 +144,7 @@ def closed_loop(system: ArmSystem, controller: Controller, target: float, durati
     voltage = 0.0
     report = max(1, n_steps // 200)
     states = np.empty((n_steps + 1, lay.size))
+    dissipated = np.empty(n_steps + 1) if track_energy else None
     for k in range(n_steps + 1):
         x = states[k] = sim.x
         if k % every == 0:
@@ -142,11 +152,13 @@ def closed_loop(system: ArmSystem, controller: Controller, target: float, durati
             voltage = controller.update(sim.time, Measurement.from_state(system, seen))
         rows[k] = (sim.time, controller.reference, x[lay.theta], x[lay.omega], x[lay.tip],
                    x[0], voltage)
+        if dissipated is not None:
+            dissipated[k] = sim.ledger.dissipated
         if k < n_steps:
             sim.step((voltage, 0.0))
         if progress is not None and (k % report == 0 or k == n_steps):
             progress(k, n_steps)
-    return ClosedLoopResult(*rows.T)
+    return ClosedLoopResult(*rows.T, dissipated_energy=dissipated)
 
 
 def _sample_delays(delay: int | Sequence[int], samples: int) -> np.ndarray:

@@ -1,9 +1,10 @@
 """Run tables: one CSV writer (:func:`write_table`, full float precision) and one reader.
 
-Every CSV the package writes (``simulate``, ``control``, ``export``, the figures' data) is a
-header line of column names and one row of numbers per sample, SI units, empty cells for
-unknown values; :func:`read_table` reads any of them back, and :class:`RunTable` is the table
-of a recorded run that ``plot`` and ``export`` work on.  Columns: docs/recording.md.
+Every CSV the package writes (``simulate``, ``control``, ``export``, ``sweep``, the figures'
+data) is a header line of column names (optionally below ``#`` comment lines) and one row per
+sample, SI units, empty cells for unknown values; :func:`read_table` reads any of them back,
+and :class:`RunTable` is the table of a recorded run that ``plot`` and ``export`` work on.
+Columns: docs/recording.md.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import csv
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Mapping
+from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -24,17 +25,22 @@ COLUMNS = ("t", "theta", "omega", "tip_deflection", "voltage", "current")
 #: SI unit of each column.
 UNITS = {"t": "s", "theta": "rad", "omega": "rad/s", "tip_deflection": "m", "voltage": "V",
          "current": "A", topics.REFERENCE_NAME: "rad"}
+#: Start of a comment line above the header of a table (:func:`write_table`).
+COMMENT = "#"
 
 
 class RunLogError(ValueError):
     """A run log cannot be read or holds no usable data (the message names the file)."""
 
 
-def write_table(path: str | Path, columns: Mapping[str, np.ndarray]) -> None:
-    """Write equal-length columns as CSV: a header line, then one row per sample.
+def write_table(path: str | Path, columns: Mapping[str, Sequence | np.ndarray],
+                comments: Sequence[str] = ()) -> None:
+    """Write equal-length columns as CSV: comment lines, a header line, one row per sample.
 
-    Cells are the shortest decimal that reads back as the same float64 (Python's ``repr``);
-    ``nan`` and infinities are empty cells.
+    Number cells are the shortest decimal that reads back as the same float64 (Python's
+    ``repr``); ``nan`` and infinities are empty cells.  Integer and boolean columns are
+    written as integers (``1``/``0`` for booleans), text columns (``str`` values) as CSV text
+    cells, quoted where they hold a comma or a quote.
 
     Parameters
     ----------
@@ -42,33 +48,96 @@ def write_table(path: str | Path, columns: Mapping[str, np.ndarray]) -> None:
         File to write.
     columns : mapping of str to array_like, each shape (N,)
         Column name to values.
+    comments : sequence of str, optional
+        Lines written above the header, each as ``# <line>`` (read back by
+        :func:`read_records`; :func:`read_table` skips them).
 
     Raises
     ------
     ValueError
-        If the columns differ in length or a name holds a comma or a line break.
+        If the columns differ in length, a name holds a comma or a line break, or a comment
+        or text cell holds a line break.
     OSError
         If the file cannot be written.
     """
     names = list(columns)
     if any("," in name or "\n" in name for name in names):
         raise ValueError(f"column names must not contain commas or line breaks: {names}")
-    arrays = [np.asarray(columns[name], dtype=float).reshape(-1) for name in names]
-    if len({a.size for a in arrays}) > 1:
+    if any("\n" in line or "\r" in line for line in comments):
+        raise ValueError("comment lines must not contain line breaks")
+    cells = [_column_cells(name, columns[name]) for name in names]
+    if len({len(c) for c in cells}) > 1:
         raise ValueError(f"columns of one table differ in length: "
-                         f"{dict(zip(names, (a.size for a in arrays)))}")
-    data = np.column_stack(arrays) if arrays else np.empty((0, 0))
-    finite = np.isfinite(data).all(axis=1)
+                         f"{dict(zip(names, (len(c) for c in cells)))}")
     with open(path, "w", newline="", encoding="utf-8") as fh:
+        for line in comments:
+            fh.write(f"{COMMENT}{' ' if line else ''}{line}\n")
         fh.write(",".join(names) + "\n")
-        for row, clean in zip(data.tolist(), finite):
-            cells = map(repr, row) if clean else (
-                repr(v) if math.isfinite(v) else "" for v in row)
-            fh.write(",".join(cells) + "\n")
+        for row in zip(*cells):
+            fh.write(",".join(row) + "\n")
+
+
+def _column_cells(name: str, values: Sequence | np.ndarray) -> list[str]:
+    """The CSV cells of one column (see :func:`write_table`)."""
+    array = np.asarray(values)
+    if array.dtype.kind in "US" or array.dtype == object and any(
+            isinstance(v, str) for v in array.reshape(-1)):
+        text = [str(v) for v in array.reshape(-1)]
+        if any("\n" in v or "\r" in v for v in text):
+            raise ValueError(f"text cells of column {name} must not contain line breaks")
+        return [f'"{v.replace(chr(34), chr(34) * 2)}"' if ("," in v or '"' in v) else v
+                for v in text]
+    if array.dtype.kind in "biu":
+        return [str(int(v)) for v in array.reshape(-1).tolist()]
+    return [repr(v) if math.isfinite(v) else ""
+            for v in np.asarray(array, dtype=float).reshape(-1).tolist()]
+
+
+def read_records(path: str | Path) -> tuple[list[str], list[str], list[list[str]]]:
+    """Read a CSV written by :func:`write_table` as text: comments, header, rows of cells.
+
+    Returns
+    -------
+    comments : list of str
+        The leading ``#`` lines, without the ``# ``.
+    header : list of str
+        Column names.
+    rows : list of list of str
+        The cells of every non-empty row, each as long as the header.
+
+    Raises
+    ------
+    RunLogError
+        If the file is not readable CSV text, has no data rows, or a row's length differs
+        from the header's.
+    """
+    path = Path(path)
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            comments = []
+            line = fh.readline()
+            while line.startswith(COMMENT):
+                comments.append(line[len(COMMENT):].rstrip("\r\n").removeprefix(" "))
+                line = fh.readline()
+            reader = csv.reader([line] if line else [])
+            header = [h.strip() for h in next(reader, [])]
+            rows = [row for row in csv.reader(fh) if row]
+    except OSError as exc:
+        raise RunLogError(f"cannot read {path}: {exc.strerror or exc}") from None
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise RunLogError(f"{path} is not a readable CSV text file: {exc}") from None
+    if not rows:
+        raise RunLogError(f"{path}: no data rows")
+    if any(len(row) != len(header) for row in rows):
+        bad = next(len(row) for row in rows if len(row) != len(header))
+        raise RunLogError(f"{path}: rows have {bad} cells, the header {len(header)} names")
+    return comments, header, rows
 
 
 def read_table(path: str | Path) -> tuple[list[str], np.ndarray]:
     """Read a CSV written by :func:`write_table` (or any header-plus-numbers CSV).
+
+    Leading ``#`` comment lines are skipped.
 
     Returns
     -------
@@ -82,26 +151,12 @@ def read_table(path: str | Path) -> tuple[list[str], np.ndarray]:
     RunLogError
         If the file is not readable CSV text, has no data rows, or a cell is not a number.
     """
-    path = Path(path)
-    try:
-        with path.open(newline="", encoding="utf-8") as fh:
-            reader = csv.reader(fh)
-            header = [h.strip() for h in next(reader, [])]
-            rows = [row for row in reader if row]
-    except OSError as exc:
-        raise RunLogError(f"cannot read {path}: {exc.strerror or exc}") from None
-    except (UnicodeDecodeError, csv.Error) as exc:
-        raise RunLogError(f"{path} is not a readable CSV text file: {exc}") from None
-    if not rows:
-        raise RunLogError(f"{path}: no data rows")
-    if any(len(row) != len(header) for row in rows):
-        bad = next(len(row) for row in rows if len(row) != len(header))
-        raise RunLogError(f"{path}: rows have {bad} cells, the header {len(header)} names")
+    _, header, rows = read_records(path)
     try:
         data = np.array([[float(c) if c.strip() else math.nan for c in row] for row in rows],
                         dtype=float).reshape(len(rows), len(header))
     except ValueError:
-        raise RunLogError(f"{path}: every cell must be a number") from None
+        raise RunLogError(f"{Path(path)}: every cell must be a number") from None
     return header, data
 
 

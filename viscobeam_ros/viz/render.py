@@ -20,13 +20,17 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from .spec import Curve, FigureData, Panel
+from .spec import Curve, FigureData, HeatMap, Panel
 
 #: Line colours by curve colour index (Okabe & Ito 2008), cycled beyond its length.
 PALETTE = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#000000",
            "#F0E442")
 #: Colour of vertical reference lines.
 REFERENCE_COLOR = "0.45"
+#: Colour map of heat maps (perceptually uniform, readable in grey).
+HEATMAP_COLORMAP = "viridis"
+#: Opacity of histogram bars (overlapping histograms stay visible).
+HISTOGRAM_ALPHA = 0.75
 #: Figure width, inches, and height of one panel, inches.
 FIGURE_WIDTH = 10.0
 PANEL_HEIGHT = 2.7
@@ -73,6 +77,12 @@ def _draw_curve(ax, curve: Curve, log: bool) -> None:
 def draw_panel(ax, panel: Panel, legend: bool = True) -> None:
     """Draw one :class:`~viscobeam_ros.viz.spec.Panel` on matplotlib axes ``ax``."""
     log = panel.yscale == "log"
+    if panel.heatmap is not None:
+        _draw_heatmap(ax, panel.heatmap)
+    for histogram in panel.histograms:
+        values = np.asarray(histogram.values, dtype=float)
+        ax.hist(values[np.isfinite(values)], bins=histogram.bins, color=color(histogram.color),
+                alpha=HISTOGRAM_ALPHA, label=histogram.label or None)
     for curve in panel.curves:
         _draw_curve(ax, curve, log)
     for x, label in panel.vlines:
@@ -96,6 +106,14 @@ def draw_panel(ax, panel: Panel, legend: bool = True) -> None:
                                                  "edgecolor": "0.8"})
     if legend and _legend_key(panel):
         ax.legend(fontsize=LEGEND_FONT_SIZE, loc=panel.legend_loc, framealpha=0.85)
+
+
+def _draw_heatmap(ax, heatmap: HeatMap) -> None:
+    """Coloured cells centred on the grid points, and a colour bar."""
+    z = np.ma.masked_invalid(np.asarray(heatmap.z, dtype=float))
+    mesh = ax.pcolormesh(np.asarray(heatmap.x, float), np.asarray(heatmap.y, float), z,
+                         shading="nearest", cmap=HEATMAP_COLORMAP)
+    ax.figure.colorbar(mesh, ax=ax, label=heatmap.label)
 
 
 def _autoscale_y(ax, panel: Panel, log: bool) -> None:

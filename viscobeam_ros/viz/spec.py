@@ -41,6 +41,50 @@ class Curve:
 
 
 @dataclass(frozen=True)
+class HeatMap:
+    """Values on a grid, drawn as coloured cells with a colour bar.
+
+    Attributes
+    ----------
+    x : ndarray, shape (nx,)
+        Cell centres along the abscissa (increasing).
+    y : ndarray, shape (ny,)
+        Cell centres along the ordinate (increasing).
+    z : ndarray, shape (ny, nx)
+        Cell values (``nan``: blank cell).
+    label : str
+        Quantity and unit of ``z`` (the colour bar's label).
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    label: str
+
+
+@dataclass(frozen=True)
+class Histogram:
+    """The distribution of sampled values, as bars.
+
+    Attributes
+    ----------
+    values : ndarray
+        The samples (non-finite ones are left out).
+    label : str
+        Legend entry.
+    color : int
+        Palette index.
+    bins : int
+        Number of bars.
+    """
+
+    values: np.ndarray
+    label: str = ""
+    color: int = 0
+    bins: int = 30
+
+
+@dataclass(frozen=True)
 class Panel:
     """One set of axes.
 
@@ -66,6 +110,10 @@ class Panel:
         Where the note goes.
     legend_loc : str
         Where the panel's own legend goes (matplotlib ``loc``), if it has one.
+    heatmap : HeatMap, optional
+        A heat map drawn under the curves.
+    histograms : tuple of Histogram
+        Histograms drawn under the curves.
     """
 
     ylabel: str
@@ -79,6 +127,8 @@ class Panel:
     text: str = ""
     text_loc: str = "upper left"
     legend_loc: str = "best"
+    heatmap: HeatMap | None = None
+    histograms: tuple[Histogram, ...] = ()
 
 
 @dataclass

@@ -1,0 +1,323 @@
+"""Result files of a sweep: Parquet (or CSV), their metadata, the journal, ``--resume``.
+
+Finished rows go to a journal beside the output (``<output>.part``, one JSON line per row,
+flushed after every task) as they arrive, so an interrupted sweep loses no finished run; when
+the sweep ends (or stops) the journal is merged with the rows already in the output, sorted
+by ``run`` and written atomically to the output file, and the journal removed.  The output
+holds the sweep definition (JSON) and the package version: Parquet in the schema metadata,
+CSV in ``#`` lines above the header.  ``--resume`` reads both files back, refuses a
+different definition, and skips the runs already there.  Layout: docs/studies.md.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+from .. import __version__
+from ..io.tables import RunLogError, read_records, write_table
+from .definition import SweepDefinition, differences
+from .runner import DIVERGED, ERROR, METRICS
+
+#: Output suffixes and their formats.
+FORMATS = {".parquet": "parquet", ".csv": "csv"}
+#: Suffix of the journal beside the output file.
+JOURNAL_SUFFIX = ".part"
+#: Metadata keys (Parquet schema metadata; CSV comment lines ``# key: value``).
+META_DEFINITION = "viscobeam_ros.sweep"
+META_VERSION = "viscobeam_ros.version"
+META_SPECS = "viscobeam_ros.specs"
+#: Column of the pass/fail verdict against the ``--spec`` lines.
+PASSED = "passed"
+#: ``METRIC<=VALUE`` (or ``<``, ``>=``, ``>``) of a ``--spec``.
+_SPEC_LINE = re.compile(r"^\s*([A-Za-z_][\w.]*)\s*(<=|>=|<|>)\s*(\S+)\s*$")
+
+
+class OutputError(ValueError):
+    """The output cannot be used (exists without ``--resume``, another sweep's file, not
+    readable); the message is one line naming the file."""
+
+
+@dataclass(frozen=True)
+class SpecLine:
+    """A pass condition ``metric op value`` of ``--spec`` (``settling_time<=2``)."""
+
+    metric: str
+    op: str
+    value: float
+
+    @property
+    def text(self) -> str:
+        return f"{self.metric}{self.op}{self.value:g}"
+
+    def passes(self, value: float) -> bool:
+        """``True`` if ``value`` meets the line (``nan`` never does)."""
+        if not math.isfinite(value):
+            return False
+        return {"<=": value <= self.value, "<": value < self.value,
+                ">=": value >= self.value, ">": value > self.value}[self.op]
+
+
+def parse_spec_line(text: str) -> SpecLine:
+    """Parse ``METRIC<=VALUE`` (``<``, ``>=``, ``>``) for a metric of :data:`METRICS`.
+
+    Raises
+    ------
+    ValueError
+        For another form, an unknown metric or a value that is not a finite number.
+    """
+    match = _SPEC_LINE.match(text)
+    if match is None:
+        raise ValueError(f"expected METRIC<=VALUE or METRIC>=VALUE (e.g. settling_time<=2), "
+                         f"got {text!r}")
+    metric, op, number = match.groups()
+    if metric not in METRICS:
+        raise ValueError(f"unknown metric {metric!r}; metrics: {', '.join(METRICS)}")
+    try:
+        value = float(number)
+    except ValueError:
+        raise ValueError(f"{number!r} is not a number (in {text!r})") from None
+    if not math.isfinite(value):
+        raise ValueError(f"the limit must be finite (in {text!r})")
+    return SpecLine(metric, op, value)
+
+
+def passed(row: Mapping[str, Any], specs: Sequence[SpecLine]) -> bool:
+    """A run passes if it finished, did not diverge, and meets every spec line."""
+    return (not row[ERROR] and not row[DIVERGED]
+            and all(spec.passes(float(row[spec.metric])) for spec in specs))
+
+
+def columns_of(definition: SweepDefinition, with_passed: bool) -> list[tuple[str, type, str]]:
+    """``(name, kind, unit)`` of every result column, in file order."""
+    columns = [("run", int, "")]
+    columns += [(v.key, v.parameter.kind, v.parameter.unit) for v in definition.varies]
+    columns += [(name, float, unit) for name, (unit, _) in METRICS.items()]
+    columns += [(DIVERGED, bool, ""), (ERROR, str, "")]
+    if with_passed:
+        columns.append((PASSED, bool, ""))
+    return columns
+
+
+def output_format(path: Path) -> str:
+    """``"parquet"`` or ``"csv"`` by suffix.
+
+    Raises
+    ------
+    OutputError
+        For another suffix.
+    """
+    try:
+        return FORMATS[path.suffix]
+    except KeyError:
+        raise OutputError(f"unknown suffix {path.suffix or '(none)'!r} of {path}; use "
+                          f"{' or '.join(FORMATS)}") from None
+
+
+class ResultStore:
+    """The rows of one sweep on disk (see the module docstring).
+
+    Parameters
+    ----------
+    path : Path
+        Output file (``.parquet`` or ``.csv``).
+    definition : SweepDefinition
+        The sweep; its JSON is compared with the file's on resume.
+    resume : bool
+        Continue an existing output (and journal) instead of refusing it.
+
+    Raises
+    ------
+    OutputError
+        If the output or its journal exists without ``resume``, or belongs to another
+        definition, or cannot be read.
+    """
+
+    def __init__(self, path: Path, definition: SweepDefinition, resume: bool) -> None:
+        self.path = Path(path)
+        self.format = output_format(self.path)
+        self.definition = definition
+        self.journal = self.path.with_name(self.path.name + JOURNAL_SUFFIX)
+        self.columns = columns_of(definition, with_passed=False)
+        self.version_warning: str | None = None
+        self.rows: dict[int, dict] = {}
+        existing = [p for p in (self.path, self.journal) if p.exists()]
+        if existing and not resume:
+            raise OutputError(f"{existing[0]} exists; use --resume to continue that sweep "
+                              f"or choose another --output")
+        if self.path.exists():
+            self._adopt(*self._read_output())
+        if self.journal.exists():
+            self._adopt(*self._read_journal())
+        self._fh = None
+
+    # -- reading ------------------------------------------------------------------------------
+    def _adopt(self, source: Path, meta: Mapping[str, str], rows: Iterable[dict]) -> None:
+        text = meta.get(META_DEFINITION)
+        if text is None:
+            raise OutputError(f"cannot resume {source}: it holds no viscobeam sweep "
+                              f"definition")
+        try:
+            stored = json.loads(text)
+        except json.JSONDecodeError:
+            raise OutputError(f"cannot resume {source}: its sweep definition is not valid "
+                              f"JSON") from None
+        current = json.loads(self.definition.to_json())
+        changed = differences(stored, current) if isinstance(stored, dict) else ["all"]
+        if changed:
+            raise OutputError(f"cannot resume {source}: it was made by a different sweep "
+                              f"definition (differs in {', '.join(changed)}); use another "
+                              f"--output")
+        version = meta.get(META_VERSION)
+        if version != __version__:
+            self.version_warning = (f"{source} was made by viscobeam_ros {version}, this is "
+                                    f"{__version__}; its rows are kept as they are")
+        names = [name for name, _, _ in self.columns]
+        for row in rows:
+            self.rows[int(row["run"])] = {name: row[name] for name in names}
+
+    def _read_output(self) -> tuple[Path, dict, list[dict]]:
+        try:
+            meta, rows = read_results(self.path)
+        except OutputError as exc:
+            raise OutputError(f"cannot resume: {exc}") from None
+        return self.path, meta, rows
+
+    def _read_journal(self) -> tuple[Path, dict, list[dict]]:
+        try:
+            lines = self.journal.read_text(encoding="utf-8").splitlines()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise OutputError(f"cannot resume {self.journal}: {exc}") from None
+        records = []
+        for line in lines:
+            try:
+                records.append(json.loads(line))
+            except json.JSONDecodeError:  # the last line of a killed sweep may be cut
+                break
+        if not records or not isinstance(records[0], dict) or "meta" not in records[0]:
+            raise OutputError(f"cannot resume {self.journal}: not a viscobeam sweep journal")
+        return self.journal, records[0]["meta"], records[1:]
+
+    # -- writing ------------------------------------------------------------------------------
+    def done(self) -> set[int]:
+        """Run indices already stored."""
+        return set(self.rows)
+
+    def add(self, rows: Sequence[dict]) -> None:
+        """Store finished rows: in memory and, at once, in the journal."""
+        if self._fh is None:
+            new = not self.journal.exists()
+            self._fh = self.journal.open("a", encoding="utf-8")
+            if new:
+                self._fh.write(json.dumps({"meta": self._meta([])}) + "\n")
+        for row in rows:
+            self.rows[int(row["run"])] = row
+            self._fh.write(json.dumps(row) + "\n")
+        self._fh.flush()
+
+    def finish(self, specs: Sequence[SpecLine] = ()) -> list[dict]:
+        """Write every stored row, sorted by ``run``, to the output; remove the journal.
+
+        Returns
+        -------
+        list of dict
+            The rows, with a ``passed`` column if ``specs`` are given.
+        """
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+        rows = [dict(self.rows[run]) for run in sorted(self.rows)]
+        for row in rows:
+            row.pop(PASSED, None)
+            if specs:
+                row[PASSED] = passed(row, specs)
+        columns = columns_of(self.definition, with_passed=bool(specs))
+        temporary = self.path.with_name(f".{self.path.name}.tmp")
+        if self.format == "parquet":
+            _write_parquet(temporary, rows, columns, self._meta(specs))
+        else:
+            write_table(temporary, {name: [_csv_value(kind, row[name]) for row in rows]
+                                    for name, kind, _ in columns},
+                        comments=[f"{key}: {value}" for key, value in
+                                  self._meta(specs).items()])
+        os.replace(temporary, self.path)
+        self.journal.unlink(missing_ok=True)
+        return rows
+
+    def _meta(self, specs: Sequence[SpecLine]) -> dict[str, str]:
+        return {META_VERSION: __version__, META_DEFINITION: self.definition.to_json(),
+                META_SPECS: json.dumps([spec.text for spec in specs])}
+
+
+def _cell(kind: type, text: str):
+    """A CSV cell back as a value of ``kind``."""
+    if kind is str:
+        return text
+    if kind is bool:
+        return text.strip() not in ("", "0")
+    if kind is int:
+        return int(text)
+    return float(text) if text.strip() else math.nan
+
+
+def _csv_value(kind: type, value):
+    return value if kind in (str, bool, int) else float(value)
+
+
+def _write_parquet(path: Path, rows: Sequence[dict], columns, meta: Mapping[str, str]) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    types = {int: pa.int64(), float: pa.float64(), bool: pa.bool_(), str: pa.string()}
+    schema = pa.schema([pa.field(name, types[kind], metadata={"unit": unit} if unit else None)
+                        for name, kind, unit in columns],
+                       metadata={k: v for k, v in meta.items()})
+    table = pa.Table.from_pylist([{name: row[name] for name, _, _ in columns} for row in rows],
+                                 schema=schema)
+    pq.write_table(table, path)
+
+
+def read_results(path: Path) -> tuple[dict[str, str], list[dict]]:
+    """The metadata and rows of a sweep result file (Parquet or CSV).
+
+    Returns
+    -------
+    meta : dict of str to str
+        The metadata (:data:`META_DEFINITION`, :data:`META_VERSION`, :data:`META_SPECS`);
+        empty for a file that no sweep wrote.
+    rows : list of dict
+        One dict per row, values typed as the columns (int, float, bool, str).
+
+    Raises
+    ------
+    OutputError
+        If the file cannot be read, or is a CSV whose sweep definition cannot be read.
+    """
+    path = Path(path)
+    if output_format(path) == "parquet":
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+        try:
+            table = pq.read_table(path)
+        except (OSError, pa.ArrowException) as exc:
+            raise OutputError(f"{path} is not a readable Parquet file ({exc})") from None
+        meta = {k.decode(): v.decode() for k, v in (table.schema.metadata or {}).items()}
+        return meta, table.to_pylist()
+    try:
+        comments, header, cells = read_records(path)
+    except RunLogError as exc:
+        raise OutputError(str(exc)) from None
+    meta = dict(line.split(": ", 1) for line in comments if ": " in line)
+    if META_DEFINITION not in meta:
+        return meta, []
+    try:
+        definition = SweepDefinition.from_dict(json.loads(meta[META_DEFINITION]))
+        kinds = {name: kind for name, kind, _ in columns_of(definition, PASSED in header)}
+        return meta, [{name: _cell(kinds.get(name, float), cell)
+                       for name, cell in zip(header, row)} for row in cells]
+    except ValueError as exc:  # bad JSON, definition or cell
+        raise OutputError(f"{path}: {exc}") from None
