@@ -20,6 +20,8 @@ from ..model.system import ArmSystem
 from ..sim.integrators import IntegrationError, explicit_stability_limit
 from ..sim.signals import TorquePulse, VoltageSquare
 from ..sim.simulator import Simulator, simulate
+from ..sweep.engine import run_points
+from ..sweep.runner import Point
 from ..viz.spec import Curve, FigureData, Panel
 from .common import (DIVERGENCE_FACTOR, FIG6_TIME, FIGURE_FILES, FULL, INTEGRATOR, MODEL_LABELS,
                      MODELS, PRODUCT_DT, PULSE_AMPLITUDE, PULSE_WIDTH, VOLTAGE_AMPLITUDE,
@@ -254,25 +256,61 @@ class Fig6Sweep:
     explicit: tuple
 
 
-def fig6_sweep(settings: StudySettings = FULL) -> Fig6Sweep:
-    """Run the Fig. 6 sweep: midpoint at the product step (and ``settings.dt``), explicit at
-    the step whose stability limit falls at eta = 35."""
-    dt_explicit, eta_limit = explicit_step_for_eta(35.0, settings.segments)
-    etas = np.array(settings.sweep_etas, dtype=float)
-    midpoint_dts = [PRODUCT_DT] + ([settings.dt] if settings.dt != PRODUCT_DT else [])
-    tip_mid = {dt: np.empty(etas.size) for dt in midpoint_dts}
-    peak_mid = {dt: np.empty(etas.size) for dt in midpoint_dts}
-    explicit = []
-    for k, eta in enumerate(etas):
-        system = arm("torque", float(eta), segments=settings.segments)
-        for dt in midpoint_dts:
+@dataclass(frozen=True)
+class Fig6Plan:
+    """What every run of the Fig. 6 sweep shares (the plan of :func:`fig6_runs`).
+
+    Attributes
+    ----------
+    segments : int
+        ``n`` of the Table 1 arm.
+    midpoint_dts : tuple of float
+        Steps of the midpoint runs, s (the product step first).
+    dt_explicit : float
+        Step of the explicit run, s.
+    """
+
+    segments: int
+    midpoint_dts: tuple[float, ...]
+    dt_explicit: float
+
+
+def fig6_runs(points: Sequence[Point], plan: Fig6Plan) -> list[dict]:
+    """The Fig. 6 runs at each point's viscosity: the midpoint pulse runs (tip at t = 2 s and
+    peak per step) and the explicit run, whose divergence bound is
+    :data:`DIVERGENCE_FACTOR` times the product-step midpoint peak (a sweep task of
+    :func:`viscobeam_ros.sweep.engine.run_points`)."""
+    rows = []
+    for point in points:
+        (eta,) = point.values
+        system = arm("torque", float(eta), segments=plan.segments)
+        midpoint = {}
+        for dt in plan.midpoint_dts:
             run = simulate(system, TorquePulse(PULSE_AMPLITUDE, PULSE_WIDTH), FIG6_TIME, dt,
                            INTEGRATOR)
             tip = run.column("tip_deflection")
-            tip_mid[dt][k], peak_mid[dt][k] = tip[-1], np.abs(tip).max()
-        bound = DIVERGENCE_FACTOR * peak_mid[PRODUCT_DT][k]
-        explicit.append(explicit_pulse_run(system, dt_explicit, FIG6_TIME, bound))
-    return Fig6Sweep(etas, dt_explicit, eta_limit, tip_mid, peak_mid, tuple(explicit))
+            midpoint[dt] = (tip[-1], np.abs(tip).max())
+        bound = DIVERGENCE_FACTOR * midpoint[PRODUCT_DT][1]
+        rows.append({"run": point.run, "beam.viscosity": eta, "midpoint": midpoint,
+                     "explicit": explicit_pulse_run(system, plan.dt_explicit, FIG6_TIME,
+                                                    bound)})
+    return rows
+
+
+def fig6_sweep(settings: StudySettings = FULL) -> Fig6Sweep:
+    """Run the Fig. 6 sweep: midpoint at the product step (and ``settings.dt``), explicit at
+    the step whose stability limit falls at eta = 35; through the sweep engine, in this
+    process."""
+    dt_explicit, eta_limit = explicit_step_for_eta(35.0, settings.segments)
+    etas = np.array(settings.sweep_etas, dtype=float)
+    midpoint_dts = (PRODUCT_DT,) + ((settings.dt,) if settings.dt != PRODUCT_DT else ())
+    points = [Point(k, (float(eta),)) for k, eta in enumerate(etas)]
+    rows = run_points(points, fig6_runs, Fig6Plan(settings.segments, midpoint_dts,
+                                                  dt_explicit))
+    tip_mid = {dt: np.array([row["midpoint"][dt][0] for row in rows]) for dt in midpoint_dts}
+    peak_mid = {dt: np.array([row["midpoint"][dt][1] for row in rows]) for dt in midpoint_dts}
+    return Fig6Sweep(etas, dt_explicit, eta_limit, tip_mid, peak_mid,
+                     tuple(row["explicit"] for row in rows))
 
 
 def figure_6(settings: StudySettings = FULL) -> FigureData:

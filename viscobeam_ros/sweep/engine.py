@@ -84,18 +84,20 @@ class DaskExecutor:
         return cls(client, cluster, f"local Dask cluster, {workers} {noun}")
 
     @classmethod
-    def connect(cls, address: str, timeout: float = CONNECT_TIMEOUT) -> "DaskExecutor":
+    def connect(cls, address: str, timeout: float | None = None) -> "DaskExecutor":
         """A client of the scheduler at ``address`` whose workers run this package version.
 
         Raises
         ------
         ExecutionError
-            If the scheduler does not answer within ``timeout`` s, has no worker within
-            ``timeout`` s, or a worker runs another version of the package (or none).
+            If the scheduler does not answer within ``timeout`` s (default
+            :data:`CONNECT_TIMEOUT`), has no worker within ``timeout`` s, or a worker runs
+            another version of the package (or none).
         """
         from distributed import Client
+        timeout = CONNECT_TIMEOUT if timeout is None else timeout
         try:
-            client = Client(address, timeout=timeout, set_as_default=False)
+            client = Client(address, timeout=timeout)
         except (OSError, TimeoutError, ValueError) as exc:
             reason = " ".join(str(exc).split()) or type(exc).__name__
             raise ExecutionError(f"cannot reach the Dask scheduler at {address} within "
