@@ -145,3 +145,18 @@ def test_closed_loop_rows_use_the_manoeuvre_metrics():
         assert r["error"] == "" and r["theta_error"] == abs(r["final_theta"] - 0.3)
         assert r["dissipated_energy"] > 0 and r["peak_current"] > 0
     assert rows[1]["peak_voltage"] > rows[0]["peak_voltage"]   # larger gain, larger voltage
+
+
+def test_lqg_is_designed_on_the_nominal_model_unless_asked_otherwise():
+    values = dict(base=BASE, varies=(make_vary("motor.torque_constant", "0.04,0.06"),),
+                  duration=0.2, dt=1e-3, controller="lqg", target=0.3)
+    nominal = run_points(SweepDefinition(**values).points(), run_batch,
+                         SweepDefinition(**values).plan())
+    each = SweepDefinition(**values, design_on="run")
+    own = run_points(each.points(), run_batch, each.plan())
+    assert nominal[0]["final_theta"] != own[0]["final_theta"]
+    # a run whose model is the nominal one is the same either way
+    same = dict(values, varies=(make_vary("motor.torque_constant", "0.05"),))
+    a, b = (run_points(d.points(), run_batch, d.plan())[0] for d in (
+        SweepDefinition(**same), SweepDefinition(**same, design_on="run")))
+    assert a["final_theta"] == b["final_theta"] and a["peak_tip"] == b["peak_tip"]

@@ -196,12 +196,21 @@ def positive_float(text: str) -> float:
 
 def positive_int(text: str) -> int:
     """argparse type: an integer >= 1."""
+    return _int_at_least(text, 1)
+
+
+def nonnegative_int(text: str) -> int:
+    """argparse type: an integer >= 0."""
+    return _int_at_least(text, 0)
+
+
+def _int_at_least(text: str, low: int) -> int:
     try:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
+    if value < low:
+        raise argparse.ArgumentTypeError(f"must be an integer >= {low}, got {text!r}")
     return value
 
 
@@ -390,6 +399,31 @@ def output_path(path: Path | None, suffixes: Sequence[str]) -> Path | None:
     if path.is_dir():
         raise CliError(f"argument --output: cannot write {path}: it is a directory")
     return path
+
+
+def output_directory(path: Path, option: str) -> Path:
+    """A directory to write into, created if missing (``option`` names it in errors).
+
+    Raises
+    ------
+    CliError
+        If ``path`` exists and is not a directory, or cannot be created.
+    """
+    if path.exists() and not path.is_dir():
+        raise CliError(f"argument {option}: {path} exists and is not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CliError(f"argument {option}: cannot create {path}: "
+                       f"{exc.strerror or exc}") from None
+    return path
+
+
+def print_rows(rows: Sequence[tuple[str, str]]) -> None:
+    """Print ``name: text`` lines with the texts aligned (a command's summary)."""
+    width = max(len(name) for name, _ in rows)
+    for name, text in rows:
+        print(f"{name + ':':<{width + 1}}  {text}")
 
 
 def write_error(path: Path, exc: OSError) -> CliError:

@@ -22,8 +22,8 @@ from ..sim.integrators import IntegrationError
 from ..viz.runs import MM_PER_M, plot_manoeuvre
 from .common import (DEFAULT_DT, EXIT_FAILURE, EXIT_OK, CliError, Command, add_design_option,
                      add_model_options, add_target_option, add_window_options, design_values,
-                     model_parameters, output_path, positive_float, progress, residual_window,
-                     write_error)
+                     model_parameters, output_path, positive_float, print_rows, progress,
+                     residual_window, write_error)
 
 
 def _control_arguments(parser: argparse.ArgumentParser) -> None:
@@ -130,9 +130,7 @@ def _print_summary(args, controller, metrics, result, wall, output, plot) -> Non
     ]
     if plot is not None:
         rows.append(("plot", str(plot)))
-    width = max(len(name) for name, _ in rows)
-    for name, text in rows:
-        print(f"{name + ':':<{width + 1}}  {text}")
+    print_rows(rows)
 
 
 COMMAND = Command(

@@ -26,7 +26,7 @@ from ..model.parameters import ArmParameters, ParameterError
 from ..ros.domains import DomainReservation, NoFreeDomainError, reserve_domain
 from ..viz.runs import MM_PER_M, plot_run
 from .common import (EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, CliError, Command, finite_float,
-                     positive_float)
+                     positive_float, print_rows)
 
 #: Default manoeuvre: hub angle reference, rad, and seconds recorded after the step.
 DEMO_TARGET = 1.0
@@ -239,9 +239,7 @@ def _report(args, outdir: Path, bag: Path, config: Path, domain: int) -> int:
                     xlabel="time after the reference step t [s]")
     rows = _summary_rows(args, m, run, bag, config, domain) + [
         ("plot", str(plot)), ("logs", str(outdir / "logs"))]
-    width = max(len(name) for name, _ in rows)
-    for name, text in rows:
-        print(f"{name + ':':<{width + 1}}  {text}")
+    print_rows(rows)
     record = {"domain_id": domain, "config": str(config), "target": args.target,
               "duration": args.duration, "bag": str(bag), "plot": str(plot),
               "topics": {name: {"type": ty, "messages": n}

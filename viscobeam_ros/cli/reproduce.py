@@ -20,7 +20,7 @@ from ..paper.figures import FIGURES
 from ..paper.validation import (VALIDATION_CASES, VALIDATION_HEADER, validation_markdown,
                                 validation_rows)
 from ..viz import render
-from .common import EXIT_FAILURE, EXIT_OK, CliError, Command
+from .common import EXIT_FAILURE, EXIT_OK, CliError, Command, output_directory
 
 #: ``--figure`` values; ``all`` is every figure of :data:`viscobeam_ros.paper.figures.FIGURES`.
 FIGURE_CHOICES = tuple(FIGURES) + ("all",)
@@ -54,17 +54,6 @@ def _reproduce_arguments(parser: argparse.ArgumentParser) -> None:
     _quick_option(parser)
 
 
-def _output_directory(path: Path) -> Path:
-    if path.exists() and not path.is_dir():
-        raise CliError(f"argument --outdir: {path} exists and is not a directory")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise CliError(f"argument --outdir: cannot create {path}: "
-                       f"{exc.strerror or exc}") from None
-    return path
-
-
 def selected_figures(choices: list[str] | None) -> list[str]:
     """Figure keys in :data:`~viscobeam_ros.FIGURES` order, without repeats."""
     if not choices or "all" in choices:
@@ -85,7 +74,7 @@ def run_reproduce(args: argparse.Namespace) -> int:
     CliError
         If the output directory cannot be used (status 2) or a file cannot be written.
     """
-    outdir = _output_directory(args.outdir)
+    outdir = output_directory(args.outdir, "--outdir")
     settings = settings_for(args.quick)
     for key in selected_figures(args.figure):
         start = time.perf_counter()

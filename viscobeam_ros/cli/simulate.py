@@ -19,7 +19,8 @@ from ..sim.signals import SpinUpProfile, TorquePulse, VoltageSquare, off_grid_sw
 from ..sim.simulator import RESULT_COLUMNS, simulate
 from .common import (DEFAULT_DT, EXIT_OK, EXIT_FAILURE, CliError, Command, add_input_options,
                      add_model_options, fmt, hub_profile, input_signal, model_parameters,
-                     output_path, positive_float, positive_int, progress, warn, write_error)
+                     output_path, positive_float, positive_int, print_rows, progress, warn,
+                     write_error)
 
 __all__ = ["COMMAND", "hub_profile"]
 
@@ -182,9 +183,7 @@ def _print_simulation_summary(args, signal, system, result, n_steps, wall, outpu
         ("wall time", f"{wall:.3g} s (real-time factor {rtf:.3g}: simulated s per wall s)"),
         ("csv", csv_line),
     ]
-    width = max(len(name) for name, _ in rows)
-    for name, text in rows:
-        print(f"{name + ':':<{width + 1}}  {text}")
+    print_rows(rows)
 
 
 COMMAND = Command(

@@ -20,7 +20,7 @@ from ..control.controllers import make_controller
 from ..control.design import CONTROLLERS
 from ..model.parameters import ParameterError
 from ..model.system import ArmSystem
-from ..sweep.definition import DefinitionError, SweepDefinition, make_vary
+from ..sweep.definition import DESIGN_MODELS, DefinitionError, SweepDefinition, make_vary
 from ..sweep.engine import DaskExecutor, ExecutionError, InProcess, run_points
 from ..sweep.output import (FORMATS, OutputError, ResultStore, SpecLine, parse_spec_line,
                             passed)
@@ -29,8 +29,8 @@ from ..viz.sweeps import plot_sweep
 from .common import (DEFAULT_DT, EXIT_OK, CliError, Command, add_design_option,
                      add_model_options, add_open_loop_inputs, add_target_option,
                      add_window_options, design_values, input_signal, model_parameters,
-                     output_path, positive_float, positive_int, progress, residual_window,
-                     warn)
+                     nonnegative_int, output_directory, output_path, positive_float,
+                     positive_int, print_rows, progress, residual_window, warn)
 
 #: Runs per task unless ``--batch`` says otherwise (docs/benchmarks.md: at about 0.1 s of
 #: work per run, ten runs make the scheduler's per-task cost negligible).
@@ -72,6 +72,10 @@ def _sweep_arguments(parser: argparse.ArgumentParser) -> None:
     loop = parser.add_argument_group("closed loop")
     add_target_option(loop, required=False)
     add_design_option(loop)
+    loop.add_argument("--design-on", choices=DESIGN_MODELS, default=DESIGN_MODELS[0],
+                      help="model the LQG controller is designed on: nominal (the --config / "
+                           "--set model, one controller for every run: a robustness study; "
+                           "default) or run (each run's own model)")
     run = parser.add_argument_group("each run")
     run.add_argument("--duration", metavar="T", type=positive_float, required=True,
                      help="simulated time, s")
@@ -80,7 +84,7 @@ def _sweep_arguments(parser: argparse.ArgumentParser) -> None:
     add_window_options(run)
     execution = parser.add_argument_group("execution")
     where = execution.add_mutually_exclusive_group()
-    where.add_argument("--workers", metavar="N", type=_worker_count,
+    where.add_argument("--workers", metavar="N", type=nonnegative_int,
                        help="worker processes of the embedded Dask cluster (default: the "
                             "number of cores; 0: run in this process, no cluster)")
     where.add_argument("--scheduler", metavar="ADDRESS",
@@ -101,16 +105,6 @@ def _sweep_arguments(parser: argparse.ArgumentParser) -> None:
     out.add_argument("--keep-traces", metavar="DIR", type=Path,
                      help="also write each run's time history as DIR/run_NNNNNN.csv (on a "
                           "cluster: a directory every worker can write)")
-
-
-def _worker_count(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
-    return value
 
 
 def _spec_line(text: str) -> SpecLine:
@@ -161,6 +155,7 @@ def build_definition(args: argparse.Namespace) -> SweepDefinition:
         return SweepDefinition(base=params.to_flat(), varies=tuple(varies),
                                duration=args.duration, dt=args.dt, signal=signal,
                                controller=controller, target=args.target, design=design,
+                               design_on=args.design_on,
                                samples=args.samples, seed=args.seed, lhs=args.lhs,
                                residual_from=residual_from, band=args.band)
     except DefinitionError as exc:
@@ -189,7 +184,8 @@ def run_sweep(args: argparse.Namespace) -> int:
     if plot is not None and not definition.monte_carlo and len(definition.varies) > 2:
         raise CliError(f"argument --plot: draws one or two varied keys (curves or a heat "
                        f"map), this grid varies {len(definition.varies)}")
-    traces = _trace_directory(args.keep_traces)
+    traces = (None if args.keep_traces is None
+              else output_directory(args.keep_traces, "--keep-traces"))
     try:
         store = ResultStore(output, definition, args.resume)
     except OutputError as exc:
@@ -236,19 +232,6 @@ def run_sweep(args: argparse.Namespace) -> int:
 
 def _text(path: Path | None) -> str | None:
     return None if path is None else str(path.resolve())
-
-
-def _trace_directory(path: Path | None) -> Path | None:
-    if path is None:
-        return None
-    if path.exists() and not path.is_dir():
-        raise CliError(f"argument --keep-traces: {path} exists and is not a directory")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise CliError(f"argument --keep-traces: cannot create {path}: "
-                       f"{exc.strerror or exc}") from None
-    return path
 
 
 def _executor(args: argparse.Namespace, runs: int):
@@ -305,9 +288,7 @@ def _print_summary(rows, new: int, wall: float, output: Path, plot: Path | None,
                                    f"meet {' and '.join(spec.text for spec in specs)}"))
     if plot is not None:
         lines.append(("plot", str(plot)))
-    width = max(len(name) for name, _ in lines)
-    for name, text in lines:
-        print(f"{name + ':':<{width + 1}}  {text}")
+    print_rows(lines)
 
 
 COMMAND = Command(

@@ -34,6 +34,8 @@ FORMAT = 1
 #: Input signal classes by the name stored in the definition.
 SIGNALS = {cls.__name__: cls for cls in (TorquePulse, VoltageSquare, VoltageTable,
                                          SpinUpProfile)}
+#: Models a controller can be designed on (``--design-on``).
+DESIGN_MODELS = ("nominal", "run")
 #: Kinds of parameter a sweep can vary.
 VARIABLE_KINDS = (float, int, bool)
 
@@ -176,7 +178,8 @@ class SweepDefinition:
     signal : input signal, optional
         Open-loop input (:mod:`viscobeam_ros.sim.signals`); exclusive with ``controller``.
     controller : {"pd", "lqg"}, optional
-        Closed loop instead, towards ``target`` (rad) with ``design`` (field -> value).
+        Closed loop instead, towards ``target`` (rad) with ``design`` (field -> value),
+        designed on the base model (``design_on="nominal"``) or on each run's (``"run"``).
     samples : int, optional
         Monte Carlo runs (the varied keys are distributions); ``None`` for a grid.
     seed : int
@@ -199,6 +202,7 @@ class SweepDefinition:
     controller: str | None = None
     target: float | None = None
     design: Mapping[str, Any] = field(default_factory=dict)
+    design_on: str = "nominal"
     samples: int | None = None
     seed: int = 0
     lhs: bool = False
@@ -212,6 +216,9 @@ class SweepDefinition:
                                   "--controller")
         if self.controller is not None and self.target is None:
             raise DefinitionError("--controller needs --target")
+        if self.design_on not in DESIGN_MODELS:
+            raise DefinitionError(f"design_on must be one of {', '.join(DESIGN_MODELS)}, got "
+                                  f"{self.design_on!r}")
         if not self.varies:
             raise DefinitionError("nothing to vary: give at least one --vary KEY=SPEC")
         keys = [v.key for v in self.varies]
@@ -275,7 +282,8 @@ class SweepDefinition:
             raise DefinitionError(str(exc)) from None
         return RunPlan(params=params, keys=self.keys, duration=self.duration, dt=self.dt,
                        signal=self.signal, controller=self.controller, target=self.target,
-                       design=dict(self.design), residual_from=float(self.residual_from),
+                       design=dict(self.design), design_on=self.design_on,
+                       residual_from=float(self.residual_from),
                        band=self.band, integrator=self.integrator, traces=traces)
 
     # -- JSON ----------------------------------------------------------------------------------
@@ -286,7 +294,7 @@ class SweepDefinition:
                 "samples": self.samples, "seed": self.seed, "lhs": self.lhs,
                 "input": signal_to_dict(self.signal), "controller": self.controller,
                 "target": self.target, "design": dict(self.design),
-                "duration": self.duration, "dt": self.dt,
+                "design_on": self.design_on, "duration": self.duration, "dt": self.dt,
                 "residual_from": self.residual_from, "band": self.band,
                 "integrator": self.integrator}
 
@@ -312,7 +320,8 @@ class SweepDefinition:
             return cls(base=dict(data["base"]), varies=varies, duration=data["duration"],
                        dt=data["dt"], signal=signal_from_dict(data["input"]),
                        controller=controller, target=data["target"],
-                       design=dict(data["design"]), samples=data["samples"],
+                       design=dict(data["design"]), design_on=data["design_on"],
+                       samples=data["samples"],
                        seed=data["seed"], lhs=data["lhs"],
                        residual_from=data["residual_from"], band=data["band"],
                        integrator=data["integrator"])

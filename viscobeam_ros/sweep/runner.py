@@ -71,6 +71,9 @@ class RunPlan:
         ``"pd"`` or ``"lqg"`` for a closed loop towards ``target`` (rad).
     design : dict
         Base design values of the controller.
+    design_on : {"nominal", "run"}
+        Model the controller is designed on: the base model (a fixed controller on an
+        uncertain plant) or each run's model.
     residual_from, band : float
         Residual window start (s) and settling band (fraction of the step).
     integrator : str
@@ -87,6 +90,7 @@ class RunPlan:
     controller: str | None = None
     target: float | None = None
     design: dict = field(default_factory=dict)
+    design_on: str = "nominal"
     residual_from: float = 0.0
     band: float = 0.02
     integrator: str = "auto"
@@ -144,7 +148,8 @@ def _build(point: Point, plan: RunPlan):
     if plan.controller is None:
         return ArmSystem(params, plan.signal.drive), None
     system = ArmSystem(params, drive="motor")
-    return system, make_controller(plan.controller, params, design)
+    model = plan.params if plan.design_on == "nominal" else params
+    return system, make_controller(plan.controller, model, design)
 
 
 def _simulate_all(systems: Sequence[ArmSystem],

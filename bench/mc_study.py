@@ -1,0 +1,139 @@
+"""The Monte Carlo example of docs/studies.md: measured, its table and figure regenerated.
+
+LQG designed on the nominal soft arm (config/soft_arm.yaml), a 1 rad rest-to-rest manoeuvre
+of 4 s, 1,000 Latin-hypercube samples with +-20 % uniform uncertainty on the beam stiffness
+(Young's modulus), the motor constant and -- once the model has it (``payload.mass``) -- the
+payload, and the pass rate against ``settling_time<=2`` and ``tip_rms<=5e-5`` (residual
+window t >= 2 s).  Uncertain keys that the model does not have are left out and the table
+says so; rerun this script when they exist::
+
+    python bench/mc_study.py            # 1,000 runs, writes docs/figures/mc_lqg.png and
+                                        # the table between the markers of docs/studies.md
+    python bench/mc_study.py --runs 50 --output /tmp/mc.md   # a quick look
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+import common
+from viscobeam_ros.cli import main as cli
+from viscobeam_ros.io.config import find_config, load_config
+from viscobeam_ros.model.parameters import parameter_specs
+from viscobeam_ros.sweep.output import parse_spec_line, read_results
+
+#: Keys with +-UNCERTAINTY around the nominal soft arm (those the model has are used).
+UNCERTAIN = ("beam.youngs_modulus", "payload.mass", "motor.torque_constant")
+#: Relative half-width of the uniform uncertainty.
+UNCERTAINTY = 0.2
+#: Pass conditions (docs/studies.md): settled within 2 s, residual RMS at most 0.05 mm
+#: (about three times the nominal LQG's 0.0154 mm of docs/control.md).
+SPECS = ("settling_time<=2", "tip_rms<=5e-5")
+#: The manoeuvre of docs/control.md.
+MANOEUVRE = ["--controller", "lqg", "--target", "1", "--duration", "4", "--residual-from", "2"]
+SEED = 1
+#: The nominal model, as the docs name it.
+CONFIG_NAME = "config/soft_arm.yaml"
+FIGURE = common.REPO_ROOT / "docs" / "figures" / "mc_lqg.png"
+DOC = common.REPO_ROOT / "docs" / "studies.md"
+BEGIN, END = "<!-- mc-study:begin -->", "<!-- mc-study:end -->"
+
+
+def varies(nominal: dict) -> tuple[list[str], list[str]]:
+    """``--vary`` arguments for the uncertain keys the model has, and the keys it lacks."""
+    args, missing = [], []
+    for key in UNCERTAIN:
+        value = nominal.get(key)
+        if key not in parameter_specs() or not value:
+            missing.append(key)
+            continue
+        low, high = (1 - UNCERTAINTY) * value, (1 + UNCERTAINTY) * value
+        args += ["--vary", f"{key}=uniform({low!r},{high!r})"]
+    return args, missing
+
+
+def measure(runs: int, figure: Path) -> str:
+    config = find_config("soft_arm.yaml")
+    nominal = load_config(config).to_flat()
+    vary, missing = varies(nominal)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "mc.parquet"
+        argv = ["sweep", "--config", str(config), *MANOEUVRE, *vary, "--samples", str(runs),
+                "--lhs", "--seed", str(SEED), *sum((["--spec", s] for s in SPECS), []),
+                "--output", str(out), "--plot", str(figure)]
+        start = time.perf_counter()
+        status = cli.main(argv)
+        wall = time.perf_counter() - start
+        if status != 0:
+            raise SystemExit(f"mc_study: viscobeam sweep exited with {status}")
+        _, rows = read_results(out)
+    shown = [CONFIG_NAME if a == str(config) else a for a in argv[:-4]]
+    command = "viscobeam " + " ".join(a if "(" not in a else f"'{a}'" for a in shown)
+    ok = sum(r["passed"] for r in rows)
+    failed = sum(1 for r in rows if r["error"])
+    table = [(key, f"{nominal[key]:g}", f"uniform ±{100 * UNCERTAINTY:g} %")
+             for key in UNCERTAIN if key not in missing]
+    stats = []
+    for metric, unit, scale in (("settling_time", "s", 1.0), ("tip_rms", "mm", 1e3),
+                                ("peak_tip", "mm", 1e3), ("theta_error", "mrad", 1e3),
+                                ("peak_voltage", "V", 1.0)):
+        v = scale * np.array([r[metric] for r in rows], dtype=float)
+        finite = v[np.isfinite(v)]
+        q = np.percentile(finite, [5, 50, 95]) if finite.size else [np.nan] * 3
+        stats.append((f"{metric} [{unit}]", *(common.fmt(x) for x in q),
+                      f"{v.size - finite.size}"))
+    per_spec = []
+    for text in SPECS:
+        line = parse_spec_line(text)
+        meets = sum(line.passes(float(r[line.metric])) for r in rows)
+        per_spec.append((f"`{text}`", f"{meets} of {len(rows)} "
+                                      f"({100 * meets / len(rows):.1f} %)"))
+    lines = [
+        f"Measured {time.strftime('%Y-%m-%d')} by `python bench/mc_study.py` on a 2-core "
+        f"machine shared with other work ({len(rows)} runs in {wall:.0f} s with the default "
+        f"workers; git {common._git('rev-parse', '--short', 'HEAD') or '?'}).", "",
+        "```", command, "```", "",
+        common.table(("uncertain key", "nominal", "distribution"), table, align="lll"), "",
+    ]
+    if missing:
+        lines += [f"Not in this model yet, or zero in the nominal arm (left out of this "
+                  f"measurement; rerun the script once they exist): "
+                  f"{', '.join(f'`{k}`' for k in missing)}.", ""]
+    lines += [
+        f"**Pass rate: {ok} of {len(rows)} runs ({100 * ok / len(rows):.1f} %)** meet "
+        f"{' and '.join(f'`{s}`' for s in SPECS)} ({failed} runs failed).", "",
+        common.table(("spec line", "runs meeting it"), per_spec, align="lr"), "",
+        common.table(("metric", "5 %", "median", "95 %", "not finite"), stats), "",
+        f"![Monte Carlo histograms](figures/{figure.name})",
+    ]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=1000, help="samples (default 1000)")
+    parser.add_argument("--output", type=Path, default=DOC,
+                        help="Markdown file whose marked section is replaced (default "
+                             "docs/studies.md); any other file gets the section alone")
+    args = parser.parse_args(argv)
+    figure = FIGURE if args.output == DOC else args.output.with_suffix(".png")
+    section = measure(args.runs, figure)
+    if args.output == DOC:
+        text = DOC.read_text(encoding="utf-8")
+        head, rest = text.split(BEGIN, 1)
+        _, tail = rest.split(END, 1)
+        DOC.write_text(f"{head}{BEGIN}\n{section}\n{END}{tail}", encoding="utf-8")
+    else:
+        args.output.write_text(section + "\n", encoding="utf-8")
+    print(f"mc_study: wrote {args.output} and {figure}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
