@@ -33,6 +33,7 @@ from recordings import write_run
 from viscobeam_ros.cli import common, main as cli
 from viscobeam_ros.io.config import parse_overrides
 from viscobeam_ros.model.parameters import MAX_SEGMENTS, parameter_specs
+from viscobeam_ros.sim.simulator import ENERGY_RESIDUAL_BOUND
 
 #: Settings of every property: CI-sized, reproducible from the printed example, no files.
 PROPERTY = settings(max_examples=30, deadline=None, database=None,
@@ -40,12 +41,12 @@ PROPERTY = settings(max_examples=30, deadline=None, database=None,
                                            HealthCheck.too_slow])
 #: Watchdog of one in-process call, s (a short run takes well under a second).
 CALL_TIMEOUT = 120.0
-#: A short run: 10 steps of 1 ms, the energy-conserving implicit midpoint rule, whose
-#: discrete energy balance holds to the iteration tolerance (1e-6 of each state's range);
-#: over 10 steps the relative residual is below 1e-9 for the defaults, so 1e-5 is a bound
-#: that any real energy error (a step losing or creating energy) exceeds.
+#: A short run: 10 steps of 1 ms with the energy-conserving implicit midpoint rule, whose
+#: discrete energy balance holds to its iteration tolerance (1e-6 of each state's range;
+#: measured: below 1e-9 relative for the defaults, 1.5e-5 at 1026 segments).  The bound is
+#: the package's own power-balance bound, above which every run warns.
 SHORT = ["--duration", "0.01", "--integrator", "midpoint"]
-RESIDUAL_BOUND = 1e-5
+RESIDUAL_BOUND = ENERGY_RESIDUAL_BOUND
 SPECS = parameter_specs()
 #: Most beam segments drawn for the runs (building and stepping n = 4096 takes tens of
 #: seconds; the full range is covered by the refusal examples).
@@ -105,47 +106,39 @@ def check_refusal_or_result(status, out, err, names, csv=None, gaps=False) -> bo
 
 # -- parameter values and types ---------------------------------------------------------------
 def in_range(spec) -> st.SearchStrategy:
-    """Values a key accepts.  Ranges open at the top (all float keys today) are drawn within
-    1e-2..1e2 times the default: the model core's finite physical bounds of every range are
-    being added (issue 10, model core); until then absurd in-range values (beam.length =
-    1e-300) may still fail inside the model, which that work turns into refusals.  Once
-    ``spec.high`` is set the full declared range is drawn here."""
+    """Values a key accepts: its whole declared range (every range has finite physical
+    bounds), beam segments only up to :data:`RUN_SEGMENTS`."""
     if spec.choices is not None:
         return st.sampled_from(spec.choices)
     if spec.kind is bool:
         return st.booleans()
     if spec.kind is int:
         return st.integers(spec.low, min(spec.high, RUN_SEGMENTS))
-    if spec.high is not None and spec.low is not None:
-        return st.floats(spec.low, spec.high, exclude_min=spec.low_open)
-    scale = st.floats(-2.0, 2.0).map(lambda e: spec.default * 10.0 ** e if spec.default
-                                     else 10.0 ** e)
-    return scale | st.just(spec.default)
+    return st.floats(spec.low, spec.high, exclude_min=spec.low_open) | st.just(spec.default)
 
 
-def _in_some_range(text: str) -> bool:
-    """``True`` if ``KEY=text`` reads as a number >= 0: within the (open-topped) range of
-    some key, i.e. :func:`in_range`'s business, not :data:`ANY_TEXT`'s."""
-    value = parse_overrides([f"k={text}"])["k"]
-    return (isinstance(value, (int, float)) and not isinstance(value, bool)
-            and math.isfinite(value) and value >= 0)
-
-
-#: Anything a user could type after ``KEY=`` (YAML 1.2 scalars, collections, junk) but a
-#: number within a key's range.
+#: Anything a user could type after ``KEY=``: YAML 1.2 scalars, collections, junk.
 ANY_TEXT = st.one_of(
     st.floats().map(repr), st.integers(-10 ** 30, 10 ** 30).map(str), st.booleans().map(str),
     st.text(max_size=20),
     st.sampled_from(["[1, 2]", "{a: 1}", "~", "null", "1e400", "-.inf", ".nan", "0x10",
-                     "1_000", "yes", "'1.0'", "!!binary x", "&a [*a]", "[" * 100, "-1e-320"]),
-).filter(lambda text: not _in_some_range(text))
+                     "1_000", "yes", "'1.0'", "!!binary x", "&a [*a]", "[" * 100, "1e-320"]))
+
+
+def _slow(key: str, text: str) -> bool:
+    """``True`` for a valid number of segments above :data:`RUN_SEGMENTS` (slow to run)."""
+    if key != "beam.segments":
+        return False
+    value = parse_overrides([f"k={text}"])["k"]
+    return isinstance(value, (int, float)) and RUN_SEGMENTS < value <= MAX_SEGMENTS
 
 
 def set_item(key: str) -> st.SearchStrategy:
     spec = SPECS[key]
     value = in_range(spec).map(lambda v: ("true" if v else "false") if isinstance(v, bool)
                                else repr(v) if isinstance(v, float) else str(v))
-    return st.tuples(st.just(key), st.one_of(value, value, ANY_TEXT))
+    anything = ANY_TEXT.filter(lambda text: not _slow(key, text))
+    return st.tuples(st.just(key), st.one_of(value, value, anything))
 
 
 SET_ITEMS = st.lists(st.sampled_from(sorted(SPECS)).flatmap(set_item), min_size=1,
@@ -163,13 +156,13 @@ def test_set_any_value_of_any_key(tmp_path, items):
     check_refusal_or_result(*call(*argv), ["--set", *SPECS], csv)
 
 
-@pytest.mark.xfail(reason="absurd in-range values still fail inside the model until every "
-                          "range has finite physical bounds (issue 10, model core)",
-                   strict=False)
 @PROPERTY
 @given(key=st.sampled_from([k for k, s in SPECS.items() if s.kind is float]),
-       value=st.floats(0.0, 1e308, exclude_min=True))
-def test_set_any_in_range_value_model_core(tmp_path, key, value):
+       data=st.data())
+def test_set_any_in_range_value(tmp_path, key, data):
+    # values anywhere in a key's declared range, the extremes included (hypothesis favours
+    # them): a finite, energy-consistent run, or the model's refusal naming the keys
+    value = data.draw(in_range(SPECS[key]), label="value")
     csv = tmp_path / "run.csv"
     csv.unlink(missing_ok=True)
     check_refusal_or_result(*call("simulate", "--torque-pulse", "0.5,0.005", *SHORT,
@@ -188,7 +181,8 @@ SHAPES = st.recursive(SCALARS, lambda inner: st.lists(inner, max_size=3)
 def section(name: str) -> st.SearchStrategy:
     keys = [k.split(".", 1)[1] for k in SPECS if k.startswith(name + ".")]
     values = {k: in_range(SPECS[f"{name}.{k}"]) for k in keys}
-    return (st.dictionaries(st.sampled_from(keys), SHAPES, max_size=3)
+    shaped = [k for k in keys if k != "segments"]  # any shape, but no slow segment count
+    return (st.dictionaries(st.sampled_from(shaped), SHAPES, max_size=3)
             | st.fixed_dictionaries({}, optional=values))
 
 

@@ -1,19 +1,22 @@
 """Run tables: one CSV writer (:func:`write_table`, full float precision) and one reader.
 
-Every CSV the package writes (``simulate``, ``control``, ``export``, the figures' data) is a
-header line of column names and one row of numbers per sample, SI units, empty cells for
-unknown values; :func:`read_table` reads any of them back, and :class:`RunTable` is the table
-of a recorded run that ``plot`` and ``export`` work on.  Columns: docs/recording.md.
+Every CSV the package writes (``simulate``, ``control``, ``export``, ``sweep``, the figures'
+data) is a header line of column names (optionally below ``#`` comment lines) and one row per
+sample, SI units, empty cells for unknown values; :func:`read_table` reads any of them back,
+and :class:`RunTable` is the table of a recorded run that ``plot`` and ``export`` work on.
+Columns: docs/recording.md.
 """
 
 from __future__ import annotations
 
 import csv
+import itertools
 import math
 from array import array
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Iterator, Mapping
+from typing import IO, Iterator, Mapping, Sequence
 
 import numpy as np
 
@@ -27,17 +30,22 @@ COLUMNS = ("t", "theta", "omega", "tip_deflection", "voltage", "current")
 #: SI unit of each column.
 UNITS = {"t": "s", "theta": "rad", "omega": "rad/s", "tip_deflection": "m", "voltage": "V",
          "current": "A", topics.REFERENCE_NAME: "rad"}
+#: Start of a comment line above the header of a table (:func:`write_table`).
+COMMENT = "#"
 
 
 class RunLogError(ValueError):
     """A run log cannot be read or holds no usable data (the message names the file)."""
 
 
-def write_table(path: str | Path, columns: Mapping[str, np.ndarray]) -> None:
-    """Write equal-length columns as CSV: a header line, then one row per sample.
+def write_table(path: str | Path, columns: Mapping[str, Sequence | np.ndarray],
+                comments: Sequence[str] = ()) -> None:
+    """Write equal-length columns as CSV: comment lines, a header line, one row per sample.
 
-    Cells are the shortest decimal that reads back as the same float64 (Python's ``repr``);
-    ``nan`` and infinities are empty cells.
+    Number cells are the shortest decimal that reads back as the same float64 (Python's
+    ``repr``); ``nan`` and infinities are empty cells.  Integer and boolean columns are
+    written as integers (``1``/``0`` for booleans), text columns (``str`` values) as CSV text
+    cells, quoted where they hold a comma or a quote.
 
     Parameters
     ----------
@@ -45,11 +53,15 @@ def write_table(path: str | Path, columns: Mapping[str, np.ndarray]) -> None:
         File to write.
     columns : mapping of str to array_like, each shape (N,)
         Column name to values.
+    comments : sequence of str, optional
+        Lines written above the header, each as ``# <line>`` (read back by
+        :func:`read_records`; :func:`read_table` skips them).
 
     Raises
     ------
     ValueError
-        If the columns differ in length or a name holds a comma or a line break.
+        If the columns differ in length, a name holds a comma or a line break, or a comment
+        or text cell holds a line break.
     OSError
         If the file cannot be written; it is written to a temporary name and renamed when
         complete (:func:`~viscobeam_ros.io.files.atomic_output`), so ``path`` is then
@@ -58,26 +70,129 @@ def write_table(path: str | Path, columns: Mapping[str, np.ndarray]) -> None:
     names = list(columns)
     if any("," in name or "\n" in name for name in names):
         raise ValueError(f"column names must not contain commas or line breaks: {names}")
-    arrays = [np.asarray(columns[name], dtype=float).reshape(-1) for name in names]
-    if len({a.size for a in arrays}) > 1:
+    if any("\n" in line or "\r" in line for line in comments):
+        raise ValueError("comment lines must not contain line breaks")
+    cells = [_column_cells(name, columns[name]) for name in names]
+    if len({len(c) for c in cells}) > 1:
         raise ValueError(f"columns of one table differ in length: "
-                         f"{dict(zip(names, (a.size for a in arrays)))}")
-    data = np.column_stack(arrays) if arrays else np.empty((0, 0))
-    finite = np.isfinite(data).all(axis=1)
+                         f"{dict(zip(names, (len(c) for c in cells)))}")
     with atomic_output(path, newline="") as fh:
+        for line in comments:
+            fh.write(f"{COMMENT}{' ' if line else ''}{line}\n")
         fh.write(",".join(names) + "\n")
-        for row, clean in zip(data.tolist(), finite):
-            cells = map(repr, row) if clean else (
-                repr(v) if math.isfinite(v) else "" for v in row)
-            fh.write(",".join(cells) + "\n")
+        for row in zip(*cells):
+            fh.write(",".join(row) + "\n")
+
+
+def _column_cells(name: str, values: Sequence | np.ndarray) -> list[str]:
+    """The CSV cells of one column (see :func:`write_table`)."""
+    array = np.asarray(values)
+    if array.dtype.kind in "US" or array.dtype == object and any(
+            isinstance(v, str) for v in array.reshape(-1)):
+        text = [str(v) for v in array.reshape(-1)]
+        if any("\n" in v or "\r" in v for v in text):
+            raise ValueError(f"text cells of column {name} must not contain line breaks")
+        return [f'"{v.replace(chr(34), chr(34) * 2)}"' if ("," in v or '"' in v) else v
+                for v in text]
+    if array.dtype.kind in "biu":
+        return [str(int(v)) for v in array.reshape(-1).tolist()]
+    return [repr(v) if math.isfinite(v) else ""
+            for v in np.asarray(array, dtype=float).reshape(-1).tolist()]
+
+
+@contextmanager
+def _csv_file(path: Path, what: str, limit: int) -> Iterator[tuple[list[str], list[str],
+                                                                   Iterator[list[str]]]]:
+    """``(comments, header, rows)`` of a CSV file read through
+    :func:`~viscobeam_ros.io.files.open_input`; ``rows`` yields the cells of each line.
+
+    Every failure (not a regular file, too large, not UTF-8, not CSV, unreadable) is a
+    :class:`RunLogError` naming the file.
+    """
+    try:
+        with open_input(path, what, limit, text=False) as fh:
+            lines = _text_lines(fh, path, what)
+            comments = []
+            first = next(lines, "")
+            while first.startswith(COMMENT):
+                comments.append(first[len(COMMENT):].rstrip("\r\n").removeprefix(" "))
+                first = next(lines, "")
+            reader = csv.reader(itertools.chain([first] if first else [], lines))
+            header = [h.strip() for h in next(reader, [])]
+            yield comments, header, _rows(reader, header, path, what)
+    except InputFileError as exc:
+        raise RunLogError(str(exc)) from None
+    except OSError as exc:
+        raise RunLogError(f"cannot read {what} {path}: {exc.strerror or exc}") from None
+    except csv.Error as exc:
+        raise RunLogError(f"{what} {path} is not readable CSV text: {exc}") from None
+
+
+def _rows(reader, header: list[str], path: Path, what: str) -> Iterator[list[str]]:
+    """The non-empty rows of ``reader``, each checked to be as long as the header."""
+    for row in reader:
+        if not row:
+            continue
+        if len(row) != len(header):
+            raise RunLogError(f"{what} {path}: line {reader.line_num} has {len(row)} cells, "
+                              f"the header {len(header)} names")
+        yield row
+
+
+def _text_lines(fh: IO[bytes], path: Path, what: str) -> Iterator[str]:
+    """The lines of a binary file as text; a byte that is not UTF-8 is named with its
+    offset (:class:`RunLogError`)."""
+    offset = 0
+    for raw in fh:
+        try:
+            yield raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise RunLogError(str(decode_error(path, what, exc, offset))) from None
+        offset += len(raw)
+
+
+def read_records(path: str | Path, what: str = "CSV file",
+                 limit: int = MAX_TABLE_BYTES) -> tuple[list[str], list[str], list[list[str]]]:
+    """Read a CSV written by :func:`write_table` as text: comments, header, rows of cells.
+
+    Parameters
+    ----------
+    path : str or Path
+        A regular UTF-8 file of at most ``limit`` bytes.
+    what : str, optional
+        What the file is, named in messages.
+    limit : int, optional
+        Largest size accepted, bytes.
+
+    Returns
+    -------
+    comments : list of str
+        The leading ``#`` lines, without the ``# ``.
+    header : list of str
+        Column names.
+    rows : list of list of str
+        The cells of every non-empty row, each as long as the header.
+
+    Raises
+    ------
+    RunLogError
+        If the file is not a readable regular file, too large, not UTF-8 CSV text, has no
+        data rows, or a row's length differs from the header's; the message names the file.
+    """
+    path = Path(path)
+    with _csv_file(path, what, limit) as (comments, header, rows):
+        rows = list(rows)
+    if not rows:
+        raise RunLogError(f"{what} {path}: no data rows")
+    return comments, header, rows
 
 
 def read_table(path: str | Path, what: str = "CSV file",
                limit: int = MAX_TABLE_BYTES) -> tuple[list[str], np.ndarray]:
     """Read a CSV written by :func:`write_table` (or any header-plus-numbers CSV).
 
-    A regular UTF-8 file of at most ``limit`` bytes; rows are parsed one at a time into
-    float64 columns (8 bytes per cell in memory).
+    Leading ``#`` comment lines are skipped.  A regular UTF-8 file of at most ``limit``
+    bytes; rows are parsed one at a time into float64 columns (8 bytes per cell in memory).
 
     Parameters
     ----------
@@ -103,45 +218,18 @@ def read_table(path: str | Path, what: str = "CSV file",
         data rows, or a cell is not a number; the message names the file.
     """
     path = Path(path)
-    try:
-        with open_input(path, what, limit, text=False) as fh:
-            reader = csv.reader(_text_lines(fh, path, what))
-            header = [h.strip() for h in next(reader, [])]
-            cells = array("d")
-            rows = 0
-            for row in reader:
-                if not row:
-                    continue
-                if len(row) != len(header):
-                    raise RunLogError(f"{what} {path}: line {reader.line_num} has {len(row)} "
-                                      f"cells, the header {len(header)} names")
-                try:
-                    cells.extend(float(c) if c.strip() else math.nan for c in row)
-                except ValueError:
-                    raise RunLogError(f"{what} {path}: line {reader.line_num}: every cell "
-                                      f"must be a number") from None
-                rows += 1
-    except InputFileError as exc:
-        raise RunLogError(str(exc)) from None
-    except OSError as exc:
-        raise RunLogError(f"cannot read {what} {path}: {exc.strerror or exc}") from None
-    except csv.Error as exc:
-        raise RunLogError(f"{what} {path} is not readable CSV text: {exc}") from None
-    if not rows:
+    cells = array("d")
+    count = 0
+    with _csv_file(path, what, limit) as (_, header, rows):
+        for count, row in enumerate(rows, start=1):
+            try:
+                cells.extend(float(c) if c.strip() else math.nan for c in row)
+            except ValueError:
+                raise RunLogError(f"{what} {path}: data row {count}: every cell must be a "
+                                  f"number") from None
+    if not count:
         raise RunLogError(f"{what} {path}: no data rows")
-    return header, np.frombuffer(cells, dtype=float).reshape(rows, len(header))
-
-
-def _text_lines(fh: IO[bytes], path: Path, what: str) -> Iterator[str]:
-    """The lines of a binary file as text; a byte that is not UTF-8 is named with its
-    offset (:class:`RunLogError`)."""
-    offset = 0
-    for raw in fh:
-        try:
-            yield raw.decode("utf-8")
-        except UnicodeDecodeError as exc:
-            raise RunLogError(str(decode_error(path, what, exc, offset))) from None
-        offset += len(raw)
+    return header, np.frombuffer(cells, dtype=float).reshape(count, len(header))
 
 
 @dataclass(frozen=True)
