@@ -17,12 +17,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterator, Sequence
 
+import numpy as np
 from tqdm import tqdm
 
 from ..control.closed_loop import DEFAULT_SETTLING_BAND
 from ..io.config import load_config, parse_overrides
 from ..io.tables import read_voltage_table
 from ..model.parameters import ArmParameters, ParameterError
+from ..sim.integrators import MAX_SUBSTEPS
 from ..sim.signals import InputError, SpinUpProfile, TorquePulse, VoltageSquare
 
 #: Name of the console script (``setup.py``: ``viscobeam = viscobeam_ros.cli.main:main``).
@@ -37,6 +39,33 @@ EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 #: Default step of ``simulate`` and of nothing else, s.
 DEFAULT_DT = 1e-3
+#: Environment variable that makes an unexpected error print its traceback (``=1``).
+DEBUG_VARIABLE = "VISCOBEAM_DEBUG"
+
+# -- bounds of the options: every subcommand takes its limits from here -------------------
+#: Shortest step or sample time (``--dt``), s: 1 ns, the resolution of ROS time stamps.
+MIN_STEP = 1e-9
+#: Longest step or sample time, s: a step of 1 s already passes over every flexible mode of
+#: an arm of the model's scale (the default arm's first mode: 0.2 s period).
+MAX_STEP = 1.0
+#: Longest simulated time of one run (``--duration``, profile times), s (11.6 days); the
+#: memory of the recorded run (:data:`MAX_RESULT_BYTES`) usually bounds it first.
+MAX_DURATION = 1e6
+#: Largest memory a recorded run may need (states + CSV columns, float64), bytes.
+MAX_RESULT_BYTES = 2 * 1024 ** 3
+#: Largest hub angle of a reference (``--target``), rad (160 turns).
+MAX_ANGLE = 1e3
+#: Largest hub rate (``--omega``, spin-up ``OMEGA``), rad/s (95,000 rpm): the centrifugal
+#: stiffening (omega^2) stays a finite number for every model of the parameter ranges.
+MAX_RATE = 1e4
+#: Largest motor voltage of an input (``--voltage-square``, ``--voltage-csv``), V: the upper
+#: bound of the simulator node's ``voltage_limit``.
+MAX_VOLTAGE = 1e4
+#: Largest hub torque of an input (``--torque-pulse``), N m: the upper bound of the
+#: simulator node's ``disturbance_limit``.
+MAX_TORQUE = 1e6
+#: Most integrator substeps per step (``--substeps``; the node's ``substeps`` too).
+MAX_SUBSTEPS = MAX_SUBSTEPS
 
 
 #: Runs expected to take at most this long (s, wall time) show no progress bar.
@@ -160,6 +189,7 @@ def model_parameters(args: argparse.Namespace) -> ArmParameters:
 
 
 def override_item(text: str) -> str:
+    """argparse type of ``--set``: ``KEY=VALUE`` with a non-empty key."""
     key, sep, _ = text.partition("=")
     if not sep or not key.strip():
         raise argparse.ArgumentTypeError(f"expected KEY=VALUE (e.g. beam.viscosity=0), "
@@ -167,31 +197,63 @@ def override_item(text: str) -> str:
     return text
 
 
-def parse_finite(text: str, what: str = "value") -> float:
+def range_text(low: float, high: float, unit: str = "", low_open: bool = False,
+               high_open: bool = False) -> str:
+    """The allowed range in words, e.g. ``> 0 and <= 1e+06 s`` (infinite ends left out)."""
+    parts = []
+    if math.isfinite(low):
+        parts.append(f"{'>' if low_open else '>='} {low:g}")
+    if math.isfinite(high):
+        parts.append(f"{'<' if high_open else '<='} {high:g}")
+    text = " and ".join(parts) or "finite"
+    return f"{text} {unit}" if unit else text
+
+
+def parse_number(text: str, what: str = "value", low: float = -math.inf,
+                 high: float = math.inf, unit: str = "", low_open: bool = False,
+                 high_open: bool = False) -> float:
+    """A finite float within ``[low, high]`` (ends open as flagged).
+
+    Raises
+    ------
+    argparse.ArgumentTypeError
+        One line naming ``what``, the text and the allowed range.
+    """
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{what} {text.strip()!r} is not a number") from None
     if not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"{what} must be a finite number, got {text!r}")
+    if (value < low or value > high or (low_open and value == low)
+            or (high_open and value == high)):
+        raise argparse.ArgumentTypeError(
+            f"{what} must be {range_text(low, high, unit, low_open, high_open)}, got {text!r}")
     return value
 
 
-def parse_positive(text: str, what: str = "value") -> float:
-    value = parse_finite(text, what)
-    if value <= 0.0:
-        raise argparse.ArgumentTypeError(f"{what} must be > 0, got {text!r}")
-    return value
+def number(low: float, high: float, unit: str = "", low_open: bool = False,
+           high_open: bool = False) -> Callable[[str], float]:
+    """argparse type: a finite float within the range (see :func:`parse_number`)."""
+    def parse(text: str) -> float:
+        return parse_number(text, "value", low, high, unit, low_open, high_open)
+    parse.__name__ = "number"
+    return parse
 
 
-def finite_float(text: str) -> float:
-    """argparse type: a finite float."""
-    return parse_finite(text)
-
-
-def positive_float(text: str) -> float:
-    """argparse type: a finite float > 0."""
-    return parse_positive(text)
+def integer(low: int, high: int) -> Callable[[str], int]:
+    """argparse type: an integer within ``[low, high]``."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {low} and <= {high}, "
+                                             f"got {text!r}")
+        return value
+    parse.__name__ = "integer"
+    return parse
 
 
 def positive_int(text: str) -> int:
@@ -214,8 +276,55 @@ def _int_at_least(text: str, low: int) -> int:
     return value
 
 
-def number_pair(first: str, second: str, example: str) -> Callable[[str], tuple[float, float]]:
-    """argparse type for ``FIRST,SECOND``: a finite number and a positive one.
+#: argparse type of a run's ``--duration``, s.
+duration_type = number(0.0, MAX_DURATION, "s", low_open=True)
+#: argparse type of a step or sample time ``--dt``, s.
+step_type = number(MIN_STEP, MAX_STEP, "s")
+#: argparse type of a hub-angle reference, rad.
+angle_type = number(-MAX_ANGLE, MAX_ANGLE, "rad")
+#: argparse type of a hub rate, rad/s.
+rate_type = number(-MAX_RATE, MAX_RATE, "rad/s")
+#: argparse type of ``--substeps``.
+substeps_type = integer(1, MAX_SUBSTEPS)
+
+
+def run_steps(args: argparse.Namespace, row_bytes: int) -> int:
+    """Steps of ``args.duration`` at ``args.dt``, checked against the memory of the run.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        With ``duration`` and ``dt`` (s).
+    row_bytes : int
+        Bytes the recorded run keeps per step.
+
+    Raises
+    ------
+    CliError
+        If the run would need more than :data:`MAX_RESULT_BYTES`, or is shorter than one
+        step.  A duration that is not a multiple of the step is a warning.
+    """
+    duration, dt = args.duration, args.dt
+    steps = duration / dt
+    if not (steps + 1) * row_bytes <= MAX_RESULT_BYTES:
+        raise CliError(f"argument --duration: {steps:.3g} steps of {fmt(dt)} s would need "
+                       f"{(steps + 1) * row_bytes / 1e9:.3g} GB for the recorded run "
+                       f"(limit {MAX_RESULT_BYTES / 1e9:.1f} GB); shorten --duration or "
+                       f"increase --dt")
+    n_steps = int(round(steps))
+    if n_steps < 1:
+        raise CliError(f"argument --duration: {fmt(duration)} s is shorter than one step "
+                       f"(--dt {fmt(dt)} s)")
+    if abs(n_steps * dt - duration) > 1e-9 * max(duration, dt):
+        warn(args, f"duration {fmt(duration)} s is not a multiple of dt = {fmt(dt)} s; "
+                   f"running {n_steps} steps to t = {fmt(n_steps * dt)} s")
+    return n_steps
+
+
+def number_pair(first: str, second: str, example: str, bound: float,
+                unit: str = "") -> Callable[[str], tuple[float, float]]:
+    """argparse type for ``FIRST,SECOND``: a number within ``[-bound, bound] unit`` and a
+    time within ``(0, MAX_DURATION]`` s.
 
     Parameters
     ----------
@@ -223,6 +332,10 @@ def number_pair(first: str, second: str, example: str) -> Callable[[str], tuple[
         Names of the two numbers for messages (``"AMP"``, ``"WIDTH"``).
     example : str
         A valid value shown when the form is wrong.
+    bound : float
+        Largest magnitude of the first number.
+    unit : str
+        Unit of the first number.
     """
     def parse(text: str) -> tuple[float, float]:
         parts = text.split(",")
@@ -230,7 +343,8 @@ def number_pair(first: str, second: str, example: str) -> Callable[[str], tuple[
             raise argparse.ArgumentTypeError(
                 f"expected {first},{second} (two numbers separated by a comma, e.g. "
                 f"{example}), got {text!r}")
-        return parse_finite(parts[0], first), parse_positive(parts[1], second)
+        return (parse_number(parts[0], first, -bound, bound, unit),
+                parse_number(parts[1], second, 0.0, MAX_DURATION, "s", low_open=True))
     parse.__name__ = f"{first},{second}"
     return parse
 
@@ -257,10 +371,11 @@ def add_input_options(parser: argparse.ArgumentParser) -> None:
 def add_open_loop_inputs(inputs) -> None:
     """Add the four open-loop input options to a (mutually exclusive) group."""
     inputs.add_argument("--torque-pulse", metavar="AMP,WIDTH",
-                        type=number_pair("AMP", "WIDTH", "0.55,2"),
+                        type=number_pair("AMP", "WIDTH", "0.55,2", MAX_TORQUE, "N m"),
                         help="hub torque AMP (N m) for 0 <= t < WIDTH (s), then zero")
     inputs.add_argument("--voltage-square", metavar="AMP,HALF_PERIOD",
-                        type=number_pair("AMP", "HALF_PERIOD", "6,0.5"),
+                        type=number_pair("AMP", "HALF_PERIOD", "6,0.5", MAX_VOLTAGE,
+                                         "V"),
                         help="armature voltage +AMP (V) for HALF_PERIOD (s), then -AMP, "
                              "repeating")
     inputs.add_argument("--voltage-csv", metavar="FILE", type=Path,
@@ -278,8 +393,8 @@ def add_open_loop_inputs(inputs) -> None:
 def hub_profile(text: str) -> SpinUpProfile:
     """argparse type for ``--hub-angle-profile``: ``spinup:OMEGA,T``.
 
-    ``OMEGA`` is the final hub rate (rad/s, any finite number, negative turns the other
-    way) and ``T`` the spin-up time (s, > 0).
+    ``OMEGA`` is the final hub rate (rad/s, at most :data:`MAX_RATE` in magnitude, negative
+    turns the other way) and ``T`` the spin-up time (s, > 0, at most :data:`MAX_DURATION`).
 
     Raises
     ------
@@ -296,7 +411,8 @@ def hub_profile(text: str) -> SpinUpProfile:
     if len(parts) != 2 or not all(part.strip() for part in parts):
         raise argparse.ArgumentTypeError(f"expected spinup:OMEGA,T (two numbers separated "
                                          f"by a comma, e.g. spinup:6,15), got {text!r}")
-    return SpinUpProfile(parse_finite(parts[0], "OMEGA"), parse_positive(parts[1], "T"))
+    return SpinUpProfile(parse_number(parts[0], "OMEGA", -MAX_RATE, MAX_RATE, "rad/s"),
+                         parse_number(parts[1], "T", 0.0, MAX_DURATION, "s", low_open=True))
 
 
 def input_signal(args: argparse.Namespace):
@@ -306,7 +422,8 @@ def input_signal(args: argparse.Namespace):
     Raises
     ------
     CliError
-        If the ``--voltage-csv`` file cannot be read or is not a voltage table.
+        If the ``--voltage-csv`` file cannot be read or is not a voltage table, or its
+        voltages or times are beyond :data:`MAX_VOLTAGE` / :data:`MAX_DURATION`.
     """
     if args.hub_angle_profile is not None:
         return args.hub_angle_profile
@@ -317,12 +434,20 @@ def input_signal(args: argparse.Namespace):
     if args.voltage_csv is None:
         return None
     try:
-        return read_voltage_table(args.voltage_csv)
+        table = read_voltage_table(args.voltage_csv)
     except InputError as exc:
         message = str(exc)
         if str(args.voltage_csv) not in message:
             message = f"voltage file {args.voltage_csv}: {message}"
         raise CliError(f"argument --voltage-csv: {message}") from None
+    worst = float(np.max(np.abs(table.voltage)))
+    if worst > MAX_VOLTAGE:
+        raise CliError(f"argument --voltage-csv: voltage file {args.voltage_csv}: a voltage of "
+                       f"{fmt(worst)} V; at most {fmt(MAX_VOLTAGE)} V in magnitude")
+    if table.times[0] < -MAX_DURATION or table.times[-1] > MAX_DURATION:
+        raise CliError(f"argument --voltage-csv: voltage file {args.voltage_csv}: times must "
+                       f"be within [-{MAX_DURATION:g}, {MAX_DURATION:g}] s")
+    return table
 
 
 def add_design_option(group) -> None:
@@ -353,18 +478,20 @@ def design_values(args: argparse.Namespace) -> dict:
 
 def add_target_option(group, required: bool) -> None:
     """Add ``--target ANGLE``, the hub-angle reference of a closed-loop manoeuvre."""
-    group.add_argument("--target", metavar="ANGLE", type=finite_float, required=required,
+    group.add_argument("--target", metavar="ANGLE", type=angle_type, required=required,
                        help="hub-angle reference from t = 0, rad (the arm starts at rest at 0)")
 
 
 def add_window_options(group) -> None:
     """Add ``--residual-from T0`` and ``--band FRACTION`` (see :func:`residual_window`)."""
-    group.add_argument("--residual-from", metavar="T0", type=finite_float,
+    group.add_argument("--residual-from", metavar="T0", type=number(0.0, MAX_DURATION, "s"),
                        help="start of the residual-vibration window, s (default: half the "
                             "duration)")
-    group.add_argument("--band", metavar="FRACTION", type=positive_float,
+    group.add_argument("--band", metavar="FRACTION",
+                       type=number(0.0, 1.0, low_open=True, high_open=True),
                        default=DEFAULT_SETTLING_BAND,
-                       help="settling band, fraction of the step (default %(default)g)")
+                       help="settling band, fraction of the step, in (0, 1) (default "
+                            "%(default)g)")
 
 
 def residual_window(args: argparse.Namespace) -> float:
@@ -385,19 +512,41 @@ def residual_window(args: argparse.Namespace) -> float:
     return residual_from
 
 
-def output_path(path: Path | None, suffixes: Sequence[str]) -> Path | None:
-    """Check an ``--output`` path before the work starts (suffix, existing directory)."""
+def finite_result(columns: dict) -> None:
+    """Refuse a run whose recorded columns hold a value that is not finite (never written).
+
+    Raises
+    ------
+    CliError
+        With :data:`EXIT_FAILURE`, naming the first column and time.
+    """
+    t = columns.get("t")
+    for name, values in columns.items():
+        bad = np.flatnonzero(~np.isfinite(np.asarray(values, dtype=float)))
+        if bad.size:
+            when = f" at t = {fmt(float(t[bad[0]]))} s" if t is not None else ""
+            raise CliError(f"the run produced a non-finite {name}{when}; nothing written "
+                           f"(the model or the step is out of its range)",
+                           status=EXIT_FAILURE)
+
+
+def output_path(path: Path | None, suffixes: Sequence[str],
+                option: str = "--output") -> Path | None:
+    """Check an output path before the work starts (suffix, existing directory, not a
+    directory, FIFO or device itself: outputs are regular files, replaced atomically)."""
     if path is None:
         return None
     if path.suffix not in suffixes:  # exact: np.savez would append ".npz" to ".NPZ"
-        raise CliError(f"argument --output: unknown suffix {path.suffix or '(none)'!r} of "
+        raise CliError(f"argument {option}: unknown suffix {path.suffix or '(none)'!r} of "
                        f"{path}; use one of {', '.join(suffixes)}")
     parent = path.parent
     if not parent.is_dir():
-        raise CliError(f"argument --output: cannot write {path}: directory {parent} "
+        raise CliError(f"argument {option}: cannot write {path}: directory {parent} "
                        f"does not exist")
     if path.is_dir():
-        raise CliError(f"argument --output: cannot write {path}: it is a directory")
+        raise CliError(f"argument {option}: cannot write {path}: it is a directory")
+    if path.exists() and not path.is_file():
+        raise CliError(f"argument {option}: cannot write {path}: it is not a regular file")
     return path
 
 

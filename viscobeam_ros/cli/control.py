@@ -20,10 +20,11 @@ from ..model.parameters import ParameterError
 from ..model.system import ArmSystem
 from ..sim.integrators import IntegrationError
 from ..viz.runs import MM_PER_M, plot_manoeuvre
-from .common import (DEFAULT_DT, EXIT_FAILURE, EXIT_OK, CliError, Command, add_design_option,
-                     add_model_options, add_target_option, add_window_options, design_values,
-                     model_parameters, output_path, positive_float, print_rows, progress,
-                     residual_window, write_error)
+from .common import (DEFAULT_DT, EXIT_FAILURE, EXIT_OK, MAX_DURATION, CliError, Command,
+                     add_design_option, add_model_options, add_target_option,
+                     add_window_options, design_values, duration_type, finite_result,
+                     model_parameters, output_path, print_rows, progress, residual_window,
+                     run_steps, step_type, write_error)
 
 
 def _control_arguments(parser: argparse.ArgumentParser) -> None:
@@ -34,9 +35,9 @@ def _control_arguments(parser: argparse.ArgumentParser) -> None:
     add_design_option(parser.add_argument_group("controller"))
     run = parser.add_argument_group("manoeuvre")
     add_target_option(run, required=True)
-    run.add_argument("--duration", metavar="T", type=positive_float, required=True,
-                     help="simulated time, s")
-    run.add_argument("--dt", metavar="DT", type=positive_float, default=DEFAULT_DT,
+    run.add_argument("--duration", metavar="T", type=duration_type, required=True,
+                     help=f"simulated time, s (at most {MAX_DURATION:g})")
+    run.add_argument("--dt", metavar="DT", type=step_type, default=DEFAULT_DT,
                      help=f"simulator step (and CSV row interval), s (default {DEFAULT_DT:g}); "
                           f"the controller period must be a multiple of it")
     add_window_options(run)
@@ -79,6 +80,8 @@ def run_control(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise CliError(str(exc)) from None
     residual_from = residual_window(args)
+    # the recorded run: the states and the table's columns, float64
+    run_steps(args, 8 * (system.layout.size + len(ClosedLoopResult.COLUMNS)))
     start = time.perf_counter()
     try:
         with progress(args._parser.prog) as bar:
@@ -87,6 +90,7 @@ def run_control(args: argparse.Namespace) -> int:
     except IntegrationError as exc:
         raise CliError(f"integration failed: {exc}", status=EXIT_FAILURE) from None
     wall = time.perf_counter() - start
+    finite_result(result.columns())
     metrics = manoeuvre_metrics(result.t, result.theta, result.tip_deflection,
                                 result.voltage, args.target, residual_from,
                                 args.band)

@@ -18,30 +18,29 @@ from ..model.system import ArmSystem
 from ..sim.integrators import INTEGRATORS, IntegrationError, explicit_stability_limit
 from ..sim.signals import SpinUpProfile, TorquePulse, VoltageSquare, off_grid_switches
 from ..sim.simulator import RESULT_COLUMNS, simulate
-from .common import (DEFAULT_DT, EXIT_OK, EXIT_FAILURE, CliError, Command, add_input_options,
-                     add_model_options, fmt, hub_profile, input_signal, model_parameters,
-                     output_path, positive_float, positive_int, print_rows, progress, warn,
-                     write_error)
+from .common import (DEFAULT_DT, EXIT_OK, EXIT_FAILURE, MAX_DURATION, MAX_SUBSTEPS, CliError,
+                     Command, add_input_options, add_model_options, duration_type,
+                     finite_result, fmt, hub_profile, input_signal, model_parameters,
+                     output_path, print_rows, progress, run_steps, step_type, substeps_type,
+                     warn, write_error)
 
 __all__ = ["COMMAND", "hub_profile"]
-
-#: Largest memory a recorded run may need (states + CSV columns, float64), bytes.
-MAX_RESULT_BYTES = 2 * 1024 ** 3
 
 
 def _simulate_arguments(parser: argparse.ArgumentParser) -> None:
     add_model_options(parser)
     add_input_options(parser)
     run = parser.add_argument_group("run")
-    run.add_argument("--duration", metavar="T", type=positive_float, required=True,
-                     help="simulated time, s")
-    run.add_argument("--dt", metavar="DT", type=positive_float, default=DEFAULT_DT,
+    run.add_argument("--duration", metavar="T", type=duration_type, required=True,
+                     help=f"simulated time, s (at most {MAX_DURATION:g})")
+    run.add_argument("--dt", metavar="DT", type=step_type, default=DEFAULT_DT,
                      help=f"step (and CSV row interval), s (default {DEFAULT_DT:g})")
     run.add_argument("--integrator", choices=INTEGRATORS, default=INTEGRATORS[0],
                      help="time integrator (default %(default)s; central-difference is the "
                           "paper's explicit scheme, conditionally stable)")
-    run.add_argument("--substeps", metavar="N", type=positive_int, default=1,
-                     help="integrator substeps per step (default %(default)s)")
+    run.add_argument("--substeps", metavar="N", type=substeps_type, default=1,
+                     help=f"integrator substeps per step, 1 to {MAX_SUBSTEPS} (default "
+                          f"%(default)s)")
     run.add_argument("--output", metavar="FILE.csv", type=Path,
                      help="write one CSV row per step (header, SI units); default: no file")
 
@@ -90,6 +89,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     result = _run(args, system, signal, n_steps, limit)
     wall = time.perf_counter() - start
+    finite_result(result.columns())
     balance = result.power_balance_warning()
     if balance is not None:
         warn(args, balance)
@@ -104,22 +104,7 @@ def run_simulate(args: argparse.Namespace) -> int:
 
 def _step_count(args: argparse.Namespace, system: ArmSystem) -> int:
     """Steps of ``--duration`` at ``--dt``, checked against the memory limit of a run."""
-    duration, dt = args.duration, args.dt
-    steps = duration / dt  # may be huge or inf for absurd values: check before int()
-    row_bytes = 8 * (system.layout.size + len(RESULT_COLUMNS))
-    if not (steps + 1) * row_bytes <= MAX_RESULT_BYTES:
-        raise CliError(f"argument --duration: {steps:.3g} steps of {fmt(dt)} s would need "
-                       f"{(steps + 1) * row_bytes / 1e9:.3g} GB for the recorded run "
-                       f"(limit {MAX_RESULT_BYTES / 1e9:.1f} GB); shorten --duration or "
-                       f"increase --dt")
-    n_steps = int(round(steps))
-    if n_steps < 1:
-        raise CliError(f"argument --duration: {fmt(duration)} s is shorter than one step "
-                       f"(--dt {fmt(dt)} s)")
-    if abs(n_steps * dt - duration) > 1e-9 * max(duration, dt):
-        warn(args, f"duration {fmt(duration)} s is not a multiple of dt = {fmt(dt)} s; "
-                   f"running {n_steps} steps to t = {fmt(n_steps * dt)} s")
-    return n_steps
+    return run_steps(args, 8 * (system.layout.size + len(RESULT_COLUMNS)))
 
 
 def _warn_off_grid(args: argparse.Namespace, signal, n_steps: int) -> None:

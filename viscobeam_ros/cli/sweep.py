@@ -28,9 +28,9 @@ from ..sweep.runner import DIVERGED, ERROR, METRICS, run_batch
 from ..viz.sweeps import plot_sweep
 from .common import (DEFAULT_DT, EXIT_OK, CliError, Command, add_design_option,
                      add_model_options, add_open_loop_inputs, add_target_option,
-                     add_window_options, design_values, input_signal, model_parameters,
-                     nonnegative_int, output_directory, output_path, positive_float,
-                     positive_int, print_rows, progress, residual_window, warn)
+                     add_window_options, design_values, duration_type, input_signal,
+                     model_parameters, nonnegative_int, output_directory, output_path,
+                     positive_int, print_rows, progress, residual_window, step_type, warn)
 
 #: Runs per task unless ``--batch`` says otherwise (docs/benchmarks.md: at about 0.1 s of
 #: work per run, ten runs make the scheduler's per-task cost negligible).
@@ -77,9 +77,9 @@ def _sweep_arguments(parser: argparse.ArgumentParser) -> None:
                            "--set model, one controller for every run: a robustness study; "
                            "default) or run (each run's own model)")
     run = parser.add_argument_group("each run")
-    run.add_argument("--duration", metavar="T", type=positive_float, required=True,
+    run.add_argument("--duration", metavar="T", type=duration_type, required=True,
                      help="simulated time, s")
-    run.add_argument("--dt", metavar="DT", type=positive_float, default=DEFAULT_DT,
+    run.add_argument("--dt", metavar="DT", type=step_type, default=DEFAULT_DT,
                      help=f"step, s (default {DEFAULT_DT:g})")
     add_window_options(run)
     execution = parser.add_argument_group("execution")

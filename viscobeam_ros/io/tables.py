@@ -10,15 +10,20 @@ Columns: docs/recording.md.
 from __future__ import annotations
 
 import csv
+import itertools
 import math
+from array import array
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import IO, Iterator, Mapping, Sequence
 
 import numpy as np
 
 from ..sim.signals import InputError, VoltageTable
 from . import topics
+from .files import (MAX_TABLE_BYTES, MAX_VOLTAGE_TABLE_BYTES, InputFileError, atomic_output,
+                    decode_error, open_input)
 
 #: Columns of a :class:`RunTable` (and of ``viscobeam export``), in order.
 COLUMNS = ("t", "theta", "omega", "tip_deflection", "voltage", "current")
@@ -58,7 +63,9 @@ def write_table(path: str | Path, columns: Mapping[str, Sequence | np.ndarray],
         If the columns differ in length, a name holds a comma or a line break, or a comment
         or text cell holds a line break.
     OSError
-        If the file cannot be written.
+        If the file cannot be written; it is written to a temporary name and renamed when
+        complete (:func:`~viscobeam_ros.io.files.atomic_output`), so ``path`` is then
+        unchanged.
     """
     names = list(columns)
     if any("," in name or "\n" in name for name in names):
@@ -69,7 +76,7 @@ def write_table(path: str | Path, columns: Mapping[str, Sequence | np.ndarray],
     if len({len(c) for c in cells}) > 1:
         raise ValueError(f"columns of one table differ in length: "
                          f"{dict(zip(names, (len(c) for c in cells)))}")
-    with open(path, "w", newline="", encoding="utf-8") as fh:
+    with atomic_output(path, newline="") as fh:
         for line in comments:
             fh.write(f"{COMMENT}{' ' if line else ''}{line}\n")
         fh.write(",".join(names) + "\n")
@@ -93,8 +100,69 @@ def _column_cells(name: str, values: Sequence | np.ndarray) -> list[str]:
             for v in np.asarray(array, dtype=float).reshape(-1).tolist()]
 
 
-def read_records(path: str | Path) -> tuple[list[str], list[str], list[list[str]]]:
+@contextmanager
+def _csv_file(path: Path, what: str, limit: int) -> Iterator[tuple[list[str], list[str],
+                                                                   Iterator[list[str]]]]:
+    """``(comments, header, rows)`` of a CSV file read through
+    :func:`~viscobeam_ros.io.files.open_input`; ``rows`` yields the cells of each line.
+
+    Every failure (not a regular file, too large, not UTF-8, not CSV, unreadable) is a
+    :class:`RunLogError` naming the file.
+    """
+    try:
+        with open_input(path, what, limit, text=False) as fh:
+            lines = _text_lines(fh, path, what)
+            comments = []
+            first = next(lines, "")
+            while first.startswith(COMMENT):
+                comments.append(first[len(COMMENT):].rstrip("\r\n").removeprefix(" "))
+                first = next(lines, "")
+            reader = csv.reader(itertools.chain([first] if first else [], lines))
+            header = [h.strip() for h in next(reader, [])]
+            yield comments, header, _rows(reader, header, path, what)
+    except InputFileError as exc:
+        raise RunLogError(str(exc)) from None
+    except OSError as exc:
+        raise RunLogError(f"cannot read {what} {path}: {exc.strerror or exc}") from None
+    except csv.Error as exc:
+        raise RunLogError(f"{what} {path} is not readable CSV text: {exc}") from None
+
+
+def _rows(reader, header: list[str], path: Path, what: str) -> Iterator[list[str]]:
+    """The non-empty rows of ``reader``, each checked to be as long as the header."""
+    for row in reader:
+        if not row:
+            continue
+        if len(row) != len(header):
+            raise RunLogError(f"{what} {path}: line {reader.line_num} has {len(row)} cells, "
+                              f"the header {len(header)} names")
+        yield row
+
+
+def _text_lines(fh: IO[bytes], path: Path, what: str) -> Iterator[str]:
+    """The lines of a binary file as text; a byte that is not UTF-8 is named with its
+    offset (:class:`RunLogError`)."""
+    offset = 0
+    for raw in fh:
+        try:
+            yield raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise RunLogError(str(decode_error(path, what, exc, offset))) from None
+        offset += len(raw)
+
+
+def read_records(path: str | Path, what: str = "CSV file",
+                 limit: int = MAX_TABLE_BYTES) -> tuple[list[str], list[str], list[list[str]]]:
     """Read a CSV written by :func:`write_table` as text: comments, header, rows of cells.
+
+    Parameters
+    ----------
+    path : str or Path
+        A regular UTF-8 file of at most ``limit`` bytes.
+    what : str, optional
+        What the file is, named in messages.
+    limit : int, optional
+        Largest size accepted, bytes.
 
     Returns
     -------
@@ -108,36 +176,33 @@ def read_records(path: str | Path) -> tuple[list[str], list[str], list[list[str]
     Raises
     ------
     RunLogError
-        If the file is not readable CSV text, has no data rows, or a row's length differs
-        from the header's.
+        If the file is not a readable regular file, too large, not UTF-8 CSV text, has no
+        data rows, or a row's length differs from the header's; the message names the file.
     """
     path = Path(path)
-    try:
-        with path.open(newline="", encoding="utf-8") as fh:
-            comments = []
-            line = fh.readline()
-            while line.startswith(COMMENT):
-                comments.append(line[len(COMMENT):].rstrip("\r\n").removeprefix(" "))
-                line = fh.readline()
-            reader = csv.reader([line] if line else [])
-            header = [h.strip() for h in next(reader, [])]
-            rows = [row for row in csv.reader(fh) if row]
-    except OSError as exc:
-        raise RunLogError(f"cannot read {path}: {exc.strerror or exc}") from None
-    except (UnicodeDecodeError, csv.Error) as exc:
-        raise RunLogError(f"{path} is not a readable CSV text file: {exc}") from None
+    with _csv_file(path, what, limit) as (comments, header, rows):
+        rows = list(rows)
     if not rows:
-        raise RunLogError(f"{path}: no data rows")
-    if any(len(row) != len(header) for row in rows):
-        bad = next(len(row) for row in rows if len(row) != len(header))
-        raise RunLogError(f"{path}: rows have {bad} cells, the header {len(header)} names")
+        raise RunLogError(f"{what} {path}: no data rows")
     return comments, header, rows
 
 
-def read_table(path: str | Path) -> tuple[list[str], np.ndarray]:
+def read_table(path: str | Path, what: str = "CSV file",
+               limit: int = MAX_TABLE_BYTES) -> tuple[list[str], np.ndarray]:
     """Read a CSV written by :func:`write_table` (or any header-plus-numbers CSV).
 
-    Leading ``#`` comment lines are skipped.
+    Leading ``#`` comment lines are skipped.  A regular UTF-8 file of at most ``limit``
+    bytes; rows are parsed one at a time into float64 columns (8 bytes per cell in memory).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    what : str, optional
+        What the file is, named in messages.
+    limit : int, optional
+        Largest size accepted, bytes (default
+        :data:`~viscobeam_ros.io.files.MAX_TABLE_BYTES`).
 
     Returns
     -------
@@ -149,15 +214,22 @@ def read_table(path: str | Path) -> tuple[list[str], np.ndarray]:
     Raises
     ------
     RunLogError
-        If the file is not readable CSV text, has no data rows, or a cell is not a number.
+        If the file is not a readable regular file, too large, not UTF-8 CSV text, has no
+        data rows, or a cell is not a number; the message names the file.
     """
-    _, header, rows = read_records(path)
-    try:
-        data = np.array([[float(c) if c.strip() else math.nan for c in row] for row in rows],
-                        dtype=float).reshape(len(rows), len(header))
-    except ValueError:
-        raise RunLogError(f"{Path(path)}: every cell must be a number") from None
-    return header, data
+    path = Path(path)
+    cells = array("d")
+    count = 0
+    with _csv_file(path, what, limit) as (_, header, rows):
+        for count, row in enumerate(rows, start=1):
+            try:
+                cells.extend(float(c) if c.strip() else math.nan for c in row)
+            except ValueError:
+                raise RunLogError(f"{what} {path}: data row {count}: every cell must be a "
+                                  f"number") from None
+    if not count:
+        raise RunLogError(f"{what} {path}: no data rows")
+    return header, np.frombuffer(cells, dtype=float).reshape(count, len(header))
 
 
 @dataclass(frozen=True)
@@ -247,7 +319,7 @@ def table_from_csv(path: str | Path) -> RunTable:
         If the file is not readable CSV text, has no ``t`` column, or a cell is not a number.
     """
     path = Path(path)
-    header, data = read_table(path)
+    header, data = read_table(path, "run file")
     if "t" not in header:
         raise RunLogError(f"{path}: the header line must name a column t (found "
                           f"{', '.join(header[:8]) or 'nothing'})")
@@ -259,7 +331,49 @@ def table_from_csv(path: str | Path) -> RunTable:
         elif name != topics.REFERENCE_NAME:
             columns[name] = np.full(len(data), math.nan)
             notes.append(f"no column {name}")
-    return RunTable(columns, path, "csv", notes=tuple(notes))
+    columns, more = finite_columns(columns, path)
+    return RunTable(columns, path, "csv", notes=tuple(notes + more))
+
+
+def finite_columns(columns: Mapping[str, np.ndarray],
+                   source: str | Path) -> tuple[dict[str, np.ndarray], list[str]]:
+    """The samples of a run with a finite time, other non-finite values as gaps (``nan``).
+
+    Parameters
+    ----------
+    columns : mapping of str to ndarray
+        Equal-length columns, ``"t"`` among them.
+    source : str or Path
+        The file, named in the error.
+
+    Returns
+    -------
+    columns : dict of str to ndarray
+        Rows whose ``t`` is not finite removed; ``inf`` elsewhere replaced by ``nan``.
+    notes : list of str
+        One line per kind of value dropped.
+
+    Raises
+    ------
+    RunLogError
+        If no row has a finite time.
+    """
+    t = np.asarray(columns["t"], dtype=float)
+    keep = np.isfinite(t)
+    notes = []
+    if not keep.all():
+        if not keep.any():
+            raise RunLogError(f"{source}: no sample has a finite time t")
+        notes.append(f"{int((~keep).sum())} rows without a finite time t left out")
+    out = {}
+    for name, values in columns.items():
+        values = np.asarray(values, dtype=float)[keep]
+        infinite = np.isinf(values)
+        if infinite.any():
+            values = np.where(infinite, math.nan, values)
+            notes.append(f"{int(infinite.sum())} infinite values of {name} left out")
+        out[name] = values
+    return out, notes
 
 
 def read_voltage_table(path: str | Path) -> VoltageTable:
@@ -273,9 +387,9 @@ def read_voltage_table(path: str | Path) -> VoltageTable:
     """
     path = Path(path)
     try:
-        header, data = read_table(path)
+        header, data = read_table(path, "voltage file", MAX_VOLTAGE_TABLE_BYTES)
     except RunLogError as exc:
-        raise InputError(f"voltage file: {exc}") from None
+        raise InputError(str(exc)) from None
     if not {"t", "voltage"} <= set(header):
         raise InputError(f"voltage file {path} needs a header with columns t and voltage")
     times = data[:, header.index("t")]
