@@ -5,6 +5,17 @@ from glob import glob
 from setuptools import find_packages, setup
 
 PACKAGE = "viscobeam_ros"
+#: Node executables: `ros2 run viscobeam_ros NAME` -> entry point (viscobeam_ros/ros/composition.py
+#: EXECUTABLES lists the same; a test compares them).  A pip install puts the console scripts
+#: viscobeam-NAME (underscores as dashes) on PATH; colcon installs them into lib/viscobeam_ros
+#: (setup.cfg) beside NAME, a link to scripts/ros2_run_wrapper that starts viscobeam-NAME.
+NODES = {
+    "simulator": "viscobeam_ros.ros.simulator_node:main",
+    "lifecycle_simulator": "viscobeam_ros.ros.lifecycle_simulator:main",
+    "pd_controller": "viscobeam_ros.ros.controller_nodes:main_pd",
+    "lqg_controller": "viscobeam_ros.ros.controller_nodes:main_lqg",
+    "recorder": "viscobeam_ros.ros.recorder_node:main",
+}
 
 setup(
     name=PACKAGE,
@@ -14,6 +25,9 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
+        (f"share/{PACKAGE}/urdf", glob("urdf/*.urdf")),
+        (f"lib/{PACKAGE}", [f"scripts/{name}" for name in NODES]),
     ],
     # 3.10-3.13: the ROS 2 Jazzy wheels (and argparse's private negative-number matcher,
     # see viscobeam_ros/cli/common.py)
@@ -29,10 +43,16 @@ setup(
         "ros-jazzy-rclpy",
         "ros-jazzy-common-interfaces",
         "ros-jazzy-rmw-fastrtps-cpp",
+        # rclpy.lifecycle (the managed simulator) and the controllers' trajectory input
+        "ros-jazzy-lifecycle-msgs",
+        "ros-jazzy-rcl-lifecycle",
+        "ros-jazzy-trajectory-msgs",
     ],
     extras_require={
         "test": ["pytest>=7", "flake8>=6", "import-linter>=2.1", "colcon-common-extensions",
-                 "mcap", "mcap-ros2-support"],
+                 "mcap", "mcap-ros2-support",
+                 # ROS's own URDF parser (urdf_parser_py), to check the robot model
+                 "urdfdom-py"],
     },
     zip_safe=True,
     maintainer="viscobeam_ros maintainers",
@@ -43,10 +63,7 @@ setup(
     entry_points={
         "console_scripts": [
             "viscobeam = viscobeam_ros.cli.main:main",
-            "simulator = viscobeam_ros.ros.simulator_node:main",
-            "pd_controller = viscobeam_ros.ros.controller_nodes:main_pd",
-            "lqg_controller = viscobeam_ros.ros.controller_nodes:main_lqg",
-            "recorder = viscobeam_ros.ros.recorder_node:main",
+            *(f"viscobeam-{name.replace('_', '-')} = {target}" for name, target in NODES.items()),
         ],
     },
 )

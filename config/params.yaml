@@ -3,8 +3,10 @@
 # (viscobeam_ros/model/parameters.py), the one source of truth for defaults and ranges:
 #   python -m viscobeam_ros.ros.parameters > config/params.yaml
 # Use: ros2 run viscobeam_ros simulator --ros-args --params-file <this file>
+# The section /**/viscobeam_simulator reaches the simulator in any namespace (__ns:=/arm1)
+# and no other node (the controllers' rate_hz and voltage_limit mean something else).
 # Floating-point parameters must be written with a '.', e.g. 2.0 (ROS types are strict).
-viscobeam_simulator:
+/**/viscobeam_simulator:
   ros__parameters:
     # integration and publication rate; dt = 1 / rate_hz
     #   allowed: an integer >= 1 and <= 100000 (Hz); read-only (set at start): dt is the simulation time step and the stamp grid
@@ -21,6 +23,9 @@ viscobeam_simulator:
     # publish /clock with the simulation time (stamps then start at 0); needed by use_sim_time nodes whenever real_time_factor != 1
     #   allowed: true or false; read-only (set at start): it fixes the time origin of the stamps (0 with /clock, else start time)
     publish_clock: false
+    # core YAML model config (e.g. soft_arm.yaml: a path, or a file name in share/viscobeam_ros/config) giving the defaults of the model keys; empty: the core defaults; the dotted model keys override it
+    #   allowed: any string; read-only (set at start): it gives the model keys their values at start
+    config_file: ""
     # start with integration paused (resume with ~/pause false or use ~/step)
     #   allowed: true or false; read-only (set at start): it only describes the start
     start_paused: false
@@ -42,7 +47,7 @@ viscobeam_simulator:
     # hub angle of the rest state at start and after ~/reset
     #   allowed: any finite value (rad); used at the next ~/reset
     initial_angle: 0.0
-    # rate of the beam marker in simulation time (every round(rate_hz / marker_rate_hz) ticks); 0 disables it
+    # rate of the visualisation outputs beam/marker and beam/joint_states in simulation time (every round(rate_hz / marker_rate_hz) ticks); 0 disables them
     #   allowed: >= 0 and <= 1000 (Hz); applied at the next tick
     marker_rate_hz: 30.0
     # exaggeration of the deflection drawn by the marker (marker only)

@@ -4,8 +4,10 @@ A copy of the package is built with ``colcon build`` in a temporary workspace (a
 install, as a user's workspace would have; it takes a few seconds).  ``colcon list`` must see
 it as ``ros.ament_python`` (otherwise ``install/setup.bash`` would not export
 ``AMENT_PREFIX_PATH``).  Then, with the environment ``install/setup.bash`` would set, the
-prefix is found with ``ament_index_python`` and ``<prefix>/lib/viscobeam_ros/simulator`` -- the
-file ``ros2 run`` executes -- is started: it publishes ``joint_states`` and exits 0 on SIGINT.
+prefix is found with ``ament_index_python``, every ``<prefix>/lib/viscobeam_ros/<name>`` (the
+files ``ros2 run`` executes) is there beside its console script ``viscobeam-<name>``, the launch
+files and the URDF are in ``share/``, and ``lib/viscobeam_ros/simulator`` is started: it
+publishes ``joint_states`` and exits 0 on SIGINT.
 """
 
 import os
@@ -22,6 +24,8 @@ import rclpy
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
+
+from viscobeam_ros.ros.composition import EXECUTABLES, LAUNCH_FILES
 
 ROOT = Path(__file__).resolve().parents[2]
 PACKAGE = "viscobeam_ros"
@@ -75,8 +79,14 @@ def test_built_simulator_runs_from_the_ament_prefix(workspace, monkeypatch, ros_
     assert (share / "package.xml").is_file()
     params = share / "config" / "params.yaml"
     assert params.is_file()
+    for name in EXECUTABLES:  # what ros2 run runs, and the console script it starts
+        for path in (prefix / "lib" / PACKAGE / name, prefix / "lib" / PACKAGE / (
+                "viscobeam-" + name.replace("_", "-"))):
+            assert path.is_file() and os.access(path, os.X_OK), f"{path} not installed"
+    for launch_file in LAUNCH_FILES:
+        assert (share / "launch" / launch_file).is_file()
+    assert (share / "urdf" / "viscobeam_arm.urdf").is_file()
     exe = prefix / "lib" / PACKAGE / "simulator"
-    assert exe.is_file() and os.access(exe, os.X_OK), "ros2 run would not find the executable"
     site = next((prefix / "lib").glob("python3*/site-packages"))
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
         [str(site), *filter(None, [os.environ.get("PYTHONPATH")])]))

@@ -1,8 +1,8 @@
 """End-to-end tests: the installed ``simulator`` executable as a subprocess, driven by a node.
 
 The executable is ``<prefix>/lib/viscobeam_ros/simulator`` (where ``ros2 run`` looks) when
-the package is installed there, else the environment's ``bin/simulator`` console script,
-else ``python -m viscobeam_ros.ros.simulator_node`` (the same ``main()``);
+the package is installed there, else the environment's ``bin/viscobeam-simulator`` console
+script, else ``python -m viscobeam_ros.ros.simulator_node`` (the same ``main()``);
 ``test_colcon_build.py`` runs the ``lib/`` one of a colcon install.  The subprocess inherits
 the ``ros_domain`` fixture's ``ROS_DOMAIN_ID`` and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``;
 trajectories are matched to the offline :func:`~viscobeam_ros.sim.simulator.simulate` by stamp.
@@ -43,7 +43,7 @@ EXIT_WITHIN = 2.0
 def simulator_command() -> list[str]:
     """The installed simulator executable (see the module docstring)."""
     for exe in (Path(sys.prefix) / "lib" / "viscobeam_ros" / "simulator",
-                Path(sys.executable).parent / "simulator"):
+                Path(sys.executable).parent / "viscobeam-simulator"):
         if exe.is_file() and os.access(exe, os.X_OK):
             return [str(exe)]
     return [sys.executable, "-m", "viscobeam_ros.ros.simulator_node"]

@@ -1,10 +1,11 @@
 """Tests of the ``recorder`` node (:mod:`viscobeam_ros.ros.recorder_node`) with real rclpy.
 
 End-to-end: the installed ``recorder`` executable (``lib/viscobeam_ros/recorder``, else the
-environment's ``bin/recorder``, else ``python -m viscobeam_ros.ros.recorder_node``) records what a
-test node publishes; the bag is read back by ``rosbags`` and by the independent ``mcap`` reader
-with ``mcap_ros2``'s decoder.  In-process: the node in a private context on simulation time.
-Every process uses the ``ros_domain`` fixture's domain and loopback discovery (conftest.py).
+environment's ``bin/viscobeam-recorder``, else ``python -m viscobeam_ros.ros.recorder_node``)
+records what a test node publishes; the bag is read back by ``rosbags`` and by the
+independent ``mcap`` reader with ``mcap_ros2``'s decoder.  In-process: the node in a private
+context on simulation time.  Every process uses the ``ros_domain`` fixture's domain and
+loopback discovery (conftest.py).
 """
 
 import os
@@ -39,7 +40,7 @@ NS = 1_000_000_000
 def recorder_command() -> list[str]:
     """The installed recorder executable (see the module docstring)."""
     for exe in (Path(sys.prefix) / "lib" / "viscobeam_ros" / "recorder",
-                Path(sys.executable).parent / "recorder"):
+                Path(sys.executable).parent / "viscobeam-recorder"):
         if exe.is_file() and os.access(exe, os.X_OK):
             return [str(exe)]
     return [sys.executable, "-m", "viscobeam_ros.ros.recorder_node"]

@@ -198,7 +198,7 @@ def test_params_file_is_generated_and_matches_the_core_defaults():
                 walk(v, f"{prefix}{k}.")
             else:
                 flat[prefix + k] = v
-    walk(data[NODE_NAME]["ros__parameters"])
+    walk(data[rp.PARAMS_FILE_KEY]["ros__parameters"])
     assert flat == rp.defaults()
     for key, spec in parameter_specs().items():
         assert flat[key] == spec.default and type(flat[key]) is spec.kind, key

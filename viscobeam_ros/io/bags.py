@@ -18,7 +18,9 @@ from typing import Mapping, Sequence
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, \
     QosReliability, QosTime
 from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.rosbag2.storage_mcap import Channel, McapWriter, write_channel, write_string
+from rosbags.rosbag2.storage_mcap import (Channel, McapWriter, write_channel, write_record,
+                                          write_string, write_uint16, write_uint32,
+                                          write_uint64)
 from rosbags.typesys import Stores, get_typestore
 from ruamel.yaml import YAML
 
@@ -37,6 +39,9 @@ STAGING_DIR = ".incomplete"
 YAML_WIDTH = 4096
 #: ``ros_distro`` written to the metadata.
 ROS_DISTRO = "jazzy"
+#: MCAP record opcode of a message, and the chunk size at which ``rosbags`` closes a chunk.
+MESSAGE_OPCODE = 0x05
+CHUNK_SIZE = 2 ** 20
 _NS = 1_000_000_000
 #: rmw's infinite duration (``RMW_DURATION_INFINITE``) as (sec, nsec).
 INFINITE_TIME = QosTime(9223372036, 854775807)
@@ -155,11 +160,51 @@ class _McapStorage(McapWriter):
         self.channel_stats[connection.id] = 0
         write_channel(self.chunk.bio, channel, self.schemas)
 
+    def write(self, connection, timestamp: int, data: bytes | memoryview,
+              publish_time: int | None = None) -> None:
+        """Write a message record (as ``McapWriter.write``) with its own ``publish_time``.
+
+        rosbag2 (Jazzy) writes the receive time as ``log_time`` and the publisher's source
+        timestamp as ``publish_time``; ``rosbags`` writes the one timestamp as both.
+        """
+        self.message_start_time = min(timestamp, self.message_start_time)
+        self.message_end_time = max(timestamp, self.message_end_time)
+        self.channel_stats[connection.id] += 1
+        chunk = self.chunk
+        chunk.message_start_time = min(timestamp, chunk.message_start_time)
+        chunk.message_end_time = max(timestamp, chunk.message_end_time)
+        chunk.msgs[connection.id].append((timestamp, chunk.bio.tell()))
+        rec = BytesIO()
+        write_uint16(rec, connection.id)
+        write_uint32(rec, 0)  # sequence: 0, as rosbag2 writes it
+        write_uint64(rec, timestamp)
+        write_uint64(rec, timestamp if publish_time is None else publish_time)
+        rec.write(data)
+        write_record(chunk.bio, MESSAGE_OPCODE, rec)
+        if chunk.bio.tell() > CHUNK_SIZE:
+            self.close_chunk()
+
 
 class _FileWriter(Writer):
-    """``rosbags``' rosbag2 writer with :class:`_McapStorage` for MCAP."""
+    """``rosbags``' rosbag2 writer with :class:`_McapStorage` for MCAP (and publish times)."""
 
     STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: _McapStorage}
+
+    def write(self, connection, timestamp: int, data: bytes | memoryview,
+              publish_time: int | None = None) -> None:
+        """``Writer.write``; an MCAP file also gets ``publish_time`` (sqlite3 has no field).
+
+        The bag is never compressed here, so ``Writer.write`` reduces to the storage's write
+        and its counts, done the same way.
+        """
+        if publish_time is None or not isinstance(self.storage, _McapStorage) \
+                or connection not in self.connections:
+            super().write(connection, timestamp, data)  # and its errors
+            return
+        self.storage.write(connection, timestamp, data, publish_time)
+        self.counts[connection.id] += 1
+        self.min_timestamp = min(timestamp, self.min_timestamp)
+        self.max_timestamp = max(timestamp, self.max_timestamp)
 
 
 @dataclass
@@ -285,8 +330,13 @@ class BagWriter:
         self._connect(topic_id)
         return topic_id
 
-    def write(self, topic_id: int, timestamp_ns: int, data: bytes | memoryview) -> None:
-        """Write one serialised (CDR) message of topic ``topic_id`` stamped ``timestamp_ns``."""
+    def write(self, topic_id: int, timestamp_ns: int, data: bytes | memoryview,
+              publish_time_ns: int | None = None) -> None:
+        """Write one serialised (CDR) message of topic ``topic_id`` stamped ``timestamp_ns``.
+
+        ``publish_time_ns`` (the publisher's source timestamp, as rosbag2 records it) goes
+        into an MCAP message's ``publish_time``; without it that is ``timestamp_ns`` too.
+        """
         self._check_open()
         size = len(data) + MESSAGE_OVERHEAD
         if self._file_start_ns is not None and (
@@ -297,7 +347,7 @@ class BagWriter:
             self._open_file()
         if self._file_start_ns is None:
             self._file_start_ns = timestamp_ns
-        self._writer.write(self._connections[topic_id], timestamp_ns, data)
+        self._writer.write(self._connections[topic_id], timestamp_ns, data, publish_time_ns)
         self._file_bytes += size
         self._topics[topic_id].count += 1
 

@@ -286,3 +286,56 @@ def parse_overrides(items: Iterable[str]) -> dict[str, Any]:
             value = float(value)  # "nan", "inf": numbers, refused by the range check by name
         values[key] = value
     return values
+
+
+def params_file_values(path: str | Path, node: str) -> dict[str, Any]:
+    """The parameters a ROS params file gives the node ``node`` (fully qualified name).
+
+    Sections are matched as rcl matches them: a key is a node path, possibly nested (``arm1:
+    {viscobeam_simulator: ...}``) and with the wildcards ``/**`` (any number of namespace
+    tokens) and ``*`` (one token); later sections win.  Nested parameter names come back
+    dotted (``beam.length``).
+
+    Raises
+    ------
+    ParameterError
+        For a file that cannot be read or parsed (the message names it).
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ParameterError(f"cannot read params file {path}: {exc.strerror}") from None
+    data = read_yaml_text(text, f"params file {path}") or {}
+    values: dict[str, Any] = {}
+    target = [t for t in node.split("/") if t]
+
+    def flatten(tree: Mapping, prefix: str = "") -> None:
+        for key, value in tree.items():
+            if isinstance(value, Mapping):
+                flatten(value, f"{prefix}{key}.")
+            else:
+                values[prefix + str(key)] = value
+
+    def walk(tree: Any, tokens: list[str]) -> None:
+        if not isinstance(tree, Mapping):
+            return
+        for key, value in tree.items():
+            if key == ROS_PARAMETERS:
+                if _node_path_matches(tokens, target) and isinstance(value, Mapping):
+                    flatten(value)
+            else:
+                walk(value, tokens + [t for t in str(key).split("/") if t])
+
+    walk(data, [])
+    return values
+
+
+def _node_path_matches(pattern: list[str], tokens: list[str]) -> bool:
+    """rcl's node-path match: ``**`` any number of tokens, ``*`` exactly one."""
+    if not pattern:
+        return not tokens
+    head, rest = pattern[0], pattern[1:]
+    if head == "**":
+        return any(_node_path_matches(rest, tokens[i:]) for i in range(len(tokens) + 1))
+    return bool(tokens) and head in ("*", tokens[0]) and _node_path_matches(rest, tokens[1:])

@@ -19,12 +19,20 @@ CURRENT = "motor/current"
 PROFILE = "beam/deflection"
 #: RViz marker of the bent link, ``visualization_msgs/msg/Marker``.
 MARKER = "beam/marker"
-#: Node status, ``diagnostic_msgs/msg/DiagnosticArray``.
-DIAGNOSTICS = "diagnostics"
+#: Node status, ``diagnostic_msgs/msg/DiagnosticArray`` (absolute, as diagnostic_updater
+#: publishes it; the status names carry the node's fully qualified name).
+DIAGNOSTICS = "/diagnostics"
+#: The URDF of the arm, ``std_msgs/msg/String``, transient local (as robot_state_publisher).
+ROBOT_DESCRIPTION = "robot_description"
+#: Hub joint and the virtual joints of the bent link (for robot_state_publisher),
+#: ``sensor_msgs/msg/JointState``.
+ROBOT_JOINT_STATES = "beam/joint_states"
 #: Simulation time, ``rosgraph_msgs/msg/Clock`` (absolute name).
 CLOCK = "/clock"
 #: A controller's hub-angle reference, ``std_msgs/msg/Float64``, rad (private name).
 REFERENCE = "~/reference"
+#: A controller's hub trajectory, ``trajectory_msgs/msg/JointTrajectory`` (private name).
+TRAJECTORY = "~/trajectory"
 #: Last name component of a controller's reference topic in a bag.
 REFERENCE_NAME = "reference"
 

@@ -13,6 +13,7 @@ import math
 import sys
 from typing import Any, Sequence
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -21,9 +22,10 @@ from std_msgs.msg import Float64
 from ..control.controllers import make_controller
 from ..control.design import CONTROLLERS, Measurement, design_class
 from ..io import topics
-from ..io.config import find_config, load_config
 from ..model.parameters import ArmParameters, ParameterError, ParameterSpec, parameter_specs
 from . import parameters as rp
+from .composition import controller_node
+from .diagnostics import OK, QOS_OVERRIDE_PREFIX, QOS_OVERRIDES, WARN, Diagnostics
 from .process import EXIT_BAD_PARAMETER, StartupError, plain_arguments, run_node
 
 
@@ -39,13 +41,16 @@ WARN_THROTTLE = 2.0
 #: Poll period of main()'s spin loop (the latency of a signal), s.
 SPIN_POLL = 0.05
 NS_PER_S = 1_000_000_000
+#: Period of the diagnostics status, s (steady clock).
+DIAGNOSTICS_PERIOD = 1.0
 #: Run-time rule of every parameter of the controller nodes (in their descriptors).
 READ_ONLY_TEXT = "read-only (set at start: the controller is designed once)"
 #: Name of the ROS parameter naming a core YAML model config (LQG node).
-CONFIG_FILE = "config_file"
-#: Parameters rclpy declares itself, and override prefixes that are not parameters of ours.
+CONFIG_FILE = rp.CONFIG_FILE
+#: Parameters rclpy declares itself, and override prefixes that are not parameters of ours
+#: (QoS overrides of entities this node does not have may be meant for another node).
 _FOREIGN_PARAMETERS = ("use_sim_time", "start_type_description_service")
-_FOREIGN_PREFIXES = ("qos_overrides.",)
+_FOREIGN_PREFIXES = (QOS_OVERRIDE_PREFIX,)
 
 #: The node's own parameters besides the design and the model.
 NODE_SPECS = (
@@ -54,15 +59,12 @@ NODE_SPECS = (
                   "long on the node clock", low=0.0, low_open=True, high=3600.0),
     ParameterSpec("joint_name", "hub_joint", str, "", "hub joint in joint_states"),
 )
-_CONFIG_SPEC = ParameterSpec(CONFIG_FILE, "", str, "",
-                             "core YAML model config (e.g. config/soft_arm.yaml: a path, or a "
-                             "file name in share/viscobeam_ros/config); empty: the core "
-                             "defaults; the dotted model keys override it")
+_CONFIG_SPEC = rp.CONFIG_SPEC
 
 
 def default_node_name(kind: str) -> str:
     """Default node name of controller ``kind``: ``pd_controller`` or ``lqg_controller``."""
-    return f"{kind}_controller"
+    return controller_node(kind)
 
 
 class ControllerNode(Node):
@@ -148,15 +150,10 @@ class ControllerNode(Node):
 
     def _declare_model(self) -> ArmParameters:
         """``config_file`` and the dotted model keys (file values as defaults)."""
-        path = self._declare(_CONFIG_SPEC)
-        try:
-            base = load_config(find_config(path)) if path else ArmParameters()
-        except ParameterError as exc:
-            raise ParameterError(f"parameter {CONFIG_FILE}: {exc}") from None
-        values = base.to_flat()
+        values = rp.config_values(self._declare(_CONFIG_SPEC))
         declared = {key: self._declare(spec, values[key])
                     for key, spec in parameter_specs().items()}
-        return base.with_values(declared)
+        return ArmParameters().with_values(declared)
 
     def _warn_unknown(self) -> None:
         # the PD node needs no plant model: model keys shared with the simulator (a "/**"
@@ -171,15 +168,34 @@ class ControllerNode(Node):
     def _make_interface(self, uses_current: bool) -> None:
         # Best effort subscriptions match reliable and best-effort sensor publishers alike.
         sensor_qos = QoSProfile(depth=SENSOR_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT)
-        self._pub = self.create_publisher(Float64, topics.VOLTAGE, QoSProfile(depth=QUEUE_DEPTH))
-        self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_states,
-                                 sensor_qos)
-        self.create_subscription(Float64, topics.TIP, self._on_tip, sensor_qos)
+        qos = QoSProfile(depth=QUEUE_DEPTH)
+        self._pub = self.create_publisher(Float64, topics.VOLTAGE, qos,
+                                          qos_overriding_options=QOS_OVERRIDES)
+        subscriptions = [(JointState, topics.JOINT_STATES, self._on_joint_states, sensor_qos),
+                         (Float64, topics.TIP, self._on_tip, sensor_qos),
+                         (Float64, topics.REFERENCE, self._on_reference, qos)]
         if uses_current:
-            self.create_subscription(Float64, topics.CURRENT, self._on_current, sensor_qos)
-        self.create_subscription(Float64, topics.REFERENCE, self._on_reference,
-                                 QoSProfile(depth=QUEUE_DEPTH))
+            subscriptions.append((Float64, topics.CURRENT, self._on_current, sensor_qos))
+        for msg_type, topic, callback, profile in subscriptions:
+            self.create_subscription(msg_type, topic, callback, profile,
+                                     qos_overriding_options=QOS_OVERRIDES)
         self._timer = self.create_timer(self.controller.period, self._on_timer)
+        self._diag = Diagnostics(self, "controller", f"viscobeam_ros {self.kind}_controller")
+        self.create_timer(DIAGNOSTICS_PERIOD, self.publish_status,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def publish_status(self) -> None:
+        """Publish the controller's status on ``/diagnostics`` (samples, stale samples)."""
+        stale = self._missing(self.get_clock().now().nanoseconds)
+        level, message = (WARN, f"publishing 0 V: {stale} missing or stale") if stale \
+            else (OK, f"controlling, reference {self._reference:g} rad"
+                  if self._reference is not None else "waiting for measurements")
+        self._diag.publish(level, message, {
+            "samples": self.samples, "stale_samples": self.stale_samples,
+            "missed_periods": self.missed_periods, "old_measurements": self.old_measurements,
+            "reference_rad": "" if self._reference is None else f"{self._reference:.9g}",
+            "rate_hz": f"{self.controller.design.rate_hz:g}",
+            "voltage_limit_v": f"{self.controller.voltage_limit:g}"})
 
     def _stamp(self, topic: str) -> None:
         self._received[topic] = self.get_clock().now().nanoseconds

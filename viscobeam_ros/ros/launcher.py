@@ -1,8 +1,10 @@
 """Starting the product's processes on a local ROS graph and watching them (the demo's launcher).
 
-:func:`run_manoeuvre` starts the recorder, simulator and controller as processes (localhost
-discovery, a domain of their own), waits until the graph is complete, commands a hub
-reference and stops them in order.  The sequence: docs/recording.md, section "The demo".
+:func:`demo_processes` makes the processes of :func:`~viscobeam_ros.ros.composition.
+control_system` (the composition ``launch/control.launch.py`` starts too); :func:
+`run_manoeuvre` starts them (localhost discovery, a domain of their own), waits until the
+graph is complete, commands a hub reference and stops them in order.  The sequence:
+docs/recording.md, section "The demo".
 """
 
 from __future__ import annotations
@@ -24,15 +26,16 @@ from rclpy.qos import QoSProfile
 from std_msgs.msg import Float64
 
 from ..io import topics
-from .parameters import NODE_NAME as SIMULATOR_NODE
+from . import composition
+from .composition import RECORDER_NODE, SIMULATOR_NODE
 
 #: Longest wait for the processes to appear on the graph, s.
 STARTUP_TIMEOUT = 60.0
 #: Waits after SIGINT, then after SIGTERM, before escalating, s.
 STOP_TIMEOUTS = (10.0, 5.0)
-#: Node names started by :func:`demo_processes`.
-CONTROLLER_NODE = "lqg_controller"
-RECORDER_NODE = "recorder"
+#: The demo's controller (its node name; the recorder's and simulator's are the composition's).
+CONTROLLER = "lqg"
+CONTROLLER_NODE = composition.controller_node(CONTROLLER)
 #: Topics the recorder must be writing before the manoeuvre starts.
 RECORDED_AT_START = tuple(f"/{name}" for name in topics.RECORDED)
 #: Lines of a failed process's log shown in an error.
@@ -120,7 +123,7 @@ class GraphWatcher:
 
     def _on_status(self, msg) -> None:
         for status in msg.status:
-            if status.name.startswith(f"{RECORDER_NODE}:"):
+            if status.name.startswith(f"/{RECORDER_NODE}:"):  # "<fully qualified name>: ..."
                 self.recorded = {kv.key: int(kv.value) for kv in status.values
                                  if kv.key.startswith("/") and kv.value.isdigit()}
 
@@ -168,6 +171,10 @@ def demo_processes(params_file: Path, bag: Path, logs: Path,
                    real_time_factor: float) -> list[Child]:
     """Recorder, simulator and LQG controller of the demo, in start order.
 
+    The nodes of :func:`~viscobeam_ros.ros.composition.control_system` (controller ``lqg``,
+    recording, simulation time), each run as ``python -m viscobeam_ros.ros.composition
+    EXECUTABLE ...``.
+
     Parameters
     ----------
     params_file : Path
@@ -179,21 +186,11 @@ def demo_processes(params_file: Path, bag: Path, logs: Path,
     real_time_factor : float
         Pacing of the simulator (the controller follows its ``/clock``).
     """
-    py = sys.executable
-    recorded = {**topics.RECORDED_TYPES, f"/{CONTROLLER_NODE}/reference": topics.FLOAT64}
-    types = [arg for name, kind in recorded.items() for arg in ("--type", f"{name}={kind}")]
-    return [
-        Child(RECORDER_NODE, [py, "-m", "viscobeam_ros.ros.recorder_node", "-o", str(bag),
-                              *types], logs / "recorder.log"),
-        Child("simulator", [py, "-m", "viscobeam_ros.ros.simulator_node", "--ros-args",
-                            "--params-file", str(params_file), "-p", "publish_clock:=true",
-                            "-p", f"real_time_factor:={real_time_factor!r}"],
-              logs / "simulator.log"),
-        Child(CONTROLLER_NODE, [py, "-m", "viscobeam_ros.ros.controller_nodes", "lqg",
-                                "--ros-args", "--params-file", str(params_file),
-                                "-p", "use_sim_time:=true"],
-              logs / "lqg_controller.log"),
-    ]
+    specs = composition.control_system(CONTROLLER, params_file=str(params_file),
+                                       real_time_factor=real_time_factor, use_sim_time=True,
+                                       record=True, bag=str(bag))
+    return [Child(spec.executable, spec.command(sys.executable), logs / f"{spec.executable}.log")
+            for spec in specs]
 
 
 def launch_environment(domain: int) -> dict[str, str]:

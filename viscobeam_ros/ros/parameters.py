@@ -21,16 +21,29 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
     ParameterType
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 
-from ..io.config import ros_params_file, yaml_scalar
+from ..io.config import find_config, load_config, ros_params_file, yaml_scalar
 from ..model.parameters import ParameterError, ParameterSpec, parameter_specs
 from ..sim.integrators import INTEGRATORS
 from ..sim.simulator import Simulator
+from .composition import SIMULATOR_NODE
 
 #: The core's default integrator (that of ``Simulator`` and ``simulate``), not restated here.
 DEFAULT_INTEGRATOR = inspect.signature(Simulator).parameters["integrator"].default
 
-#: Name of the node (and the key of its section in a params file).
-NODE_NAME = "viscobeam_simulator"
+#: Name of the node.
+NODE_NAME = SIMULATOR_NODE
+#: Key of the simulator's section in ``config/params.yaml``: the node of that name in any
+#: namespace (``/**`` alone would also reach the controllers, whose ``rate_hz`` and
+#: ``voltage_limit`` mean something else).
+PARAMS_FILE_KEY = f"/**/{NODE_NAME}"
+#: Name of the parameter naming a core YAML model config (simulator and LQG controller).
+CONFIG_FILE = "config_file"
+#: Its spec: the model keys default to the file's values, and override them.
+CONFIG_SPEC = ParameterSpec(CONFIG_FILE, "", str, "",
+                            "core YAML model config (e.g. soft_arm.yaml: a path, or a file "
+                            "name in share/viscobeam_ros/config) giving the defaults of the "
+                            "model keys; empty: the core defaults; the dotted model keys "
+                            "override it")
 
 #: Run-time policy: takes effect at the next tick.
 LIVE = "live"
@@ -55,6 +68,7 @@ READ_ONLY_REASONS = {
     "publish_clock": "it fixes the time origin of the stamps (0 with /clock, else start time)",
     "start_paused": "it only describes the start",
     "beam.segments": "it changes the size of the state vector",
+    CONFIG_FILE: "it gives the model keys their values at start",
 }
 
 #: The node's own parameters (the model keys follow from the core).
@@ -76,6 +90,7 @@ NODE_SPECS = (
                    "publish /clock with the simulation time (stamps then start at 0); "
                    "needed by use_sim_time nodes whenever real_time_factor != 1"),
      READ_ONLY),
+    (CONFIG_SPEC, READ_ONLY),
     (ParameterSpec("start_paused", False, bool, "",
                    "start with integration paused (resume with ~/pause false or use ~/step)"),
      READ_ONLY),
@@ -101,8 +116,9 @@ NODE_SPECS = (
                    "hub angle of the rest state at start and after ~/reset"),
      NEXT_RESET),
     (ParameterSpec("marker_rate_hz", 30.0, float, "Hz",
-                   "rate of the beam marker in simulation time (every round(rate_hz / "
-                   "marker_rate_hz) ticks); 0 disables it", low=0.0, high=1000.0),
+                   "rate of the visualisation outputs beam/marker and beam/joint_states in "
+                   "simulation time (every round(rate_hz / marker_rate_hz) ticks); 0 "
+                   "disables them", low=0.0, high=1000.0),
      LIVE),
     (ParameterSpec("marker_deflection_scale", 1.0, float, "",
                    "exaggeration of the deflection drawn by the marker (marker only)",
@@ -215,6 +231,22 @@ def declare(node, param: RosParameter, default: Any = None,
     return spec.check(value)  # open bounds, choices, finiteness
 
 
+def config_values(path: str) -> dict[str, Any]:
+    """The model keys of config file ``path`` (``""``: the core defaults), flat.
+
+    Raises
+    ------
+    ParameterError
+        If the file cannot be found or read or is not a valid config; the message names
+        :data:`CONFIG_FILE`.
+    """
+    try:
+        params = load_config(find_config(path)) if path else load_config()
+    except ParameterError as exc:
+        raise ParameterError(f"parameter {CONFIG_FILE}: {exc}") from None
+    return params.to_flat()
+
+
 def ros_type_name(value: Any) -> str:
     """The ROS parameter type name of a Python value (``double``, ``integer``, ...)."""
     for kind, name in ((bool, "bool"), (int, "integer"), (float, "double"), (str, "string")):
@@ -287,12 +319,14 @@ def render_params_yaml() -> str:
         "(viscobeam_ros/model/parameters.py), the one source of truth for defaults and ranges:",
         "  python -m viscobeam_ros.ros.parameters > config/params.yaml",
         "Use: ros2 run viscobeam_ros simulator --ros-args --params-file <this file>",
+        f"The section {PARAMS_FILE_KEY} reaches the simulator in any namespace (__ns:=/arm1)",
+        "and no other node (the controllers' rate_hz and voltage_limit mean something else).",
         "Floating-point parameters must be written with a '.', e.g. 2.0 (ROS types are strict).")
     params = ros_parameters()
     comments = {name: (p.spec.description,
                        f"  allowed: {allowed_text(p.spec)}; {p.runtime_text()}")
                 for name, p in params.items()}
-    return ros_params_file(NODE_NAME, {name: p.spec.default for name, p in params.items()},
+    return ros_params_file(PARAMS_FILE_KEY, {name: p.spec.default for name, p in params.items()},
                            comments, header)
 
 

@@ -16,26 +16,27 @@ import time
 from dataclasses import dataclass
 from typing import Any, Sequence
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos_overriding_options import QoSOverridingOptions
 from rosbags.typesys import Stores, get_typestore
 
 from ..io import bags, topics
+from .composition import RECORDER_NODE
+from .diagnostics import OK, QOS_OVERRIDE_PREFIX, QOS_OVERRIDES, Diagnostics
 from .process import (EXIT_BAD_PARAMETER, EXIT_FAILURE, EXIT_OK, StartupError,
                       plain_arguments, run_node)
 
-NODE_NAME = "recorder"
+NODE_NAME = RECORDER_NODE
 #: Period of the graph poll that finds the types of topics given without one, s (steady).
 DISCOVERY_PERIOD = 0.1
-#: Topic of the recording status (``diagnostic_msgs/DiagnosticArray``), its period (s,
-#: steady clock; also published when a topic's first message is written) and depth.
-TOPIC_STATUS = "diagnostics"
+#: Topic of the recording status (``diagnostic_msgs/DiagnosticArray``) and its period (s,
+#: steady clock; also published when a topic's first message is written).
+TOPIC_STATUS = topics.DIAGNOSTICS
 STATUS_PERIOD = 1.0
-STATUS_DEPTH = 10
 #: Default history depth of the subscriptions (1 s of a 1 kHz topic between two takes).
 DEFAULT_QOS_DEPTH = 1000
 #: Largest accepted ``qos_depth``.
@@ -180,7 +181,7 @@ class RecorderNode(Node):
                 self._subscribe(topic, self.get_publishers_info_by_topic(topic.name))
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._discovery = self.create_timer(DISCOVERY_PERIOD, self._discover, clock=steady)
-        self._pub_status = self.create_publisher(DiagnosticArray, TOPIC_STATUS, STATUS_DEPTH)
+        self._diag = Diagnostics(self, "recording", "viscobeam_ros recorder")
         self._status_timer = self.create_timer(STATUS_PERIOD, self.publish_status, clock=steady)
         self._discover()
         self.get_logger().info(
@@ -271,8 +272,18 @@ class RecorderNode(Node):
             topic.msgtype = types[0]
             self._subscribe(topic, endpoints)
 
+    def _overridden(self, topic: _Recorded) -> list:
+        """The QoS policies of ``topic``'s subscription given as ``qos_overrides`` parameters."""
+        given = getattr(self, "_parameter_overrides", {})
+        prefix = f"{QOS_OVERRIDE_PREFIX}{topic.name}.subscription."
+        return [kind for kind in QOS_OVERRIDES.policy_kinds
+                if f"{prefix}{kind.name.lower()}" in given]
+
     def _adapt(self, topic: _Recorded) -> None:
-        """Re-subscribe best effort if a best-effort publisher of ``topic`` has appeared."""
+        """Re-subscribe best effort if a best-effort publisher of ``topic`` has appeared
+        (unless its reliability is given as a QoS override)."""
+        if any(kind.name == "RELIABILITY" for kind in self._overridden(topic)):
+            return
         endpoints = self.get_publishers_info_by_topic(topic.name)
         if all(e.qos_profile.reliability == ReliabilityPolicy.RELIABLE for e in endpoints):
             return
@@ -287,10 +298,14 @@ class RecorderNode(Node):
     def _subscribe(self, topic: _Recorded, endpoints) -> None:
         msg_class = _message_class(topic.msgtype)
         qos = adapted_qos(endpoints, self._depth)
-        topic.reliable = qos.reliability == ReliabilityPolicy.RELIABLE
+        # the override parameters are declared by the first subscription; a re-subscription
+        # applies only those the user gave (the declared defaults are the old adaptation)
+        options = QOS_OVERRIDES if topic.subscription is None \
+            else QoSOverridingOptions(self._overridden(topic))
         topic.subscription = self.create_subscription(
             msg_class, topic.name, lambda data, info, t=topic: self._on_message(t, data, info),
-            qos, raw=True)
+            qos, raw=True, qos_overriding_options=options)
+        topic.reliable = topic.subscription.qos_profile.reliability == ReliabilityPolicy.RELIABLE
         self._subscribed.append(topic)
         self.get_logger().info(f"subscribed to {topic.name} ({topic.msgtype}, "
                                f"{qos.reliability.name.lower()}, depth {qos.depth})")
@@ -337,7 +352,8 @@ class RecorderNode(Node):
                 topic.topic_id = self.bag.add_topic(
                     topic.name, topic.msgtype,
                     offered_qos(self.get_publishers_info_by_topic(topic.name)))
-            self.bag.write(topic.topic_id, stamp, data)
+            # publish_time: the publisher's source timestamp, as rosbag2 records it
+            self.bag.write(topic.topic_id, stamp, data, info.get("source_timestamp") or None)
         topic.count += 1
         if topic.count == 1:  # tell at once that this topic is being recorded
             self.publish_status()
@@ -353,23 +369,16 @@ class RecorderNode(Node):
         return 0.0 if self._sim_time else BATCH_PERIOD
 
     def publish_status(self) -> None:
-        """Publish the recording status on ``diagnostics`` (messages per topic so far)."""
+        """Publish the recording status on ``/diagnostics`` (messages per topic so far)."""
         with self._lock:
             closed = self._closed
             files = self.bag.file_count
         counts = {t.name: t.count for t in self._topics.values()}
         total = sum(counts.values())
-        status = DiagnosticStatus(
-            level=DiagnosticStatus.OK, name=f"{self.get_name()}: recording",
-            hardware_id="viscobeam_ros recorder",
-            message=(f"{'closed' if closed else 'recording'}: {total} messages in {files} "
-                     f"file{'s' if files != 1 else ''} of {self.bag.path}"),
-            values=[KeyValue(key="bag", value=str(self.bag.path)),
-                    KeyValue(key="files", value=str(files))]
-            + [KeyValue(key=name, value=str(n)) for name, n in counts.items()])
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._pub_status.publish(msg)
+        self._diag.publish(
+            OK, f"{'closed' if closed else 'recording'}: {total} messages in {files} "
+                f"file{'s' if files != 1 else ''} of {self.bag.path}",
+            {"bag": str(self.bag.path), "files": str(files), **counts})
 
     # -- closing ----------------------------------------------------------------------------
     @property

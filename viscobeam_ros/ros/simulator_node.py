@@ -9,28 +9,22 @@ docs/simulator.md.
 
 from __future__ import annotations
 
-import array
 import difflib
 import math
 import sys
 import threading
 import time
 from contextlib import contextmanager
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rosgraph_msgs.msg import Clock as ClockMsg
-from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import SetBool, Trigger
-from visualization_msgs.msg import Marker
 
 from ..io import topics
 from ..model.parameters import ArmParameters, ParameterError
@@ -38,8 +32,10 @@ from ..model.system import ArmSystem
 from ..sim.integrators import IntegrationError
 from ..sim.simulator import Simulator
 from . import parameters as rp
+from .diagnostics import ERROR, OK, QOS_OVERRIDE_PREFIX, QOS_OVERRIDES, WARN, Diagnostics
 from .loop_stats import LoopStats
 from .process import EXIT_BAD_PARAMETER, StartupError, plain_arguments, run_node
+from .sim_outputs import OutputSettings, SimulatorOutputs
 
 NODE_NAME = rp.NODE_NAME
 
@@ -52,11 +48,12 @@ SERVICE_STEP = "~/step"
 # -- named constants ------------------------------------------------------------------------
 #: History depth of the commands (only the newest matters: zero-order hold).
 QUEUE_DEPTH = 10
-#: History depth of the per-tick sensor publications: 0.1 s at 1 kHz, so a reliable
-#: subscriber that falls behind for a moment (a loaded machine, a recorder) loses nothing.
-SENSOR_QUEUE_DEPTH = 100
 #: Wall-clock period of the diagnostics message and of the overrun log check, s.
 DIAGNOSTICS_PERIOD = 1.0
+#: Task name of the diagnostics status (``<node>: simulation loop``).
+DIAGNOSTICS_TASK = "simulation loop"
+#: Answer of ~/pause (resume) and ~/step while a lifecycle simulator is inactive.
+INACTIVE_TEXT = "inactive: activate the node first (lifecycle transition activate)"
 #: Minimum interval between two warnings of the same kind (rejected commands, overruns), s.
 WARN_THROTTLE = 5.0
 #: A backlog longer than this (wall time, s) is not caught up: the schedule is re-anchored
@@ -72,42 +69,28 @@ IDLE_POLL = 0.05
 #: Python thread switch interval set by main(): lets the loop thread take the GIL from the
 #: executor thread within this time (the default, 5 ms, would be 5 ticks of jitter).
 SWITCH_INTERVAL = 2.5e-4
-#: Parameters rclpy declares itself, and override prefixes that are not parameters of ours.
+#: Parameters rclpy declares itself, and override prefixes that are not parameters of ours
+#: (QoS overrides of entities this node does not have may be meant for another node).
 _FOREIGN_PARAMETERS = ("use_sim_time", "start_type_description_service")
-_FOREIGN_PREFIXES = ("qos_overrides.",)
+_FOREIGN_PREFIXES = (QOS_OVERRIDE_PREFIX,)
 _NS = 1_000_000_000
-#: Bytes of the root deflection (w_0 = 0, clamped) prepended to the profile arrays.
-_ZERO_DOUBLE = bytes(8)
 
 
-class SimulatorNode(Node):
-    """The simulator: the model core driven at a fixed rate on the ROS graph.
+class SimulationMixin:
+    """The simulator's behaviour on any rclpy node class (plain or lifecycle).
 
-    Parameters
-    ----------
-    node_name : str, optional
-        Node name (default ``viscobeam_simulator``).
-    **kwargs
-        Passed to :class:`rclpy.node.Node` (``context``, ``namespace``,
-        ``parameter_overrides``, ``cli_args``, ...).
-
-    Raises
-    ------
-    ParameterError
-        If a parameter given at start (params file, ``-p``, ``parameter_overrides``) has the
-        wrong type or an invalid value, or the model they describe is inconsistent; the message
-        is one line that names the parameter.
-
-    Notes
-    -----
-    The loop thread starts at the end of the constructor; :meth:`destroy_node` stops it.
-    Simulation time is ``ticks * dt`` (``dt = 1 / rate_hz``); every message of one tick
-    carries the stamp ``origin + ticks * dt`` where ``origin`` is 0 with ``publish_clock``
-    and the node clock's time at start otherwise.
+    :meth:`_setup` declares the parameters; :meth:`_build` makes the model, the interface and
+    the loop thread; :meth:`_teardown` undoes :meth:`_build`.  The loop ticks only while
+    :attr:`_active` (always for :class:`SimulatorNode`; between activate and deactivate for
+    the lifecycle node).
     """
 
-    def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
-        super().__init__(node_name, **kwargs)
+    #: Whether the loop may tick (the lifecycle node clears it while inactive).
+    _active = True
+
+    # -- phases -----------------------------------------------------------------------------
+    def _setup(self) -> None:
+        """Locks and events, then every parameter declared with its descriptor."""
         self._params = rp.ros_parameters()
         # _state_lock: the simulation (Simulator object, tick count, publication order); held
         # for a whole tick by whoever ticks (loop thread, ~/step) and by reset and rebuilds.
@@ -117,8 +100,22 @@ class SimulatorNode(Node):
         self._lock = threading.RLock()
         self._stop = threading.Event()
         self._wake = threading.Event()
-        values = self._declare_parameters()
-        self._values = values
+        self._sim: Simulator | None = None
+        self._thread: threading.Thread | None = None
+        self._values = self._declare_parameters()
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+
+    def _build(self, create_publisher: Callable | None = None,
+               destroy_publisher: Callable | None = None) -> None:
+        """Model, simulator, interface, first publication, loop thread (from the parameters).
+
+        Raises
+        ------
+        ParameterError
+            If the model the parameters describe is inconsistent (names the key).
+        """
+        values = self._values
         self._model = ArmParameters().with_values(
             {k: v for k, v in values.items() if self._params[k].model})
         system = ArmSystem(self._model, drive="motor")  # ParameterError names the key
@@ -130,13 +127,15 @@ class SimulatorNode(Node):
         self._paused = values["start_paused"]
         self._failure: str | None = None
         self._reanchor = True
+        self._stats = LoopStats()
+        self._out = SimulatorOutputs(self, values["publish_clock"], create_publisher,
+                                     destroy_publisher)
         self._apply_live_values()
         self._clear_commands()
-        self._stats = LoopStats()
         self._make_interface()
-        self.add_on_set_parameters_callback(self._validate_parameters)
-        self.add_post_set_parameters_callback(self._apply_parameters)
+        self._out.publish_description(self._model)
         self._publish(self._sim.x, np.zeros(2), 0)
+        self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="viscobeam-loop", daemon=True)
         self._thread.start()
         self.get_logger().info(
@@ -148,6 +147,28 @@ class SimulatorNode(Node):
         if values["real_time_factor"] != 1.0 and not values["publish_clock"]:
             self.get_logger().warn("real_time_factor != 1 without publish_clock: nodes on "
                                    "the wall clock will see stamps drift from their time")
+
+    def _teardown(self) -> None:
+        """Stop the loop thread and destroy the interface (the parameters stay)."""
+        self._stop.set()
+        self._wake.set()
+        thread, self._thread = self._thread, None
+        if thread is not None and thread.is_alive() and thread is not threading.current_thread():
+            thread.join(timeout=2.0)
+        if self._sim is None:
+            return
+        for entity in self._entities:
+            kind, handle = entity
+            getattr(self, f"destroy_{kind}")(handle)
+        self._out.destroy()
+        self._diag.destroy()
+        with self._state_lock, self._lock:
+            self._sim = None
+
+    @property
+    def built(self) -> bool:
+        """``True`` once the model and the interface exist (a lifecycle node: configured)."""
+        return self._sim is not None
 
     # -- public helpers ---------------------------------------------------------------------
     @property
@@ -197,19 +218,28 @@ class SimulatorNode(Node):
         """
         return self._origin_ns + (ticks * _NS + self._rate // 2) // self._rate
 
+    @property
+    def robot_description(self) -> str:
+        """The URDF last published on ``robot_description``."""
+        return self._out.description_text
+
     def destroy_node(self) -> None:
         """Stop the loop thread, then destroy the node."""
-        self._stop.set()
-        self._wake.set()
-        thread = getattr(self, "_thread", None)
-        if thread is not None and thread.is_alive() and thread is not threading.current_thread():
-            thread.join(timeout=2.0)
+        if hasattr(self, "_stop"):
+            self._teardown()
         super().destroy_node()
 
     # -- parameters -------------------------------------------------------------------------
     def _declare_parameters(self) -> dict[str, Any]:
-        """Declare every parameter with its descriptor; return the validated values."""
-        values = {name: rp.declare(self, param) for name, param in self._params.items()}
+        """Declare every parameter with its descriptor; return the validated values.
+
+        ``config_file`` first: the model keys default to its values.
+        """
+        path = rp.declare(self, self._params[rp.CONFIG_FILE])
+        defaults = rp.config_values(path)
+        values = {name: path if name == rp.CONFIG_FILE else
+                  rp.declare(self, param, defaults.get(name))
+                  for name, param in self._params.items()}
         overrides = getattr(self, "_parameter_overrides", {})
         unknown = [k for k in overrides if k not in self._params and
                    k not in _FOREIGN_PARAMETERS and not k.startswith(_FOREIGN_PREFIXES)]
@@ -232,8 +262,10 @@ class SimulatorNode(Node):
                 return SetParametersResult(successful=False, reason=str(exc))
         model_changes = {k: v for k, v in changes.items() if self._params[k].model}
         if model_changes:
+            model = self._model if self.built else ArmParameters().with_values(
+                {k: v for k, v in self._values.items() if self._params[k].model})
             try:
-                ArmSystem(self._model.with_values(model_changes), drive="motor")
+                ArmSystem(model.with_values(model_changes), drive="motor")
             except ParameterError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
@@ -243,6 +275,9 @@ class SimulatorNode(Node):
         changes = {p.name: self._params[p.name].spec.check(p.value)
                    for p in parameters if p.name in self._params}
         if not changes:
+            return
+        if not self.built:  # a lifecycle node before configure: used when it is configured
+            self._values.update(changes)
             return
         model_changes = {k: v for k, v in changes.items() if self._params[k].model}
         rebuild = [k for k in changes if self._params[k].policy == rp.REBUILD]
@@ -255,6 +290,7 @@ class SimulatorNode(Node):
                     else self._sim.system
                 self._sim = self._make_simulator(system, self._sim.x)
             self._apply_live_values()
+            self._out.publish_description(self._model)
         for key, value in changes.items():
             what = "model rebuilt at the current state" if key in rebuild else \
                 rp.POLICY_TEXT[self._params[key].policy]
@@ -288,44 +324,31 @@ class SimulatorNode(Node):
         self._voltage_limit = v["voltage_limit"]
         self._disturbance_limit = v["disturbance_limit"]
         marker_rate = v["marker_rate_hz"]
-        self._marker_every = max(1, round(self._rate / marker_rate)) if marker_rate > 0 else 0
-        self._marker_scale = v["marker_deflection_scale"]
-        self._joint_name = v["joint_name"]
-        self._frame_id = v["frame_id"]
+        self._out.configure(OutputSettings(
+            v["joint_name"], v["frame_id"],
+            max(1, round(self._rate / marker_rate)) if marker_rate > 0 else 0,
+            v["marker_deflection_scale"]), self._model.beam.segments)
 
     # -- interface --------------------------------------------------------------------------
     def _make_interface(self) -> None:
-        qos = QoSProfile(depth=SENSOR_QUEUE_DEPTH)
+        """Subscriptions, services and the diagnostics (publications: :attr:`_out`)."""
         # Best effort accepts reliable and best-effort publishers alike.
         cmd_qos = QoSProfile(depth=QUEUE_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT)
-        self._pub_joint = self.create_publisher(JointState, topics.JOINT_STATES, qos)
-        self._pub_tip = self.create_publisher(Float64, topics.TIP, qos)
-        self._pub_current = self.create_publisher(Float64, topics.CURRENT, qos)
-        self._pub_profile = self.create_publisher(JointState, topics.PROFILE, qos)
-        self._pub_marker = self.create_publisher(Marker, topics.MARKER, qos)
-        self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos)
-        self._pub_clock = (self.create_publisher(ClockMsg, topics.CLOCK, QoSProfile(depth=1))
-                           if self._values["publish_clock"] else None)
-        self.create_subscription(Float64, topics.VOLTAGE, self._on_voltage, cmd_qos)
-        self.create_subscription(Float64, topics.DISTURBANCE, self._on_disturbance, cmd_qos)
-        self.create_service(Trigger, SERVICE_RESET, self._on_reset)
-        self.create_service(SetBool, SERVICE_PAUSE, self._on_pause)
-        self.create_service(Trigger, SERVICE_STEP, self._on_step)
-        # Steady clock: diagnostics report wall-clock behaviour even with use_sim_time.
-        self._diag_timer = self.create_timer(DIAGNOSTICS_PERIOD, self._on_diagnostics,
-                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
-        n = self._sim.system.layout.n
-        self._msg_joint = JointState()
-        self._msg_tip = Float64()
-        self._msg_current = Float64()
-        self._msg_clock = ClockMsg()
-        self._msg_profile = JointState(name=[f"w_{i}" for i in range(n + 1)])
-        self._msg_marker = Marker(ns="viscobeam", id=0, type=Marker.LINE_STRIP,
-                                  action=Marker.ADD)
-        self._msg_marker.pose.orientation.w = 1.0
-        self._msg_marker.scale.x = 0.01
-        self._msg_marker.color.r, self._msg_marker.color.g = 0.1, 0.6
-        self._msg_marker.color.b, self._msg_marker.color.a = 0.9, 1.0
+        self._entities = [
+            ("subscription", self.create_subscription(
+                Float64, topics.VOLTAGE, self._on_voltage, cmd_qos,
+                qos_overriding_options=QOS_OVERRIDES)),
+            ("subscription", self.create_subscription(
+                Float64, topics.DISTURBANCE, self._on_disturbance, cmd_qos,
+                qos_overriding_options=QOS_OVERRIDES)),
+            ("service", self.create_service(Trigger, SERVICE_RESET, self._on_reset)),
+            ("service", self.create_service(SetBool, SERVICE_PAUSE, self._on_pause)),
+            ("service", self.create_service(Trigger, SERVICE_STEP, self._on_step)),
+            # Steady clock: diagnostics report wall-clock behaviour even with use_sim_time.
+            ("timer", self.create_timer(DIAGNOSTICS_PERIOD, self._on_diagnostics,
+                                        clock=Clock(clock_type=ClockType.STEADY_TIME))),
+        ]
+        self._diag = Diagnostics(self, DIAGNOSTICS_TASK, "viscobeam_ros simulator")
 
     def _clear_commands(self) -> None:
         """Latched inputs back to zero (lock held or in __init__)."""
@@ -387,6 +410,10 @@ class SimulatorNode(Node):
         return response
 
     def _on_pause(self, request: SetBool.Request, response: SetBool.Response):
+        if not request.data and not self._active:
+            response.success = False
+            response.message = INACTIVE_TEXT
+            return response
         # The state lock: a tick in progress finishes first, none starts after the answer.
         with self._exclusive_state(), self._lock:
             self._paused = bool(request.data)
@@ -404,7 +431,10 @@ class SimulatorNode(Node):
         with self._exclusive_state():
             with self._lock:
                 paused, failure = self._paused, self._failure
-            if not paused:
+            if not self._active:
+                response.success = False
+                response.message = INACTIVE_TEXT
+            elif not paused:
                 response.success = False
                 response.message = "not paused: call ~/pause with data: true first"
             elif failure is not None:
@@ -442,7 +472,7 @@ class SimulatorNode(Node):
         period = 0.0
         while not self._stop.is_set():
             with self._lock:
-                runnable = not self._paused and self._failure is None
+                runnable = not self._paused and self._failure is None and self._active
                 if self._reanchor or not runnable:
                     self._reanchor = False
                     anchor_ns, anchor_tick = time.monotonic_ns(), self._ticks
@@ -488,7 +518,7 @@ class SimulatorNode(Node):
         thread -- when paused meanwhile.
         """
         with self._lock:
-            if self._failure is not None or (from_loop and self._paused):
+            if self._failure is not None or (from_loop and (self._paused or not self._active)):
                 return False
             k = self._ticks
             voltage = self._voltage
@@ -516,54 +546,9 @@ class SimulatorNode(Node):
         return True
 
     def _publish(self, x: np.ndarray, u: np.ndarray, tick: int) -> None:
-        """Publish every output of state ``x`` (tick ``tick``) with one stamp (state lock held).
-
-        Messages are reused (rclpy serialises them in ``publish``); a topic without any
-        subscriber is skipped, which costs nothing observable and saves the serialisation.
-        """
-        system = self._sim.system
-        lay = system.layout
+        """Publish every output of state ``x`` (tick ``tick``) with one stamp (state lock held)."""
         sec, nanosec = divmod(self.stamp_ns(tick), _NS)
-        if self._pub_joint.get_subscription_count():
-            js = self._msg_joint
-            js.header.stamp.sec, js.header.stamp.nanosec = sec, nanosec
-            js.name = [self._joint_name]
-            js.position = array.array("d", (x[lay.theta],))
-            js.velocity = array.array("d", (x[lay.omega],))
-            js.effort = array.array("d", (system.hub_torque(x, u),))
-            self._pub_joint.publish(js)
-        if self._pub_tip.get_subscription_count():
-            self._msg_tip.data = float(x[lay.tip])
-            self._pub_tip.publish(self._msg_tip)
-        if self._pub_current.get_subscription_count():
-            self._msg_current.data = float(x[0])
-            self._pub_current.publish(self._msg_current)
-        if self._pub_profile.get_subscription_count():
-            profile = self._msg_profile
-            profile.header.stamp.sec, profile.header.stamp.nanosec = sec, nanosec
-            profile.position = array.array("d", _ZERO_DOUBLE + x[lay.w].tobytes())
-            profile.velocity = array.array("d", _ZERO_DOUBLE + x[lay.wdot].tobytes())
-            self._pub_profile.publish(profile)
-        if (self._marker_every and tick % self._marker_every == 0
-                and self._pub_marker.get_subscription_count()):
-            self._publish_marker(x, sec, nanosec)
-        if self._pub_clock is not None and self._pub_clock.get_subscription_count():
-            clock = self._msg_clock
-            clock.clock.sec, clock.clock.nanosec = sec, nanosec
-            self._pub_clock.publish(clock)
-
-    def _publish_marker(self, x: np.ndarray, sec: int, nanosec: int) -> None:
-        system = self._sim.system
-        xs, ws = system.deflection_profile(x)
-        theta = x[system.layout.theta]
-        c, s = math.cos(theta), math.sin(theta)
-        ws = ws * self._marker_scale
-        marker = self._msg_marker
-        marker.header.stamp.sec, marker.header.stamp.nanosec = sec, nanosec
-        marker.header.frame_id = self._frame_id
-        marker.points = [Point(x=float(c * a - s * b), y=float(s * a + c * b), z=0.0)
-                         for a, b in zip(xs, ws)]
-        self._pub_marker.publish(marker)
+        self._out.publish(self._sim.system, x, u, tick, sec, nanosec)
 
     # -- diagnostics ------------------------------------------------------------------------
     def _on_diagnostics(self) -> None:
@@ -578,18 +563,20 @@ class SimulatorNode(Node):
             window = self._stats.take(now, ticks, self._dt)
         stats = self._stats
         if failure is not None:
-            level, message = DiagnosticStatus.ERROR, f"integration stopped: {failure}"
+            level, message = ERROR, f"integration stopped: {failure}"
+        elif not self._active:
+            level, message = OK, "inactive"
         elif window.overruns:
-            level = DiagnosticStatus.WARN
+            level = WARN
             message = f"{window.overruns} overruns in the last {window.wall:.1f} s"
             self.get_logger().warn(
                 f"{window.overruns} overrun(s) in the last {window.wall:.1f} s "
                 f"({stats.overruns} total, max lateness {stats.max_late_ns / 1e6:.2f} ms)",
                 throttle_duration_sec=WARN_THROTTLE)
         elif paused:
-            level, message = DiagnosticStatus.OK, "paused"
+            level, message = OK, "paused"
         else:
-            level, message = DiagnosticStatus.OK, f"running at {window.rtf:.3f}x real time"
+            level, message = OK, f"running at {window.rtf:.3f}x real time"
         values = {
             "sim_time_s": f"{ticks * self._dt:.6f}", "ticks": str(ticks),
             "rate_hz": str(self._rate), "real_time_factor_target": f"{rtf:g}",
@@ -611,12 +598,39 @@ class SimulatorNode(Node):
             "newton_iterations_mean": f"{iterations.mean_iterations:.3f}",
             "newton_unconverged": str(iterations.unconverged),
         }
-        status = DiagnosticStatus(level=level, name=f"{self.get_name()}: simulation loop",
-                                  message=message, hardware_id="viscobeam_ros simulator",
-                                  values=[KeyValue(key=k, value=v) for k, v in values.items()])
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._pub_diag.publish(msg)
+        self._diag.publish(level, message, values)
+
+
+class SimulatorNode(SimulationMixin, Node):
+    """The simulator: the model core driven at a fixed rate on the ROS graph.
+
+    Parameters
+    ----------
+    node_name : str, optional
+        Node name (default ``viscobeam_simulator``).
+    **kwargs
+        Passed to :class:`rclpy.node.Node` (``context``, ``namespace``,
+        ``parameter_overrides``, ``cli_args``, ...).
+
+    Raises
+    ------
+    ParameterError
+        If a parameter given at start (params file, ``-p``, ``parameter_overrides``) has the
+        wrong type or an invalid value, or the model they describe is inconsistent; the message
+        is one line that names the parameter.
+
+    Notes
+    -----
+    The loop thread starts at the end of the constructor; :meth:`destroy_node` stops it.
+    Simulation time is ``ticks * dt`` (``dt = 1 / rate_hz``); every message of one tick
+    carries the stamp ``origin + ticks * dt`` where ``origin`` is 0 with ``publish_clock``
+    and the node clock's time at start otherwise.
+    """
+
+    def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        self._setup()
+        self._build()
 
 
 def main(args: list[str] | None = None) -> int:
@@ -625,6 +639,26 @@ def main(args: list[str] | None = None) -> int:
     SIGINT and SIGTERM stop the node cleanly (status 0); a bad parameter at start prints one
     line naming it and returns :data:`EXIT_BAD_PARAMETER`.
     """
+    return run_simulator(args, "simulator", SimulatorNode,
+                         f"Node {NODE_NAME}: HIL simulator of the viscoelastic flexible arm "
+                         f"(see docs/simulator.md).")
+
+
+def run_simulator(args: list[str] | None, executable: str, build: Callable[[], Node],
+                  summary: str) -> int:
+    """The process of a simulator executable: ``--help``, argument checks, then the node.
+
+    Parameters
+    ----------
+    args : list of str or None
+        Command line (``sys.argv`` if ``None``).
+    executable : str
+        Name in the usage line.
+    build : callable
+        Builds the node (:class:`SimulatorNode` or the lifecycle node).
+    summary : str
+        ``--help``'s description.
+    """
     argv = list(sys.argv if args is None else args)
     try:
         plain = plain_arguments(argv)
@@ -632,16 +666,14 @@ def main(args: list[str] | None = None) -> int:
         print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_PARAMETER
     if any(a in ("-h", "--help") for a in plain):
-        print(rp.usage_text("simulator", f"Node {NODE_NAME}: HIL simulator of the viscoelastic "
-                            "flexible arm (see docs/simulator.md).",
-                            rp.ros_parameters().values()))
+        print(rp.usage_text(executable, summary, rp.ros_parameters().values()))
         return 0
     if plain:
         print(f"{NODE_NAME}: error: unexpected argument(s) {' '.join(plain)} (parameters go "
               f"after --ros-args, see --help)", file=sys.stderr)
         return EXIT_BAD_PARAMETER
     sys.setswitchinterval(SWITCH_INTERVAL)
-    return run_node(argv, NODE_NAME, SimulatorNode, errors=(ParameterError,), poll=IDLE_POLL)
+    return run_node(argv, NODE_NAME, build, errors=(ParameterError,), poll=IDLE_POLL)
 
 
 if __name__ == "__main__":
