@@ -15,6 +15,7 @@ from ..control.closed_loop import (DEFAULT_SETTLING_BAND, ClosedLoopResult, clos
                                    controller_steps, manoeuvre_metrics)
 from ..control.controllers import make_controller
 from ..control.design import CONTROLLERS
+from ..control.trajectory import MinimumJerk, parse_profile
 from ..io.config import parse_overrides
 from ..io.tables import write_table
 from ..model.parameters import ParameterError
@@ -42,6 +43,10 @@ def _control_arguments(parser: argparse.ArgumentParser) -> None:
                      help="hub-angle reference from t = 0, rad (the arm starts at rest at 0)")
     run.add_argument("--duration", metavar="T", type=positive_float, required=True,
                      help="simulated time, s")
+    run.add_argument("--profile", metavar="PROFILE", default="step",
+                     help="reference: step (to --target at t = 0, the default) or "
+                          "minimum-jerk:T (a minimum-jerk move from 0 to --target in T s, "
+                          "tracked with the model's feed-forward by the LQG)")
     run.add_argument("--dt", metavar="DT", type=positive_float, default=DEFAULT_DT,
                      help=f"simulator step (and CSV row interval), s (default {DEFAULT_DT:g}); "
                           f"the controller period must be a multiple of it")
@@ -101,6 +106,11 @@ def run_control(args: argparse.Namespace) -> int:
         raise CliError(str(exc)) from None
     if args.target == 0.0:
         raise CliError("argument --target: must differ from the initial hub angle 0 rad")
+    try:
+        profile, move_time = parse_profile(args.profile)
+    except ValueError as exc:
+        raise CliError(f"argument --profile: {exc}") from None
+    reference = args.target if move_time is None else MinimumJerk(0.0, args.target, move_time)
     residual_from = args.duration / 2 if args.residual_from is None else args.residual_from
     if not 0.0 <= residual_from < args.duration:
         raise CliError(f"argument --residual-from: {residual_from:g} s is not within the run "
@@ -108,7 +118,7 @@ def run_control(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     try:
         with progress(args._parser.prog) as bar:
-            result = closed_loop(system, controller, args.target, args.duration, args.dt,
+            result = closed_loop(system, controller, reference, args.duration, args.dt,
                                  progress=bar)
     except IntegrationError as exc:
         raise CliError(f"integration failed: {exc}", status=EXIT_FAILURE) from None
@@ -140,8 +150,8 @@ def _print_summary(args, controller, metrics, result, wall, output, plot) -> Non
                        for k, v in controller.design.to_flat().items())
     rows = [
         ("controller", f"{args.controller} ({design})"),
-        ("manoeuvre", f"0 -> {m.target:g} rad in {args.duration:g} s, simulator step "
-                      f"{args.dt:g} s, controller every {controller.period:g} s"),
+        ("manoeuvre", f"0 -> {m.target:g} rad ({args.profile}) in {args.duration:g} s, "
+                      f"simulator step {args.dt:g} s, controller every {controller.period:g} s"),
         ("final angle", f"{m.final_theta:.6f} rad (error {100 * m.final_error:.3g} % of the "
                         f"step)"),
         ("settling time", f"{settling} ({100 * m.band:g} % band)"),

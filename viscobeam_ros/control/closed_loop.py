@@ -17,8 +17,9 @@ import numpy as np
 
 from ..model.system import ArmSystem
 from ..sim.simulator import Simulator
-from .controllers import Controller
+from .controllers import Controller, make_controller
 from .design import Measurement
+from .trajectory import MINIMUM_JERK, MinimumJerk, Trajectory
 
 #: Default settling band of :func:`manoeuvre_metrics`, fraction of the step.
 DEFAULT_SETTLING_BAND = 0.02
@@ -77,11 +78,13 @@ def controller_steps(controller_period: float, dt: float) -> int:
     return steps
 
 
-def closed_loop(system: ArmSystem, controller: Controller, target: float, duration: float,
+def closed_loop(system: ArmSystem, controller: Controller, target: float | Trajectory,
+                duration: float,
                 dt: float = 1e-3, x0: np.ndarray | None = None,
                 measurement_delay: int | Sequence[int] = 0,
                 progress: Callable[[int, int], None] | None = None) -> ClosedLoopResult:
-    """Close ``controller`` around the model: a reference step to ``target`` at ``t = 0``.
+    """Close ``controller`` around the model: a reference step to ``target`` at ``t = 0``
+    (or a trajectory, e.g. :class:`~viscobeam_ros.control.trajectory.MinimumJerk`).
 
     The :class:`~viscobeam_ros.sim.simulator.Simulator` advances by ``dt``; every
     ``period / dt`` steps the controller is given the (noise-free) measurement of the state
@@ -93,8 +96,9 @@ def closed_loop(system: ArmSystem, controller: Controller, target: float, durati
         Plant (motor drive).
     controller : Controller
         Reset here (to the initial state) before the run.
-    target : float
-        Hub-angle reference from ``t = 0``, rad.
+    target : float or Trajectory
+        Hub-angle reference from ``t = 0``, rad, or the trajectory to track (sampled at the
+        controller's sample times).
     duration : float
         Run length, s.
     dt : float, optional
@@ -129,7 +133,10 @@ def closed_loop(system: ArmSystem, controller: Controller, target: float, durati
     delays = _sample_delays(measurement_delay, n_steps // every + 1)
     sim = Simulator(system, dt, x0=x0)
     controller.reset(Measurement.from_state(system, sim.x))
-    controller.set_reference(target)
+    if hasattr(target, "sample"):
+        controller.set_trajectory(target)
+    else:
+        controller.set_reference(target)
     rows = np.empty((n_steps + 1, len(ClosedLoopResult.COLUMNS)))
     lay = system.layout
     voltage = 0.0
@@ -264,3 +271,50 @@ def manoeuvre_metrics(t: np.ndarray, theta: np.ndarray, tip_deflection: np.ndarr
         residual_peak=float(np.abs(tip[window]).max()),
         voltage_peak=float(np.abs(volts).max()), band=float(band),
         residual_from=float(residual_from))
+
+
+@dataclass(frozen=True)
+class ProfileRun:
+    """One run of :func:`profile_study`: controller, profile, the run and its metrics."""
+
+    controller: str
+    profile: str
+    result: ClosedLoopResult
+    metrics: ManoeuvreMetrics
+
+
+def profile_study(params, move_time: float, target: float = 1.0, duration: float = 4.0,
+                  residual_from: float = 2.0, dt: float = 1e-3) -> list[ProfileRun]:
+    """A reference step against a minimum-jerk move of ``move_time`` s, for PD and LQG.
+
+    Each controller (default design) closes the loop around the arm with ``params`` for
+    ``duration`` s, once stepping the reference to ``target`` at ``t = 0`` and once tracking
+    :class:`~viscobeam_ros.control.trajectory.MinimumJerk` ``(0, target, move_time)``.  The
+    residual window starts at ``residual_from`` (it should be after the move).  The table of
+    docs/control.md, "Trajectories", is :func:`profile_table` of this study.
+    """
+    system = ArmSystem(params, drive="motor")
+    runs = []
+    for kind in ("pd", "lqg"):
+        for profile, reference in (("step", target),
+                                   (f"{MINIMUM_JERK}:{move_time:g}",
+                                    MinimumJerk(0.0, target, move_time))):
+            result = closed_loop(system, make_controller(kind, params), reference, duration, dt)
+            metrics = manoeuvre_metrics(result.t, result.theta, result.tip_deflection,
+                                        result.voltage, target, residual_from)
+            runs.append(ProfileRun(kind, profile, result, metrics))
+    return runs
+
+
+def profile_table(runs: Sequence[ProfileRun]) -> str:
+    """Markdown table of a :func:`profile_study`: settling, overshoot, tip and voltage."""
+    frm = runs[0].metrics.residual_from
+    rows = ["| controller | reference | settling (2 %) | overshoot | peak tip | residual RMS "
+            f"(t ≥ {frm:g} s) | residual peak | peak voltage |", "|" + "---|" * 8]
+    for run in runs:
+        m = run.metrics
+        rows.append(f"| {run.controller.upper()} | {run.profile} | {m.settling_time:.3f} s | "
+                    f"{100 * m.overshoot:.3g} % | {1e3 * m.tip_peak:.3g} mm | "
+                    f"{1e3 * m.residual_rms:.3g} mm | {1e3 * m.residual_peak:.3g} mm | "
+                    f"{m.voltage_peak:.3g} V |")
+    return "\n".join(rows) + "\n"

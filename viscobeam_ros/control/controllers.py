@@ -19,6 +19,7 @@ from ..model import statespace
 from ..model.parameters import ArmParameters, ParameterError
 from ..model.system import ArmSystem
 from .design import LQGDesign, Measurement, PDDesign, design_class
+from .trajectory import Feedforward, ReferenceSample, Trajectory
 
 #: Most sample periods the LQG estimate is propagated over when updates were skipped; a
 #: longer gap is a stale measurement (the nodes reset the controller).
@@ -45,6 +46,7 @@ class Controller(abc.ABC):
     def __init__(self, design: PDDesign | LQGDesign) -> None:
         self.design = design
         self._reference = 0.0
+        self._trajectory: Trajectory | None = None
         #: Voltage before saturation at the last :meth:`update`, V.
         self.unsaturated_voltage = 0.0
         self.reset()
@@ -61,11 +63,16 @@ class Controller(abc.ABC):
 
     @property
     def reference(self) -> float:
-        """Hub-angle reference ``theta_ref``, rad."""
+        """Hub-angle reference ``theta_ref``, rad (of a trajectory: at the last sample)."""
         return self._reference
 
+    @property
+    def trajectory(self) -> Trajectory | None:
+        """The trajectory being tracked, or ``None`` for a constant reference."""
+        return self._trajectory
+
     def set_reference(self, theta_ref: float) -> None:
-        """Set the hub-angle reference, rad.
+        """Set a constant hub-angle reference (a step), rad; ends any trajectory.
 
         Raises
         ------
@@ -76,6 +83,19 @@ class Controller(abc.ABC):
         if not math.isfinite(value):
             raise ValueError(f"reference must be a finite hub angle in rad, got {theta_ref!r}")
         self._reference = value
+        self._trajectory = None
+
+    def set_trajectory(self, trajectory: Trajectory) -> None:
+        """Track ``trajectory`` (``sample(t)`` at each update's ``t``) from now on."""
+        self._trajectory = trajectory
+
+    def reference_sample(self, t: float) -> ReferenceSample:
+        """The reference at ``t``: the trajectory's sample, or the constant reference."""
+        if self._trajectory is None:
+            return ReferenceSample(self._reference)
+        ref = self._trajectory.sample(t)
+        self._reference = ref.theta
+        return ref
 
     def saturate(self, voltage: float) -> float:
         """``voltage`` clipped to ``+-voltage_limit`` (V); remembers the unclipped value."""
@@ -121,7 +141,8 @@ class PDController(Controller):
         self._previous: tuple[float, float] | None = None
 
     def update(self, t: float, measurement: Measurement) -> float:
-        """``kp e - kd theta_dot + I``, saturated; ``I += ki e dt`` unless that winds up.
+        """``kp e + kd (theta_dot_ref - theta_dot) + I``, saturated; ``I += ki e dt`` unless
+        that winds up (``e = theta_ref - theta``; ``theta_dot_ref`` is 0 for a step).
 
         Without a measured hub rate (``nan``), the backward difference of the hub angle over
         the time since the previous call is used instead.
@@ -141,8 +162,9 @@ class PDController(Controller):
         if not math.isfinite(rate):
             rate = 0.0
         self._previous = (t, theta)
-        error = self._reference - theta
-        voltage = self.saturate(d.kp * error - d.kd * rate + self.integral)
+        ref = self.reference_sample(t)
+        error = ref.theta - theta
+        voltage = self.saturate(d.kp * error + d.kd * (ref.theta_dot - rate) + self.integral)
         if d.ki > 0.0:
             winding_up = (voltage != self.unsaturated_voltage
                           and math.copysign(1.0, error) == math.copysign(1.0, voltage))
@@ -178,13 +200,15 @@ class LQGController(Controller):
 
     Notes
     -----
-    Per sample ``k``: measurement update, control ``V_k = sat(-K (x_post - x_ref))``, time
-    update ``x_prior = A x_post + B_V V_k`` with the saturated voltage.  If ``t`` shows that
-    ``m > 1`` periods have passed since the previous update (a late or skipped sample), the
-    estimate is first propagated over the ``m - 1`` missed periods with the voltage that was
-    held meanwhile (at most :data:`MAX_CATCH_UP_PERIODS`).  The model is in deviations about
-    rest at ``theta = 0`` with ``V = 0``; the dynamics do not depend on ``theta``, so the
-    deviation of the hub angle is the hub angle itself.
+    Per sample ``k``: measurement update, control ``V_k = sat(V_ff - K (x_post - x_ref))``,
+    time update ``x_prior = A x_post + B_V V_k`` with the saturated voltage.  For a constant
+    reference ``x_ref = theta_ref e_theta`` and ``V_ff = 0``; for a trajectory both come from
+    :class:`~viscobeam_ros.control.trajectory.Feedforward` at the sample's time.  If ``t``
+    shows that ``m > 1`` periods have passed since the previous update (a late or skipped
+    sample), the estimate is first propagated over the ``m - 1`` missed periods with the
+    voltage that was held meanwhile (at most :data:`MAX_CATCH_UP_PERIODS`).  The model is in
+    deviations about rest at ``theta = 0`` with ``V = 0``; the dynamics do not depend on
+    ``theta``, so the deviation of the hub angle is the hub angle itself.
     """
 
     name: ClassVar[str] = "lqg"
@@ -202,7 +226,7 @@ class LQGController(Controller):
         process = b @ np.diag([design.voltage_noise ** 2, design.torque_noise ** 2]) @ b.T
         self.estimator_gain = _kalman_gain(a, c, process,
                                            np.diag(design.measurement_noise ** 2))
-        self._x_ref = np.zeros(self.system.layout.size)
+        self.feedforward = Feedforward(self.system)
         super().__init__(design)
 
     # -- design facts ------------------------------------------------------------------------
@@ -222,10 +246,6 @@ class LQGController(Controller):
         return self._x_prior.copy()
 
     # -- interface ---------------------------------------------------------------------------
-    def set_reference(self, theta_ref: float) -> None:
-        super().set_reference(theta_ref)
-        self._x_ref[self.system.layout.theta] = self._reference
-
     def reset(self, measurement: Measurement | None = None) -> None:
         """Estimate: at rest, at the measured hub angle (0 without a measurement)."""
         theta = 0.0 if measurement is None else float(measurement.theta)
@@ -244,7 +264,10 @@ class LQGController(Controller):
                 self._x_prior = self._a @ self._x_prior + self._bv * self._last[1]
             self.missed_periods += max(missed, 0)
         x_post = self._x_prior + self.estimator_gain @ (y - self._c @ self._x_prior)
-        voltage = self.saturate(-float(self.gain @ (x_post - self._x_ref)))
+        ref = self.reference_sample(t)
+        x_ref = self.feedforward.state(ref)
+        v_ff = self.feedforward.voltage(ref) if self.trajectory is not None else 0.0
+        voltage = self.saturate(v_ff - float(self.gain @ (x_post - x_ref)))
         self._x_prior = self._a @ x_post + self._bv * voltage
         self._last = (float(t), voltage)
         return voltage

@@ -18,9 +18,11 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
+from trajectory_msgs.msg import JointTrajectory
 
 from ..control.controllers import make_controller
 from ..control.design import CONTROLLERS, Measurement, design_class
+from ..control.trajectory import PointTrajectory, ReferenceSample
 from ..io import topics
 from ..model.parameters import ArmParameters, ParameterError, ParameterSpec, parameter_specs
 from . import parameters as rp
@@ -173,7 +175,8 @@ class ControllerNode(Node):
                                           qos_overriding_options=QOS_OVERRIDES)
         subscriptions = [(JointState, topics.JOINT_STATES, self._on_joint_states, sensor_qos),
                          (Float64, topics.TIP, self._on_tip, sensor_qos),
-                         (Float64, topics.REFERENCE, self._on_reference, qos)]
+                         (Float64, topics.REFERENCE, self._on_reference, qos),
+                         (JointTrajectory, topics.TRAJECTORY, self._on_trajectory, qos)]
         if uses_current:
             subscriptions.append((Float64, topics.CURRENT, self._on_current, sensor_qos))
         for msg_type, topic, callback, profile in subscriptions:
@@ -233,6 +236,56 @@ class ControllerNode(Node):
         self._reference = self.controller.reference
         self.get_logger().info(f"reference {self._reference:g} rad")
 
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
+        """Track the hub joint's points from ``header.stamp`` (0: now), see docs/control.md."""
+        now = self.get_clock().now().nanoseconds
+        try:
+            trajectory = self._trajectory_of(msg, now)
+        except ValueError as exc:
+            self.get_logger().warn(f"rejected trajectory: {exc}",
+                                   throttle_duration_sec=WARN_THROTTLE)
+            return
+        self.controller.set_trajectory(trajectory)
+        self._reference = self.controller.reference_sample(now / NS_PER_S).theta
+        self.get_logger().info(
+            f"trajectory of {len(msg.points)} points to {trajectory.sample(math.inf).theta:g} "
+            f"rad, {trajectory.end_time - now / NS_PER_S:.3g} s from now")
+
+    def _trajectory_of(self, msg: JointTrajectory, now_ns: int) -> PointTrajectory:
+        """The hub joint's part of ``msg`` as a trajectory starting from the reference in
+        force (or, before any, from the measured hub angle).
+
+        Raises
+        ------
+        ValueError
+            For a message without the hub joint or points, or bad points (named).
+        """
+        names = list(msg.joint_names)
+        if self._joint_name not in names:
+            raise ValueError(f"joint_names {names} lack the hub joint '{self._joint_name}' "
+                             f"(parameter joint_name)")
+        j, count = names.index(self._joint_name), len(names)
+        fields = {"positions": [], "velocities": [], "accelerations": []}
+        for k, point in enumerate(msg.points):
+            for name, values in fields.items():
+                given = getattr(point, name)
+                if len(given) not in ((count,) if name == "positions" else (0, count)):
+                    raise ValueError(f"point {k} has {len(given)} {name} for {count} joints")
+                if len(given):
+                    values.append(given[j])
+        stamp = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
+        t0 = (stamp or now_ns) / NS_PER_S
+        if self._reference is not None:
+            start = self.controller.reference_sample(now_ns / NS_PER_S)
+        elif "theta" in self._latest:
+            start = ReferenceSample(self._latest["theta"])
+        else:
+            raise ValueError("no hub angle measured yet to start from")
+        times = [p.time_from_start.sec + p.time_from_start.nanosec / NS_PER_S
+                 for p in msg.points]
+        return PointTrajectory(t0, times, fields["positions"], fields["velocities"],
+                               fields["accelerations"], start)
+
     @property
     def reference(self) -> float | None:
         """Hub-angle reference in use, rad (``None`` before the first measurement)."""
@@ -273,6 +326,7 @@ class ControllerNode(Node):
                 self._zero(f"{exc}")
                 return
             self._pub.publish(Float64(data=voltage))
+            self._reference = self.controller.reference  # moves along a trajectory
             self.samples += 1
             if self._joint_stamp_ns < now:
                 self.old_measurements += 1

@@ -133,3 +133,63 @@ def plot_manoeuvre(result, metrics, title: str, voltage_limit: float, path: Path
                f"RMS {MM_PER_M * m.residual_rms:.3g} mm (t ≥ {m.residual_from:g} s), peak "
                f"{m.voltage_peak:.3g} V")
     return render.save(render.build_figure(panels, title, caption), path)
+
+
+#: Line style of the step runs and of the profile runs in :func:`plot_profile_study`.
+STUDY_LINES = {"step": "--", "profile": "-"}
+
+
+def plot_profile_study(runs, path: Path, title: str = "") -> Path:
+    """Hub angle, tip deflection and voltage of a
+    :func:`~viscobeam_ros.control.closed_loop.profile_study`: every run in one panel each.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    panels = []
+    for label, column, scale in (("hub angle θ [rad]", "theta", 1.0),
+                                 ("tip deflection [mm]", "tip_deflection", MM_PER_M),
+                                 ("voltage [V]", "voltage", 1.0)):
+        curves = tuple(
+            Curve(run.result.t, scale * getattr(run.result, column),
+                  f"{run.controller.upper()}, {run.profile}",
+                  color=0 if run.controller == "pd" else 1,
+                  line=STUDY_LINES["step" if run.profile == "step" else "profile"],
+                  width=THIN)
+            for run in runs)
+        window = (runs[0].metrics.residual_from, "residual window from")
+        panels.append(Panel(label, curves, vlines=(window,)))
+    caption = "; ".join(f"{r.controller.upper()} {r.profile}: residual RMS "
+                        f"{MM_PER_M * r.metrics.residual_rms:.3g} mm" for r in runs)
+    return render.save(render.build_figure(panels, title, caption), path)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m viscobeam_ros.viz.runs --profile-study PNG``: the study of docs/control.md.
+
+    Runs :func:`~viscobeam_ros.control.closed_loop.profile_study` on the soft arm (1 rad,
+    minimum-jerk move of :data:`STUDY_MOVE_TIME` s), draws it to PNG and prints its table.
+    """
+    import argparse
+
+    from ..control.closed_loop import profile_study, profile_table
+    from ..io.config import find_config, load_config
+    parser = argparse.ArgumentParser(description=main.__doc__.splitlines()[0])
+    parser.add_argument("--profile-study", metavar="PNG", type=Path, required=True)
+    args = parser.parse_args(argv)
+    runs = profile_study(load_config(find_config(STUDY_CONFIG)), STUDY_MOVE_TIME)
+    plot_profile_study(runs, args.profile_study,
+                       f"Step vs minimum-jerk move ({STUDY_MOVE_TIME:g} s), 1 rad on the soft "
+                       f"arm")
+    print(profile_table(runs), end="")
+    return 0
+
+
+#: The profile study of docs/control.md: plant and duration of the minimum-jerk move, s.
+STUDY_CONFIG = "soft_arm.yaml"
+STUDY_MOVE_TIME = 1.0
+
+if __name__ == "__main__":
+    raise SystemExit(main())
