@@ -1,0 +1,72 @@
+"""``viscobeam play``: a recorded bag back onto the ROS graph, with its timing, QoS and clock.
+
+The replay itself is :mod:`viscobeam_ros.ros.player` (imported only when the command runs, so
+other commands do not load rclpy); options and behaviour: docs/recording.md, "Replaying a
+bag".
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .common import EXIT_OK, CliError, Command, finite_float, positive_float
+
+
+def _play_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("bag", metavar="BAG", type=Path,
+                        help="bag directory, .mcap or .db3 file (ours or any ros2 bag)")
+    parser.add_argument("--rate", metavar="R", type=positive_float, default=1.0,
+                        help="playback speed, times real time (default %(default)g)")
+    parser.add_argument("--clock", action="store_true",
+                        help="publish /clock with the bag time of each message, just before "
+                             "it (for use_sim_time nodes; the bag's own /clock is not "
+                             "replayed then)")
+    parser.add_argument("--loop", action="store_true",
+                        help="play again from the start until Ctrl-C or SIGTERM")
+    parser.add_argument("--topics", metavar="TOPIC", nargs="+", default=[],
+                        help="replay only these topics (default: all)")
+    parser.add_argument("--start-offset", metavar="S", type=finite_float, default=0.0,
+                        help="start S seconds of bag time after its first message")
+    parser.add_argument("--delay", metavar="S", type=finite_float, default=0.0,
+                        help="wall seconds between creating the publishers and the first "
+                             "message, for subscribers to discover them (default 0)")
+
+
+def run_play(args: argparse.Namespace) -> int:
+    """``viscobeam play``: replay, then say what was published.
+
+    Raises
+    ------
+    CliError
+        For a bag that cannot be played or a bad option (status 2).
+    """
+    for name in ("start_offset", "delay"):
+        if getattr(args, name) < 0:
+            raise CliError(f"argument --{name.replace('_', '-')}: must be >= 0 s")
+    # rclpy is imported only when a bag is played, not by every viscobeam command
+    from ..ros.player import PlayerError, play
+    prog = args._parser.prog
+
+    def say(text: str) -> None:
+        print(f"{prog}: {text}", file=sys.stderr)
+    try:
+        stats = play(args.bag, args.rate, args.clock, args.loop, args.topics,
+                     args.start_offset, args.delay, say)
+    except PlayerError as exc:
+        raise CliError(str(exc)) from None
+    print(f"published {stats.messages} messages in {stats.passes} full "
+          f"pass{'es' if stats.passes != 1 else ''}"
+          + (f", {stats.clock} /clock messages" if args.clock else ""))
+    return EXIT_OK
+
+
+COMMAND = Command(
+    "play", help="replay a bag onto the ROS graph (timing, QoS, optional /clock)",
+    add_arguments=_play_arguments,
+    description="Publish the messages of a rosbag2 bag (ours or any ros2 bag of installed "
+                "message types) with their original timing (scaled by --rate) and the QoS "
+                "their publishers offered when recorded, optionally with /clock from the bag, "
+                "so that controllers or plots can be fed from a recording without ros2 bag.",
+    run=run_play)
