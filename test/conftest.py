@@ -34,3 +34,24 @@ def ros_domain(monkeypatch):
         monkeypatch.setenv("ROS_DOMAIN_ID", str(domain))
         monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         yield domain
+
+
+@pytest.fixture
+def ros_context(ros_domain):
+    """A private ``rclpy.context.Context`` in the test's reserved domain (shut down after)."""
+    import rclpy
+    context = rclpy.context.Context()
+    rclpy.init(context=context, domain_id=ros_domain)
+    yield context
+    rclpy.try_shutdown(context=context)
+
+
+def spin_until(executor, predicate, timeout: float = 20.0) -> bool:
+    """Spin ``executor`` until ``predicate()`` holds; ``False`` after ``timeout`` s."""
+    import time
+    end = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > end:
+            return False
+        executor.spin_once(timeout_sec=0.01)
+    return True

@@ -22,7 +22,6 @@ import types
 from pathlib import Path
 
 import pytest
-import rclpy
 from urdf_parser_py.urdf import URDF
 
 from viscobeam_ros.io.config import params_file_values
@@ -113,6 +112,17 @@ class _LaunchConfiguration:
         return context.launch_configurations[self.name]
 
 
+class _ParameterValue:
+    def __init__(self, value, value_type=None):
+        assert value_type is str  # what launch_ros needs to keep a string a string
+        self.value = value
+
+
+def plain(value):
+    """A parameter value as the node receives it (a ParameterValue's value)."""
+    return value.value if isinstance(value, _ParameterValue) else value
+
+
 @pytest.fixture
 def launch_api(monkeypatch):
     """``launch`` and ``launch_ros`` modules that record their arguments."""
@@ -124,7 +134,8 @@ def launch_api(monkeypatch):
             "launch.substitutions": {"LaunchConfiguration": _LaunchConfiguration},
             "launch_ros": {},
             "launch_ros.actions": {n: type(n, (_Recorded,), {})
-                                   for n in ("Node", "LifecycleNode")}}.items():
+                                   for n in ("Node", "LifecycleNode")},
+            "launch_ros.parameter_descriptions": {"ParameterValue": _ParameterValue}}.items():
         module = types.ModuleType(name)
         for key, value in attrs.items():
             setattr(module, key, value)
@@ -150,11 +161,8 @@ def launch(path: Path, **arguments) -> tuple[dict, list]:
 
 
 @pytest.fixture
-def ctx(ros_domain):
-    context = rclpy.context.Context()
-    rclpy.init(context=context, domain_id=ros_domain)
-    yield context
-    rclpy.try_shutdown(context=context)
+def ctx(ros_context):
+    return ros_context
 
 
 def ros_args(action) -> list[str]:
@@ -163,7 +171,7 @@ def ros_args(action) -> list[str]:
     for item in action.kwargs["parameters"]:
         if isinstance(item, dict):
             for key, value in item.items():
-                args += ["-p", f"{key}:={composition.yaml_scalar(value)}"]
+                args += ["-p", f"{key}:={composition.yaml_scalar(plain(value))}"]
         else:
             args += ["--params-file", str(item)]
     return args
@@ -227,8 +235,8 @@ def test_launch_files_name_only_what_exists(launch_api, ctx, tmp_path, monkeypat
                 kw["executable"], kw["name"], kw["namespace"]).fully_qualified_name
             names = declared_names(node)
             for item in kw["parameters"]:
-                given = item if isinstance(item, dict) else params_file_values(
-                    item, node.get_fully_qualified_name())
+                given = {k: plain(v) for k, v in item.items()} if isinstance(item, dict) \
+                    else params_file_values(item, node.get_fully_qualified_name())
                 assert set(given) <= names | {"use_sim_time"}, (kw["executable"], given)
                 for key, value in given.items():
                     assert node.get_parameter(key).value == value, key
@@ -244,7 +252,7 @@ def test_control_launch_records_the_controllers_reference(launch_api):
     assert "/arm1/pd_controller/reference=std_msgs/msg/Float64" in recorder.kwargs["arguments"]
     sim = next(a for a in actions if a.kwargs["executable"] == "simulator")
     ctl = next(a for a in actions if a.kwargs["executable"] == "pd_controller")
-    assert {"publish_clock": True} .items() <= sim.kwargs["parameters"][-1].items()
+    assert {"publish_clock": True}.items() <= sim.kwargs["parameters"][-1].items()
     assert ctl.kwargs["parameters"][-1] == {"use_sim_time": True}
 
 
@@ -259,7 +267,7 @@ def test_robot_state_publisher_gets_the_simulators_urdf(launch_api, tmp_path):
     remaps = dict(rsp.kwargs["remappings"])
     assert remaps["joint_states"] == "beam/joint_states"
     assert remaps["robot_description"] != "robot_description"  # the simulator's is the one
-    robot = URDF.from_xml_string(rsp.kwargs["parameters"][0]["robot_description"])
+    robot = URDF.from_xml_string(plain(rsp.kwargs["parameters"][0]["robot_description"]))
     virtual = [j for j in robot.joints if j.name.startswith("beam_joint_")]
     assert len(virtual) == 5  # beam.segments of the params file
     assert virtual[1].origin.xyz[0] == pytest.approx(0.6 / 5)  # beam.length of the file

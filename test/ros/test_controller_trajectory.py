@@ -24,9 +24,8 @@ THETA0 = 0.2
 
 
 @pytest.fixture
-def rig(ros_domain):
-    ctx = rclpy.context.Context()
-    rclpy.init(context=ctx, domain_id=ros_domain)
+def rig(ros_context):
+    ctx = ros_context
     node = ControllerNode("lqg", context=ctx, parameter_overrides=[
         Parameter("config_file", value="soft_arm.yaml")])
     probe = rclpy.create_node("probe", context=ctx)
@@ -53,7 +52,6 @@ def rig(ros_domain):
     executor.shutdown()
     probe.destroy_node()
     node.destroy_node()
-    rclpy.try_shutdown(context=ctx)
 
 
 def message(stamp_s: float, names, points) -> JointTrajectory:

@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import time
 
 import pytest
 import rclpy
+from conftest import spin_until
 from lifecycle_msgs.msg import State, Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 from rclpy.executors import SingleThreadedExecutor
@@ -24,9 +24,8 @@ TIMEOUT = 20.0
 
 
 @pytest.fixture
-def managed(ros_domain):
-    ctx = rclpy.context.Context()
-    rclpy.init(context=ctx, domain_id=ros_domain)
+def managed(ros_context):
+    ctx = ros_context
     made = []
 
     def factory(**params):
@@ -44,7 +43,6 @@ def managed(ros_domain):
         executor.shutdown()
         probe.destroy_node()
         sim.destroy_node()
-    rclpy.try_shutdown(context=ctx)
 
 
 class Manager:
@@ -60,12 +58,7 @@ class Manager:
                                             durability=DurabilityPolicy.TRANSIENT_LOCAL))
 
     def spin_until(self, predicate, timeout=TIMEOUT) -> bool:
-        end = time.monotonic() + timeout
-        while not predicate():
-            if time.monotonic() > end:
-                return False
-            self.executor.spin_once(timeout_sec=0.01)
-        return True
+        return spin_until(self.executor, predicate, timeout)
 
     def call(self, srv_type, name, **fields):
         client = self.node.create_client(srv_type, f"viscobeam_simulator/{name}")

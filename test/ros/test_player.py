@@ -119,11 +119,8 @@ def test_playback_reads_topics_types_counts_and_order(bag):
 
 # -- the player node ------------------------------------------------------------------------
 @pytest.fixture
-def ctx(ros_domain):
-    context = rclpy.context.Context()
-    rclpy.init(context=context, domain_id=ros_domain)
-    yield context
-    rclpy.try_shutdown(context=context)
+def ctx(ros_context):
+    return ros_context
 
 
 def recorded_schedule(monkeypatch, stop_after: int | None = None):

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rclpy
+from conftest import spin_until
 from diagnostic_msgs.msg import DiagnosticArray
 from mcap.reader import make_reader
 from rclpy.executors import SingleThreadedExecutor
@@ -36,11 +37,8 @@ NS = 1_000_000_000
 
 
 @pytest.fixture
-def ctx(ros_domain):
-    context = rclpy.context.Context()
-    rclpy.init(context=context, domain_id=ros_domain)
-    yield context
-    rclpy.try_shutdown(context=context)
+def ctx(ros_context):
+    return ros_context
 
 
 class Graph:
@@ -61,12 +59,7 @@ class Graph:
         return got
 
     def spin_until(self, predicate, timeout=TIMEOUT) -> bool:
-        end = time.monotonic() + timeout
-        while not predicate():
-            if time.monotonic() > end:
-                return False
-            self.executor.spin_once(timeout_sec=0.01)
-        return True
+        return spin_until(self.executor, predicate, timeout)
 
     def close(self) -> None:
         self.executor.shutdown()

@@ -127,11 +127,8 @@ class Probe:
 
 
 @pytest.fixture
-def ctx(ros_domain):
-    context = rclpy.context.Context()
-    rclpy.init(context=context, domain_id=ros_domain)
-    yield context
-    rclpy.try_shutdown(context=context)
+def ctx(ros_context):
+    return ros_context
 
 
 @pytest.fixture

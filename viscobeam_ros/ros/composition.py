@@ -319,10 +319,16 @@ def launch_description(launch_file: str):
 def launch_action(spec: NodeSpec):
     """A ``launch_ros.actions.Node`` (``LifecycleNode`` if managed) for ``spec``."""
     from launch_ros.actions import LifecycleNode, Node
+    from launch_ros.parameter_descriptions import ParameterValue
+
+    def value(v):
+        # launch_ros reads a plain string value as YAML (a URDF, a path "true"): keep it text
+        return ParameterValue(v, value_type=str) if isinstance(v, str) else v
     kind = LifecycleNode if spec.managed else Node
     return kind(package=spec.package, executable=spec.executable, name=spec.name,
                 namespace=spec.namespace, output="screen",
-                parameters=[dict(p) if isinstance(p, Mapping) else p for p in spec.parameters],
+                parameters=[{k: value(v) for k, v in p.items()} if isinstance(p, Mapping)
+                            else p for p in spec.parameters],
                 arguments=list(spec.arguments), remappings=list(spec.remappings))
 
 

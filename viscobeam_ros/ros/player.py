@@ -10,7 +10,6 @@ just before it.  :func:`play` is the process around it (rclpy, signals).  docs/r
 
 from __future__ import annotations
 
-import importlib
 import signal
 import threading
 import time
@@ -28,6 +27,7 @@ from rosgraph_msgs.msg import Clock
 from ..io import topics
 from ..io.playback import Playback, PlaybackQos, release_offset_ns
 from ..io.tables import RunLogError
+from .messages import message_class
 
 NODE_NAME = "viscobeam_player"
 #: Sleeps longer than this (s) wait on the stop event, so a signal ends them at once.
@@ -51,16 +51,6 @@ def qos_profile(qos: PlaybackQos) -> QoSProfile:
         if ns is not None:
             setattr(profile, name, Duration(nanoseconds=ns))
     return profile
-
-
-def message_class(msgtype: str):
-    """The Python class of ``pkg/msg/Type``; :class:`PlayerError` if it is not installed."""
-    package, _, name = msgtype.split("/")
-    try:
-        return getattr(importlib.import_module(f"{package}.msg"), name)
-    except (ImportError, AttributeError):
-        raise PlayerError(f"message type {msgtype} is not installed (no Python module "
-                          f"{package}.msg with {name})") from None
 
 
 @dataclass
@@ -96,7 +86,8 @@ class BagPlayer:
         self.publishers = {}
         for topic in playback.topics.values():
             self.publishers[topic.name] = node.create_publisher(
-                message_class(topic.msgtype), topic.name, qos_profile(topic.qos))
+                message_class(topic.msgtype, PlayerError), topic.name,
+                qos_profile(topic.qos))
         self.clock = node.create_publisher(Clock, topics.CLOCK, QoSProfile(depth=1)) \
             if clock else None
         self._clock_msg = Clock()

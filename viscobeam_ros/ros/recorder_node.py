@@ -9,7 +9,6 @@ as ``ros2 bag record`` does.  Behaviour, stamps, splitting and parameters: docs/
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 import threading
 import time
@@ -27,6 +26,7 @@ from rosbags.typesys import Stores, get_typestore
 from ..io import bags, topics
 from .composition import RECORDER_NODE
 from .diagnostics import OK, QOS_OVERRIDE_PREFIX, QOS_OVERRIDES, Diagnostics
+from .messages import message_class
 from .process import (EXIT_BAD_PARAMETER, EXIT_FAILURE, EXIT_OK, StartupError,
                       plain_arguments, run_node)
 
@@ -423,12 +423,7 @@ def _message_class(msgtype: str):
     RecorderError
         If the package or type is not installed.
     """
-    package, _, name = msgtype.split("/")
-    try:
-        return getattr(importlib.import_module(f"{package}.msg"), name)
-    except (ImportError, AttributeError):
-        raise RecorderError(f"message type {msgtype} is not installed (no Python module "
-                            f"{package}.msg with {name})") from None
+    return message_class(msgtype, RecorderError)
 
 
 # -- command line ---------------------------------------------------------------------------
