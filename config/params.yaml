@@ -38,10 +38,10 @@
     # hub disturbance torque commands are clipped to +-disturbance_limit
     #   allowed: >= 0 and <= 1e+06 (N m); applied at the next tick
     disturbance_limit: 20.0
-    # name of the hub joint in joint_states
+    # name of the hub joint in joint_states and in the robot description
     #   allowed: any string; applied at the next tick
     joint_name: "hub_joint"
-    # fixed frame at the hub axis for the beam marker
+    # fixed frame at the hub axis: the beam marker's frame and the root link of the robot description
     #   allowed: any string; applied at the next tick
     frame_id: "base_link"
     # hub angle of the rest state at start and after ~/reset

@@ -226,15 +226,18 @@ def robot_state_publisher_node(namespace: str, config: str, params_file: str) ->
     link is changed at run time).
     """
     from ..io.config import find_config, load_config, params_file_values
-    from ..io.urdf import robot_description
+    from ..io.urdf import BASE_LINK, HUB_JOINT, robot_description
     from ..model.parameters import parameter_specs
     params = load_config(find_config(config) if config else None)
+    given = {}
     if params_file:
         simulator = NodeSpec("simulator", SIMULATOR_NODE, namespace).fully_qualified_name
         given = params_file_values(params_file, simulator)
         params = params.with_values({k: v for k, v in given.items() if k in parameter_specs()})
+    urdf = robot_description(params, str(given.get("frame_id", BASE_LINK)),
+                             str(given.get("joint_name", HUB_JOINT)))
     return NodeSpec("robot_state_publisher", "robot_state_publisher", namespace,
-                    ({"robot_description": robot_description(params)},),
+                    ({"robot_description": urdf},),
                     remappings=((topics.JOINT_STATES, topics.ROBOT_JOINT_STATES),
                                 (topics.ROBOT_DESCRIPTION,
                                  f"robot_state_publisher/{topics.ROBOT_DESCRIPTION}")),

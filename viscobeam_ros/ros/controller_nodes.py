@@ -24,6 +24,7 @@ from ..control.controllers import make_controller
 from ..control.design import CONTROLLERS, Measurement, design_class
 from ..control.trajectory import PointTrajectory, ReferenceSample
 from ..io import topics
+from ..io.urdf import HUB_JOINT
 from ..model.parameters import ArmParameters, ParameterError, ParameterSpec, parameter_specs
 from . import parameters as rp
 from .composition import controller_node
@@ -59,7 +60,7 @@ NODE_SPECS = (
     ParameterSpec("stale_timeout", 0.1, float, "s",
                   "publish 0 V (and warn) when a measurement topic has been silent this "
                   "long on the node clock", low=0.0, low_open=True, high=3600.0),
-    ParameterSpec("joint_name", "hub_joint", str, "", "hub joint in joint_states"),
+    ParameterSpec("joint_name", HUB_JOINT, str, "", "hub joint in joint_states"),
 )
 _CONFIG_SPEC = rp.CONFIG_SPEC
 

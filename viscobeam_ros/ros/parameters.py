@@ -21,6 +21,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
     ParameterType
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 
+from ..io import urdf
 from ..io.config import find_config, load_config, ros_params_file, yaml_scalar
 from ..model.parameters import ParameterError, ParameterSpec, parameter_specs
 from ..sim.integrators import INTEGRATORS
@@ -106,11 +107,12 @@ NODE_SPECS = (
                    "hub disturbance torque commands are clipped to +-disturbance_limit",
                    low=0.0, high=1.0e6),
      LIVE),
-    (ParameterSpec("joint_name", "hub_joint", str, "",
-                   "name of the hub joint in joint_states"),
+    (ParameterSpec("joint_name", urdf.HUB_JOINT, str, "",
+                   "name of the hub joint in joint_states and in the robot description"),
      LIVE),
-    (ParameterSpec("frame_id", "base_link", str, "",
-                   "fixed frame at the hub axis for the beam marker"),
+    (ParameterSpec("frame_id", urdf.BASE_LINK, str, "",
+                   "fixed frame at the hub axis: the beam marker's frame and the root link of "
+                   "the robot description"),
      LIVE),
     (ParameterSpec("initial_angle", 0.0, float, "rad",
                    "hub angle of the rest state at start and after ~/reset"),
