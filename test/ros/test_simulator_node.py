@@ -413,7 +413,9 @@ def test_pause_step_and_reset_services(make_sim):
     probe.clear()
     ticks = node.ticks
     probe.spin_for(0.1)
-    assert node.ticks == ticks and not probe.msgs["joint_states"]
+    # paused: no tick after the pause (a message of an earlier tick may still be in flight)
+    assert node.ticks == ticks
+    assert all(stamp_of(m) <= node.stamp_ns(ticks) for m in probe.msgs["joint_states"])
     for j in range(3):
         response = probe.call("step")
         assert response.success and f"{(ticks + j + 1) * 1e-3:.6f}" in response.message
