@@ -79,7 +79,7 @@ class NodeSpec:
     Attributes
     ----------
     executable : str
-        Key of :data:`EXECUTABLES`.
+        Key of :data:`EXECUTABLES` (an executable of ``package``).
     name : str
         Node name.
     namespace : str
@@ -92,6 +92,8 @@ class NodeSpec:
         Topic remappings ``(from, to)``.
     managed : bool
         A lifecycle node (``launch_ros.actions.LifecycleNode``).
+    package : str
+        The ROS package of the executable (``viscobeam_ros``; ``robot_state_publisher``).
     """
 
     executable: str
