@@ -127,11 +127,8 @@ class Probe:
 
 
 @pytest.fixture
-def ctx(ros_domain):
-    context = rclpy.context.Context()
-    rclpy.init(context=context, domain_id=ros_domain)
-    yield context
-    rclpy.try_shutdown(context=context)
+def ctx(ros_context):
+    return ros_context
 
 
 @pytest.fixture
@@ -199,7 +196,7 @@ def test_params_file_is_generated_and_matches_the_core_defaults():
                 walk(v, f"{prefix}{k}.")
             else:
                 flat[prefix + k] = v
-    walk(data[NODE_NAME]["ros__parameters"])
+    walk(data[rp.PARAMS_FILE_KEY]["ros__parameters"])
     assert flat == rp.defaults()
     for key, spec in parameter_specs().items():
         assert flat[key] == spec.default and type(flat[key]) is spec.kind, key
@@ -422,7 +419,9 @@ def test_pause_step_and_reset_services(make_sim):
     probe.clear()
     ticks = node.ticks
     probe.spin_for(0.1)
-    assert node.ticks == ticks and not probe.msgs["joint_states"]
+    # paused: no tick after the pause (a message of an earlier tick may still be in flight)
+    assert node.ticks == ticks
+    assert all(stamp_of(m) <= node.stamp_ns(ticks) for m in probe.msgs["joint_states"])
     for j in range(3):
         response = probe.call("step")
         assert response.success and f"{(ticks + j + 1) * 1e-3:.6f}" in response.message

@@ -15,6 +15,7 @@ from ..control.closed_loop import (ClosedLoopResult, closed_loop, controller_ste
                                    manoeuvre_metrics)
 from ..control.controllers import make_controller
 from ..control.design import CONTROLLERS
+from ..control.trajectory import MinimumJerk, parse_profile
 from ..io.tables import write_table
 from ..model.parameters import ParameterError
 from ..model.system import ArmSystem
@@ -37,6 +38,10 @@ def _control_arguments(parser: argparse.ArgumentParser) -> None:
     add_target_option(run, required=True)
     run.add_argument("--duration", metavar="T", type=duration_type, required=True,
                      help=f"simulated time, s (at most {MAX_DURATION:g})")
+    run.add_argument("--profile", metavar="PROFILE", default="step",
+                     help="reference: step (to --target at t = 0, the default) or "
+                          "minimum-jerk:T (a minimum-jerk move from 0 to --target in T s, "
+                          "tracked with the model's feed-forward by the LQG)")
     run.add_argument("--dt", metavar="DT", type=step_type, default=DEFAULT_DT,
                      help=f"simulator step (and CSV row interval), s (default {DEFAULT_DT:g}); "
                           f"the controller period must be a multiple of it")
@@ -82,10 +87,15 @@ def run_control(args: argparse.Namespace) -> int:
     residual_from = residual_window(args)
     # the recorded run: the states and the table's columns, float64
     run_steps(args, 8 * (system.layout.size + len(ClosedLoopResult.COLUMNS)))
+    try:
+        profile, move_time = parse_profile(args.profile)
+    except ValueError as exc:
+        raise CliError(f"argument --profile: {exc}") from None
+    reference = args.target if move_time is None else MinimumJerk(0.0, args.target, move_time)
     start = time.perf_counter()
     try:
         with progress(args._parser.prog) as bar:
-            result = closed_loop(system, controller, args.target, args.duration, args.dt,
+            result = closed_loop(system, controller, reference, args.duration, args.dt,
                                  progress=bar)
     except IntegrationError as exc:
         raise CliError(f"integration failed: {exc}", status=EXIT_FAILURE) from None
@@ -118,8 +128,8 @@ def _print_summary(args, controller, metrics, result, wall, output, plot) -> Non
                        for k, v in controller.design.to_flat().items())
     rows = [
         ("controller", f"{args.controller} ({design})"),
-        ("manoeuvre", f"0 -> {m.target:g} rad in {args.duration:g} s, simulator step "
-                      f"{args.dt:g} s, controller every {controller.period:g} s"),
+        ("manoeuvre", f"0 -> {m.target:g} rad ({args.profile}) in {args.duration:g} s, "
+                      f"simulator step {args.dt:g} s, controller every {controller.period:g} s"),
         ("final angle", f"{m.final_theta:.6f} rad (error {100 * m.final_error:.3g} % of the "
                         f"step)"),
         ("settling time", f"{settling} ({100 * m.band:g} % band)"),
