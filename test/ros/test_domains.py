@@ -1,5 +1,9 @@
 """Domain reservations (:mod:`viscobeam_ros.ros.domains`): exclusive across holders, loopback
-only, compatible with domain_coordinator's port scheme.  No rclpy."""
+only, compatible with domain_coordinator's port scheme.  No rclpy.
+
+Other test runs on this machine reserve ids too, so every test works on ids it reserved
+itself first (and releases them only just before it needs them free).
+"""
 
 import random
 import socket
@@ -10,26 +14,37 @@ from viscobeam_ros.ros.domains import (DOMAIN_IDS, LOOPBACK, PORT_BASE, NoFreeDo
                                        reserve_domain)
 
 
+def _free_ids(count):
+    """``count`` ids free right now (reserved, then released)."""
+    held = [reserve_domain() for _ in range(count)]
+    ids = [r.domain for r in held]
+    for r in held:
+        r.release()
+    return ids
+
+
 def test_reservations_are_exclusive_until_released():
-    held = [reserve_domain(candidates=range(1, 4)) for _ in range(3)]
+    held = [reserve_domain() for _ in range(3)]
+    ids = [r.domain for r in held]
     try:
-        assert sorted(r.domain for r in held) == [1, 2, 3]
+        assert len(set(ids)) == 3
         with pytest.raises(NoFreeDomainError):
-            reserve_domain(candidates=range(1, 4))
+            reserve_domain(candidates=ids)      # every candidate is held by us
     finally:
         for r in held:
             r.release()
-    with reserve_domain(candidates=[2]) as again:  # released ids are free again
-        assert again.domain == 2
+    with reserve_domain(candidates=ids[:1]) as again:  # a released id is free again
+        assert again.domain == ids[0]
 
 
 def test_a_wildcard_holder_of_the_port_excludes_the_id():
     # domain_coordinator binds ('', PORT_BASE + id): our loopback bind must then fail
+    (domain,) = _free_ids(1)
     other = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     try:
-        other.bind(("", PORT_BASE + 7))
-        with reserve_domain(candidates=[7, 8]) as reservation:
-            assert reservation.domain == 8
+        other.bind(("", PORT_BASE + domain))
+        with pytest.raises(NoFreeDomainError):
+            reserve_domain(candidates=[domain])
     finally:
         other.close()
 
@@ -41,5 +56,6 @@ def test_reservation_binds_loopback_only_and_stays_in_range():
 
 
 def test_excluded_ids_are_never_handed_out():
-    with reserve_domain(exclude=[5], candidates=[5, 6]) as reservation:
-        assert reservation.domain == 6
+    first, second = _free_ids(2)
+    with reserve_domain(exclude=[first], candidates=[first, second]) as reservation:
+        assert reservation.domain == second
