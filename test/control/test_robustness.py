@@ -72,3 +72,25 @@ def test_control_doc_carries_the_generated_table():
     table = text.split(begin)[1].split(end)[0]
     rows = [line for line in table.splitlines() if line.startswith("| ") and " kg" in line]
     assert [float(r.split("|")[1].split()[0]) for r in rows] == list(STUDY_PAYLOADS)
+
+
+def test_feedforward_carries_the_joint_twist(design_plant):
+    # quasi-static motion of the flexible-joint arm: the motor side accelerates with the hub,
+    # ahead of it by the twist whose spring torque accelerates the hub side
+    from viscobeam_ros.control.trajectory import Feedforward, ReferenceSample
+    system = ArmSystem(design_plant)
+    lay = system.layout
+    feedforward = Feedforward(system)
+    ref = ReferenceSample(0.3, 0.8, 2.0, 0.0)
+    x = feedforward.state(ref)
+    dx = system.f(0.0, x, np.array([feedforward.voltage(ref), 0.0]))
+    assert dx[lay.motor_rate] == pytest.approx(2.0, rel=1e-12)
+    # the hub row (the link's quasi-static rates are left out: 2e-4 relative)
+    assert dx[lay.omega] == pytest.approx(2.0, rel=1e-3)
+    assert dx[0] == pytest.approx(0.0, abs=1e-9)           # the current holds its value
+    twist = x[lay.motor_angle] - x[lay.theta]
+    torque = STUDY_EXTENSIONS["joint.stiffness"] * twist
+    # the joint torque accelerates the hub side's rigid inertia (within the link's lag)
+    assert torque == pytest.approx(system.hub_inertia * 2.0, rel=0.05)
+    rest = feedforward.state(ReferenceSample(1.0, 0.0, 0.0, 0.0))
+    assert rest[lay.motor_angle] == rest[lay.theta] == 1.0 and np.count_nonzero(rest) == 2

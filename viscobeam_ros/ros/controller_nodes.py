@@ -13,17 +13,22 @@ import math
 import sys
 from typing import Any, Sequence
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
+from trajectory_msgs.msg import JointTrajectory
 
 from ..control.controllers import make_controller
 from ..control.design import CONTROLLERS, Measurement, design_class
+from ..control.trajectory import PointTrajectory, ReferenceSample
 from ..io import topics
-from ..io.config import find_config, load_config
+from ..io.urdf import HUB_JOINT
 from ..model.parameters import ArmParameters, ParameterError, ParameterSpec, parameter_specs
 from . import parameters as rp
+from .composition import controller_node
+from .diagnostics import OK, QOS_OVERRIDE_PREFIX, QOS_OVERRIDES, WARN, Diagnostics
 from .process import EXIT_BAD_PARAMETER, StartupError, guarded, plain_arguments, run_node
 
 
@@ -39,30 +44,30 @@ WARN_THROTTLE = 2.0
 #: Poll period of main()'s spin loop (the latency of a signal), s.
 SPIN_POLL = 0.05
 NS_PER_S = 1_000_000_000
+#: Period of the diagnostics status, s (steady clock).
+DIAGNOSTICS_PERIOD = 1.0
 #: Run-time rule of every parameter of the controller nodes (in their descriptors).
 READ_ONLY_TEXT = "read-only (set at start: the controller is designed once)"
 #: Name of the ROS parameter naming a core YAML model config (LQG node).
-CONFIG_FILE = "config_file"
-#: Parameters rclpy declares itself, and override prefixes that are not parameters of ours.
+CONFIG_FILE = rp.CONFIG_FILE
+#: Parameters rclpy declares itself, and override prefixes that are not parameters of ours
+#: (QoS overrides of entities this node does not have may be meant for another node).
 _FOREIGN_PARAMETERS = ("use_sim_time", "start_type_description_service")
-_FOREIGN_PREFIXES = ("qos_overrides.",)
+_FOREIGN_PREFIXES = (QOS_OVERRIDE_PREFIX,)
 
 #: The node's own parameters besides the design and the model.
 NODE_SPECS = (
     ParameterSpec("stale_timeout", 0.1, float, "s",
                   "publish 0 V (and warn) when a measurement topic has been silent this "
                   "long on the node clock", low=1e-3, high=3600.0),
-    ParameterSpec("joint_name", "hub_joint", str, "", "hub joint in joint_states"),
+    ParameterSpec("joint_name", HUB_JOINT, str, "", "hub joint in joint_states"),
 )
-_CONFIG_SPEC = ParameterSpec(CONFIG_FILE, "", str, "",
-                             "core YAML model config (e.g. config/soft_arm.yaml: a path, or a "
-                             "file name in share/viscobeam_ros/config); empty: the core "
-                             "defaults; the dotted model keys override it")
+_CONFIG_SPEC = rp.CONFIG_SPEC
 
 
 def default_node_name(kind: str) -> str:
     """Default node name of controller ``kind``: ``pd_controller`` or ``lqg_controller``."""
-    return f"{kind}_controller"
+    return controller_node(kind)
 
 
 class ControllerNode(Node):
@@ -148,15 +153,10 @@ class ControllerNode(Node):
 
     def _declare_model(self) -> ArmParameters:
         """``config_file`` and the dotted model keys (file values as defaults)."""
-        path = self._declare(_CONFIG_SPEC)
-        try:
-            base = load_config(find_config(path)) if path else ArmParameters()
-        except ParameterError as exc:
-            raise ParameterError(f"parameter {CONFIG_FILE}: {exc}") from None
-        values = base.to_flat()
+        values = rp.config_values(self._declare(_CONFIG_SPEC))
         declared = {key: self._declare(spec, values[key])
                     for key, spec in parameter_specs().items()}
-        return base.with_values(declared)
+        return ArmParameters().with_values(declared)
 
     def _warn_unknown(self) -> None:
         # the PD node needs no plant model: model keys shared with the simulator (a "/**"
@@ -171,15 +171,35 @@ class ControllerNode(Node):
     def _make_interface(self, uses_current: bool) -> None:
         # Best effort subscriptions match reliable and best-effort sensor publishers alike.
         sensor_qos = QoSProfile(depth=SENSOR_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT)
-        self._pub = self.create_publisher(Float64, topics.VOLTAGE, QoSProfile(depth=QUEUE_DEPTH))
-        self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_states,
-                                 sensor_qos)
-        self.create_subscription(Float64, topics.TIP, self._on_tip, sensor_qos)
+        qos = QoSProfile(depth=QUEUE_DEPTH)
+        self._pub = self.create_publisher(Float64, topics.VOLTAGE, qos,
+                                          qos_overriding_options=QOS_OVERRIDES)
+        subscriptions = [(JointState, topics.JOINT_STATES, self._on_joint_states, sensor_qos),
+                         (Float64, topics.TIP, self._on_tip, sensor_qos),
+                         (Float64, topics.REFERENCE, self._on_reference, qos),
+                         (JointTrajectory, topics.TRAJECTORY, self._on_trajectory, qos)]
         if uses_current:
-            self.create_subscription(Float64, topics.CURRENT, self._on_current, sensor_qos)
-        self.create_subscription(Float64, topics.REFERENCE, self._on_reference,
-                                 QoSProfile(depth=QUEUE_DEPTH))
+            subscriptions.append((Float64, topics.CURRENT, self._on_current, sensor_qos))
+        for msg_type, topic, callback, profile in subscriptions:
+            self.create_subscription(msg_type, topic, callback, profile,
+                                     qos_overriding_options=QOS_OVERRIDES)
         self._timer = self.create_timer(self.controller.period, self._on_timer)
+        self._diag = Diagnostics(self, "controller", f"viscobeam_ros {self.kind}_controller")
+        self.create_timer(DIAGNOSTICS_PERIOD, self.publish_status,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def publish_status(self) -> None:
+        """Publish the controller's status on ``/diagnostics`` (samples, stale samples)."""
+        stale = self._missing(self.get_clock().now().nanoseconds)
+        level, message = (WARN, f"publishing 0 V: {stale} missing or stale") if stale \
+            else (OK, f"controlling, reference {self._reference:g} rad"
+                  if self._reference is not None else "waiting for measurements")
+        self._diag.publish(level, message, {
+            "samples": self.samples, "stale_samples": self.stale_samples,
+            "missed_periods": self.missed_periods, "old_measurements": self.old_measurements,
+            "reference_rad": "" if self._reference is None else f"{self._reference:.9g}",
+            "rate_hz": f"{self.controller.design.rate_hz:g}",
+            "voltage_limit_v": f"{self.controller.voltage_limit:g}"})
 
     def _stamp(self, topic: str) -> None:
         self._received[topic] = self.get_clock().now().nanoseconds
@@ -216,6 +236,56 @@ class ControllerNode(Node):
             return
         self._reference = self.controller.reference
         self.get_logger().info(f"reference {self._reference:g} rad")
+
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
+        """Track the hub joint's points from ``header.stamp`` (0: now), see docs/control.md."""
+        now = self.get_clock().now().nanoseconds
+        try:
+            trajectory = self._trajectory_of(msg, now)
+        except ValueError as exc:
+            self.get_logger().warn(f"rejected trajectory: {exc}",
+                                   throttle_duration_sec=WARN_THROTTLE)
+            return
+        self.controller.set_trajectory(trajectory)
+        self._reference = self.controller.reference_sample(now / NS_PER_S).theta
+        self.get_logger().info(
+            f"trajectory of {len(msg.points)} points to {trajectory.sample(math.inf).theta:g} "
+            f"rad, {trajectory.end_time - now / NS_PER_S:.3g} s from now")
+
+    def _trajectory_of(self, msg: JointTrajectory, now_ns: int) -> PointTrajectory:
+        """The hub joint's part of ``msg`` as a trajectory starting from the reference in
+        force (or, before any, from the measured hub angle).
+
+        Raises
+        ------
+        ValueError
+            For a message without the hub joint or points, or bad points (named).
+        """
+        names = list(msg.joint_names)
+        if self._joint_name not in names:
+            raise ValueError(f"joint_names {names} lack the hub joint '{self._joint_name}' "
+                             f"(parameter joint_name)")
+        j, count = names.index(self._joint_name), len(names)
+        fields = {"positions": [], "velocities": [], "accelerations": []}
+        for k, point in enumerate(msg.points):
+            for name, values in fields.items():
+                given = getattr(point, name)
+                if len(given) not in ((count,) if name == "positions" else (0, count)):
+                    raise ValueError(f"point {k} has {len(given)} {name} for {count} joints")
+                if len(given):
+                    values.append(given[j])
+        stamp = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
+        t0 = (stamp or now_ns) / NS_PER_S
+        if self._reference is not None:
+            start = self.controller.reference_sample(now_ns / NS_PER_S)
+        elif "theta" in self._latest:
+            start = ReferenceSample(self._latest["theta"])
+        else:
+            raise ValueError("no hub angle measured yet to start from")
+        times = [p.time_from_start.sec + p.time_from_start.nanosec / NS_PER_S
+                 for p in msg.points]
+        return PointTrajectory(t0, times, fields["positions"], fields["velocities"],
+                               fields["accelerations"], start)
 
     @property
     def reference(self) -> float | None:
@@ -257,6 +327,7 @@ class ControllerNode(Node):
                 self._zero(f"{exc}")
                 return
             self._pub.publish(Float64(data=voltage))
+            self._reference = self.controller.reference  # moves along a trajectory
             self.samples += 1
             if self._joint_stamp_ns < now:
                 self.old_measurements += 1
