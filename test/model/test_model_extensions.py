@@ -95,6 +95,8 @@ def test_layout_with_a_flexible_joint():
 
 @pytest.mark.parametrize("values, drive, words", [
     ({"friction.coulomb": 0.5, "friction.stiction": 0.2}, "torque", "friction.stiction"),
+    ({"payload.mass": 101.0}, "torque", "payload.mass.*100 times the link"),
+    ({"payload.inertia": 0.2, "beam.mass_per_length": 1e-3}, "motor", "payload.inertia"),
     ({"joint.flexible": True}, "prescribed", "free hub"),
     ({"joint.flexible": True, "motor.rotor_inertia": 0.0}, "motor", "motor.rotor_inertia"),
 ])

@@ -9,7 +9,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from model_helpers import run
-from viscobeam_ros.model.parameters import ArmParameters, parameter_specs
+from viscobeam_ros.model.parameters import ArmParameters, ParameterError, parameter_specs
 from viscobeam_ros.model.system import ArmSystem
 from viscobeam_ros.sim.integrators import (ExponentialIntegrator, ImplicitMidpoint,
                                            IntegrationError, make_stepper)
@@ -206,20 +206,34 @@ def _extension_corners():
 
 @pytest.mark.parametrize("key, value", list(_extension_corners()))
 @pytest.mark.parametrize("drive", ["motor", "torque"])
-def test_extension_range_ends_step_or_fail_with_the_package_errors(key, value, drive):
+def test_extension_range_ends_step_or_are_refused_by_name(key, value, drive):
     # with the joint flexible and some friction on, so every extension key matters
     values = {"joint.flexible": True, "friction.coulomb": 0.01, key: value}
     if key == "friction.stiction" and value < 0.01:
         values["friction.coulomb"] = 0.0
-    system = make(drive, **values)
+    try:
+        system = make(drive, **values)
+    except ParameterError as exc:
+        # only a payload beyond 100 times the 1 kg link (PAYLOAD_MAX_RATIO)
+        assert key.startswith("payload.") and value > 100.0 and key in str(exc)
+        return
     stepper = make_stepper(system, 1e-3)
     x = system.rest_state()
-    try:
-        for _ in range(20):
-            x = stepper.advance(x, np.ones(system.n_inputs))
-    except IntegrationError as exc:
-        # only the 1e6 kg payload on the 0.0174 kg m^2 hub: the rotational-force iteration
-        # diverges (w^T S w of the payload exceeds the hub row's Schur complement)
-        assert (key, value) == ("payload.mass", 1e6) and "diverged" in str(exc)
-        return
+    for _ in range(20):
+        x = stepper.advance(x, np.ones(system.n_inputs))
     assert np.all(np.isfinite(x))
+
+
+def test_a_diverging_rotational_force_iteration_says_so():
+    # a very soft link under a large torque: w^T S w of the deflection overtakes the hub
+    # row's Schur complement and the weak-force iteration diverges (the base model too)
+    system = make("torque", **{"beam.youngs_modulus": 1e4})
+    stepper = make_stepper(system, 1e-3, "midpoint")
+    x = system.rest_state()
+    with pytest.raises(IntegrationError, match="rotational forces diverged"):
+        for _ in range(100):
+            x = stepper.advance(x, [1e3])
+    # a non-finite input is not reported as a divergence of the iteration
+    with pytest.raises(IntegrationError) as err:
+        make_stepper(system, 1e-3, "midpoint").advance(system.rest_state(), [np.nan])
+    assert "diverged" not in str(err.value)

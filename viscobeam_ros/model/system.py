@@ -21,6 +21,12 @@ from .parameters import NUMERIC_ERRORS, ArmParameters, ParameterError, build_err
 
 #: Drives: which actuator turns the hub.
 DRIVES = ("motor", "torque", "prescribed")
+#: Largest payload, in units of the link's own mass rho L (``payload.mass``) and of rho L^3
+#: (``payload.inertia``).  Beyond it the link is a massless spring under the payload and
+#: the rotational forces (treated as weak) dominate: a 5 ms, 0.5 N m pulse on the softest
+#: links in range, at 1 ms, balances its energy to 4e-6 at 100 rho L, 4e-5 at 1000 rho L and
+#: 1e-4 at 5e4 rho L (the power-balance bound of every run, sim/simulator.py).
+PAYLOAD_MAX_RATIO = 100.0
 
 
 @dataclass(frozen=True)
@@ -168,6 +174,7 @@ class ArmSystem:
             raise build_error(params, "the arm's matrices", exc) from None
 
     def _build(self, params: ArmParameters, drive: str) -> None:
+        _check_payload(params)
         self.beam = BeamHubModel.from_parameters(params)
         joint, motor, friction = params.joint, params.motor, params.friction
         self.flexible = joint.flexible
@@ -429,6 +436,21 @@ class ArmSystem:
         """Node positions from the hub axis (m) and deflections (m), root node included."""
         xs = np.concatenate(([self.params.beam.hub_radius], self.beam.x))
         return xs, np.concatenate(([0.0], x[self.layout.w]))
+
+
+def _check_payload(params: ArmParameters) -> None:
+    """Raise ParameterError for a payload beyond :data:`PAYLOAD_MAX_RATIO` times the link's."""
+    beam, payload = params.beam, params.payload
+    link = beam.mass_per_length * beam.length
+    for key, value, unit, scale in (("payload.mass", payload.mass, "kg", link),
+                                    ("payload.inertia", payload.inertia, "kg m^2",
+                                     link * beam.length ** 2)):
+        if value > PAYLOAD_MAX_RATIO * scale:
+            raise ParameterError(
+                f"{key} = {value:g} {unit} is more than {PAYLOAD_MAX_RATIO:g} times the "
+                f"link's own (rho L{'^3' if unit != 'kg' else ''} = {scale:.4g} {unit}, from "
+                f"beam.mass_per_length and beam.length): the model's link is then a massless "
+                f"spring under the payload; allowed: <= {PAYLOAD_MAX_RATIO * scale:.4g} {unit}")
 
 
 def make_system(params: ArmParameters | None = None, drive: str = "motor") -> ArmSystem:
