@@ -22,8 +22,11 @@ setup(
         "numpy>=1.24",
         "scipy>=1.10",
         "matplotlib>=3.7",
-        # bags.py subclasses rosbags' MCAP writer (channel metadata): pinned to the tested minor
+        # bags: message definitions and type hashes (Typestore), reading (AnyReader); the
+        # tested minor
         "rosbags>=0.11,<0.12",
+        # bags: the MCAP writer; Writer.flush (the recorder's commits) is new in 1.5
+        "mcap>=1.5,<2",
         "ruamel.yaml>=0.17",
         "tqdm>=4.66",
         "ros-jazzy-rclpy",
@@ -32,7 +35,7 @@ setup(
     ],
     extras_require={
         "test": ["pytest>=7", "flake8>=6", "import-linter>=2.1", "colcon-common-extensions",
-                 "mcap", "mcap-ros2-support"],
+                 "mcap-ros2-support"],
     },
     zip_safe=True,
     maintainer="viscobeam_ros maintainers",
@@ -46,7 +49,7 @@ setup(
             "simulator = viscobeam_ros.ros.simulator_node:main",
             "pd_controller = viscobeam_ros.ros.controller_nodes:main_pd",
             "lqg_controller = viscobeam_ros.ros.controller_nodes:main_lqg",
-            "recorder = viscobeam_ros.ros.recorder_node:main",
+            "recorder = viscobeam_ros.ros.recorder_main:main",
         ],
     },
 )

@@ -1,7 +1,8 @@
-"""Tests of :mod:`viscobeam_ros.runlog` without a ROS graph: bags written by
-:class:`~viscobeam_ros.io.bags.BagWriter` read back by ``rosbags`` and, independently, by the
-``mcap`` package with its ROS 2 decoder; the metadata rosbag2 needs; splitting; the reader of
-bags and CSV files into one table.
+"""Tests of :mod:`viscobeam_ros.io.bags` and :mod:`viscobeam_ros.io.runs` without a ROS graph:
+bags written by :class:`~viscobeam_ros.io.bags.BagWriter` read back by ``rosbags`` and,
+independently, by the ``mcap`` package with its ROS 2 decoder; the metadata rosbag2 needs;
+splitting; the reader of bags and CSV files into one table.  What survives crashes and full
+disks: test_bag_durability.py; repairs: test_bag_recovery.py.
 
 Messages are serialised with ``rosbags``' own CDR serialiser here (no rclpy needed);
 ``test_recorder.py`` records what rclpy publishers send.
@@ -19,7 +20,8 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 from ruamel.yaml import YAML
 
-from viscobeam_ros.io.bags import BagExistsError, BagWriter, STAGING_DIR, UnknownTypeError, qos
+from viscobeam_ros.io import bags
+from viscobeam_ros.io.bags import BagExistsError, BagWriter, UnknownTypeError, qos
 from viscobeam_ros.io.runs import DEFAULT_TOPICS, _deserialize, _float64_value, read_run
 from viscobeam_ros.io.tables import COLUMNS, RunLogError, write_table
 from viscobeam_ros.io.topics import RECORDED_TYPES
@@ -150,7 +152,8 @@ def test_metadata_is_rosbag2_version_9_with_hashes_and_qos(tmp_path):
                        "avoid_ros_namespace_conventions": False}
     # no folded scalars: every hash on its key's line
     text = (bag / "metadata.yaml").read_text()
-    assert f"type_description_hash: {HASH_JOINT_STATE}" in text
+    assert f'type_description_hash: "{HASH_JOINT_STATE}"' in text
+    assert info["custom_data"] == {}  # a map, as rosbag2 reads it (not null)
 
 
 def test_mcap_channels_carry_qos_and_type_hash_as_rosbag2_writes_them(tmp_path):
@@ -174,26 +177,40 @@ def test_mcap_channels_carry_qos_and_type_hash_as_rosbag2_writes_them(tmp_path):
     assert b"float64 data" in schema.data
 
 
-@pytest.mark.parametrize("limit", [{"max_file_size": 2048}, {"max_file_duration": 0.012}])
-def test_split_bag_lists_every_file_and_reads_in_order(tmp_path, limit):
+def test_split_bag_lists_every_file_and_reads_in_order(tmp_path, monkeypatch):
+    """Split by duration (stamps 0.25 s apart, written faster than real time: the wall-clock
+    split guard is off here, see test_bag_durability.py for it)."""
+    monkeypatch.setattr(bags, "MIN_SPLIT_INTERVAL", 0.0)
     bag = tmp_path / "split"
-    summary = write_run(bag, n=60, **limit)
+    summary = write_run(bag, n=60, dt_ns=NS // 4, max_file_duration=bags.MIN_SPLIT_DURATION)
     names = [f.path.name for f in summary.files]
-    assert len(names) >= 4
+    assert len(names) == 15  # 4 ticks (1 s of stamps) per file
     assert names == [f"split_{k}.mcap" for k in range(len(names))]
     info = metadata(bag)
     assert info["relative_file_paths"] == names
     assert [f["path"] for f in info["files"]] == names
     assert sum(f["message_count"] for f in info["files"]) == info["message_count"] == 60 * 3 + 6
-    assert not (bag / STAGING_DIR).exists()
-    if "max_file_duration" in limit:
-        for f in info["files"]:
-            assert f["duration"]["nanoseconds"] < 12_000_000
+    assert sorted(p.name for p in bag.iterdir()) == sorted(names + ["metadata.yaml"])
+    for f in info["files"]:
+        assert f["duration"]["nanoseconds"] < NS
     rows = read_rosbags(bag)
     joints = [m.position[0] for topic, _, _, m in rows if topic == "/joint_states"]
     assert joints == pytest.approx([0.01 * k for k in range(60)])
     mcap_rows = read_mcap([bag / name for name in names])
     assert [r[0] for r in mcap_rows] == [r[0] for r in rows]
+
+
+@pytest.mark.parametrize("limit, words", [
+    ({"max_file_size": 1024}, "1 MiB"), ({"max_file_size": bags.MIN_SPLIT_SIZE - 1}, "1 MiB"),
+    ({"max_file_size": -1}, "max_file_size"), ({"max_file_size": bags.MAX_SPLIT_SIZE + 1}, "TiB"),
+    ({"max_file_duration": 0.012}, "one split a second"),
+    ({"max_file_duration": math.nan}, "max_file_duration"),
+    ({"max_file_duration": math.inf}, "max_file_duration"),
+    ({"flush_interval": 0.0}, "flush_interval"), ({"flush_interval": 60.0}, "flush_interval")])
+def test_split_and_flush_limits_are_refused_with_a_reason(tmp_path, limit, words):
+    with pytest.raises(ValueError, match=words):
+        BagWriter(tmp_path / "bag", **limit)
+    assert not (tmp_path / "bag").exists()
 
 
 def test_sqlite3_storage(tmp_path):

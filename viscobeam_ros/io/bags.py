@@ -1,78 +1,98 @@
-"""rosbag2 bags written with ``rosbags``, ROS-free (the ``recorder`` node's storage).
+"""rosbag2 bags (ROS 2 Jazzy layout) that a crash, a kill or a full disk leaves readable.
 
-A bag directory in the format of ROS 2 Jazzy's ``ros2 bag record``: metadata version 9, MCAP
-(default) or sqlite3 storage, each topic with its type, RIHS01 type hash, message definition
-and offered QoS profiles, optionally split by size or duration.  Format and guarantees:
-docs/recording.md; how files are produced: :class:`BagWriter`.
+:class:`BagWriter` writes a bag directory -- ``metadata.yaml`` version 9 and MCAP (default) or
+sqlite3 files ``<name>_0.<ext>``, ``<name>_1.<ext>``, ... -- through public APIs only: MCAP with
+the ``mcap`` package's :class:`~mcap.writer.Writer` (``Writer.flush``, mcap >= 1.5), sqlite3
+with the standard library, message definitions and RIHS01 type hashes with ``rosbags``'
+``Typestore``.  Messages are committed every ``flush_interval`` seconds (the loss bound
+``max_loss`` after SIGKILL), and ``metadata.yaml`` is rewritten with each commit, so the
+directory is a readable bag whose metadata counts what its files hold at every moment.  The
+guarantee, its bound, full disks and split limits: docs/recording.md; repairing a bag:
+:mod:`viscobeam_ros.io.bag_recovery`.
 """
 
 from __future__ import annotations
 
+import errno
 import math
-import shutil
+import os
+import threading
+import time
 from dataclasses import dataclass
-from io import BytesIO, StringIO
 from pathlib import Path
 from typing import Mapping, Sequence
 
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, \
     QosReliability, QosTime
-from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.rosbag2.storage_mcap import Channel, McapWriter, write_channel, write_string
 from rosbags.typesys import Stores, get_typestore
-from ruamel.yaml import YAML
 
-#: rosbag2 metadata version written (ROS 2 Jazzy's).
-BAG_VERSION = 9
-#: Storage plugin names (``ros2 bag record --storage``) and their file suffixes.
-STORAGES = {"mcap": ".mcap", "sqlite3": ".db3"}
-#: Bytes an MCAP file holds per message besides its payload: the message record (opcode,
-#: length, channel, sequence, two times: 31 bytes) and its message-index entry (16 bytes).
-MESSAGE_OVERHEAD = 47
-#: Smallest ``max_file_size`` accepted, bytes (rosbag2's minimum split size of MCAP files).
-MIN_SPLIT_SIZE = 1024
-#: Name of the hidden directory in the bag where a file is written before it is moved in.
-STAGING_DIR = ".incomplete"
-#: Line width of the written ``metadata.yaml`` (no folded scalars).
-YAML_WIDTH = 4096
-#: ``ros_distro`` written to the metadata.
-ROS_DISTRO = "jazzy"
+from .bag_files import (BAG_VERSION, INFINITE_TIME, METADATA_NAME, STORAGE_FILES, STORAGES,
+                        TMP_SUFFIX, BagFileInfo, McapFile, MessageSpan, Sqlite3File,
+                        TopicInfo, UnknownTypeError, bag_metadata, errno_of, is_write_error,
+                        metadata_text, pwrite_all, write_metadata)
+
+__all__ = ["BAG_VERSION", "STORAGES", "BagExistsError", "BagFileInfo", "BagSummary",
+           "BagWriteError", "BagWriter", "UnknownTypeError", "check_flush_interval",
+           "check_split_duration", "check_split_size", "qos"]
+
+# -- behaviour ------------------------------------------------------------------------------
+#: Default ``flush_interval``, s: the loss bound ``max_loss`` after SIGKILL (docs/recording.md).
+DEFAULT_FLUSH_INTERVAL = 0.25
+#: Range of ``flush_interval``, s: below 10 ms the commits (~1 ms each, a metadata rename)
+#: would take a tenth of the time; above 10 s the bound means little.
+MIN_FLUSH_INTERVAL = 0.01
+MAX_FLUSH_INTERVAL = 10.0
+#: Smallest ``max_file_size`` (other than 0, no limit), bytes.  A split costs a summary,
+#: fsyncs and a metadata rewrite (4 ms MCAP, 28 ms sqlite3 measured); at 1 MiB a writer
+#: running flat out (~10 MB/s of small messages) splits at most ~20 times a second, and a
+#: file of the simulator's topics (~250 kB/s) spans ~4 s.
+MIN_SPLIT_SIZE = 1024 * 1024
+#: Largest ``max_file_size``, bytes (1 TiB; beyond it, use 0: no limit).
+MAX_SPLIT_SIZE = 1024 ** 4
+#: Smallest ``max_file_duration`` (other than 0, no limit), s: at most one split a second.
+MIN_SPLIT_DURATION = 1.0
+#: Largest ``max_file_duration``, s (one week; beyond it, use 0: no limit).
+MAX_SPLIT_DURATION = 7 * 24 * 3600.0
+#: Wall-clock seconds a file stays open before any split: at most 20 files a second
+#: whatever the data rate (64 KiB messages reach ~200 MB/s) or the clock of the stamps
+#: (simulation time may run fast); a file grows past ``max_file_size`` only while data comes
+#: faster than ``max_file_size`` per this interval (20 MiB/s at the minimum size).
+MIN_SPLIT_INTERVAL = 0.05
+#: Bytes of the reserve file kept in the bag and deleted on a full disk, so that
+#: ``metadata.yaml`` can still be rewritten (it needs ~1 kB per topic and file).
+RESERVE_SIZE = 256 * 1024
+#: Name of the reserve file inside the bag directory.
+RESERVE_NAME = ".reserve"
 _NS = 1_000_000_000
-#: rmw's infinite duration (``RMW_DURATION_INFINITE``) as (sec, nsec).
-INFINITE_TIME = QosTime(9223372036, 854775807)
 
 
 class BagExistsError(FileExistsError):
     """The output path of a bag exists already (bags are never overwritten)."""
 
 
-class UnknownTypeError(ValueError):
-    """A message type has no definition in the ``rosbags`` type store used."""
+class BagWriteError(OSError):
+    """The recording stopped because a storage file could not be written.
 
-
-@dataclass(frozen=True)
-class BagFileInfo:
-    """One file of a written bag.
+    The bag is left readable and its ``metadata.yaml`` counts what its files hold (unless
+    the message says it could not be rewritten).
 
     Attributes
     ----------
-    path : Path
-        The file.
-    message_count : int
-        Messages in it.
-    starting_time_ns, duration_ns : int
-        First timestamp and ``last - first``, ns (0 and 0 for an empty file).
+    summary : BagSummary
+        What the bag holds.
     """
 
-    path: Path
-    message_count: int
-    starting_time_ns: int
-    duration_ns: int
+    def __init__(self, message: str, code: int | None, summary: "BagSummary") -> None:
+        super().__init__(code, message)
+        self.summary = summary
+
+    def __str__(self) -> str:
+        return self.strerror
 
 
 @dataclass(frozen=True)
 class BagSummary:
-    """What :meth:`BagWriter.close` wrote.
+    """What a bag holds (its committed content).
 
     Attributes
     ----------
@@ -94,6 +114,45 @@ class BagSummary:
         return sum(self.topic_counts.values())
 
 
+# -- limits ---------------------------------------------------------------------------------
+def check_split_size(value: int) -> int:
+    """``value`` as a split size in bytes, or :class:`ValueError` saying what is allowed.
+
+    0 (no limit), or :data:`MIN_SPLIT_SIZE` to :data:`MAX_SPLIT_SIZE`; the message does not
+    name the setting (callers prefix ``max_file_size``, ``--max-bag-size``, ...).
+    """
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ValueError(f"must be an integer number of bytes, got {value!r}")
+    if value != 0 and not MIN_SPLIT_SIZE <= value <= MAX_SPLIT_SIZE:
+        raise ValueError(f"must be 0 (no limit) or {MIN_SPLIT_SIZE} to {MAX_SPLIT_SIZE} "
+                         f"bytes (1 MiB to 1 TiB: each split costs a summary and fsyncs, so "
+                         f"smaller files would be split many times a second), got {value}")
+    return value
+
+
+def check_split_duration(value: float) -> float:
+    """``value`` as a split duration in seconds, or :class:`ValueError` (see
+    :func:`check_split_size`): 0 (no limit), or :data:`MIN_SPLIT_DURATION` to
+    :data:`MAX_SPLIT_DURATION`."""
+    value = float(value)
+    if value != 0 and not MIN_SPLIT_DURATION <= value <= MAX_SPLIT_DURATION:
+        raise ValueError(f"must be 0 (no limit) or {MIN_SPLIT_DURATION:g} to "
+                         f"{MAX_SPLIT_DURATION:g} s (at most one split a second), got "
+                         f"{value!r}")
+    return value
+
+
+def check_flush_interval(value: float) -> float:
+    """``value`` as a flush interval in seconds, or :class:`ValueError`:
+    :data:`MIN_FLUSH_INTERVAL` to :data:`MAX_FLUSH_INTERVAL`."""
+    value = float(value)
+    if not MIN_FLUSH_INTERVAL <= value <= MAX_FLUSH_INTERVAL:
+        raise ValueError(f"must be {MIN_FLUSH_INTERVAL:g} to {MAX_FLUSH_INTERVAL:g} s (the "
+                         f"most a kill may lose), got {value!r}")
+    return value
+
+
+# -- topics -----------------------------------------------------------------------------------
 def qos(reliability: str = "reliable", durability: str = "volatile", history: str = "unknown",
         depth: int = 0, deadline_ns: int | None = None, lifespan_ns: int | None = None,
         liveliness: str = "automatic", lease_ns: int | None = None,
@@ -134,44 +193,23 @@ def qos(reliability: str = "reliable", durability: str = "volatile", history: st
                bool(avoid_ros_namespace_conventions))
 
 
-class _McapStorage(McapWriter):
-    """``rosbags``' MCAP storage that also writes ``topic_type_hash`` into channel metadata.
-
-    rosbag2's MCAP plugin writes two channel metadata entries, ``offered_qos_profiles`` and
-    ``topic_type_hash``, and reads both back when a single ``.mcap`` file is opened without its
-    ``metadata.yaml``; ``rosbags`` writes only the first.  Everything else is ``rosbags``'.
-    """
-
-    def add_connection(self, connection, offered_qos_profiles: str) -> None:
-        """Add a channel (as ``McapWriter.add_connection``, with the type hash)."""
-        metadata = BytesIO()
-        write_string(metadata, "offered_qos_profiles")
-        write_string(metadata, offered_qos_profiles)
-        write_string(metadata, "topic_type_hash")
-        write_string(metadata, connection.digest)
-        channel = Channel(connection.id, connection.msgtype, connection.topic,
-                          connection.ext.serialization_format, metadata.getvalue())
-        self.channels.append(channel)
-        self.channel_stats[connection.id] = 0
-        write_channel(self.chunk.bio, channel, self.schemas)
+def _make_reserve(path: Path) -> None:
+    """Create the reserve file of :data:`RESERVE_SIZE` allocated bytes."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o644)
+    try:
+        try:
+            os.posix_fallocate(fd, 0, RESERVE_SIZE)
+        except OSError as exc:
+            if exc.errno not in (errno.EOPNOTSUPP, errno.EINVAL):
+                raise
+            pwrite_all(fd, bytes(RESERVE_SIZE), 0)
+    finally:
+        os.close(fd)
 
 
-class _FileWriter(Writer):
-    """``rosbags``' rosbag2 writer with :class:`_McapStorage` for MCAP."""
-
-    STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: _McapStorage}
-
-
-@dataclass
-class _Topic:
-    name: str
-    msgtype: str
-    offered_qos: tuple[Qos, ...]
-    count: int = 0
-
-
+# -- the writer -----------------------------------------------------------------------------
 class BagWriter:
-    """A rosbag2 bag directory written with ``rosbags``, optionally split into several files.
+    """A rosbag2 bag directory (Jazzy layout) written so that a kill loses <= ``max_loss``.
 
     Parameters
     ----------
@@ -181,52 +219,67 @@ class BagWriter:
         Storage plugin (default ``"mcap"``, the Jazzy default).
     max_file_size : int, optional
         Start a new file before a message would take the current one past this many bytes
-        (payload plus :data:`MESSAGE_OVERHEAD` per message; the file's summary comes on top);
-        0 (default): no size limit.  At least :data:`MIN_SPLIT_SIZE`.
+        (payload plus a per-message overhead; an MCAP file's summary comes on top); 0
+        (default): no limit, else :data:`MIN_SPLIT_SIZE` to :data:`MAX_SPLIT_SIZE`.
     max_file_duration : float, optional
         Start a new file with the first message stamped this many seconds or more after the
-        first message of the current file; 0 (default): no duration limit.
+        first message of the current file, s; 0 (default): no limit, else
+        :data:`MIN_SPLIT_DURATION` to :data:`MAX_SPLIT_DURATION`.  No file is split before
+        it was open :data:`MIN_SPLIT_INTERVAL` s (wall clock) nor before it holds a message.
     typestore : rosbags.typesys.store.Typestore, optional
-        Where message definitions and type hashes come from (default
-        ``Stores.ROS2_JAZZY``).
+        Where message definitions and type hashes come from (default ``Stores.ROS2_JAZZY``).
     custom_data : mapping of str to str, optional
         Written to ``custom_data`` of the metadata.
+    flush_interval : float, optional
+        Seconds between commits (default :data:`DEFAULT_FLUSH_INTERVAL`), in
+        [:data:`MIN_FLUSH_INTERVAL`, :data:`MAX_FLUSH_INTERVAL`]: the loss bound
+        :attr:`max_loss` after SIGKILL (docs/recording.md).
+    sync : bool, optional
+        Also fsync at every commit (bounds the loss on a power failure too, at one fsync
+        per commit).  Completed files and their metadata are fsynced in any case.
 
     Raises
     ------
     BagExistsError
         If ``path`` exists (nothing is touched).
     ValueError
-        For an unknown storage or a bad limit (the message names it).
+        For an unknown storage or a bad limit or interval (the message names it).
     OSError
-        If the directory cannot be created.
+        If the directory, the reserve or the first file cannot be created (nothing is left).
 
     Notes
     -----
-    ``rosbags``' :class:`~rosbags.rosbag2.Writer` writes a bag of exactly one file and names it
-    after the bag directory.  So each file ``<name>_<k>.<ext>`` of this bag is written by one
-    such writer as the one-file bag ``<path>/.incomplete/<name>_<k>/``; when the file is
-    complete (at a split, or at :meth:`close`) it is moved to ``<path>/<name>_<k>.<ext>`` and
-    its metadata is merged into the bag's ``metadata.yaml``, which :meth:`close` writes last.
-    Every file is a complete storage file of its own (MCAP summary, or committed sqlite3
-    database) carrying its connections again, as rosbag2's split files do.  A process killed
-    with SIGKILL leaves the current file in ``.incomplete`` and no ``metadata.yaml``.
+    Messages given to :meth:`write` are committed every ``flush_interval`` (monotonic clock):
+    the open MCAP chunk is closed and written with one ``pwrite``, followed by a provisional
+    end (``DataEnd``, a ``Footer`` without summary, magic) that the next commit overwrites;
+    sqlite3 inserts the batch in one transaction.  ``metadata.yaml`` is then rewritten
+    (temporary file and rename) with the committed counts, so it exists from the start and
+    the directory is a readable bag at every moment.  A commit is made by the next
+    :meth:`write` once it is due, and by a background thread when no message comes.
 
-    Use as a context manager, or call :meth:`close` on every exit path.
+    A write error (``ENOSPC``, ``EDQUOT``, ``EIO``, sqlite's ``SQLITE_FULL``) stops the
+    recording: the open file is rolled back to its last commit, a reserve file of
+    :data:`RESERVE_SIZE` bytes kept in the bag since its start is deleted so that
+    ``metadata.yaml`` can be rewritten with the counts really in the files, and
+    :class:`BagWriteError` is raised (then by every :meth:`write`; :meth:`close` returns the
+    summary).  Thread-safe.  Use as a context manager, or call :meth:`close`.
     """
 
     def __init__(self, path: str | Path, storage: str = "mcap", max_file_size: int = 0,
                  max_file_duration: float = 0.0, typestore=None,
-                 custom_data: Mapping[str, str] | None = None) -> None:
+                 custom_data: Mapping[str, str] | None = None, *,
+                 flush_interval: float = DEFAULT_FLUSH_INTERVAL, sync: bool = False) -> None:
         path = Path(path)
         if storage not in STORAGES:
             raise ValueError(f"storage must be one of {', '.join(STORAGES)}, got {storage!r}")
-        if not (max_file_size == 0 or max_file_size >= MIN_SPLIT_SIZE):
-            raise ValueError(f"max_file_size must be 0 (no limit) or >= {MIN_SPLIT_SIZE} "
-                             f"bytes, got {max_file_size!r}")
-        if not (math.isfinite(max_file_duration) and max_file_duration >= 0):
-            raise ValueError(f"max_file_duration must be >= 0 s (0: no limit), got "
-                             f"{max_file_duration!r}")
+        for name, check, value in (("max_file_size", check_split_size, max_file_size),
+                                   ("max_file_duration", check_split_duration,
+                                    max_file_duration),
+                                   ("flush_interval", check_flush_interval, flush_interval)):
+            try:
+                check(value)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"{name} {exc}") from None
         if path.exists() or path.is_symlink():
             raise BagExistsError(f"{path} exists already; a bag is never overwritten "
                                  f"(choose another output path or remove it)")
@@ -236,24 +289,49 @@ class BagWriter:
         self.path = path
         self.storage = storage
         self.max_file_size = int(max_file_size)
-        self.max_file_duration_ns = int(round(max_file_duration * _NS))
+        self.max_file_duration_ns = int(round(float(max_file_duration) * _NS))
+        self.flush_interval = float(flush_interval)
+        self.sync = bool(sync)
         self.typestore = typestore if typestore is not None else get_typestore(Stores.ROS2_JAZZY)
         self.custom_data = dict(custom_data or {})
-        self._topics: list[_Topic] = []
-        self._writer: _FileWriter | None = None
-        self._connections: dict[int, object] = {}
-        self._file_bytes = 0
-        self._file_start_ns: int | None = None
-        self._files: list[dict] = []
-        self._topic_meta: dict[int, dict] = {}
+        self.error: BagWriteError | None = None
+        self._topics: list[TopicInfo] = []
+        self._written = 0
+        self._done: list[tuple[Path, MessageSpan]] = []  # completed files, their content
+        self._file: McapFile | Sqlite3File | None = None
+        self._file_path: Path | None = None
+        self._committed = MessageSpan()  # content of the open file
+        self._pending = MessageSpan()    # written to the open file, not yet committed
+        self._pending_bytes = 0
+        self._dirty = False              # something to commit (a message or a topic)
         self._closed = False
+        self._opened = 0.0
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._due = math.inf
         try:
             path.mkdir()
         except FileExistsError:  # created since the check: still never overwrite
             raise BagExistsError(f"{path} exists already; a bag is never overwritten") from None
-        self._open_file()
+        self._reserve = path / RESERVE_NAME
+        try:
+            _make_reserve(self._reserve)
+            self._open_file()
+            self._write_metadata(sync=True)
+        except BaseException:
+            self._abandon()
+            raise
+        self._thread = threading.Thread(target=self._flush_loop, daemon=True,
+                                        name=f"bag flush {path.name}")
+        self._thread.start()
 
     # -- topics and messages ----------------------------------------------------------------
+    @property
+    def max_loss(self) -> float:
+        """Loss bound after SIGKILL, s: every message written longer ago than this is in the
+        files and in ``metadata.yaml`` (plus the duration of one commit, ~1 ms)."""
+        return self.flush_interval
+
     def add_topic(self, name: str, msgtype: str, offered_qos: Sequence[Qos] = ()) -> int:
         """Register topic ``name`` of type ``msgtype``; return its id for :meth:`write`.
 
@@ -271,69 +349,115 @@ class BagWriter:
         UnknownTypeError
             If the type store has no definition of ``msgtype``.
         ValueError
-            If ``name`` is registered already.
+            If ``name`` is registered already or the bag is closed.
+        BagWriteError
+            If the recording stopped.
         """
-        self._check_open()
-        if msgtype not in self.typestore.fielddefs:
-            raise UnknownTypeError(f"message type {msgtype!r} of topic {name} is not in the "
-                                   f"rosbags type store (ROS 2 Jazzy's standard messages): "
-                                   f"its definition and type hash are unknown")
-        if any(t.name == name for t in self._topics):
-            raise ValueError(f"topic {name} is registered already")
-        self._topics.append(_Topic(name, msgtype, tuple(offered_qos)))
-        topic_id = len(self._topics) - 1
-        self._connect(topic_id)
-        return topic_id
+        topic = TopicInfo.from_typestore(name, msgtype, self.typestore, offered_qos)
+        with self._lock:
+            self._check_writable()
+            if any(t.name == name for t in self._topics):
+                raise ValueError(f"topic {name} is registered already")
+            self._topics.append(topic)
+            topic_id = len(self._topics) - 1
+            self._file.add_topic(topic_id, topic)
+            self._dirty = True
+            return topic_id
 
-    def write(self, topic_id: int, timestamp_ns: int, data: bytes | memoryview) -> None:
-        """Write one serialised (CDR) message of topic ``topic_id`` stamped ``timestamp_ns``."""
-        self._check_open()
-        size = len(data) + MESSAGE_OVERHEAD
-        if self._file_start_ns is not None and (
-                (self.max_file_size and self._file_bytes + size > self.max_file_size)
-                or (self.max_file_duration_ns
-                    and timestamp_ns - self._file_start_ns >= self.max_file_duration_ns)):
-            self._finish_file()
-            self._open_file()
-        if self._file_start_ns is None:
-            self._file_start_ns = timestamp_ns
-        self._writer.write(self._connections[topic_id], timestamp_ns, data)
-        self._file_bytes += size
-        self._topics[topic_id].count += 1
+    def write(self, topic_id: int, timestamp_ns: int, data: bytes | memoryview,
+              publish_time_ns: int | None = None) -> None:
+        """Write one serialised (CDR) message of topic ``topic_id``; committed within
+        ``flush_interval`` s.
+
+        Parameters
+        ----------
+        topic_id : int
+            From :meth:`add_topic`.
+        timestamp_ns : int
+            The bag timestamp (rosbag2's receive time; MCAP ``log_time``), ns.
+        data : bytes
+            The serialised message.
+        publish_time_ns : int, optional
+            MCAP ``publish_time`` (when the source stamped or sent it), ns; default
+            ``timestamp_ns``.  sqlite3 bags have no such column and do not keep it.
+
+        Raises
+        ------
+        BagWriteError
+            If the recording stopped (now or before) because a file could not be written.
+        ValueError
+            If the bag is closed or ``topic_id`` unknown.
+        """
+        publish_ns = timestamp_ns if publish_time_ns is None else publish_time_ns
+        with self._lock:
+            self._check_writable()
+            if not 0 <= topic_id < len(self._topics):
+                raise ValueError(f"unknown topic id {topic_id}")
+            data = bytes(data)
+            size = len(data) + self._file.overhead
+            if self._split_due(timestamp_ns, size):
+                self._guarded(self._split, "splitting")
+            self._file.write(topic_id, timestamp_ns, data, publish_ns)
+            self._pending.add(topic_id, timestamp_ns)
+            self._pending_bytes += size
+            self._written += 1
+            self._dirty = True
+            if time.monotonic() >= self._due:
+                self._guarded(self._commit, "committing")
+
+    def flush(self) -> None:
+        """Commit now (what :meth:`write` and the background thread do when it is due)."""
+        with self._lock:
+            self._check_writable()
+            self._guarded(self._commit, "committing")
 
     @property
     def message_count(self) -> int:
-        """Messages written so far."""
-        return sum(t.count for t in self._topics)
+        """Messages accepted by :meth:`write` so far (committed or not)."""
+        return self._written
 
     @property
     def file_count(self) -> int:
         """Files of the bag so far (the one being written included)."""
-        return len(self._files) + (self._writer is not None)
+        return len(self._done) + (self._file is not None)
+
+    @property
+    def failed(self) -> bool:
+        """Whether the recording stopped on a write error (see :attr:`error`)."""
+        return self.error is not None
 
     # -- closing ----------------------------------------------------------------------------
     def close(self) -> BagSummary:
-        """Finish the current file and write ``metadata.yaml``; idempotent.
+        """Commit, complete the open file and write ``metadata.yaml``; idempotent.
 
         Returns
         -------
         BagSummary
+            What the bag holds.
+
+        Raises
+        ------
+        BagWriteError
+            If completing the bag failed (it is left readable, as after any write error); a
+            later call returns the summary.
         """
-        if not self._closed:
+        with self._lock:
+            first = not self._closed
             self._closed = True
-            try:
-                if self._writer is not None:
-                    self._finish_file()
-            finally:
-                self._write_metadata()
-        return self.summary()
+            self._wake.set()
+        if threading.current_thread() is not self._thread:
+            self._thread.join()
+        with self._lock:
+            if first and self.error is None:
+                self._guarded(self._finish_file, "completing the file")
+                self._guarded(lambda: self._write_metadata(sync=True), "writing metadata")
+                self._reserve.unlink(missing_ok=True)
+            return self._summary()
 
     def summary(self) -> BagSummary:
-        """The files and counts written so far (complete after :meth:`close`)."""
-        files = tuple(BagFileInfo(self.path / f["path"], f["message_count"],
-                                  f["starting_time"]["nanoseconds_since_epoch"],
-                                  f["duration"]["nanoseconds"]) for f in self._files)
-        return BagSummary(self.path, files, {t.name: t.count for t in self._topics})
+        """The files and counts committed so far."""
+        with self._lock:
+            return self._summary()
 
     def __enter__(self) -> "BagWriter":
         return self
@@ -341,94 +465,160 @@ class BagWriter:
     def __exit__(self, *exc) -> None:
         self.close()
 
-    # -- internals --------------------------------------------------------------------------
-    def _check_open(self) -> None:
+    # -- internals (called with the lock held) ----------------------------------------------
+    def _summary(self) -> BagSummary:
+        counts = [0] * len(self._topics)
+        for _, span in self._spans():
+            for topic_id, count in span.counts.items():
+                counts[topic_id] += count
+        return BagSummary(self.path, tuple(span.info(p) for p, span in self._spans()),
+                          {t.name: n for t, n in zip(self._topics, counts)})
+
+    def _check_writable(self) -> None:
+        if self.error is not None:
+            raise self.error
         if self._closed:
             raise ValueError(f"bag {self.path} is closed")
 
-    def _file_stem(self, index: int) -> str:
-        return f"{self.path.name}_{index}"
+    def _spans(self) -> list[tuple[Path, MessageSpan]]:
+        """Every file of the bag with its committed content."""
+        if self._file_path is None:
+            return list(self._done)
+        return self._done + [(self._file_path, self._committed)]
+
+    def _split_due(self, stamp_ns: int, size: int) -> bool:
+        starts = [s for s in (self._committed.start_ns, self._pending.start_ns)
+                  if s is not None]
+        if not starts or time.monotonic() - self._opened < MIN_SPLIT_INTERVAL:
+            return False  # a file holds at least one message and lives a little
+        return bool((self.max_file_size
+                     and self._file.size + self._pending_bytes + size > self.max_file_size)
+                    or (self.max_file_duration_ns
+                        and stamp_ns - min(starts) >= self.max_file_duration_ns))
 
     def _open_file(self) -> None:
-        stem = self._file_stem(len(self._files))
-        staging = self.path / STAGING_DIR
-        staging.mkdir(exist_ok=True)
-        plugin = StoragePlugin.MCAP if self.storage == "mcap" else StoragePlugin.SQLITE3
-        writer = _FileWriter(staging / stem, version=BAG_VERSION, storage_plugin=plugin)
-        for key, value in self.custom_data.items():
-            writer.set_custom_data(key, value)
-        writer.open()
-        self._writer = writer
-        self._connections = {}
-        self._file_bytes = 0
-        self._file_start_ns = None
-        for topic_id in range(len(self._topics)):
-            self._connect(topic_id)
+        path = self.path / f"{self.path.name}_{len(self._done)}{STORAGES[self.storage]}"
+        self._file = STORAGE_FILES[self.storage](path, self.sync)
+        self._file_path = path
+        self._opened = time.monotonic()
+        self._committed, self._pending, self._pending_bytes = MessageSpan(), MessageSpan(), 0
+        for topic_id, topic in enumerate(self._topics):
+            self._file.add_topic(topic_id, topic)
+        self._due = time.monotonic() + self.flush_interval
 
-    def _connect(self, topic_id: int) -> None:
-        topic = self._topics[topic_id]
-        self._connections[topic_id] = self._writer.add_connection(
-            topic.name, topic.msgtype, typestore=self.typestore,
-            offered_qos_profiles=list(topic.offered_qos))
+    def _commit_file(self) -> None:
+        self._file.commit()
+        self._committed.merge(self._pending)
+        self._pending, self._pending_bytes, self._dirty = MessageSpan(), 0, False
+        self._due = time.monotonic() + self.flush_interval
+
+    def _commit(self) -> None:
+        if not self._dirty:  # idle: nothing to commit, no I/O
+            self._due = time.monotonic() + self.flush_interval
+            return
+        self._commit_file()
+        self._write_metadata(sync=self.sync)
 
     def _finish_file(self) -> None:
-        """Close the current file's writer, move the file into the bag, keep its metadata."""
-        writer, self._writer = self._writer, None
-        writer.close()
-        staged = writer.path
-        info = YAML(typ="safe").load((staged / "metadata.yaml").read_text(encoding="utf-8"))
-        info = info["rosbag2_bagfile_information"]
-        name = info["relative_file_paths"][0]
-        (staged / name).replace(self.path / name)
-        shutil.rmtree(staged)
-        staging = self.path / STAGING_DIR
-        if staging.is_dir() and not any(staging.iterdir()):
-            staging.rmdir()
-        entry = info["files"][0]
-        if entry["message_count"] == 0:  # rosbags' "no message yet" start is 2**63 - 1
-            entry["starting_time"]["nanoseconds_since_epoch"] = 0
-            entry["duration"]["nanoseconds"] = 0
-        self._files.append(entry)
-        for item in info["topics_with_message_count"]:
-            meta = item["topic_metadata"]
-            index = next(i for i, t in enumerate(self._topics) if t.name == meta["name"])
-            self._topic_meta.setdefault(index, meta)
+        self._commit_file()
+        self._file.finish(metadata_text(self._metadata()))
+        self._close_file()
 
-    def _write_metadata(self) -> None:
-        """Write the bag's ``metadata.yaml`` from the files' metadata (rosbags' layout)."""
-        counted = [f for f in self._files if f["message_count"]]
-        start = min((f["starting_time"]["nanoseconds_since_epoch"] for f in counted),
-                    default=0)
-        end = max((f["starting_time"]["nanoseconds_since_epoch"] + f["duration"]["nanoseconds"]
-                   for f in counted), default=0)
-        topics = [{"topic_metadata": self._topic_meta.get(i) or self._fallback_meta(t),
-                   "message_count": t.count} for i, t in enumerate(self._topics)]
-        info = {
-            "version": BAG_VERSION,
-            "storage_identifier": self.storage,
-            "relative_file_paths": [f["path"] for f in self._files],
-            "duration": {"nanoseconds": max(0, end - start)},
-            "starting_time": {"nanoseconds_since_epoch": start},
-            "message_count": sum(f["message_count"] for f in self._files),
-            "topics_with_message_count": topics,
-            "compression_format": "",
-            "compression_mode": "",
-            "files": self._files,
-            "custom_data": self.custom_data or None,
-            "ros_distro": ROS_DISTRO,
-        }
-        yaml = YAML(typ="safe")
-        yaml.default_flow_style = False
-        yaml.width = YAML_WIDTH  # keep every scalar (type hashes) on its key's line
-        text = StringIO()
-        yaml.dump({"rosbag2_bagfile_information": info}, text)
-        tmp = self.path / "metadata.yaml.tmp"
-        tmp.write_text(text.getvalue(), encoding="utf-8")
-        tmp.replace(self.path / "metadata.yaml")
+    def _close_file(self) -> None:
+        """The open file (completed or rolled back) becomes a completed file of the bag."""
+        self._done.append((self._file_path, self._committed))
+        self._file, self._file_path, self._committed = None, None, MessageSpan()
+        self._pending, self._pending_bytes = MessageSpan(), 0
 
-    def _fallback_meta(self, topic: _Topic) -> dict:
-        """Topic metadata of a topic no finished file holds (only if every file failed)."""
-        from rosbags.rosbag2.metadata import dump_qos_v9
-        return {"name": topic.name, "type": topic.msgtype, "serialization_format": "cdr",
-                "offered_qos_profiles": dump_qos_v9(list(topic.offered_qos)),
-                "type_description_hash": self.typestore.hash_rihs01(topic.msgtype)}
+    def _split(self) -> None:
+        self._finish_file()
+        self._open_file()
+        self._write_metadata(sync=True)
+
+    def _metadata(self) -> dict:
+        summary = self._summary()
+        return bag_metadata(self.storage, summary.files, self._topics,
+                            [summary.topic_counts[t.name] for t in self._topics],
+                            self.custom_data)
+
+    def _write_metadata(self, sync: bool) -> None:
+        write_metadata(self.path, self._metadata(), sync)
+
+    def _guarded(self, step, doing: str) -> None:
+        """Run ``step``; a write error stops the recording (see :meth:`_fail`)."""
+        try:
+            step()
+        except BaseException as exc:
+            if not is_write_error(exc):
+                raise
+            self._fail(exc, doing)
+
+    def _fail(self, exc: BaseException, doing: str) -> None:
+        """Roll back to the last commit, free the reserve, rewrite the metadata, raise."""
+        file_path, notes = self._file_path, []
+        if self._file is not None:
+            try:
+                self._file.rollback()
+            except Exception as again:  # noqa: BLE001 - reported in the message
+                notes.append(f"rolling back {file_path.name} failed too ({again}): run "
+                             f"viscobeam bag-recover")
+            if self._done and self._committed.start_ns is None:
+                file_path.unlink(missing_ok=True)  # a split's new file, nothing committed
+                self._file, self._file_path = None, None
+            else:
+                self._close_file()
+        self._reserve.unlink(missing_ok=True)
+        try:
+            self._write_metadata(sync=True)
+        except Exception as again:  # noqa: BLE001 - reported in the message
+            notes.append(f"{METADATA_NAME} could not be rewritten ({again}), its counts may "
+                         f"be stale: run viscobeam bag-recover after freeing space")
+        self._closed = True
+        self._wake.set()
+        summary = self._summary()
+        code = errno_of(exc)
+        reason = os.strerror(code) if code else f"{type(exc).__name__}: {exc}"
+        where = f" {file_path.name}" if file_path else ""
+        files = len(summary.files)
+        self.error = BagWriteError(
+            f"recording into {self.path} stopped: {reason} while {doing}{where}; the bag is "
+            f"readable and its {METADATA_NAME} counts its {summary.message_count} messages in "
+            f"{files} file{'s' if files != 1 else ''}" + "".join(f"; {n}" for n in notes),
+            code, summary)
+        raise self.error from exc
+
+    def _abandon(self) -> None:
+        """Undo a failed construction: remove what was created."""
+        if self._file is not None:
+            try:
+                self._file.rollback()  # closes it
+            except Exception:  # noqa: BLE001 - the start failed already; it is removed next
+                pass
+        for item in (self._reserve, self._file_path, self.path / METADATA_NAME,
+                     self.path / (METADATA_NAME + TMP_SUFFIX)):
+            if item is not None:
+                item.unlink(missing_ok=True)
+        for journal in self.path.glob("*-journal"):
+            journal.unlink(missing_ok=True)
+        try:
+            self.path.rmdir()
+        except OSError:  # someone else's file appeared in it: leave that
+            pass
+
+    def _flush_loop(self) -> None:
+        """Background commits when the due time passes without a :meth:`write`."""
+        while True:
+            with self._lock:
+                if self._closed or self.error is not None:
+                    return
+                delay = self._due - time.monotonic()
+                if delay <= 0:
+                    try:
+                        self._commit()
+                    except Exception as exc:  # noqa: BLE001 - a write error, or a bug:
+                        try:                  # either stops the recording, never silently
+                            self._fail(exc, "committing")
+                        except BagWriteError:
+                            return  # kept in self.error: the next write or close reports it
+                    delay = self.flush_interval
+            self._wake.wait(delay)

@@ -1,0 +1,227 @@
+"""Tests of :func:`viscobeam_ros.io.bag_recovery.recover` and ``viscobeam bag-recover``.
+
+Damage is made by hand (a cut, garbage, an interrupted sqlite transaction, a WAL never
+checkpointed, a bag without metadata); what is kept is checked against what was written by
+the sequence numbers in the payloads and, for MCAP, against the chunk index of the file
+before it was damaged; every reader of :mod:`bag_helpers` must read the result.  A real
+SIGKILL'd recording: test/ros/test_recorder.py.
+"""
+
+from __future__ import annotations
+
+import shutil
+import sqlite3
+import struct
+
+import pytest
+from mcap.reader import make_reader
+
+from bag_helpers import TS, assert_readable, metadata, survey
+from cli_helpers import run
+from viscobeam_ros.io import bag_files, bags
+from viscobeam_ros.io.bag_recovery import DAMAGED_SUFFIX, RECOVERING_SUFFIX, RecoveryError, \
+    recover
+from viscobeam_ros.io.bags import BagWriter
+
+NS = 1_000_000_000
+Float64 = TS.types["std_msgs/msg/Float64"]
+
+
+def float_cdr(value: float) -> bytes:
+    return bytes(TS.serialize_cdr(Float64(data=value), "std_msgs/msg/Float64"))
+
+
+def sequence(messages) -> list[int]:
+    return [int(struct.unpack_from("<d", data, 4)[0]) for _, _, data in messages]
+
+
+def write_chunks(bag, chunks: int, per_chunk: int, storage: str = "mcap") -> None:
+    """``chunks`` commits of ``per_chunk`` messages ``/seq`` = 0, 1, 2, ..."""
+    with BagWriter(bag, storage, flush_interval=bags.MAX_FLUSH_INTERVAL) as writer:
+        topic = writer.add_topic("/seq", "std_msgs/msg/Float64")
+        writer.add_topic("/silent", "std_msgs/msg/Float64")  # no message: listed all the same
+        for index in range(chunks * per_chunk):
+            writer.write(topic, NS + index * 1_000_000, float_cdr(float(index)))
+            if index % per_chunk == per_chunk - 1:
+                writer.flush()
+
+
+def test_an_mcap_cut_mid_chunk_keeps_every_intact_message(tmp_path):
+    bag = tmp_path / "bag"
+    write_chunks(bag, 10, 400)
+    path = bag / "bag_0.mcap"
+    with open(path, "rb") as stream:
+        chunks = make_reader(stream).get_summary().chunk_indexes
+    assert len(chunks) == 10  # one per commit, 400 messages each
+    middle = chunks[7]  # cut inside the 8th chunk
+    cut = middle.chunk_start_offset + middle.chunk_length // 2
+    intact = 400 * sum(c.chunk_start_offset + c.chunk_length <= cut for c in chunks)
+    assert intact == 7 * 400
+    with open(path, "r+b") as stream:
+        stream.truncate(cut)
+    before = survey(bag)
+    assert before.readings["rosbags"].error and before.readings["mcap-seeking"].error
+    report = recover(bag)
+    (item,) = report.files
+    assert "cut" in item.damage and item.kept_as == bag / f"bag_0.mcap{DAMAGED_SUFFIX}"
+    assert item.message_count == intact and item.topic_counts == {"/seq": intact,
+                                                                  "/silent": 0}
+    found = assert_readable(bag, intact)
+    for reading in found.readings.values():
+        assert sequence(reading.messages) == list(range(intact))
+    topics = [t["topic_metadata"]["name"] for t in metadata(bag)["topics_with_message_count"]]
+    assert topics == ["/seq", "/silent"]
+    assert recover(bag).files[0].action.startswith("complete")  # idempotent
+    assert not list(bag.glob(f"*{RECOVERING_SUFFIX}*"))
+
+
+def test_garbage_after_the_data_is_cut_off(tmp_path):
+    """Zeros where the provisional end was (a crashed file system): the chunks before are
+    kept whole."""
+    bag = tmp_path / "bag"
+    write_chunks(bag, 3, 100)
+    path = bag / "bag_0.mcap"
+    data = path.read_bytes()
+    end = data.rindex(bag_files.MCAP_PROVISIONAL_END[:9])  # the DataEnd record
+    path.write_bytes(data[:end] + bytes(4096))
+    report = recover(bag)
+    assert "invalid record" in report.files[0].damage
+    found = assert_readable(bag, 300)
+    assert sequence(found.readings["rosbags"].messages) == list(range(300))
+
+
+def test_an_mcap_file_without_summary_is_completed_in_place(tmp_path):
+    """What a kill leaves (the provisional end after the last commit): readable as it is,
+    rewritten with a summary, nothing lost, so no damaged copy is kept."""
+    bag = tmp_path / "bag"
+    write_chunks(bag, 2, 100)
+    path = bag / "bag_0.mcap"
+    data = path.read_bytes()
+    footer = len(data) - len(bag_files.MCAP_MAGIC) - 29  # opcode, length, 2 offsets, CRC
+    summary_start = struct.unpack_from("<BQQ", data, footer)[2]
+    data_end = summary_start - 13  # the DataEnd record (opcode, length, CRC) before it
+    path.write_bytes(data[:data_end] + bag_files.MCAP_PROVISIONAL_END)
+    assert_readable(bag, 200)  # the bag opens as it is
+    (item,) = recover(bag).files
+    assert item.damage.startswith("no summary") and item.kept_as is None
+    with open(path, "rb") as stream:
+        assert make_reader(stream).get_summary().statistics.message_count == 200
+    assert_readable(bag, 200)
+
+
+@pytest.mark.parametrize("damage", ["cut", "garbage"])
+def test_a_corrupt_database_keeps_the_rows_sqlite_can_read(tmp_path, damage):
+    bag = tmp_path / "bag"
+    write_chunks(bag, 4, 2000, "sqlite3")
+    path = bag / "bag_0.db3"
+    size = path.stat().st_size
+    with open(path, "r+b") as stream:
+        if damage == "cut":
+            stream.truncate(size // 2)
+        else:
+            stream.seek(size // 2)
+            stream.write(bytes(range(256)) * 32)
+    conn = sqlite3.connect(path)
+    try:
+        with pytest.raises(sqlite3.DatabaseError):
+            check = conn.execute("PRAGMA quick_check").fetchone()[0]
+            if check != "ok":
+                raise sqlite3.DatabaseError(check)
+    finally:
+        conn.close()
+    (item,) = recover(bag).files
+    assert item.damage.startswith("database damaged") and item.kept_as is not None
+    assert (2000 if damage == "cut" else 6000) < item.message_count < 8000
+    found = assert_readable(bag, item.message_count)
+    kept = sequence(found.readings["sqlite"].messages)
+    assert kept == sorted(set(kept)) and set(kept) <= set(range(8000))
+    assert not list(bag.glob(f"*{RECOVERING_SUFFIX}*"))
+
+
+def _open_copy(tmp_path, journal_mode: str):
+    """A database of 5,000 committed rows and 5,000 more in an open transaction (rollback
+    journal) or never checkpointed (WAL), copied with its side file while it is open: what
+    a kill leaves."""
+    source = tmp_path / "live.db3"
+    conn = sqlite3.connect(source, isolation_level=None)
+    conn.execute(f"PRAGMA journal_mode={journal_mode}")
+    conn.execute("PRAGMA cache_size=1")  # spill the open transaction into the file
+    conn.executescript(bag_files.SQLITE_DDL)
+    conn.execute("INSERT INTO topics VALUES (1, '/seq', 'std_msgs/msg/Float64', 'cdr', '', '')")
+    rows = [(1, NS + k, float_cdr(float(k))) for k in range(10_000)]
+    insert = "INSERT INTO messages (topic_id, timestamp, data) VALUES (?, ?, ?)"
+    conn.execute("BEGIN")
+    conn.executemany(insert, rows[:5000])
+    conn.execute("COMMIT")
+    if journal_mode == "DELETE":
+        conn.execute("BEGIN")
+    else:
+        conn.execute("PRAGMA wal_autocheckpoint=0")
+    conn.executemany(insert, rows[5000:])
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    for suffix in ("", "-journal", "-wal"):
+        if source.with_name(source.name + suffix).exists():
+            shutil.copyfile(source.with_name(source.name + suffix),
+                            bag / f"bag_0.db3{suffix}")
+    conn.close()
+    return bag
+
+
+@pytest.mark.parametrize("journal_mode, kept", [("DELETE", 5000), ("WAL", 10_000)])
+def test_an_interrupted_database_gets_its_last_complete_transaction(tmp_path, journal_mode,
+                                                                    kept):
+    """A hot journal is rolled back (the open transaction was never committed); a WAL is
+    folded in (its rows were committed).  Then immutable readers (rosbags) see them."""
+    bag = _open_copy(tmp_path, journal_mode)
+    report = recover(bag)
+    assert report.metadata_written and "no metadata.yaml" in report.notes[0]
+    assert report.files[0].damage.startswith("left-over")
+    found = assert_readable(bag, kept)
+    assert sequence(found.readings["sqlite-immutable"].messages) == list(range(kept))
+
+
+def test_a_directory_of_split_files_without_metadata_becomes_a_bag(tmp_path, monkeypatch):
+    monkeypatch.setattr(bags, "MIN_SPLIT_INTERVAL", 0.0)
+    bag = tmp_path / "bag"
+    with BagWriter(bag, max_file_duration=bags.MIN_SPLIT_DURATION) as writer:
+        topic = writer.add_topic("/seq", "std_msgs/msg/Float64")
+        for index in range(12):  # stamps 0.25 s apart: 3 files
+            writer.write(topic, NS + index * NS // 4, float_cdr(float(index)))
+    (bag / "metadata.yaml").unlink()
+    report = recover(bag)
+    assert [f.path.name for f in report.files] == ["bag_0.mcap", "bag_1.mcap", "bag_2.mcap"]
+    assert all(f.action.startswith("complete") for f in report.files)
+    found = assert_readable(bag, 12)
+    assert sequence(found.readings["rosbags"].messages) == list(range(12))
+
+
+def test_bad_paths_are_refused(tmp_path):
+    with pytest.raises(RecoveryError, match="no such bag"):
+        recover(tmp_path / "none")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(RecoveryError, match="no storage file"):
+        recover(tmp_path / "empty")
+    (tmp_path / "x.txt").write_text("x")
+    with pytest.raises(RecoveryError, match="not a storage file"):
+        recover(tmp_path / "x.txt")
+
+
+def test_the_command_reports_what_it_kept_and_refuses_bad_input(tmp_path, capsys):
+    bag = tmp_path / "bag"
+    write_chunks(bag, 4, 100)
+    path = bag / "bag_0.mcap"
+    with open(path, "r+b") as stream:
+        stream.truncate(path.stat().st_size - 100)  # into the summary: data intact
+    status, out, err = run(capsys, "bag-recover", bag)
+    assert status == 0 and err == ""
+    lines = out.splitlines()
+    assert lines[0] == f"{bag}: 400 messages in 1 file"
+    assert lines[1].startswith("  bag_0.mcap: 400 messages, 1.000 s + 0.399 s: ")
+    assert "rewritten with summary" in lines[1] and lines[-1] == "  metadata.yaml written"
+    assert_readable(bag, 400)
+    for target, words in ((tmp_path / "none", "no such bag"),
+                          (tmp_path, "no storage file")):
+        status, out, err = run(capsys, "bag-recover", target)
+        assert status == 2 and out == "" and len(err.strip().splitlines()) == 1
+        assert err.startswith("viscobeam bag-recover: error: argument BAG: ") and words in err
