@@ -13,14 +13,14 @@ import sys
 from typing import Sequence
 
 from .. import __version__
-from . import control, demo, reproduce, runs, simulate, statespace
+from . import bag_recover, control, demo, reproduce, runs, simulate, statespace
 from .common import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, PROG, CliError, Command, Parser
 
 #: Subcommands, in ``--help`` order.
 COMMANDS: tuple[Command, ...] = (
     simulate.COMMAND, statespace.COMMAND, reproduce.REPRODUCE_COMMAND,
     reproduce.VALIDATE_COMMAND, reproduce.DISCREPANCIES_COMMAND, control.COMMAND,
-    runs.PLOT_COMMAND, runs.EXPORT_COMMAND, demo.COMMAND)
+    runs.PLOT_COMMAND, runs.EXPORT_COMMAND, bag_recover.COMMAND, demo.COMMAND)
 
 
 def build_parser() -> Parser:

@@ -1,0 +1,63 @@
+"""``viscobeam bag-recover BAG``: make a bag readable again after a crash, a kill or a full disk.
+
+The role of ``ros2 bag reindex``: :func:`viscobeam_ros.io.bag_recovery.recover` rebuilds
+``metadata.yaml`` and the MCAP summaries from whatever the files hold and reports, per file,
+the messages kept, their time range, the damage found and what was done.  docs/recording.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sqlite3
+from pathlib import Path
+
+from ..io.bag_recovery import DAMAGED_SUFFIX, RecoveryError, recover
+from .common import EXIT_FAILURE, EXIT_OK, CliError, Command
+
+
+def _arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("bag", metavar="BAG", type=Path,
+                        help="bag directory, or one .mcap or .db3 file")
+    parser.add_argument("--discard-damaged", action="store_true",
+                        help=f"delete a damaged original once its readable messages are "
+                             f"copied (default: keep it as <name>{DAMAGED_SUFFIX}, which "
+                             f"readers ignore)")
+
+
+def run_bag_recover(args: argparse.Namespace) -> int:
+    """``viscobeam bag-recover``: recover ``BAG`` and print the report.
+
+    Returns
+    -------
+    int
+        :data:`~viscobeam_ros.cli.common.EXIT_OK`.
+
+    Raises
+    ------
+    CliError
+        For a path that is no bag or storage file (status 2), or a file that cannot be read
+        or written, e.g. on a disk still full (status 1; the bag is left as it was).
+    """
+    try:
+        report = recover(args.bag, keep_damaged=not args.discard_damaged)
+    except RecoveryError as exc:
+        raise CliError(f"argument BAG: {exc}") from None
+    except (OSError, sqlite3.Error) as exc:
+        reason = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
+        where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
+        raise CliError(f"cannot recover {args.bag}: {reason}{where}; the bag is left as it "
+                       f"was", status=EXIT_FAILURE) from None
+    print(report.format())
+    return EXIT_OK
+
+
+COMMAND = Command(
+    "bag-recover", help="rebuild a bag's metadata and MCAP summaries after a crash (reindex)",
+    add_arguments=_arguments,
+    description="Make a rosbag2 bag readable again after a crash, a kill or a full disk, as "
+                "'ros2 bag reindex' does: every intact message of every file is kept, MCAP "
+                "files without summary (or damaged) are rewritten with one, sqlite3 files "
+                "have a left-over journal applied (or their readable rows copied), and "
+                "metadata.yaml is written from what the files hold.  Prints, per file, the "
+                "messages kept, their time range, the damage found and what was done.",
+    run=run_bag_recover)
