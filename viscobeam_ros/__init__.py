@@ -15,12 +15,6 @@ The names a Python user needs are importable from here (loaded on first use)::
 from __future__ import annotations
 
 from importlib import import_module
-from importlib.metadata import PackageNotFoundError, version
-
-try:
-    __version__ = version(__name__)
-except PackageNotFoundError:  # a source tree that was never installed
-    __version__ = "0+unknown"
 
 #: Public name -> module that defines it.
 _EXPORTS = {
@@ -41,7 +35,16 @@ __all__ = ["__version__", *_EXPORTS]
 
 
 def __getattr__(name: str):
-    """Import a public name from its module on first use (keeps ``import`` cheap)."""
+    """Import a public name from its module on first use (keeps ``import`` cheap: the
+    executables hold their stop signals only once this package is imported)."""
+    if name == "__version__":
+        from importlib.metadata import PackageNotFoundError, version
+        try:
+            value = version(__name__)
+        except PackageNotFoundError:  # a source tree that was never installed
+            value = "0+unknown"
+        globals()[name] = value
+        return value
     if name not in _EXPORTS:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
     value = getattr(import_module(f".{_EXPORTS[name]}", __name__), name)

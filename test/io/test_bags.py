@@ -370,5 +370,9 @@ def test_unreadable_inputs_are_named(tmp_path):
     with pytest.raises(RunLogError, match="unknown kind"):
         read_run(tmp_path / "x.txt")
     (tmp_path / "broken.mcap").write_bytes(b"not an mcap file")
-    with pytest.raises(RunLogError, match="broken.mcap"):
+    with pytest.raises(RunLogError, match="broken.mcap.*bag-recover"):
         read_run(tmp_path / "broken.mcap")
+    write_run(tmp_path / "run", n=3)
+    (tmp_path / "run" / "metadata.yaml").unlink()
+    with pytest.raises(RunLogError, match="without metadata.yaml.*bag-recover"):
+        read_run(tmp_path / "run")

@@ -1,9 +1,11 @@
 """Tests of the ``recorder`` node (:mod:`viscobeam_ros.ros.recorder_node`) with real rclpy.
 
 End-to-end: the installed ``recorder`` executable (``lib/viscobeam_ros/recorder``, else the
-environment's ``bin/recorder``, else ``python -m viscobeam_ros.ros.recorder_node``) records what a
-test node publishes; the bag is read back by ``rosbags`` and by the independent ``mcap`` reader
-with ``mcap_ros2``'s decoder.  In-process: the node in a private context on simulation time.
+environment's ``bin/recorder``, else ``python -m viscobeam_ros.ros.recorder_main``) records what
+a test node publishes; the bag is read back by every reader of :mod:`bag_helpers` (rosbags,
+mcap's seeking and stream readers, mcap_ros2, sqlite).  What is lost or kept is counted by the
+sequence numbers the test publishes, and the loss after SIGKILL by the publish times of the
+messages missing at the end.  In-process: the node in a private context on simulation time.
 Every process uses the ``ros_domain`` fixture's domain and loopback discovery (conftest.py).
 """
 
@@ -17,6 +19,7 @@ from pathlib import Path
 
 import pytest
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rclpy.executors import SingleThreadedExecutor
@@ -25,15 +28,27 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 from rosgraph_msgs.msg import Clock
-from ruamel.yaml import YAML
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
+from bag_helpers import assert_readable, metadata, small_disk, storage_files, survey
+from viscobeam_ros.io import bags
+from viscobeam_ros.io.bag_recovery import recover
+from viscobeam_ros.ros import recorder_node
 from viscobeam_ros.ros.recorder_node import RecorderNode
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 TIMEOUT = 20.0
 NS = 1_000_000_000
+#: Slack of the SIGKILL loss bound beyond max_loss, s: DDS delivery, the recorder's batching
+#: pause and one commit (~1 ms), and scheduling on a loaded 2-core machine.
+LOSS_SLACK = 0.25
+#: When the SIGKILL tests kill, s after the first split: not at a commit boundary.
+KILL_DELAY = {"mcap": 0.13, "sqlite3": 0.37}
+#: Size of the full-disk tmpfs, bytes (the bag's reserve takes 256 KiB of it).
+DISK_SIZE = 2 * 1024 * 1024
+#: Joints per JointState of the full-disk test (~1 kB a message: the disk fills in ~1 s).
+BIG_JOINTS = 40
 
 
 def recorder_command() -> list[str]:
@@ -42,7 +57,7 @@ def recorder_command() -> list[str]:
                 Path(sys.executable).parent / "recorder"):
         if exe.is_file() and os.access(exe, os.X_OK):
             return [str(exe)]
-    return [sys.executable, "-m", "viscobeam_ros.ros.recorder_node"]
+    return [sys.executable, "-m", "viscobeam_ros.ros.recorder_main"]
 
 
 class Recorder:
@@ -108,11 +123,6 @@ def joint_state(k: int) -> JointState:
                      effort=[2.0 * k])
     msg.header.stamp.sec, msg.header.stamp.nanosec = 100 + k // 1000, (k % 1000) * 1_000_000
     return msg
-
-
-def metadata(bag: Path) -> dict:
-    return YAML(typ="safe").load((bag / "metadata.yaml").read_text())[
-        "rosbag2_bagfile_information"]
 
 
 def read_rosbags(bag: Path) -> dict:
@@ -213,66 +223,316 @@ def test_bag_holds_exactly_the_published_messages(tmp_path, talker):
     assert topics["/joint_states"]["message_count"] == n
 
 
-def test_sigterm_while_publishing_leaves_a_complete_split_bag(tmp_path, talker):
-    bag = tmp_path / "split"
-    rec = Recorder(tmp_path, "-o", str(bag), "--max-bag-duration", "0.25", "tip_deflection")
-    stop = threading.Event()
-    sent = []
+class Sequence:
+    """A publisher thread sending ``Float64`` 0, 1, 2, ... on ``seq`` at about 1 kHz, with
+    the wall-clock time (``time.time_ns()``) just before each publish."""
+
+    def __init__(self, talker: Talker) -> None:
+        self.pub = talker.publisher(Float64, "seq")
+        self.sent: list[int] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def start(self) -> "Sequence":
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        k = 0
+        while not self._stop.is_set():
+            self.sent.append(time.time_ns())
+            self.pub.publish(Float64(data=float(k)))
+            k += 1
+            time.sleep(0.001)
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join()
+
+
+def big_joint_state(k: int) -> JointState:
+    """A JointState of :data:`BIG_JOINTS` joints whose positions are ``k``."""
+    return JointState(name=["j"] * BIG_JOINTS, position=[float(k)] * BIG_JOINTS)
+
+
+def seq_values(messages) -> list[int]:
+    """The ``/seq`` values of a reading of :func:`bag_helpers.survey`, in file order."""
+    out = []
+    for topic, _, data in messages:
+        if topic == "/seq":
+            out.append(int(TS.deserialize_cdr(bytes(data), "std_msgs/msg/Float64").data))
+    return out
+
+
+def wait_for(condition, what: str, timeout: float = TIMEOUT, poll: float = 0.01) -> None:
+    """Poll ``condition`` until true (a hang guard: the timeout is no timing check)."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(poll)
+
+
+def killed_inside_a_commit(bag: Path) -> bool:
+    """Whether a kill landed inside a commit's write (~0.1 % of kills): an MCAP file that
+    does not end with the magic, or a sqlite3 hot journal.  Readers then need bag-recover
+    (docs/recording.md)."""
+    for path in storage_files(bag):
+        if path.suffix == ".mcap" and path.read_bytes()[-8:] != b"\x89MCAP0\r\n":
+            return True
+        journal = path.with_name(path.name + "-journal")
+        if journal.exists() and journal.stat().st_size:
+            return True
+    return False
+
+
+@pytest.mark.parametrize("storage", list(bags.STORAGES))
+def test_sigkill_loses_at_most_max_loss_and_leaves_a_readable_split_bag(tmp_path, talker,
+                                                                        storage):
+    """kill -9 while recording (split by duration at the minimum): the bag opens in every
+    reader as it is, holds 0, 1, ..., K-1 of what was published, and what is missing was
+    published within max_loss (+ LOSS_SLACK) of the kill."""
+    bag = tmp_path / "killed"
+    rec = Recorder(tmp_path, "-o", str(bag), "-s", storage, "--max-bag-duration",
+                   str(bags.MIN_SPLIT_DURATION), "--type", "seq=std_msgs/msg/Float64")
+    source = Sequence(talker)
     try:
-        pub = talker.publisher(Float64, "tip_deflection")
-        talker.wait_matched([pub])
-
-        def publish():
-            k = 0
-            while not stop.is_set():
-                pub.publish(Float64(data=float(k)))
-                sent.append(k)
-                k += 1
-                time.sleep(0.001)
-
-        thread = threading.Thread(target=publish)
-        thread.start()
-        time.sleep(1.2)
-        assert rec.stop(signal.SIGTERM) == 0, rec.log  # while messages keep coming
+        talker.wait_matched([source.pub])
+        source.start()
+        second = bag / f"killed_1{bags.STORAGES[storage]}"
+        wait_for(second.exists, "the first split")
+        time.sleep(KILL_DELAY[storage])  # some moment of the recording
+        killed = time.time_ns()
+        rec.proc.kill()
+        assert rec.stop() == -signal.SIGKILL
     finally:
-        stop.set()
+        source.stop()
         rec.stop()
-    thread.join()
+    inside = killed_inside_a_commit(bag)
+    if inside:  # rare: the documented case that needs bag-recover first
+        recover(bag)
+    found = survey(bag)
+    assert not found.errors() and len(found.counts()) == 1, found
+    kept = found.counts().pop()
+    values = seq_values(found.readings["rosbags"].messages)
+    assert values == list(range(kept)), "a hole inside the recording"
+    for reading in found.readings.values():
+        assert seq_values(reading.messages) == values
+    assert len(source.sent) > kept >= 1
+    lost_span = (killed - source.sent[kept]) / NS  # the first message missing, to the kill
+    assert lost_span <= bags.DEFAULT_FLUSH_INTERVAL + LOSS_SLACK, \
+        f"the last {lost_span:.3f} s before the kill were lost ({rec.log[-500:]})"
+    info = metadata(bag)
+    assert len(info["relative_file_paths"]) >= 2
+    assert all((bag / name).exists() for name in info["relative_file_paths"])
+    assert info["message_count"] <= kept  # at most one commit behind the files
+    report = recover(bag)  # then metadata and summaries are complete
+    assert report.message_count == kept
+    assert_readable(bag, kept)
+    if storage == "mcap":
+        for path in storage_files(bag):
+            with open(path, "rb") as stream:
+                assert make_reader(stream).get_summary() is not None
+
+
+def test_split_by_duration_at_the_minimum_drops_nothing_and_honours_sigint(tmp_path, talker):
+    bag = tmp_path / "split"
+    rec = Recorder(tmp_path, "-o", str(bag), "--max-bag-duration",
+                   str(bags.MIN_SPLIT_DURATION), "--type", "seq=std_msgs/msg/Float64")
+    source = Sequence(talker)
+    try:
+        talker.wait_matched([source.pub])
+        source.start()
+        wait_for((bag / "split_1.mcap").exists, "a split")
+        assert rec.stop(signal.SIGINT) == 0, rec.log  # while messages keep coming
+    finally:
+        source.stop()
+        rec.stop()
     info = metadata(bag)
     files = info["relative_file_paths"]
-    assert len(files) >= 3
-    assert files == [f"split_{k}.mcap" for k in range(len(files))]
+    assert len(files) >= 2 and files == [f"split_{k}.mcap" for k in range(len(files))]
     assert sorted(p.name for p in bag.iterdir()) == sorted(files + ["metadata.yaml"])
-    for rows in (read_rosbags(bag), read_mcap(bag)):
-        values = [m.data for _, _, m in rows["/tip_deflection"]]
-        assert len(values) == info["message_count"] > 300
-        first = int(values[0])
-        assert values == [float(k) for k in range(first, first + len(values))]  # no gap
-    assert sum(f["message_count"] for f in info["files"]) == info["message_count"]
+    found = assert_readable(bag)
+    for reading in found.readings.values():
+        values = seq_values(reading.messages)
+        assert values == list(range(len(values))), "a message dropped inside the recording"
+    assert info["message_count"] == len(values)
+    starts = [item["starting_time"]["nanoseconds_since_epoch"] for item in info["files"]]
+    assert all(b - a >= bags.MIN_SPLIT_DURATION * NS for a, b in zip(starts, starts[1:]))
+    for item in info["files"]:
+        assert item["duration"]["nanoseconds"] < bags.MIN_SPLIT_DURATION * NS
+        with open(bag / item["path"], "rb") as stream:  # every file complete on its own
+            assert make_reader(stream).get_summary().statistics.message_count == \
+                item["message_count"]
 
 
-@pytest.mark.parametrize("case", ["existing", "unknown-type"])
-def test_bad_output_or_type_exits_2_with_one_line(tmp_path, ros_domain, case):
-    bag = tmp_path / "old"
-    if case == "existing":
-        bag.mkdir()
-        (bag / "keep.txt").write_text("mine")
-        args = ["-o", str(bag)]
-        needle = "exists already"
-    else:
-        args = ["-o", str(bag), "--type", "x=my_pkg/msg/Thing"]
-        needle = "my_pkg/msg/Thing"
-    proc = subprocess.run([*recorder_command(), *args], capture_output=True, text=True,
-                          timeout=TIMEOUT, env=dict(os.environ))
-    assert proc.returncode == 2, proc.stderr
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("recorder: error: ")
-    assert needle in lines[0]
-    if case == "existing":
-        assert str(bag) in lines[0]
-        assert [p.name for p in bag.iterdir()] == ["keep.txt"]
-    else:
-        assert not bag.exists()
+def test_a_full_disk_stops_with_exit_1_and_a_readable_truthful_bag(tmp_path, talker):
+    with small_disk(tmp_path / "disk", DISK_SIZE) as disk:
+        bag = disk / "full"
+        rec = Recorder(tmp_path, "-o", str(bag), "--type", "big=sensor_msgs/msg/JointState")
+        pub = talker.publisher(JointState, "big")
+        try:
+            talker.wait_matched([pub])
+            k = 0
+            while rec.proc.poll() is None:  # until the recorder stops by itself
+                assert k < 100_000, "the disk never filled"
+                pub.publish(big_joint_state(k))
+                k += 1
+                time.sleep(0.0005)
+            status = rec.stop()
+        finally:
+            rec.stop()
+        log = rec.log
+        assert status == 1, log
+        last = log.strip().splitlines()[-1]
+        assert last.startswith(f"recorder: error: recording into {bag} stopped: No space left "
+                               f"on device") and "readable" in last, log
+        assert "Traceback" not in log
+        found = assert_readable(bag)  # metadata.yaml counts exactly what the file holds
+        values = [int(TS.deserialize_cdr(bytes(d), "sensor_msgs/msg/JointState").position[0])
+                  for _, _, d in found.readings["rosbags"].messages]
+        assert values and values == list(range(len(values)))
+        assert f"counts its {len(values)} messages" in last
+        assert sorted(p.name for p in bag.iterdir()) == ["full_0.mcap", "metadata.yaml"]
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--qos-depth", "0"], "argument --qos-depth: qos_depth = 0 is out of range"),
+    (["--qos-depth", "-1"], "argument --qos-depth: qos_depth = -1 is out of range"),
+    (["--qos-depth", "99999999999"], "argument --qos-depth: qos_depth = 99999999999"),
+    (["--qos-depth", "many"], "argument --qos-depth: 'many' is not an integer"),
+    (["--max-bag-size", "-1"], "argument --max-bag-size: max_bag_size = -1 is out of range"),
+    (["--max-bag-size", "1024"], "argument --max-bag-size: max_bag_size must be 0 (no limit) "
+                                 "or 1048576"),
+    (["--max-bag-duration", "nan"], "argument --max-bag-duration: max_bag_duration = nan is "
+                                    "not finite"),
+    (["--max-bag-duration", "-1"], "argument --max-bag-duration: max_bag_duration = -1.0 is "
+                                   "out of range"),
+    (["--max-bag-duration", "inf"], "argument --max-bag-duration: max_bag_duration = inf"),
+    (["--max-bag-duration", "0.25"], "at most one split a second"),
+    (["--flush-interval", "0"], "argument --flush-interval: flush_interval = 0.0 is out of "
+                                "range"),
+    (["--flush-interval", "1e400"], "argument --flush-interval: flush_interval = inf"),
+])
+def test_bad_options_exit_2_with_one_line_naming_the_option(tmp_path, capsys, args, words):
+    """Checked before rclpy starts (in this process: the parser is all that runs)."""
+    status = recorder_node.main(["recorder", "-o", str(tmp_path / "bag"), *args])
+    out, err = capsys.readouterr()
+    assert status == 2 and out == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("recorder: error: ") and words in lines[0]
+    assert not (tmp_path / "bag").exists()
+
+
+def test_bad_parameters_output_or_type_exit_2_with_one_line(tmp_path, ros_domain):
+    """Bad -p values, an existing output, an unknown type: one line, status 2, nothing
+    created (the processes run side by side)."""
+    existing = tmp_path / "old"
+    existing.mkdir()
+    (existing / "keep.txt").write_text("mine")
+    bag = str(tmp_path / "new")
+    cases = [
+        (["-o", bag, "--ros-args", "-p", "qos_depth:=abc"],
+         "parameter qos_depth = 'abc' has type string, expected integer"),
+        (["-o", bag, "--ros-args", "-p", "max_bag_duration:=1e400"], "max_bag_duration"),
+        (["-o", bag, "--ros-args", "-p", "max_bag_size:=1024"],
+         "parameter max_bag_size must be 0 (no limit) or 1048576"),
+        (["-o", bag, "--ros-args", "-p", "topics:=5"], "parameter topics = 5 has type integer"),
+        (["-o", str(existing)], f"{existing} exists already"),
+        (["-o", bag, "--type", "x=my_pkg/msg/Thing"], "my_pkg/msg/Thing"),
+    ]
+    procs = [subprocess.Popen([*recorder_command(), *args], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True, env=dict(os.environ))
+             for args, _ in cases]
+    for proc, (args, words) in zip(procs, cases):
+        out, err = proc.communicate(timeout=TIMEOUT * 3)
+        assert proc.returncode == 2, (args, err)
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("recorder: error: "), (args, err)
+        assert words in lines[0], (args, err)
+    assert [p.name for p in existing.iterdir()] == ["keep.txt"]
+    assert not Path(bag).exists()
+
+
+def stop_signals_held(pid: int) -> bool:
+    """Whether process ``pid`` blocks SIGINT and SIGTERM (its SigBlk mask in /proc)."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("SigBlk:"):
+            mask = int(line.split()[1], 16)
+            return all(mask >> (sig - 1) & 1 for sig in (signal.SIGINT, signal.SIGTERM))
+    return False
+
+
+def test_sigint_during_start_up_stops_cleanly(tmp_path, ros_domain):
+    """SIGINT while the recorder imports and starts: from the moment it holds the stop
+    signals, and 0.1 s and 0.25 s later (three recorders side by side).  Each exits 0
+    without a traceback, and any bag left is a complete one."""
+    runs = []
+    for delay in (0.0, 0.1, 0.25):
+        bag, log = tmp_path / f"early{delay}", tmp_path / f"early{delay}.log"
+        with open(log, "w") as out:
+            proc = subprocess.Popen([*recorder_command(), "-o", str(bag)], stdout=out,
+                                    stderr=subprocess.STDOUT, env=dict(os.environ))
+        runs.append((delay, bag, log, proc))
+    try:
+        for delay, _, _, proc in runs:
+            wait_for(lambda: proc.poll() is not None or stop_signals_held(proc.pid),
+                     "the recorder to hold its stop signals", poll=0.001)
+        for delay, _, _, proc in runs:
+            threading.Timer(delay, proc.send_signal, (signal.SIGINT,)).start()
+        for delay, bag, log, proc in runs:
+            status = proc.wait(timeout=TIMEOUT)
+            text = log.read_text()
+            assert status == 0 and "Traceback" not in text, (delay, text)
+            if bag.exists():
+                assert_readable(bag, 0)
+    finally:
+        for _, _, _, proc in runs:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+
+
+def test_a_failed_bag_is_an_error_status_and_exit_1(tmp_path, ros_domain):
+    """In process: the disk fills while recording; the node stops taking messages, its
+    status turns ERROR with the reason, and closing returns exit status 1."""
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, domain_id=ros_domain)
+    try:
+        with small_disk(tmp_path / "disk", DISK_SIZE) as disk:
+            bag = disk / "full"
+            rec = RecorderNode(context=ctx, parameter_overrides=[
+                Parameter("output", value=str(bag)), Parameter("topics", value=["big"]),
+                Parameter("types", value=["big=sensor_msgs/msg/JointState"])])
+            talker = rclpy.create_node("talker", context=ctx)
+            statuses = []
+            talker.create_subscription(DiagnosticArray, "diagnostics",
+                                       lambda msg: statuses.extend(msg.status), 10)
+            pub = talker.create_publisher(JointState, "big", 10)
+            executor = SingleThreadedExecutor(context=ctx)
+            executor.add_node(rec)
+            executor.add_node(talker)
+            deadline = time.monotonic() + TIMEOUT
+            k = 0
+            while not rec.check_bag():
+                assert time.monotonic() < deadline, "the disk never filled"
+                pub.publish(big_joint_state(k))
+                k += 1
+                executor.spin_once(timeout_sec=0.001)
+            assert "No space left on device" in str(rec.failure)
+            assert recorder_node._close(rec) == 1
+            while not any(s.level == DiagnosticStatus.ERROR for s in statuses):
+                assert time.monotonic() < deadline, "no ERROR status"
+                executor.spin_once(timeout_sec=0.01)
+            error = next(s for s in statuses if s.level == DiagnosticStatus.ERROR)
+            assert "failed" in error.message and "No space left on device" in error.message
+            values = {kv.key: kv.value for kv in error.values}
+            assert int(values["committed"]) == rec.summary.message_count > 0
+            assert_readable(bag, rec.summary.message_count)
+            rec.destroy_node()
+            talker.destroy_node()
+            executor.shutdown()
+    finally:
+        rclpy.try_shutdown(context=ctx)
 
 
 def test_in_process_on_simulation_time_with_sqlite3(tmp_path, ros_domain):

@@ -50,7 +50,10 @@ def read_run(path: str | Path, topics: Mapping[str, str] | None = None) -> RunTa
         raise RunLogError(f"{path} does not exist")
     if path.is_dir():
         if not (path / "metadata.yaml").is_file():
-            raise RunLogError(f"{path} is a directory without metadata.yaml, not a rosbag2 bag")
+            stored = any(p.suffix in (".mcap", ".db3") for p in path.iterdir())
+            raise RunLogError(f"{path} is a directory without metadata.yaml, not a rosbag2 bag"
+                              + ("; it holds storage files: 'viscobeam bag-recover' rebuilds "
+                                 "the metadata" if stored else ""))
         return table_from_bag(path, topics)
     suffix = path.suffix.lower()
     if suffix in (".mcap", ".db3"):
@@ -127,7 +130,8 @@ def table_from_bag(path: str | Path, topics: Mapping[str, str] | None = None) ->
     except (AnyReaderError, ReaderError, OSError, KeyError, ValueError, struct.error) as exc:
         if isinstance(exc, RunLogError):
             raise
-        raise RunLogError(f"cannot read bag {path}: {exc}") from None
+        raise RunLogError(f"cannot read bag {path}: {exc} (if it was cut short by a crash, "
+                          f"'viscobeam bag-recover' repairs it)") from None
     return _align(series, found, listing, path, kind)
 
 

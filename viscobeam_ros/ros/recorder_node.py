@@ -1,8 +1,9 @@
-"""ROS 2 node ``recorder``: topics of the ROS graph into a rosbag2 bag (``rosbags``, no rosbag2).
+"""ROS 2 node ``recorder``: topics of the ROS graph into a rosbag2 bag (no rosbag2 needed).
 
 ``ros2 run viscobeam_ros recorder [-o BAG] [TOPIC ...]`` records the topics of
 :data:`~viscobeam_ros.io.topics.RECORDED` (or those given) with their types, type hashes and
-offered QoS into a bag written by :class:`~viscobeam_ros.io.bags.BagWriter`, adapting its QoS
+offered QoS into a bag written by :class:`~viscobeam_ros.io.bags.BagWriter` (a kill loses at
+most ``flush_interval``; a full disk stops it with exit 1 and a readable bag), adapting its QoS
 as ``ros2 bag record`` does.  Behaviour, stamps, splitting and parameters: docs/recording.md.
 """
 
@@ -14,17 +15,20 @@ import sys
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.typesys import Stores, get_typestore
 
 from ..io import bags, topics
+from ..model.parameters import ParameterError, ParameterSpec
+from . import parameters as rp
 from .process import (EXIT_BAD_PARAMETER, EXIT_FAILURE, EXIT_OK, StartupError,
                       plain_arguments, run_node)
 
@@ -38,7 +42,7 @@ STATUS_PERIOD = 1.0
 STATUS_DEPTH = 10
 #: Default history depth of the subscriptions (1 s of a 1 kHz topic between two takes).
 DEFAULT_QOS_DEPTH = 1000
-#: Largest accepted ``qos_depth``.
+#: Largest accepted ``qos_depth`` (1000 s of a 1 kHz topic; DDS allocates the history).
 MAX_QOS_DEPTH = 1_000_000
 #: Pause of main()'s loop after a take with receive-time stamps, s: a 1 kHz topic then
 #: gathers ~10 messages per wake-up of the executor (far below ``qos_depth``).
@@ -47,7 +51,34 @@ BATCH_PERIOD = 0.01
 DRAIN_LIMIT = 1000
 #: Poll period of main()'s spin loop: the latency of a signal, s.
 SPIN_POLL = 0.05
+#: Run-time rule of every recorder parameter (in the descriptors).
+READ_ONLY_TEXT = "read-only (set at start)"
 _NS = 1_000_000_000
+
+#: The recorder's scalar parameters: defaults, units and ranges (the split and flush limits
+#: are the bag writer's; ``max_bag_size`` and ``max_bag_duration`` are 0 or at least their
+#: minimum, checked by :func:`check_value`).
+PARAMETER_SPECS = {spec.key: spec for spec in (
+    ParameterSpec("output", "", str, "",
+                  "bag directory to create (must not exist); empty: viscobeam_<date>-<time>"),
+    ParameterSpec("storage", "mcap", str, "", "storage plugin", choices=tuple(bags.STORAGES)),
+    ParameterSpec("max_bag_size", 0, int, "B",
+                  f"split: a new file before one would exceed this many bytes of messages; "
+                  f"0: no limit, else at least {bags.MIN_SPLIT_SIZE} (1 MiB)",
+                  low=0, high=bags.MAX_SPLIT_SIZE),
+    ParameterSpec("max_bag_duration", 0.0, float, "s",
+                  f"split: a new file after this many seconds of messages; 0: no limit, else "
+                  f"at least {bags.MIN_SPLIT_DURATION:g} s",
+                  low=0.0, high=bags.MAX_SPLIT_DURATION),
+    ParameterSpec("qos_depth", DEFAULT_QOS_DEPTH, int, "",
+                  "history depth of each subscription", low=1, high=MAX_QOS_DEPTH),
+    ParameterSpec("flush_interval", bags.DEFAULT_FLUSH_INTERVAL, float, "s",
+                  "commit period of the bag: the most a kill (SIGKILL, crash) loses, max_loss",
+                  low=bags.MIN_FLUSH_INTERVAL, high=bags.MAX_FLUSH_INTERVAL),
+)}
+#: Checks beyond a spec's range: the bag writer's split minimums (with their reasons).
+EXTRA_CHECKS = {"max_bag_size": bags.check_split_size,
+                "max_bag_duration": bags.check_split_duration}
 
 
 class RecorderError(ValueError):
@@ -67,10 +98,6 @@ class _Recorded:
     count: int = 0
 
 
-def _descriptor(description: str, **kwargs: Any) -> ParameterDescriptor:
-    return ParameterDescriptor(description=description, read_only=True, **kwargs)
-
-
 def default_output() -> str:
     """``viscobeam_YYYY_MM_DD-HH_MM_SS`` (local time), as rosbag2 names its default bags."""
     return time.strftime("viscobeam_%Y_%m_%d-%H_%M_%S")
@@ -87,6 +114,23 @@ def parse_types(items: Sequence[str]) -> dict[str, str]:
                                 f"motor/voltage=std_msgs/msg/Float64)")
         types[topic] = msgtype
     return types
+
+
+def check_value(name: str, value: Any) -> Any:
+    """``value`` of recorder parameter ``name`` checked by its spec and the writer's limits.
+
+    Raises
+    ------
+    ParameterError
+        One line naming the parameter and what is allowed.
+    """
+    value = PARAMETER_SPECS[name].check(value)
+    if name in EXTRA_CHECKS:
+        try:
+            EXTRA_CHECKS[name](value)
+        except ValueError as exc:
+            raise ParameterError(f"{name} {exc}") from None
+    return value
 
 
 def offered_qos(endpoints) -> list:
@@ -129,23 +173,34 @@ class RecorderNode(Node):
 
     Raises
     ------
-    RecorderError
-        For a bad parameter, an unknown message type or an output path that exists (nothing
-        is created then).
+    RecorderError, ParameterError
+        For a bad parameter, an unknown message type or an output path that exists; the bag
+        is created last, so nothing is created then (and the node is destroyed again).
 
     Attributes
     ----------
     bag : viscobeam_ros.io.bags.BagWriter
         The bag being written (closed by :meth:`close_bag` and :meth:`destroy_node`).
+    failure : viscobeam_ros.io.bags.BagWriteError or None
+        Why the recording stopped early (a full disk, an I/O error); ``None`` while it runs.
     """
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
+        try:
+            self._start()
+        except BaseException:
+            super().destroy_node()  # its subscriptions, timers and publisher
+            raise
+
+    def _start(self) -> None:
         values = self._declare_parameters()
         self._depth = values["qos_depth"]
         self._sim_time = bool(self.get_parameter("use_sim_time").value)
         self._lock = threading.Lock()
         self._closed = False
+        self._batching = True
+        self.failure: bags.BagWriteError | None = None
         self.summary: bags.BagSummary | None = None
         types = {self._resolve(k, "types"): v for k, v in values["types"].items()}
         self._topics: dict[str, _Recorded] = {}
@@ -164,66 +219,76 @@ class RecorderNode(Node):
                                         f"{topic.name} is not a message type rosbags knows "
                                         f"(ROS 2 Jazzy's standard messages)")
                 _message_class(topic.msgtype)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._pub_status = self.create_publisher(DiagnosticArray, TOPIC_STATUS, STATUS_DEPTH)
+        self._discovery = self.create_timer(DISCOVERY_PERIOD, self._discover, clock=steady)
+        self._status_timer = self.create_timer(STATUS_PERIOD, self.publish_status, clock=steady)
+        for topic in self._topics.values():
+            if topic.msgtype is not None:
+                self._subscribe(topic, self.get_publishers_info_by_topic(topic.name))
+        self._discover()
+        # last, after everything that can fail: no callback runs before the node spins
+        self.bag = self._create_bag(values)
+        self.get_logger().info(
+            f"recording {len(self._topics)} topics into {self.bag.path} "
+            f"({self.bag.storage}{self._split_text(values)}; a kill loses at most the last "
+            f"{self.bag.max_loss:g} s; stamps: "
+            f"{'simulation time' if self._sim_time else 'receive time'})")
+
+    def _create_bag(self, values: dict[str, Any]) -> bags.BagWriter:
         try:
-            self.bag = bags.BagWriter(
+            return bags.BagWriter(
                 values["output"], values["storage"], values["max_bag_size"],
                 values["max_bag_duration"], self._typestore,
-                custom_data={"recorder": "viscobeam_ros recorder (rosbags)",
+                custom_data={"recorder": "viscobeam_ros recorder",
                              "timestamps": "simulation time (/clock) when taken"
-                             if self._sim_time else "DDS receive time (system clock)"})
+                             if self._sim_time else "DDS receive time (system clock)"},
+                flush_interval=values["flush_interval"])
         except bags.BagExistsError as exc:
             raise RecorderError(f"output {exc}") from None
         except (OSError, ValueError) as exc:
             raise RecorderError(f"output {values['output']}: {exc}") from None
-        for topic in self._topics.values():
-            if topic.msgtype is not None:
-                self._subscribe(topic, self.get_publishers_info_by_topic(topic.name))
-        steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._discovery = self.create_timer(DISCOVERY_PERIOD, self._discover, clock=steady)
-        self._pub_status = self.create_publisher(DiagnosticArray, TOPIC_STATUS, STATUS_DEPTH)
-        self._status_timer = self.create_timer(STATUS_PERIOD, self.publish_status, clock=steady)
-        self._discover()
-        self.get_logger().info(
-            f"recording {len(self._topics)} topics into {self.bag.path} "
-            f"({self.bag.storage}{self._split_text(values)}; stamps: "
-            f"{'simulation time' if self._sim_time else 'receive time'})")
 
     # -- parameters -------------------------------------------------------------------------
     def _declare_parameters(self) -> dict[str, Any]:
-        d = self.declare_parameter
-        output = d("output", "", _descriptor(
-            "bag directory to create (must not exist); empty: viscobeam_<date>-<time>")).value
-        names = d("topics", list(topics.RECORDED), _descriptor(
-            "topics to record (relative names resolve in the node's namespace)")).value
-        types = d("types", Parameter.Type.STRING_ARRAY, _descriptor(
-            "TOPIC=pkg/msg/Type entries: subscribe at once with this type instead of "
-            "waiting for the graph to show the topic")).value
-        storage = d("storage", "mcap", _descriptor(
-            "storage plugin: mcap or sqlite3", additional_constraints="one of mcap, sqlite3"
-        )).value
-        max_size = d("max_bag_size", 0, _descriptor(
-            "split: start a new file before one would exceed this many bytes of messages; "
-            "0: no limit", integer_range=[IntegerRange(from_value=0, to_value=2 ** 62,
-                                                       step=1)])).value
-        max_duration = d("max_bag_duration", 0.0, _descriptor(
-            "split: start a new file after this many seconds of messages; 0: no limit",
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e9,
-                                                     step=0.0)])).value
-        depth = d("qos_depth", DEFAULT_QOS_DEPTH, _descriptor(
-            "history depth of each subscription", integer_range=[
-                IntegerRange(from_value=1, to_value=MAX_QOS_DEPTH, step=1)])).value
-        if storage not in bags.STORAGES:
-            raise RecorderError(f"parameter storage: {storage!r} is not one of "
-                                f"{', '.join(bags.STORAGES)}")
-        if 0 < max_size < bags.MIN_SPLIT_SIZE:
-            raise RecorderError(f"parameter max_bag_size: {max_size} bytes is below the "
-                                f"minimum {bags.MIN_SPLIT_SIZE} (0: no limit)")
-        if not list(names or []) and not types:
+        values = {name: self._declare(spec) for name, spec in PARAMETER_SPECS.items()}
+        for name in EXTRA_CHECKS:
+            try:
+                check_value(name, values[name])
+            except ParameterError as exc:
+                raise RecorderError(f"parameter {exc}") from None
+        names = self._declare_array("topics", list(topics.RECORDED),
+                                    "topics to record (relative names resolve in the node's "
+                                    "namespace)")
+        types = self._declare_array("types", [],
+                                    "TOPIC=pkg/msg/Type entries: subscribe at once with this "
+                                    "type instead of waiting for the graph to show the topic")
+        if not names and not types:
             raise RecorderError("parameter topics: no topic to record")
-        return {"output": output or default_output(), "topics": list(names or []),
-                "types": parse_types(types or []), "storage": storage,
-                "max_bag_size": int(max_size), "max_bag_duration": float(max_duration),
-                "qos_depth": int(depth)}
+        values.update(output=values["output"] or default_output(), topics=names,
+                      types=parse_types(types))
+        return values
+
+    def _declare(self, spec: ParameterSpec) -> Any:
+        """Declare ``spec`` read-only; its value checked (one line naming it if bad)."""
+        param = rp.RosParameter(spec, rp.READ_ONLY)
+        descriptor = param.descriptor()
+        descriptor.additional_constraints = (f"allowed: {rp.allowed_text(spec)}; at run "
+                                             f"time: {READ_ONLY_TEXT}")
+        return rp.declare(self, param, descriptor=descriptor)
+
+    def _declare_array(self, name: str, default: list[str], description: str) -> list[str]:
+        """Declare string-array parameter ``name`` read-only; its value."""
+        try:
+            value = self.declare_parameter(
+                name, default or Parameter.Type.STRING_ARRAY,
+                ParameterDescriptor(description=description, read_only=True)).value
+        except InvalidParameterTypeException:
+            given = self._parameter_overrides[name].value
+            raise RecorderError(f"parameter {name} = {given!r} has type "
+                                f"{rp.ros_type_name(given)}, expected a string array"
+                                ) from None
+        return list(value or [])
 
     def _resolve(self, topic: str, parameter: str) -> str:
         try:
@@ -269,7 +334,11 @@ class RecorderNode(Node):
                 topic.subscription = False
                 continue
             topic.msgtype = types[0]
-            self._subscribe(topic, endpoints)
+            try:
+                self._subscribe(topic, endpoints)
+            except RecorderError as exc:  # its Python message package is not installed
+                self.get_logger().error(f"not recording {topic.name}: {exc}")
+                topic.subscription = False
 
     def _adapt(self, topic: _Recorded) -> None:
         """Re-subscribe best effort if a best-effort publisher of ``topic`` has appeared."""
@@ -305,17 +374,24 @@ class RecorderNode(Node):
 
         One executor wake-up then writes many messages (the executor's own cost per message
         is several times that of taking it); main() also calls it once more after a signal,
-        before the bag is closed.
+        before the bag is closed.  If taking fails (an rclpy without this interface), that
+        is logged once and the executor alone delivers the messages from then on.
         """
         written = 0
+        if not self._batching:
+            return written
         for topic in self._subscribed:
             sub = topic.subscription
             for _ in range(DRAIN_LIMIT):
                 try:
                     with sub.handle:
                         taken = sub.handle.take_message(sub.msg_type, True)
-                except Exception:  # destroyed, or an rclpy without this interface
-                    taken = None
+                except Exception as exc:  # noqa: BLE001 - logged, then the executor takes
+                    self._batching = False
+                    self.get_logger().warn(
+                        f"taking messages in batches failed ({type(exc).__name__}: {exc}); "
+                        f"the executor delivers them one by one from now on (more CPU)")
+                    return written
                 if taken is None:
                     break
                 self._write(topic, taken[0], taken[1])
@@ -331,16 +407,34 @@ class RecorderNode(Node):
             stamp = topic.last_ns + 1
         topic.last_ns = stamp
         with self._lock:
-            if self._closed:
+            if self._closed or self.failure is not None:
                 return
-            if topic.topic_id is None:
-                topic.topic_id = self.bag.add_topic(
-                    topic.name, topic.msgtype,
-                    offered_qos(self.get_publishers_info_by_topic(topic.name)))
-            self.bag.write(topic.topic_id, stamp, data)
+            try:
+                if topic.topic_id is None:
+                    topic.topic_id = self.bag.add_topic(
+                        topic.name, topic.msgtype,
+                        offered_qos(self.get_publishers_info_by_topic(topic.name)))
+                self.bag.write(topic.topic_id, stamp, data)
+            except bags.BagWriteError as exc:
+                self._stop_on(exc)
+                return
         topic.count += 1
         if topic.count == 1:  # tell at once that this topic is being recorded
             self.publish_status()
+
+    def _stop_on(self, error: bags.BagWriteError) -> None:
+        """The bag failed (full disk, I/O error): log it once; main() then stops."""
+        if self.failure is None:
+            self.failure = error
+            self.get_logger().error(f"the bag failed, stopping: {error}")
+
+    def check_bag(self) -> bool:
+        """Whether the recording has failed (also when the writer's background commit did,
+        while no message came); logs it the first time."""
+        if self.failure is None and self.bag.failed:
+            with self._lock:
+                self._stop_on(self.bag.error)
+        return self.failure is not None
 
     @property
     def batch_period(self) -> float:
@@ -354,18 +448,24 @@ class RecorderNode(Node):
 
     def publish_status(self) -> None:
         """Publish the recording status on ``diagnostics`` (messages per topic so far)."""
+        failed = self.check_bag()
         with self._lock:
             closed = self._closed
             files = self.bag.file_count
+        committed = self.bag.summary().message_count
         counts = {t.name: t.count for t in self._topics.values()}
         total = sum(counts.values())
+        state = "failed" if failed else "closed" if closed else "recording"
+        message = (f"{state}: {total} messages in {files} file{'s' if files != 1 else ''} of "
+                   f"{self.bag.path}")
         status = DiagnosticStatus(
-            level=DiagnosticStatus.OK, name=f"{self.get_name()}: recording",
-            hardware_id="viscobeam_ros recorder",
-            message=(f"{'closed' if closed else 'recording'}: {total} messages in {files} "
-                     f"file{'s' if files != 1 else ''} of {self.bag.path}"),
+            level=DiagnosticStatus.ERROR if failed else DiagnosticStatus.OK,
+            name=f"{self.get_name()}: recording", hardware_id="viscobeam_ros recorder",
+            message=f"{message}: {self.failure}" if failed else message,
             values=[KeyValue(key="bag", value=str(self.bag.path)),
-                    KeyValue(key="files", value=str(files))]
+                    KeyValue(key="files", value=str(files)),
+                    KeyValue(key="committed", value=str(committed)),
+                    KeyValue(key="max_loss", value=f"{self.bag.max_loss:g}")]
             + [KeyValue(key=name, value=str(n)) for name, n in counts.items()])
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
@@ -380,23 +480,35 @@ class RecorderNode(Node):
     def close_bag(self) -> bags.BagSummary:
         """Stop recording, complete the bag (last file, ``metadata.yaml``); idempotent.
 
+        After a failure (:attr:`failure`) the bag is closed as the writer left it: readable,
+        its metadata counting what its files hold.
+
         Returns
         -------
         viscobeam_ros.io.bags.BagSummary
         """
+        self.check_bag()
         with self._lock:
-            if not self._closed:
+            first = not self._closed
+            if first:
                 self._closed = True
-                self.summary = self.bag.close()
+                try:
+                    self.summary = self.bag.close()
+                except bags.BagWriteError as exc:  # completing the last file failed
+                    self._stop_on(exc)
+                    self.summary = exc.summary
                 counts = ", ".join(f"{name} {n}" for name, n in
                                    self.summary.topic_counts.items()) or "no messages"
                 files = len(self.summary.files)
                 self.get_logger().info(
-                    f"closed {self.bag.path}: {self.summary.message_count} messages in "
-                    f"{files} file{'s' if files != 1 else ''} ({counts})")
+                    f"closed {self.bag.path}{' after the failure' if self.failure else ''}: "
+                    f"{self.summary.message_count} messages in {files} "
+                    f"file{'s' if files != 1 else ''} ({counts})")
                 silent = [t.name for t in self._topics.values() if t.count == 0]
-                if silent:
+                if silent and self.failure is None:
                     self.get_logger().warn(f"no message recorded on {', '.join(silent)}")
+        if first and self.context.ok():
+            self.publish_status()  # the final state: closed, or failed (ERROR)
         return self.summary
 
     def destroy_node(self) -> None:
@@ -423,11 +535,38 @@ def _message_class(msgtype: str):
 
 
 # -- command line ---------------------------------------------------------------------------
+class _Parser(argparse.ArgumentParser):
+    """ArgumentParser whose errors are one line on stderr (status 2), naming the option."""
+
+    def error(self, message: str):
+        print(f"{self.prog}: error: {message} (see '{self.prog} --help')", file=sys.stderr)
+        raise SystemExit(EXIT_BAD_PARAMETER)
+
+
+def _option(name: str):
+    """argparse type of the option setting parameter ``name``: its spec and limits."""
+    spec = PARAMETER_SPECS[name]
+
+    def parse(text: str):
+        try:
+            value = spec.kind(text)
+        except ValueError:
+            kind = "an integer" if spec.kind is int else "a number"
+            raise argparse.ArgumentTypeError(f"{text!r} is not {kind}") from None
+        try:
+            return check_value(name, value)
+        except ParameterError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+    parse.__name__ = spec.kind.__name__
+    return parse
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog=NODE_NAME, allow_abbrev=False,
         description="Record topics into a rosbag2 bag (MCAP by default). Stop with Ctrl-C "
-                    "or SIGTERM: the bag is completed. ROS arguments follow --ros-args.")
+                    "or SIGTERM: the bag is completed; a kill loses at most the last "
+                    "--flush-interval seconds. ROS arguments follow --ros-args.")
     parser.add_argument("topics", nargs="*", metavar="TOPIC",
                         help="topics to record (default: " + ", ".join(topics.RECORDED)
                              + ")")
@@ -440,13 +579,20 @@ def _parser() -> argparse.ArgumentParser:
                         help="record TOPIC as pkg/msg/Type from the start instead of waiting "
                              "for the graph to show it (repeatable; the topic is added to "
                              "the list)")
-    parser.add_argument("--max-bag-size", metavar="BYTES", type=int,
-                        help="split: a new file before one exceeds BYTES of messages")
-    parser.add_argument("--max-bag-duration", metavar="SECONDS", type=float,
-                        help="split: a new file after SECONDS of messages")
-    parser.add_argument("--qos-depth", metavar="N", type=int,
+    parser.add_argument("--max-bag-size", metavar="BYTES", type=_option("max_bag_size"),
+                        help=f"split: a new file before one exceeds BYTES of messages (0: no "
+                             f"limit, else >= {bags.MIN_SPLIT_SIZE})")
+    parser.add_argument("--max-bag-duration", metavar="SECONDS",
+                        type=_option("max_bag_duration"),
+                        help=f"split: a new file after SECONDS of messages (0: no limit, else "
+                             f">= {bags.MIN_SPLIT_DURATION:g})")
+    parser.add_argument("--qos-depth", metavar="N", type=_option("qos_depth"),
                         help=f"history depth of the subscriptions (default "
-                             f"{DEFAULT_QOS_DEPTH})")
+                             f"{DEFAULT_QOS_DEPTH}, at most {MAX_QOS_DEPTH})")
+    parser.add_argument("--flush-interval", metavar="SECONDS", type=_option("flush_interval"),
+                        help=f"commit period of the bag, the most a kill loses (default "
+                             f"{bags.DEFAULT_FLUSH_INTERVAL:g}, {bags.MIN_FLUSH_INTERVAL:g} to "
+                             f"{bags.MAX_FLUSH_INTERVAL:g})")
     return parser
 
 
@@ -460,19 +606,29 @@ def _overrides(args: argparse.Namespace) -> list[Parameter]:
     for name, kind in (("output", Parameter.Type.STRING), ("storage", Parameter.Type.STRING),
                        ("max_bag_size", Parameter.Type.INTEGER),
                        ("max_bag_duration", Parameter.Type.DOUBLE),
-                       ("qos_depth", Parameter.Type.INTEGER)):
+                       ("qos_depth", Parameter.Type.INTEGER),
+                       ("flush_interval", Parameter.Type.DOUBLE)):
         value = getattr(args, name)
         if value is not None:
             params.append(Parameter(name, kind, value))
     return params
 
 
-def main(args: Sequence[str] | None = None) -> int:
-    """Entry point of ``ros2 run viscobeam_ros recorder``; returns the exit status.
+def main(args: Sequence[str] | None = None,
+         on_start: Callable[[], None] | None = None) -> int:
+    """Run the recorder (``ros2 run viscobeam_ros recorder``); returns the exit status.
 
     0 after SIGINT/SIGTERM (bag complete), :data:`EXIT_BAD_PARAMETER` after one line on stderr
     for a bad option, parameter or an existing output path, :data:`EXIT_FAILURE` if recording
-    failed (the bag is closed all the same).
+    failed (a full disk: the bag is left readable, its metadata counting what it holds).
+
+    Parameters
+    ----------
+    args : sequence of str, optional
+        Command line (default ``sys.argv``).
+    on_start : callable, optional
+        Called once the stop signals are handled, before the node is built (the console
+        script's :func:`~viscobeam_ros.ros.recorder_main.main` releases the signals it held).
     """
     argv = list(sys.argv if args is None else args)
     try:
@@ -480,23 +636,29 @@ def main(args: Sequence[str] | None = None) -> int:
     except StartupError as exc:  # e.g. a params file that does not parse
         print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_PARAMETER
-    except SystemExit as exc:  # --help, or a bad option (argparse printed it)
+    except SystemExit as exc:  # --help, or a bad option (the parser said which)
         return EXIT_OK if exc.code in (0, None) else EXIT_BAD_PARAMETER
+
+    def build() -> RecorderNode:
+        if on_start is not None:
+            on_start()  # run_node's handlers are in place: a held signal stops us now
+        return RecorderNode(parameter_overrides=_overrides(options))
 
     def spin_step(executor, node, stop):
         taken = node.message_count
         executor.spin_once(timeout_sec=SPIN_POLL)
-        if node.batch_period and node.message_count != taken:
+        if node.check_bag():
+            stop.set()  # the bag failed: stop, _close reports it
+        elif node.batch_period and node.message_count != taken:
             stop.wait(node.batch_period)  # let messages gather; the next take drains them
 
-    return run_node(argv, NODE_NAME,
-                    lambda: RecorderNode(parameter_overrides=_overrides(options)),
-                    errors=(RecorderError, ValueError), spin_step=spin_step,
-                    finish=_close, catch_failures=True)
+    return run_node(argv, NODE_NAME, build, errors=(RecorderError, ValueError),
+                    spin_step=spin_step, finish=_close, catch_failures=True)
 
 
 def _close(node: "RecorderNode") -> int:
-    """Take the last messages and close the bag, whatever happened before; exit status."""
+    """Take the last messages and close the bag, whatever happened before; exit status
+    (:data:`EXIT_FAILURE` whenever the bag failed)."""
     status = EXIT_OK
     for what, step in (("taking the last messages", node.drain),
                        ("closing the bag", node.close_bag)):
@@ -506,6 +668,9 @@ def _close(node: "RecorderNode") -> int:
             print(f"{NODE_NAME}: error: {what} failed: {type(exc).__name__}: {exc}",
                   file=sys.stderr)
             status = EXIT_FAILURE
+    if node.failure is not None:
+        print(f"{NODE_NAME}: error: {node.failure}", file=sys.stderr)
+        status = EXIT_FAILURE
     return status
 
 
