@@ -18,7 +18,7 @@ import pytest
 import scipy.io
 import tqdm.std
 
-from cli_helpers import read_csv, run
+from cli_helpers import assert_usage_error, read_csv, run
 from viscobeam_ros.cli import main as cli
 from viscobeam_ros.cli import simulate as simulate_command
 from viscobeam_ros.cli.common import progress
@@ -33,17 +33,6 @@ REQUIRED_COLUMNS = ("t", "theta", "omega", "tip_deflection", "current", "voltage
 PULSE = ["simulate", "--torque-pulse", "0.55,0.02", "--duration", "0.05"]
 #: Number of beam segments of the default parameters (sizes of the state-space model).
 SEGMENTS = load_config().beam.segments
-
-
-def assert_usage_error(status, out, err, *needles):
-    """Exit 2, nothing on stdout, one ``viscobeam <cmd>: error:`` line naming ``needles``."""
-    assert status == 2, err
-    assert out == ""
-    lines = err.splitlines()
-    assert len(lines) == 1, err
-    assert lines[0].startswith("viscobeam") and ": error: " in lines[0], err
-    for needle in needles:
-        assert needle in lines[0], f"{needle!r} not in {lines[0]!r}"
 
 
 # -- simulate: good runs -------------------------------------------------------------------
@@ -112,7 +101,9 @@ def test_config_set_substeps_and_explicit_integrator(capsys, tmp_path):
                            "--integrator", "central-difference", "--substeps", "20",
                            "--output", out_csv)
     assert status == 0, err
-    assert err == ""  # 1 ms / 20 is below the explicit stability limit: no warning
+    # 1 ms / 20 is below the explicit stability limit: no stability warning (the first-order
+    # scheme's power balance does miss by ~1e-3, and the run says so)
+    assert "stability limit" not in err
     assert "4 segments" in out and "central-difference" in out and "20 substeps" in out
     assert read_csv(out_csv)[1].shape[0] == 51
 
@@ -202,7 +193,7 @@ def test_nan_duration(capsys):
 
 
 def test_negative_dt(capsys):
-    assert_usage_error(*run(capsys, *PULSE, "--dt", "-1e-3"), "--dt", "> 0")
+    assert_usage_error(*run(capsys, *PULSE, "--dt", "-1e-3"), "--dt", ">= 1e-09")
 
 
 def test_duration_shorter_than_one_step(capsys):
@@ -484,3 +475,13 @@ def test_progress_silent_for_a_short_run_on_a_terminal(monkeypatch):
 
 def test_progress_never_written_to_a_pipe_or_file(monkeypatch):
     assert drive(monkeypatch, io.StringIO(), seconds_per_step=1.0) == ""  # 1000 s, a pipe
+
+
+@pytest.mark.parametrize("integrator, warned", [("auto", False), ("exponential", True)])
+def test_simulate_checks_its_own_power_balance(capsys, integrator, warned):
+    # eta = 1e15 Pa s: the exponential integrator loses accuracy (auto avoids it); the run
+    # that misses its power balance says so instead of printing a silently wrong result
+    status, out, err = run(capsys, "simulate", "--voltage-square", "5,0.5", "--duration", "1",
+                           "--set", "beam.viscosity=1e15", "--integrator", integrator)
+    assert status == 0
+    assert ("power balance misses" in err) == warned
