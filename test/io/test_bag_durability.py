@@ -1,6 +1,6 @@
 """What :class:`~viscobeam_ros.io.bags.BagWriter` keeps readable: commits, splits, full disks.
 
-Every check opens the bag with every reader of :mod:`bag_helpers` (rosbags, mcap's seeking
+Every check opens the bag with every reader of :mod:`recordings` (rosbags, mcap's seeking
 and stream readers, mcap_ros2, sqlite normal and immutable) and compares the messages with
 what was written, by count and by the sequence numbers in the payloads.  SIGKILL of a real
 recording: test/ros/test_recorder.py.  The full-disk tests mount a small tmpfs (root only).
@@ -17,12 +17,11 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from bag_helpers import TS, assert_readable, metadata, small_disk, survey
+from recordings import NS, TS, float_cdr, assert_readable, metadata, small_disk, survey
 from viscobeam_ros.io import bag_files, bags
 from viscobeam_ros.io.bags import BagWriteError, BagWriter, qos
 
 STORAGES = tuple(bags.STORAGES)
-NS = 1_000_000_000
 #: Size of the full-disk tmpfs, bytes (the reserve takes 256 KiB of it).
 DISK_SIZE = 2 * 1024 * 1024
 #: Longest wait for the writer's background commit (a hang guard, not a timing check), s.
@@ -30,12 +29,7 @@ COMMIT_TIMEOUT = 20.0
 JointState = TS.types["sensor_msgs/msg/JointState"]
 Header = TS.types["std_msgs/msg/Header"]
 Time = TS.types["builtin_interfaces/msg/Time"]
-Float64 = TS.types["std_msgs/msg/Float64"]
 TOPICS = (("/joint_states", "sensor_msgs/msg/JointState"), ("/seq", "std_msgs/msg/Float64"))
-
-
-def float_cdr(value: float) -> bytes:
-    return bytes(TS.serialize_cdr(Float64(data=value), "std_msgs/msg/Float64"))
 
 
 def joint_cdr(joints: int) -> bytes:
@@ -269,7 +263,8 @@ def test_a_full_disk_stops_with_a_readable_bag_and_truthful_metadata(tmp_path, s
         summary = writer.close()
         assert summary == error.summary and summary.message_count > 0
         assert f"counts its {summary.message_count} messages" in str(error)
-        assert not (bag / "metadata.yaml.tmp").exists() and not (bag / bags.RESERVE_NAME).exists()
+        assert sorted(p.name for p in bag.iterdir()) == [f"bag_0{bags.STORAGES[storage]}",
+                                                         "metadata.yaml"]  # no temporary
         found = assert_readable(bag, summary.message_count)  # metadata == content
         kept = sequence(found.readings["rosbags"].messages)
         assert kept == list(range(len(kept)))  # a prefix of what was written, no hole

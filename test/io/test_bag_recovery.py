@@ -3,7 +3,7 @@
 Damage is made by hand (a cut, garbage, an interrupted sqlite transaction, a WAL never
 checkpointed, a bag without metadata); what is kept is checked against what was written by
 the sequence numbers in the payloads and, for MCAP, against the chunk index of the file
-before it was damaged; every reader of :mod:`bag_helpers` must read the result.  A real
+before it was damaged; every reader of :mod:`recordings` must read the result.  A real
 SIGKILL'd recording: test/ros/test_recorder.py.
 """
 
@@ -16,19 +16,12 @@ import struct
 import pytest
 from mcap.reader import make_reader
 
-from bag_helpers import TS, assert_readable, metadata, survey
+from recordings import NS, float_cdr, assert_readable, metadata, survey
 from cli_helpers import run
 from viscobeam_ros.io import bag_files, bags
 from viscobeam_ros.io.bag_recovery import DAMAGED_SUFFIX, RECOVERING_SUFFIX, RecoveryError, \
     recover
 from viscobeam_ros.io.bags import BagWriter
-
-NS = 1_000_000_000
-Float64 = TS.types["std_msgs/msg/Float64"]
-
-
-def float_cdr(value: float) -> bytes:
-    return bytes(TS.serialize_cdr(Float64(data=value), "std_msgs/msg/Float64"))
 
 
 def sequence(messages) -> list[int]:

@@ -2,7 +2,7 @@
 
 End-to-end: the installed ``recorder`` executable (``lib/viscobeam_ros/recorder``, else the
 environment's ``bin/recorder``, else ``python -m viscobeam_ros.ros.recorder_main``) records what
-a test node publishes; the bag is read back by every reader of :mod:`bag_helpers` (rosbags,
+a test node publishes; the bag is read back by every reader of :mod:`recordings` (rosbags,
 mcap's seeking and stream readers, mcap_ros2, sqlite).  What is lost or kept is counted by the
 sequence numbers the test publishes, and the loss after SIGKILL by the publish times of the
 messages missing at the end.  In-process: the node in a private context on simulation time.
@@ -26,20 +26,17 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.highlevel import AnyReader
-from rosbags.typesys import Stores, get_typestore
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
-from bag_helpers import assert_readable, metadata, small_disk, storage_files, survey
+from recordings import NS, TS, assert_readable, metadata, small_disk, storage_files, survey
 from viscobeam_ros.io import bags
 from viscobeam_ros.io.bag_recovery import recover
 from viscobeam_ros.ros import recorder_node
 from viscobeam_ros.ros.recorder_node import RecorderNode
 
-TS = get_typestore(Stores.ROS2_JAZZY)
 TIMEOUT = 20.0
-NS = 1_000_000_000
 #: Slack of the SIGKILL loss bound beyond max_loss, s: DDS delivery, the recorder's batching
 #: pause and one commit (~1 ms), and scheduling on a loaded 2-core machine.
 LOSS_SLACK = 0.25
@@ -256,7 +253,7 @@ def big_joint_state(k: int) -> JointState:
 
 
 def seq_values(messages) -> list[int]:
-    """The ``/seq`` values of a reading of :func:`bag_helpers.survey`, in file order."""
+    """The ``/seq`` values of a reading of :func:`recordings.survey`, in file order."""
     out = []
     for topic, _, data in messages:
         if topic == "/seq":

@@ -25,6 +25,7 @@ from mcap.writer import __version__ as MCAP_VERSION
 from rosbags.interfaces import Qos, QosTime
 
 from .config import render_yaml
+from .files import TEMP_PREFIX, write_text_atomic
 
 if not hasattr(McapWriter, "flush"):  # pragma: no cover - setup.py pins mcap >= 1.5
     raise ImportError(f"viscobeam_ros.io.bag_files needs mcap >= 1.5 (Writer.flush); mcap "
@@ -89,8 +90,6 @@ CREATE INDEX timestamp_idx ON messages (timestamp ASC);
 """
 #: rmw's infinite duration (``RMW_DURATION_INFINITE``) as (sec, nsec).
 INFINITE_TIME = QosTime(9223372036, 854775807)
-#: Suffix of a file written before it is renamed into place.
-TMP_SUFFIX = ".tmp"
 
 
 class UnknownTypeError(ValueError):
@@ -279,9 +278,17 @@ def metadata_text(info: dict) -> str:
 def write_metadata(directory: Path, info: dict, sync: bool) -> None:
     """Write ``metadata.yaml`` of ``info`` (:func:`bag_metadata`) atomically into a bag.
 
-    ``sync``: fsync the file before its rename and the directory after it.
+    ``sync``: fsync the file before its rename and the directory after it (at the start,
+    at splits and at close; not at every commit, see docs/recording.md).
     """
-    replace_file(directory / METADATA_NAME, metadata_text(info), sync)
+    write_text_atomic(directory / METADATA_NAME, metadata_text(info), sync=sync)
+    if sync:
+        fsync_path(directory)
+
+
+def temporary_metadata(directory: Path) -> list[Path]:
+    """Temporary ``metadata.yaml`` files a kill during a rewrite may have left in a bag."""
+    return list(directory.glob(f"{TEMP_PREFIX}{METADATA_NAME}.*"))
 
 
 # -- file helpers ---------------------------------------------------------------------------
@@ -292,24 +299,6 @@ def fsync_path(path: Path) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
-
-
-def replace_file(path: Path, text: str, sync: bool) -> None:
-    """Write ``text`` to ``path`` atomically: temporary file, (fsync), rename, (fsync of the
-    directory); the temporary file is removed if anything fails."""
-    tmp = path.with_name(path.name + TMP_SUFFIX)
-    try:
-        with open(tmp, "w", encoding="utf-8") as stream:
-            stream.write(text)
-            stream.flush()
-            if sync:
-                os.fsync(stream.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    if sync:
-        fsync_path(path.parent)
 
 
 def pwrite_all(fd: int, data: bytes | memoryview, offset: int) -> None:

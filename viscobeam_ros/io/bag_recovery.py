@@ -27,11 +27,12 @@ from mcap.stream_reader import StreamReader
 
 from ..model.parameters import ParameterError
 from .bag_files import (MCAP_MAGIC, MCAP_PROVISIONAL_END, MCAP_RECORD_PREFIX, METADATA_KEY,
-                        METADATA_NAME, SQLITE_JOURNAL_MODE, STORAGES, TMP_SUFFIX, BagFileInfo,
-                        McapFile, MessageSpan, Sqlite3File, TopicInfo, bag_metadata,
-                        fsync_path, metadata_text, write_metadata)
+                        METADATA_NAME, SQLITE_JOURNAL_MODE, STORAGES, BagFileInfo, McapFile,
+                        MessageSpan, Sqlite3File, TopicInfo, bag_metadata, fsync_path,
+                        metadata_text, temporary_metadata, write_metadata)
 from .bags import RESERVE_NAME
 from .config import read_yaml_text
+from .files import MAX_METADATA_BYTES, read_input_text
 
 #: Suffix given to a damaged original that :func:`recover` replaced (kept unless asked not).
 DAMAGED_SUFFIX = ".damaged"
@@ -518,7 +519,8 @@ def _old_metadata(directory: Path) -> tuple[dict, str]:
     if not meta.exists():
         return {}, f"no {METADATA_NAME}: rebuilt from the files"
     try:
-        info = read_yaml_text(meta.read_text(encoding="utf-8"), str(meta))
+        info = read_yaml_text(read_input_text(meta, "bag metadata file", MAX_METADATA_BYTES),
+                              str(meta))
         return dict(info[METADATA_KEY]), ""
     except (OSError, UnicodeDecodeError, ParameterError, TypeError, KeyError,
             ValueError) as exc:
@@ -605,7 +607,7 @@ def recover(path: str | Path, keep_damaged: bool = True) -> RecoveryReport:
                                       [counts[n] for n in topics],
                                       custom if isinstance(custom, dict) else None),
                    sync=True)
-    for leftover in (path / RESERVE_NAME, path / (METADATA_NAME + TMP_SUFFIX),
+    for leftover in (path / RESERVE_NAME, *temporary_metadata(path),
                      *path.glob(f"*{RECOVERING_SUFFIX}*")):
         leftover.unlink(missing_ok=True)
     return RecoveryReport(path, files, True, tuple(notes))

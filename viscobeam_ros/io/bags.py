@@ -27,9 +27,9 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, \
 from rosbags.typesys import Stores, get_typestore
 
 from .bag_files import (BAG_VERSION, INFINITE_TIME, METADATA_NAME, STORAGE_FILES, STORAGES,
-                        TMP_SUFFIX, BagFileInfo, McapFile, MessageSpan, Sqlite3File,
-                        TopicInfo, UnknownTypeError, bag_metadata, errno_of, is_write_error,
-                        metadata_text, pwrite_all, write_metadata)
+                        BagFileInfo, McapFile, MessageSpan, Sqlite3File, TopicInfo,
+                        UnknownTypeError, bag_metadata, errno_of, is_write_error,
+                        metadata_text, pwrite_all, temporary_metadata, write_metadata)
 
 __all__ = ["BAG_VERSION", "STORAGES", "BagExistsError", "BagFileInfo", "BagSummary",
            "BagWriteError", "BagWriter", "UnknownTypeError", "check_flush_interval",
@@ -595,7 +595,7 @@ class BagWriter:
             except Exception:  # noqa: BLE001 - the start failed already; it is removed next
                 pass
         for item in (self._reserve, self._file_path, self.path / METADATA_NAME,
-                     self.path / (METADATA_NAME + TMP_SUFFIX)):
+                     *temporary_metadata(self.path)):
             if item is not None:
                 item.unlink(missing_ok=True)
         for journal in self.path.glob("*-journal"):

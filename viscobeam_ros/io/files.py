@@ -207,7 +207,7 @@ def _read(fh, path, what: str) -> bytes:
 
 @contextmanager
 def atomic_output(path: str | Path, binary: bool = False,
-                  newline: str | None = None) -> Iterator[IO]:
+                  newline: str | None = None, sync: bool = True) -> Iterator[IO]:
     """A file object whose content replaces ``path`` only if the block completes.
 
     The data go to a temporary file beside ``path`` (:data:`TEMP_PREFIX`, same directory,
@@ -224,6 +224,10 @@ def atomic_output(path: str | Path, binary: bool = False,
         Binary (``"wb"``) or UTF-8 text (``"w"``) file object.
     newline : str, optional
         ``newline`` of :func:`open` in text mode.
+    sync : bool
+        fsync the data before the rename (default).  ``False`` for a file rewritten many
+        times a second (a bag's ``metadata.yaml`` at every commit): the rename is still
+        atomic for other processes and after a crash of this one, not after a power failure.
 
     Yields
     ------
@@ -236,7 +240,8 @@ def atomic_output(path: str | Path, binary: bool = False,
               else os.fdopen(fd, "w", encoding="utf-8", newline=newline)) as fh:
             yield fh
             fh.flush()
-            os.fsync(fh.fileno())
+            if sync:
+                os.fsync(fh.fileno())
         os.replace(temp, path)
     except BaseException:
         try:
@@ -258,13 +263,13 @@ def _create_temp(path: Path) -> tuple[int, Path]:
     raise FileExistsError(f"cannot create a temporary file beside {path}")
 
 
-def write_text_atomic(path: str | Path, text: str) -> None:
-    """Write ``text`` (UTF-8) to ``path`` through :func:`atomic_output`.
+def write_text_atomic(path: str | Path, text: str, sync: bool = True) -> None:
+    """Write ``text`` (UTF-8) to ``path`` through :func:`atomic_output` (``sync`` as there).
 
     Raises
     ------
     OSError
         If it cannot be written (``path`` is then unchanged and no temporary file remains).
     """
-    with atomic_output(path) as fh:
+    with atomic_output(path, sync=sync) as fh:
         fh.write(text)

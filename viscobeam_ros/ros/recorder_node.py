@@ -29,7 +29,7 @@ from rosbags.typesys import Stores, get_typestore
 from ..io import bags, topics
 from ..model.parameters import ParameterError, ParameterSpec
 from . import parameters as rp
-from .process import (EXIT_BAD_PARAMETER, EXIT_FAILURE, EXIT_OK, StartupError,
+from .process import (EXIT_BAD_PARAMETER, EXIT_FAILURE, EXIT_OK, StartupError, guarded,
                       plain_arguments, run_node)
 
 NODE_NAME = "recorder"
@@ -614,13 +614,16 @@ def _overrides(args: argparse.Namespace) -> list[Parameter]:
     return params
 
 
+@guarded(NODE_NAME)
 def main(args: Sequence[str] | None = None,
          on_start: Callable[[], None] | None = None) -> int:
     """Run the recorder (``ros2 run viscobeam_ros recorder``); returns the exit status.
 
     0 after SIGINT/SIGTERM (bag complete), :data:`EXIT_BAD_PARAMETER` after one line on stderr
     for a bad option, parameter or an existing output path, :data:`EXIT_FAILURE` if recording
-    failed (a full disk: the bag is left readable, its metadata counting what it holds).
+    failed (a full disk: the bag is left readable, its metadata counting what it holds);
+    anything unexpected is one line and :data:`EXIT_FAILURE` (run_node's and
+    :func:`~viscobeam_ros.ros.process.guarded`'s guards).
 
     Parameters
     ----------
