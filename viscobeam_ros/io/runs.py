@@ -18,6 +18,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from ..model.parameters import ParameterError
 from . import topics as tp
+from .bag_files import STORAGES
 from .config import read_yaml_text
 from .files import (MAX_BAG_BYTES, MAX_METADATA_BYTES, InputFileError, check_input, error_text,
                     read_input_text)
@@ -28,8 +29,8 @@ DEFAULT_TOPICS = tp.RECORDED
 _NS = 1_000_000_000
 #: Bytes of a CDR-serialised ``std_msgs/msg/Float64``: 4-byte encapsulation header, float64.
 FLOAT64_BYTES = 12
-#: Storage file suffixes read as a bag.
-STORAGE_SUFFIXES = (".mcap", ".db3")
+#: Storage file suffixes read as a bag (those the recorder writes).
+STORAGE_SUFFIXES = tuple(STORAGES.values())
 
 
 def read_run(path: str | Path, topics: Mapping[str, str] | None = None) -> RunTable:
