@@ -31,6 +31,7 @@
   <exec_depend>python3-ruamel.yaml</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>python3-mcap-pip</exec_depend>
   <!-- viscobeam sweep; rosdistro has no key for dask or pyarrow: pip keys by the same
        convention as python3-rosbags-pip (resolved from a local rosdep source list) -->
   <exec_depend>python3-dask-pip</exec_depend>

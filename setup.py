@@ -14,7 +14,7 @@ NODES = {
     "lifecycle_simulator": "viscobeam_ros.ros.lifecycle_simulator:main",
     "pd_controller": "viscobeam_ros.ros.controller_nodes:main_pd",
     "lqg_controller": "viscobeam_ros.ros.controller_nodes:main_lqg",
-    "recorder": "viscobeam_ros.ros.recorder_node:main",
+    "recorder": "viscobeam_ros.ros.recorder_main:main",
 }
 
 setup(
@@ -36,8 +36,11 @@ setup(
         "numpy>=1.24",
         "scipy>=1.10",
         "matplotlib>=3.7",
-        # bags.py subclasses rosbags' MCAP writer (channel metadata): pinned to the tested minor
+        # bags: message definitions and type hashes (Typestore), reading (AnyReader); the
+        # tested minor
         "rosbags>=0.11,<0.12",
+        # bags: the MCAP writer; Writer.flush (the recorder's commits) is new in 1.5
+        "mcap>=1.5,<2",
         "ruamel.yaml>=0.17",
         "tqdm>=4.66",
         # viscobeam sweep: the Dask distributed scheduler (LocalCluster or an existing
@@ -54,7 +57,7 @@ setup(
     ],
     extras_require={
         "test": ["pytest>=7", "flake8>=6", "import-linter>=2.1", "colcon-common-extensions",
-                 "mcap", "mcap-ros2-support", "hypothesis>=6",
+                 "mcap-ros2-support", "hypothesis>=6",
                  # ROS's own URDF parser (urdf_parser_py), to check the robot model
                  "urdfdom-py"],
     },

@@ -21,7 +21,7 @@ from ..io.files import InputFileError, error_text
 from ..io.tables import RunLogError
 from ..model.parameters import ParameterError
 from ..sim.signals import InputError
-from . import control, demo, play, reproduce, runs, simulate, statespace, sweep
+from . import bag_recover, control, demo, play, reproduce, runs, simulate, statespace, sweep
 from .common import (DEBUG_VARIABLE, EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, PROG,
                      CliError, Command, Parser)
 
@@ -33,7 +33,8 @@ INPUT_ERRORS = (ParameterError, InputError, InputFileError, RunLogError)
 COMMANDS: tuple[Command, ...] = (
     simulate.COMMAND, statespace.COMMAND, reproduce.REPRODUCE_COMMAND,
     reproduce.VALIDATE_COMMAND, reproduce.DISCREPANCIES_COMMAND, control.COMMAND,
-    sweep.COMMAND, runs.PLOT_COMMAND, runs.EXPORT_COMMAND, play.COMMAND, demo.COMMAND)
+    sweep.COMMAND, runs.PLOT_COMMAND, runs.EXPORT_COMMAND, play.COMMAND, bag_recover.COMMAND,
+    demo.COMMAND)
 
 
 def build_parser() -> Parser:

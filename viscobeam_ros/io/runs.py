@@ -18,6 +18,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from ..model.parameters import ParameterError
 from . import topics as tp
+from .bag_files import STORAGES
 from .config import read_yaml_text
 from .files import (MAX_BAG_BYTES, MAX_METADATA_BYTES, InputFileError, check_input, error_text,
                     read_input_text)
@@ -28,8 +29,8 @@ DEFAULT_TOPICS = tp.RECORDED
 _NS = 1_000_000_000
 #: Bytes of a CDR-serialised ``std_msgs/msg/Float64``: 4-byte encapsulation header, float64.
 FLOAT64_BYTES = 12
-#: Storage file suffixes read as a bag.
-STORAGE_SUFFIXES = (".mcap", ".db3")
+#: Storage file suffixes read as a bag (those the recorder writes).
+STORAGE_SUFFIXES = tuple(STORAGES.values())
 
 
 def read_run(path: str | Path, topics: Mapping[str, str] | None = None) -> RunTable:
@@ -88,7 +89,10 @@ def bag_files(path: Path) -> list[Path]:
     if path.is_dir():
         meta = path / "metadata.yaml"
         if not meta.exists():
-            raise RunLogError(f"{path} is a directory without metadata.yaml, not a rosbag2 bag")
+            stored = any(p.suffix in STORAGE_SUFFIXES for p in path.iterdir())
+            raise RunLogError(f"{path} is a directory without metadata.yaml, not a rosbag2 bag"
+                              + ("; it holds storage files: 'viscobeam bag-recover' rebuilds "
+                                 "the metadata" if stored else ""))
         try:
             info = read_yaml_text(read_input_text(meta, "bag metadata file",
                                                   MAX_METADATA_BYTES), f"bag metadata {meta}")
@@ -188,13 +192,15 @@ def table_from_bag(path: str | Path, topics: Mapping[str, str] | None = None) ->
     except RunLogError:
         raise
     except (AnyReaderError, ReaderError) as exc:
-        raise RunLogError(f"cannot read bag {path}: {error_text(exc)}") from None
+        raise RunLogError(f"cannot read bag {path}: {error_text(exc)} (if a crash cut it "
+                          f"short, 'viscobeam bag-recover' repairs it)") from None
     except Exception as exc:  # noqa: BLE001 - any failure of the readers on corrupt data
         # rosbags' and mcap's readers meet corrupt bytes with whatever the decoding step
         # raises (IndexError, TypeError, OverflowError, MemoryError, sqlite3 errors, ...):
         # every one is a damaged recording, reported as such
         raise RunLogError(f"cannot read bag {path}: damaged or not a rosbag2 recording "
-                          f"({type(exc).__name__}: {error_text(exc)})") from None
+                          f"({type(exc).__name__}: {error_text(exc)}; 'viscobeam "
+                          f"bag-recover' keeps what is intact)") from None
     return _align(series, found, listing, path, kind, decode_notes)
 
 

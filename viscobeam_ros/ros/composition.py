@@ -61,7 +61,7 @@ EXECUTABLES = {exe.name: exe for exe in (
                "viscobeam_ros.ros.controller_nodes:main_pd"),
     Executable("lqg_controller", "viscobeam-lqg-controller",
                "viscobeam_ros.ros.controller_nodes:main_lqg"),
-    Executable("recorder", "viscobeam-recorder", "viscobeam_ros.ros.recorder_node:main"),
+    Executable("recorder", "viscobeam-recorder", "viscobeam_ros.ros.recorder_main:main"),
 )}
 #: The offline command line (console script, entry point).
 CLI = ("viscobeam", "viscobeam_ros.cli.main:main")
