@@ -202,13 +202,18 @@ class LQGController(Controller):
     -----
     Per sample ``k``: measurement update, control ``V_k = sat(V_ff - K (x_post - x_ref))``,
     time update ``x_prior = A x_post + B_V V_k`` with the saturated voltage.  For a constant
-    reference ``x_ref = theta_ref e_theta`` and ``V_ff = 0``; for a trajectory both come from
+    reference ``x_ref`` is the arm at rest at ``theta_ref`` (a flexible joint untwisted,
+    ``phi = theta_ref``) and ``V_ff = 0``; for a trajectory both come from
     :class:`~viscobeam_ros.control.trajectory.Feedforward` at the sample's time.  If ``t``
     shows that ``m > 1`` periods have passed since the previous update (a late or skipped
     sample), the estimate is first propagated over the ``m - 1`` missed periods with the
     voltage that was held meanwhile (at most :data:`MAX_CATCH_UP_PERIODS`).  The model is in
     deviations about rest at ``theta = 0`` with ``V = 0``; the dynamics do not depend on
-    ``theta``, so the deviation of the hub angle is the hub angle itself.
+    ``theta``, so the deviation of the hub angle is the hub angle itself.  The plant may
+    carry the model extensions: a payload and a flexible joint are designed for (the joint's
+    motor-side angle and rate are estimated); of friction the design sees the viscous part
+    (the linearisation, docs/model.md), so Coulomb friction leaves a stuck offset that only
+    integral action would remove.
     """
 
     name: ClassVar[str] = "lqg"

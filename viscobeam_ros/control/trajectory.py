@@ -224,7 +224,11 @@ class Feedforward:
     which for any link is ``V = R J theta''/(N K_m) + L' J theta'''/(N K_m) + N K_m theta'``
     with ``J`` the rigid hub-axis inertia (the link's bending adds no hub torque while it is
     not accelerating relative to the hub), and ``w = -K^-1 M x theta''``: the static
-    deflection under the link's own inertial load.
+    deflection under the link's own inertial load.  A flexible joint is quasi-static the
+    same way: the motor side turns with the hub (``phi'' = theta''``), ahead of it by the
+    twist ``phi - theta`` that transmits the hub's torque, solved for with the current and
+    the deflection (the motor-rate row added); its rate is the twist's derivative plus
+    ``theta'``.
 
     Parameters
     ----------
@@ -238,13 +242,20 @@ class Feedforward:
         lay = system.layout
         model = statespace.linearize(system)
         a, b = np.asarray(model.A), np.asarray(model.B)
-        rows = [lay.omega, *range(lay.wdot.start, lay.wdot.stop)]
-        cols = [0, *range(lay.w.start, lay.w.stop)]
+        # with a flexible joint: the motor-rate row, and the twist as an unknown (its column
+        # is phi's: the angles enter A only through the twist phi - theta)
+        motor = [lay.motor_rate] if lay.flexible_joint else []
+        rows = [lay.omega, *motor, *range(lay.wdot.start, lay.wdot.stop)]
+        cols = [0, *([lay.motor_angle] if lay.flexible_joint else []),
+                *range(lay.w.start, lay.w.stop)]
         m = a[np.ix_(rows, cols)]
         rhs_rate = -a[rows, lay.omega]          # from theta' x A
+        if lay.flexible_joint:
+            rhs_rate = rhs_rate - a[rows, lay.motor_rate]   # phi' = theta' as well
         rhs_acc = np.zeros(len(rows))
-        rhs_acc[0] = 1.0                        # theta'' on the hub-rate row
+        rhs_acc[:1 + len(motor)] = 1.0          # theta'' (and phi'') on the rate rows
         self._unknowns = cols
+        self._beam = 1 + len(motor)             # where the deflections start in the unknowns
         self._g_rate = np.linalg.solve(m, rhs_rate)
         self._g_acc = np.linalg.solve(m, rhs_acc)
         self._a_i, self._b_i = a[0], b[0, 0]
@@ -257,7 +268,11 @@ class Feedforward:
         x = np.zeros(self._size)
         x[self._unknowns] = self._g_rate * ref.theta_dot + self._g_acc * ref.theta_ddot
         x[lay.theta], x[lay.omega] = ref.theta, ref.theta_dot
-        x[lay.wdot] = (self._g_rate * ref.theta_ddot + self._g_acc * ref.theta_dddot)[1:]
+        rates = self._g_rate * ref.theta_ddot + self._g_acc * ref.theta_dddot
+        x[lay.wdot] = rates[self._beam:]
+        if lay.flexible_joint:                  # phi = theta + twist, phi' = theta' + twist'
+            x[lay.motor_angle] += ref.theta
+            x[lay.motor_rate] = ref.theta_dot + rates[1]
         return x
 
     def voltage(self, ref: ReferenceSample) -> float:

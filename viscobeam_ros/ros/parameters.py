@@ -69,6 +69,7 @@ READ_ONLY_REASONS = {
     "publish_clock": "it fixes the time origin of the stamps (0 with /clock, else start time)",
     "start_paused": "it only describes the start",
     "beam.segments": "it changes the size of the state vector",
+    "joint.flexible": "it changes the size of the state vector",
     CONFIG_FILE: "it gives the model keys their values at start",
 }
 
@@ -119,6 +120,10 @@ NODE_SPECS = (
      LIVE),
     (ParameterSpec("joint_name", urdf.HUB_JOINT, str, "",
                    "name of the hub joint in joint_states and in the robot description"),
+     LIVE),
+    (ParameterSpec("motor_joint_name", "motor_joint", str, "",
+                   "name of the motor-side joint (gearbox output) in joint_states, published "
+                   "after the hub joint when joint.flexible is true"),
      LIVE),
     (ParameterSpec("frame_id", urdf.BASE_LINK, str, "",
                    "fixed frame at the hub axis: the beam marker's frame and the root link of "

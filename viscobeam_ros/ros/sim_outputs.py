@@ -26,6 +26,7 @@ from ..io import topics
 from ..io.urdf import robot_description, virtual_joint_names, virtual_joints
 from ..model.parameters import ArmParameters
 from ..model.system import ArmSystem
+from . import arm_messages
 from .diagnostics import QOS_OVERRIDES
 
 #: History depth of the per-tick sensor publications: 0.1 s at 1 kHz, so a reliable
@@ -44,6 +45,8 @@ class OutputSettings:
     #: Publish the marker and ``beam/joint_states`` every this many ticks (0: never).
     visual_every: int
     marker_scale: float
+    #: The motor-side joint on ``joint_states`` with a flexible joint (after the hub's).
+    motor_joint_name: str = "motor_joint"
 
 
 class SimulatorOutputs:
@@ -136,9 +139,13 @@ class SimulatorOutputs:
         if self.joint.get_subscription_count():
             js = self._msg_joint
             js.header.stamp.sec, js.header.stamp.nanosec = sec, nanosec
-            js.position = array.array("d", (x[lay.theta],))
-            js.velocity = array.array("d", (x[lay.omega],))
-            js.effort = array.array("d", (system.hub_torque(x, u),))
+            if lay.flexible_joint:
+                js.name, js.position, js.velocity, js.effort = arm_messages.joint_arrays(
+                    system, x, u, self._settings.joint_name, self._settings.motor_joint_name)
+            else:
+                js.position = array.array("d", (x[lay.theta],))
+                js.velocity = array.array("d", (x[lay.omega],))
+                js.effort = array.array("d", (system.hub_torque(x, u),))
             self.joint.publish(js)
         if self.tip.get_subscription_count():
             self._msg_tip.data = float(x[lay.tip])
@@ -174,6 +181,8 @@ class SimulatorOutputs:
         marker.points = [Point(x=float(c * a - s * b), y=float(s * a + c * b), z=0.0)
                          for a, b in zip(xs, ws)]
         self.marker.publish(marker)
+        if arm_messages.has_payload(system):
+            self.marker.publish(arm_messages.payload_marker(system, marker, marker.points[-1]))
 
     def _publish_robot_joints(self, system: ArmSystem, x: np.ndarray, sec: int,
                               nanosec: int) -> None:

@@ -29,7 +29,7 @@ from std_srvs.srv import SetBool, Trigger
 from ..io import topics
 from ..model.parameters import ArmParameters, ParameterError
 from ..model.system import ArmSystem
-from ..sim.integrators import IntegrationError
+from ..sim.integrators import IntegrationError, make_stepper
 from ..sim.simulator import Simulator
 from . import parameters as rp
 from .diagnostics import ERROR, OK, QOS_OVERRIDE_PREFIX, QOS_OVERRIDES, WARN, Diagnostics
@@ -261,12 +261,17 @@ class SimulationMixin:
             except ParameterError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
         model_changes = {k: v for k, v in changes.items() if self._params[k].model}
-        if model_changes:
+        rebuild = any(self._params[k].policy == rp.REBUILD for k in changes)
+        if model_changes or rebuild:
             model = self._model if self.built else ArmParameters().with_values(
                 {k: v for k, v in self._values.items() if self._params[k].model})
             try:
-                ArmSystem(model.with_values(model_changes), drive="motor")
-            except ParameterError as exc:
+                system = ArmSystem(model.with_values(model_changes), drive="motor")
+                if rebuild:  # the new step too: central-difference has no Coulomb step
+                    values = {**self._values, **changes}
+                    make_stepper(system, 1.0 / values["rate_hz"], values["integrator"],
+                                 values["substeps"])
+            except (ParameterError, ValueError) as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
 
@@ -327,7 +332,7 @@ class SimulationMixin:
         self._out.configure(OutputSettings(
             v["joint_name"], v["frame_id"],
             max(1, round(self._rate / marker_rate)) if marker_rate > 0 else 0,
-            v["marker_deflection_scale"]), self._model.beam.segments)
+            v["marker_deflection_scale"], v["motor_joint_name"]), self._model.beam.segments)
 
     # -- interface --------------------------------------------------------------------------
     def _make_interface(self) -> None:

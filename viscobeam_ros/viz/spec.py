@@ -98,6 +98,8 @@ class Panel:
         Quantity and unit of the abscissa.
     yscale : str
         ``"linear"`` or ``"log"``.
+    xscale : str
+        ``"linear"`` or ``"log"`` (abscissa).
     vlines : tuple of (float, str)
         Vertical reference lines and their legend labels.
     title : str
@@ -129,6 +131,7 @@ class Panel:
     legend_loc: str = "best"
     heatmap: HeatMap | None = None
     histograms: tuple[Histogram, ...] = ()
+    xscale: str = "linear"
 
 
 @dataclass
