@@ -47,6 +47,9 @@ setup(
         # cluster) and Parquet output with the sweep definition in the schema metadata
         "dask[distributed]>=2024.1",
         "pyarrow>=14",
+        # the compiled stepping core (viscobeam_ros/sim/kernels.py): wheels for every
+        # supported Python, no compiler needed; 0.59 is the first with Python 3.12
+        "numba>=0.59",
         "ros-jazzy-rclpy",
         "ros-jazzy-common-interfaces",
         "ros-jazzy-rmw-fastrtps-cpp",

@@ -43,6 +43,17 @@ DENSE_SOLVER_MAX_SEGMENTS = 64
 EXPONENTIAL_MAX_ROUNDING = 1e-7
 
 
+#: Step engines: the compiled step program (sim/kernels.py) and the numpy reference.
+ENGINES = ("compiled", "numpy")
+#: The engine of every stepper unless asked otherwise (the numpy reference is for the
+#: equivalence tests and the central-difference scheme, which has no compiled kernel).
+DEFAULT_ENGINE = "compiled"
+#: Relative tolerance of the banded path's Lanczos estimate of the iteration gain (the
+#: largest eigenvalue of the symmetric velocity response): it only scales the stopping
+#: test, where 1e-10 is far below any effect (the dense path's exact norm agrees to 1e-13).
+GAIN_TOLERANCE = 1e-10
+
+
 #: Why a step from a finite state and input can fail: the rotational forces (centrifugal,
 #: Coriolis, ``w^T S w theta''``) are iterated as weak forces against the Schur complement
 #: ``J_0 - b^T M_w^-1 b`` of the hub row; when ``w^T S w`` approaches it (e.g. a payload
@@ -363,18 +374,10 @@ class _ExponentialMap(_StepMap):
         """Exact integrals over the step of input power and dissipation along the linear flow
         with ``u`` and ``F`` held: quadratic forms in ``y = [x_k, u_k, F]`` (``F`` with the
         friction torque; the held flow's forms when ``locked``)."""
-        if locked:
-            if self._locked_forms is None:
-                self._locked_forms = self._quadratic_integrals(self._locked_block)
-            forms = self._locked_forms
-            y = np.concatenate((z, force))
-        else:
-            if self._flow_forms is None:
-                self._flow_forms = self._quadratic_integrals(self._block)
-            forms = self._flow_forms
-            y = np.concatenate((z, force))
-            if friction:
-                y[self.nx + self.nu] += friction
+        forms = self.flow_forms(locked)
+        y = np.concatenate((z, force))
+        if friction and not locked:
+            y[self.nx + self.nu] += friction
         values = [float(y @ form @ y) for form in forms]
         flows.input_work += values[0]
         if not _extended(self.system):
@@ -382,6 +385,27 @@ class _ExponentialMap(_StepMap):
             return
         _book_extended(self.system, flows, values[1], values[2], values[3], friction,
                        z[:self.nx], x_new)
+
+    def flow_forms(self, locked: bool = False) -> list[np.ndarray]:
+        """The quadratic forms of :meth:`add_flows` (of the held flow if ``locked``), made
+        on first use."""
+        if locked:
+            if self._locked_forms is None:
+                self._locked_forms = self._quadratic_integrals(self._locked_block)
+            return self._locked_forms
+        if self._flow_forms is None:
+            self._flow_forms = self._quadratic_integrals(self._block)
+        return self._flow_forms
+
+    def charge_row(self, locked: bool = False) -> np.ndarray:
+        """``c`` with ``c . y = int_0^h i ds`` (the armature charge of a step) along the
+        free (or held) flow of ``y = [x_k, u_k, F]``, shape (len(y),)."""
+        block = self._locked_block if locked else self._block
+        size = block.shape[0]
+        vl = np.zeros((2 * size, 2 * size))
+        vl[:size, :size] = block * self.h
+        vl[:size, size:] = np.eye(size) * self.h
+        return expm(vl)[0, size:].copy()           # e_0^T int_0^h e^{s block} ds
 
     def _quadratic_integrals(self, block: np.ndarray) -> list[np.ndarray]:
         """``int_0^h e^{s Ab^T} Q e^{s Ab} ds`` for the power and dissipation forms ``Q``
@@ -488,6 +512,7 @@ class _TabulatedEvaluator:
         zero_z = np.zeros(step_map.nx + step_map.nu)
         self._lin = np.column_stack([step_map(e, zero_f) for e in np.eye(zero_z.size)])
         self._resp = np.column_stack([step_map(zero_z, e) for e in np.eye(zero_f.size)])
+        self._v_m = step_map.v_m
         self.friction = self._resp[:, 0].copy() if locked else None
         if locked:
             held = [step_map.locked(e, zero_f) for e in np.eye(zero_z.size)]
@@ -496,6 +521,10 @@ class _TabulatedEvaluator:
             self._resp_held = np.column_stack([z for z, _ in held_f])
             self._react_z = np.array([r for _, r in held])
             self._react_f = np.array([r for _, r in held_f])
+
+    def velocity_gain(self) -> float:
+        """``||dv_m / dF||_2``: the velocity change per unit force change."""
+        return float(np.linalg.norm(self._resp[self._v_m], 2))
 
     def begin(self, z: np.ndarray) -> None:
         self._zk = z
@@ -511,6 +540,169 @@ class _TabulatedEvaluator:
             self._r0_held = float(self._react_z @ self._zk)
         return (self._z0_held + self._resp_held @ force,
                 self._r0_held + float(self._react_f @ force))
+
+
+def _banded_velocity_gain(step_map: _StepMap) -> float:
+    """``||dv_m / dF||_2`` of the midpoint map in O(n) per product: its velocity response
+    ``A^-1`` is symmetric positive semi-definite, so the norm is its largest eigenvalue
+    (Lanczos, from a fixed start: the same value on every run)."""
+    from scipy.sparse.linalg import LinearOperator, eigsh
+    nf = step_map.nf
+    zero = np.zeros(step_map.nx + step_map.nu)
+
+    def response(force: np.ndarray) -> np.ndarray:
+        return step_map(zero, np.ravel(force))[step_map.v_m]
+
+    op = LinearOperator((nf, nf), matvec=response, dtype=float)
+    value = eigsh(op, k=1, which="LA", tol=GAIN_TOLERANCE, v0=np.ones(nf),
+                  return_eigenvectors=False)
+    return float(value[0])
+
+
+class _CompiledState:
+    """A stepper on the compiled engine: its step program and mutable memory (force,
+    previous force, energy flows; step counters), mirrored into the stepper's
+    :class:`StepStatistics` and :class:`EnergyFlows` after every call."""
+
+    def __init__(self, stepper: "_IteratedStepper") -> None:
+        from . import kernels
+        self.kernels = kernels
+        self.stepper = stepper
+        self.ints, self.floats = step_program(stepper)
+        nf = stepper._map.nf
+        self.mem = np.zeros(2 * nf + kernels.N_FLOWS)
+        self.flows = self.mem[2 * nf:]
+        self.counts = np.zeros(3, dtype=np.int64)
+        self.buf = np.empty(kernels.scratch_size(self.ints))
+        self._shapes = (stepper._map.nx, stepper._map.nu)
+
+    def check(self, x: np.ndarray, u) -> tuple[np.ndarray, np.ndarray]:
+        """``x`` and ``u`` as contiguous float arrays of the stepper's sizes."""
+        x = np.ascontiguousarray(x, dtype=float)
+        u = np.ascontiguousarray(u, dtype=float).reshape(-1)
+        if x.shape != (self._shapes[0],) or u.shape != (self._shapes[1],):
+            raise ValueError(f"state and input must have shapes ({self._shapes[0]},) and "
+                             f"({self._shapes[1]},), got {x.shape} and {u.shape}")
+        return x, u
+
+    def advance(self, x: np.ndarray, u) -> np.ndarray:
+        x, u = self.check(x, u)
+        out = np.empty_like(x)
+        status = self.kernels.advance(self.ints, self.floats, self.mem, self.counts, x, u,
+                                      out, self.buf)
+        self.sync()
+        if status != self.kernels.OK:
+            raise IntegrationError(failure_message(status == self.kernels.DIVERGED))
+        return out
+
+    def sync(self) -> None:
+        """Mirror counters and flows into the stepper's dataclasses."""
+        stats, counts = self.stepper.stats, self.counts
+        stats.steps, stats.iterations, stats.unconverged = (int(v) for v in counts)
+        flows = self.stepper.flows
+        if flows is not None:
+            values = self.flows
+            flows.input_work, flows.dissipated = float(values[0]), float(values[1])
+            flows.joint, flows.friction = float(values[2]), float(values[3])
+
+
+def failure_message(diverged: bool) -> str:
+    """The :class:`IntegrationError` text of a failed step (with the divergence hint)."""
+    return "state became non-finite" + (DIVERGED_HINT if diverged else "")
+
+
+def step_program(stepper: "_IteratedStepper") -> tuple[np.ndarray, np.ndarray]:
+    """The compiled kernels' description of ``stepper``'s step: ``(ints, floats)``, the
+    sizes, flags and array offsets (slots ``I_*``, ``O_*`` of sim/kernels.py) and the
+    scalars (``F_*``) and arrays they point to -- the same matrices the numpy reference
+    evaluates."""
+    from . import kernels as k
+    system, m, ev = stepper.system, stepper._map, stepper._eval
+    lay, beam = system.layout, system.beam
+    motor = system.params.motor
+    ints = np.zeros(k.N_INTS, dtype=np.int64)
+    scalars = np.zeros(k.N_SCALARS)
+    arrays: list[np.ndarray] = []
+    offset = [k.N_SCALARS]
+
+    def put(slot: int, array: np.ndarray) -> None:
+        ints[slot] = offset[0]
+        flat = np.ascontiguousarray(array, dtype=float).reshape(-1)
+        arrays.append(flat)
+        offset[0] += flat.size
+
+    tabulated = isinstance(ev, _TabulatedEvaluator)
+    exponential = isinstance(m, _ExponentialMap)
+    ints[k.I_KIND] = k.TABULATED if tabulated else k.BANDED
+    ints[k.I_FLOWS] = 1 if exponential else 0
+    ints[k.I_NX], ints[k.I_NU], ints[k.I_NF], ints[k.I_N] = m.nx, m.nu, m.nf, m.n
+    ints[k.I_SIZE], ints[k.I_HUB] = m.size, m.hub
+    ints[k.I_SUBSTEPS], ints[k.I_MAXIT] = stepper.substeps, stepper.max_iterations
+    ints[k.I_FRICTION] = stepper._friction
+    ints[k.I_EXTENDED] = _extended(system)
+    ints[k.I_DRIVE] = {"motor": k.MOTOR, "torque": k.TORQUE,
+                       "prescribed": k.PRESCRIBED}[system.drive]
+    ints[k.I_CURRENT], ints[k.I_FLEXIBLE] = lay.has_current, system.flexible
+    ints[k.I_THETA], ints[k.I_OMEGA], ints[k.I_TIP] = lay.theta, lay.omega, lay.tip
+    ints[k.I_W], ints[k.I_WDOT] = lay.w.start, lay.wdot.start
+    ints[k.I_OUT_RATE], ints[k.I_OUT_ANGLE] = lay.output_rate, lay.output_angle
+    ints[k.I_MOTOR_ANGLE] = lay.motor_angle if system.flexible else 0
+    ints[k.I_MOTOR_RATE] = lay.motor_rate if system.flexible else 0
+    ints[k.I_SET_VALUED] = system.set_valued_friction
+    scalars[k.F_H], scalars[k.F_DT] = m.h, stepper.dt
+    scalars[k.F_TOL], scalars[k.F_GAIN] = stepper.tol, stepper._gain
+    scalars[k.F_MOBILITY] = stepper._mobility
+    scalars[k.F_BREAKAWAY], scalars[k.F_COULOMB] = system.breakaway, system.coulomb
+    scalars[k.F_VISCOUS] = system.viscous_friction
+    scalars[k.F_JOINT_K], scalars[k.F_JOINT_C] = system.joint_stiffness, system.joint_damping
+    scalars[k.F_MOTOR_J], scalars[k.F_HUB_J] = system.motor_inertia, system.hub_inertia
+    scalars[k.F_ETA], scalars[k.F_TIP_J] = beam.damping_factor, beam.tip_inertia
+    scalars[k.F_RESISTANCE], scalars[k.F_INDUCTANCE] = motor.resistance, motor.inductance
+    scalars[k.F_TORQUE_GAIN] = motor.torque_gain
+    scalars[k.F_SM_DEN] = beam._sm_denominator
+    for slot, matrix in ((k.O_SPIN, beam.spin), (k.O_STIFF, beam.stiffness)):
+        put(slot, matrix.upper_ab())
+    ints[k.I_SPIN_BW] = len(beam.spin.diagonals) - 1
+    ints[k.I_STIFF_BW] = len(beam.stiffness.diagonals) - 1
+    for slot, vector in ((k.O_MASS, beam.mass), (k.O_COUPLING, beam.coupling),
+                         (k.O_NODES, beam.x), (k.O_SLOPE, beam.tip_slope),
+                         (k.O_DINVC, beam._d_inv_c)):
+        put(slot, vector)
+    if stepper._friction:
+        put(k.O_FRICTION, ev.friction)
+    if tabulated:
+        # the new state's rows (the kernel derives the rest of Z)
+        new = m.x_new
+        put(k.O_L, ev._lin[new])
+        put(k.O_H, ev._resp[new])
+        if stepper._friction:
+            put(k.O_LH, ev._lin_held[new])
+            put(k.O_HH, ev._resp_held[new])
+            put(k.O_RZ, ev._react_z)
+            put(k.O_RF, ev._react_f)
+    else:
+        put(k.O_CHOL, m._factor)
+        ints[k.I_CHOL_BW] = m._factor.shape[0] - 1
+        put(k.O_ZB, m._z)
+        scalars[k.F_GV], scalars[k.F_GI], scalars[k.F_KAPPA] = m.gv, m.gi, m.kappa
+        if system.flexible:
+            scalars[k.F_BETA], scalars[k.F_DET] = m._beta, m._det
+            scalars[k.F_S_MOTOR], scalars[k.F_S_HUB] = m._s_motor, m._s_hub
+        else:
+            scalars[k.F_SCHUR] = m._schur
+    if exponential:
+        # the work form is replaced by its exact closed form (sim/kernels.py)
+        forms = m.flow_forms(locked=False)[1:]
+        ints[k.I_NFORMS] = len(forms)
+        put(k.O_FORMS, np.concatenate(forms))
+        if lay.has_current:
+            put(k.O_CHARGE, m.charge_row(locked=False))
+        if stepper._friction:
+            put(k.O_FORMS_HELD, np.concatenate(m.flow_forms(locked=True)[1:]))
+            if lay.has_current:
+                put(k.O_CHARGE_HELD, m.charge_row(locked=True))
+    floats = np.concatenate([scalars] + arrays)
+    return ints, floats
 
 
 class _Rollback:
@@ -547,7 +739,8 @@ class _IteratedStepper(_Rollback):
 
     def __init__(self, system: ArmSystem, dt: float, substeps: int = 1,
                  tol: float = DEFAULT_TOLERANCE,
-                 max_iterations: int = DEFAULT_MAX_ITERATIONS, solver: str = "auto") -> None:
+                 max_iterations: int = DEFAULT_MAX_ITERATIONS, solver: str = "auto",
+                 engine: str = DEFAULT_ENGINE) -> None:
         dt, substeps = _check_step(dt, substeps)
         self.system = system
         self.dt = dt
@@ -567,8 +760,9 @@ class _IteratedStepper(_Rollback):
         self.solver = solver
         self._map = step_map
         # velocity change per unit force change: bounds the iteration error from |dF|
-        resp = _TabulatedEvaluator(step_map)._resp if solver == "banded" else self._eval._resp
-        self._gain = float(np.linalg.norm(resp[step_map.v_m], 2))
+        self._gain = (self._eval.velocity_gain() if solver == "dense"
+                      else _banded_velocity_gain(step_map))
+        self._mobility = 1.0
         if self._friction:
             # end rate of the gearbox output per unit friction torque (> 0)
             self._mobility = float(self._eval.friction[step_map.out_rate])
@@ -577,10 +771,19 @@ class _IteratedStepper(_Rollback):
         self._z = np.empty(step_map.nx + step_map.nu)
         self._omega = system.layout.omega
         self.flows: EnergyFlows | None = None
+        if engine not in ENGINES:
+            raise ValueError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
+        #: ``"compiled"`` (the step program in sim/kernels.py) or ``"numpy"`` (the reference).
+        self.engine = engine
+        self._compiled: _CompiledState | None = None
+        if engine == "compiled":
+            self._compiled = _CompiledState(self)
 
     def enable_energy_ledger(self) -> EnergyFlows:
         """Start accumulating :class:`EnergyFlows` (in :attr:`flows`) at every substep."""
         self.flows = EnergyFlows()
+        if self._compiled is not None:
+            self._compiled.flows[:] = 0.0
         return self.flows
 
     def _build(self, system: ArmSystem, h: float, solver: str) -> tuple[_StepMap, str]:
@@ -601,6 +804,8 @@ class _IteratedStepper(_Rollback):
         IntegrationError
             If the new state is not finite.
         """
+        if self._compiled is not None:
+            return self._compiled.advance(x, u)
         z = self._z
         nx = x.shape[0]
         saved = self._save()
@@ -614,8 +819,7 @@ class _IteratedStepper(_Rollback):
             diverged = self.stats.unconverged > saved[2].unconverged and \
                 math.isfinite(float(z @ z))
             self._restore(saved)  # the stepper stays usable: the failed step never happened
-            raise IntegrationError("state became non-finite" + (DIVERGED_HINT if diverged
-                                                                else ""))
+            raise IntegrationError(failure_message(diverged))
         return x
 
     def _save(self) -> tuple:
@@ -797,6 +1001,7 @@ class ExplicitCentralDifference(_Rollback):
 
     name = "central-difference"
     order = 1
+    engine = "numpy"
 
     def __init__(self, system: ArmSystem, dt: float, substeps: int = 1) -> None:
         dt, substeps = _check_step(dt, substeps)
@@ -882,8 +1087,12 @@ _STEPPERS = {"exponential": lambda: ExponentialIntegrator,
 
 
 def make_stepper(system: ArmSystem, dt: float, integrator: str = "auto",
-                 substeps: int = 1):
+                 substeps: int = 1, engine: str = DEFAULT_ENGINE):
     """Build a stepper by name (see :data:`INTEGRATORS` and :func:`resolve_integrator`).
+
+    ``engine`` (:data:`ENGINES`) selects the compiled step or the numpy reference of the
+    exponential and midpoint integrators (the same results to rounding); the
+    central-difference scheme is numpy only.
 
     Raises
     ------
@@ -898,9 +1107,12 @@ def make_stepper(system: ArmSystem, dt: float, integrator: str = "auto",
     if name not in _STEPPERS:
         raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}, got "
                          f"{integrator!r}")
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
+    options = {} if name == "central-difference" else {"engine": engine}
     try:
         with np.errstate(over="raise", divide="raise", invalid="raise"):
-            return _STEPPERS[name]()(system, dt, substeps)
+            return _STEPPERS[name]()(system, dt, substeps, **options)
     except ParameterError:
         raise
     except NUMERIC_ERRORS as exc:

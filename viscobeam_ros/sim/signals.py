@@ -30,6 +30,10 @@ class TorquePulse:
     def __call__(self, t: float) -> np.ndarray:
         return np.array([self.amplitude if t < self.width else 0.0])
 
+    def samples(self, times: np.ndarray, dt: float) -> np.ndarray:
+        """The held inputs at ``times`` (s), shape (len(times), 1) (vectorised)."""
+        return np.where(times < self.width, self.amplitude, 0.0)[:, None]
+
     @property
     def switch_times(self) -> tuple[float, ...]:
         return (self.width,)
@@ -46,6 +50,13 @@ class VoltageSquare:
     def __call__(self, t: float) -> np.ndarray:
         phase = math.floor(t / self.half_period + 1e-9)
         return np.array([self.amplitude if phase % 2 == 0 else -self.amplitude, 0.0])
+
+    def samples(self, times: np.ndarray, dt: float) -> np.ndarray:
+        """The held inputs at ``times`` (s), shape (len(times), 2) (vectorised)."""
+        phase = np.floor(times / self.half_period + 1e-9)
+        out = np.zeros((times.size, 2))
+        out[:, 0] = np.where(phase % 2 == 0, self.amplitude, -self.amplitude)
+        return out
 
     @property
     def switch_times(self) -> tuple[float, ...]:
@@ -66,6 +77,14 @@ class VoltageTable:
     def __call__(self, t: float) -> np.ndarray:
         k = int(np.searchsorted(self.times, t + 1e-12, side="right")) - 1
         return np.array([self.voltage[k] if k >= 0 else 0.0, 0.0])
+
+    def samples(self, times: np.ndarray, dt: float) -> np.ndarray:
+        """The held inputs at ``times`` (s), shape (len(times), 2) (vectorised)."""
+        k = np.searchsorted(self.times, times + 1e-12, side="right") - 1
+        out = np.zeros((times.size, 2))
+        out[:, 0] = np.where(k >= 0, np.asarray(self.voltage, dtype=float)[np.maximum(k, 0)],
+                             0.0)
+        return out
 
     @property
     def switch_times(self) -> tuple[float, ...]:
@@ -128,6 +147,18 @@ def held_input(signal: InputSignal, t: float, dt: float) -> np.ndarray:
     (``held_value``), else its value at ``t`` (zero-order hold of a sampled signal)."""
     held = getattr(signal, "held_value", None)
     return np.asarray(held(t, dt) if held else signal(t), dtype=float)
+
+
+def sample_inputs(signal: InputSignal, times: np.ndarray, dt: float) -> np.ndarray:
+    """The inputs :func:`held_input` gives at each of ``times`` (s), shape
+    (len(times), number of inputs): one vectorised call for the signals that define
+    ``samples(times, dt)``, else one :func:`held_input` per time (the same values)."""
+    times = np.asarray(times, dtype=float)
+    samples = getattr(signal, "samples", None)
+    if samples is not None:
+        return np.ascontiguousarray(samples(times, dt), dtype=float)
+    rows = [held_input(signal, float(t), dt) for t in times]
+    return np.ascontiguousarray(np.array(rows, dtype=float).reshape(len(rows), -1))
 
 
 def off_grid_switches(signal: InputSignal, dt: float, duration: float) -> list[float]:

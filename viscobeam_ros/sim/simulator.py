@@ -15,8 +15,8 @@ from typing import Callable, Sequence
 import numpy as np
 
 from ..model.system import ArmSystem
-from .integrators import make_stepper
-from .signals import InputSignal, held_input
+from .integrators import DEFAULT_ENGINE, IntegrationError, failure_message, make_stepper
+from .signals import InputSignal, sample_inputs
 
 #: A run whose power balance ``E - E_0 - W_in + D`` misses by more than this fraction of its
 #: energy scale is not resolved by its step or integrator and is reported (CLI warning, node
@@ -36,6 +36,13 @@ RESULT_UNITS = ("s", "rad", "rad/s", "m", "A", "V", "N m", "N m", "J", "J", "J")
 #: Columns added to a run's table with a flexible joint (motor-side angle and rate).
 MOTOR_SIDE_COLUMNS = ("motor_angle", "motor_rate")
 MOTOR_SIDE_UNITS = ("rad", "rad/s")
+#: Rows of a streamed run (:func:`simulate_stream`) per chunk: 2^16 rows of 13 columns are
+#: 6.8 MB, few enough to stay in memory and many enough that a chunk costs one call.
+STREAM_CHUNK_ROWS = 1 << 16
+#: Progress reports per recorded run (the compiled loop returns to Python for each).
+PROGRESS_REPORTS = 100
+#: Fewest rows between two progress reports.
+PROGRESS_MIN_ROWS = 4096
 
 
 @dataclass
@@ -74,13 +81,15 @@ class Simulator:
         Initial state (default: rest).
     track_energy : bool, optional
         Keep an :class:`EnergyLedger` (costs three energy evaluations per step).
+    engine : {"compiled", "numpy"}, optional
+        The compiled step (default) or the numpy reference (sim/integrators.py ENGINES).
     """
 
     def __init__(self, system: ArmSystem, dt: float, integrator: str = "auto",
                  substeps: int = 1, x0: np.ndarray | None = None,
-                 track_energy: bool = False) -> None:
+                 track_energy: bool = False, engine: str = DEFAULT_ENGINE) -> None:
         self.system = system
-        self.stepper = make_stepper(system, dt, integrator, substeps)
+        self.stepper = make_stepper(system, dt, integrator, substeps, engine)
         self.dt = self.stepper.dt
         self.track_energy = track_energy
         self.reset(x0)
@@ -111,14 +120,78 @@ class Simulator:
             If the state would become non-finite (the state is kept as it was).
         """
         x_new = self.stepper.advance(self.x, u)
+        self._book()
+        self.x = x_new
+        self.steps += 1
+        return x_new
+
+    def _book(self) -> None:
         if self.track_energy:
             flows, ledger = self._flows, self.ledger
             ledger.input_work, ledger.dissipated = flows.input_work, flows.dissipated
             ledger.joint_dissipated = flows.joint
             ledger.friction_dissipated = flows.friction
-        self.x = x_new
-        self.steps += 1
-        return x_new
+
+    def record(self, signal: InputSignal, data: np.ndarray, states: np.ndarray,
+               last: int) -> None:
+        """Record ``len(data)`` rows from the current step on, stepping after each row up to
+        step ``last`` (the run's final row only records).
+
+        Parameters
+        ----------
+        signal : InputSignal
+            The input, sampled (held) at each step.
+        data : ndarray, shape (rows, len(RESULT_COLUMNS) [+ 2 with a flexible joint])
+            Filled: :data:`RESULT_COLUMNS` (then :data:`MOTOR_SIDE_COLUMNS`).
+        states : ndarray, shape (rows, state size) or (0, state size)
+            Filled with the states, unless it has no rows.
+        last : int
+            Index of the run's last step.
+
+        Raises
+        ------
+        IntegrationError
+            If a step fails (the simulator stays at the state before it).
+        """
+        if not self.track_energy:
+            raise ValueError("a recorded run needs track_energy=True (it books the energy)")
+        rows, first = data.shape[0], self.steps
+        inputs = sample_inputs(signal, (first + np.arange(rows)) * self.dt, self.dt)
+        steps = min(rows, last - first)
+        compiled = getattr(self.stepper, "_compiled", None)
+        if compiled is None:
+            self._record_numpy(inputs, data, states, steps)
+            return
+        kernels = compiled.kernels
+        x = np.array(self.x, dtype=float)
+        status, taken = kernels.run(compiled.ints, compiled.floats, compiled.mem,
+                                    compiled.counts, x, inputs, steps, first, data, states,
+                                    compiled.buf)
+        compiled.sync()
+        self.x = x
+        self.steps += int(taken)
+        self._book()
+        if status != kernels.OK:
+            raise IntegrationError(failure_message(status == kernels.DIVERGED))
+
+    def _record_numpy(self, inputs: np.ndarray, data: np.ndarray, states: np.ndarray,
+                      steps: int) -> None:
+        """:meth:`record` on the numpy reference: one Python step per row."""
+        system, lay = self.system, self.system.layout
+        keep = states.shape[0] > 0
+        for k, u in enumerate(inputs):
+            x = self.x
+            if keep:
+                states[k] = x
+            voltage, dist = (u[0], u[1]) if lay.has_current else (0.0, 0.0)
+            data[k, :len(RESULT_COLUMNS)] = (
+                self.time, x[lay.theta], x[lay.omega], x[lay.tip],
+                x[0] if lay.has_current else 0.0, voltage, dist, system.hub_torque(x, u),
+                system.energy(x), self.ledger.input_work, self.ledger.dissipated)
+            if lay.flexible_joint:
+                data[k, len(RESULT_COLUMNS):] = x[lay.motor_angle], x[lay.motor_rate]
+            if k < steps:
+                self.step(u)
 
 
 @dataclass
@@ -157,69 +230,173 @@ class SimulationResult:
     def power_balance_warning(self) -> str | None:
         """A sentence if the run's relative energy residual exceeds
         :data:`ENERGY_RESIDUAL_BOUND`, else ``None``."""
-        residual = self.summary()["energy_residual_relative"]
-        if residual <= ENERGY_RESIDUAL_BOUND:
-            return None
-        return (f"the power balance misses by {residual:.2e} of the run's energy (bound "
-                f"{ENERGY_RESIDUAL_BOUND:g}): the step or the integrator does not resolve "
-                f"this run; reduce the step or use --integrator midpoint")
+        return power_balance_warning(self.summary())
 
     def summary(self) -> dict[str, float]:
-        """Headline numbers: final angle and rate, peak tip deflection, energy balance."""
-        tip = self.column("tip_deflection")
-        energy = self.column("energy")
-        residual = (energy[-1] - energy[0] - self.column("input_work")[-1]
-                    + self.column("dissipated_energy")[-1])
-        scale = max(abs(energy).max(), self.column("input_work")[-1], 1e-300)
+        """Headline numbers: final angle and rate, peak tip deflection, energy balance (see
+        :class:`RunSummary`)."""
+        summary = RunSummary()
+        summary.add(self.columns())
+        return summary.result()
+
+
+def power_balance_warning(summary: dict[str, float]) -> str | None:
+    """A sentence if a run's relative energy residual (its :meth:`RunSummary.result`)
+    exceeds :data:`ENERGY_RESIDUAL_BOUND`, else ``None``."""
+    residual = summary["energy_residual_relative"]
+    if residual <= ENERGY_RESIDUAL_BOUND:
+        return None
+    return (f"the power balance misses by {residual:.2e} of the run's energy (bound "
+            f"{ENERGY_RESIDUAL_BOUND:g}): the step or the integrator does not resolve "
+            f"this run; reduce the step or use --integrator midpoint")
+
+
+class RunSummary:
+    """The headline numbers of a run, accumulated over its rows in order (one or many
+    chunks of columns): final angle and rate, peak tip deflection, energy balance."""
+
+    def __init__(self) -> None:
+        self._first: dict[str, float] | None = None
+        self._last: dict[str, float] = {}
+        self._peak = (-1.0, 0.0, 0.0)        # |tip|, tip, t
+        self._energy_scale = 0.0
+
+    def add(self, columns: dict[str, np.ndarray]) -> None:
+        """Take the next rows (columns by name, as :meth:`SimulationResult.columns`)."""
+        if len(columns["t"]) == 0:
+            return
+        if self._first is None:
+            self._first = {name: float(values[0]) for name, values in columns.items()}
+        self._last = {name: float(values[-1]) for name, values in columns.items()}
+        tip = columns["tip_deflection"]
         k = int(np.argmax(np.abs(tip)))
-        return {"t_end": float(self.column("t")[-1]),
-                "theta_end": float(self.column("theta")[-1]),
-                "omega_end": float(self.column("omega")[-1]),
-                "tip_peak": float(tip[k]), "tip_peak_time": float(self.column("t")[k]),
-                "tip_end": float(tip[-1]),
-                "energy_start": float(energy[0]), "energy_end": float(energy[-1]),
-                "input_work": float(self.column("input_work")[-1]),
-                "dissipated_energy": float(self.column("dissipated_energy")[-1]),
+        if abs(tip[k]) > self._peak[0]:
+            self._peak = (abs(float(tip[k])), float(tip[k]), float(columns["t"][k]))
+        self._energy_scale = max(self._energy_scale, float(np.abs(columns["energy"]).max()))
+
+    def result(self) -> dict[str, float]:
+        """The numbers (keys as before: ``t_end``, ``theta_end``, ..., ``energy_residual``,
+        ``energy_residual_relative``)."""
+        first, last = self._first, self._last
+        if first is None:
+            raise ValueError("a run summary needs at least one row")
+        residual = (last["energy"] - first["energy"] - last["input_work"]
+                    + last["dissipated_energy"])
+        scale = max(self._energy_scale, last["input_work"], 1e-300)
+        return {"t_end": last["t"], "theta_end": last["theta"], "omega_end": last["omega"],
+                "tip_peak": self._peak[1], "tip_peak_time": self._peak[2],
+                "tip_end": last["tip_deflection"],
+                "energy_start": first["energy"], "energy_end": last["energy"],
+                "input_work": last["input_work"],
+                "dissipated_energy": last["dissipated_energy"],
                 "energy_residual": float(residual),
                 "energy_residual_relative": float(abs(residual) / scale)}
+
+
+def _check_duration(duration: float) -> None:
+    if not (math.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
+
+
+def _recorded_width(system: ArmSystem) -> int:
+    """Columns the recording loop writes: :data:`RESULT_COLUMNS` and the motor side."""
+    return len(RESULT_COLUMNS) + (len(MOTOR_SIDE_COLUMNS) if system.flexible else 0)
+
+
+def _chunk_rows(total: int, progress: Callable | None, limit: int) -> int:
+    """Rows per call of the recording loop: at most ``limit``, and small enough for
+    :data:`PROGRESS_REPORTS` reports if someone watches."""
+    if progress is None:
+        return limit
+    return max(1, min(limit, max(PROGRESS_MIN_ROWS, total // PROGRESS_REPORTS)))
 
 
 def simulate(system: ArmSystem, signal: InputSignal, duration: float, dt: float,
              integrator: str = "auto", substeps: int = 1,
              x0: np.ndarray | None = None,
-             progress: Callable[[int, int], None] | None = None) -> SimulationResult:
+             progress: Callable[[int, int], None] | None = None,
+             engine: str = DEFAULT_ENGINE) -> SimulationResult:
     """Run ``system`` for ``duration`` s driven by ``signal(t)`` (sampled at each ``t_k``).
+
+    The whole loop -- input samples, steps and every recorded column -- runs in the
+    compiled kernel (sim/kernels.py) unless ``engine="numpy"`` or the central-difference
+    scheme asks for the Python loop (the same numbers to rounding).
 
     Parameters
     ----------
     progress : callable, optional
         Called as ``progress(done_steps, total_steps)`` now and then.
+    engine : {"compiled", "numpy"}, optional
+        See :class:`Simulator`.
 
     Returns
     -------
     SimulationResult
     """
-    if not (math.isfinite(duration) and duration > 0):
-        raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
-    sim = Simulator(system, dt, integrator, substeps, x0, track_energy=True)
+    _check_duration(duration)
+    sim = Simulator(system, dt, integrator, substeps, x0, track_energy=True, engine=engine)
     n_steps = int(round(duration / sim.dt))
-    lay = system.layout
-    states = np.empty((n_steps + 1, lay.size))
-    data = np.empty((n_steps + 1, len(RESULT_COLUMNS)))
-    every = max(1, n_steps // 200)
-    for k in range(n_steps + 1):
-        t = sim.time
-        u = held_input(signal, t, sim.dt)
-        x = sim.x
-        states[k] = x
-        voltage, dist = (u[0], u[1]) if lay.has_current else (0.0, 0.0)
-        data[k] = (t, x[lay.theta], x[lay.omega], x[lay.tip],
-                   x[0] if lay.has_current else 0.0, voltage, dist,
-                   system.hub_torque(x, u), system.energy(x), sim.ledger.input_work,
-                   sim.ledger.dissipated)
-        if k < n_steps:
-            sim.step(u)
-        if progress is not None and (k % every == 0 or k == n_steps):
-            progress(k, n_steps)
-    return SimulationResult(data, states, system, sim.dt, integrator,
-                            {"stats": sim.stepper.stats})
+    states = np.empty((n_steps + 1, system.layout.size))
+    data = np.empty((n_steps + 1, _recorded_width(system)))
+    rows = _chunk_rows(n_steps + 1, progress, n_steps + 1)
+    for first in range(0, n_steps + 1, rows):
+        end = min(first + rows, n_steps + 1)
+        sim.record(signal, data[first:end], states[first:end], n_steps)
+        if progress is not None:
+            progress(end - 1, n_steps)
+    return SimulationResult(data[:, :len(RESULT_COLUMNS)], states, system, sim.dt,
+                            integrator, {"stats": sim.stepper.stats})
+
+
+class StreamedRun:
+    """A recorded run handed over in chunks of rows (:func:`simulate_stream`): iterate
+    :meth:`chunks` once; then :attr:`summary` holds the run's :class:`RunSummary`."""
+
+    def __init__(self, sim: Simulator, signal: InputSignal, n_steps: int, chunk_rows: int,
+                 progress: Callable[[int, int], None] | None) -> None:
+        self.simulator = sim
+        self.steps = n_steps
+        self.summary = RunSummary()
+        self._signal, self._progress = signal, progress
+        self._rows = _chunk_rows(n_steps + 1, progress, chunk_rows)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Column names of every chunk."""
+        extra = MOTOR_SIDE_COLUMNS if self.simulator.system.flexible else ()
+        return RESULT_COLUMNS + extra
+
+    def chunks(self):
+        """Yield the run's rows as ``{column name: values}`` (each chunk's arrays are
+        reused by the next: copy what you keep).
+
+        Raises
+        ------
+        IntegrationError
+            If a step fails (the rows before it have been yielded).
+        """
+        sim, total = self.simulator, self.steps + 1
+        data = np.empty((min(self._rows, total), _recorded_width(sim.system)))
+        no_states = np.empty((0, sim.system.layout.size))
+        for first in range(0, total, self._rows):
+            rows = min(self._rows, total - first)
+            sim.record(self._signal, data[:rows], no_states, self.steps)
+            columns = {name: data[:rows, k] for k, name in enumerate(self.names)}
+            self.summary.add(columns)
+            if self._progress is not None:
+                self._progress(first + rows - 1, self.steps)
+            yield columns
+
+
+def simulate_stream(system: ArmSystem, signal: InputSignal, duration: float, dt: float,
+                    integrator: str = "auto", substeps: int = 1,
+                    x0: np.ndarray | None = None,
+                    progress: Callable[[int, int], None] | None = None,
+                    engine: str = DEFAULT_ENGINE,
+                    chunk_rows: int = STREAM_CHUNK_ROWS) -> StreamedRun:
+    """:func:`simulate` that keeps only ``chunk_rows`` rows at a time (no states): for
+    runs too long to hold, written as they go (``io/tables.py: write_table`` takes the
+    chunks).  Parameters as :func:`simulate`."""
+    _check_duration(duration)
+    sim = Simulator(system, dt, integrator, substeps, x0, track_energy=True, engine=engine)
+    return StreamedRun(sim, signal, int(round(duration / sim.dt)), int(chunk_rows), progress)

@@ -1,0 +1,790 @@
+"""The compiled stepping core: the exponential and midpoint steps and the recorded loop.
+
+numba (``@njit(cache=True)``) compiles the same step as the numpy reference of
+:mod:`~viscobeam_ros.sim.integrators` -- the linear step map iterated on the rotational
+force, the friction modes, the energy flows -- from a *step program*: an integer array of
+sizes, flags and offsets and a float array of scalars and matrices, built once per stepper
+(``_IteratedStepper.program``).  :func:`advance` is one step (the node's tick),
+:func:`run` a recorded run of many, :func:`run_batch` many independent arms.  Layout and
+measurements: docs/model.md, "Compiled core", and docs/benchmarks.md.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# -- integer slots of a step program --------------------------------------------------------
+#: How the map is evaluated: tabulated ``Z = L z + H F`` or the banded midpoint solve.
+I_KIND = 0
+I_FLOWS = 1            # energy flows: 0 midpoint (average state), 1 exponential (forms)
+I_NX = 2               # state size
+I_NU = 3               # inputs
+I_NF = 4               # generalised forces (= coordinates)
+I_N = 5                # beam unknowns
+I_SIZE = 6             # length of Z
+I_HUB = 7              # position of theta in q
+I_SUBSTEPS = 8
+I_MAXIT = 9
+I_FRICTION = 10        # set-valued friction resolved per step
+I_EXTENDED = 11        # joint damper or friction book their own dissipation
+I_DRIVE = 12           # 0 motor, 1 torque, 2 prescribed
+I_CURRENT = 13         # armature current is state 0
+I_FLEXIBLE = 14
+I_THETA = 15
+I_OMEGA = 16
+I_TIP = 17
+I_W = 18               # first deflection
+I_WDOT = 19            # first deflection rate
+I_OUT_RATE = 20
+I_OUT_ANGLE = 21
+I_MOTOR_ANGLE = 22
+I_MOTOR_RATE = 23
+I_NFORMS = 24          # dissipation forms of the exponential flows (1 or 3)
+I_SPIN_BW = 25         # half-bandwidths of S and K
+I_STIFF_BW = 26
+I_CHOL_BW = 27         # of the banded Cholesky factor of P
+I_SET_VALUED = 28      # Coulomb friction or stiction (sliding friction in the accelerations)
+# offsets of arrays in the float buffer
+O_L = 30
+O_H = 31
+O_LH = 32
+O_HH = 33
+O_RZ = 34
+O_RF = 35
+O_FRICTION = 36
+O_FORMS = 37
+O_FORMS_HELD = 38
+O_SPIN = 39
+O_STIFF = 40
+O_MASS = 41
+O_COUPLING = 42
+O_NODES = 43
+O_SLOPE = 44
+O_DINVC = 45
+O_CHOL = 46
+O_ZB = 47
+O_CHARGE = 48         # exponential: e_i^T int_0^h e^{sB} ds (the step's charge per y)
+O_CHARGE_HELD = 49
+#: Length of the integer part of a program.
+N_INTS = 50
+
+# -- float scalar slots ---------------------------------------------------------------------
+F_H = 0                # substep, s
+F_TOL = 1
+F_GAIN = 2             # velocity change per unit force change (iteration bound)
+F_MOBILITY = 3         # output end rate per unit friction torque
+F_BREAKAWAY = 4
+F_COULOMB = 5
+F_VISCOUS = 6
+F_JOINT_K = 7
+F_JOINT_C = 8
+F_MOTOR_J = 9          # N^2 J_m (flexible joint)
+F_HUB_J = 10           # J_0
+F_ETA = 11             # eta / E, s
+F_TIP_J = 12           # payload rotary inertia
+F_RESISTANCE = 13
+F_INDUCTANCE = 14
+F_TORQUE_GAIN = 15     # N K_m
+F_SM_DEN = 16          # Sherman-Morrison denominator of M_w^-1
+F_GV = 17              # banded midpoint map: current elimination
+F_GI = 18
+F_KAPPA = 19
+F_SCHUR = 20           # hub-row Schur complement (rigid joint)
+F_BETA = 21            # joint: h k / 2 + c
+F_S_MOTOR = 22
+F_S_HUB = 23
+F_DET = 24
+F_DT = 25              # step of one advance, s
+#: Number of float scalars before the arrays.
+N_SCALARS = 26
+
+#: Kinds of map evaluation (:data:`I_KIND`).
+TABULATED, BANDED = 0, 1
+#: Drives (:data:`I_DRIVE`).
+MOTOR, TORQUE, PRESCRIBED = 0, 1, 2
+#: Friction modes (as in the reference): stick, stop; sliding is +1 or -1; none yet.
+STICK, STOP, UNDECIDED = 0, 2, 3
+#: Step status: taken; non-finite; non-finite after an unconverged iteration from a finite
+#: state (the rotational forces diverged).
+OK, NON_FINITE, DIVERGED = 0, 1, 2
+#: Slots of the stepper's mutable float memory after the two force vectors.
+FLOW_WORK, FLOW_DISSIPATED, FLOW_JOINT, FLOW_FRICTION = 0, 1, 2, 3
+#: Number of energy flows.
+N_FLOWS = 4
+#: Slots of the step counters.
+C_STEPS, C_ITERATIONS, C_UNCONVERGED = 0, 1, 2
+#: Columns recorded by :func:`run` (the first ones of sim/simulator.py RESULT_COLUMNS, in
+#: order), then the motor-side angle and rate with a flexible joint.
+N_RESULT_COLUMNS = 11
+
+
+# Every array of a program lives in its float buffer ``fl`` and every scratch vector in the
+# caller's ``buf``: the kernels index them by offset (``fl[o + i]``) and never make views,
+# whose reference counting costs more than the arithmetic of a small arm's step.
+
+
+# -- scratch layout --------------------------------------------------------------------------
+@njit(cache=True)
+def _scratch(ints):
+    """Offsets in ``buf`` of: z = [x_k, u_k], the saved memory, the new state, ``L_x z``,
+    ``Z``, the held map's part (``size + 2``), the force iterate, the new force, work."""
+    nx, nu, nf, size = ints[I_NX], ints[I_NU], ints[I_NF], ints[I_SIZE]
+    z = 0
+    saved = z + nx + nu
+    x_new = saved + 2 * nf + N_FLOWS
+    z0 = x_new + nx
+    big = z0 + size
+    held = big + size
+    trial = held + size + 2
+    new = trial + nf
+    work = new + nf
+    return z, saved, x_new, z0, big, held, trial, new, work
+
+
+def scratch_size(ints: np.ndarray) -> int:
+    """Scratch floats :func:`advance`, :func:`run` and :func:`run_batch` need (per arm)."""
+    size, nx, nu, nf, n = (int(ints[k]) for k in (I_SIZE, I_NX, I_NU, I_NF, I_N))
+    work = max(2 * (nx + nu + nf), nx + 3 * n)
+    return (nx + nu) + (2 * nf + N_FLOWS) + nx + 2 * size + (size + 2) + 2 * nf + work
+
+
+# -- small dense and banded linear algebra (operands as array and offset) -------------------
+#: Floating-point licences of the dot products: reassociation (SIMD partial sums) and fused
+#: multiply-add -- the rounding of BLAS, not its order; no licence on NaN or infinity, so a
+#: diverging step still shows as one.
+FAST = {"reassoc", "contract"}
+
+
+@njit(cache=True, fastmath=FAST, inline="always")
+def _dot(a, ao, b, bo, n):
+    total = 0.0
+    for i in range(n):
+        total += a[ao + i] * b[bo + i]
+    return total
+
+
+@njit(cache=True, inline="always")
+def _symv(fl, abo, bw, n, v, vo, out, oo):
+    """``out = A v`` for a symmetric banded ``A`` in LAPACK upper storage, shape
+    ``(bw + 1, n)`` at ``fl[abo]`` (``ab[bw - k, j] = A[j - k, j]``)."""
+    diag = abo + bw * n
+    for i in range(n):
+        out[oo + i] = fl[diag + i] * v[vo + i]
+    for k in range(1, bw + 1):
+        row = abo + (bw - k) * n
+        for j in range(k, n):
+            a = fl[row + j]
+            out[oo + j - k] += a * v[vo + j]
+            out[oo + j] += a * v[vo + j - k]
+
+
+@njit(cache=True, inline="always")
+def _cholesky_solve(fl, abo, bw, n, r, ro, out, oo):
+    """``out = P^-1 r`` with ``P = U^T U``, ``U`` in LAPACK upper band storage at
+    ``fl[abo]``, shape ``(bw + 1, n)``."""
+    diag = abo + bw * n
+    for i in range(n):                     # U^T y = r
+        s = r[ro + i]
+        for k in range(1, min(bw, i) + 1):
+            s -= fl[abo + (bw - k) * n + i] * out[oo + i - k]
+        out[oo + i] = s / fl[diag + i]
+    for i in range(n - 1, -1, -1):         # U x = y
+        s = out[oo + i]
+        for k in range(1, min(bw, n - 1 - i) + 1):
+            s -= fl[abo + (bw - k) * n + i + k] * out[oo + i + k]
+        out[oo + i] = s / fl[diag + i]
+
+
+@njit(cache=True, fastmath=FAST, inline="always")
+def _mat_vec(fl, ao, rows, cols, v, vo, out, oo):
+    """``out = a v`` for ``a`` (C order, shape ``(rows, cols)``) at ``fl[ao]``."""
+    for i in range(rows):
+        row = ao + i * cols
+        total = 0.0
+        for j in range(cols):
+            total += fl[row + j] * v[vo + j]
+        out[oo + i] = total
+
+
+@njit(cache=True, fastmath=FAST, inline="always")
+def _quadratic(fl, fo, m, y, yo):
+    """``y^T W y`` for a symmetric ``W`` (``m x m`` at ``fl[fo]``) from its upper triangle."""
+    total = 0.0
+    for i in range(m):
+        row = fo + i * m
+        off = 0.0
+        for j in range(i + 1, m):
+            off += fl[row + j] * y[yo + j]
+        total += y[yo + i] * (fl[row + i] * y[yo + i] + 2.0 * off)
+    return total
+
+
+# -- the model's quantities (the same formulas as model/system.py) -------------------------
+@njit(cache=True, inline="always")
+def _mass_matvec(ints, fl, v, vo, out, oo):
+    n, mass = ints[I_N], ints[O_MASS]
+    tip = fl[F_TIP_J]
+    if tip == 0.0:
+        for i in range(n):
+            out[oo + i] = fl[mass + i] * v[vo + i]
+        return
+    slope = ints[O_SLOPE]
+    c = tip * _dot(fl, slope, v, vo, n)
+    for i in range(n):
+        out[oo + i] = fl[mass + i] * v[vo + i] + c * fl[slope + i]
+
+
+@njit(cache=True, inline="always")
+def _mass_solve(ints, fl, r, ro, out, oo):
+    n, mass = ints[I_N], ints[O_MASS]
+    for i in range(n):
+        out[oo + i] = r[ro + i] / fl[mass + i]
+    tip = fl[F_TIP_J]
+    if tip != 0.0:
+        c = tip * _dot(fl, ints[O_SLOPE], out, oo, n) / fl[F_SM_DEN]
+        d_inv_c = ints[O_DINVC]
+        for i in range(n):
+            out[oo + i] = out[oo + i] - c * fl[d_inv_c + i]
+
+
+@njit(cache=True, inline="always")
+def _spin(ints, fl, v, vo, out, oo):
+    _symv(fl, ints[O_SPIN], ints[I_SPIN_BW], ints[I_N], v, vo, out, oo)
+
+
+@njit(cache=True, inline="always")
+def _stiff(ints, fl, v, vo, out, oo):
+    _symv(fl, ints[O_STIFF], ints[I_STIFF_BW], ints[I_N], v, vo, out, oo)
+
+
+@njit(cache=True)
+def energy(ints, fl, x, xo, buf, wo):
+    """Stored energy of the state at ``x[xo:]`` (``ArmSystem.energy``), J; ``buf[wo:]``:
+    n floats of scratch."""
+    n = ints[I_N]
+    w, wd = xo + ints[I_W], xo + ints[I_WDOT]
+    om = x[xo + ints[I_OMEGA]]
+    _spin(ints, fl, x, w, buf, wo)
+    j = fl[F_HUB_J] + _dot(x, w, buf, wo, n)
+    _mass_matvec(ints, fl, x, wd, buf, wo)
+    kinetic = 0.5 * j * om * om + om * _dot(fl, ints[O_COUPLING], x, wd, n) \
+        + 0.5 * _dot(x, wd, buf, wo, n)
+    _stiff(ints, fl, x, w, buf, wo)
+    bending = 0.5 * _dot(x, w, buf, wo, n)
+    magnetic = 0.5 * fl[F_INDUCTANCE] * x[xo] ** 2 if ints[I_CURRENT] else 0.0
+    total = kinetic + bending + magnetic
+    if ints[I_FLEXIBLE]:
+        twist = x[xo + ints[I_MOTOR_ANGLE]] - x[xo + ints[I_THETA]]
+        total += 0.5 * (fl[F_MOTOR_J] * x[xo + ints[I_MOTOR_RATE]] ** 2
+                        + fl[F_JOINT_K] * twist * twist)
+    return total
+
+
+@njit(cache=True, inline="always")
+def _sliding_friction(fl, rate):
+    if rate == 0.0:
+        return 0.0
+    return -math.copysign(fl[F_COULOMB], rate) - fl[F_VISCOUS] * rate
+
+
+@njit(cache=True)
+def hub_torque(ints, fl, x, xo, u, uo, buf, wo):
+    """Torque the drive applies to the hub (``ArmSystem.hub_torque``), N m, at the state
+    ``x[xo:]`` and input ``u[uo:]``; ``buf[wo:]``: 3n floats of scratch."""
+    if ints[I_FLEXIBLE]:
+        return (fl[F_JOINT_K] * (x[xo + ints[I_MOTOR_ANGLE]] - x[xo + ints[I_THETA]])
+                + fl[F_JOINT_C] * (x[xo + ints[I_MOTOR_RATE]] - x[xo + ints[I_OMEGA]]))
+    drive = ints[I_DRIVE]
+    if drive == MOTOR:
+        return fl[F_TORQUE_GAIN] * x[xo]
+    if drive == TORQUE:
+        return u[uo]
+    n = ints[I_N]
+    w, wd = xo + ints[I_W], xo + ints[I_WDOT]
+    om = x[xo + ints[I_OMEGA]]
+    sw, tau, acc = wo, wo + n, wo + 2 * n
+    _spin(ints, fl, x, w, buf, sw)
+    eta = fl[F_ETA]
+    for i in range(n):
+        buf[acc + i] = x[w + i] + eta * x[wd + i]
+    _stiff(ints, fl, buf, acc, buf, tau)
+    for i in range(n):
+        buf[tau + i] = om * om * buf[sw + i] - buf[tau + i]
+    _mass_solve(ints, fl, buf, tau, buf, acc)
+    theta_dd = u[uo]
+    nodes = ints[O_NODES]
+    for i in range(n):
+        buf[acc + i] = buf[acc + i] - fl[nodes + i] * theta_dd
+    torque = ((fl[F_HUB_J] + _dot(x, w, buf, sw, n)) * theta_dd
+              + _dot(fl, ints[O_COUPLING], buf, acc, n) + 2.0 * om * _dot(x, wd, buf, sw, n))
+    return torque - _sliding_friction(fl, om)
+
+
+@njit(cache=True)
+def _viscoelastic(ints, fl, x, xo, buf, wo):
+    n = ints[I_N]
+    wd = xo + ints[I_WDOT]
+    _stiff(ints, fl, x, wd, buf, wo)
+    return fl[F_ETA] * _dot(x, wd, buf, wo, n)
+
+
+@njit(cache=True)
+def _book(ints, mem, fo, dissipated, joint, friction, coulomb_torque, x, xo, x_new):
+    """``_book_extended``: the Coulomb torque held over the step works on the output."""
+    out = ints[I_OUT_ANGLE]
+    coulomb = 0.0
+    if coulomb_torque != 0.0:
+        coulomb = -coulomb_torque * (x_new[out] - x[xo + out])
+    mem[fo + FLOW_DISSIPATED] += dissipated + coulomb
+    mem[fo + FLOW_JOINT] += joint
+    mem[fo + FLOW_FRICTION] += friction + coulomb
+
+
+@njit(cache=True)
+def _midpoint_flows(ints, fl, mem, fo, buf, zo, x_new, friction, wo):
+    """``_midpoint_flows``: power and dissipation at the average state, times ``h``."""
+    h = fl[F_H]
+    nx = ints[I_NX]
+    mid, rest = wo, wo + nx
+    for i in range(nx):
+        buf[mid + i] = 0.5 * (buf[zo + i] + x_new[i])
+    drive = ints[I_DRIVE]
+    om = buf[mid + ints[I_OMEGA]]
+    u = zo + nx
+    if drive == MOTOR:
+        power = buf[u] * buf[mid] + buf[u + 1] * om
+    elif drive == PRESCRIBED:
+        power = hub_torque(ints, fl, buf, mid, buf, u, buf, rest) * om
+    else:
+        power = buf[u] * buf[mid + ints[I_OUT_RATE]]
+    mem[fo + FLOW_WORK] += h * power
+    resistive = fl[F_RESISTANCE] * buf[mid] ** 2 if ints[I_CURRENT] else 0.0
+    if not ints[I_EXTENDED]:
+        mem[fo + FLOW_DISSIPATED] += h * (_viscoelastic(ints, fl, buf, mid, buf, rest)
+                                          + resistive)
+        return
+    joint = 0.0
+    if ints[I_FLEXIBLE]:
+        joint = fl[F_JOINT_C] * (buf[mid + ints[I_MOTOR_RATE]] - om) ** 2
+    rate = buf[mid + ints[I_OUT_RATE]]
+    part = fl[F_VISCOUS] * rate * rate
+    part = part + (fl[F_COULOMB] * abs(rate) if drive == PRESCRIBED else 0.0)
+    total = _viscoelastic(ints, fl, buf, mid, buf, rest) + resistive + joint + part
+    _book(ints, mem, fo, h * total, h * joint, h * part, friction, buf, zo, x_new)
+
+
+@njit(cache=True)
+def _exponential_flows(ints, fl, mem, fo, buf, zo, fi, x_new, friction, locked, wo):
+    """Exact flows along the linear flow with ``y = [x_k, u_k, F]`` held: the input work
+    ``T (q0_{k+1} - q0_k)``, or ``V (c . y) + T_dist (theta_{k+1} - theta_k)`` with the
+    step's charge ``c . y = int i ds`` (exact: ``q0' = v0``, ``theta' = omega``), and the
+    dissipation as quadratic forms in ``y`` (the reference's forms)."""
+    nx, nz, nf = ints[I_NX], ints[I_NX] + ints[I_NU], ints[I_NF]
+    m = nz + nf
+    y = wo
+    for i in range(nz):
+        buf[y + i] = buf[zo + i]
+    for i in range(nf):
+        buf[y + nz + i] = mem[fi + i]
+    if not locked and friction != 0.0:
+        buf[y + nz] += friction
+    u = zo + nx
+    if ints[I_CURRENT]:
+        charge = _dot(fl, ints[O_CHARGE_HELD] if locked else ints[O_CHARGE], buf, y, m)
+        theta = ints[I_THETA]
+        work = buf[u] * charge + buf[u + 1] * (x_new[theta] - buf[zo + theta])
+    else:
+        out = ints[I_OUT_ANGLE]
+        work = buf[u] * (x_new[out] - buf[zo + out])
+    mem[fo + FLOW_WORK] += work
+    forms = ints[O_FORMS_HELD] if locked else ints[O_FORMS]
+    dissipated = _quadratic(fl, forms, m, buf, y)
+    if not ints[I_EXTENDED]:
+        mem[fo + FLOW_DISSIPATED] += dissipated
+        return
+    joint = _quadratic(fl, forms + m * m, m, buf, y)
+    part = _quadratic(fl, forms + 2 * m * m, m, buf, y)
+    _book(ints, mem, fo, dissipated, joint, part, friction, buf, zo, x_new)
+
+
+# -- the step map --------------------------------------------------------------------------
+@njit(cache=True)
+def _banded_map(ints, fl, buf, zo, f, fo, oo, wo):
+    """``_MidpointMap.__call__``: ``Z`` (at ``buf[oo:]``) of the midpoint step from
+    ``z = buf[zo:]`` with the force ``f[fo:]``, in O(n); ``buf[wo:]``: 3n floats."""
+    nx, nf, n, hub = ints[I_NX], ints[I_NF], ints[I_N], ints[I_HUB]
+    h = fl[F_H]
+    c = 2.0 / h
+    u = zo + nx
+    w, wd = zo + ints[I_W], zo + ints[I_WDOT]
+    v0 = ints[I_OUT_RATE]
+    om = buf[zo + v0 + hub]
+    vm = oo + nx
+    r, t, kw = wo, wo + n, wo + 2 * n
+    coupling = ints[O_COUPLING]
+    chol, cbw = ints[O_CHOL], ints[I_CHOL_BW]
+    _stiff(ints, fl, buf, w, buf, kw)
+    current = ints[I_CURRENT]
+    gain = fl[F_TORQUE_GAIN] if current else 0.0
+    if ints[I_DRIVE] == PRESCRIBED:
+        vm0 = om + 0.5 * h * buf[u]
+        buf[vm] = vm0
+        _mass_matvec(ints, fl, buf, wd, buf, r)
+        for i in range(n):
+            buf[r + i] = c * buf[r + i] - buf[kw + i] - fl[coupling + i] * buf[u] \
+                + f[fo + 1 + i]
+        _cholesky_solve(fl, chol, cbw, n, buf, r, buf, vm + 1)
+        rate0 = vm0
+    else:
+        r_theta = c * (fl[F_HUB_J] * om + _dot(fl, coupling, buf, wd, n)) + f[fo + hub]
+        drive = 0.0
+        if current:
+            drive = gain * (fl[F_GV] * buf[u] + fl[F_GI] * buf[zo])
+        elif not ints[I_FLEXIBLE]:
+            r_theta += buf[u]
+        _mass_matvec(ints, fl, buf, wd, buf, r)
+        for i in range(n):
+            buf[r + i] = c * (fl[coupling + i] * om + buf[r + i]) - buf[kw + i] \
+                + f[fo + hub + 1 + i]
+        _cholesky_solve(fl, chol, cbw, n, buf, r, buf, t)
+        bt = _dot(fl, coupling, buf, t, n)
+        if not ints[I_FLEXIBLE]:
+            if current:
+                r_theta += drive + buf[u + 1]
+            vm0 = (r_theta - c * bt) / fl[F_SCHUR]
+            rate0 = vm0
+        else:
+            twist = fl[F_JOINT_K] * (buf[zo + ints[I_MOTOR_ANGLE]] - buf[zo + ints[I_THETA]])
+            r_motor = c * fl[F_MOTOR_J] * buf[zo + v0] + f[fo] - twist \
+                + (drive if current else buf[u])
+            r_hub = r_theta + twist - c * bt
+            if current:
+                r_hub += buf[u + 1]
+            det = fl[F_DET]
+            rate0 = (fl[F_S_HUB] * r_motor + fl[F_BETA] * r_hub) / det
+            vm0 = (fl[F_BETA] * r_motor + fl[F_S_MOTOR] * r_hub) / det
+            buf[vm] = rate0
+        buf[vm + hub] = vm0
+        zb = ints[O_ZB]
+        for i in range(n):
+            buf[vm + hub + 1 + i] = buf[t + i] - (c * vm0) * fl[zb + i]
+    q0 = ints[I_OUT_ANGLE]
+    for i in range(nf):
+        buf[oo + q0 + i] = buf[zo + q0 + i] + h * buf[vm + i]
+        buf[oo + v0 + i] = 2.0 * buf[vm + i] - buf[zo + v0 + i]
+    if current:
+        i_m = fl[F_GV] * buf[u] + fl[F_GI] * buf[zo] - fl[F_KAPPA] * rate0
+        buf[oo] = 2.0 * i_m - buf[zo]
+    w_m = oo + nx + nf
+    for i in range(n):
+        buf[w_m + i] = buf[w + i] + 0.5 * h * buf[vm + hub + 1 + i]
+    _spin(ints, fl, buf, w_m, buf, w_m + n)
+    buf[oo + nx + nf + 2 * n] = c * (vm0 - om)
+
+
+@njit(cache=True)
+def _derive(ints, fl, buf, zo, oo):
+    """The rest of ``Z`` from its new state ``buf[oo:oo+nx]`` and ``z``: every step map has
+    ``v_m = (v_k + v_{k+1}) / 2``, ``w_m = (w_k + w_{k+1}) / 2``, ``S w_m`` and
+    ``theta''_m = (theta'_{k+1} - theta'_k) / h``, so a tabulated map keeps only the rows of
+    the new state (``L_x``, ``H_x``) and the rest costs O(n)."""
+    nx, nf, n = ints[I_NX], ints[I_NF], ints[I_N]
+    v0, w0 = ints[I_OUT_RATE], ints[I_W]
+    for i in range(nf):
+        buf[oo + nx + i] = 0.5 * (buf[zo + v0 + i] + buf[oo + v0 + i])
+    w_m = oo + nx + nf
+    for i in range(n):
+        buf[w_m + i] = 0.5 * (buf[zo + w0 + i] + buf[oo + w0 + i])
+    _spin(ints, fl, buf, w_m, buf, w_m + n)
+    om = ints[I_OMEGA]
+    buf[oo + nx + nf + 2 * n] = (buf[oo + om] - buf[zo + om]) / fl[F_H]
+
+
+@njit(cache=True)
+def _evaluate(ints, fl, buf, lay, f, fo, full):
+    """``Z`` (into the scratch's ``Z``) of the free map with the force ``f[fo:]``; a
+    tabulated map gives only the new state unless ``full`` (the step's last evaluation
+    needs no more)."""
+    zo, z0, big, wo = lay[0], lay[3], lay[4], lay[8]
+    if ints[I_KIND] == TABULATED:
+        nx = ints[I_NX]
+        _mat_vec(fl, ints[O_H], nx, ints[I_NF], f, fo, buf, big)
+        for i in range(nx):
+            buf[big + i] = buf[z0 + i] + buf[big + i]
+        if full:
+            _derive(ints, fl, buf, zo, big)
+    else:
+        _banded_map(ints, fl, buf, zo, f, fo, big, wo)
+
+
+@njit(cache=True)
+def _evaluate_locked(ints, fl, buf, lay, f, fo):
+    """The held-output map into ``Z``; returns the mean reaction torque.  The tabulated
+    ``[L_held z, r_z . z]`` of a step is made on first use."""
+    zo, big, held, wo = lay[0], lay[4], lay[5], lay[8]
+    size, nx, nf = ints[I_SIZE], ints[I_NX], ints[I_NF]
+    if ints[I_KIND] == TABULATED:
+        nz = nx + ints[I_NU]
+        if math.isnan(buf[held + size + 1]):
+            _mat_vec(fl, ints[O_LH], nx, nz, buf, zo, buf, held)
+            buf[held + size] = _dot(fl, ints[O_RZ], buf, zo, nz)
+            buf[held + size + 1] = 0.0
+        _mat_vec(fl, ints[O_HH], nx, nf, f, fo, buf, big)
+        for i in range(nx):
+            buf[big + i] = buf[held + i] + buf[big + i]
+        _derive(ints, fl, buf, zo, big)
+        return buf[held + size] + _dot(fl, ints[O_RF], f, fo, nf)
+    _banded_map(ints, fl, buf, zo, f, fo, big, wo)
+    column = ints[O_FRICTION]
+    rate = ints[I_OUT_RATE]
+    reaction = -buf[big + rate] / fl[column + rate]
+    for i in range(size):
+        buf[big + i] = buf[big + i] + reaction * fl[column + i]
+    return reaction
+
+
+@njit(cache=True)
+def _hold(ints, buf, lay):
+    zo, big = lay[0], lay[4]
+    buf[big + ints[I_OUT_RATE]] = 0.0
+    buf[big + ints[I_OUT_ANGLE]] = buf[zo + ints[I_OUT_ANGLE]]
+    buf[big + ints[I_NX]] = 0.0
+
+
+@njit(cache=True)
+def _apply(ints, fl, buf, lay, mode):
+    """Add the friction torque of a stopping or sliding step to the free ``Z``."""
+    zo, big = lay[0], lay[4]
+    size, rate = ints[I_SIZE], ints[I_OUT_RATE]
+    column = ints[O_FRICTION]
+    if mode == STOP:
+        torque = -buf[big + rate] / fl[F_MOBILITY]
+        for i in range(size):
+            buf[big + i] = buf[big + i] + torque * fl[column + i]
+        buf[big + rate] = 0.0
+        buf[big + ints[I_NX]] = 0.5 * buf[zo + rate]
+        return torque
+    torque = -fl[F_COULOMB] * mode
+    if torque != 0.0:
+        for i in range(size):
+            buf[big + i] = buf[big + i] + torque * fl[column + i]
+    return torque
+
+
+@njit(cache=True)
+def _friction_step(ints, fl, buf, lay, f, fo, mode):
+    """``_friction_step``: ``Z`` into the scratch; returns ``(T_f, mode)``."""
+    rate = buf[lay[0] + ints[I_OUT_RATE]]
+    if mode == UNDECIDED:
+        if rate == 0.0:
+            reaction = _evaluate_locked(ints, fl, buf, lay, f, fo)
+            if abs(reaction) <= fl[F_BREAKAWAY]:
+                _hold(ints, buf, lay)
+                return reaction, STICK
+            mode = -1 if reaction > 0.0 else 1
+        else:
+            _evaluate(ints, fl, buf, lay, f, fo, True)
+            end = buf[lay[4] + ints[I_OUT_RATE]]
+            if abs(-end / fl[F_MOBILITY]) <= fl[F_COULOMB]:
+                mode = STOP
+            else:
+                mode = 1 if end > 0.0 else -1
+            return _apply(ints, fl, buf, lay, mode), mode
+    if mode == STICK:
+        reaction = _evaluate_locked(ints, fl, buf, lay, f, fo)
+        _hold(ints, buf, lay)
+        return reaction, STICK
+    _evaluate(ints, fl, buf, lay, f, fo, True)
+    return _apply(ints, fl, buf, lay, mode), mode
+
+
+@njit(cache=True)
+def _substep(ints, fl, mem, counts, buf, lay, omega, x_new):
+    """One step ``h`` from ``z`` (``_IteratedStepper._substep``) into ``x_new``."""
+    nx, nf, n, hub, size = ints[I_NX], ints[I_NF], ints[I_N], ints[I_HUB], ints[I_SIZE]
+    zo, z0, big, held, trial, new, wo = lay[0], lay[3], lay[4], lay[5], lay[6], lay[7], \
+        lay[8]
+    force, force_old, flows = 0, nf, 2 * nf
+    if ints[I_KIND] == TABULATED:
+        _mat_vec(fl, ints[O_L], nx, nx + ints[I_NU], buf, zo, buf, z0)
+    buf[held + size + 1] = np.nan
+    for i in range(nf):
+        buf[trial + i] = 2.0 * mem[force + i] - mem[force_old + i]
+    limit = (fl[F_TOL] * (1.0 + omega) / fl[F_GAIN]) ** 2
+    friction = ints[I_FRICTION]
+    mode = UNDECIDED
+    iterations = 0
+    converged = False
+    sw0, w0, wd0 = big + nx + nf + n, big + nx + nf, big + nx + hub + 1
+    while iterations < ints[I_MAXIT]:
+        iterations += 1
+        if friction:
+            mode = _friction_step(ints, fl, buf, lay, buf, trial, mode)[1]
+        else:
+            _evaluate(ints, fl, buf, lay, buf, trial, True)
+        om_m = buf[big + nx + hub]
+        coriolis = _dot(buf, wd0, buf, sw0, n)
+        inertia = _dot(buf, w0, buf, sw0, n)
+        om2 = om_m * om_m
+        for i in range(n):
+            buf[new + hub + 1 + i] = buf[sw0 + i] * om2
+        buf[new + hub] = -2.0 * om_m * coriolis - inertia * buf[big + nx + nf + 2 * n]
+        if hub:
+            buf[new] = 0.0
+        delta = 0.0
+        for i in range(nf):
+            d = buf[new + i] - buf[trial + i]
+            delta += d * d
+            buf[trial + i] = buf[new + i]
+        if delta <= limit:
+            converged = True
+            break
+    for i in range(nf):
+        mem[force_old + i] = mem[force + i]
+        mem[force + i] = buf[trial + i]
+    counts[C_STEPS] += 1
+    counts[C_ITERATIONS] += iterations
+    if not converged:
+        counts[C_UNCONVERGED] += 1
+    torque = 0.0
+    if friction:
+        torque, mode = _friction_step(ints, fl, buf, lay, mem, force, mode)
+    else:
+        _evaluate(ints, fl, buf, lay, mem, force, False)
+    for i in range(nx):
+        x_new[i] = buf[big + i]
+    booked = torque if mode != STICK else 0.0
+    if ints[I_FLOWS] == 1:
+        _exponential_flows(ints, fl, mem, flows, buf, zo, force, x_new, booked,
+                           mode == STICK, wo)
+    else:
+        _midpoint_flows(ints, fl, mem, flows, buf, zo, x_new, booked, wo)
+
+
+@njit(cache=True)
+def _advance(ints, fl, mem, counts, x, u, uo, out, buf, lay):
+    """``_IteratedStepper.advance`` from ``x`` with ``u[uo:]`` held into ``out``: the status
+    (:data:`OK`, ...); a failed step restores ``mem`` and ``counts``."""
+    nx, nu = ints[I_NX], ints[I_NU]
+    zo, saved = lay[0], lay[1]
+    for i in range(mem.size):
+        buf[saved + i] = mem[i]
+    s0, s1, s2 = counts[0], counts[1], counts[2]
+    for i in range(nu):
+        buf[zo + nx + i] = u[uo + i]
+    for i in range(nx):
+        out[i] = x[i]
+    for _ in range(ints[I_SUBSTEPS]):
+        for i in range(nx):
+            buf[zo + i] = out[i]
+        _substep(ints, fl, mem, counts, buf, lay, abs(out[ints[I_OMEGA]]), out)
+    if math.isfinite(_dot(out, 0, out, 0, nx)):
+        return OK
+    diverged = counts[C_UNCONVERGED] > s2 and math.isfinite(_dot(buf, zo, buf, zo, nx + nu))
+    for i in range(mem.size):
+        mem[i] = buf[saved + i]
+    counts[0], counts[1], counts[2] = s0, s1, s2
+    return DIVERGED if diverged else NON_FINITE
+
+
+@njit(cache=True)
+def advance(ints, fl, mem, counts, x, u, out, buf):
+    """One step of ``dt`` (all substeps) from ``x`` with ``u`` held, into ``out``.
+
+    Parameters
+    ----------
+    ints, fl : ndarray
+        The step program (integer and float parts).
+    mem : ndarray
+        The stepper's force, previous force and energy flows (updated).
+    counts : ndarray of int64, shape (3,)
+        Steps, iterations, unconverged steps (updated).
+    x, u, out : ndarray
+        State, held input, new state.
+    buf : ndarray
+        Scratch of :func:`scratch_size` floats.
+
+    Returns
+    -------
+    int
+        :data:`OK`, :data:`NON_FINITE` or :data:`DIVERGED` (state and memory unchanged).
+    """
+    return _advance(ints, fl, mem, counts, x, u, 0, out, buf, _scratch(ints))
+
+
+@njit(cache=True)
+def _record(ints, fl, step, x, inputs, k, mem, out, row, buf, wo):
+    """Row ``k`` of a recorded run into ``out[row:]`` (sim/simulator.py RESULT_COLUMNS,
+    motor side last)."""
+    current = ints[I_CURRENT]
+    flows = 2 * ints[I_NF]
+    nu = ints[I_NU]
+    u = k * nu
+    data = out[row:]
+    data[0] = step * fl[F_DT]
+    data[1] = x[ints[I_THETA]]
+    data[2] = x[ints[I_OMEGA]]
+    data[3] = x[ints[I_TIP]]
+    data[4] = x[0] if current else 0.0
+    data[5] = inputs[u] if current else 0.0
+    data[6] = inputs[u + 1] if current else 0.0
+    data[7] = hub_torque(ints, fl, x, 0, inputs, u, buf, wo)
+    data[8] = energy(ints, fl, x, 0, buf, wo)
+    data[9] = mem[flows + FLOW_WORK]
+    data[10] = mem[flows + FLOW_DISSIPATED]
+    if ints[I_FLEXIBLE]:
+        data[11] = x[ints[I_MOTOR_ANGLE]]
+        data[12] = x[ints[I_MOTOR_RATE]]
+
+
+@njit(cache=True)
+def _run(ints, fl, mem, counts, x, inputs, steps, first, data, states, buf):
+    """:func:`run` on flat ``inputs`` (rows of ``nu``) and ``data`` (rows of ``width``)."""
+    lay = _scratch(ints)
+    nx, nu = ints[I_NX], ints[I_NU]
+    rows = inputs.size // nu
+    width = data.size // rows
+    keep = states.size > 0
+    x_new = np.empty(nx)
+    for k in range(rows):
+        _record(ints, fl, first + k, x, inputs, k, mem, data, k * width, buf, lay[8])
+        if keep:
+            for i in range(nx):
+                states[k * nx + i] = x[i]
+        if k >= steps:
+            continue
+        status = _advance(ints, fl, mem, counts, x, inputs, k * nu, x_new, buf, lay)
+        if status != OK:
+            return status, k
+        for i in range(nx):
+            x[i] = x_new[i]
+    return OK, min(steps, rows)
+
+
+@njit(cache=True)
+def run(ints, fl, mem, counts, x, inputs, steps, first, data, states, buf):
+    """A recorded run: row ``k`` of ``data`` (and of ``states`` if it has rows) is the state
+    at step ``first + k`` with ``inputs[k]`` held, then the first ``steps`` rows each take a
+    step (a run's last row only records).
+
+    Returns
+    -------
+    (int, int)
+        The status of the last step and the number of steps taken; ``x`` is the state
+        after them.
+    """
+    return _run(ints, fl, mem, counts, x, inputs.reshape(-1), steps, first,
+                data.reshape(-1), states.reshape(-1), buf)
+
+
+@njit(cache=True)
+def run_batch(ints, fl, mem, counts, x, inputs, steps, data, states, buf, status, taken):
+    """:func:`run` of independent arms (axis 0 of every array), from step 0; ``status`` and
+    ``taken`` per arm (an arm that fails stops there, the others go on)."""
+    for b in range(ints.shape[0]):
+        status[b], taken[b] = _run(ints[b], fl[b], mem[b], counts[b], x[b],
+                                   inputs[b].reshape(-1), steps, 0, data[b].reshape(-1),
+                                   states[b].reshape(-1), buf[b])
