@@ -349,6 +349,7 @@ class _ExponentialMap(_StepMap):
         self._spin = beam.spin.dense()
         self._block = block
         self._flow_forms: list[np.ndarray] | None = None
+        self._charge: dict[bool, np.ndarray | None] = {False: None, True: None}
         self._locked_forms: list[np.ndarray] | None = None
         if system.set_valued_friction:
             self._locked_block, self._locked_step, self._reaction = self._locked_flow()
@@ -372,22 +373,34 @@ class _ExponentialMap(_StepMap):
     def add_flows(self, flows: EnergyFlows, z: np.ndarray, force: np.ndarray,
                   x_new: np.ndarray, friction: float = 0.0, locked: bool = False) -> None:
         """Exact integrals over the step of input power and dissipation along the linear flow
-        with ``u`` and ``F`` held: quadratic forms in ``y = [x_k, u_k, F]`` (``F`` with the
-        friction torque; the held flow's forms when ``locked``)."""
-        forms = self.flow_forms(locked)
+        with ``u`` and ``F`` held (``F`` with the friction torque; the held flow when
+        ``locked``): the input work in closed form (:meth:`input_work`), the dissipation as
+        quadratic forms in ``y = [x_k, u_k, F]``."""
         y = np.concatenate((z, force))
         if friction and not locked:
             y[self.nx + self.nu] += friction
-        values = [float(y @ form @ y) for form in forms]
-        flows.input_work += values[0]
+        flows.input_work += self.input_work(y, x_new, locked)
+        values = [float(y @ form @ y) for form in self.flow_forms(locked)]
         if not _extended(self.system):
-            flows.dissipated += values[1]
+            flows.dissipated += values[0]
             return
-        _book_extended(self.system, flows, values[1], values[2], values[3], friction,
+        _book_extended(self.system, flows, values[0], values[1], values[2], friction,
                        z[:self.nx], x_new)
 
+    def input_work(self, y: np.ndarray, x_new: np.ndarray, locked: bool = False) -> float:
+        """The inputs' work over the step from ``y = [x_k, u_k, F]`` to ``x_new``, J:
+        ``T (q0_{k+1} - q0_k)`` for the torque drive and ``V (c . y) + T_dist (theta_{k+1} -
+        theta_k)`` for the motor, with the step's charge ``c . y = int i ds``
+        (:meth:`charge_row`) -- exact along the flow (``q0' = v0``, ``theta' = omega``)."""
+        lay, nx = self.lay, self.nx
+        if lay.has_current:
+            charge = float(self.charge_row(locked) @ y)
+            return float(y[nx] * charge + y[nx + 1] * (x_new[lay.theta] - y[lay.theta]))
+        out = lay.output_angle
+        return float(y[nx] * (x_new[out] - y[out]))
+
     def flow_forms(self, locked: bool = False) -> list[np.ndarray]:
-        """The quadratic forms of :meth:`add_flows` (of the held flow if ``locked``), made
+        """The dissipation forms of :meth:`add_flows` (of the held flow if ``locked``), made
         on first use."""
         if locked:
             if self._locked_forms is None:
@@ -399,32 +412,28 @@ class _ExponentialMap(_StepMap):
 
     def charge_row(self, locked: bool = False) -> np.ndarray:
         """``c`` with ``c . y = int_0^h i ds`` (the armature charge of a step) along the
-        free (or held) flow of ``y = [x_k, u_k, F]``, shape (len(y),)."""
-        block = self._locked_block if locked else self._block
-        size = block.shape[0]
-        vl = np.zeros((2 * size, 2 * size))
-        vl[:size, :size] = block * self.h
-        vl[:size, size:] = np.eye(size) * self.h
-        return expm(vl)[0, size:].copy()           # e_0^T int_0^h e^{s block} ds
+        free (or held) flow of ``y = [x_k, u_k, F]``, shape (len(y),); made on first use."""
+        if self._charge[locked] is None:
+            block = self._locked_block if locked else self._block
+            size = block.shape[0]
+            vl = np.zeros((2 * size, 2 * size))
+            vl[:size, :size] = block * self.h
+            vl[:size, size:] = np.eye(size) * self.h
+            self._charge[locked] = expm(vl)[0, size:].copy()   # e_0^T int e^{s block} ds
+        return self._charge[locked]
 
     def _quadratic_integrals(self, block: np.ndarray) -> list[np.ndarray]:
-        """``int_0^h e^{s Ab^T} Q e^{s Ab} ds`` for the power and dissipation forms ``Q``
-        of the augmented state ``y' = Ab y``, ``Ab`` = ``block``: input work, all
-        dissipation, and (extended models) the joint's and the friction's parts."""
-        system, lay, nx = self.system, self.lay, self.nx
+        """``int_0^h e^{s Ab^T} Q e^{s Ab} ds`` for the dissipation forms ``Q`` of the
+        augmented state ``y' = Ab y``, ``Ab`` = ``block``: all dissipation and (extended
+        models) the joint's and the friction's parts."""
+        system, lay = self.system, self.lay
         size = block.shape[0]
-        q_work = np.zeros((size, size))
         q_diss = np.zeros((size, size))
         beam = system.beam
         q_diss[lay.wdot, lay.wdot] = beam.damping_factor * beam.stiffness.dense()
         if lay.has_current:
             q_diss[0, 0] = system.params.motor.resistance
-            pairs = ((0, nx), (lay.omega, nx + 1))        # V i, T_dist theta'
-        else:
-            pairs = ((lay.output_rate, nx),)               # T times the output rate
-        for a, b in pairs:
-            q_work[a, b] = q_work[b, a] = 0.5
-        forms = [q_work, q_diss]
+        forms = [q_diss]
         if _extended(system):
             q_joint = np.zeros((size, size))
             if system.flexible:
@@ -691,14 +700,13 @@ def step_program(stepper: "_IteratedStepper") -> tuple[np.ndarray, np.ndarray]:
         else:
             scalars[k.F_SCHUR] = m._schur
     if exponential:
-        # the work form is replaced by its exact closed form (sim/kernels.py)
-        forms = m.flow_forms(locked=False)[1:]
+        forms = m.flow_forms(locked=False)
         ints[k.I_NFORMS] = len(forms)
         put(k.O_FORMS, np.concatenate(forms))
         if lay.has_current:
             put(k.O_CHARGE, m.charge_row(locked=False))
         if stepper._friction:
-            put(k.O_FORMS_HELD, np.concatenate(m.flow_forms(locked=True)[1:]))
+            put(k.O_FORMS_HELD, np.concatenate(m.flow_forms(locked=True)))
             if lay.has_current:
                 put(k.O_CHARGE_HELD, m.charge_row(locked=True))
     floats = np.concatenate([scalars] + arrays)

@@ -211,14 +211,14 @@ def _mat_vec(fl, ao, rows, cols, v, vo, out, oo):
 
 @njit(cache=True, fastmath=FAST, inline="always")
 def _quadratic(fl, fo, m, y, yo):
-    """``y^T W y`` for a symmetric ``W`` (``m x m`` at ``fl[fo]``) from its upper triangle."""
+    """``y^T W y`` (``W``: ``m x m`` at ``fl[fo]``), as ``y . (W y)`` like the reference."""
     total = 0.0
     for i in range(m):
         row = fo + i * m
-        off = 0.0
-        for j in range(i + 1, m):
-            off += fl[row + j] * y[yo + j]
-        total += y[yo + i] * (fl[row + i] * y[yo + i] + 2.0 * off)
+        s = 0.0
+        for j in range(m):
+            s += fl[row + j] * y[yo + j]
+        total += y[yo + i] * s
     return total
 
 
@@ -381,7 +381,7 @@ def _exponential_flows(ints, fl, mem, fo, buf, zo, fi, x_new, friction, locked, 
     """Exact flows along the linear flow with ``y = [x_k, u_k, F]`` held: the input work
     ``T (q0_{k+1} - q0_k)``, or ``V (c . y) + T_dist (theta_{k+1} - theta_k)`` with the
     step's charge ``c . y = int i ds`` (exact: ``q0' = v0``, ``theta' = omega``), and the
-    dissipation as quadratic forms in ``y`` (the reference's forms)."""
+    dissipation as quadratic forms in ``y`` (``_ExponentialMap.add_flows``)."""
     nx, nz, nf = ints[I_NX], ints[I_NX] + ints[I_NU], ints[I_NF]
     m = nz + nf
     y = wo
