@@ -17,7 +17,8 @@ from ..model.parameters import ParameterError
 from ..model.system import ArmSystem
 from ..sim.integrators import INTEGRATORS, IntegrationError, explicit_stability_limit
 from ..sim.signals import SpinUpProfile, TorquePulse, VoltageSquare, off_grid_switches
-from ..sim.simulator import MOTOR_SIDE_COLUMNS, RESULT_COLUMNS, simulate
+from ..sim.simulator import (MOTOR_SIDE_COLUMNS, RESULT_COLUMNS, StreamedRun,
+                             power_balance_warning, simulate_stream)
 from .common import (DEFAULT_DT, EXIT_OK, EXIT_FAILURE, MAX_DURATION, MAX_SUBSTEPS, CliError,
                      Command, add_input_options, add_model_options, duration_type,
                      finite_result, fmt, hub_profile, input_signal, model_parameters,
@@ -87,24 +88,20 @@ def run_simulate(args: argparse.Namespace) -> int:
     _warn_off_grid(args, signal, n_steps)
     limit = _explicit_limit(args, system)
     start = time.perf_counter()
-    result = _run(args, system, signal, n_steps, limit)
+    run, columns = _run(args, system, signal, n_steps, limit, output)
     wall = time.perf_counter() - start
-    finite_result(result.columns())
-    balance = result.power_balance_warning()
+    summary = run.summary.result()
+    balance = power_balance_warning(summary)
     if balance is not None:
         warn(args, balance)
-    if output is not None:
-        try:
-            write_table(output, result.columns())
-        except OSError as exc:
-            raise write_error(output, exc) from None
-    _print_simulation_summary(args, signal, system, result, n_steps, wall, output)
+    _print_simulation_summary(args, signal, system, summary, n_steps, wall, output, columns)
     return EXIT_OK
 
 
 def _step_count(args: argparse.Namespace, system: ArmSystem) -> int:
-    """Steps of ``--duration`` at ``--dt``, checked against the memory limit of a run."""
-    return run_steps(args, 8 * (system.layout.size + len(RESULT_COLUMNS)))
+    """Steps of ``--duration`` at ``--dt`` (the run streams: its memory does not grow with
+    its length, so only the duration bounds it)."""
+    return run_steps(args, 0)
 
 
 def _warn_off_grid(args: argparse.Namespace, signal, n_steps: int) -> None:
@@ -131,15 +128,27 @@ def _explicit_limit(args: argparse.Namespace, system: ArmSystem) -> float | None
 
 
 def _run(args: argparse.Namespace, system: ArmSystem, signal, n_steps: int,
-         limit: float | None):
-    """The recorded run, with a progress bar on a terminal; divergence is one line."""
+         limit: float | None, output: Path | None) -> tuple[StreamedRun, int]:
+    """The run, streamed in chunks to ``output`` (one vectorised CSV call per chunk) or
+    only summarised, with a progress bar on a terminal; returns it and its column count.
+    A non-finite value or a divergence is one line and leaves no file."""
     dt = args.dt
     try:
         # a diverging run overflows in the energy book-keeping a few steps before the
         # integrator raises IntegrationError; that error (one line) is the report
         with progress(args._parser.prog) as bar, np.errstate(over="ignore", invalid="ignore"):
-            return simulate(system, signal, n_steps * dt, dt, args.integrator,
-                            args.substeps, progress=bar)
+            run = simulate_stream(system, signal, n_steps * dt, dt, args.integrator,
+                                  args.substeps, progress=bar)
+            chunks = _checked(run.chunks())
+            if output is None:
+                for _ in chunks:
+                    pass
+            else:
+                try:
+                    write_table(output, chunks)
+                except OSError as exc:
+                    raise write_error(output, exc) from None
+            return run, len(run.names)
     except ParameterError as exc:  # the step's matrices cannot be built for this dt
         raise CliError(str(exc)) from None
     except IntegrationError as exc:
@@ -150,8 +159,15 @@ def _run(args: argparse.Namespace, system: ArmSystem, signal, n_steps: int,
         raise CliError(f"integration failed: {exc}{hint}", status=EXIT_FAILURE) from None
 
 
-def _print_simulation_summary(args, signal, system, result, n_steps, wall, output) -> None:
-    s = result.summary()
+def _checked(chunks):
+    """The chunks, each refused (:func:`finite_result`) if it holds a non-finite value."""
+    for columns in chunks:
+        finite_result(columns)
+        yield columns
+
+
+def _print_simulation_summary(args, signal, system, s, n_steps, wall, output,
+                              columns) -> None:
     balance = s["input_work"] - s["dissipated_energy"]
     rtf = s["t_end"] / wall if wall > 0 else math.inf
     steps = f"{n_steps} of {fmt(args.dt)} s, {args.integrator}"
@@ -160,7 +176,7 @@ def _print_simulation_summary(args, signal, system, result, n_steps, wall, outpu
     if output is None:
         csv_line = "not written (use --output FILE.csv)"
     else:
-        csv_line = f"{output} ({n_steps + 1} rows, {len(result.columns())} columns)"
+        csv_line = f"{output} ({n_steps + 1} rows, {columns} columns)"
     rows = [
         ("input", f"{_describe_signal(signal)} (drive {system.drive}, "
                   f"{system.params.beam.segments} segments)"),

@@ -16,7 +16,7 @@ from array import array
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Iterator, Mapping, Sequence
+from typing import IO, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 
@@ -38,21 +38,27 @@ class RunLogError(ValueError):
     """A run log cannot be read or holds no usable data (the message names the file)."""
 
 
-def write_table(path: str | Path, columns: Mapping[str, Sequence | np.ndarray],
+def write_table(path: str | Path,
+                columns: Mapping[str, Sequence | np.ndarray] | Iterable[Mapping],
                 comments: Sequence[str] = ()) -> None:
     """Write equal-length columns as CSV: comment lines, a header line, one row per sample.
 
-    Number cells are the shortest decimal that reads back as the same float64 (Python's
-    ``repr``); ``nan`` and infinities are empty cells.  Integer and boolean columns are
-    written as integers (``1``/``0`` for booleans), text columns (``str`` values) as CSV text
-    cells, quoted where they hold a comma or a quote.
+    Number cells are the shortest decimal that reads back as the same float64 (positional
+    below 1e16 and above 1e-7, e.g. ``0.00001``, ``3``; scientific beyond, ``1e-7``,
+    ``1e+20``); ``nan`` and infinities are empty cells.  Integer and boolean columns are
+    written as integers (``1``/``0`` for booleans), text columns (``str`` values) as CSV
+    text cells, quoted where they hold a comma or a quote.  Numeric tables are formatted
+    by one vectorised call per chunk (pyarrow's CSV writer: its float formatting is 3x
+    Python's ``repr``, docs/benchmarks.md).
 
     Parameters
     ----------
     path : str or Path
         File to write.
-    columns : mapping of str to array_like, each shape (N,)
-        Column name to values.
+    columns : mapping of str to array_like, each shape (N,), or an iterable of them
+        Column name to values; or chunks of rows with the same names (e.g.
+        ``StreamedRun.chunks()`` of sim/simulator.py), written as they come, so a table
+        of any length is never held whole.
     comments : sequence of str, optional
         Lines written above the header, each as ``# <line>`` (read back by
         :func:`read_records`; :func:`read_table` skips them).
@@ -60,28 +66,68 @@ def write_table(path: str | Path, columns: Mapping[str, Sequence | np.ndarray],
     Raises
     ------
     ValueError
-        If the columns differ in length, a name holds a comma or a line break, or a comment
-        or text cell holds a line break.
+        If the columns differ in length (or a chunk's names from the first's), a name holds
+        a comma or a line break, or a comment or text cell holds a line break.
     OSError
         If the file cannot be written; it is written to a temporary name and renamed when
         complete (:func:`~viscobeam_ros.io.files.atomic_output`), so ``path`` is then
-        unchanged.
+        unchanged -- also if the producer of the chunks raises.
     """
-    names = list(columns)
+    chunks = iter([columns]) if isinstance(columns, Mapping) else iter(columns)
+    first = next(chunks, None)
+    if first is None:
+        raise ValueError("a table needs its columns (got no chunk)")
+    names = list(first)
     if any("," in name or "\n" in name for name in names):
         raise ValueError(f"column names must not contain commas or line breaks: {names}")
     if any("\n" in line or "\r" in line for line in comments):
         raise ValueError("comment lines must not contain line breaks")
-    cells = [_column_cells(name, columns[name]) for name in names]
-    if len({len(c) for c in cells}) > 1:
+    with atomic_output(path, binary=True) as fh:
+        head = "".join(f"{COMMENT}{' ' if line else ''}{line}\n" for line in comments)
+        fh.write((head + ",".join(names) + "\n").encode())
+        chunk = first
+        while chunk is not None:
+            if list(chunk) != names:
+                raise ValueError(f"a chunk's columns {list(chunk)} differ from the "
+                                 f"table's {names}")
+            _write_rows(fh, names, chunk)
+            chunk = next(chunks, None)
+
+
+def _write_rows(fh: IO[bytes], names: list[str], columns: Mapping) -> None:
+    """Append the rows of one chunk of ``columns`` to the binary file ``fh``."""
+    arrays = [np.asarray(columns[name]) for name in names]
+    lengths = {a.reshape(-1).shape[0] if a.ndim else 1 for a in arrays}
+    if len(lengths) > 1:
         raise ValueError(f"columns of one table differ in length: "
-                         f"{dict(zip(names, (len(c) for c in cells)))}")
-    with atomic_output(path, newline="") as fh:
-        for line in comments:
-            fh.write(f"{COMMENT}{' ' if line else ''}{line}\n")
-        fh.write(",".join(names) + "\n")
-        for row in zip(*cells):
-            fh.write(",".join(row) + "\n")
+                         f"{dict(zip(names, (len(np.atleast_1d(a)) for a in arrays)))}")
+    if lengths == {0}:
+        return
+    if all(a.dtype.kind in "biuf" for a in arrays):
+        _write_numeric(fh, arrays)
+        return
+    cells = [_column_cells(name, columns[name]) for name in names]
+    fh.write("".join(",".join(row) + "\n" for row in zip(*cells)).encode())
+
+
+def _write_numeric(fh: IO[bytes], arrays: list[np.ndarray]) -> None:
+    """Numeric columns in one call of pyarrow's CSV writer (non-finite values as nulls,
+    i.e. empty cells; booleans as 1/0)."""
+    import pyarrow as pa
+    import pyarrow.csv as pa_csv
+    fields = {}
+    for k, a in enumerate(arrays):
+        a = a.reshape(-1)
+        if a.dtype.kind == "b":
+            a = a.astype(np.int8)
+        if a.dtype.kind == "f":
+            a = a.astype(np.float64, copy=False)
+            finite = np.isfinite(a)
+            fields[str(k)] = pa.array(a, mask=None if finite.all() else ~finite)
+        else:
+            fields[str(k)] = pa.array(a.astype(np.int64, copy=False))
+    options = pa_csv.WriteOptions(include_header=False, quoting_style="none")
+    pa_csv.write_csv(pa.table(fields), fh, options)
 
 
 def _column_cells(name: str, values: Sequence | np.ndarray) -> list[str]:
