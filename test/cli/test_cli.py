@@ -201,8 +201,9 @@ def test_duration_shorter_than_one_step(capsys):
 
 
 def test_absurd_number_of_steps(capsys):
+    # the run streams (no memory bound): its number of steps is bounded instead
     assert_usage_error(*run(capsys, "simulate", "--torque-pulse", "1,1", "--duration", "1e6",
-                            "--dt", "1e-6"), "--duration", "GB")
+                            "--dt", "1e-6"), "--duration", "steps")
 
 
 def test_zero_substeps(capsys):

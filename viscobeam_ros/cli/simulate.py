@@ -27,6 +27,12 @@ from .common import (DEFAULT_DT, EXIT_OK, EXIT_FAILURE, MAX_DURATION, MAX_SUBSTE
 
 __all__ = ["COMMAND", "hub_profile"]
 
+#: Most steps of one run: about three hours of the compiled loop at n = 8
+#: (docs/benchmarks.md), and a CSV of 2 TB.
+MAX_RUN_STEPS = 1e10
+#: Bytes of one CSV row of a run, about (11 numbers of up to 20 characters).
+CSV_ROW_BYTES = 200
+
 
 def _simulate_arguments(parser: argparse.ArgumentParser) -> None:
     add_model_options(parser)
@@ -99,8 +105,14 @@ def run_simulate(args: argparse.Namespace) -> int:
 
 
 def _step_count(args: argparse.Namespace, system: ArmSystem) -> int:
-    """Steps of ``--duration`` at ``--dt`` (the run streams: its memory does not grow with
-    its length, so only the duration bounds it)."""
+    """Steps of ``--duration`` at ``--dt``, at most :data:`MAX_RUN_STEPS` (the run streams:
+    its memory does not grow with its length)."""
+    steps = args.duration / args.dt
+    if not steps <= MAX_RUN_STEPS:
+        raise CliError(f"argument --duration: {steps:.3g} steps of {fmt(args.dt)} s are more "
+                       f"than {MAX_RUN_STEPS:.0e} (hours of computing, and "
+                       f"{steps * CSV_ROW_BYTES / 1e9:.3g} GB of CSV with --output); shorten "
+                       f"--duration or increase --dt")
     return run_steps(args, 0)
 
 

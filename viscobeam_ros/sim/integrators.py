@@ -7,6 +7,7 @@ docs/model.md, section "Integrators".
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 from dataclasses import dataclass
@@ -585,6 +586,16 @@ class _CompiledState:
         self.buf = np.empty(kernels.scratch_size(self.ints))
         self._shapes = (stepper._map.nx, stepper._map.nu)
 
+    def fresh(self, stepper: "_IteratedStepper") -> "_CompiledState":
+        """The same program for ``stepper`` with zeroed memory and counters."""
+        other = copy.copy(self)
+        other.stepper = stepper
+        other.mem = np.zeros_like(self.mem)
+        other.flows = other.mem[self.mem.size - self.kernels.N_FLOWS:]
+        other.counts = np.zeros_like(self.counts)
+        other.buf = np.empty_like(self.buf)
+        return other
+
     def check(self, x: np.ndarray, u) -> tuple[np.ndarray, np.ndarray]:
         """``x`` and ``u`` as contiguous float arrays of the stepper's sizes."""
         x = np.ascontiguousarray(x, dtype=float)
@@ -793,6 +804,19 @@ class _IteratedStepper(_Rollback):
         if self._compiled is not None:
             self._compiled.flows[:] = 0.0
         return self.flows
+
+    def fresh(self) -> "_IteratedStepper":
+        """A stepper of the same matrices (and compiled program) with its own memory: no
+        force history, counters or ledger (as just built)."""
+        other = copy.copy(self)
+        other.stats = StepStatistics()
+        other.flows = None
+        other._force = np.zeros(self.system.layout.coordinates)
+        other._force_old = other._force
+        other._z = np.empty_like(self._z)
+        if self._compiled is not None:
+            other._compiled = self._compiled.fresh(other)
+        return other
 
     def _build(self, system: ArmSystem, h: float, solver: str) -> tuple[_StepMap, str]:
         raise NotImplementedError

@@ -14,6 +14,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from ..model.parameters import ArmParameters
 from ..model.system import ArmSystem
 from .integrators import DEFAULT_ENGINE, IntegrationError, failure_message, make_stepper
 from .signals import InputSignal, sample_inputs
@@ -105,6 +106,15 @@ class Simulator:
         self.ledger = EnergyLedger(initial=self.system.energy(x))
         if self.track_energy:
             self._flows = self.stepper.enable_energy_ledger()
+
+    def clone(self) -> "Simulator":
+        """A simulator of the same system and step, at rest, sharing this one's step
+        matrices (and compiled program) but with its own state, memory and ledger."""
+        other = object.__new__(Simulator)
+        other.system, other.dt, other.track_energy = self.system, self.dt, self.track_energy
+        other.stepper = self.stepper.fresh()
+        other.reset()
+        return other
 
     @property
     def time(self) -> float:
@@ -200,10 +210,11 @@ class SimulationResult:
 
     Attributes
     ----------
-    data : ndarray, shape (N + 1, len(RESULT_COLUMNS))
-        Row ``k`` is the state at ``t_k`` and the input held on ``[t_k, t_k + dt)``.
-    states : ndarray, shape (N + 1, state size)
-        Full state vectors.
+    data : ndarray, shape (N + 1, len(RESULT_COLUMNS) [+ 2])
+        Row ``k`` is the state at ``t_k`` and the input held on ``[t_k, t_k + dt)``; with a
+        flexible joint :data:`MOTOR_SIDE_COLUMNS` follow.
+    states : ndarray, shape (N + 1, state size), or (0, state size)
+        Full state vectors (none kept by :func:`simulate_batch` unless asked).
     """
 
     data: np.ndarray
@@ -220,12 +231,8 @@ class SimulationResult:
     def columns(self) -> dict[str, np.ndarray]:
         """Every column of :data:`RESULT_COLUMNS` by name (for a run table), then
         :data:`MOTOR_SIDE_COLUMNS` with a flexible joint."""
-        columns = {name: self.data[:, k] for k, name in enumerate(RESULT_COLUMNS)}
-        lay = self.system.layout
-        if lay.flexible_joint:
-            columns["motor_angle"] = self.states[:, lay.motor_angle]
-            columns["motor_rate"] = self.states[:, lay.motor_rate]
-        return columns
+        names = RESULT_COLUMNS + (MOTOR_SIDE_COLUMNS if self.system.flexible else ())
+        return {name: self.data[:, k] for k, name in enumerate(names)}
 
     def power_balance_warning(self) -> str | None:
         """A sentence if the run's relative energy residual exceeds
@@ -344,8 +351,8 @@ def simulate(system: ArmSystem, signal: InputSignal, duration: float, dt: float,
         sim.record(signal, data[first:end], states[first:end], n_steps)
         if progress is not None:
             progress(end - 1, n_steps)
-    return SimulationResult(data[:, :len(RESULT_COLUMNS)], states, system, sim.dt,
-                            integrator, {"stats": sim.stepper.stats})
+    return SimulationResult(data, states, system, sim.dt, integrator,
+                            {"stats": sim.stepper.stats})
 
 
 class StreamedRun:
@@ -400,3 +407,143 @@ def simulate_stream(system: ArmSystem, signal: InputSignal, duration: float, dt:
     _check_duration(duration)
     sim = Simulator(system, dt, integrator, substeps, x0, track_energy=True, engine=engine)
     return StreamedRun(sim, signal, int(round(duration / sim.dt)), int(chunk_rows), progress)
+
+
+def simulate_batch(systems_or_parameter_sets: Sequence, signals, duration: float, dt: float,
+                   integrator: str = "auto", substeps: int = 1,
+                   keep_states: bool = False) -> list[SimulationResult | Exception]:
+    """Many independent runs in one compiled call per state layout: for sweeps and Monte
+    Carlo studies.
+
+    Each arm's results are those of :func:`simulate` of the same system, signal, duration
+    and step, bit for bit (the same step programs, inputs and kernel; tested).
+
+    Parameters
+    ----------
+    systems_or_parameter_sets : sequence of ArmSystem or ArmParameters
+        The arms; parameter sets are built with their signal's drive (equal parameter sets
+        share one set-up).
+    signals : InputSignal or sequence of them
+        One signal for every arm, or one per arm.
+    duration, dt : float
+        Simulated time and step, s (the same for every arm).
+    integrator : str, optional
+        As :func:`simulate`; central-difference arms run one by one (numpy only).
+    substeps : int, optional
+        Integrator substeps per step.
+    keep_states : bool, optional
+        Keep every arm's full states (``SimulationResult.states``); by default only the
+        recorded columns (memory: arms x steps x 11 floats).
+
+    Returns
+    -------
+    list of SimulationResult or Exception
+        Per arm, in order: its result, or the exception that stopped it -- an
+        :class:`~viscobeam_ros.sim.integrators.IntegrationError` for a diverged arm (the
+        others go on), or the error of an arm that cannot be built.
+    """
+    _check_duration(duration)
+    items = list(systems_or_parameter_sets)
+    if isinstance(signals, (list, tuple)):
+        signals = list(signals)
+        if len(signals) != len(items):
+            raise ValueError(f"simulate_batch needs one signal or one per arm: {len(items)} "
+                             f"arms, {len(signals)} signals")
+    else:
+        signals = [signals] * len(items)
+    results: list[SimulationResult | Exception | None] = [None] * len(items)
+    groups: dict[tuple, list[tuple[int, Simulator]]] = {}
+    shared: dict[tuple, Simulator] = {}
+    for k, (item, signal) in enumerate(zip(items, signals)):
+        try:
+            sim = _batch_arm(item, signal, dt, integrator, substeps, shared)
+        except Exception as exc:  # noqa: BLE001 - the arm's result is its failure
+            results[k] = exc
+            continue
+        compiled = getattr(sim.stepper, "_compiled", None)
+        if compiled is None:        # no compiled kernel: this arm runs alone
+            results[k] = _single(sim, signal, duration, integrator)
+            continue
+        key = (sim.system.layout, len(compiled.mem), sim.system.flexible)
+        groups.setdefault(key, []).append((k, sim))
+    for arms in groups.values():
+        for k, result in zip((k for k, _ in arms),
+                             _run_group(arms, signals, duration, keep_states, integrator)):
+            results[k] = result
+    return results
+
+
+def _batch_arm(item, signal: InputSignal, dt: float, integrator: str, substeps: int,
+               shared: dict) -> Simulator:
+    """An arm's simulator; arms of equal parameters and drive share the step program."""
+    system = item if isinstance(item, ArmSystem) else None
+    key = None
+    if system is None:
+        key = (item, signal.drive)
+        system = ArmSystem(item, signal.drive)
+    elif isinstance(system.params, ArmParameters):
+        key = (system.params, system.drive)
+    try:
+        prototype = shared.get(key) if key is not None else None
+    except TypeError:               # parameters that cannot be compared by hash
+        key, prototype = None, None
+    if prototype is None:
+        sim = Simulator(system, dt, integrator, substeps, track_energy=True)
+        if key is not None:
+            shared[key] = sim
+        return sim
+    return prototype.clone()
+
+
+def _single(sim: Simulator, signal: InputSignal, duration: float,
+            integrator: str) -> SimulationResult | Exception:
+    n_steps = int(round(duration / sim.dt))
+    try:
+        with np.errstate(over="ignore", invalid="ignore"):
+            data = np.empty((n_steps + 1, _recorded_width(sim.system)))
+            states = np.empty((n_steps + 1, sim.system.layout.size))
+            sim.record(signal, data, states, n_steps)
+    except Exception as exc:  # noqa: BLE001 - the arm's result is its failure
+        return exc
+    return SimulationResult(data, states, sim.system, sim.dt, integrator,
+                            {"stats": sim.stepper.stats})
+
+
+def _run_group(arms: list[tuple[int, Simulator]], signals: list, duration: float,
+               keep_states: bool, integrator: str) -> list[SimulationResult | Exception]:
+    """One :func:`~viscobeam_ros.sim.kernels.run_batch` call for arms of one layout."""
+    from . import kernels
+    sims = [sim for _, sim in arms]
+    first = sims[0]
+    dt, nx = first.dt, first.system.layout.size
+    n_steps = int(round(duration / dt))
+    programs = [sim.stepper._compiled for sim in sims]
+    width = _recorded_width(first.system)
+    count = len(sims)
+    floats = np.zeros((count, max(p.floats.size for p in programs)))
+    buf = np.zeros((count, max(p.buf.size for p in programs)))
+    for b, p in enumerate(programs):
+        floats[b, :p.floats.size] = p.floats
+    ints = np.stack([p.ints for p in programs])
+    mem = np.stack([p.mem for p in programs])
+    counts = np.stack([p.counts for p in programs])
+    x = np.stack([sim.x for sim in sims])
+    times = np.arange(n_steps + 1) * dt
+    inputs = np.stack([sample_inputs(signals[k], times, dt) for k, _ in arms])
+    data = np.empty((count, n_steps + 1, width))
+    states = np.empty((count, n_steps + 1 if keep_states else 0, nx))
+    status = np.zeros(count, dtype=np.int64)
+    taken = np.zeros(count, dtype=np.int64)
+    kernels.run_batch(ints, floats, mem, counts, x, inputs, n_steps, data, states, buf,
+                      status, taken)
+    results: list[SimulationResult | Exception] = []
+    for b, sim in enumerate(sims):
+        p = programs[b]
+        p.mem[:], p.counts[:] = mem[b], counts[b]
+        p.sync()
+        if status[b] != kernels.OK:
+            results.append(IntegrationError(failure_message(status[b] == kernels.DIVERGED)))
+            continue
+        results.append(SimulationResult(data[b], states[b], sim.system, dt, integrator,
+                                        {"stats": sim.stepper.stats}))
+    return results
