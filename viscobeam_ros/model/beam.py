@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import sparse
 from scipy.linalg.blas import dsbmv
 
 from .parameters import ArmParameters, ParameterError
@@ -73,12 +74,8 @@ class SymmetricBanded:
         return SymmetricBanded(tuple(diags))
 
 
-def _banded_from_dense(a: np.ndarray, bandwidth: int) -> SymmetricBanded:
-    return SymmetricBanded(tuple(np.diag(a, k).copy() for k in range(bandwidth + 1)))
-
-
 def curvature_operator(n: int, stencil: str,
-                       tip_moment: bool = False) -> tuple[np.ndarray, np.ndarray]:
+                       tip_moment: bool = False) -> tuple[sparse.csr_matrix, np.ndarray]:
     """Second-difference operator and quadrature weights of the bending energy.
 
     Parameters
@@ -95,25 +92,33 @@ def curvature_operator(n: int, stencil: str,
 
     Returns
     -------
-    D : ndarray, shape (n, n)
-        ``h^2 kappa_i = (D w)_i`` for nodes ``i = 0..n-1`` (``kappa_n = 0``).
+    D : scipy.sparse.csr_matrix, shape (n, n)
+        ``h^2 kappa_i = (D w)_i`` for nodes ``i = 0..n-1`` (``kappa_n = 0``); three
+        diagonals, O(n) storage.
     weights : ndarray, shape (n,)
         Quadrature weight of each node in units of ``h``.
     """
-    d = np.zeros((n, n))
     weights = np.ones(n)
+    # kappa_i h^2 = w_{i-1} - 2 w_i + w_{i+1}; column j holds w_{j+1}, w_0 = 0
+    main = np.ones(n)
+    below = np.full(n - 1, -2.0)
+    second = np.ones(max(n - 2, 0))
     # node 0: ghost node eliminated by the root condition
-    d[0, 0] = 2.0 if stencil == "central" else 1.0
+    main[0] = 2.0 if stencil == "central" else 1.0
     weights[0] = 0.5 if stencil == "central" else 1.0
-    for i in range(1, n):
-        # kappa_i h^2 = w_{i-1} - 2 w_i + w_{i+1}; column j holds w_{j+1}, w_0 = 0
-        if i >= 2:
-            d[i, i - 2] = 1.0
-        d[i, i - 1] = -2.0
-        d[i, i] = 1.0
+    d = sparse.diags([main, below, second], [0, -1, -2], shape=(n, n), format="csr")
     if tip_moment:
         weights[-1] += 0.5
     return d, weights
+
+
+def _banded_product(d: sparse.csr_matrix, weights: np.ndarray,
+                    bandwidth: int) -> SymmetricBanded:
+    """``D^T diag(weights) D`` as a symmetric banded matrix, in O(n) (sparse product: each
+    entry sums the same few products as the dense one, and here they are exact)."""
+    product = (d.T @ sparse.diags(weights) @ d).tocsr()
+    return SymmetricBanded(tuple(np.asarray(product.diagonal(k), dtype=float).copy()
+                                 for k in range(bandwidth + 1)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -187,8 +192,9 @@ class BeamHubModel:
         mass[-1] = 0.5 * rho * h
         tip_inertia = payload.inertia
         d, weights = curvature_operator(n, params.model.stencil, tip_inertia > 0.0)
-        k_dense = beam.flexural_rigidity / h ** 3 * (d.T @ (weights[:, None] * d))
-        stiffness = _banded_from_dense(k_dense, STIFFNESS_BANDWIDTH)
+        unit = _banded_product(d, weights, STIFFNESS_BANDWIDTH)
+        scale = beam.flexural_rigidity / h ** 3
+        stiffness = SymmetricBanded(tuple(scale * diag for diag in unit.diagonals))
         geometric = _geometric_stiffness(n, h, r, beam.length, rho,
                                          params.model.geometric_stiffening, payload.mass)
         rigid = params.hub.inertia + rho * ((r + beam.length) ** 3 - r ** 3) / 3.0
@@ -202,8 +208,10 @@ class BeamHubModel:
         beam_mass = SymmetricBanded((mass.copy(),))
         if tip_inertia > 0.0:
             coupling = coupling + tip_inertia * slope
-            beam_mass = _banded_from_dense(np.diag(mass) + tip_inertia * np.outer(slope, slope),
-                                           STIFFNESS_BANDWIDTH)
+            # diag(m) + J_p c c^T: c has three entries, so the band holds all of it
+            beam_mass = SymmetricBanded(tuple(
+                (mass if k == 0 else 0.0) + tip_inertia * (slope[:n - k] * slope[k:])
+                for k in range(STIFFNESS_BANDWIDTH + 1)))
         model = cls(n=n, h=h, x=x, mass=mass, coupling=coupling, rigid_inertia=rigid,
                     stiffness=stiffness, geometric=geometric, spin=spin,
                     damping_factor=beam.viscosity / beam.youngs_modulus,

@@ -55,6 +55,12 @@ DEFAULT_ENGINE = "compiled"
 GAIN_TOLERANCE = 1e-10
 
 
+#: Relative tolerance of the Lanczos estimate of the highest mode in
+#: :func:`explicit_stability_limit` beyond the dense size: the top modes cluster as n grows
+#: (n = 4096: 0.2 s, and the limit within 1e-5 of a 1e-8 estimate that takes 7 s).
+STABILITY_LIMIT_TOLERANCE = 1e-4
+
+
 #: Why a step from a finite state and input can fail: the rotational forces (centrifugal,
 #: Coriolis, ``w^T S w theta''``) are iterated as weak forces against the Schur complement
 #: ``J_0 - b^T M_w^-1 b`` of the hub row; when ``w^T S w`` approaches it (e.g. a payload
@@ -1085,11 +1091,44 @@ def explicit_stability_limit(system: ArmSystem) -> float:
     minimum.
     """
     beam = system.beam
-    mass, _, stiff = second_order_matrices(system, system.rest_state())
-    lam = eigh(stiff, mass, eigvals_only=True)
-    omega = np.sqrt(lam[lam > 1e-9 * lam.max()])
+    if beam.n <= DENSE_SOLVER_MAX_SEGMENTS:
+        mass, _, stiff = second_order_matrices(system, system.rest_state())
+        lam = eigh(stiff, mass, eigvals_only=True)
+        omega = np.sqrt(lam[lam > 1e-9 * lam.max()])
+    else:
+        # the bound falls with the frequency, so the highest mode sets it: one Lanczos
+        # eigenvalue of the sparse (O(n)) pencil instead of the dense spectrum
+        from scipy.sparse.linalg import eigsh
+        mass, stiff = _sparse_mass_stiffness(system)
+        lam = eigsh(stiff, k=1, M=mass, which="LA", tol=STABILITY_LIMIT_TOLERANCE,
+                    v0=np.ones(mass.shape[0]), return_eigenvectors=False)
+        omega = np.sqrt(lam)
     zeta = 0.5 * beam.damping_factor * omega
     return float(np.min(2.0 / omega * (np.sqrt(1.0 + zeta ** 2) - zeta)))
+
+
+def _sparse_mass_stiffness(system: ArmSystem):
+    """``M`` and ``K`` of :func:`~viscobeam_ros.model.statespace.second_order_matrices` at
+    rest as sparse matrices (arrow mass matrix, banded stiffness): O(n) entries."""
+    from scipy import sparse
+    beam, n = system.beam, system.beam.n
+
+    def banded(matrix) -> sparse.spmatrix:
+        upper = sparse.diags(list(matrix.diagonals), list(range(len(matrix.diagonals))),
+                             shape=(n, n))
+        return upper + sparse.triu(upper, 1).T
+
+    b = sparse.csr_matrix(beam.coupling[None, :])
+    mass = sparse.bmat([[sparse.csr_matrix([[system.hub_inertia]]), b],
+                        [b.T, banded(beam.beam_mass)]])
+    stiff = sparse.block_diag((sparse.csr_matrix((1, 1)), banded(beam.stiffness)))
+    if system.flexible:
+        k = system.joint_stiffness
+        mass = sparse.block_diag((sparse.csr_matrix([[system.motor_inertia]]), mass))
+        joint = sparse.csr_matrix(([k, -k, -k, k], ([0, 0, 1, 1], [0, 1, 0, 1])),
+                                  shape=(n + 2, n + 2))
+        stiff = sparse.block_diag((sparse.csr_matrix((1, 1)), stiff)) + joint
+    return sparse.csc_matrix(mass), sparse.csc_matrix(stiff)
 
 
 def exponential_rounding(system: ArmSystem, h: float) -> float:
