@@ -20,6 +20,9 @@
     # simulated seconds per wall-clock second; 0 = as fast as possible
     #   allowed: 0 (off) or >= 0.001 and <= 1000; applied at the next tick
     real_time_factor: 1.0
+    # unpaced runs (real_time_factor 0) publish the sensors and /clock every k-th tick, so an as-fast-as-possible run is not capped by the cost of publishing; paced runs publish every tick
+    #   allowed: an integer >= 1 and <= 100000; applied at the next tick
+    publish_every: 1
     # publish /clock with the simulation time (stamps then start at 0); needed by use_sim_time nodes whenever real_time_factor != 1
     #   allowed: true or false; read-only (set at start): it fixes the time origin of the stamps (0 with /clock, else start time)
     publish_clock: false

@@ -347,6 +347,28 @@ def test_unpaced_sim_time_is_ticks_times_dt(make_sim):
     assert ticks > 200
 
 
+def test_unpaced_runs_publish_every_kth_tick(make_sim):
+    node, probe = make_sim(real_time_factor=0.0, publish_clock=True, publish_every=7)
+    assert probe.spin_until(lambda: len(probe.msgs["joint_states"]) > 30)
+    assert probe.call("pause", True).success
+    ticks = node.ticks
+    topics = ("joint_states", "/clock", "beam/deflection")
+    due = ticks - ticks % 7                          # the last tick that published
+    assert probe.spin_until(lambda: all(
+        probe.msgs[t] and stamp_of(probe.msgs[t][-1]) == due * DT_NS for t in topics))
+    for topic in topics:
+        stamps = np.array([stamp_of(m) for m in probe.msgs[topic]])
+        assert np.all(stamps % (7 * DT_NS) == 0), topic
+    # paced again, every tick publishes whatever publish_every says
+    node.set_parameters([Parameter("real_time_factor", value=1.0)])
+    probe.clear()
+    assert probe.call("pause", False).success
+    assert probe.spin_until(lambda: len(probe.msgs["joint_states"]) > 20)
+    stamps = np.array([stamp_of(m) for m in probe.msgs["joint_states"]])
+    assert np.any(stamps % (7 * DT_NS) != 0)
+    assert set(np.diff(stamps)) == {DT_NS}
+
+
 def test_voltage_commands_follow_the_offline_model(make_sim):
     node, probe = make_sim(start_paused=True)
     probe.warm_up(["joint_states", "beam/deflection"])

@@ -79,6 +79,8 @@ MIN_REAL_TIME_FACTOR = 1e-3
 MIN_TIMEOUT = 1e-3
 #: Slowest marker, Hz; 0 disables it.
 MIN_MARKER_RATE_HZ = 0.01
+#: Most ticks between two publications of an unpaced run (``publish_every``).
+MAX_PUBLISH_EVERY = 100000
 #: Largest initial hub angle, rad (about 1600 turns: beyond it float64 angles lose mrad).
 MAX_ANGLE = 1e4
 
@@ -97,6 +99,12 @@ NODE_SPECS = (
     (ParameterSpec("real_time_factor", 1.0, float, "",
                    "simulated seconds per wall-clock second; 0 = as fast as possible",
                    low=MIN_REAL_TIME_FACTOR, high=1000.0, off=0.0),
+     LIVE),
+    (ParameterSpec("publish_every", 1, int, "",
+                   "unpaced runs (real_time_factor 0) publish the sensors and /clock every "
+                   "k-th tick, so an as-fast-as-possible run is not capped by the cost of "
+                   "publishing; paced runs publish every tick", low=1,
+                   high=MAX_PUBLISH_EVERY),
      LIVE),
     (ParameterSpec("publish_clock", False, bool, "",
                    "publish /clock with the simulation time (stamps then start at 0); "

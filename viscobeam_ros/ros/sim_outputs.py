@@ -129,12 +129,30 @@ class SimulatorOutputs:
         return self._description_text
 
     def publish(self, system: ArmSystem, x: np.ndarray, u: np.ndarray, tick: int, sec: int,
-                nanosec: int) -> None:
-        """Publish every output of state ``x`` (tick ``tick``) with the stamp ``sec.nanosec``.
+                nanosec: int, sensors: bool = True) -> None:
+        """Publish every output of state ``x`` (tick ``tick``) with the stamp ``sec.nanosec``
+        (without the per-tick sensors and /clock unless ``sensors``: the node's
+        ``publish_every``; the visualisation keeps its own tick grid).
 
         Messages are reused (rclpy serialises them in ``publish``); a topic without any
         subscriber is skipped, which costs nothing observable and saves the serialisation.
         """
+        if sensors:
+            self._publish_sensors(system, x, u, sec, nanosec)
+        every = self._settings.visual_every
+        if every and tick % every == 0:
+            if self.marker.get_subscription_count():
+                self._publish_marker(system, x, sec, nanosec)
+            if self.robot_joints.get_subscription_count():
+                self._publish_robot_joints(system, x, sec, nanosec)
+        if sensors and self.clock is not None and self.clock.get_subscription_count():
+            clock = self._msg_clock
+            clock.clock.sec, clock.clock.nanosec = sec, nanosec
+            self.clock.publish(clock)
+
+    def _publish_sensors(self, system: ArmSystem, x: np.ndarray, u: np.ndarray, sec: int,
+                         nanosec: int) -> None:
+        """joint_states, tip deflection, current and the deflection profile."""
         lay = system.layout
         if self.joint.get_subscription_count():
             js = self._msg_joint
@@ -159,16 +177,6 @@ class SimulatorOutputs:
             profile.position = array.array("d", _ZERO_DOUBLE + x[lay.w].tobytes())
             profile.velocity = array.array("d", _ZERO_DOUBLE + x[lay.wdot].tobytes())
             self.profile.publish(profile)
-        every = self._settings.visual_every
-        if every and tick % every == 0:
-            if self.marker.get_subscription_count():
-                self._publish_marker(system, x, sec, nanosec)
-            if self.robot_joints.get_subscription_count():
-                self._publish_robot_joints(system, x, sec, nanosec)
-        if self.clock is not None and self.clock.get_subscription_count():
-            clock = self._msg_clock
-            clock.clock.sec, clock.clock.nanosec = sec, nanosec
-            self.clock.publish(clock)
 
     def _publish_marker(self, system: ArmSystem, x: np.ndarray, sec: int, nanosec: int) -> None:
         xs, ws = system.deflection_profile(x)

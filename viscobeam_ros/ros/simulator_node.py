@@ -547,13 +547,20 @@ class SimulationMixin:
         with self._lock:
             self._ticks = k + 1
             self._applied = (float(u[0]), float(u[1]))
-        self._publish(x, u, k + 1)
+        self._publish(x, u, k + 1, self._sensors_due(k + 1))
         return True
 
-    def _publish(self, x: np.ndarray, u: np.ndarray, tick: int) -> None:
-        """Publish every output of state ``x`` (tick ``tick``) with one stamp (state lock held)."""
+    def _sensors_due(self, tick: int) -> bool:
+        """Whether tick ``tick`` publishes the sensors: every tick when paced, every
+        ``publish_every``-th when unpaced."""
+        every = self._values["publish_every"]
+        return every == 1 or self._values["real_time_factor"] != 0.0 or tick % every == 0
+
+    def _publish(self, x: np.ndarray, u: np.ndarray, tick: int, sensors: bool = True) -> None:
+        """Publish the outputs of state ``x`` (tick ``tick``) with one stamp (state lock
+        held); ``sensors=False`` leaves out the per-tick sensors and /clock."""
         sec, nanosec = divmod(self.stamp_ns(tick), _NS)
-        self._out.publish(self._sim.system, x, u, tick, sec, nanosec)
+        self._out.publish(self._sim.system, x, u, tick, sec, nanosec, sensors)
 
     # -- diagnostics ------------------------------------------------------------------------
     def _on_diagnostics(self) -> None:
