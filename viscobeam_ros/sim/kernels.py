@@ -158,7 +158,7 @@ def scratch_size(ints: np.ndarray) -> int:
 FAST = {"reassoc", "contract"}
 
 
-@njit(cache=True, fastmath=FAST, inline="always")
+@njit(cache=True, fastmath=FAST)
 def _dot(a, ao, b, bo, n):
     total = 0.0
     for i in range(n):
@@ -198,7 +198,7 @@ def _cholesky_solve(fl, abo, bw, n, r, ro, out, oo):
         out[oo + i] = s / fl[diag + i]
 
 
-@njit(cache=True, fastmath=FAST, inline="always")
+@njit(cache=True, fastmath=FAST)
 def _mat_vec(fl, ao, rows, cols, v, vo, out, oo):
     """``out = a v`` for ``a`` (C order, shape ``(rows, cols)``) at ``fl[ao]``."""
     for i in range(rows):
@@ -209,7 +209,7 @@ def _mat_vec(fl, ao, rows, cols, v, vo, out, oo):
         out[oo + i] = total
 
 
-@njit(cache=True, fastmath=FAST, inline="always")
+@njit(cache=True, fastmath=FAST)
 def _quadratic(fl, fo, m, y, yo):
     """``y^T W y`` (``W``: ``m x m`` at ``fl[fo]``), as ``y . (W y)`` like the reference."""
     total = 0.0

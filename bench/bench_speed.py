@@ -1,0 +1,430 @@
+"""Speed of the compiled core (issue 13): end to end against MuJoCo, solve_ivp and main.
+
+Every comparison is measured in this run, each side the best of its repeats:
+
+* ``viscobeam simulate`` end to end (in a fresh process, timed around ``cli.main.main``
+  after one warm-up call, so the process start and the JIT load are excluded), this branch
+  against the same command of the branch's base commit (``git archive`` of
+  ``git merge-base HEAD main`` into a temporary directory, run with ``PYTHONPATH`` on it),
+  the MuJoCo virtual-link chain (``bench/mujoco_peer.py``, optional: ``pip install
+  mujoco``) and ``scipy.integrate.solve_ivp(Radau, rtol=1e-3)`` on ``ArmSystem.f``;
+* n = 4096: set-up time and memory, real-time factor;
+* ``simulate_batch`` against one ``simulate`` per arm;
+* the simulator node: CPU per tick at 1 kHz with every output subscribed, the unpaced
+  rate with and without a subscriber for ``publish_every`` 1, 10, 100, before (the base
+  commit) and after;
+* JIT compile and cached load times, node start-up to the first ``joint_states``;
+* a recorded run of 1e7 steps streamed to CSV: peak memory.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+import common
+
+#: Targets of the issue.
+TARGET_MUJOCO = 20.0           # x the MuJoCo chain's RTF, n = 8, dt = 1 ms, 60 s
+TARGET_RADAU = 200.0           # x solve_ivp(Radau, rtol=1e-3)
+TARGET_MAIN = 10.0             # x main's end-to-end RTF at n = 64 and 256
+TARGET_SETUP_4096 = 2.0        # s
+TARGET_MEMORY_4096 = 100e6     # bytes
+TARGET_RTF_4096 = 1.0
+TARGET_BATCH = 3.0             # x faster per arm than single compiled runs
+TARGET_NODE_START = 3.0        # s, process start to the first joint_states
+
+PULSE = ["--torque-pulse", "0.55,2"]
+#: (segments, simulated seconds of the end-to-end runs): the issue's 60 s at n = 8; the
+#: larger arms shorter, the same for both trees.
+END_TO_END = ((8, 60.0), (64, 20.0), (256, 10.0))
+QUICK_END_TO_END = ((8, 10.0), (64, 2.0), (256, 1.0))
+REPEATS = (3, 1)
+BATCH_ARMS = (1000, 50)
+BATCH_SECONDS = 5.0
+STREAM_STEPS = (10_000_000, 200_000)
+PUBLISH_EVERY = (1, 10, 100)
+
+#: The timing side of a subprocess: ``main(argv)`` after a warm-up call, best of repeats.
+_RUNNER = r"""
+import contextlib, io, json, sys, time
+from viscobeam_ros.cli.main import main
+argv, repeats, warm = json.loads(sys.argv[1]), int(sys.argv[2]), json.loads(sys.argv[3])
+with contextlib.redirect_stdout(io.StringIO()):
+    main(warm)
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter(); status = main(argv); times.append(time.perf_counter() - t)
+print(json.dumps({"times": times, "status": status}))
+"""
+
+
+@contextlib.contextmanager
+def base_tree():
+    """The package tree of the branch's base commit (main when the branch started)."""
+    commit = subprocess.run(["git", "merge-base", "HEAD", "main"], cwd=common.REPO_ROOT,
+                            capture_output=True, text=True, check=True).stdout.strip()
+    directory = Path(tempfile.mkdtemp(prefix="viscobeam-main-"))
+    try:
+        archive = subprocess.run(["git", "archive", commit], cwd=common.REPO_ROOT,
+                                 capture_output=True, check=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(directory)], input=archive, check=True)
+        yield directory, commit[:10]
+    finally:
+        shutil.rmtree(directory, ignore_errors=True)
+
+
+def _env(tree: Path, **extra: str) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(tree), **extra)
+    return env
+
+
+def cli_seconds(tree: Path, argv: list[str], repeats: int) -> float:
+    """Best wall time of ``viscobeam ARGV`` in a process on ``tree`` (warm), s."""
+    warm = argv[:argv.index("--duration")] + ["--duration", "0.01"]
+    with tempfile.TemporaryDirectory() as tmp:
+        out = subprocess.run([sys.executable, "-c", _RUNNER, json.dumps(argv), str(repeats),
+                              json.dumps(warm)], env=_env(tree), cwd=tmp,
+                             capture_output=True, text=True, timeout=3600)
+    if out.returncode != 0:
+        raise RuntimeError(f"viscobeam {' '.join(argv)} failed: {out.stderr[-500:]}")
+    return min(json.loads(out.stdout.splitlines()[-1])["times"])
+
+
+def radau_rtf(seconds: float) -> float:
+    """RTF of ``solve_ivp(Radau, rtol=1e-3)`` on the Table 1 arm's ``f`` (torque pulse,
+    split at the switch), output on the 1 ms grid."""
+    from scipy.integrate import solve_ivp
+
+    from viscobeam_ros.model.parameters import ArmParameters
+    from viscobeam_ros.model.system import ArmSystem
+    system = ArmSystem(ArmParameters(), "torque")
+    x0 = system.rest_state()
+    start = time.perf_counter()
+    for t0, t1, torque in ((0.0, 2.0, 0.55), (2.0, seconds, 0.0)):
+        u = np.array([torque])
+        grid = np.arange(round(t0 * 1000), round(t1 * 1000) + 1) * 1e-3
+        sol = solve_ivp(lambda t, x: system.f(t, x, u), (t0, t1), x0, method="Radau",
+                        rtol=1e-3, t_eval=grid)
+        x0 = sol.y[:, -1]
+    return seconds / (time.perf_counter() - start)
+
+
+def mujoco_rtf(quick: bool) -> tuple[float, float, str]:
+    """The MuJoCo chain's RTF at its stable step (implicitfast, per-step loop), the step,
+    and the version; NaN without mujoco."""
+    import mujoco_peer as peer
+    if not peer.MUJOCO_AVAILABLE:
+        return math.nan, math.nan, "not installed"
+    import mujoco
+    dt = peer.aligned_step(peer.stable_step(8, "implicitfast"))
+    model = peer.build_model(8, integrator="implicitfast")
+    rtf = peer.real_time_factor(model, dt, duration=10.0 if quick else 60.0,
+                                repeats=REPEATS[quick])
+    return rtf, dt, mujoco.__version__
+
+
+_LARGE = r"""
+import json, sys, time, tracemalloc
+import numpy as np
+from viscobeam_ros.model.parameters import ArmParameters
+from viscobeam_ros.model.system import ArmSystem
+from viscobeam_ros.sim.signals import TorquePulse
+from viscobeam_ros.sim.simulator import Simulator, simulate
+n, seconds = int(sys.argv[1]), float(sys.argv[2])
+params = ArmParameters().with_values({"beam.segments": n})
+simulate(ArmSystem(ArmParameters().with_values({"beam.segments": 8}), "torque"),
+         TorquePulse(0.55, 2.0), 0.01, 1e-3)                 # loads the JIT cache
+tracemalloc.start()
+start = time.perf_counter()
+sim = Simulator(ArmSystem(params, "torque"), 1e-3, track_energy=True)
+setup = time.perf_counter() - start
+peak = tracemalloc.get_traced_memory()[1]
+tracemalloc.stop()
+start = time.perf_counter()
+simulate(ArmSystem(params, "torque"), TorquePulse(0.55, 2.0), seconds, 1e-3)
+wall = time.perf_counter() - start
+print(json.dumps({"setup": setup, "peak": peak, "rtf": seconds / wall}))
+"""
+
+
+def large_arm(tree: Path, n: int, seconds: float) -> dict:
+    out = subprocess.run([sys.executable, "-c", _LARGE, str(n), str(seconds)],
+                         env=_env(tree), capture_output=True, text=True, timeout=3600)
+    if out.returncode != 0:
+        raise RuntimeError(out.stderr[-500:])
+    return json.loads(out.stdout.splitlines()[-1])
+
+
+def batch(arms: int) -> dict:
+    """``simulate_batch`` against a loop of ``simulate``: arms of one parameter set with
+    random pulse amplitudes (Monte Carlo over the input) and arms of random damping."""
+    from viscobeam_ros.model.parameters import ArmParameters
+    from viscobeam_ros.model.system import ArmSystem
+    from viscobeam_ros.sim.signals import TorquePulse
+    from viscobeam_ros.sim.simulator import simulate, simulate_batch
+    rng = np.random.default_rng(13)
+    base = ArmParameters()
+    cases = {
+        "one parameter set, random pulse amplitudes":
+            ([base] * arms, [TorquePulse(float(a), 2.0) for a in rng.uniform(0.1, 1, arms)]),
+        "random eta (one set-up per arm)":
+            ([base.with_values({"beam.viscosity": float(v)})
+              for v in rng.uniform(20.0, 50.0, arms)], [TorquePulse(0.55, 2.0)] * arms),
+    }
+    simulate_batch([base], TorquePulse(0.55, 2.0), 0.01, 1e-3)      # JIT load
+    rows = {}
+    for name, (params, signals) in cases.items():
+        start = time.perf_counter()
+        together = simulate_batch(params, signals, BATCH_SECONDS, 1e-3)
+        t_batch = time.perf_counter() - start
+        start = time.perf_counter()
+        single = [simulate(ArmSystem(p, s.drive), s, BATCH_SECONDS, 1e-3)
+                  for p, s in zip(params, signals)]
+        t_single = time.perf_counter() - start
+        same = all(np.array_equal(a.data, b.data) for a, b in zip(together, single))
+        rows[name] = (t_batch / arms, t_single / arms, same)
+    return rows
+
+
+def stream_memory(steps: int) -> tuple[float, float, float]:
+    """Peak RSS (bytes) and wall time of ``viscobeam simulate`` of ``steps`` steps with
+    ``--output`` in a child process, and the CSV's size."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "run.csv"
+        argv = [sys.executable, "-m", "viscobeam_ros.cli.main", "simulate", *PULSE,
+                "--duration", f"{steps * 1e-3:g}", "--output", str(out)]
+        start = time.perf_counter()
+        subprocess.run(argv, env=_env(common.REPO_ROOT), capture_output=True, check=True,
+                       timeout=7200)
+        wall = time.perf_counter() - start
+        size = out.stat().st_size
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024
+    return peak, wall, size
+
+
+_JIT = r"""
+import json, time
+start = time.perf_counter()
+from viscobeam_ros.model.parameters import ArmParameters
+from viscobeam_ros.model.system import ArmSystem
+from viscobeam_ros.sim.signals import TorquePulse
+from viscobeam_ros.sim.simulator import Simulator, simulate
+imported = time.perf_counter()
+system = ArmSystem(ArmParameters(), "torque")
+simulate(system, TorquePulse(0.55, 2.0), 0.01, 1e-3)
+ran = time.perf_counter()
+Simulator(system, 1e-3).step([0.1])
+stepped = time.perf_counter()
+print(json.dumps({"import": imported - start, "run": ran - imported, "step": stepped - ran}))
+"""
+
+
+def jit_times() -> dict:
+    """First-call times of the recorded loop and of the single step, with an empty cache
+    (compiling) and with the cache of the first process (loading)."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = _env(common.REPO_ROOT, NUMBA_CACHE_DIR=cache)
+        result = {}
+        for label in ("cold", "warm"):
+            out = subprocess.run([sys.executable, "-c", _JIT], env=env, capture_output=True,
+                                 text=True, check=True, timeout=1800)
+            result[label] = json.loads(out.stdout.splitlines()[-1])
+    return result
+
+
+def _node_env(tree: Path, domain: int, **extra: str) -> dict:
+    return _env(tree, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain),
+                **extra)
+
+
+def node_startup(domain: int) -> dict:
+    """Process start to the first joint_states of a stepped tick (stamp > 0 with
+    ``publish_clock``; the node publishes its start state before it steps), cache cold and
+    warm, s."""
+    import bench_node as bn
+    os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain))
+    result = {}
+    with tempfile.TemporaryDirectory() as cache:
+        for label in ("cold", "warm"):
+            env = _node_env(common.REPO_ROOT, domain, NUMBA_CACHE_DIR=cache)
+            with bn._probe(domain, ("joint_states",)) as probe:
+                start = time.monotonic()
+                with bn._simulator(env, rate_hz=1000, publish_clock=True,
+                                   **{"beam.segments": 8}):
+                    ok = probe.spin_until(lambda: any(probe.stamps), 120.0)
+                    result[label] = time.monotonic() - start if ok else math.nan
+    return result
+
+
+def node_rates(tree: Path, domain: int, quick: bool, publish_every: bool) -> dict:
+    """CPU per tick at 1 kHz (every output subscribed) and unpaced RTFs."""
+    import bench_node as bn
+    os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain))
+    env = _node_env(tree, domain)
+    base = {"rate_hz": 1000, "beam.segments": 8, "command_timeout": 0.0}
+    result = {}
+    with bn._simulator(env, marker_rate_hz=30.0, **base) as proc:
+        with bn._probe(domain, bn.ALL_OUTPUTS) as probe:
+            paced = bn._paced(probe, proc, 5.0 if quick else 20.0)
+    result["cpu_per_tick"] = paced["cpu"] / paced["tick_rate"]
+    seconds = 3.0 if quick else 8.0
+    for k in (PUBLISH_EVERY if publish_every else (1,)):
+        extra = {"publish_every": k} if publish_every else {}
+        for name, outputs in (("no subscriber", ()),
+                              ("joint_states subscribed", ("joint_states",))):
+            with bn._probe(domain, outputs) as probe, \
+                    bn._simulator(env, real_time_factor=0.0, **base, **extra):
+                result[(k, name)] = bn._unpaced(probe, seconds)["rtf_node"]
+    return result
+
+
+def structure(quick: bool) -> list[tuple]:
+    """Compiled step (no recording) per integrator at n <= 64: us per step."""
+    from viscobeam_ros.model.parameters import ArmParameters
+    from viscobeam_ros.model.system import ArmSystem
+    from viscobeam_ros.sim import kernels
+    from viscobeam_ros.sim.signals import sample_inputs, TorquePulse
+    from viscobeam_ros.sim.simulator import Simulator
+    rows = []
+    steps = 5000 if quick else 30000
+    inputs = sample_inputs(TorquePulse(0.55, 2.0), np.arange(steps + 1) * 1e-3, 1e-3)
+    for n in (8, 16, 32, 64):
+        system = ArmSystem(ArmParameters().with_values({"beam.segments": n}), "torque")
+        cells = [n]
+        for integrator, solver in (("exponential", "dense"), ("midpoint", "dense"),
+                                   ("midpoint", "banded")):
+            sim = Simulator(system, 1e-3, integrator, track_energy=True)
+            if sim.stepper.solver != solver:
+                sim.stepper = type(sim.stepper)(system, 1e-3, solver=solver)
+                sim.stepper.enable_energy_ledger()
+            c = sim.stepper._compiled
+            best = math.inf
+            for _ in range(3):
+                x = system.rest_state()
+                data = np.empty((steps + 1, 11))
+                start = time.perf_counter()
+                kernels.run(c.ints, c.floats, c.mem, c.counts, x, inputs, steps, 0, data,
+                            np.empty((0, x.size)), c.buf)
+                best = min(best, time.perf_counter() - start)
+            cells.append(f"{best / steps * 1e6:.2f}")
+        rows.append(tuple(cells))
+    return rows
+
+
+def run(quick: bool = False) -> str:
+    q = int(quick)
+    load = [os.getloadavg()[0]]
+    lines = ["## Speed of the compiled core (`bench/bench_speed.py`)", ""]
+    domain = 201 + os.getpid() % 31
+    with base_tree() as (main_tree, commit):
+        e2e = {}
+        for n, seconds in (QUICK_END_TO_END if quick else END_TO_END):
+            argv = ["simulate", *PULSE, "--duration", f"{seconds:g}",
+                    "--set", f"beam.segments={n}"]
+            e2e[n] = {tree: seconds / cli_seconds(path, argv, REPEATS[q])
+                      for tree, path in (("branch", common.REPO_ROOT), ("main", main_tree))}
+            with tempfile.TemporaryDirectory() as tmp:
+                csv = argv + ["--output", str(Path(tmp) / "run.csv")]
+                e2e[n]["branch csv"] = seconds / cli_seconds(common.REPO_ROOT, csv, REPEATS[q])
+        n8_seconds = (QUICK_END_TO_END if quick else END_TO_END)[0][1]
+        radau = radau_rtf(min(n8_seconds, 10.0 if quick else 60.0))
+        mj, mj_dt, mj_version = mujoco_rtf(quick)
+        large = large_arm(common.REPO_ROOT, 4096, 0.5 if quick else 2.0)
+        nodes = {"main": node_rates(main_tree, domain, quick, False),
+                 "branch": node_rates(common.REPO_ROOT, domain, quick, True)}
+    startup = node_startup(domain)
+    batches = batch(BATCH_ARMS[q])
+    jit = jit_times()
+    structures = structure(quick)
+    peak, stream_wall, stream_size = stream_memory(STREAM_STEPS[q])
+    load.append(os.getloadavg()[0])
+
+    def verdict(ok: bool) -> str:
+        return "**met**" if ok else "**missed**"
+
+    rtf8 = e2e[8]["branch"]
+    lines += [
+        f"Base commit for \"today's\": `{commit}` (`git merge-base HEAD main`), its tree "
+        "unpacked by `git archive` and run with `PYTHONPATH` on it, in the same venv. "
+        "End to end = `cli.main.main(argv)` of `viscobeam simulate --torque-pulse 0.55,2` "
+        "in a fresh process after one 10 ms warm-up call (the process start and the JIT "
+        f"load excluded), best of {REPEATS[q]}; dt = 1 ms, Table 1 arm (drive torque, the "
+        f"integrator `auto`). Load average {load[0]:.2f} -> {load[1]:.2f} on "
+        f"{os.cpu_count()} shared cores: best-of numbers, ratios within this run.", "",
+        common.table(("n", "simulated s", "RTF branch", "RTF branch, with CSV", "RTF main",
+                      "branch / main"),
+                     [(n, f"{s:g}", f"{e2e[n]['branch']:.0f}", f"{e2e[n]['branch csv']:.0f}",
+                       f"{e2e[n]['main']:.1f}", f"{e2e[n]['branch'] / e2e[n]['main']:.1f}x")
+                      for n, s in (QUICK_END_TO_END if quick else END_TO_END)]), "",
+        common.table(("baseline (n = 8)", "RTF", "branch / baseline", "target", "verdict"), [
+            (f"MuJoCo {mj_version} chain, implicitfast at its stable step "
+             f"{mj_dt:.4g} s, per-step loop", f"{mj:.1f}",
+             f"{rtf8 / mj:.1f}x" if mj == mj else "n/a", f">= {TARGET_MUJOCO:g}x",
+             verdict(rtf8 / mj >= TARGET_MUJOCO) if mj == mj else "not measured"),
+            ("solve_ivp(Radau, rtol=1e-3) on ArmSystem.f, 1 ms output", f"{radau:.2f}",
+             f"{rtf8 / radau:.0f}x", f">= {TARGET_RADAU:g}x",
+             verdict(rtf8 / radau >= TARGET_RADAU)),
+            ("main, n = 64", f"{e2e[64]['main']:.1f}",
+             f"{e2e[64]['branch'] / e2e[64]['main']:.1f}x", f">= {TARGET_MAIN:g}x",
+             verdict(e2e[64]['branch'] / e2e[64]['main'] >= TARGET_MAIN)),
+            ("main, n = 256", f"{e2e[256]['main']:.1f}",
+             f"{e2e[256]['branch'] / e2e[256]['main']:.1f}x", f">= {TARGET_MAIN:g}x",
+             verdict(e2e[256]['branch'] / e2e[256]['main'] >= TARGET_MAIN))]), "",
+        f"n = 4096 (a fresh process, JIT loaded): set-up (`Simulator`) {large['setup']:.3f} s "
+        f"(target <= {TARGET_SETUP_4096:g} s: {verdict(large['setup'] <= TARGET_SETUP_4096)}),"
+        f" peak traced memory {large['peak'] / 1e6:.1f} MB (target < 100 MB: "
+        f"{verdict(large['peak'] < TARGET_MEMORY_4096)}), RTF {large['rtf']:.2f} at dt = "
+        f"1 ms (target >= 1: {verdict(large['rtf'] >= TARGET_RTF_4096)}).", ""]
+    lines += ["Batched (`simulate_batch`, n = 8, 5 s each, "
+              f"{BATCH_ARMS[q]} arms) against one `simulate` per arm, per arm:", "",
+              common.table(("arms", "batch, ms/arm", "single, ms/arm", "ratio",
+                            "bitwise equal", f"target >= {TARGET_BATCH:g}x"),
+                           [(name, f"{b * 1e3:.2f}", f"{s * 1e3:.2f}", f"{s / b:.2f}x",
+                             str(same), verdict(s / b >= TARGET_BATCH))
+                            for name, (b, s, same) in batches.items()]), ""]
+    node_rows = [("CPU per tick at 1 kHz, every output subscribed",
+                  f"{nodes['main']['cpu_per_tick'] * 1e6:.0f} us",
+                  f"{nodes['branch']['cpu_per_tick'] * 1e6:.0f} us")]
+    for name in ("no subscriber", "joint_states subscribed"):
+        node_rows.append((f"unpaced RTF, {name}, publish_every 1",
+                          f"{nodes['main'][(1, name)]:.0f}",
+                          f"{nodes['branch'][(1, name)]:.0f}"))
+        for k in PUBLISH_EVERY[1:]:
+            node_rows.append((f"unpaced RTF, {name}, publish_every {k}", "n/a",
+                              f"{nodes['branch'][(k, name)]:.0f}"))
+    lines += ["Simulator node (n = 8; CPU from /proc over the run, unpaced RTF from the "
+              "node's diagnostics):", "",
+              common.table(("", "main (before)", "branch (after)"), node_rows, align="lrr"),
+              "",
+              f"Node start-up, process start to the first joint_states: cache cold "
+              f"{startup['cold']:.2f} s, warm {startup['warm']:.2f} s (target <= "
+              f"{TARGET_NODE_START:g} s: warm {verdict(startup['warm'] <= TARGET_NODE_START)}"
+              f", cold {verdict(startup['cold'] <= TARGET_NODE_START)}).", "",
+              "JIT (numba `cache=True`; an empty `NUMBA_CACHE_DIR`, then the same cache in a "
+              "second process): " + "; ".join(
+                  f"{label}: import {t['import']:.2f} s, first recorded run {t['run']:.2f} s, "
+                  f"first single step {t['step']:.2f} s" for label, t in jit.items()) + ".",
+              "",
+              "Compiled step at n <= 64 (recorded loop, us per step; torque drive):", "",
+              common.table(("n", "exponential (dense)", "midpoint (dense)",
+                            "midpoint (banded)"), structures), "",
+              f"Streamed CSV: {STREAM_STEPS[q]:.0e} steps with `--output` in "
+              f"{stream_wall:.1f} s, peak RSS {peak / 1e6:.0f} MB for a "
+              f"{stream_size / 1e9:.2f} GB file.", ""]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    print(run("--quick" in sys.argv))
