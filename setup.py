@@ -63,6 +63,9 @@ setup(
                  "mcap-ros2-support", "hypothesis>=6",
                  # ROS's own URDF parser (urdf_parser_py), to check the robot model
                  "urdfdom-py"],
+        # the optional MuJoCo baseline of bench/bench_speed.py (bench/mujoco_peer.py; the
+        # measured version, MuJoCo 4 renamed parts of its API)
+        "bench": ["mujoco>=4.0.1,<5"],
     },
     zip_safe=True,
     maintainer="viscobeam_ros maintainers",
