@@ -2,5 +2,6 @@
 
 Public API: :mod:`.signals` (``TorquePulse``, ``VoltageSquare``, ``VoltageTable``,
 ``SpinUpProfile``), :func:`.integrators.make_stepper`, :class:`.simulator.Simulator` and
-:func:`.simulator.simulate`.  Integrators: docs/model.md.
+:func:`.simulator.simulate` (``simulate_stream``, ``simulate_batch``); the compiled core is
+:mod:`.kernels`.  Integrators: docs/model.md.
 """

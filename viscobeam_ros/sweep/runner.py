@@ -22,7 +22,7 @@ from ..io.tables import write_table
 from ..model.parameters import ArmParameters
 from ..model.system import ArmSystem
 from ..sim.integrators import IntegrationError
-from ..sim.simulator import SimulationResult, simulate
+from ..sim.simulator import SimulationResult, simulate_batch
 
 #: Metric columns of a row: name -> (unit, definition).  Order of the result file.
 METRICS = {
@@ -105,10 +105,8 @@ class RunPlan:
 def run_batch(points: Sequence[Point], plan: RunPlan) -> list[dict]:
     """Run a batch of points; one row (dict) per point, in the points' order.
 
-    This is the one function a sweep task calls, and the single place where the core's
-    batched stepping takes over once it exists: the open-loop runs of a batch go through
-    :func:`_simulate_all`, today one :func:`~viscobeam_ros.sim.simulator.simulate` call per
-    system.
+    This is the one function a sweep task calls: the open-loop runs of a batch go through
+    :func:`_simulate_all`, one batched compiled call.
 
     A failed run (bad parameter combination, failed design, divergence) gives a row with
     its ``error`` text and ``nan`` metrics; it never stops the batch.
@@ -154,25 +152,16 @@ def _build(point: Point, plan: RunPlan):
 
 def _simulate_all(systems: Sequence[ArmSystem],
                   plan: RunPlan) -> list[SimulationResult | Exception]:
-    """The open-loop runs of one batch, each result or the exception that ended it.
-
-    Swap point for the batched core (``simulate_batch(systems, signals, duration, dt)`` of
-    :mod:`viscobeam_ros.sim.simulator`, which runs arms of one ``n`` in one call with the
-    results of one-by-one runs): group ``systems`` by ``params.beam.segments``, call it once
-    per group with ``[plan.signal] * len(group)``, and map a diverged arm to its
-    :class:`IntegrationError`.
-    """
-    results: list[SimulationResult | Exception] = []
-    for system in systems:
-        try:
-            # a diverging run overflows in the energy book-keeping a few steps before the
-            # integrator raises IntegrationError (as in ``viscobeam simulate``)
-            with np.errstate(over="ignore", invalid="ignore"):
-                results.append(simulate(system, plan.signal, plan.steps * plan.dt, plan.dt,
-                                        plan.integrator))
-        except Exception as exc:  # noqa: BLE001 - the run's result is its failure
-            results.append(exc)
-    return results
+    """The open-loop runs of one batch, each result or the exception that ended it: one
+    :func:`~viscobeam_ros.sim.simulator.simulate_batch` call (it groups the arms by state
+    layout, runs each group in one compiled call and gives every arm the result of its own
+    :func:`~viscobeam_ros.sim.simulator.simulate`, bit for bit; a diverged arm is its
+    :class:`IntegrationError`)."""
+    # a diverging run overflows in the energy book-keeping a few steps before the
+    # integrator raises IntegrationError (as in ``viscobeam simulate``)
+    with np.errstate(over="ignore", invalid="ignore"):
+        return simulate_batch(systems, plan.signal, plan.steps * plan.dt, plan.dt,
+                              plan.integrator)
 
 
 def _closed_loop(system: ArmSystem, controller, plan: RunPlan):
