@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.integrate import solve_ivp
 
 
 from viscobeam_ros.cli import main as cli
@@ -18,7 +19,7 @@ from viscobeam_ros.control.design import (CONTROLLERS, DEFAULT_VOLTAGE_LIMIT, LQ
                                           Measurement, PDDesign)
 from viscobeam_ros.io.config import load_config, read_yaml_text, render_config_yaml
 from viscobeam_ros.model.parameters import ArmParameters, ParameterError
-from viscobeam_ros.model.statespace import discretize, linearize, modal_summary
+from viscobeam_ros.model.statespace import linearize, modal_summary
 from viscobeam_ros.model.system import ArmSystem
 from viscobeam_ros.sim.simulator import Simulator
 
@@ -126,12 +127,22 @@ def test_make_controller_rejects_unknown_kind():
 
 
 # -- LQG design ----------------------------------------------------------------------------
-def test_lqg_loops_are_stable_and_reuse_the_core_model(soft):
+def test_lqg_loops_are_stable_and_its_model_is_the_zero_order_hold(soft):
     ctrl = LQGController(soft)
     system = ArmSystem(soft)
-    expected = discretize(
-        linearize(system, outputs=("theta", "tip_deflection", "omega")), 0.01)
-    np.testing.assert_array_equal(ctrl.model.A, expected.A)
+    # independent of the matrix exponential: integrate the continuous linearisation over one
+    # sample period from a few states (and with a held unit voltage) with DOP853 at rtol 1e-12
+    # and compare with the design model's Ad x0 + Bd u (rtol 1e-8: 1e4 x the integrator's)
+    continuous = linearize(system, outputs=("theta", "tip_deflection", "omega"))
+    a_c, b_c = np.asarray(continuous.A), np.asarray(continuous.B)
+    period = ctrl.period
+    rng = np.random.default_rng(7)
+    for x0 in rng.normal(scale=1e-2, size=(3, a_c.shape[0])):
+        u = np.array([1.0, 0.0])
+        sol = solve_ivp(lambda t, x: a_c @ x + b_c @ u, (0.0, period), x0, method="DOP853",
+                        rtol=1e-12, atol=1e-15)
+        held = np.asarray(ctrl.model.A) @ x0 + np.asarray(ctrl.model.B) @ u
+        np.testing.assert_allclose(held, sol.y[:, -1], rtol=1e-8, atol=1e-12)
     assert np.all(ctrl.closed_loop_eigenvalues().real < 0)
     assert np.all(ctrl.estimator_eigenvalues().real < 0)
     assert ctrl.gain.shape == (system.layout.size,)
@@ -194,10 +205,18 @@ def test_lqg_catches_up_over_skipped_samples(soft):
     # a: sample at 0.01 s with the same (unchanged) measurement, then 0.02 s
     a.update(0.01, m0)
     skipped = a.state_estimate
-    # b: the 0.01 s call is skipped: its estimate is propagated with the held voltage
-    b.update(0.02, m0)
+    # b: the 0.01 s call is skipped: its estimate is propagated once over the missed period
+    # with the voltage it held, then updated as at any sample (the filter's equations)
+    prior = b.state_estimate
+    a_d, b_v = np.asarray(b.model.A), np.asarray(b.model.B)[:, 0]
+    propagated = a_d @ prior + b_v * v
+    y = m0.vector(b.outputs)
+    post = propagated + b.estimator_gain @ (y - np.asarray(b.model.C) @ propagated)
+    voltage = b.update(0.02, m0)
     assert b.missed_periods == 1
-    assert not np.allclose(skipped, b.state_estimate)
+    np.testing.assert_allclose(b.state_estimate, a_d @ post + b_v * voltage, rtol=1e-12,
+                               atol=1e-15)
+    assert np.max(np.abs(b.state_estimate - skipped)) > 1e-9   # a's path is a different one
 
 
 # -- PD / PID ------------------------------------------------------------------------------

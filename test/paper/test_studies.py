@@ -34,7 +34,6 @@ from viscobeam_ros.paper.spinup import (_cantilever_modes, growth_rate, kane_con
                                         spinup_tip)
 from viscobeam_ros.paper.validation import (VALIDATION_CASES, rotating_frequencies, unstable_root,
                                             validation_rows)
-from viscobeam_ros.sim.integrators import explicit_stability_limit
 
 DOCS = Path(__file__).resolve().parents[2] / "docs"
 
@@ -58,7 +57,8 @@ def test_fig6_default_integrator_is_bounded_for_every_eta(fig6):
     # damped cases sit at the quasi-static value at t = 2 s (notes: -8.9e-5 m at eta = 35)
     damped = etas >= 35.0
     np.testing.assert_allclose(tip[damped], -8.89e-5, rtol=0.01)
-    assert fig6.summary["midpoint bounded at every eta"] == "True"
+    # the summary's verdict says what the columns show (it is printed by reproduce)
+    assert fig6.summary["midpoint bounded at every eta"] == str(bool(np.all(peak < 1e-2)))
 
 
 def test_fig6_explicit_scheme_diverges_above_its_limit_only(fig6):
@@ -78,12 +78,32 @@ def test_fig6_explicit_scheme_diverges_above_its_limit_only(fig6):
     assert tip_exp[k] == pytest.approx(tip_mid[k], rel=2e-3)
 
 
+def _spectral_radius(omega, zeta, h):
+    """Largest |eigenvalue| of one lagged-damping central-difference step of the mode
+    q'' + 2 zeta omega q' + omega^2 q = 0: v+ = v + h (-omega^2 q - 2 zeta omega v),
+    q+ = q + h v+ (the scheme of the paper, written out for one mode)."""
+    step_v = np.array([[1.0, 0.0], [-h * omega ** 2, 1.0 - 2.0 * h * zeta * omega]])
+    step_q = np.array([[1.0, h], [0.0, 1.0]])
+    return float(np.abs(np.linalg.eigvals(step_q @ step_v)).max())
+
+
 def test_explicit_step_is_the_limit_at_eta_35():
     dt, eta_limit = explicit_step_for_eta(35.0)
     assert FIG6_TIME / dt == pytest.approx(round(FIG6_TIME / dt), abs=1e-9)
     assert dt == pytest.approx(1.8e-4, rel=0.02)             # notes 7: dt ~ 1.8e-4 s
-    assert explicit_stability_limit(arm("torque", eta_limit)) == pytest.approx(dt,
-                                                                               rel=1e-9)
+    # Independently of the closed-form limit the code uses: the amplification matrix of the
+    # stiffest mode (its frequency from the undamped eigenproblem; zeta = eta omega / 2E)
+    # has spectral radius 1 at this step at eta_limit, below 1 just below, above 1 just above.
+    beam = arm("torque", eta_limit).beam
+    size = beam.n + 1
+    stiff = np.zeros((size, size))
+    stiff[1:, 1:] = beam.stiffness.dense()
+    mass = beam.mass_matrix(np.zeros(beam.n))
+    omega = float(np.sqrt(np.max(np.linalg.eigvals(np.linalg.solve(mass, stiff)).real)))
+    youngs = arm("torque").params.beam.youngs_modulus
+    for eta, stable in ((eta_limit * (1 - 1e-3), True), (eta_limit * (1 + 1e-3), False)):
+        rho = _spectral_radius(omega, 0.5 * eta / youngs * omega, dt)
+        assert (rho <= 1.0 + 1e-12) is stable, (eta, rho)
 
 
 def test_explicit_run_near_the_limit():
