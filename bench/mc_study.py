@@ -1,11 +1,11 @@
 """The Monte Carlo example of docs/studies.md: measured, its table and figure regenerated.
 
-LQG designed on the nominal soft arm (config/soft_arm.yaml), a 1 rad rest-to-rest manoeuvre
-of 4 s, 1,000 Latin-hypercube samples with +-20 % uniform uncertainty on the beam stiffness
-(Young's modulus), the motor constant and -- once the model has it (``payload.mass``) -- the
-payload, and the pass rate against ``settling_time<=2`` and ``tip_rms<=5e-5`` (residual
-window t >= 2 s).  Uncertain keys that the model does not have are left out and the table
-says so; rerun this script when they exist::
+LQG designed on the nominal soft arm (config/soft_arm.yaml) carrying a 50 g tip payload (the
+study's nominal: a sensor and its mount at the tip of the strip), a 1 rad rest-to-rest
+manoeuvre recorded for 6 s, 1,000 Latin-hypercube samples with +-20 % uniform uncertainty on
+the beam stiffness (Young's modulus), the payload and the motor constant, and the pass rate
+against ``settling_time<=2.5`` and ``tip_rms<=5e-5`` (residual window t >= 3 s).  An uncertain key the
+model does not have, or whose nominal is zero, is left out and the table says so::
 
     python bench/mc_study.py            # 1,000 runs, writes docs/figures/mc_lqg.png and
                                         # the table between the markers of docs/studies.md
@@ -32,14 +32,17 @@ from viscobeam_ros.sweep.output import parse_spec_line, read_results
 UNCERTAIN = ("beam.youngs_modulus", "payload.mass", "motor.torque_constant")
 #: Relative half-width of the uniform uncertainty.
 UNCERTAINTY = 0.2
-#: Pass conditions (docs/studies.md): settled within 2 s, residual RMS at most 0.05 mm
-#: (about three times the nominal LQG's 0.0154 mm of docs/control.md).
-SPECS = ("settling_time<=2", "tip_rms<=5e-5")
-#: The manoeuvre of docs/control.md.
-MANOEUVRE = ["--controller", "lqg", "--target", "1", "--duration", "4", "--residual-from", "2"]
+#: Pass conditions (docs/studies.md): settled within 2.5 s, residual RMS at most 0.05 mm
+#: (the nominal arm with its payload: 1.80 s and 0.0206 mm).
+SPECS = ("settling_time<=2.5", "tip_rms<=5e-5")
+#: The manoeuvre of docs/control.md, recorded longer: the 50 g payload slows the settling
+#: to 1.8 s, so the residual window starts at 3 s.
+MANOEUVRE = ["--controller", "lqg", "--target", "1", "--duration", "6", "--residual-from", "3"]
 SEED = 1
-#: The nominal model, as the docs name it.
+#: The nominal model, as the docs name it, and what the study sets on top of it: a 50 g tip
+#: payload (23 % of the strip's 0.173 kg, so that its uncertainty matters).
 CONFIG_NAME = "config/soft_arm.yaml"
+NOMINAL = ("payload.mass=0.05",)
 FIGURE = common.REPO_ROOT / "docs" / "figures" / "mc_lqg.png"
 DOC = common.REPO_ROOT / "docs" / "studies.md"
 BEGIN, END = "<!-- mc-study:begin -->", "<!-- mc-study:end -->"
@@ -60,11 +63,12 @@ def varies(nominal: dict) -> tuple[list[str], list[str]]:
 
 def measure(runs: int, figure: Path) -> str:
     config = find_config("soft_arm.yaml")
-    nominal = load_config(config).to_flat()
+    nominal = load_config(config, NOMINAL).to_flat()
     vary, missing = varies(nominal)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "mc.parquet"
-        argv = ["sweep", "--config", str(config), *MANOEUVRE, *vary, "--samples", str(runs),
+        argv = ["sweep", "--config", str(config), *sum((["--set", s] for s in NOMINAL), []),
+                *MANOEUVRE, *vary, "--samples", str(runs),
                 "--lhs", "--seed", str(SEED), *sum((["--spec", s] for s in SPECS), []),
                 "--output", str(out), "--plot", str(figure)]
         start = time.perf_counter()
