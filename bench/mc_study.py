@@ -4,8 +4,9 @@ LQG designed on the nominal soft arm (config/soft_arm.yaml) carrying a 50 g tip 
 study's nominal: a sensor and its mount at the tip of the strip), a 1 rad rest-to-rest
 manoeuvre recorded for 6 s, 1,000 Latin-hypercube samples with +-20 % uniform uncertainty on
 the beam stiffness (Young's modulus), the payload and the motor constant, and the pass rate
-against ``settling_time<=2.5`` and ``tip_rms<=5e-5`` (residual window t >= 3 s).  An uncertain key the
-model does not have, or whose nominal is zero, is left out and the table says so::
+against ``settling_time<=2.5`` and ``tip_rms<=5e-5`` (residual window t >= 3 s).  An
+uncertain key the model does not have, or whose nominal is zero, is left out and the table
+says so::
 
     python bench/mc_study.py            # 1,000 runs, writes docs/figures/mc_lqg.png and
                                         # the table between the markers of docs/studies.md
