@@ -14,7 +14,8 @@ from viscobeam_ros.model.parameters import ArmParameters
 from viscobeam_ros.paper import extensions as ext
 from viscobeam_ros.paper.common import CANTILEVER_ROOTS, FREE_HUB_ROOT, QUICK
 from viscobeam_ros.paper.continuum import ContinuumArm, frequencies, two_inertia_frequency
-from viscobeam_ros.paper.validation import TIP_MASS_TABLE, validation_rows
+from viscobeam_ros.paper.validation import validation_rows
+from viscobeam_ros.paper.validation_extensions import TIP_MASS_TABLE
 
 
 def test_cantilever_and_free_hub_roots_are_the_published_ones():

@@ -184,3 +184,71 @@ def oscillation_amplitude(t: np.ndarray, y: np.ndarray, start: float, stop: floa
     """Half the peak-to-peak of ``y`` on ``[start, stop]``."""
     window = (t >= start) & (t <= stop)
     return 0.5 * float(np.ptp(y[window])) if np.any(window) else math.nan
+
+
+# -- a validation row -----------------------------------------------------------------------
+@dataclass(frozen=True)
+class ValidationRow:
+    """One row of the validation table.
+
+    Attributes
+    ----------
+    case : str
+        Case group (``viscobeam validate --case <case>``).
+    quantity : str
+        What is compared, with its unit.
+    reference : float
+        Reference value.
+    source : str
+        Where the reference comes from.
+    computed : float
+        This package's value.
+    error : float
+        ``computed - reference`` (absolute if ``relative`` is False, else relative).
+    tolerance : float
+        Largest acceptable ``|error|`` (justified in ``docs/validation.md``).
+    relative : bool
+        Whether ``error`` and ``tolerance`` are relative.
+    settings : str
+        Resolution of the computation (``n``, ``dt``, ...).
+    digits : int
+        Significant digits when printing the values.
+    """
+
+    case: str
+    quantity: str
+    reference: float
+    source: str
+    computed: float
+    error: float
+    tolerance: float
+    relative: bool = True
+    settings: str = ""
+    digits: int = 6
+
+    @property
+    def passed(self) -> bool:
+        return bool(abs(self.error) <= self.tolerance)
+
+    @property
+    def command(self) -> str:
+        return f"viscobeam validate --case {self.case}"
+
+    def cells(self) -> tuple[str, ...]:
+        """Formatted cells: case, quantity, reference, source, computed, error, tolerance,
+        status, settings."""
+        kind = " rel" if self.relative else ""
+        return (self.case, self.quantity, f"{self.reference:.{self.digits}g}", self.source,
+                f"{self.computed:.{self.digits}g}", f"{self.error:+.2e}{kind}",
+                f"{self.tolerance:.1e}{kind}", "ok" if self.passed else "FAIL",
+                self.settings)
+
+
+def make_row(case: str, quantity: str, reference: float, source: str, computed: float,
+             tolerance: float, relative: bool = True, **kw) -> ValidationRow:
+    if relative:
+        error = (computed - reference) / abs(reference) if reference else computed
+    else:
+        error = computed - reference
+    return ValidationRow(case, quantity, float(reference), source, float(computed),
+                         float(error), tolerance, relative, **kw)
