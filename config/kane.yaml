@@ -59,3 +59,35 @@ friction:
   viscous: 0.0
   # breakaway (static friction) torque T_s, at least friction.coulomb (0: equal to friction.coulomb); allowed: 0 (off) or >= 1e-09 and <= 1e+06 (N m)
   stiction: 0.0
+sensors:
+  # encoder counts per hub revolution (the published angle is a whole number of counts); 0: ideal angle; allowed: 0 (off) or an integer >= 4 and <= 1.07374e+09
+  encoder_counts: 0
+  # hub rate sensor: ideal, or encoder (backward difference of the quantised angle over one tick); allowed: one of ideal, encoder
+  velocity: "ideal"
+  # std of white Gaussian noise on the hub angle (added before the encoder quantisation); allowed: 0 (off) or >= 1e-12 and <= 1 (rad)
+  angle_noise: 0.0
+  # std of white Gaussian noise on the hub rate; allowed: 0 (off) or >= 1e-12 and <= 100 (rad/s)
+  velocity_noise: 0.0
+  # std of white Gaussian noise on the tip deflection (after the anti-alias filter, as the ADC adds it); allowed: 0 (off) or >= 1e-12 and <= 1 (m)
+  tip_noise: 0.0
+  # std of white Gaussian noise on the armature current; allowed: 0 (off) or >= 1e-12 and <= 1000 (A)
+  current_noise: 0.0
+  # constant offset of the tip deflection (strain-gauge zero error); allowed: >= -1 and <= 1 (m)
+  tip_bias: 0.0
+  # cut-off of the first-order anti-alias filter of the tip channel; 0: none; allowed: 0 (off) or >= 0.001 and <= 1e+06 (Hz)
+  tip_lowpass_hz: 0.0
+  # a sample is published this many ticks after it was taken (stamped with the time it was taken); allowed: an integer >= 0 and <= 1000
+  delay_ticks: 0
+  # seed of the noise (PCG64): the same seed and commands give the same samples; allowed: an integer >= 0 and <= 4.29497e+09
+  seed: 0
+actuator:
+  # voltage: the command is the armature voltage; current: a current-mode drive tracks a current command; allowed: one of voltage, current
+  mode: "voltage"
+  # bandwidth of the current-mode drive's inner loop (first-order response); at most half the tick rate; allowed: >= 0.1 and <= 50000 (Hz)
+  current_bandwidth_hz: 250.0
+  # current-mode drive: the current command is clipped to +-current_limit; allowed: >= 1e-06 and <= 10000 (A)
+  current_limit: 5.0
+  # voltage-mode DAC step (the applied voltage is a whole number of steps); 0: ideal; allowed: 0 (off) or >= 1e-09 and <= 100 (V)
+  voltage_resolution: 0.0
+  # the command acts this many ticks after it was latched; allowed: an integer >= 0 and <= 1000
+  delay_ticks: 0

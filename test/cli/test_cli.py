@@ -24,6 +24,7 @@ from viscobeam_ros.cli import simulate as simulate_command
 from viscobeam_ros.cli.common import progress
 from viscobeam_ros.io.config import load_config
 from viscobeam_ros.io.modelfiles import SUFFIXES, load
+from viscobeam_ros.sim.sensors import MEASURED_COLUMNS
 from viscobeam_ros.sim.simulator import RESULT_COLUMNS
 
 #: Columns the CSV must have at least (the brief of the ``simulate`` command).
@@ -42,11 +43,15 @@ def test_torque_pulse_writes_csv_and_summary(capsys, tmp_path):
     assert status == 0, err
     assert err == ""  # no warning, and no progress bar: stderr is not a terminal here
     header, data = read_csv(out_csv)
-    assert header == list(RESULT_COLUMNS)
+    assert header == list(RESULT_COLUMNS + MEASURED_COLUMNS)
     assert set(REQUIRED_COLUMNS) <= set(header)
     assert data.shape == (round(0.05 / 1e-3) + 1, len(header))
     col = {name: data[:, k] for k, name in enumerate(header)}
     np.testing.assert_allclose(col["t"], np.arange(51) * 1e-3, atol=1e-12)
+    # ideal sensors (the default): the measured columns are the true ones, exactly
+    for measured, true in zip(MEASURED_COLUMNS, ("theta", "omega", "tip_deflection",
+                                                  "current")):
+        np.testing.assert_array_equal(col[measured], col[true])
     assert np.all(col["hub_torque"][:20] == 0.55) and np.all(col["hub_torque"][20:] == 0.0)
     assert np.all(col["current"] == 0.0) and np.all(col["voltage"] == 0.0)  # torque drive
     for label in ("final state", "theta =", "theta_dot =", "peak tip deflection",
@@ -439,7 +444,7 @@ def test_module_entry_point_good_run(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr == ""  # a pipe: no progress bar
     assert "final state" in proc.stdout
-    assert read_csv(tmp_path / "out.csv")[1].shape == (51, len(RESULT_COLUMNS))
+    assert read_csv(tmp_path / "out.csv")[1].shape == (51, len(RESULT_COLUMNS + MEASURED_COLUMNS))
 
 
 # -- progress bar (tqdm behind common.progress) ---------------------------------------------

@@ -13,6 +13,7 @@ from cli_helpers import read_columns, read_csv, run
 
 from viscobeam_ros.cli.simulate import hub_profile
 from viscobeam_ros.sim.signals import SpinUpProfile
+from viscobeam_ros.sim.sensors import MEASURED_COLUMNS
 from viscobeam_ros.sim.simulator import RESULT_COLUMNS
 
 #: A short valid spin-up run on the default arm: 0.2 s of a 2 rad/s spin-up in 1 s.
@@ -37,7 +38,7 @@ def test_spinup_profile_drives_the_prescribed_hub(capsys, tmp_path):
     assert err == ""
     assert "drive prescribed" in out and "spin-up to 2 rad/s in 1 s" in out
     header, _ = read_csv(out_csv)
-    assert header == list(RESULT_COLUMNS)
+    assert header == list(RESULT_COLUMNS + MEASURED_COLUMNS)
     col = read_columns(out_csv)
     profile = SpinUpProfile(2.0, 1.0)
     # the held input is the step mean of the acceleration: the rate is exact at each step

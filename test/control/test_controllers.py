@@ -20,6 +20,7 @@ from viscobeam_ros.io.config import load_config, read_yaml_text, render_config_y
 from viscobeam_ros.model.parameters import ArmParameters, ParameterError
 from viscobeam_ros.model.statespace import discretize, linearize, modal_summary
 from viscobeam_ros.model.system import ArmSystem
+from viscobeam_ros.sim.sensors import MEASURED_COLUMNS
 from viscobeam_ros.sim.simulator import Simulator
 
 REPO = Path(__file__).resolve().parents[2]
@@ -320,7 +321,7 @@ def test_cli_control_prints_metrics_and_writes_files(capsys, tmp_path):
         assert needle in stdout
     with open(out, newline="") as fh:
         rows = list(csv.reader(fh))
-    assert tuple(rows[0]) == ClosedLoopResult.COLUMNS
+    assert tuple(rows[0]) == ClosedLoopResult.COLUMNS + MEASURED_COLUMNS
     assert len(rows) == 2002
     assert png.stat().st_size > 10_000
 

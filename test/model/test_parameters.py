@@ -38,7 +38,12 @@ def test_keys_are_exactly_the_documented_ones():
         "motor.gear_ratio", "motor.load_inertia", "model.stencil",
         "model.geometric_stiffening", "payload.mass", "payload.inertia", "joint.flexible",
         "joint.stiffness", "joint.damping", "friction.coulomb", "friction.viscous",
-        "friction.stiction"]
+        "friction.stiction", "sensors.encoder_counts", "sensors.velocity",
+        "sensors.angle_noise", "sensors.velocity_noise", "sensors.tip_noise",
+        "sensors.current_noise", "sensors.tip_bias", "sensors.tip_lowpass_hz",
+        "sensors.delay_ticks", "sensors.seed", "actuator.mode",
+        "actuator.current_bandwidth_hz", "actuator.current_limit",
+        "actuator.voltage_resolution", "actuator.delay_ticks"]
 
 
 def test_default_yaml_is_generated_from_the_specs():

@@ -16,6 +16,8 @@ from typing import Callable, ClassVar, Sequence
 import numpy as np
 
 from ..model.system import ArmSystem
+from ..sim.actuators import SUPPLY_VOLTAGE_LIMIT, ActuatorModel
+from ..sim.sensors import MEASURED_COLUMNS, SensorModel, SensorSample
 from ..sim.simulator import Simulator
 from .controllers import Controller, make_controller
 from .design import Measurement
@@ -25,6 +27,7 @@ from .trajectory import MINIMUM_JERK, MinimumJerk, Trajectory
 DEFAULT_SETTLING_BAND = 0.02
 #: Relative tolerance for "the controller period is a whole number of simulator steps".
 STEP_RATIO_TOLERANCE = 1e-6
+NS_PER_S = 1_000_000_000
 
 
 @dataclass(frozen=True)
@@ -42,6 +45,11 @@ class ClosedLoopResult:
         Energy dissipated from ``t = 0`` to ``t`` (J: beam damping, armature resistance), as
         the integrator accounts it; only if the run was made with ``track_energy=True``
         (not one of :attr:`COLUMNS`).
+    measured : dict or None
+        The sensors' samples taken at each ``t`` (:data:`~viscobeam_ros.sim.sensors.
+        MEASURED_COLUMNS`; the true values with the models off), in :meth:`columns` after
+        :attr:`COLUMNS`.  ``voltage`` is the voltage acting on the arm (after the DAC and
+        the delay of the amplifier).
     """
 
     COLUMNS: ClassVar[tuple[str, ...]] = ("t", "reference", "theta", "theta_dot",
@@ -56,14 +64,16 @@ class ClosedLoopResult:
     current: np.ndarray
     voltage: np.ndarray
     dissipated_energy: np.ndarray | None = None
+    measured: dict | None = None
 
     def table(self) -> np.ndarray:
         """The columns :attr:`COLUMNS` side by side, shape (N + 1, 7)."""
         return np.column_stack([getattr(self, name) for name in self.COLUMNS])
 
     def columns(self) -> dict[str, np.ndarray]:
-        """Every column of :attr:`COLUMNS` by name (for a run table)."""
-        return {name: getattr(self, name) for name in self.COLUMNS}
+        """Every column of :attr:`COLUMNS` by name (for a run table), then the measured
+        ones."""
+        return {**{name: getattr(self, name) for name in self.COLUMNS}, **(self.measured or {})}
 
 
 def controller_steps(controller_period: float, dt: float) -> int:
@@ -88,13 +98,18 @@ def closed_loop(system: ArmSystem, controller: Controller, target: float | Traje
                 dt: float = 1e-3, x0: np.ndarray | None = None,
                 measurement_delay: int | Sequence[int] = 0,
                 progress: Callable[[int, int], None] | None = None,
-                track_energy: bool = False) -> ClosedLoopResult:
+                track_energy: bool = False,
+                voltage_limit: float = SUPPLY_VOLTAGE_LIMIT) -> ClosedLoopResult:
     """Close ``controller`` around the model: a reference step to ``target`` at ``t = 0``
     (or a trajectory, e.g. :class:`~viscobeam_ros.control.trajectory.MinimumJerk`).
 
-    The :class:`~viscobeam_ros.sim.simulator.Simulator` advances by ``dt``; every
-    ``period / dt`` steps the controller is given the (noise-free) measurement of the state
-    and its voltage is held until its next sample (zero-order hold).  No disturbance torque.
+    The timing is the ROS loop's in lock-step (docs/simulator.md, "Lock-step"): the
+    :class:`~viscobeam_ros.sim.simulator.Simulator` advances by ``dt``; the sensors
+    (``sensors.*`` of ``system.params``) sample every step and publish each sample
+    ``sensors.delay_ticks`` steps later; the controller takes every sample stamped on its
+    grid (``t = j period``) when it is published, reset with the first one, and its voltage
+    is latched from that step on (zero-order hold) through the amplifier (``actuator.*``:
+    supply limit, DAC, delay).  No disturbance torque.
 
     Parameters
     ----------
@@ -121,6 +136,8 @@ def closed_loop(system: ArmSystem, controller: Controller, target: float | Traje
     track_energy : bool, optional
         Also record the dissipated energy (the integrator's energy ledger; the trajectory
         is the same either way).
+    voltage_limit : float, optional
+        The amplifier's supply limit, V (the simulator node's ``voltage_limit``).
 
     Returns
     -------
@@ -129,34 +146,53 @@ def closed_loop(system: ArmSystem, controller: Controller, target: float | Traje
     Raises
     ------
     ValueError
-        For a drive other than ``"motor"``, a non-positive duration, a negative delay, or a
-        controller period that is not a whole number of steps.
+        For a drive other than ``"motor"`` or an amplifier in current mode, a
+        non-positive duration, a negative delay, or a controller period that is not a
+        whole number of steps.
     """
     if not system.layout.has_current:
         raise ValueError(f"the controllers drive the motor voltage: system.drive must be "
                          f"'motor', got {system.drive!r}")
+    if system.params.actuator.mode != "voltage":
+        raise ValueError(f"the controllers command a voltage: actuator.mode must be "
+                         f"'voltage', got {system.params.actuator.mode!r}")
     if not (math.isfinite(duration) and duration > 0.0):
         raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
     every = controller_steps(controller.period, dt)
     n_steps = int(round(duration / dt))
     delays = _sample_delays(measurement_delay, n_steps // every + 1)
     sim = Simulator(system, dt, x0=x0, track_energy=track_energy)
-    controller.reset(Measurement.from_state(system, sim.x))
+    sensors = SensorModel(system.params.sensors, dt)
+    actuator = ActuatorModel(system.params, dt, voltage_limit)
+    sensed, amplifier = sensors.new_state(), actuator.new_state()
     if hasattr(target, "sample"):
         controller.set_trajectory(target)
     else:
         controller.set_reference(target)
     rows = np.empty((n_steps + 1, len(ClosedLoopResult.COLUMNS)))
+    taken = np.empty((n_steps + 1, len(MEASURED_COLUMNS)))
     lay = system.layout
-    voltage = 0.0
+    gain = system.params.motor.torque_gain
+    command = 0.0
+    started = False
     report = max(1, n_steps // 200)
-    states = np.empty((n_steps + 1, lay.size))
     dissipated = np.empty(n_steps + 1) if track_energy else None
     for k in range(n_steps + 1):
-        x = states[k] = sim.x
-        if k % every == 0:
-            seen = states[max(k - delays[k // every], 0)]
-            voltage = controller.update(sim.time, Measurement.from_state(system, seen))
+        x = sim.x
+        published = sensors.measure(sensed, x[lay.theta], x[lay.omega], x[lay.tip], x[0])
+        taken[k] = sensed.last[1:5]
+        if published is not None and published.tick % every == 0:
+            sample = published
+            extra = delays[sample.tick // every]
+            if extra:
+                sample = SensorSample(max(sample.tick - extra, 0),
+                                      *taken[max(sample.tick - extra, 0)])
+            seen = measurement_of(sample, gain)
+            if not started:
+                controller.reset(seen)
+                started = True
+            command = controller.update(stamp_seconds(published.tick, dt), seen)
+        voltage = actuator.step(amplifier, command)
         rows[k] = (sim.time, controller.reference, x[lay.theta], x[lay.omega], x[lay.tip],
                    x[0], voltage)
         if dissipated is not None:
@@ -165,7 +201,23 @@ def closed_loop(system: ArmSystem, controller: Controller, target: float | Traje
             sim.step((voltage, 0.0))
         if progress is not None and (k % report == 0 or k == n_steps):
             progress(k, n_steps)
-    return ClosedLoopResult(*rows.T, dissipated_energy=dissipated)
+    if not started:  # the run ended before the first sample was published
+        controller.reset(Measurement.from_state(system, sim.x))
+    return ClosedLoopResult(*rows.T, dissipated_energy=dissipated,
+                            measured=dict(zip(MEASURED_COLUMNS, taken.T)))
+
+
+def measurement_of(sample: SensorSample, torque_gain: float) -> Measurement:
+    """The controller's :class:`Measurement` of a published sample, as the ROS controllers
+    read it: the current through the ``joint_states`` effort ``N K_m i`` and back (the
+    same float operations, so that offline and ROS runs agree to the last bit)."""
+    return Measurement(theta=sample.theta, tip_deflection=sample.tip, theta_dot=sample.omega,
+                       current=(torque_gain * sample.current) / torque_gain)
+
+
+def stamp_seconds(tick: int, dt: float) -> float:
+    """Time of tick ``tick`` as a ROS stamp carries it: whole nanoseconds, in s."""
+    return round(tick * dt * NS_PER_S) / NS_PER_S
 
 
 def _sample_delays(delay: int | Sequence[int], samples: int) -> np.ndarray:

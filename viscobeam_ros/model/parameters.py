@@ -26,6 +26,16 @@ STENCILS = ("central", "paper")
 MIN_SEGMENTS = 4
 #: Most segments accepted; the cost of one step grows linearly, the stiffest mode as n^2.
 MAX_SEGMENTS = 4096
+#: Allowed values of ``sensors.velocity``: the true hub rate, or the backward difference of
+#: the (quantised) angle over one tick, as a drive computes it from an encoder.
+VELOCITY_SENSORS = ("ideal", "encoder")
+#: Allowed values of ``actuator.mode``: a voltage amplifier, or a current-mode drive.
+ACTUATOR_MODES = ("voltage", "current")
+#: Longest sensor or actuator delay, ticks (1 s at the default 1 kHz).
+MAX_DELAY_TICKS = 1000
+#: Largest noise seed (numpy's PCG64 takes any non-negative integer; ROS integers are int64,
+#: and 32 bits are plenty of distinct streams).
+MAX_SEED = 2 ** 32 - 1
 
 
 class ParameterError(ValueError):
@@ -298,9 +308,69 @@ class FrictionParameters(_Section):
         return self.breakaway > 0.0
 
 
+# The rig's sensors and amplifier (docs/simulator.md, "Sensor and actuator models"): they
+# change what is measured and how the command reaches the armature, never the model's state.
+# Everything is off by default (ideal sensors, an ideal voltage source); 0 switches a term
+# off.  Bounds: finite and physical, from a MEMS rig to a crane.
+
+
+@dataclass(frozen=True)
+class SensorParameters(_Section):
+    """Encoder, tachometer, strain gauge and current sensor of the rig."""
+
+    SECTION = "sensors"
+    encoder_counts: int = _param(0, "", "encoder counts per hub revolution (the published "
+                                 "angle is a whole number of counts); 0: ideal angle",
+                                 low=4, high=2 ** 30, off=0)
+    velocity: str = _param("ideal", "", "hub rate sensor: ideal, or encoder (backward "
+                           "difference of the quantised angle over one tick)",
+                           choices=VELOCITY_SENSORS)
+    angle_noise: float = _param(0.0, "rad", "std of white Gaussian noise on the hub angle "
+                                "(added before the encoder quantisation)",
+                                low=1e-12, high=1.0, off=0.0)
+    velocity_noise: float = _param(0.0, "rad/s", "std of white Gaussian noise on the hub rate",
+                                   low=1e-12, high=100.0, off=0.0)
+    tip_noise: float = _param(0.0, "m", "std of white Gaussian noise on the tip deflection "
+                              "(after the anti-alias filter, as the ADC adds it)",
+                              low=1e-12, high=1.0, off=0.0)
+    current_noise: float = _param(0.0, "A", "std of white Gaussian noise on the armature "
+                                  "current", low=1e-12, high=1e3, off=0.0)
+    tip_bias: float = _param(0.0, "m", "constant offset of the tip deflection (strain-gauge "
+                             "zero error)", low=-1.0, high=1.0)
+    tip_lowpass_hz: float = _param(0.0, "Hz", "cut-off of the first-order anti-alias filter "
+                                   "of the tip channel; 0: none", low=1e-3, high=1e6, off=0.0)
+    delay_ticks: int = _param(0, "", "a sample is published this many ticks after it was "
+                              "taken (stamped with the time it was taken)",
+                              low=0, high=MAX_DELAY_TICKS)
+    seed: int = _param(0, "", "seed of the noise (PCG64): the same seed and commands give the "
+                       "same samples", low=0, high=MAX_SEED)
+
+
+@dataclass(frozen=True)
+class ActuatorParameters(_Section):
+    """The amplifier between the command and the armature."""
+
+    SECTION = "actuator"
+    mode: str = _param("voltage", "", "voltage: the command is the armature voltage; "
+                       "current: a current-mode drive tracks a current command",
+                       choices=ACTUATOR_MODES)
+    # 250 Hz: half the Nyquist frequency of the default 1 kHz tick (the loop's bound);
+    # real drives close their analog loop at 0.5-3 kHz, which needs rate_hz >= 2 f_c here
+    current_bandwidth_hz: float = _param(250.0, "Hz", "bandwidth of the current-mode drive's "
+                                         "inner loop (first-order response); at most half "
+                                         "the tick rate", low=0.1, high=5e4)
+    current_limit: float = _param(5.0, "A", "current-mode drive: the current command is "
+                                  "clipped to +-current_limit", low=1e-6, high=1e4)
+    voltage_resolution: float = _param(0.0, "V", "voltage-mode DAC step (the applied voltage "
+                                       "is a whole number of steps); 0: ideal",
+                                       low=1e-9, high=100.0, off=0.0)
+    delay_ticks: int = _param(0, "", "the command acts this many ticks after it was latched",
+                              low=0, high=MAX_DELAY_TICKS)
+
+
 _SECTIONS = {cls.SECTION: cls for cls in
              (BeamParameters, HubParameters, MotorParameters, ModelOptions, PayloadParameters,
-              JointParameters, FrictionParameters)}
+              JointParameters, FrictionParameters, SensorParameters, ActuatorParameters)}
 
 
 def _section_specs(cls: type) -> list[ParameterSpec]:
@@ -333,6 +403,8 @@ class ArmParameters:
     payload: PayloadParameters = field(default_factory=PayloadParameters)
     joint: JointParameters = field(default_factory=JointParameters)
     friction: FrictionParameters = field(default_factory=FrictionParameters)
+    sensors: SensorParameters = field(default_factory=SensorParameters)
+    actuator: ActuatorParameters = field(default_factory=ActuatorParameters)
 
     def to_flat(self) -> dict[str, Any]:
         """Return ``{dotted key: value}`` for every parameter."""

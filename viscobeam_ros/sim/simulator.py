@@ -15,7 +15,9 @@ from typing import Callable, Sequence
 import numpy as np
 
 from ..model.system import ArmSystem
+from .actuators import SUPPLY_VOLTAGE_LIMIT, ActuatorModel
 from .integrators import make_stepper
+from .sensors import SensorModel
 from .signals import InputSignal, held_input
 
 #: A run whose power balance ``E - E_0 - W_in + D`` misses by more than this fraction of its
@@ -36,6 +38,8 @@ RESULT_UNITS = ("s", "rad", "rad/s", "m", "A", "V", "N m", "N m", "J", "J", "J")
 #: Columns added to a run's table with a flexible joint (motor-side angle and rate).
 MOTOR_SIDE_COLUMNS = ("motor_angle", "motor_rate")
 MOTOR_SIDE_UNITS = ("rad", "rad/s")
+#: Column added in current mode (``actuator.mode: current``): the current command, A.
+CURRENT_COMMAND_COLUMN = "current_command"
 
 
 @dataclass
@@ -139,6 +143,10 @@ class SimulationResult:
     dt: float
     integrator: str
     extras: dict = field(default_factory=dict)
+    #: The sensors' samples taken at each row's time (:data:`~viscobeam_ros.sim.sensors.
+    #: MEASURED_COLUMNS`, shape (N + 1,) each; the true values with the models off), and
+    #: in current mode the current command.
+    measured: dict = field(default_factory=dict)
 
     def column(self, name: str) -> np.ndarray:
         """Column ``name`` of :data:`RESULT_COLUMNS`, shape (N + 1,)."""
@@ -152,6 +160,7 @@ class SimulationResult:
         if lay.flexible_joint:
             columns["motor_angle"] = self.states[:, lay.motor_angle]
             columns["motor_rate"] = self.states[:, lay.motor_rate]
+        columns.update(self.measured)
         return columns
 
     def power_balance_warning(self) -> str | None:
@@ -187,13 +196,25 @@ class SimulationResult:
 def simulate(system: ArmSystem, signal: InputSignal, duration: float, dt: float,
              integrator: str = "auto", substeps: int = 1,
              x0: np.ndarray | None = None,
-             progress: Callable[[int, int], None] | None = None) -> SimulationResult:
+             progress: Callable[[int, int], None] | None = None,
+             voltage_limit: float | None = None) -> SimulationResult:
     """Run ``system`` for ``duration`` s driven by ``signal(t)`` (sampled at each ``t_k``).
+
+    The actuator (``actuator.*`` of ``system.params``, motor drive) acts on the input
+    samples: in voltage mode its DAC and delay transform the whole voltage sequence before
+    the loop; in current mode the signal's first input is the current command (A) and the
+    drive's law gives the voltage of every step.  After the loop the sensors
+    (``sensors.*``) add the ``measured_*`` columns (:data:`~viscobeam_ros.sim.sensors.
+    MEASURED_COLUMNS`, the samples taken at each row's time).
 
     Parameters
     ----------
     progress : callable, optional
         Called as ``progress(done_steps, total_steps)`` now and then.
+    voltage_limit : float, optional
+        Supply limit of the amplifier, V: voltage-mode inputs are clipped to it (default:
+        none, the signal is the voltage), the current-mode drive saturates at it (default
+        :data:`~viscobeam_ros.sim.actuators.SUPPLY_VOLTAGE_LIMIT`).
 
     Returns
     -------
@@ -207,10 +228,14 @@ def simulate(system: ArmSystem, signal: InputSignal, duration: float, dt: float,
     states = np.empty((n_steps + 1, lay.size))
     data = np.empty((n_steps + 1, len(RESULT_COLUMNS)))
     every = max(1, n_steps // 200)
+    inputs, drive = _actuated_inputs(system, signal, n_steps, sim.dt, voltage_limit)
     for k in range(n_steps + 1):
         t = sim.time
-        u = held_input(signal, t, sim.dt)
+        u = inputs[k]
         x = sim.x
+        if drive is not None:  # current mode: the drive's voltage for this step
+            u = np.array([drive.drive_voltage(u[0], x[0], x[lay.output_rate]), u[1]])
+            inputs[k, 0] = u[0]
         states[k] = x
         voltage, dist = (u[0], u[1]) if lay.has_current else (0.0, 0.0)
         data[k] = (t, x[lay.theta], x[lay.omega], x[lay.tip],
@@ -221,5 +246,28 @@ def simulate(system: ArmSystem, signal: InputSignal, duration: float, dt: float,
             sim.step(u)
         if progress is not None and (k % every == 0 or k == n_steps):
             progress(k, n_steps)
-    return SimulationResult(data, states, system, sim.dt, integrator,
-                            {"stats": sim.stepper.stats})
+    result = SimulationResult(data, states, system, sim.dt, integrator,
+                              {"stats": sim.stepper.stats})
+    result.measured = SensorModel(system.params.sensors, sim.dt).measure_run(
+        *(result.column(c) for c in ("theta", "omega", "tip_deflection", "current")))
+    if drive is not None:
+        result.measured[CURRENT_COMMAND_COLUMN] = drive.transform(
+            [held_input(signal, k * sim.dt, sim.dt)[0] for k in range(n_steps + 1)])
+    return result
+
+
+def _actuated_inputs(system: ArmSystem, signal: InputSignal, n_steps: int, dt: float,
+                     voltage_limit: float | None) -> tuple[np.ndarray, ActuatorModel | None]:
+    """The input held on each step, shape (n_steps + 1, inputs), after the voltage-mode
+    actuator; and the current-mode drive (``None`` in voltage mode or without a motor),
+    whose first input column is then the (delayed) current command."""
+    inputs = np.array([held_input(signal, k * dt, dt) for k in range(n_steps + 1)], dtype=float)
+    if not system.layout.has_current:
+        return inputs, None
+    current_mode = system.params.actuator.mode == "current"
+    limit = voltage_limit if voltage_limit is not None else (
+        SUPPLY_VOLTAGE_LIMIT if current_mode else math.inf)
+    actuator = ActuatorModel(system.params, dt, limit)
+    if not actuator.identity:
+        inputs[:, 0] = actuator.transform(inputs[:, 0])
+    return inputs, actuator if current_mode else None
