@@ -32,9 +32,18 @@
     # watchdog: the voltage drops to 0 after this much simulation time without a valid command; 0 disables it
     #   allowed: 0 (off) or >= 0.001 and <= 3600 (s); applied at the next tick
     command_timeout: 1.0
-    # motor voltage commands are clipped to +-voltage_limit
+    # the amplifier's supply: voltage commands are clipped to +-voltage_limit, a current-mode drive saturates there
     #   allowed: >= 0.001 and <= 10000 (V); applied at the next tick
     voltage_limit: 24.0
+    # lock-step: after publishing a measurement set stamped on the command grid (every lockstep_period ticks) do not integrate further until a command arrives; requires publish_clock
+    #   allowed: true or false; read-only (set at start): it fixes how the loop is driven
+    lockstep: false
+    # ticks between two lock-step command instants (the controller period / dt: 10 for a 100 Hz controller at 1 kHz)
+    #   allowed: an integer >= 1 and <= 100000; read-only (set at start): it fixes the command grid
+    lockstep_period: 1
+    # wall-clock seconds a lock-step instant waits for its command before the held command acts (counted as missed); 0 waits for ever
+    #   allowed: 0 (off) or >= 0.001 and <= 3600 (s); applied at the next tick
+    lockstep_timeout: 0.0
     # hub disturbance torque commands are clipped to +-disturbance_limit
     #   allowed: >= 0 and <= 1e+06 (N m); applied at the next tick
     disturbance_limit: 20.0
@@ -47,6 +56,9 @@
     # fixed frame at the hub axis: the beam marker's frame and the root link of the robot description
     #   allowed: any string; applied at the next tick
     frame_id: "base_link"
+    # frame of tip/position: turns with the hub, x along the undeformed link (the robot description's hub link)
+    #   allowed: any string; applied at the next tick
+    hub_frame_id: "hub_link"
     # hub angle of the rest state at start and after ~/reset
     #   allowed: >= -10000 and <= 10000 (rad); used at the next ~/reset
     initial_angle: 0.0
@@ -137,48 +149,48 @@
       stiction: 0.0
     sensors:
       # encoder counts per hub revolution (the published angle is a whole number of counts); 0: ideal angle
-      #   allowed: 0 (off) or an integer >= 4 and <= 1.07374e+09; applied by rebuilding the model at the current state
+      #   allowed: 0 (off) or an integer >= 4 and <= 1.07374e+09; read-only (set at start): the sensor models start their noise stream, filter and delay line at start
       encoder_counts: 0
       # hub rate sensor: ideal, or encoder (backward difference of the quantised angle over one tick)
-      #   allowed: one of ideal, encoder; applied by rebuilding the model at the current state
+      #   allowed: one of ideal, encoder; read-only (set at start): the sensor models start their noise stream, filter and delay line at start
       velocity: "ideal"
       # std of white Gaussian noise on the hub angle (added before the encoder quantisation)
-      #   allowed: 0 (off) or >= 1e-12 and <= 1 (rad); applied by rebuilding the model at the current state
+      #   allowed: 0 (off) or >= 1e-12 and <= 1 (rad); read-only (set at start): the sensor models start their noise stream, filter and delay line at start
       angle_noise: 0.0
       # std of white Gaussian noise on the hub rate
-      #   allowed: 0 (off) or >= 1e-12 and <= 100 (rad/s); applied by rebuilding the model at the current state
+      #   allowed: 0 (off) or >= 1e-12 and <= 100 (rad/s); read-only (set at start): the sensor models start their noise stream, filter and delay line at start
       velocity_noise: 0.0
       # std of white Gaussian noise on the tip deflection (after the anti-alias filter, as the ADC adds it)
-      #   allowed: 0 (off) or >= 1e-12 and <= 1 (m); applied by rebuilding the model at the current state
+      #   allowed: 0 (off) or >= 1e-12 and <= 1 (m); read-only (set at start): the sensor models start their noise stream, filter and delay line at start
       tip_noise: 0.0
       # std of white Gaussian noise on the armature current
-      #   allowed: 0 (off) or >= 1e-12 and <= 1000 (A); applied by rebuilding the model at the current state
+      #   allowed: 0 (off) or >= 1e-12 and <= 1000 (A); read-only (set at start): the sensor models start their noise stream, filter and delay line at start
       current_noise: 0.0
       # constant offset of the tip deflection (strain-gauge zero error)
-      #   allowed: >= -1 and <= 1 (m); applied by rebuilding the model at the current state
+      #   allowed: >= -1 and <= 1 (m); read-only (set at start): the sensor models start their noise stream, filter and delay line at start
       tip_bias: 0.0
       # cut-off of the first-order anti-alias filter of the tip channel; 0: none
-      #   allowed: 0 (off) or >= 0.001 and <= 1e+06 (Hz); applied by rebuilding the model at the current state
+      #   allowed: 0 (off) or >= 0.001 and <= 1e+06 (Hz); read-only (set at start): the sensor models start their noise stream, filter and delay line at start
       tip_lowpass_hz: 0.0
       # a sample is published this many ticks after it was taken (stamped with the time it was taken)
-      #   allowed: an integer >= 0 and <= 1000; applied by rebuilding the model at the current state
+      #   allowed: an integer >= 0 and <= 1000; read-only (set at start): the sensor models start their noise stream, filter and delay line at start
       delay_ticks: 0
       # seed of the noise (PCG64): the same seed and commands give the same samples
-      #   allowed: an integer >= 0 and <= 4.29497e+09; applied by rebuilding the model at the current state
+      #   allowed: an integer >= 0 and <= 4.29497e+09; read-only (set at start): the sensor models start their noise stream, filter and delay line at start
       seed: 0
     actuator:
       # voltage: the command is the armature voltage; current: a current-mode drive tracks a current command
-      #   allowed: one of voltage, current; applied by rebuilding the model at the current state
+      #   allowed: one of voltage, current; read-only (set at start): the amplifier (and the command topic of its mode) is fixed at start
       mode: "voltage"
       # bandwidth of the current-mode drive's inner loop (first-order response); at most half the tick rate
-      #   allowed: >= 0.1 and <= 50000 (Hz); applied by rebuilding the model at the current state
+      #   allowed: >= 0.1 and <= 50000 (Hz); read-only (set at start): the amplifier (and the command topic of its mode) is fixed at start
       current_bandwidth_hz: 250.0
       # current-mode drive: the current command is clipped to +-current_limit
-      #   allowed: >= 1e-06 and <= 10000 (A); applied by rebuilding the model at the current state
+      #   allowed: >= 1e-06 and <= 10000 (A); read-only (set at start): the amplifier (and the command topic of its mode) is fixed at start
       current_limit: 5.0
       # voltage-mode DAC step (the applied voltage is a whole number of steps); 0: ideal
-      #   allowed: 0 (off) or >= 1e-09 and <= 100 (V); applied by rebuilding the model at the current state
+      #   allowed: 0 (off) or >= 1e-09 and <= 100 (V); read-only (set at start): the amplifier (and the command topic of its mode) is fixed at start
       voltage_resolution: 0.0
       # the command acts this many ticks after it was latched
-      #   allowed: an integer >= 0 and <= 1000; applied by rebuilding the model at the current state
+      #   allowed: an integer >= 0 and <= 1000; read-only (set at start): the amplifier (and the command topic of its mode) is fixed at start
       delay_ticks: 0

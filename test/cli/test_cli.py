@@ -49,8 +49,8 @@ def test_torque_pulse_writes_csv_and_summary(capsys, tmp_path):
     col = {name: data[:, k] for k, name in enumerate(header)}
     np.testing.assert_allclose(col["t"], np.arange(51) * 1e-3, atol=1e-12)
     # ideal sensors (the default): the measured columns are the true ones, exactly
-    for measured, true in zip(MEASURED_COLUMNS, ("theta", "omega", "tip_deflection",
-                                                  "current")):
+    true_columns = ("theta", "omega", "tip_deflection", "current")
+    for measured, true in zip(MEASURED_COLUMNS, true_columns):
         np.testing.assert_array_equal(col[measured], col[true])
     assert np.all(col["hub_torque"][:20] == 0.55) and np.all(col["hub_torque"][20:] == 0.0)
     assert np.all(col["current"] == 0.0) and np.all(col["voltage"] == 0.0)  # torque drive

@@ -178,7 +178,8 @@ def test_every_parameter_declared_with_descriptor_from_the_specs(make_sim):
             assert rng.to_value == (math.inf if spec.high is None else spec.high)
         if spec.kind is int:
             rng = desc.integer_range[0]
-            assert (rng.from_value, rng.to_value) == (spec.low, spec.high)
+            low = spec.low if spec.off is None else min(spec.low, spec.off)
+            assert (rng.from_value, rng.to_value) == (low, spec.high)
     assert node.describe_parameter("beam.segments").read_only
     assert node.describe_parameter("rate_hz").read_only
     assert not node.describe_parameter("beam.viscosity").read_only

@@ -38,8 +38,8 @@ def _per_tick(model: SensorModel, truth: dict) -> list:
     state = model.new_state()
     out = []
     for k in range(truth["theta"].size):
-        sample = model.measure(state, *(truth[c][k] for c in ("theta", "omega", "tip",
-                                                               "current")))
+        values = (truth[c][k] for c in ("theta", "omega", "tip", "current"))
+        sample = model.measure(state, *values)
         if sample is not None:
             out.append(sample)
     return out

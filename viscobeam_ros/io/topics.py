@@ -11,9 +11,14 @@ VOLTAGE = "motor/voltage"
 DISTURBANCE = "hub/disturbance_torque"
 #: Hub joint state (angle, rate, torque), ``sensor_msgs/msg/JointState``.
 JOINT_STATES = "joint_states"
-#: Tip deflection, ``std_msgs/msg/Float64``, m.
+#: Current command of a current-mode drive, ``std_msgs/msg/Float64``, A.
+CURRENT_COMMAND = "motor/current_command"
+#: Tip deflection, ``std_msgs/msg/Float64``, m (unstamped: a convenience for plotting tools).
 TIP = "tip_deflection"
-#: Armature current, ``std_msgs/msg/Float64``, A.
+#: Tip position in the hub frame, ``geometry_msgs/msg/PointStamped``, m (y: the deflection).
+TIP_POSITION = "tip/position"
+#: Armature current, ``std_msgs/msg/Float64``, A (unstamped: a convenience for plotting
+#: tools; the stamped value is the ``joint_states`` effort ``N K_m i``).
 CURRENT = "motor/current"
 #: Deflection profile along the link, ``sensor_msgs/msg/JointState``.
 PROFILE = "beam/deflection"

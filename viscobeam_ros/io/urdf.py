@@ -30,6 +30,8 @@ ROBOT_NAME = "viscobeam_arm"
 BASE_LINK = "base_link"
 HUB_JOINT = "hub_joint"
 HUB_LINK = "hub_link"
+#: Default name of the motor-side joint (gearbox output) of a flexible joint in joint_states.
+MOTOR_JOINT = "motor_joint"
 #: Virtual joint ``j`` (at node ``j``, ``j = 0..n-1``) and the link from node ``j`` to ``j+1``.
 BEAM_JOINT = "beam_joint_{}"
 BEAM_LINK = "beam_link_{}"

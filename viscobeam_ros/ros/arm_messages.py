@@ -15,6 +15,7 @@ from geometry_msgs.msg import Point
 from visualization_msgs.msg import Marker
 
 from ..model.system import ArmSystem
+from ..sim.sensors import SensorSample
 
 #: Density of the sphere drawn for the payload, kg/m^3 (steel): its diameter shows the mass.
 PAYLOAD_DENSITY = 7850.0
@@ -24,27 +25,33 @@ PAYLOAD_MIN_DIAMETER = 0.02
 PAYLOAD_MARKER_ID = 1
 
 
-def joint_arrays(system: ArmSystem, x: np.ndarray, u: np.ndarray, joint_name: str,
-                 motor_joint_name: str) -> tuple[list[str], array.array, array.array,
-                                                 array.array]:
-    """``(name, position, velocity, effort)`` of ``joint_states`` for state ``x``, input ``u``.
-
-    The hub joint first (angle rad, rate rad/s, the torque on the hub in N m: the motor's
-    ``N K_m i`` with a rigid joint, the joint torque with a flexible one); with a flexible
-    joint the motor side (gearbox output) follows: its angle, rate and the actuator torque.
-    """
+def sensor_extra(system: ArmSystem, x: np.ndarray) -> tuple[float, float, float] | None:
+    """What ``joint_states`` carries besides the measured channels, taken with the sample
+    (and delayed with it): a flexible joint's motor-side angle and rate and the joint
+    torque on the hub (ideal: no second encoder is modelled); ``None`` for a rigid joint."""
     lay = system.layout
-    names = [joint_name]
-    position = [x[lay.theta]]
-    velocity = [x[lay.omega]]
-    effort = [system.hub_torque(x, u)]
-    if lay.flexible_joint:
-        names.append(motor_joint_name)
-        position.append(x[lay.motor_angle])
-        velocity.append(x[lay.motor_rate])
-        effort.append(system.actuator_torque(x, u))
-    return (names, array.array("d", position), array.array("d", velocity),
-            array.array("d", effort))
+    if not lay.flexible_joint:
+        return None
+    return (float(x[lay.motor_angle]), float(x[lay.motor_rate]), system.joint_torque(x))
+
+
+def measured_joint_arrays(system: ArmSystem, sample: SensorSample, joint_name: str,
+                          motor_joint_name: str) -> tuple[list[str], array.array, array.array,
+                                                          array.array]:
+    """``(name, position, velocity, effort)`` of ``joint_states`` for a sensor sample.
+
+    The hub joint has the measured angle and rate; the actuator torque is ``N K_m i`` of
+    the measured current (the hub joint's effort with a rigid joint, the motor-side joint's
+    with a flexible one, whose other values come from :func:`sensor_extra`).
+    """
+    torque = system.params.motor.torque_gain * sample.current
+    if sample.extra is None:
+        return ([joint_name], array.array("d", (sample.theta,)),
+                array.array("d", (sample.omega,)), array.array("d", (torque,)))
+    motor_angle, motor_rate, joint_torque = sample.extra
+    return ([joint_name, motor_joint_name], array.array("d", (sample.theta, motor_angle)),
+            array.array("d", (sample.omega, motor_rate)),
+            array.array("d", (joint_torque, torque)))
 
 
 def payload_diameter(mass: float) -> float:

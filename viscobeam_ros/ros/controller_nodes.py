@@ -1,10 +1,11 @@
 """ROS 2 nodes ``pd_controller`` and ``lqg_controller``: the controllers of
 :mod:`viscobeam_ros.control` on the ROS graph, driving the arm only through topics.
 
-:class:`ControllerNode` samples ``joint_states`` and ``tip_deflection`` (``motor/current``
-for an LQG that uses it) on its clock's grid, takes the reference on ``~/reference`` and
-publishes ``motor/voltage``; a stale measurement gives 0 V.  Interface, timing and
-parameters: docs/control.md.
+:class:`ControllerNode` pairs ``joint_states`` and ``tip/position`` by exact stamp
+(:class:`~viscobeam_ros.ros.sync.ExactTimeSync`), samples them on its clock's grid (or, in
+lock-step, at every set stamped on its grid), takes the reference as the ``reference``
+parameter or on ``~/reference`` and publishes ``motor/voltage``; a stale measurement gives
+0 V.  Interface, timing and parameters: docs/control.md.
 """
 
 from __future__ import annotations
@@ -13,8 +14,11 @@ import math
 import sys
 from typing import Any, Sequence
 
+from geometry_msgs.msg import PointStamped
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -24,21 +28,24 @@ from ..control.controllers import make_controller
 from ..control.design import CONTROLLERS, Measurement, design_class
 from ..control.trajectory import PointTrajectory, ReferenceSample
 from ..io import topics
-from ..io.urdf import HUB_JOINT
+from ..io.urdf import HUB_JOINT, MOTOR_JOINT
 from ..model.parameters import ArmParameters, ParameterError, ParameterSpec, parameter_specs
 from . import parameters as rp
 from .composition import controller_node
 from .diagnostics import OK, QOS_OVERRIDE_PREFIX, QOS_OVERRIDES, WARN, Diagnostics
 from .process import EXIT_BAD_PARAMETER, StartupError, guarded, plain_arguments, run_node
+from .sync import ExactTimeSync
 
 
 # -- named constants -------------------------------------------------------------------------
 #: History depth of the voltage publication and the reference subscription.
 QUEUE_DEPTH = 10
-#: History depth of the measurement subscriptions: a controller wants the newest sample
-#: only, and rclpy's executor takes one message per subscription per wait, so a deeper
-#: queue would hand it old samples after a burst.
-SENSOR_DEPTH = 1
+#: History depth of the measurement subscriptions.  A controller wants the newest sample,
+#: and rclpy's executor takes one message per subscription per wait, so a deep queue hands
+#: it old samples after a burst; with depth 1, though, a burst can overwrite one topic's
+#: message before the other's of the same stamp is taken, and no set ever pairs.  5: a set
+#: pairs while the topics are up to 5 ticks apart, and is at most 5 ticks old.
+SENSOR_DEPTH = 5
 #: Minimum interval between two warnings of the same kind, s (steady clock).
 WARN_THROTTLE = 2.0
 #: Poll period of main()'s spin loop (the latency of a signal), s.
@@ -61,8 +68,20 @@ NODE_SPECS = (
                   "publish 0 V (and warn) when a measurement topic has been silent this "
                   "long on the node clock", low=1e-3, high=3600.0),
     ParameterSpec("joint_name", HUB_JOINT, str, "", "hub joint in joint_states"),
+    ParameterSpec("motor_joint_name", MOTOR_JOINT, str, "",
+                  "motor-side joint in joint_states with a flexible joint (its effort is "
+                  "N K_m i); the hub joint's effort is used when it is absent"),
+    ParameterSpec("lockstep", False, bool, "",
+                  "one command per measurement set stamped on the sample grid (t = k / "
+                  "rate_hz), no timer: for a simulator in lock-step (docs/simulator.md)"),
 )
 _CONFIG_SPEC = rp.CONFIG_SPEC
+#: The hub-angle reference parameter (rad): unset holds the first measured angle.
+REFERENCE_PARAMETER = "reference"
+REFERENCE_DESCRIPTION = ("hub-angle reference from the first sample on (rad); unset: hold "
+                         "the first measured angle (~/reference and ~/trajectory change it)")
+#: Channels of a measurement set (exact-time pairing).
+_JOINT, _TIP = "joint", "tip"
 
 
 def default_node_name(kind: str) -> str:
@@ -100,8 +119,16 @@ class ControllerNode(Node):
     missed_periods : int
         Sample periods without a timer call (the timer ran late by a period or more).
     old_measurements : int
-        Samples whose ``joint_states`` stamp was older than the sample time (meaningful with
+        Samples whose measurement stamp was older than the sample time (meaningful with
         ``use_sim_time``: the measurement of the current tick had not arrived yet).
+    skipped_samples : int
+        Timer: samples without a new complete measurement set (nothing published, the
+        simulator holds the voltage).  Lock-step: grid stamps that never came complete.
+    repeated_samples : int
+        Lock-step: sets of a stamp already answered (the simulator re-sent them while it
+        waited), answered with the same command again.
+    sync : ExactTimeSync
+        The pairing; ``sync.dropped`` counts incomplete sets.
     """
 
     def __init__(self, kind: str, node_name: str | None = None, **kwargs: Any) -> None:
@@ -120,23 +147,31 @@ class ControllerNode(Node):
         self.model_parameters = params
         self._timeout = node_values["stale_timeout"]
         self._joint_name = node_values["joint_name"]
-        self._reference: float | None = None
+        self._motor_joint = node_values["motor_joint_name"]
+        self.lockstep = node_values["lockstep"]
+        self._period_ns = self._grid_period_ns()
+        self._reference: float | None = self._declare_reference()
         self._need_reset = True
         self.samples = self.stale_samples = self.missed_periods = self.old_measurements = 0
+        self.skipped_samples = self.repeated_samples = 0
         self._last_sample_ns: int | None = None
-        self._joint_stamp_ns = 0
-        self._latest: dict[str, float] = {}
+        self._used_stamp: int | None = None  # stamp of the last set given to the controller
+        self._command = 0.0
+        self.sync = ExactTimeSync((_JOINT, _TIP))
+        self._newest: tuple[int, Measurement] | None = None
+        self._latest_theta: float | None = None
         self._received: dict[str, int] = {}
-        self._required = [topics.JOINT_STATES, topics.TIP]
-        uses_current = kind == "lqg" and self.controller.design.use_current
-        if uses_current:
-            self._required.append(topics.CURRENT)
-        self._make_interface(uses_current)
+        self._required = [topics.JOINT_STATES, topics.TIP_POSITION]
+        self._uses_current = kind == "lqg" and self.controller.design.use_current
+        self._torque_gain = params.motor.torque_gain if params is not None else 1.0
+        self._make_interface()
         self._start_ns = self.get_clock().now().nanoseconds
         self.get_logger().info(
             f"{kind.upper()} controller at {self.controller.design.rate_hz:g} Hz, voltage "
             f"limit {self.controller.voltage_limit:g} V, stale after {self._timeout:g} s"
-            + (f", plant n = {params.beam.segments} segments" if params is not None else ""))
+            + (f", plant n = {params.beam.segments} segments" if params is not None else "")
+            + (", lock-step" if self.lockstep else "")
+            + (f", reference {self._reference:g} rad" if self._reference is not None else ""))
 
     # -- parameters --------------------------------------------------------------------------
     def _declare(self, spec: ParameterSpec, default: Any = None) -> Any:
@@ -150,6 +185,39 @@ class ControllerNode(Node):
         descriptor.additional_constraints = (f"allowed: {rp.allowed_text(spec)}; at run "
                                              f"time: {READ_ONLY_TEXT}")
         return rp.declare(self, param, default, descriptor)
+
+    def _declare_reference(self) -> float | None:
+        """The optional ``reference`` parameter (read-only double, unset by default)."""
+        descriptor = ParameterDescriptor(
+            name=REFERENCE_PARAMETER, description=REFERENCE_DESCRIPTION,
+            additional_constraints=f"allowed: any finite value (rad) or unset; at run time: "
+                                   f"{READ_ONLY_TEXT}", read_only=True)
+        self._declared.add(REFERENCE_PARAMETER)
+        try:
+            value = self.declare_parameter(REFERENCE_PARAMETER, Parameter.Type.DOUBLE,
+                                           descriptor).value
+        except Exception as exc:  # rclpy's type errors: one line naming the parameter
+            given = self._overrides.get(REFERENCE_PARAMETER)
+            raise ParameterError(f"parameter {REFERENCE_PARAMETER} = "
+                                 f"{getattr(given, 'value', given)!r}: {exc}; allowed: a "
+                                 f"finite double (rad), e.g. 1.0") from None
+        if value is None:
+            return None
+        try:
+            self.controller.set_reference(value)
+        except ValueError as exc:
+            raise ParameterError(f"parameter {REFERENCE_PARAMETER}: {exc}") from None
+        return self.controller.reference
+
+    def _grid_period_ns(self) -> int:
+        """The sample period in whole nanoseconds (lock-step samples on stamps ``k * it``)."""
+        period_ns = self.controller.period * NS_PER_S
+        if self.lockstep and abs(period_ns - round(period_ns)) > 1e-3:
+            raise ParameterError(f"parameter lockstep: the sample period 1 / rate_hz = "
+                                 f"{self.controller.period!r} s is not a whole number of "
+                                 f"nanoseconds, so no stamp lies on its grid; choose a rate_hz "
+                                 f"that divides 1e9 (e.g. 100.0)")
+        return round(period_ns)
 
     def _declare_model(self) -> ArmParameters:
         """``config_file`` and the dotted model keys (file values as defaults)."""
@@ -168,22 +236,22 @@ class ControllerNode(Node):
                 self.get_logger().warn(f"ignoring unknown parameter '{key}'")
 
     # -- interface ---------------------------------------------------------------------------
-    def _make_interface(self, uses_current: bool) -> None:
+    def _make_interface(self) -> None:
         # Best effort subscriptions match reliable and best-effort sensor publishers alike.
         sensor_qos = QoSProfile(depth=SENSOR_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT)
         qos = QoSProfile(depth=QUEUE_DEPTH)
         self._pub = self.create_publisher(Float64, topics.VOLTAGE, qos,
                                           qos_overriding_options=QOS_OVERRIDES)
         subscriptions = [(JointState, topics.JOINT_STATES, self._on_joint_states, sensor_qos),
-                         (Float64, topics.TIP, self._on_tip, sensor_qos),
+                         (PointStamped, topics.TIP_POSITION, self._on_tip, sensor_qos),
                          (Float64, topics.REFERENCE, self._on_reference, qos),
                          (JointTrajectory, topics.TRAJECTORY, self._on_trajectory, qos)]
-        if uses_current:
-            subscriptions.append((Float64, topics.CURRENT, self._on_current, sensor_qos))
         for msg_type, topic, callback, profile in subscriptions:
             self.create_subscription(msg_type, topic, callback, profile,
                                      qos_overriding_options=QOS_OVERRIDES)
-        self._timer = self.create_timer(self.controller.period, self._on_timer)
+        # lock-step samples on the measurements' stamps, not on a timer
+        self._timer = None if self.lockstep else self.create_timer(self.controller.period,
+                                                                   self._on_timer)
         self._diag = Diagnostics(self, "controller", f"viscobeam_ros {self.kind}_controller")
         self.create_timer(DIAGNOSTICS_PERIOD, self.publish_status,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -197,6 +265,8 @@ class ControllerNode(Node):
         self._diag.publish(level, message, {
             "samples": self.samples, "stale_samples": self.stale_samples,
             "missed_periods": self.missed_periods, "old_measurements": self.old_measurements,
+            "skipped_samples": self.skipped_samples, "incomplete_sets": self.sync.dropped,
+            "repeated_samples": self.repeated_samples, "lockstep": str(self.lockstep).lower(),
             "reference_rad": "" if self._reference is None else f"{self._reference:.9g}",
             "rate_hz": f"{self.controller.design.rate_hz:g}",
             "voltage_limit_v": f"{self.controller.voltage_limit:g}"})
@@ -205,27 +275,79 @@ class ControllerNode(Node):
         self._received[topic] = self.get_clock().now().nanoseconds
 
     def _on_joint_states(self, msg: JointState) -> None:
+        names = list(msg.name)
         try:
-            index = list(msg.name).index(self._joint_name) if msg.name else 0
+            index = names.index(self._joint_name) if names else 0
             theta = float(msg.position[index])
+            rate = float(msg.velocity[index]) if len(msg.velocity) > index else math.nan
+            motor = names.index(self._motor_joint) if self._motor_joint in names else index
+            current = (float(msg.effort[motor]) / self._torque_gain
+                       if len(msg.effort) > motor else math.nan)
         except (ValueError, IndexError):
             self.get_logger().warn(f"{topics.JOINT_STATES} without a position of joint "
                                    f"'{self._joint_name}' ignored",
                                    throttle_duration_sec=WARN_THROTTLE)
             return
-        self._latest["theta"] = theta
-        self._joint_stamp_ns = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
-        self._latest["theta_dot"] = (float(msg.velocity[index]) if len(msg.velocity) > index
-                                     else math.nan)
+        self._latest_theta = theta
         self._stamp(topics.JOINT_STATES)
+        self._offer(_JOINT, msg.header.stamp, (theta, rate, current))
 
-    def _on_tip(self, msg: Float64) -> None:
-        self._latest["tip_deflection"] = float(msg.data)
-        self._stamp(topics.TIP)
+    def _on_tip(self, msg: PointStamped) -> None:
+        self._stamp(topics.TIP_POSITION)
+        self._offer(_TIP, msg.header.stamp, float(msg.point.y))
 
-    def _on_current(self, msg: Float64) -> None:
-        self._latest["current"] = float(msg.data)
-        self._stamp(topics.CURRENT)
+    def _offer(self, channel: str, stamp, value) -> None:
+        """Pair by exact stamp; a complete set is the newest measurement (timer) or, on the
+        grid, a sample (lock-step)."""
+        stamp_ns = stamp.sec * NS_PER_S + stamp.nanosec
+        if self.lockstep and stamp_ns % self._period_ns:
+            return  # a tick between two samples: not the controller's
+        complete = self.sync.add(channel, stamp_ns, value)
+        if complete is None:
+            return
+        theta, rate, current = complete[1][_JOINT]
+        measurement = Measurement(theta=theta, tip_deflection=complete[1][_TIP],
+                                  theta_dot=rate,
+                                  current=current if self._uses_current else math.nan)
+        if self.lockstep:
+            self._lockstep_sample(stamp_ns, measurement)
+        elif self._newest is None or stamp_ns > self._newest[0]:
+            self._newest = (stamp_ns, measurement)
+
+    def _lockstep_sample(self, stamp_ns: int, measurement: Measurement) -> None:
+        """One command for the set stamped ``stamp_ns`` (on the grid)."""
+        last = self._used_stamp
+        if last is not None and stamp_ns <= last:
+            if stamp_ns == last:  # re-sent while the simulator waited: the same answer
+                self.repeated_samples += 1
+                self._pub.publish(Float64(data=self._command))
+            else:
+                self.old_measurements += 1
+            return
+        if last is not None:
+            self.skipped_samples += max((stamp_ns - last) // self._period_ns - 1, 0)
+        self._control(stamp_ns, stamp_ns, measurement)
+
+    def _control(self, t_ns: int, stamp_ns: int, measurement: Measurement) -> bool:
+        """Run the controller at ``t_ns`` on ``measurement`` (stamped ``stamp_ns``) and
+        publish; ``False`` (0 V published) if the measurement is unusable."""
+        if self._need_reset:
+            self.controller.reset(measurement)
+            if self._reference is None:  # hold where it is until told otherwise
+                self.controller.set_reference(measurement.theta)
+                self._reference = self.controller.reference
+            self._need_reset = False
+        try:
+            voltage = self.controller.update(t_ns / NS_PER_S, measurement)
+        except ValueError as exc:  # a required value missing or not finite
+            self._zero(f"{exc}")
+            return False
+        self._used_stamp = stamp_ns
+        self._command = voltage
+        self._pub.publish(Float64(data=voltage))
+        self._reference = self.controller.reference  # moves along a trajectory
+        self.samples += 1
+        return True
 
     def _on_reference(self, msg: Float64) -> None:
         try:
@@ -278,8 +400,8 @@ class ControllerNode(Node):
         t0 = (stamp or now_ns) / NS_PER_S
         if self._reference is not None:
             start = self.controller.reference_sample(now_ns / NS_PER_S)
-        elif "theta" in self._latest:
-            start = ReferenceSample(self._latest["theta"])
+        elif self._latest_theta is not None:
+            start = ReferenceSample(self._latest_theta)
         else:
             raise ValueError("no hub angle measured yet to start from")
         times = [p.time_from_start.sec + p.time_from_start.nanosec / NS_PER_S
@@ -314,22 +436,10 @@ class ControllerNode(Node):
         self._last_sample_ns = now
         missing = self._missing(now)
         if missing is None:
-            measurement = Measurement(**self._latest)
-            if self._need_reset:
-                self.controller.reset(measurement)
-                if self._reference is None:  # hold where it is until told otherwise
-                    self.controller.set_reference(measurement.theta)
-                    self._reference = self.controller.reference
-                self._need_reset = False
-            try:
-                voltage = self.controller.update(now / NS_PER_S, measurement)
-            except ValueError as exc:  # a required value missing or not finite
-                self._zero(f"{exc}")
+            if self._newest is None or self._newest[0] == self._used_stamp:
+                self.skipped_samples += 1  # no new complete set: the voltage is held
                 return
-            self._pub.publish(Float64(data=voltage))
-            self._reference = self.controller.reference  # moves along a trajectory
-            self.samples += 1
-            if self._joint_stamp_ns < now:
+            if self._control(now, *self._newest) and self._newest[0] < now:
                 self.old_measurements += 1
             return
         waited = (now - self._start_ns) / NS_PER_S
@@ -346,7 +456,9 @@ class ControllerNode(Node):
         self.get_logger().info(
             f"{self.samples} samples, {self.stale_samples} at 0 V (stale or missing "
             f"measurements), {self.missed_periods} missed periods, {self.old_measurements} "
-            f"with a joint_states stamp older than the sample time")
+            f"with a measurement stamp older than the sample time, {self.skipped_samples} "
+            f"skipped (no new complete set), {self.sync.dropped} incomplete sets dropped, "
+            f"{self.repeated_samples} repeated")
         super().destroy_node()
 
     def _zero(self, reason: str | None) -> None:

@@ -24,6 +24,7 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from ..io import urdf
 from ..io.config import find_config, load_config, ros_params_file, yaml_scalar
 from ..model.parameters import ParameterError, ParameterSpec, parameter_specs
+from ..sim.actuators import SUPPLY_VOLTAGE_LIMIT
 from ..sim.integrators import INTEGRATORS, MAX_SUBSTEPS
 from ..sim.simulator import Simulator
 from .composition import SIMULATOR_NODE
@@ -71,7 +72,16 @@ READ_ONLY_REASONS = {
     "beam.segments": "it changes the size of the state vector",
     "joint.flexible": "it changes the size of the state vector",
     CONFIG_FILE: "it gives the model keys their values at start",
+    "lockstep": "it fixes how the loop is driven",
+    "lockstep_period": "it fixes the command grid",
 }
+#: Sections of the model keys that are read-only in the node, and why.
+READ_ONLY_SECTIONS = {
+    "sensors": "the sensor models start their noise stream, filter and delay line at start",
+    "actuator": "the amplifier (and the command topic of its mode) is fixed at start",
+}
+#: Most ticks between two lock-step command instants.
+MAX_LOCKSTEP_PERIOD = 100000
 
 #: Slowest pacing accepted (a simulated second per 1000 wall seconds); 0 is "unpaced".
 MIN_REAL_TIME_FACTOR = 1e-3
@@ -110,9 +120,23 @@ NODE_SPECS = (
                    "watchdog: the voltage drops to 0 after this much simulation time without "
                    "a valid command; 0 disables it", low=MIN_TIMEOUT, high=3600.0, off=0.0),
      LIVE),
-    (ParameterSpec("voltage_limit", 24.0, float, "V",
-                   "motor voltage commands are clipped to +-voltage_limit",
-                   low=1e-3, high=1.0e4),
+    (ParameterSpec("voltage_limit", SUPPLY_VOLTAGE_LIMIT, float, "V",
+                   "the amplifier's supply: voltage commands are clipped to +-voltage_limit, "
+                   "a current-mode drive saturates there", low=1e-3, high=1.0e4),
+     LIVE),
+    (ParameterSpec("lockstep", False, bool, "",
+                   "lock-step: after publishing a measurement set stamped on the command grid "
+                   "(every lockstep_period ticks) do not integrate further until a command "
+                   "arrives; requires publish_clock"),
+     READ_ONLY),
+    (ParameterSpec("lockstep_period", 1, int, "",
+                   "ticks between two lock-step command instants (the controller period / "
+                   "dt: 10 for a 100 Hz controller at 1 kHz)", low=1, high=MAX_LOCKSTEP_PERIOD),
+     READ_ONLY),
+    (ParameterSpec("lockstep_timeout", 0.0, float, "s",
+                   "wall-clock seconds a lock-step instant waits for its command before the "
+                   "held command acts (counted as missed); 0 waits for ever",
+                   low=MIN_TIMEOUT, high=3600.0, off=0.0),
      LIVE),
     (ParameterSpec("disturbance_limit", 20.0, float, "N m",
                    "hub disturbance torque commands are clipped to +-disturbance_limit",
@@ -121,13 +145,17 @@ NODE_SPECS = (
     (ParameterSpec("joint_name", urdf.HUB_JOINT, str, "",
                    "name of the hub joint in joint_states and in the robot description"),
      LIVE),
-    (ParameterSpec("motor_joint_name", "motor_joint", str, "",
+    (ParameterSpec("motor_joint_name", urdf.MOTOR_JOINT, str, "",
                    "name of the motor-side joint (gearbox output) in joint_states, published "
                    "after the hub joint when joint.flexible is true"),
      LIVE),
     (ParameterSpec("frame_id", urdf.BASE_LINK, str, "",
                    "fixed frame at the hub axis: the beam marker's frame and the root link of "
                    "the robot description"),
+     LIVE),
+    (ParameterSpec("hub_frame_id", urdf.HUB_LINK, str, "",
+                   "frame of tip/position: turns with the hub, x along the undeformed link "
+                   "(the robot description's hub link)"),
      LIVE),
     (ParameterSpec("initial_angle", 0.0, float, "rad",
                    "hub angle of the rest state at start and after ~/reset", low=-MAX_ANGLE,
@@ -186,8 +214,10 @@ class RosParameter:
     def runtime_text(self) -> str:
         """What a change at run time does, in words."""
         text = POLICY_TEXT[self.policy]
-        if self.name in READ_ONLY_REASONS:
-            text += ": " + READ_ONLY_REASONS[self.name]
+        reason = READ_ONLY_REASONS.get(self.name,
+                                       READ_ONLY_SECTIONS.get(self.name.split(".")[0]))
+        if reason is not None and self.read_only:
+            text += ": " + reason
         return text
 
     def descriptor(self) -> ParameterDescriptor:
@@ -319,8 +349,8 @@ def ros_parameters() -> dict[str, RosParameter]:
     """Every parameter the node declares, by name: node parameters, then the model keys."""
     params = {spec.key: RosParameter(spec, policy) for spec, policy in NODE_SPECS}
     for key, spec in parameter_specs().items():
-        params[key] = RosParameter(spec, READ_ONLY if key in READ_ONLY_REASONS else REBUILD,
-                                   model=True)
+        read_only = key in READ_ONLY_REASONS or key.split(".")[0] in READ_ONLY_SECTIONS
+        params[key] = RosParameter(spec, READ_ONLY if read_only else REBUILD, model=True)
     return params
 
 

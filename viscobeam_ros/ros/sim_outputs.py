@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
-from geometry_msgs.msg import Point
+from geometry_msgs.msg import Point, PointStamped
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -26,6 +26,7 @@ from ..io import topics
 from ..io.urdf import robot_description, virtual_joint_names, virtual_joints
 from ..model.parameters import ArmParameters
 from ..model.system import ArmSystem
+from ..sim.sensors import SensorSample
 from . import arm_messages
 from .diagnostics import QOS_OVERRIDES
 
@@ -47,6 +48,8 @@ class OutputSettings:
     marker_scale: float
     #: The motor-side joint on ``joint_states`` with a flexible joint (after the hub's).
     motor_joint_name: str = "motor_joint"
+    #: Frame of ``tip/position`` (turns with the hub).
+    hub_frame_id: str = "hub_link"
 
 
 class SimulatorOutputs:
@@ -78,6 +81,7 @@ class SimulatorOutputs:
         self._node = node
         self.joint = publisher(JointState, topics.JOINT_STATES)
         self.tip = publisher(Float64, topics.TIP)
+        self.tip_position = publisher(PointStamped, topics.TIP_POSITION)
         self.current = publisher(Float64, topics.CURRENT)
         self.profile = publisher(JointState, topics.PROFILE)
         self.marker = publisher(Marker, topics.MARKER)
@@ -92,6 +96,7 @@ class SimulatorOutputs:
         self._description_text = ""
         self._msg_joint = JointState()
         self._msg_tip = Float64()
+        self._msg_tip_position = PointStamped()
         self._msg_current = Float64()
         self._msg_clock = ClockMsg()
         self._msg_profile = JointState()
@@ -111,6 +116,7 @@ class SimulatorOutputs:
             self._msg_joint.name = [settings.joint_name]
             self._msg_profile.name = [f"w_{i}" for i in range(segments + 1)]
             self._msg_robot.name = [settings.joint_name, *virtual_joint_names(segments)]
+            self._msg_tip_position.header.frame_id = settings.hub_frame_id
             self._settings, self._segments = settings, segments
 
     def publish_description(self, params: ArmParameters) -> bool:
@@ -129,30 +135,18 @@ class SimulatorOutputs:
         return self._description_text
 
     def publish(self, system: ArmSystem, x: np.ndarray, u: np.ndarray, tick: int, sec: int,
-                nanosec: int) -> None:
-        """Publish every output of state ``x`` (tick ``tick``) with the stamp ``sec.nanosec``.
+                nanosec: int, sample: SensorSample | None = None,
+                sample_stamp: tuple[int, int] = (0, 0)) -> None:
+        """Publish every output of state ``x`` (tick ``tick``) with the stamp ``sec.nanosec``,
+        the sensor topics from ``sample`` with its own stamp ``sample_stamp`` (the tick it
+        was taken at; none while the sensors' delay line fills).
 
         Messages are reused (rclpy serialises them in ``publish``); a topic without any
         subscriber is skipped, which costs nothing observable and saves the serialisation.
         """
         lay = system.layout
-        if self.joint.get_subscription_count():
-            js = self._msg_joint
-            js.header.stamp.sec, js.header.stamp.nanosec = sec, nanosec
-            if lay.flexible_joint:
-                js.name, js.position, js.velocity, js.effort = arm_messages.joint_arrays(
-                    system, x, u, self._settings.joint_name, self._settings.motor_joint_name)
-            else:
-                js.position = array.array("d", (x[lay.theta],))
-                js.velocity = array.array("d", (x[lay.omega],))
-                js.effort = array.array("d", (system.hub_torque(x, u),))
-            self.joint.publish(js)
-        if self.tip.get_subscription_count():
-            self._msg_tip.data = float(x[lay.tip])
-            self.tip.publish(self._msg_tip)
-        if self.current.get_subscription_count():
-            self._msg_current.data = float(x[0])
-            self.current.publish(self._msg_current)
+        if sample is not None:
+            self._publish_sensors(system, sample, *sample_stamp)
         if self.profile.get_subscription_count():
             profile = self._msg_profile
             profile.header.stamp.sec, profile.header.stamp.nanosec = sec, nanosec
@@ -169,6 +163,29 @@ class SimulatorOutputs:
             clock = self._msg_clock
             clock.clock.sec, clock.clock.nanosec = sec, nanosec
             self.clock.publish(clock)
+
+    def _publish_sensors(self, system: ArmSystem, sample: SensorSample, sec: int,
+                         nanosec: int) -> None:
+        """``joint_states``, ``tip/position``, ``tip_deflection``, ``motor/current``."""
+        if self.joint.get_subscription_count():
+            js = self._msg_joint
+            js.header.stamp.sec, js.header.stamp.nanosec = sec, nanosec
+            s = self._settings
+            js.name, js.position, js.velocity, js.effort = arm_messages.measured_joint_arrays(
+                system, sample, s.joint_name, s.motor_joint_name)
+            self.joint.publish(js)
+        if self.tip_position.get_subscription_count():
+            msg = self._msg_tip_position
+            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+            msg.point.x = system.params.beam.hub_radius + system.params.beam.length
+            msg.point.y = sample.tip
+            self.tip_position.publish(msg)
+        if self.tip.get_subscription_count():
+            self._msg_tip.data = sample.tip
+            self.tip.publish(self._msg_tip)
+        if self.current.get_subscription_count():
+            self._msg_current.data = sample.current
+            self.current.publish(self._msg_current)
 
     def _publish_marker(self, system: ArmSystem, x: np.ndarray, sec: int, nanosec: int) -> None:
         xs, ws = system.deflection_profile(x)
@@ -196,7 +213,8 @@ class SimulatorOutputs:
 
     def destroy(self) -> None:
         """Destroy every publisher (a lifecycle node's cleanup)."""
-        for pub in (self.joint, self.tip, self.current, self.profile, self.marker,
+        for pub in (self.joint, self.tip, self.tip_position, self.current, self.profile,
+                    self.marker,
                     self.robot_joints, self.clock):
             if pub is not None:
                 self._destroy(pub)

@@ -29,13 +29,18 @@ from std_srvs.srv import SetBool, Trigger
 from ..io import topics
 from ..model.parameters import ArmParameters, ParameterError
 from ..model.system import ArmSystem
+from ..sim.actuators import ActuatorModel
 from ..sim.integrators import IntegrationError, make_stepper
+from ..sim.sensors import SensorModel
 from ..sim.simulator import Simulator
+from . import arm_messages
 from . import parameters as rp
-from .diagnostics import ERROR, OK, QOS_OVERRIDE_PREFIX, QOS_OVERRIDES, WARN, Diagnostics
+from .diagnostics import QOS_OVERRIDE_PREFIX, QOS_OVERRIDES, Diagnostics
+from .lockstep import LockstepGate
 from .loop_stats import LoopStats
 from .process import EXIT_BAD_PARAMETER, StartupError, guarded, plain_arguments, run_node
 from .sim_outputs import OutputSettings, SimulatorOutputs
+from .sim_status import WARN_THROTTLE, SimulatorStatus
 
 NODE_NAME = rp.NODE_NAME
 
@@ -54,8 +59,6 @@ DIAGNOSTICS_PERIOD = 1.0
 DIAGNOSTICS_TASK = "simulation loop"
 #: Answer of ~/pause (resume) and ~/step while a lifecycle simulator is inactive.
 INACTIVE_TEXT = "inactive: activate the node first (lifecycle transition activate)"
-#: Minimum interval between two warnings of the same kind (rejected commands, overruns), s.
-WARN_THROTTLE = 5.0
 #: A backlog longer than this (wall time, s) is not caught up: the schedule is re-anchored
 #: at the current time and the lost time counted as a slip (e.g. after a SIGSTOP).  Shorter
 #: stalls (the scheduler of a loaded machine: tens of ms) are caught up, so no drift.
@@ -76,7 +79,7 @@ _FOREIGN_PREFIXES = (QOS_OVERRIDE_PREFIX,)
 _NS = 1_000_000_000
 
 
-class SimulationMixin:
+class SimulationMixin(SimulatorStatus):
     """The simulator's behaviour on any rclpy node class (plain or lifecycle).
 
     :meth:`_setup` declares the parameters; :meth:`_build` makes the model, the interface and
@@ -116,11 +119,23 @@ class SimulationMixin:
             If the model the parameters describe is inconsistent (names the key).
         """
         values = self._values
+        if values["lockstep"] and not values["publish_clock"]:
+            raise ParameterError("lockstep = true requires publish_clock = true: a lock-step "
+                                 "run is on simulation time (stamps from 0, /clock), which "
+                                 "the controller follows; set publish_clock:=true")
         self._model = ArmParameters().with_values(
             {k: v for k, v in values.items() if self._params[k].model})
         system = ArmSystem(self._model, drive="motor")  # ParameterError names the key
         self._rate = values["rate_hz"]
         self._dt = 1.0 / self._rate
+        self._current_mode = self._model.actuator.mode == "current"
+        self._actuator = ActuatorModel(self._model, self._dt, values["voltage_limit"])
+        self._amplifier = self._actuator.new_state()
+        self._sensors = SensorModel(self._model.sensors, self._dt)
+        self._sensed = self._sensors.new_state()
+        self._gate = LockstepGate(self._lock, values["lockstep_period"],
+                                  values["lockstep_timeout"]) if values["lockstep"] else None
+        self._last_publication = None
         self._sim = self._make_simulator(system, system.rest_state(values["initial_angle"]))
         self._ticks = 0
         self._origin_ns = 0 if values["publish_clock"] else self.get_clock().now().nanoseconds
@@ -143,7 +158,8 @@ class SimulationMixin:
             f"(dt = {self._dt:g} s, {self._sim.stepper.name} integrator, "
             f"substeps {values['substeps']}), "
             f"real_time_factor {values['real_time_factor']:g}"
-            f"{', paused' if self._paused else ''}")
+            f"{', paused' if self._paused else ''}, {self._model.actuator.mode} mode"
+            + (f", lock-step every {self._gate.period} ticks" if self._gate else ""))
         if values["real_time_factor"] != 1.0 and not values["publish_clock"]:
             self.get_logger().warn("real_time_factor != 1 without publish_clock: nodes on "
                                    "the wall clock will see stamps drift from their time")
@@ -152,6 +168,8 @@ class SimulationMixin:
         """Stop the loop thread and destroy the interface (the parameters stay)."""
         self._stop.set()
         self._wake.set()
+        if getattr(self, "_gate", None) is not None:
+            self._gate.wake()
         thread, self._thread = self._thread, None
         if thread is not None and thread.is_alive() and thread is not threading.current_thread():
             thread.join(timeout=2.0)
@@ -195,7 +213,8 @@ class SimulationMixin:
 
     @property
     def latched_input(self) -> tuple[float, float]:
-        """Latched (validated, clipped) commands ``(voltage V, disturbance N m)``."""
+        """Latched (validated, clipped) commands ``(voltage V, disturbance N m)``; in
+        current mode ``(current command A, disturbance N m)``."""
         with self._lock:
             return self._voltage, self._disturbance
 
@@ -327,12 +346,17 @@ class SimulationMixin:
         timeout = v["command_timeout"]
         self._timeout_ticks = math.ceil(timeout * self._rate - 1e-9) if timeout > 0 else 0
         self._voltage_limit = v["voltage_limit"]
+        if self._actuator.voltage_limit != self._voltage_limit:  # the drive's supply too
+            self._actuator = ActuatorModel(self._model, self._dt, self._voltage_limit)
+        if self._gate is not None:
+            self._gate.timeout = v["lockstep_timeout"]
         self._disturbance_limit = v["disturbance_limit"]
         marker_rate = v["marker_rate_hz"]
         self._out.configure(OutputSettings(
             v["joint_name"], v["frame_id"],
             max(1, round(self._rate / marker_rate)) if marker_rate > 0 else 0,
-            v["marker_deflection_scale"], v["motor_joint_name"]), self._model.beam.segments)
+            v["marker_deflection_scale"], v["motor_joint_name"], v["hub_frame_id"]),
+            self._model.beam.segments)
 
     # -- interface --------------------------------------------------------------------------
     def _make_interface(self) -> None:
@@ -340,9 +364,10 @@ class SimulationMixin:
         # Best effort accepts reliable and best-effort publishers alike.
         cmd_qos = QoSProfile(depth=QUEUE_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT)
         self._entities = [
-            ("subscription", self.create_subscription(
-                Float64, topics.VOLTAGE, self._on_voltage, cmd_qos,
-                qos_overriding_options=QOS_OVERRIDES)),
+            ("subscription", self.create_subscription(  # the mode's command (one of two)
+                Float64, topics.CURRENT_COMMAND if self._current_mode else topics.VOLTAGE,
+                self._on_current_command if self._current_mode else self._on_voltage,
+                cmd_qos, qos_overriding_options=QOS_OVERRIDES)),
             ("subscription", self.create_subscription(
                 Float64, topics.DISTURBANCE, self._on_disturbance, cmd_qos,
                 qos_overriding_options=QOS_OVERRIDES)),
@@ -381,15 +406,24 @@ class SimulationMixin:
         return value
 
     def _on_voltage(self, msg: Float64) -> None:
-        value = self._command(msg.data, self._voltage_limit, "voltage", "V")
+        self._latch(self._command(msg.data, self._voltage_limit, "voltage", "V"))
+
+    def _on_current_command(self, msg: Float64) -> None:
+        self._latch(self._command(msg.data, self._model.actuator.current_limit, "current",
+                                  "A"))
+
+    def _latch(self, value: float | None) -> None:
+        """Latch a valid command of the mode (``_voltage``: V, or A in current mode)."""
         if value is None:
             return
         with self._lock:
             self._voltage = value
             self._voltage_tick = self._ticks
+            if self._gate is not None:
+                self._gate.command_arrived()
             if self._watchdog_tripped:
                 self._watchdog_tripped = False
-                self.get_logger().info("voltage commands resumed")
+                self.get_logger().info("commands resumed")
 
     def _on_disturbance(self, msg: Float64) -> None:
         value = self._command(msg.data, self._disturbance_limit, "disturbance torque", "N m")
@@ -405,6 +439,8 @@ class SimulationMixin:
             recovered = self._failure is not None
             self._failure = None
             self._clear_commands()
+            if self._gate is not None:
+                self._gate.disarm()
             self._reanchor = True
             t = self._ticks * self._dt
         self._wake.set()
@@ -426,6 +462,8 @@ class SimulationMixin:
             t = self._ticks * self._dt
             failure = self._failure
         self._wake.set()
+        if self._gate is not None:
+            self._gate.wake()
         response.success = True
         response.message = f"{'paused' if request.data else 'running'} at t = {t:.6f} s"
         if failure:
@@ -476,6 +514,17 @@ class SimulationMixin:
         release = anchor_ns = anchor_tick = 0
         period = 0.0
         while not self._stop.is_set():
+            gate = self._gate
+            missed = gate.missed if gate is not None else 0
+            if gate is not None and gate.awaiting and gate.wait(self._runnable, self._resend):
+                with self._lock:  # waiting is not lateness: pace on from now
+                    self._reanchor = True
+                if gate.missed > missed:
+                    self.get_logger().warn(
+                        f"lock-step: no command within lockstep_timeout "
+                        f"{gate.timeout:g} s; the held one acts ({gate.missed} missed)",
+                        throttle_duration_sec=WARN_THROTTLE)
+                continue
             with self._lock:
                 runnable = not self._paused and self._failure is None and self._active
                 if self._reanchor or not runnable:
@@ -516,26 +565,46 @@ class SimulationMixin:
                     release = anchor_ns + round((self._ticks - anchor_tick + 1) * period)
                 stats.record(start, busy)
 
+    def _runnable(self) -> bool:
+        """Whether the loop may tick now (not stopping, paused, failed or inactive)."""
+        with self._lock:
+            return (not self._stop.is_set() and not self._paused and self._failure is None
+                    and self._active)
+
+    def _resend(self) -> None:
+        """Lock-step: publish the awaited measurement set (and /clock) again."""
+        with self._state_lock:
+            if self._last_publication is not None:
+                self._send(*self._last_publication)
+
     def _tick(self, from_loop: bool) -> bool:
         """One tick (state lock held): latch the input, step by dt, publish.
 
         Returns False, without ticking, after an integration failure and -- for the loop
-        thread -- when paused meanwhile.
+        thread -- when paused meanwhile or while a lock-step command is awaited.
         """
         with self._lock:
-            if self._failure is not None or (from_loop and (self._paused or not self._active)):
+            if self._failure is not None or (from_loop and (
+                    self._paused or not self._active
+                    or (self._gate is not None and self._gate.awaiting))):
                 return False
             k = self._ticks
-            voltage = self._voltage
+            command = self._voltage
             if self._timeout_ticks and k - self._voltage_tick >= self._timeout_ticks:
-                if not self._watchdog_tripped and voltage != 0.0:
+                if not self._watchdog_tripped and command != 0.0:
+                    topic = topics.CURRENT_COMMAND if self._current_mode else topics.VOLTAGE
                     self.get_logger().warn(
-                        f"watchdog: no valid {topics.VOLTAGE} command for "
+                        f"watchdog: no valid {topic} command for "
                         f"{self._values['command_timeout']:g} s of simulation time; "
-                        f"voltage 0 V")
+                        f"command 0")
                 self._watchdog_tripped = True
-                voltage = self._voltage = 0.0
-            u = np.array([voltage, self._disturbance])
+                command = self._voltage = 0.0
+            disturbance = self._disturbance
+        acting = self._actuator.step(self._amplifier, command)
+        if self._current_mode:
+            x, lay = self._sim.x, self._sim.system.layout
+            acting = self._actuator.drive_voltage(acting, x[0], x[lay.output_rate])
+        u = np.array([acting, disturbance])
         try:
             x = self._sim.step(u)
         except IntegrationError as exc:
@@ -551,59 +620,22 @@ class SimulationMixin:
         return True
 
     def _publish(self, x: np.ndarray, u: np.ndarray, tick: int) -> None:
-        """Publish every output of state ``x`` (tick ``tick``) with one stamp (state lock held)."""
-        sec, nanosec = divmod(self.stamp_ns(tick), _NS)
-        self._out.publish(self._sim.system, x, u, tick, sec, nanosec)
+        """Sample the sensors at tick ``tick`` and publish every output (state lock held):
+        the tick's stamp, and the sensor sample due now with the stamp it was taken at."""
+        system = self._sim.system
+        lay = system.layout
+        sample = self._sensors.measure(self._sensed, x[lay.theta], x[lay.omega], x[lay.tip],
+                                       x[0], arm_messages.sensor_extra(system, x))
+        if self._gate is not None:
+            with self._lock:  # before publishing: the answer may come at once
+                self._gate.arm(None if sample is None else sample.tick)
+        self._last_publication = (x, u, tick, sample)
+        self._send(x, u, tick, sample)
 
-    # -- diagnostics ------------------------------------------------------------------------
-    def _on_diagnostics(self) -> None:
-        now = time.monotonic_ns()
-        with self._lock:
-            ticks, paused, failure = self._ticks, self._paused, self._failure
-            applied, rtf = self._applied, self._rtf
-            x = self._sim.x
-            lay = self._sim.system.layout
-            theta, omega, tip = x[lay.theta], x[lay.omega], x[lay.tip]
-            iterations = self._sim.stepper.stats
-            window = self._stats.take(now, ticks, self._dt)
-        stats = self._stats
-        if failure is not None:
-            level, message = ERROR, f"integration stopped: {failure}"
-        elif not self._active:
-            level, message = OK, "inactive"
-        elif window.overruns:
-            level = WARN
-            message = f"{window.overruns} overruns in the last {window.wall:.1f} s"
-            self.get_logger().warn(
-                f"{window.overruns} overrun(s) in the last {window.wall:.1f} s "
-                f"({stats.overruns} total, max lateness {stats.max_late_ns / 1e6:.2f} ms)",
-                throttle_duration_sec=WARN_THROTTLE)
-        elif paused:
-            level, message = OK, "paused"
-        else:
-            level, message = OK, f"running at {window.rtf:.3f}x real time"
-        values = {
-            "sim_time_s": f"{ticks * self._dt:.6f}", "ticks": str(ticks),
-            "rate_hz": str(self._rate), "real_time_factor_target": f"{rtf:g}",
-            "real_time_factor_achieved": f"{window.rtf:.4f}",
-            "ticks_in_window": str(window.ticks),
-            "period_p50_ms": f"{window.p50 * 1e3:.4f}", "period_p99_ms": f"{window.p99 * 1e3:.4f}",
-            "period_max_ms": f"{window.pmax * 1e3:.4f}",
-            "tick_busy_mean_ms": f"{window.busy * 1e3:.4f}",
-            "overruns_total": str(stats.overruns), "overruns_in_window": str(window.overruns),
-            "max_lateness_ms": f"{stats.max_late_ns / 1e6:.4f}",
-            "slips_total": str(stats.slips), "slipped_s": f"{stats.slipped_ns / _NS:.6f}",
-            "paused": str(paused).lower(), "integration_ok": str(failure is None).lower(),
-            "voltage_applied_v": f"{applied[0]:.6g}",
-            "disturbance_applied_nm": f"{applied[1]:.6g}",
-            "watchdog_tripped": str(self._watchdog_tripped).lower(),
-            "commands_rejected": str(stats.rejected), "commands_clipped": str(stats.clipped),
-            "theta_rad": f"{theta:.9g}", "theta_dot_rad_s": f"{omega:.9g}",
-            "tip_deflection_m": f"{tip:.9g}",
-            "newton_iterations_mean": f"{iterations.mean_iterations:.3f}",
-            "newton_unconverged": str(iterations.unconverged),
-        }
-        self._diag.publish(level, message, values)
+    def _send(self, x: np.ndarray, u: np.ndarray, tick: int, sample) -> None:
+        sample_stamp = divmod(self.stamp_ns(sample.tick), _NS) if sample is not None else (0, 0)
+        self._out.publish(self._sim.system, x, u, tick, *divmod(self.stamp_ns(tick), _NS),
+                          sample, sample_stamp)
 
 
 class SimulatorNode(SimulationMixin, Node):

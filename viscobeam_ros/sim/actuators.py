@@ -19,7 +19,7 @@ from functools import cached_property
 
 import numpy as np
 
-from ..model.parameters import ActuatorParameters, ArmParameters, ParameterError
+from ..model.parameters import ArmParameters, ParameterError
 
 #: Default supply limit of the amplifier, V: the simulator node's ``voltage_limit`` default
 #: and the offline loops' (one value for both, so that they agree).

@@ -1,0 +1,174 @@
+"""A lock-step closed loop through ROS for the tests: the simulator and a controller as
+separate processes, recorded by a node in the test process, and the offline twin.
+
+:func:`lockstep_run` starts the simulator (lock-step, unpaced, ``/clock``), waits until its
+recorder hears the first measurement set (re-sent while the simulator waits, so the
+recorder is matched before anything moves), starts the controller (``lockstep``,
+``reference``) and records ``joint_states`` (measured hub angle, rate, effort by stamp) and
+``beam/deflection`` (true tip deflection by stamp) up to a simulated duration.
+:func:`offline_run` is ``viscobeam control`` with the same keys, as a process, read back
+from its CSV.  docs/simulator.md, "Lock-step"; docs/control.md, "Offline versus ROS".
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from sensor_msgs.msg import JointState
+
+from viscobeam_ros.control.closed_loop import controller_steps
+from viscobeam_ros.control.design import design_class
+
+REPO = Path(__file__).resolve().parents[1]
+SOFT_ARM = REPO / "config" / "soft_arm.yaml"
+#: Simulator step, s, and in ns (its default rate, 1 kHz).
+DT = 1e-3
+DT_NS = 1_000_000
+#: Depth of the recorder's subscriptions and of the simulator's publishers of the recorded
+#: topics in these runs: a whole run, so a recorder that falls behind loses nothing.
+RECORD_DEPTH = 10000
+#: Wall-time guards, s (failures, not measurements: a run takes a few seconds).
+START_TIMEOUT = 60.0
+RUN_TIMEOUT = 300.0
+EXIT_TIMEOUT = 10.0
+
+
+def env(domain: int) -> dict:
+    return dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+                PYTHONUNBUFFERED="1")
+
+
+def start(args: list[str], environment: dict, log: Path) -> subprocess.Popen:
+    with open(log, "w") as fh:
+        return subprocess.Popen([sys.executable, "-m", *args], env=environment, stdout=fh,
+                                stderr=subprocess.STDOUT, cwd=REPO)
+
+
+def stop(proc: subprocess.Popen, sig: int = signal.SIGINT) -> int | None:
+    """Send ``sig``; the exit status (``None`` if it had to be killed)."""
+    if proc.poll() is None:
+        proc.send_signal(sig)
+    try:
+        return proc.wait(timeout=EXIT_TIMEOUT)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+        return None
+
+
+class Recorder(Node):
+    """Records joint_states and the tip of beam/deflection by stamp (ns)."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("lockstep_test_recorder", **kwargs)
+        qos = QoSProfile(depth=RECORD_DEPTH)
+        self.joint: dict[int, tuple[float, float, float]] = {}
+        self.tip: dict[int, float] = {}
+        self.create_subscription(JointState, "joint_states", self._on_joint, qos)
+        self.create_subscription(JointState, "beam/deflection", self._on_profile, qos)
+
+    def _on_joint(self, msg: JointState) -> None:
+        ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        self.joint[ns] = (msg.position[0], msg.velocity[0], msg.effort[0])
+
+    def _on_profile(self, msg: JointState) -> None:
+        ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        self.tip[ns] = msg.position[-1]
+
+    def complete(self, ticks: int) -> bool:
+        """Every stamp ``0 .. ticks`` recorded on both topics."""
+        return (len(self.joint) > ticks and len(self.tip) > ticks
+                and all(k * DT_NS in self.joint and k * DT_NS in self.tip
+                        for k in range(ticks + 1)))
+
+
+def _spin_until(executor, condition, timeout: float, what: str, procs=()) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        for proc in procs:
+            if proc.poll() is not None:
+                raise AssertionError(f"{what}: a process exited with {proc.returncode}")
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        executor.spin_once(timeout_sec=0.01)
+
+
+def lockstep_run(kind: str, domain: int, tmp: Path, duration: float, model_args: list[str],
+                 target: float = 1.0, stop_signal: int = signal.SIGINT) -> dict:
+    """One lock-step closed loop through ROS; the recorded arrays by tick and exit codes.
+
+    Parameters
+    ----------
+    model_args : list of str
+        ``-p key:=value`` arguments given to both nodes (``config_file``, model keys).
+    """
+    ticks = int(round(duration / DT))
+    period = controller_steps(design_class(kind)().period, DT)
+    environment = env(domain)
+    depth = [f"qos_overrides./{topic}.publisher.depth:={RECORD_DEPTH}"
+             for topic in ("joint_states", "beam/deflection")]
+    sim_args = ["viscobeam_ros.ros.simulator_node", "--ros-args", *model_args,
+                "-p", "publish_clock:=true", "-p", "lockstep:=true",
+                "-p", f"lockstep_period:={period}", "-p", "real_time_factor:=0.0",
+                "-p", "marker_rate_hz:=0.0", "-p", "command_timeout:=0.0",
+                *[a for p in depth for a in ("-p", p)]]
+    ctl_args = ["viscobeam_ros.ros.controller_nodes", kind, "--ros-args", *model_args,
+                "-p", "lockstep:=true", "-p", f"reference:={float(target)!r}",
+                "-p", "use_sim_time:=true"]
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    recorder = Recorder(context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(recorder)
+    out: dict = {"logs": tmp, "exit": {}}
+    sim = start(sim_args, environment, tmp / f"simulator_{kind}.log")
+    controller = None
+    try:
+        # the simulator re-sends tick 0 while it waits: once heard, the recorder is matched
+        _spin_until(executor, lambda: 0 in recorder.tip, START_TIMEOUT,
+                    "the simulator's first measurements", (sim,))
+        wall = time.monotonic()
+        controller = start(ctl_args, environment, tmp / f"{kind}.log")
+        _spin_until(executor, lambda: recorder.complete(ticks), RUN_TIMEOUT,
+                    f"{duration:g} s of the {kind} loop", (sim, controller))
+        out["wall"] = time.monotonic() - wall
+    finally:
+        if controller is not None:
+            out["exit"][kind] = stop(controller, stop_signal)
+        out["exit"]["simulator"] = stop(sim)
+        executor.shutdown()
+        recorder.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    joint = np.array([recorder.joint[k * DT_NS] for k in range(ticks + 1)])
+    out.update(t=np.arange(ticks + 1) * DT, theta=joint[:, 0], theta_dot=joint[:, 1],
+               effort=joint[:, 2],
+               tip=np.array([recorder.tip[k * DT_NS] for k in range(ticks + 1)]))
+    return out
+
+
+def offline_run(kind: str, tmp: Path, duration: float, cli_args: list[str],
+                target: float = 1.0) -> dict[str, np.ndarray]:
+    """``viscobeam control`` (a process) with the same keys; its CSV's columns."""
+    out_csv = tmp / f"offline_{kind}.csv"
+    proc = subprocess.run([sys.executable, "-m", "viscobeam_ros.cli.main", "control",
+                           "--controller", kind, *cli_args, "--target", repr(float(target)),
+                           "--duration", repr(float(duration)),
+                           "--output", str(out_csv)],
+                          capture_output=True, text=True, cwd=REPO, timeout=RUN_TIMEOUT)
+    assert proc.returncode == 0, proc.stderr
+    with open(out_csv, newline="") as fh:
+        rows = list(csv.reader(fh))
+    data = np.array(rows[1:], dtype=float)
+    return {name: data[:, k] for k, name in enumerate(rows[0])}
