@@ -20,6 +20,7 @@ from ..io.tables import write_table
 from ..model.parameters import ParameterError
 from ..model.system import ArmSystem
 from ..sim.integrators import IntegrationError
+from ..sim.sensors import MEASURED_COLUMNS
 from ..viz.runs import MM_PER_M, plot_manoeuvre
 from .common import (DEFAULT_DT, EXIT_FAILURE, EXIT_OK, MAX_DURATION, CliError, Command,
                      add_design_option, add_model_options, add_target_option,
@@ -49,7 +50,8 @@ def _control_arguments(parser: argparse.ArgumentParser) -> None:
     out = parser.add_argument_group("output")
     out.add_argument("--output", metavar="FILE.csv", type=Path,
                      help="write one CSV row per step: "
-                          + ", ".join(ClosedLoopResult.COLUMNS))
+                          + ", ".join(ClosedLoopResult.COLUMNS + MEASURED_COLUMNS)
+                          + " (the sensors' samples, sensors.*)")
     out.add_argument("--plot", metavar="FILE.png", type=Path,
                      help="draw hub angle, tip deflection and voltage to a PNG file")
 
@@ -75,6 +77,10 @@ def run_control(args: argparse.Namespace) -> int:
     params = model_parameters(args)
     output = output_path(args.output, (".csv",))
     plot = output_path(args.plot, (".png",))
+    if params.actuator.mode != "voltage":
+        raise CliError(f"actuator.mode = {params.actuator.mode}: the controllers command a "
+                       f"voltage; use actuator.mode=voltage (a current-mode drive is driven "
+                       f"by viscobeam simulate or motor/current_command)")
     try:
         system = ArmSystem(params, drive="motor")
         controller = make_controller(args.controller, params,

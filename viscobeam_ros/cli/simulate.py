@@ -17,7 +17,8 @@ from ..model.parameters import ParameterError
 from ..model.system import ArmSystem
 from ..sim.integrators import INTEGRATORS, IntegrationError, explicit_stability_limit
 from ..sim.signals import SpinUpProfile, TorquePulse, VoltageSquare, off_grid_switches
-from ..sim.simulator import MOTOR_SIDE_COLUMNS, RESULT_COLUMNS, simulate
+from ..sim.sensors import MEASURED_COLUMNS
+from ..sim.simulator import CURRENT_COMMAND_COLUMN, MOTOR_SIDE_COLUMNS, RESULT_COLUMNS, simulate
 from .common import (DEFAULT_DT, EXIT_OK, EXIT_FAILURE, MAX_DURATION, MAX_SUBSTEPS, CliError,
                      Command, add_input_options, add_model_options, duration_type,
                      finite_result, fmt, hub_profile, input_signal, model_parameters,
@@ -181,6 +182,10 @@ COMMAND = Command(
     "simulate", help="run the model for a given input; summary and optional CSV",
     description="Simulate the arm at a fixed step and print a summary: final angle and "
                 "rate, peak tip deflection, energy balance, cost.  With --output, write every "
-                "step to a CSV file (columns: " + ", ".join(RESULT_COLUMNS) + ", and "
-                + ", ".join(MOTOR_SIDE_COLUMNS) + " with a flexible joint; SI units).",
+                "step to a CSV file (columns: " + ", ".join(RESULT_COLUMNS) + ", "
+                + ", ".join(MEASURED_COLUMNS) + " (the sensors' samples, sensors.*), "
+                + ", ".join(MOTOR_SIDE_COLUMNS) + " with a flexible joint, "
+                + CURRENT_COMMAND_COLUMN + " in current mode; SI units).  With "
+                "--set actuator.mode=current the voltage inputs (--voltage-square, "
+                "--voltage-table) are the current command in A of the current-mode drive.",
     add_arguments=_simulate_arguments, run=run_simulate)

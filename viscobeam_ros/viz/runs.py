@@ -188,6 +188,35 @@ def plot_profile_study(runs, path: Path, title: str = "") -> Path:
     return render.save(render.build_figure(panels, title, caption), path)
 
 
+def plot_sensor_study(runs, path: Path, title: str = "") -> Path:
+    """Hub angle, tip deflection and voltage of a
+    :func:`~viscobeam_ros.control.sensor_study.sensor_study`: ideal sensors dashed, the
+    profile's solid, one colour per controller design.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    colors = {}
+    panels = []
+    for label, column, scale in (("hub angle θ [rad]", "theta", 1.0),
+                                 ("tip deflection [mm]", "tip_deflection", MM_PER_M),
+                                 ("voltage [V]", "voltage", 1.0)):
+        curves = tuple(
+            Curve(run.result.t, scale * getattr(run.result, column),
+                  f"{run.label}, {run.sensors}",
+                  color=colors.setdefault(run.label, len(colors)),
+                  line=STUDY_LINES["step" if run.sensors == "ideal" else "profile"],
+                  width=THIN)
+            for run in runs)
+        window = (runs[0].metrics.residual_from, "residual window from")
+        panels.append(Panel(label, curves, vlines=(window,)))
+    caption = "; ".join(f"{r.label} {r.sensors}: residual RMS "
+                        f"{MM_PER_M * r.metrics.residual_rms:.3g} mm" for r in runs)
+    return render.save(render.build_figure(panels, title, caption), path)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m viscobeam_ros.viz.runs --profile-study PNG``: the study of docs/control.md.
 
