@@ -307,3 +307,18 @@ def test_params_file_sections_match_as_rcl_matches_them(tmp_path):
                                                                      "d": "x"}
     assert params_file_values(path, "/arm1/lqg_controller") == {"a": 1, "e": 3}
     assert params_file_values(path, "/lqg_controller") == {"a": 1}
+
+
+def test_control_launch_lockstep_puts_both_nodes_in_lock_step():
+    from viscobeam_ros.ros.composition import control_system
+    nodes = control_system("lqg", lockstep="true", real_time_factor="0.0")
+    sim, ctl = nodes[0], nodes[-1]
+    own = {k: v for p in sim.parameters if isinstance(p, dict) for k, v in p.items()}
+    assert own["lockstep"] is True and own["lockstep_period"] == 10 and own["publish_clock"]
+    ctl_own = {k: v for p in ctl.parameters if isinstance(p, dict) for k, v in p.items()}
+    assert ctl_own == {"use_sim_time": True, "lockstep": True}
+    assert "-p" in sim.ros_arguments() and "lockstep:=true" in sim.ros_arguments()
+    plain = control_system("pd")
+    assert not any("lockstep" in p for p in plain[0].parameters if isinstance(p, dict))
+    with pytest.raises(ValueError, match="lockstep: true needs use_sim_time"):
+        control_system("pd", lockstep=True, use_sim_time=False)

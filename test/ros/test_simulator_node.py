@@ -16,6 +16,7 @@ import pytest
 import rclpy
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PointStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
@@ -42,7 +43,7 @@ DT_NS = 1_000_000  # rate_hz 1000
 SMALL = {"beam.segments": 4}
 #: Every stamped output (topic -> type); tip and current are unstamped Float64.
 STAMPED = {"joint_states": JointState, "beam/deflection": JointState,
-           "beam/marker": Marker, "/clock": Clock}
+           "beam/marker": Marker, "/clock": Clock, "tip/position": PointStamped}
 UNSTAMPED = {"tip_deflection": Float64, "motor/current": Float64}
 TIMEOUT = 10.0
 
@@ -67,6 +68,7 @@ class Probe:
         self.node.create_subscription(DiagnosticArray, "diagnostics",
                                       self.msgs["diagnostics"].append, 10)
         self.voltage = self.node.create_publisher(Float64, "motor/voltage", 10)
+        self.current_command = self.node.create_publisher(Float64, "motor/current_command", 10)
         self.disturbance = self.node.create_publisher(Float64, "hub/disturbance_torque", 10)
         self.clients = {name: self.node.create_client(srv, f"{NODE_NAME}/{name}")
                         for name, srv in (("reset", Trigger), ("pause", SetBool),
@@ -313,6 +315,10 @@ def test_outputs_of_one_tick_share_one_stamp_and_advance_by_dt(make_sim):
     assert js.effort[0] == pytest.approx(gain * x[0], rel=1e-15) and js.effort[0] != 0.0
     assert probe.msgs["tip_deflection"][-1].data == x[lay.tip]
     assert probe.msgs["motor/current"][-1].data == x[0]
+    tip = probe.msgs["tip/position"][-1]
+    assert tip.header.frame_id == "hub_link" and tip.point.y == x[lay.tip]
+    params = ArmParameters()
+    assert tip.point.x == params.beam.hub_radius + params.beam.length and tip.point.z == 0.0
     profile = probe.msgs["beam/deflection"][-1]
     n = SMALL["beam.segments"]
     assert list(profile.name) == [f"w_{i}" for i in range(n + 1)]
@@ -536,3 +542,89 @@ def test_joint_flexibility_is_read_only_and_friction_needs_an_implicit_step(make
     assert node.set_parameters([Parameter("friction.coulomb", value=0.2)])[0].successful
     assert node.set_parameters([Parameter("payload.mass", value=0.5)])[0].successful
     assert probe.call("step").success
+
+
+# -- sensors, amplifier, lock-step ---------------------------------------------------------
+SENSORS = {"sensors.encoder_counts": 4096, "sensors.tip_noise": 1e-4,
+           "sensors.angle_noise": 1e-3, "sensors.delay_ticks": 2, "sensors.seed": 5}
+
+
+def test_published_measurements_are_the_sensor_model_s_delayed_and_stamped_when_taken(
+        make_sim):
+    node, probe = make_sim(start_paused=True, publish_clock=True, **SENSORS)
+    probe.warm_up(["joint_states", "tip/position", "beam/deflection"])
+    probe.send(probe.voltage, 6.0, lambda: node.latched_input[0] == 6.0)
+    k0 = node.ticks
+    states = {}
+    for _ in range(30):
+        assert probe.call("step").success
+        states[node.ticks] = node.state
+    assert probe.spin_until(lambda: len(probe.msgs["tip/position"]) >= 30
+                            and len(probe.msgs["beam/deflection"]) >= 30)
+    joint = {stamp_of(m): m for m in probe.msgs["joint_states"]}
+    tips = {stamp_of(m): m for m in probe.msgs["tip/position"]}
+    deflection = {stamp_of(m) // DT_NS: m for m in probe.msgs["beam/deflection"]}
+    # published at ticks k0+1..k0+30: the samples taken 2 ticks earlier, stamped so
+    assert sorted(joint) == [(k0 + j - 2) * DT_NS for j in range(1, 31)]
+    assert sorted(deflection) == list(range(k0 + 1, k0 + 31))  # the true profile: no delay
+    # the model's numbers: tick k's normals are row k of PCG64(seed) (4 per tick, from tick
+    # 0, the node's first publication), applied to the true values of tick k
+    normals = np.random.Generator(np.random.PCG64(5)).standard_normal((k0 + 40, 4))
+    lay = node.layout
+    q = 2 * math.pi / 4096
+    checked = 0
+    for stamp, msg in joint.items():
+        k = stamp // DT_NS
+        if k not in states:
+            continue
+        expected = np.rint((states[k][lay.theta] + 1e-3 * normals[k, 0]) / q) * q
+        assert msg.position[0] == expected
+        assert tips[stamp].point.y == states[k][lay.tip] + 1e-4 * normals[k, 2]
+        checked += 1
+    assert checked == 28
+    assert node.get_parameter("sensors.seed").value == 5
+    assert node.describe_parameter("sensors.seed").read_only
+
+
+def test_current_mode_takes_the_current_command_and_watches_it(make_sim):
+    node, probe = make_sim(start_paused=True, **{"actuator.mode": "current",
+                                                 "actuator.current_limit": 2.0,
+                                                 "command_timeout": 0.01})
+    probe.warm_up(["joint_states"])
+    probe.send(probe.current_command, 5.0, lambda: node.latched_input[0] == 2.0)  # clipped
+    for _ in range(5):
+        assert probe.call("step").success
+    assert node.state[0] > 0.1  # the drive pushes the current towards 2 A
+    assert probe.spin_until(lambda: probe.msgs["joint_states"])
+    for _ in range(20):  # 10 ms without a current command: the watchdog sets 0 A
+        probe.call("step")
+    assert node.latched_input[0] == 0.0
+
+
+def test_lockstep_without_publish_clock_is_refused(ctx):
+    with pytest.raises(ParameterError, match="lockstep = true requires publish_clock"):
+        SimulatorNode(context=ctx, parameter_overrides=[Parameter("lockstep", value=True)])
+
+
+def test_lockstep_waits_for_each_command_and_counts_missed_ones(make_sim):
+    node, probe = make_sim(publish_clock=True, lockstep=True, lockstep_period=5,
+                           real_time_factor=0.0)
+    # tick 0 is a command instant: nothing is integrated until a command arrives (the
+    # simulator re-sends the set while it waits)
+    assert probe.spin_until(lambda: len(probe.msgs["joint_states"]) >= 2)
+    assert node.ticks == 0
+    assert all(stamp_of(m) == 0 for m in probe.msgs["joint_states"])
+    for j in range(1, 4):
+        probe.voltage.publish(Float64(data=1.0))
+        # one command: exactly one period of ticks, then the next instant waits
+        assert probe.spin_until(lambda: node.ticks == 5 * j)
+    assert node.set_parameters([Parameter("lockstep_timeout", value=0.05)])[0].successful
+    assert probe.spin_until(lambda: node.ticks >= 30)  # timed out: the held command acts
+    diag = {}
+    assert probe.spin_until(lambda: any(
+        kv.key == "lockstep_missed_commands" and int(kv.value) > 0
+        for m in probe.msgs["diagnostics"] for st in m.status for kv in st.values))
+    for m in probe.msgs["diagnostics"]:
+        for st in m.status:
+            diag.update({kv.key: kv.value for kv in st.values})
+    assert int(diag["lockstep_resent"]) >= 1 and int(diag["lockstep_waits"]) >= 3

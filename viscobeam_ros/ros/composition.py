@@ -164,6 +164,9 @@ CONTROL_ARGUMENTS = tuple(a for a in SIM_ARGUMENTS if a.name != "publish_clock")
     LaunchArgument("controller", "lqg", "pd or lqg", CONTROLLERS),
     LaunchArgument("use_sim_time", "true", "the simulator publishes /clock and the controller "
                    "follows it (false: both on the system clock)", _BOOL),
+    LaunchArgument("lockstep", "false", "lock-step: the simulator waits for the controller's "
+                   "command of every sample, the controller answers every sample (a "
+                   "deterministic run; needs use_sim_time)", _BOOL),
     LaunchArgument("record", "false", "also record a bag (recorder)", _BOOL),
     LaunchArgument("bag", "", "bag directory of the recorder (must not exist); empty: "
                    "viscobeam_<date>-<time>"),
@@ -199,10 +202,13 @@ def _plant(config: str, params_file: str) -> tuple:
 
 def simulation(namespace: str = "", config: str = "", params_file: str = "",
                real_time_factor: Any = 1.0, publish_clock: Any = False, managed: Any = False,
-               robot_state_publisher: Any = False) -> list[NodeSpec]:
+               robot_state_publisher: Any = False,
+               lockstep_period: int | None = None) -> list[NodeSpec]:
     """The simulator (plain or managed), optionally with ``robot_state_publisher``.
 
     Values may be launch-argument strings (``"true"``, ``"0.5"``); see :data:`SIM_ARGUMENTS`.
+    ``lockstep_period`` (ticks per command, from :func:`control_system`) puts the simulator
+    in lock-step.
 
     Raises
     ------
@@ -212,6 +218,8 @@ def simulation(namespace: str = "", config: str = "", params_file: str = "",
     managed = _flag(managed, "managed")
     own = {"real_time_factor": _number(real_time_factor, "real_time_factor"),
            "publish_clock": _flag(publish_clock, "publish_clock")}
+    if lockstep_period is not None:
+        own.update(lockstep=True, lockstep_period=lockstep_period)
     nodes = [NodeSpec("lifecycle_simulator" if managed else "simulator", SIMULATOR_NODE,
                       namespace, _plant(config, params_file) + (own,), managed=managed)]
     if _flag(robot_state_publisher, "robot_state_publisher"):
@@ -250,13 +258,15 @@ def control_system(controller: str = "lqg", namespace: str = "", config: str = "
                    params_file: str = "", real_time_factor: Any = 1.0,
                    use_sim_time: Any = True, record: Any = False, bag: str = "",
                    managed: Any = False, robot_state_publisher: Any = False,
-                   recorder_topics: Sequence[str] = ()) -> list[NodeSpec]:
+                   recorder_topics: Sequence[str] = (), lockstep: Any = False) -> list[NodeSpec]:
     """Recorder (with ``record``), simulator and controller, in start order.
 
     The simulator and the controller get the same plant (``config``, ``params_file``); with
-    ``use_sim_time`` the simulator publishes ``/clock`` and the controller follows it.  The
-    recorder records :data:`~viscobeam_ros.io.topics.RECORDED` and the controller's
-    reference, each subscribed at once with its type, plus ``recorder_topics``.
+    ``use_sim_time`` the simulator publishes ``/clock`` and the controller follows it; with
+    ``lockstep`` both run in lock-step (the simulator's ``lockstep_period`` is its default
+    rate over the controllers' default rate: 10).  The recorder records
+    :data:`~viscobeam_ros.io.topics.RECORDED` and the controller's reference, each
+    subscribed at once with its type, plus ``recorder_topics``.
 
     Raises
     ------
@@ -267,15 +277,27 @@ def control_system(controller: str = "lqg", namespace: str = "", config: str = "
         raise ValueError(f"launch argument controller: {controller!r} is not one of "
                          f"{', '.join(CONTROLLERS)}")
     sim_time = _flag(use_sim_time, "use_sim_time")
+    locked = _flag(lockstep, "lockstep")
+    if locked and not sim_time:
+        raise ValueError("launch argument lockstep: true needs use_sim_time:=true (a "
+                         "lock-step run is on the simulator's /clock)")
     nodes = simulation(namespace, config, params_file, real_time_factor, sim_time, managed,
-                       robot_state_publisher)
+                       robot_state_publisher, lockstep_ticks() if locked else None)
     name = controller_node(controller)
     ctl = NodeSpec(name, name, namespace,
-                   _plant(config, params_file) + ({"use_sim_time": sim_time},))
+                   _plant(config, params_file) + ({"use_sim_time": sim_time}
+                                                  | ({"lockstep": True} if locked else {}),))
     nodes.append(ctl)
     if _flag(record, "record"):
         nodes.insert(0, recorder_node(namespace, bag, ctl, recorder_topics))
     return nodes
+
+
+def lockstep_ticks() -> int:
+    """Simulator ticks per controller sample at the defaults (1000 Hz / 100 Hz = 10)."""
+    from ..control.design import DEFAULT_RATE_HZ
+    from .parameters import defaults
+    return round(defaults()["rate_hz"] / DEFAULT_RATE_HZ)
 
 
 def recorder_node(namespace: str, bag: str, controller: NodeSpec,
