@@ -26,6 +26,8 @@ PACKAGE = "viscobeam_ros"
 SIMULATOR_NODE = "viscobeam_simulator"
 RECORDER_NODE = "recorder"
 CONTROLLERS = ("pd", "lqg")
+#: The simulator's default tick rate, Hz (its ``rate_hz``; declared from here).
+SIMULATOR_RATE_HZ = 1000
 
 
 @dataclass(frozen=True)
@@ -296,8 +298,7 @@ def control_system(controller: str = "lqg", namespace: str = "", config: str = "
 def lockstep_ticks() -> int:
     """Simulator ticks per controller sample at the defaults (1000 Hz / 100 Hz = 10)."""
     from ..control.design import DEFAULT_RATE_HZ
-    from .parameters import defaults
-    return round(defaults()["rate_hz"] / DEFAULT_RATE_HZ)
+    return round(SIMULATOR_RATE_HZ / DEFAULT_RATE_HZ)
 
 
 def recorder_node(namespace: str, bag: str, controller: NodeSpec,

@@ -27,7 +27,7 @@ from ..model.parameters import ParameterError, ParameterSpec, parameter_specs
 from ..sim.actuators import SUPPLY_VOLTAGE_LIMIT
 from ..sim.integrators import INTEGRATORS, MAX_SUBSTEPS
 from ..sim.simulator import Simulator
-from .composition import SIMULATOR_NODE
+from .composition import SIMULATOR_NODE, SIMULATOR_RATE_HZ
 
 #: The core's default integrator (that of ``Simulator`` and ``simulate``), not restated here.
 DEFAULT_INTEGRATOR = inspect.signature(Simulator).parameters["integrator"].default
@@ -94,7 +94,7 @@ MAX_ANGLE = 1e4
 
 #: The node's own parameters (the model keys follow from the core).
 NODE_SPECS = (
-    (ParameterSpec("rate_hz", 1000, int, "Hz",
+    (ParameterSpec("rate_hz", SIMULATOR_RATE_HZ, int, "Hz",
                    "integration and publication rate; dt = 1 / rate_hz", low=1, high=100000),
      READ_ONLY),
     (ParameterSpec("substeps", 1, int, "", "integrator substeps per tick", low=1,
