@@ -76,22 +76,25 @@ class Recorder(Node):
         qos = QoSProfile(depth=RECORD_DEPTH)
         self.joint: dict[int, tuple[float, float, float]] = {}
         self.tip: dict[int, float] = {}
+        #: Wall time (monotonic s) at which each joint_states stamp first arrived.
+        self.arrival: dict[int, float] = {}
         self.create_subscription(JointState, "joint_states", self._on_joint, qos)
         self.create_subscription(JointState, "beam/deflection", self._on_profile, qos)
 
     def _on_joint(self, msg: JointState) -> None:
         ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         self.joint[ns] = (msg.position[0], msg.velocity[0], msg.effort[0])
+        self.arrival.setdefault(ns, time.monotonic())
 
     def _on_profile(self, msg: JointState) -> None:
         ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         self.tip[ns] = msg.position[-1]
 
-    def complete(self, ticks: int) -> bool:
-        """Every stamp ``0 .. ticks`` recorded on both topics."""
-        return (len(self.joint) > ticks and len(self.tip) > ticks
+    def complete(self, last: int, first: int = 0) -> bool:
+        """Every stamp of ticks ``first .. last`` recorded on both topics."""
+        return (len(self.joint) > last - first and len(self.tip) > last - first
                 and all(k * DT_NS in self.joint and k * DT_NS in self.tip
-                        for k in range(ticks + 1)))
+                        for k in range(first, last + 1)))
 
 
 def _spin_until(executor, condition, timeout: float, what: str, procs=()) -> None:
@@ -106,27 +109,40 @@ def _spin_until(executor, condition, timeout: float, what: str, procs=()) -> Non
 
 
 def lockstep_run(kind: str, domain: int, tmp: Path, duration: float, model_args: list[str],
-                 target: float = 1.0, stop_signal: int = signal.SIGINT) -> dict:
+                 target: float = 1.0, stop_signal: int = signal.SIGINT,
+                 paced: bool = False) -> dict:
     """One lock-step closed loop through ROS; the recorded arrays by tick and exit codes.
 
     Parameters
     ----------
     model_args : list of str
         ``-p key:=value`` arguments given to both nodes (``config_file``, model keys).
+    paced : bool
+        Instead, the simulator paced in real time (``real_time_factor`` 1) and the
+        controller on its timer (the benchmark's baseline): only ``speed`` and the arrays
+        of the ticks recorded after the controller started are meaningful.
+
+    Returns
+    -------
+    dict
+        ``t``, ``theta``, ``theta_dot``, ``effort``, ``tip`` (ticks ``0 .. duration / dt``;
+        paced: from the first tick after the controller started), ``speed`` (simulated s
+        per wall s between the first and the last of them, by arrival), ``wall``, ``exit``.
     """
     ticks = int(round(duration / DT))
     period = controller_steps(design_class(kind)().period, DT)
     environment = env(domain)
     depth = [f"qos_overrides./{topic}.publisher.depth:={RECORD_DEPTH}"
              for topic in ("joint_states", "beam/deflection")]
-    sim_args = ["viscobeam_ros.ros.simulator_node", "--ros-args", *model_args,
-                "-p", "publish_clock:=true", "-p", "lockstep:=true",
-                "-p", f"lockstep_period:={period}", "-p", "real_time_factor:=0.0",
-                "-p", "marker_rate_hz:=0.0", "-p", "command_timeout:=0.0",
-                *[a for p in depth for a in ("-p", p)]]
+    mode = (["-p", "real_time_factor:=1.0"] if paced else
+            ["-p", "lockstep:=true", "-p", f"lockstep_period:={period}",
+             "-p", "real_time_factor:=0.0"])
+    sim_args = ["viscobeam_ros.ros.simulator_node", "--ros-args", *model_args, *mode,
+                "-p", "publish_clock:=true", "-p", "marker_rate_hz:=0.0",
+                "-p", "command_timeout:=0.0", *[a for p in depth for a in ("-p", p)]]
     ctl_args = ["viscobeam_ros.ros.controller_nodes", kind, "--ros-args", *model_args,
-                "-p", "lockstep:=true", "-p", f"reference:={float(target)!r}",
-                "-p", "use_sim_time:=true"]
+                "-p", f"lockstep:={str(not paced).lower()}",
+                "-p", f"reference:={float(target)!r}", "-p", "use_sim_time:=true"]
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
     recorder = Recorder(context=ctx)
@@ -137,13 +153,20 @@ def lockstep_run(kind: str, domain: int, tmp: Path, duration: float, model_args:
     controller = None
     try:
         # the simulator re-sends tick 0 while it waits: once heard, the recorder is matched
-        _spin_until(executor, lambda: 0 in recorder.tip, START_TIMEOUT,
-                    "the simulator's first measurements", (sim,))
+        _spin_until(executor, (lambda: recorder.tip) if paced else (lambda: 0 in recorder.tip),
+                    START_TIMEOUT, "the simulator's first measurements", (sim,))
         wall = time.monotonic()
         controller = start(ctl_args, environment, tmp / f"{kind}.log")
-        _spin_until(executor, lambda: recorder.complete(ticks), RUN_TIMEOUT,
+        first = 0
+        if paced:  # from the first tick after the controller started
+            _spin_until(executor, lambda: max(recorder.arrival.values()) > wall + 1.0,
+                        START_TIMEOUT, "the paced run", (sim, controller))
+            first = max(recorder.joint) // DT_NS
+        _spin_until(executor, lambda: recorder.complete(first + ticks, first), RUN_TIMEOUT,
                     f"{duration:g} s of the {kind} loop", (sim, controller))
         out["wall"] = time.monotonic() - wall
+        span = recorder.arrival[(first + ticks) * DT_NS] - recorder.arrival[(first + 1) * DT_NS]
+        out["speed"] = (ticks - 1) * DT / span
     finally:
         if controller is not None:
             out["exit"][kind] = stop(controller, stop_signal)
@@ -151,10 +174,10 @@ def lockstep_run(kind: str, domain: int, tmp: Path, duration: float, model_args:
         executor.shutdown()
         recorder.destroy_node()
         rclpy.try_shutdown(context=ctx)
-    joint = np.array([recorder.joint[k * DT_NS] for k in range(ticks + 1)])
-    out.update(t=np.arange(ticks + 1) * DT, theta=joint[:, 0], theta_dot=joint[:, 1],
-               effort=joint[:, 2],
-               tip=np.array([recorder.tip[k * DT_NS] for k in range(ticks + 1)]))
+    rows = range(first, first + ticks + 1)
+    joint = np.array([recorder.joint[k * DT_NS] for k in rows])
+    out.update(t=np.array(rows) * DT, theta=joint[:, 0], theta_dot=joint[:, 1],
+               effort=joint[:, 2], tip=np.array([recorder.tip[k * DT_NS] for k in rows]))
     return out
 
 
