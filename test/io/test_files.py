@@ -86,7 +86,7 @@ def test_size_limit_names_the_file_and_the_limit(tmp_path, monkeypatch):
 
 
 def test_the_config_limit_allows_the_shipped_files_with_room():
-    for name in ("default.yaml", "params.yaml", "soft_arm.yaml", "kane.yaml"):
+    for name in ("default.yaml", "params.yaml", "soft_arm.yaml", "kane.yaml", "lab_arm.yaml"):
         assert config.find_config(name).stat().st_size * 20 < files.MAX_CONFIG_BYTES
 
 

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import rclpy
 from builtin_interfaces.msg import Duration, Time
+from geometry_msgs.msg import PointStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -21,6 +22,8 @@ from viscobeam_ros.ros.controller_nodes import ControllerNode
 
 TIMEOUT = 20.0
 THETA0 = 0.2
+#: Interval of the probe's measurements, s (a 200 Hz sensor).
+SENSOR_PERIOD = 0.005
 
 
 @pytest.fixture
@@ -33,7 +36,8 @@ def rig(ros_context):
     executor.add_node(node)
     executor.add_node(probe)
     joint = probe.create_publisher(JointState, "joint_states", 10)
-    tip = probe.create_publisher(Float64, "tip_deflection", 10)
+    tip = probe.create_publisher(PointStamped, "tip/position", 10)
+    sent = {"ns": 0, "next": time.monotonic()}
     trajectories = probe.create_publisher(JointTrajectory, "lqg_controller/trajectory", 10)
     references = probe.create_publisher(Float64, "lqg_controller/reference", 10)
 
@@ -42,9 +46,17 @@ def rig(ros_context):
         while not predicate():
             if time.monotonic() > end:
                 return False
-            if measure:
-                joint.publish(JointState(name=["hub_joint"], position=[THETA0], velocity=[0.0]))
-                tip.publish(Float64(data=0.0))
+            if measure and time.monotonic() >= sent["next"]:
+                # a 200 Hz sensor (slower than the executor drains it), stamped by tick
+                sent["next"] += SENSOR_PERIOD
+                sent["ns"] += 1_000_000
+                stamp = Time(sec=sent["ns"] // 1_000_000_000, nanosec=sent["ns"] % 1_000_000_000)
+                msg = JointState(name=["hub_joint"], position=[THETA0], velocity=[0.0])
+                msg.header.stamp = stamp
+                joint.publish(msg)
+                point = PointStamped()
+                point.header.stamp = stamp
+                tip.publish(point)
             executor.spin_once(timeout_sec=0.005)
         return True
 

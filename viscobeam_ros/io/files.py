@@ -20,10 +20,11 @@ from typing import IO, Iterator
 
 _MIB = 1024 ** 2
 _GIB = 1024 ** 3
-#: Largest model config or ROS params file read, bytes.  The package's own are 2-6 kB
-#: (config/params.yaml: 5.6 kB); the pure-Python YAML parser needs up to ~15 s per MB of
-#: dense YAML on a busy machine, so 256 kB (40 times the largest) parses within seconds.
-MAX_CONFIG_BYTES = 256 * 1024
+#: Largest model config or ROS params file read, bytes.  The package's own are 5-14 kB
+#: (config/params.yaml: 13.4 kB with the sensor and actuator keys); the pure-Python YAML
+#: parser needs up to ~15 s per MB of dense YAML on a busy machine, so 512 kB (38 times the
+#: largest) parses within seconds.
+MAX_CONFIG_BYTES = 512 * 1024
 #: Largest ``metadata.yaml`` of a bag read, bytes (~300 bytes per split file: a bag of
 #: 3,000 files; the recorder's own are a few kB).
 MAX_METADATA_BYTES = _MIB

@@ -162,7 +162,7 @@ class GraphWatcher:
         want = [("/clock", True, SIMULATOR_NODE), ("/clock", False, CONTROLLER_NODE),
                 ("/joint_states", True, SIMULATOR_NODE),
                 ("/joint_states", False, CONTROLLER_NODE), ("/joint_states", False, RECORDER_NODE),
-                ("/tip_deflection", False, CONTROLLER_NODE),
+                ("/tip/position", False, CONTROLLER_NODE),
                 ("/tip_deflection", False, RECORDER_NODE),
                 ("/motor/current", False, RECORDER_NODE),
                 ("/motor/voltage", True, CONTROLLER_NODE),
