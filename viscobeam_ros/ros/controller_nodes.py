@@ -259,9 +259,13 @@ class ControllerNode(Node):
     def publish_status(self) -> None:
         """Publish the controller's status on ``/diagnostics`` (samples, stale samples)."""
         stale = self._missing(self.get_clock().now().nanoseconds)
-        level, message = (WARN, f"publishing 0 V: {stale} missing or stale") if stale \
-            else (OK, f"controlling, reference {self._reference:g} rad"
-                  if self._reference is not None else "waiting for measurements")
+        if stale and not self.lockstep:
+            level, message = WARN, f"publishing 0 V: {stale} missing or stale"
+        elif self.samples and self._reference is not None:
+            level, message = OK, f"controlling, reference {self._reference:g} rad" + (
+                " (lock-step)" if self.lockstep else "")
+        else:
+            level, message = OK, "waiting for measurements"
         self._diag.publish(level, message, {
             "samples": self.samples, "stale_samples": self.stale_samples,
             "missed_periods": self.missed_periods, "old_measurements": self.old_measurements,

@@ -346,7 +346,8 @@ class SimulationMixin(SimulatorStatus):
         timeout = v["command_timeout"]
         self._timeout_ticks = math.ceil(timeout * self._rate - 1e-9) if timeout > 0 else 0
         self._voltage_limit = v["voltage_limit"]
-        if self._actuator.voltage_limit != self._voltage_limit:  # the drive's supply too
+        if (self._actuator.voltage_limit != self._voltage_limit
+                or self._actuator.params is not self._model):  # the supply, R, L', N K_m
             self._actuator = ActuatorModel(self._model, self._dt, self._voltage_limit)
         if self._gate is not None:
             self._gate.timeout = v["lockstep_timeout"]
@@ -439,6 +440,7 @@ class SimulationMixin(SimulatorStatus):
             recovered = self._failure is not None
             self._failure = None
             self._clear_commands()
+            self._amplifier = self._actuator.new_state()  # commands in its delay line too
             if self._gate is not None:
                 self._gate.disarm()
             self._reanchor = True
