@@ -90,11 +90,12 @@ class Recorder(Node):
         ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         self.tip[ns] = msg.position[-1]
 
-    def complete(self, last: int, first: int = 0) -> bool:
-        """Every stamp of ticks ``first .. last`` recorded on both topics."""
-        return (len(self.joint) > last - first and len(self.tip) > last - first
-                and all(k * DT_NS in self.joint and k * DT_NS in self.tip
-                        for k in range(first, last + 1)))
+    def complete(self, last: int, first: int = 0, delay: int = 0) -> bool:
+        """Every stamp of ticks ``first .. last`` recorded on joint_states, and of ticks
+        ``first + delay .. last`` on beam/deflection."""
+        return (len(self.joint) > last - first and len(self.tip) > last - first - delay
+                and all(k * DT_NS in self.joint for k in range(first, last + 1))
+                and all(k * DT_NS in self.tip for k in range(first + delay, last + 1)))
 
 
 def _spin_until(executor, condition, timeout: float, what: str, procs=()) -> None:
@@ -110,13 +111,18 @@ def _spin_until(executor, condition, timeout: float, what: str, procs=()) -> Non
 
 def lockstep_run(kind: str, domain: int, tmp: Path, duration: float, model_args: list[str],
                  target: float = 1.0, stop_signal: int = signal.SIGINT,
-                 paced: bool = False) -> dict:
+                 paced: bool = False, sensor_delay: int = 0) -> dict:
     """One lock-step closed loop through ROS; the recorded arrays by tick and exit codes.
 
     Parameters
     ----------
     model_args : list of str
         ``-p key:=value`` arguments given to both nodes (``config_file``, model keys).
+    sensor_delay : int
+        The run's ``sensors.delay_ticks`` d: the simulator first waits at tick d (for the
+        sample of tick 0), so the true profile of ticks 0 .. d - 1 (published before the
+        recorder may have been matched, at rest: no command acts before tick d) is not
+        required (``nan`` in ``tip`` where it was not heard).
     paced : bool
         Instead, the simulator paced in real time (``real_time_factor`` 1) and the
         controller on its timer (the benchmark's baseline): only ``speed`` and the arrays
@@ -152,9 +158,13 @@ def lockstep_run(kind: str, domain: int, tmp: Path, duration: float, model_args:
     sim = start(sim_args, environment, tmp / f"simulator_{kind}.log")
     controller = None
     try:
-        # the simulator re-sends tick 0 while it waits: once heard, the recorder is matched
-        _spin_until(executor, (lambda: recorder.tip) if paced else (lambda: 0 in recorder.tip),
-                    START_TIMEOUT, "the simulator's first measurements", (sim,))
+        # the simulator re-sends its first awaited set (taken at tick 0, published at tick
+        # d) while it waits: once heard, the recorder is matched
+        # (both topics: each subscription is matched on its own)
+        first_heard = (lambda: recorder.tip and recorder.joint) if paced else (
+            lambda: 0 in recorder.joint and sensor_delay * DT_NS in recorder.tip)
+        _spin_until(executor, first_heard, START_TIMEOUT, "the simulator's first measurements",
+                    (sim,))
         wall = time.monotonic()
         controller = start(ctl_args, environment, tmp / f"{kind}.log")
         first = 0
@@ -162,8 +172,8 @@ def lockstep_run(kind: str, domain: int, tmp: Path, duration: float, model_args:
             _spin_until(executor, lambda: max(recorder.arrival.values()) > wall + 1.0,
                         START_TIMEOUT, "the paced run", (sim, controller))
             first = max(recorder.joint) // DT_NS
-        _spin_until(executor, lambda: recorder.complete(first + ticks, first), RUN_TIMEOUT,
-                    f"{duration:g} s of the {kind} loop", (sim, controller))
+        _spin_until(executor, lambda: recorder.complete(first + ticks, first, sensor_delay),
+                    RUN_TIMEOUT, f"{duration:g} s of the {kind} loop", (sim, controller))
         out["wall"] = time.monotonic() - wall
         span = recorder.arrival[(first + ticks) * DT_NS] - recorder.arrival[(first + 1) * DT_NS]
         out["speed"] = (ticks - 1) * DT / span
@@ -177,7 +187,8 @@ def lockstep_run(kind: str, domain: int, tmp: Path, duration: float, model_args:
     rows = range(first, first + ticks + 1)
     joint = np.array([recorder.joint[k * DT_NS] for k in rows])
     out.update(t=np.array(rows) * DT, theta=joint[:, 0], theta_dot=joint[:, 1],
-               effort=joint[:, 2], tip=np.array([recorder.tip[k * DT_NS] for k in rows]))
+               effort=joint[:, 2],
+               tip=np.array([recorder.tip.get(k * DT_NS, np.nan) for k in rows]))
     return out
 
 

@@ -17,6 +17,8 @@ import pytest
 from conftest import reserved_domain
 from lockstep_runs import REPO, SOFT_ARM, lockstep_run, offline_run
 
+from viscobeam_ros.io.config import load_config
+
 LAB_ARM = REPO / "config" / "lab_arm.yaml"
 #: The manoeuvre: 1 rad reference from t = 0, 3 s.
 TARGET, DURATION = 1.0, 3.0
@@ -44,21 +46,27 @@ def burners():
 
 @pytest.mark.parametrize("profile", ["ideal", "lab_arm"])
 def test_lockstep_lqg_reproduces_the_offline_run_under_load(burners, tmp_path, profile):
+    delay = 0
     if profile == "ideal":
         ros_model = ["-p", f"config_file:={SOFT_ARM}"]
         cli_model = ["--config", str(SOFT_ARM)]
     else:
+        delay = load_config(LAB_ARM).sensors.delay_ticks
         ros_model = ["-p", f"config_file:={LAB_ARM}", "-p", f"sensors.seed:={SEED}"]
         cli_model = ["--config", str(LAB_ARM), "--set", f"sensors.seed={SEED}"]
     with reserved_domain() as domain:
-        ros = lockstep_run("lqg", domain, tmp_path, DURATION, ros_model, TARGET)
+        ros = lockstep_run("lqg", domain, tmp_path, DURATION, ros_model, TARGET,
+                           sensor_delay=delay)
     assert all(proc.poll() is None for proc in burners), "the CPU burners stopped"
     offline = offline_run("lqg", tmp_path, DURATION, cli_model, TARGET)
     assert offline["t"].size == ros["t"].size
     # joint_states carries the measured hub angle (stamped when taken), beam/deflection the
     # true deflection: compare each with its offline column
     d_theta = np.max(np.abs(ros["theta"] - offline["measured_theta"]))
-    d_tip = np.max(np.abs(ros["tip"] - offline["tip_deflection"]))
+    # (the true profile of the first `delay` ticks, before the first command instant, may
+    # have gone out before the recorder was matched: the arm is at rest then)
+    d_tip = np.max(np.abs(ros["tip"][delay:] - offline["tip_deflection"][delay:]))
+    assert np.all(offline["tip_deflection"][:delay] == 0.0)
     print(f"{profile}: max |theta_ros - theta_offline| = {d_theta:.3g} rad, max |tip| "
           f"difference {d_tip:.3g} m, wall {ros['wall']:.1f} s under {BURNERS} burners")
     assert d_theta <= AGREEMENT and d_tip <= AGREEMENT
