@@ -161,3 +161,16 @@ def _cpu_model() -> str | None:
     except OSError:
         pass
     return None
+
+
+def write_between_markers(doc: Path, begin: str, end: str, text: str) -> bool:
+    """Replace what lies between the lines ``begin`` and ``end`` of ``doc`` by ``text``;
+    ``False`` (and a message on stderr) if the markers are missing."""
+    import sys
+    content = doc.read_text(encoding="utf-8")
+    if begin not in content or end not in content:
+        print(f"{doc}: no {begin.strip()} ... {end} markers", file=sys.stderr)
+        return False
+    head, rest = content.split(begin, 1)
+    doc.write_text(head + begin + text + end + rest.split(end, 1)[1], encoding="utf-8")
+    return True

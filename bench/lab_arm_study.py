@@ -14,6 +14,8 @@ import argparse
 import sys
 from pathlib import Path
 
+import common
+
 from viscobeam_ros.control.sensor_study import sensor_study, sensor_table
 from viscobeam_ros.io.config import find_config, load_config
 from viscobeam_ros.viz.runs import plot_sensor_study
@@ -41,12 +43,8 @@ def main(argv: list[str] | None = None) -> int:
     if not args.write:
         sys.stdout.write(text)
         return 0
-    doc = DOC.read_text(encoding="utf-8")
-    if BEGIN not in doc or END not in doc:
-        print(f"{DOC}: no {BEGIN.strip()} ... {END} markers", file=sys.stderr)
+    if not common.write_between_markers(DOC, BEGIN, END, text):
         return 2
-    head, rest = doc.split(BEGIN, 1)
-    DOC.write_text(head + BEGIN + text + END + rest.split(END, 1)[1], encoding="utf-8")
     plot_sensor_study(runs, FIGURE, "1 rad on the soft arm: ideal sensors (dashed) and the "
                                     "lab arm's (solid)")
     print(f"wrote the table to {DOC} and the figure to {FIGURE}")

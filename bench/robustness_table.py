@@ -14,6 +14,8 @@ import argparse
 import sys
 from pathlib import Path
 
+import common
+
 from viscobeam_ros.control.robustness import (STUDY_EXTENSIONS, payload_robustness,
                                               robustness_markdown)
 from viscobeam_ros.io.config import find_config, load_config
@@ -38,12 +40,8 @@ def main(argv: list[str] | None = None) -> int:
     if not args.write:
         sys.stdout.write(text)
         return 0
-    doc = DOC.read_text(encoding="utf-8")
-    if BEGIN not in doc or END not in doc:
-        print(f"{DOC}: no {BEGIN.strip()} ... {END} markers", file=sys.stderr)
+    if not common.write_between_markers(DOC, BEGIN, END, text):
         return 2
-    head, rest = doc.split(BEGIN, 1)
-    DOC.write_text(head + BEGIN + text + END + rest.split(END, 1)[1], encoding="utf-8")
     print(f"wrote the table to {DOC}")
     return 0
 

@@ -337,6 +337,17 @@ def manoeuvre_metrics(t: np.ndarray, theta: np.ndarray, tip_deflection: np.ndarr
         residual_from=float(residual_from))
 
 
+def measured_manoeuvre(system: ArmSystem, controller: Controller,
+                       reference: float | Trajectory, target: float, duration: float,
+                       residual_from: float, dt: float = 1e-3
+                       ) -> tuple[ClosedLoopResult, ManoeuvreMetrics]:
+    """:func:`closed_loop` to ``reference`` and the :func:`manoeuvre_metrics` of the step
+    to ``target`` (residual window from ``residual_from``)."""
+    result = closed_loop(system, controller, reference, duration, dt)
+    return result, manoeuvre_metrics(result.t, result.theta, result.tip_deflection,
+                                     result.voltage, target, residual_from)
+
+
 @dataclass(frozen=True)
 class ProfileRun:
     """One run of :func:`profile_study`: controller, profile, the run and its metrics."""
@@ -363,9 +374,9 @@ def profile_study(params, move_time: float, target: float = 1.0, duration: float
         for profile, reference in (("step", target),
                                    (f"{MINIMUM_JERK}:{move_time:g}",
                                     MinimumJerk(0.0, target, move_time))):
-            result = closed_loop(system, make_controller(kind, params), reference, duration, dt)
-            metrics = manoeuvre_metrics(result.t, result.theta, result.tip_deflection,
-                                        result.voltage, target, residual_from)
+            result, metrics = measured_manoeuvre(system, make_controller(kind, params),
+                                                 reference, target, duration, residual_from,
+                                                 dt)
             runs.append(ProfileRun(kind, profile, result, metrics))
     return runs
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..model.parameters import ArmParameters
 from ..model.system import ArmSystem
-from .closed_loop import ClosedLoopResult, ManoeuvreMetrics, closed_loop, manoeuvre_metrics
+from .closed_loop import ClosedLoopResult, ManoeuvreMetrics, measured_manoeuvre
 from .controllers import make_controller
 
 #: Manoeuvre: hub-angle step (rad), duration (s), start of the residual window (s), step (s).
@@ -69,11 +69,9 @@ def sensor_study(ideal: ArmParameters, profile: ArmParameters,
              ("lqg", profile_name, profile, LAB_LQG_DESIGN)]
     runs = []
     for kind, sensors, params, design in cases:
-        controller = make_controller(kind, params, design)
-        result = closed_loop(ArmSystem(params, drive="motor"), controller, STUDY_TARGET,
-                             STUDY_DURATION, STUDY_DT)
-        metrics = manoeuvre_metrics(result.t, result.theta, result.tip_deflection,
-                                    result.voltage, STUDY_TARGET, STUDY_RESIDUAL_FROM)
+        result, metrics = measured_manoeuvre(
+            ArmSystem(params, drive="motor"), make_controller(kind, params, design),
+            STUDY_TARGET, STUDY_TARGET, STUDY_DURATION, STUDY_RESIDUAL_FROM, STUDY_DT)
         runs.append(SensorRun(kind, sensors, dict(design), result, metrics,
                               float(np.sqrt(np.mean(result.voltage ** 2)))))
     return runs

@@ -170,22 +170,10 @@ def plot_profile_study(runs, path: Path, title: str = "") -> Path:
     Path
         The file written.
     """
-    panels = []
-    for label, column, scale in (("hub angle θ [rad]", "theta", 1.0),
-                                 ("tip deflection [mm]", "tip_deflection", MM_PER_M),
-                                 ("voltage [V]", "voltage", 1.0)):
-        curves = tuple(
-            Curve(run.result.t, scale * getattr(run.result, column),
-                  f"{run.controller.upper()}, {run.profile}",
-                  color=0 if run.controller == "pd" else 1,
-                  line=STUDY_LINES["step" if run.profile == "step" else "profile"],
-                  width=THIN)
-            for run in runs)
-        window = (runs[0].metrics.residual_from, "residual window from")
-        panels.append(Panel(label, curves, vlines=(window,)))
-    caption = "; ".join(f"{r.controller.upper()} {r.profile}: residual RMS "
-                        f"{MM_PER_M * r.metrics.residual_rms:.3g} mm" for r in runs)
-    return render.save(render.build_figure(panels, title, caption), path)
+    return _plot_study(runs, path, title,
+                       lambda r: f"{r.controller.upper()}, {r.profile}",
+                       lambda r: 0 if r.controller == "pd" else 1,
+                       lambda r: r.profile == "step")
 
 
 def plot_sensor_study(runs, path: Path, title: str = "") -> Path:
@@ -198,21 +186,27 @@ def plot_sensor_study(runs, path: Path, title: str = "") -> Path:
     Path
         The file written.
     """
-    colors = {}
+    colors: dict[str, int] = {}
+    return _plot_study(runs, path, title, lambda r: f"{r.label}, {r.sensors}",
+                       lambda r: colors.setdefault(r.label, len(colors)),
+                       lambda r: r.sensors == "ideal")
+
+
+def _plot_study(runs, path: Path, title: str, label_of, color_of, dashed) -> Path:
+    """Three panels (hub angle, tip, voltage) of study ``runs`` (each with ``result`` and
+    ``metrics``), the residual window marked; ``dashed(run)`` draws a baseline run dashed."""
     panels = []
     for label, column, scale in (("hub angle θ [rad]", "theta", 1.0),
                                  ("tip deflection [mm]", "tip_deflection", MM_PER_M),
                                  ("voltage [V]", "voltage", 1.0)):
         curves = tuple(
-            Curve(run.result.t, scale * getattr(run.result, column),
-                  f"{run.label}, {run.sensors}",
-                  color=colors.setdefault(run.label, len(colors)),
-                  line=STUDY_LINES["step" if run.sensors == "ideal" else "profile"],
+            Curve(run.result.t, scale * getattr(run.result, column), label_of(run),
+                  color=color_of(run), line=STUDY_LINES["step" if dashed(run) else "profile"],
                   width=THIN)
             for run in runs)
         window = (runs[0].metrics.residual_from, "residual window from")
         panels.append(Panel(label, curves, vlines=(window,)))
-    caption = "; ".join(f"{r.label} {r.sensors}: residual RMS "
+    caption = "; ".join(f"{label_of(r)}: residual RMS "
                         f"{MM_PER_M * r.metrics.residual_rms:.3g} mm" for r in runs)
     return render.save(render.build_figure(panels, title, caption), path)
 
