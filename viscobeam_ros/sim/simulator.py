@@ -16,7 +16,9 @@ import numpy as np
 
 from ..model.parameters import ArmParameters
 from ..model.system import ArmSystem
+from .actuators import SUPPLY_VOLTAGE_LIMIT, ActuatorModel
 from .integrators import DEFAULT_ENGINE, IntegrationError, failure_message, make_stepper
+from .sensors import MEASURED_COLUMNS, SensorModel
 from .signals import InputSignal, sample_inputs
 
 #: A run whose power balance ``E - E_0 - W_in + D`` misses by more than this fraction of its
@@ -37,6 +39,8 @@ RESULT_UNITS = ("s", "rad", "rad/s", "m", "A", "V", "N m", "N m", "J", "J", "J")
 #: Columns added to a run's table with a flexible joint (motor-side angle and rate).
 MOTOR_SIDE_COLUMNS = ("motor_angle", "motor_rate")
 MOTOR_SIDE_UNITS = ("rad", "rad/s")
+#: Column added in current mode (``actuator.mode: current``): the current command, A.
+CURRENT_COMMAND_COLUMN = "current_command"
 #: Rows of a streamed run (:func:`simulate_stream`) per chunk: 2^16 rows of 13 columns are
 #: 6.8 MB, few enough to stay in memory and many enough that a chunk costs one call.
 STREAM_CHUNK_ROWS = 1 << 16
@@ -142,21 +146,25 @@ class Simulator:
             ledger.joint_dissipated = flows.joint
             ledger.friction_dissipated = flows.friction
 
-    def record(self, signal: InputSignal, data: np.ndarray, states: np.ndarray,
-               last: int) -> None:
+    def record(self, inputs: np.ndarray, data: np.ndarray, states: np.ndarray,
+               last: int, drive: ActuatorModel | None = None) -> None:
         """Record ``len(data)`` rows from the current step on, stepping after each row up to
         step ``last`` (the run's final row only records).
 
         Parameters
         ----------
-        signal : InputSignal
-            The input, sampled (held) at each step.
+        inputs : ndarray, shape (rows, inputs)
+            The input held on each row's step (:meth:`RunInputs.inputs`).
         data : ndarray, shape (rows, len(RESULT_COLUMNS) [+ 2 with a flexible joint])
             Filled: :data:`RESULT_COLUMNS` (then :data:`MOTOR_SIDE_COLUMNS`).
         states : ndarray, shape (rows, state size) or (0, state size)
             Filled with the states, unless it has no rows.
         last : int
             Index of the run's last step.
+        drive : ActuatorModel, optional
+            The current-mode drive: ``inputs[:, 0]`` is then the current command (A) and
+            the drive's law gives each step's voltage from the state (one Python step per
+            row, each a compiled kernel call).
 
         Raises
         ------
@@ -166,17 +174,16 @@ class Simulator:
         if not self.track_energy:
             raise ValueError("a recorded run needs track_energy=True (it books the energy)")
         rows, first = data.shape[0], self.steps
-        inputs = sample_inputs(signal, (first + np.arange(rows)) * self.dt, self.dt)
         steps = min(rows, last - first)
         compiled = getattr(self.stepper, "_compiled", None)
-        if compiled is None:
-            self._record_numpy(inputs, data, states, steps)
+        if compiled is None or drive is not None:
+            self._record_stepwise(inputs, data, states, steps, drive)
             return
         kernels = compiled.kernels
         x = np.array(self.x, dtype=float)
         status, taken = kernels.run(compiled.ints, compiled.floats, compiled.mem,
-                                    compiled.counts, x, inputs, steps, first, data, states,
-                                    compiled.buf)
+                                    compiled.counts, x, np.ascontiguousarray(inputs), steps,
+                                    first, data, states, compiled.buf)
         compiled.sync()
         self.x = x
         self.steps += int(taken)
@@ -184,15 +191,18 @@ class Simulator:
         if status != kernels.OK:
             raise IntegrationError(failure_message(status == kernels.DIVERGED))
 
-    def _record_numpy(self, inputs: np.ndarray, data: np.ndarray, states: np.ndarray,
-                      steps: int) -> None:
-        """:meth:`record` on the numpy reference: one Python step per row."""
+    def _record_stepwise(self, inputs: np.ndarray, data: np.ndarray, states: np.ndarray,
+                         steps: int, drive: ActuatorModel | None) -> None:
+        """:meth:`record` one :meth:`step` per row (the numpy reference, the current-mode
+        drive)."""
         system, lay = self.system, self.system.layout
         keep = states.shape[0] > 0
         for k, u in enumerate(inputs):
             x = self.x
             if keep:
                 states[k] = x
+            if drive is not None:
+                u = np.array([drive.drive_voltage(u[0], x[0], x[lay.output_rate]), u[1]])
             voltage, dist = (u[0], u[1]) if lay.has_current else (0.0, 0.0)
             data[k, :len(RESULT_COLUMNS)] = (
                 self.time, x[lay.theta], x[lay.omega], x[lay.tip],
@@ -202,6 +212,69 @@ class Simulator:
                 data[k, len(RESULT_COLUMNS):] = x[lay.motor_angle], x[lay.motor_rate]
             if k < steps:
                 self.step(u)
+
+
+class RunInputs:
+    """The input and sensor stages of one recorded run, chunk by chunk.
+
+    The signal sampled at each step (held over it), after the actuator of ``system.params``
+    (voltage mode: the supply clip, DAC and delay; current mode: the delayed current
+    command, which :attr:`drive` turns into each step's voltage); and the sensors' samples
+    (:data:`~viscobeam_ros.sim.sensors.MEASURED_COLUMNS`) of the recorded rows.  Chunks
+    must be asked for in order; together they give the numbers of one whole-run call.
+
+    Parameters
+    ----------
+    system : ArmSystem
+    signal : InputSignal
+    dt : float
+        Step, s.
+    voltage_limit : float, optional
+        Supply limit of the amplifier, V: voltage-mode inputs are clipped to it (default:
+        none, the signal is the voltage), the current-mode drive saturates at it (default
+        :data:`~viscobeam_ros.sim.actuators.SUPPLY_VOLTAGE_LIMIT`).
+    """
+
+    def __init__(self, system: ArmSystem, signal: InputSignal, dt: float,
+                 voltage_limit: float | None = None) -> None:
+        self.signal, self.dt = signal, dt
+        self.actuator: ActuatorModel | None = None
+        #: The current-mode drive (``None`` in voltage mode or without a motor).
+        self.drive: ActuatorModel | None = None
+        if system.layout.has_current:
+            current_mode = system.params.actuator.mode == "current"
+            limit = voltage_limit if voltage_limit is not None else (
+                SUPPLY_VOLTAGE_LIMIT if current_mode else math.inf)
+            actuator = ActuatorModel(system.params, dt, limit)
+            if not actuator.identity:
+                self.actuator, self._actuator_state = actuator, actuator.new_state()
+            if current_mode:
+                self.drive = actuator
+        self.sensors = SensorModel(system.params.sensors, dt)
+        self._sensor_state = self.sensors.new_state()
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The columns :meth:`measured` adds."""
+        return MEASURED_COLUMNS + ((CURRENT_COMMAND_COLUMN,) if self.drive is not None else ())
+
+    def inputs(self, first: int, rows: int) -> np.ndarray:
+        """The inputs held on steps ``first .. first + rows - 1``, shape (rows, inputs)."""
+        u = sample_inputs(self.signal, (first + np.arange(rows)) * self.dt, self.dt)
+        if self.actuator is not None:
+            u[:, 0] = self.actuator.transform(u[:, 0], self._actuator_state)
+        return u
+
+    def measured(self, columns: dict[str, np.ndarray],
+                 inputs: np.ndarray) -> dict[str, np.ndarray]:
+        """The sensors' samples of the recorded rows ``columns`` (the next in the run) and,
+        in current mode, the current command of their ``inputs``."""
+        out = self.sensors.measure_chunk(self._sensor_state, columns["theta"],
+                                         columns["omega"], columns["tip_deflection"],
+                                         columns["current"])
+        if self.drive is not None:
+            out[CURRENT_COMMAND_COLUMN] = np.array(inputs[:, 0])
+        return out
 
 
 @dataclass
@@ -223,6 +296,10 @@ class SimulationResult:
     dt: float
     integrator: str
     extras: dict = field(default_factory=dict)
+    #: The sensors' samples taken at each row's time (:data:`~viscobeam_ros.sim.sensors.
+    #: MEASURED_COLUMNS`, shape (N + 1,) each; the true values with the models off), and
+    #: in current mode the current command.
+    measured: dict = field(default_factory=dict)
 
     def column(self, name: str) -> np.ndarray:
         """Column ``name`` of :data:`RESULT_COLUMNS`, shape (N + 1,)."""
@@ -232,7 +309,9 @@ class SimulationResult:
         """Every column of :data:`RESULT_COLUMNS` by name (for a run table), then
         :data:`MOTOR_SIDE_COLUMNS` with a flexible joint."""
         names = RESULT_COLUMNS + (MOTOR_SIDE_COLUMNS if self.system.flexible else ())
-        return {name: self.data[:, k] for k, name in enumerate(names)}
+        columns = {name: self.data[:, k] for k, name in enumerate(names)}
+        columns.update(self.measured)
+        return columns
 
     def power_balance_warning(self) -> str | None:
         """A sentence if the run's relative energy residual exceeds
@@ -322,12 +401,16 @@ def simulate(system: ArmSystem, signal: InputSignal, duration: float, dt: float,
              integrator: str = "auto", substeps: int = 1,
              x0: np.ndarray | None = None,
              progress: Callable[[int, int], None] | None = None,
-             engine: str = DEFAULT_ENGINE) -> SimulationResult:
+             engine: str = DEFAULT_ENGINE,
+             voltage_limit: float | None = None) -> SimulationResult:
     """Run ``system`` for ``duration`` s driven by ``signal(t)`` (sampled at each ``t_k``).
 
-    The whole loop -- input samples, steps and every recorded column -- runs in the
-    compiled kernel (sim/kernels.py) unless ``engine="numpy"`` or the central-difference
-    scheme asks for the Python loop (the same numbers to rounding).
+    The whole loop -- steps and every recorded column -- runs in the compiled kernel
+    (sim/kernels.py) unless ``engine="numpy"``, the central-difference scheme or the
+    current-mode drive ask for one step per row (the same numbers to rounding).  The
+    actuator and the sensors act as :class:`RunInputs` says: the ``measured_*`` columns are
+    the samples taken at each row's time; in current mode the signal's first input is the
+    current command (A).
 
     Parameters
     ----------
@@ -335,6 +418,8 @@ def simulate(system: ArmSystem, signal: InputSignal, duration: float, dt: float,
         Called as ``progress(done_steps, total_steps)`` now and then.
     engine : {"compiled", "numpy"}, optional
         See :class:`Simulator`.
+    voltage_limit : float, optional
+        See :class:`RunInputs`.
 
     Returns
     -------
@@ -343,35 +428,46 @@ def simulate(system: ArmSystem, signal: InputSignal, duration: float, dt: float,
     _check_duration(duration)
     sim = Simulator(system, dt, integrator, substeps, x0, track_energy=True, engine=engine)
     n_steps = int(round(duration / sim.dt))
+    run_inputs = RunInputs(system, signal, sim.dt, voltage_limit)
+    inputs = run_inputs.inputs(0, n_steps + 1)
     states = np.empty((n_steps + 1, system.layout.size))
     data = np.empty((n_steps + 1, _recorded_width(system)))
     rows = _chunk_rows(n_steps + 1, progress, n_steps + 1)
     for first in range(0, n_steps + 1, rows):
         end = min(first + rows, n_steps + 1)
-        sim.record(signal, data[first:end], states[first:end], n_steps)
+        sim.record(inputs[first:end], data[first:end], states[first:end], n_steps,
+                   run_inputs.drive)
         if progress is not None:
             progress(end - 1, n_steps)
-    return SimulationResult(data, states, system, sim.dt, integrator,
-                            {"stats": sim.stepper.stats})
+    return _result(sim, data, states, integrator, run_inputs, inputs)
+
+
+def _result(sim: Simulator, data: np.ndarray, states: np.ndarray, integrator: str,
+            run_inputs: RunInputs, inputs: np.ndarray) -> SimulationResult:
+    """The recorded run with its measured columns."""
+    result = SimulationResult(data, states, sim.system, sim.dt, integrator,
+                              {"stats": sim.stepper.stats})
+    result.measured = run_inputs.measured(result.columns(), inputs)
+    return result
 
 
 class StreamedRun:
     """A recorded run handed over in chunks of rows (:func:`simulate_stream`): iterate
     :meth:`chunks` once; then :attr:`summary` holds the run's :class:`RunSummary`."""
 
-    def __init__(self, sim: Simulator, signal: InputSignal, n_steps: int, chunk_rows: int,
+    def __init__(self, sim: Simulator, run_inputs: RunInputs, n_steps: int, chunk_rows: int,
                  progress: Callable[[int, int], None] | None) -> None:
         self.simulator = sim
         self.steps = n_steps
         self.summary = RunSummary()
-        self._signal, self._progress = signal, progress
+        self._inputs, self._progress = run_inputs, progress
         self._rows = _chunk_rows(n_steps + 1, progress, chunk_rows)
 
     @property
     def names(self) -> tuple[str, ...]:
         """Column names of every chunk."""
         extra = MOTOR_SIDE_COLUMNS if self.simulator.system.flexible else ()
-        return RESULT_COLUMNS + extra
+        return RESULT_COLUMNS + extra + self._inputs.names
 
     def chunks(self):
         """Yield the run's rows as ``{column name: values}`` (each chunk's arrays are
@@ -385,10 +481,13 @@ class StreamedRun:
         sim, total = self.simulator, self.steps + 1
         data = np.empty((min(self._rows, total), _recorded_width(sim.system)))
         no_states = np.empty((0, sim.system.layout.size))
+        recorded = self.names[:data.shape[1]]
         for first in range(0, total, self._rows):
             rows = min(self._rows, total - first)
-            sim.record(self._signal, data[:rows], no_states, self.steps)
-            columns = {name: data[:rows, k] for k, name in enumerate(self.names)}
+            inputs = self._inputs.inputs(first, rows)
+            sim.record(inputs, data[:rows], no_states, self.steps, self._inputs.drive)
+            columns = {name: data[:rows, k] for k, name in enumerate(recorded)}
+            columns.update(self._inputs.measured(columns, inputs))
             self.summary.add(columns)
             if self._progress is not None:
                 self._progress(first + rows - 1, self.steps)
@@ -400,13 +499,15 @@ def simulate_stream(system: ArmSystem, signal: InputSignal, duration: float, dt:
                     x0: np.ndarray | None = None,
                     progress: Callable[[int, int], None] | None = None,
                     engine: str = DEFAULT_ENGINE,
-                    chunk_rows: int = STREAM_CHUNK_ROWS) -> StreamedRun:
+                    chunk_rows: int = STREAM_CHUNK_ROWS,
+                    voltage_limit: float | None = None) -> StreamedRun:
     """:func:`simulate` that keeps only ``chunk_rows`` rows at a time (no states): for
     runs too long to hold, written as they go (``io/tables.py: write_table`` takes the
     chunks).  Parameters as :func:`simulate`."""
     _check_duration(duration)
     sim = Simulator(system, dt, integrator, substeps, x0, track_energy=True, engine=engine)
-    return StreamedRun(sim, signal, int(round(duration / sim.dt)), int(chunk_rows), progress)
+    return StreamedRun(sim, RunInputs(system, signal, sim.dt, voltage_limit),
+                       int(round(duration / sim.dt)), int(chunk_rows), progress)
 
 
 def simulate_batch(systems_or_parameter_sets: Sequence, signals, duration: float, dt: float,
@@ -428,7 +529,7 @@ def simulate_batch(systems_or_parameter_sets: Sequence, signals, duration: float
     duration, dt : float
         Simulated time and step, s (the same for every arm).
     integrator : str, optional
-        As :func:`simulate`; central-difference arms run one by one (numpy only).
+        As :func:`simulate`; central-difference and current-mode arms run one by one.
     substeps : int, optional
         Integrator substeps per step.
     keep_states : bool, optional
@@ -452,23 +553,24 @@ def simulate_batch(systems_or_parameter_sets: Sequence, signals, duration: float
     else:
         signals = [signals] * len(items)
     results: list[SimulationResult | Exception | None] = [None] * len(items)
-    groups: dict[tuple, list[tuple[int, Simulator]]] = {}
+    groups: dict[tuple, list[tuple[int, Simulator, RunInputs]]] = {}
     shared: dict[tuple, Simulator] = {}
     for k, (item, signal) in enumerate(zip(items, signals)):
         try:
             sim = _batch_arm(item, signal, dt, integrator, substeps, shared)
+            run_inputs = RunInputs(sim.system, signal, sim.dt)
         except Exception as exc:  # noqa: BLE001 - the arm's result is its failure
             results[k] = exc
             continue
         compiled = getattr(sim.stepper, "_compiled", None)
-        if compiled is None:        # no compiled kernel: this arm runs alone
-            results[k] = _single(sim, signal, duration, integrator)
+        if compiled is None or run_inputs.drive is not None:   # this arm runs alone
+            results[k] = _single(sim, run_inputs, duration, integrator)
             continue
         key = (sim.system.layout, len(compiled.mem), sim.system.flexible)
-        groups.setdefault(key, []).append((k, sim))
+        groups.setdefault(key, []).append((k, sim, run_inputs))
     for arms in groups.values():
-        for k, result in zip((k for k, _ in arms),
-                             _run_group(arms, signals, duration, keep_states, integrator)):
+        for k, result in zip((k for k, _, _ in arms),
+                             _run_group(arms, duration, keep_states, integrator)):
             results[k] = result
     return results
 
@@ -495,25 +597,25 @@ def _batch_arm(item, signal: InputSignal, dt: float, integrator: str, substeps: 
     return prototype.clone()
 
 
-def _single(sim: Simulator, signal: InputSignal, duration: float,
+def _single(sim: Simulator, run_inputs: RunInputs, duration: float,
             integrator: str) -> SimulationResult | Exception:
     n_steps = int(round(duration / sim.dt))
     try:
         with np.errstate(over="ignore", invalid="ignore"):
+            inputs = run_inputs.inputs(0, n_steps + 1)
             data = np.empty((n_steps + 1, _recorded_width(sim.system)))
             states = np.empty((n_steps + 1, sim.system.layout.size))
-            sim.record(signal, data, states, n_steps)
+            sim.record(inputs, data, states, n_steps, run_inputs.drive)
     except Exception as exc:  # noqa: BLE001 - the arm's result is its failure
         return exc
-    return SimulationResult(data, states, sim.system, sim.dt, integrator,
-                            {"stats": sim.stepper.stats})
+    return _result(sim, data, states, integrator, run_inputs, inputs)
 
 
-def _run_group(arms: list[tuple[int, Simulator]], signals: list, duration: float,
+def _run_group(arms: list[tuple[int, Simulator, RunInputs]], duration: float,
                keep_states: bool, integrator: str) -> list[SimulationResult | Exception]:
     """One :func:`~viscobeam_ros.sim.kernels.run_batch` call for arms of one layout."""
     from . import kernels
-    sims = [sim for _, sim in arms]
+    sims = [sim for _, sim, _ in arms]
     first = sims[0]
     dt, nx = first.dt, first.system.layout.size
     n_steps = int(round(duration / dt))
@@ -528,8 +630,7 @@ def _run_group(arms: list[tuple[int, Simulator]], signals: list, duration: float
     mem = np.stack([p.mem for p in programs])
     counts = np.stack([p.counts for p in programs])
     x = np.stack([sim.x for sim in sims])
-    times = np.arange(n_steps + 1) * dt
-    inputs = np.stack([sample_inputs(signals[k], times, dt) for k, _ in arms])
+    inputs = np.stack([run_inputs.inputs(0, n_steps + 1) for _, _, run_inputs in arms])
     data = np.empty((count, n_steps + 1, width))
     states = np.empty((count, n_steps + 1 if keep_states else 0, nx))
     status = np.zeros(count, dtype=np.int64)
@@ -537,13 +638,12 @@ def _run_group(arms: list[tuple[int, Simulator]], signals: list, duration: float
     kernels.run_batch(ints, floats, mem, counts, x, inputs, n_steps, data, states, buf,
                       status, taken)
     results: list[SimulationResult | Exception] = []
-    for b, sim in enumerate(sims):
+    for b, (sim, (_, _, run_inputs)) in enumerate(zip(sims, arms)):
         p = programs[b]
         p.mem[:], p.counts[:] = mem[b], counts[b]
         p.sync()
         if status[b] != kernels.OK:
             results.append(IntegrationError(failure_message(status[b] == kernels.DIVERGED)))
             continue
-        results.append(SimulationResult(data[b], states[b], sim.system, dt, integrator,
-                                        {"stats": sim.stepper.stats}))
+        results.append(_result(sim, data[b], states[b], integrator, run_inputs, inputs[b]))
     return results
