@@ -333,8 +333,12 @@ class SimulationMixin(SimulatorStatus):
             yield
 
     def _make_simulator(self, system: ArmSystem, x0: np.ndarray) -> Simulator:
-        return Simulator(system, self._dt, self._values["integrator"],
-                         self._values["substeps"], x0)
+        """The simulator, its step kernel compiled (or loaded from the disk cache) here,
+        not in the loop thread's first tick."""
+        sim = Simulator(system, self._dt, self._values["integrator"],
+                        self._values["substeps"], x0)
+        sim.warm_up()
+        return sim
 
     def _apply_live_values(self) -> None:
         """Copy the live parameters into plain attributes (lock held or in __init__)."""

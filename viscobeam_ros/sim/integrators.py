@@ -621,6 +621,13 @@ class _CompiledState:
             raise IntegrationError(failure_message(status == self.kernels.DIVERGED))
         return out
 
+    def warm_up(self, x: np.ndarray) -> None:
+        """One step from ``x`` at zero input on copies of the memory: compiles (or loads)
+        the kernel of :meth:`advance` and changes nothing."""
+        x, u = self.check(x, np.zeros(self._shapes[1]))
+        self.kernels.advance(self.ints, self.floats, self.mem.copy(), self.counts.copy(), x,
+                             u, np.empty_like(x), np.empty_like(self.buf))
+
     def sync(self) -> None:
         """Mirror counters and flows into the stepper's dataclasses."""
         stats, counts = self.stepper.stats, self.counts

@@ -120,6 +120,14 @@ class Simulator:
         other.reset()
         return other
 
+    def warm_up(self) -> None:
+        """Compile the single-step kernel now, on a throw-away copy of the memory, rather
+        than in the first :meth:`step` (once per process: numba loads it from its disk
+        cache when present; nothing to do on the numpy engine)."""
+        compiled = getattr(self.stepper, "_compiled", None)
+        if compiled is not None:
+            compiled.warm_up(self.x)
+
     @property
     def time(self) -> float:
         """Simulation time ``steps * dt``, s."""
