@@ -47,6 +47,9 @@ setup(
         # cluster) and Parquet output with the sweep definition in the schema metadata
         "dask[distributed]>=2024.1",
         "pyarrow>=14",
+        # the compiled stepping core (viscobeam_ros/sim/kernels.py): wheels for every
+        # supported Python, no compiler needed; 0.59 is the first with Python 3.12
+        "numba>=0.59",
         "ros-jazzy-rclpy",
         "ros-jazzy-common-interfaces",
         "ros-jazzy-rmw-fastrtps-cpp",
@@ -60,6 +63,9 @@ setup(
                  "mcap-ros2-support", "hypothesis>=6",
                  # ROS's own URDF parser (urdf_parser_py), to check the robot model
                  "urdfdom-py"],
+        # the optional MuJoCo baseline of bench/bench_speed.py (bench/mujoco_peer.py; the
+        # measured version, MuJoCo 4 renamed parts of its API)
+        "bench": ["mujoco>=4.0.1,<5"],
     },
     zip_safe=True,
     maintainer="viscobeam_ros maintainers",

@@ -18,7 +18,8 @@ from ..model.system import ArmSystem
 from ..sim.integrators import INTEGRATORS, IntegrationError, explicit_stability_limit
 from ..sim.signals import SpinUpProfile, TorquePulse, VoltageSquare, off_grid_switches
 from ..sim.sensors import MEASURED_COLUMNS
-from ..sim.simulator import CURRENT_COMMAND_COLUMN, MOTOR_SIDE_COLUMNS, RESULT_COLUMNS, simulate
+from ..sim.simulator import (CURRENT_COMMAND_COLUMN, MOTOR_SIDE_COLUMNS, RESULT_COLUMNS,
+                             StreamedRun, power_balance_warning, simulate_stream)
 from .common import (DEFAULT_DT, EXIT_OK, EXIT_FAILURE, MAX_DURATION, MAX_SUBSTEPS, CliError,
                      Command, add_input_options, add_model_options, duration_type,
                      finite_result, fmt, hub_profile, input_signal, model_parameters,
@@ -26,6 +27,12 @@ from .common import (DEFAULT_DT, EXIT_OK, EXIT_FAILURE, MAX_DURATION, MAX_SUBSTE
                      warn, write_error)
 
 __all__ = ["COMMAND", "hub_profile"]
+
+#: Most steps of one run: about three hours of the compiled loop at n = 8
+#: (docs/benchmarks.md), and a CSV of 2 TB.
+MAX_RUN_STEPS = 1e10
+#: Bytes of one CSV row of a run, about (11 numbers of up to 20 characters).
+CSV_ROW_BYTES = 200
 
 
 def _simulate_arguments(parser: argparse.ArgumentParser) -> None:
@@ -88,24 +95,26 @@ def run_simulate(args: argparse.Namespace) -> int:
     _warn_off_grid(args, signal, n_steps)
     limit = _explicit_limit(args, system)
     start = time.perf_counter()
-    result = _run(args, system, signal, n_steps, limit)
+    run, columns = _run(args, system, signal, n_steps, limit, output)
     wall = time.perf_counter() - start
-    finite_result(result.columns())
-    balance = result.power_balance_warning()
+    summary = run.summary.result()
+    balance = power_balance_warning(summary)
     if balance is not None:
         warn(args, balance)
-    if output is not None:
-        try:
-            write_table(output, result.columns())
-        except OSError as exc:
-            raise write_error(output, exc) from None
-    _print_simulation_summary(args, signal, system, result, n_steps, wall, output)
+    _print_simulation_summary(args, signal, system, summary, n_steps, wall, output, columns)
     return EXIT_OK
 
 
 def _step_count(args: argparse.Namespace, system: ArmSystem) -> int:
-    """Steps of ``--duration`` at ``--dt``, checked against the memory limit of a run."""
-    return run_steps(args, 8 * (system.layout.size + len(RESULT_COLUMNS)))
+    """Steps of ``--duration`` at ``--dt``, at most :data:`MAX_RUN_STEPS` (the run streams:
+    its memory does not grow with its length)."""
+    steps = args.duration / args.dt
+    if not steps <= MAX_RUN_STEPS:
+        raise CliError(f"argument --duration: {steps:.3g} steps of {fmt(args.dt)} s are more "
+                       f"than {MAX_RUN_STEPS:.0e} (hours of computing, and "
+                       f"{steps * CSV_ROW_BYTES / 1e9:.3g} GB of CSV with --output); shorten "
+                       f"--duration or increase --dt")
+    return run_steps(args, 0)
 
 
 def _warn_off_grid(args: argparse.Namespace, signal, n_steps: int) -> None:
@@ -132,15 +141,27 @@ def _explicit_limit(args: argparse.Namespace, system: ArmSystem) -> float | None
 
 
 def _run(args: argparse.Namespace, system: ArmSystem, signal, n_steps: int,
-         limit: float | None):
-    """The recorded run, with a progress bar on a terminal; divergence is one line."""
+         limit: float | None, output: Path | None) -> tuple[StreamedRun, int]:
+    """The run, streamed in chunks to ``output`` (one vectorised CSV call per chunk) or
+    only summarised, with a progress bar on a terminal; returns it and its column count.
+    A non-finite value or a divergence is one line and leaves no file."""
     dt = args.dt
     try:
         # a diverging run overflows in the energy book-keeping a few steps before the
         # integrator raises IntegrationError; that error (one line) is the report
         with progress(args._parser.prog) as bar, np.errstate(over="ignore", invalid="ignore"):
-            return simulate(system, signal, n_steps * dt, dt, args.integrator,
-                            args.substeps, progress=bar)
+            run = simulate_stream(system, signal, n_steps * dt, dt, args.integrator,
+                                  args.substeps, progress=bar)
+            chunks = _checked(run.chunks())
+            if output is None:
+                for _ in chunks:
+                    pass
+            else:
+                try:
+                    write_table(output, chunks)
+                except OSError as exc:
+                    raise write_error(output, exc) from None
+            return run, len(run.names)
     except ParameterError as exc:  # the step's matrices cannot be built for this dt
         raise CliError(str(exc)) from None
     except IntegrationError as exc:
@@ -151,8 +172,15 @@ def _run(args: argparse.Namespace, system: ArmSystem, signal, n_steps: int,
         raise CliError(f"integration failed: {exc}{hint}", status=EXIT_FAILURE) from None
 
 
-def _print_simulation_summary(args, signal, system, result, n_steps, wall, output) -> None:
-    s = result.summary()
+def _checked(chunks):
+    """The chunks, each refused (:func:`finite_result`) if it holds a non-finite value."""
+    for columns in chunks:
+        finite_result(columns)
+        yield columns
+
+
+def _print_simulation_summary(args, signal, system, s, n_steps, wall, output,
+                              columns) -> None:
     balance = s["input_work"] - s["dissipated_energy"]
     rtf = s["t_end"] / wall if wall > 0 else math.inf
     steps = f"{n_steps} of {fmt(args.dt)} s, {args.integrator}"
@@ -161,7 +189,7 @@ def _print_simulation_summary(args, signal, system, result, n_steps, wall, outpu
     if output is None:
         csv_line = "not written (use --output FILE.csv)"
     else:
-        csv_line = f"{output} ({n_steps + 1} rows, {len(result.columns())} columns)"
+        csv_line = f"{output} ({n_steps + 1} rows, {columns} columns)"
     rows = [
         ("input", f"{_describe_signal(signal)} (drive {system.drive}, "
                   f"{system.params.beam.segments} segments)"),

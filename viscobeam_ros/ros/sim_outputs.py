@@ -136,14 +136,28 @@ class SimulatorOutputs:
 
     def publish(self, system: ArmSystem, x: np.ndarray, u: np.ndarray, tick: int, sec: int,
                 nanosec: int, sample: SensorSample | None = None,
-                sample_stamp: tuple[int, int] = (0, 0)) -> None:
+                sample_stamp: tuple[int, int] = (0, 0), sensors: bool = True) -> None:
         """Publish every output of state ``x`` (tick ``tick``) with the stamp ``sec.nanosec``,
         the sensor topics from ``sample`` with its own stamp ``sample_stamp`` (the tick it
-        was taken at; none while the sensors' delay line fills).
+        was taken at; none while the sensors' delay line fills).  ``sensors=False`` leaves
+        out the per-tick topics (sensors, profile, /clock: the node's ``publish_every``); the
+        visualisation keeps its own tick grid.
 
         Messages are reused (rclpy serialises them in ``publish``); a topic without any
         subscriber is skipped, which costs nothing observable and saves the serialisation.
         """
+        if sensors:
+            self._publish_per_tick(system, x, sec, nanosec, sample, sample_stamp)
+        every = self._settings.visual_every
+        if every and tick % every == 0:
+            if self.marker.get_subscription_count():
+                self._publish_marker(system, x, sec, nanosec)
+            if self.robot_joints.get_subscription_count():
+                self._publish_robot_joints(system, x, sec, nanosec)
+
+    def _publish_per_tick(self, system: ArmSystem, x: np.ndarray, sec: int, nanosec: int,
+                          sample: SensorSample | None, sample_stamp: tuple[int, int]) -> None:
+        """The sensors (their own stamp), the deflection profile and /clock."""
         lay = system.layout
         if sample is not None:
             self._publish_sensors(system, sample, *sample_stamp)
@@ -153,12 +167,6 @@ class SimulatorOutputs:
             profile.position = array.array("d", _ZERO_DOUBLE + x[lay.w].tobytes())
             profile.velocity = array.array("d", _ZERO_DOUBLE + x[lay.wdot].tobytes())
             self.profile.publish(profile)
-        every = self._settings.visual_every
-        if every and tick % every == 0:
-            if self.marker.get_subscription_count():
-                self._publish_marker(system, x, sec, nanosec)
-            if self.robot_joints.get_subscription_count():
-                self._publish_robot_joints(system, x, sec, nanosec)
         if self.clock is not None and self.clock.get_subscription_count():
             clock = self._msg_clock
             clock.clock.sec, clock.clock.nanosec = sec, nanosec

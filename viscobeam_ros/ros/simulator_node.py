@@ -333,8 +333,12 @@ class SimulationMixin(SimulatorStatus):
             yield
 
     def _make_simulator(self, system: ArmSystem, x0: np.ndarray) -> Simulator:
-        return Simulator(system, self._dt, self._values["integrator"],
-                         self._values["substeps"], x0)
+        """The simulator, its step kernel compiled (or loaded from the disk cache) here,
+        not in the loop thread's first tick."""
+        sim = Simulator(system, self._dt, self._values["integrator"],
+                        self._values["substeps"], x0)
+        sim.warm_up()
+        return sim
 
     def _apply_live_values(self) -> None:
         """Copy the live parameters into plain attributes (lock held or in __init__)."""
@@ -618,12 +622,21 @@ class SimulationMixin(SimulatorStatus):
         with self._lock:
             self._ticks = k + 1
             self._applied = (float(u[0]), float(u[1]))
-        self._publish(x, u, k + 1)
+        self._publish(x, u, k + 1, self._sensors_due(k + 1))
         return True
 
-    def _publish(self, x: np.ndarray, u: np.ndarray, tick: int) -> None:
+    def _sensors_due(self, tick: int) -> bool:
+        """Whether tick ``tick`` publishes the per-tick topics: every tick when paced or in
+        lock-step, every ``publish_every``-th when unpaced."""
+        every = self._values["publish_every"]
+        return (every == 1 or self._gate is not None or self._values["real_time_factor"] != 0.0
+                or tick % every == 0)
+
+    def _publish(self, x: np.ndarray, u: np.ndarray, tick: int, sensors: bool = True) -> None:
         """Sample the sensors at tick ``tick`` and publish every output (state lock held):
-        the tick's stamp, and the sensor sample due now with the stamp it was taken at."""
+        the tick's stamp, and the sensor sample due now with the stamp it was taken at;
+        ``sensors=False`` leaves out the per-tick topics (the sensors are still sampled:
+        their delay line runs on every tick)."""
         system = self._sim.system
         lay = system.layout
         sample = self._sensors.measure(self._sensed, x[lay.theta], x[lay.omega], x[lay.tip],
@@ -632,12 +645,13 @@ class SimulationMixin(SimulatorStatus):
             with self._lock:  # before publishing: the answer may come at once
                 self._gate.arm(None if sample is None else sample.tick)
         self._last_publication = (x, u, tick, sample)
-        self._send(x, u, tick, sample)
+        self._send(x, u, tick, sample, sensors)
 
-    def _send(self, x: np.ndarray, u: np.ndarray, tick: int, sample) -> None:
+    def _send(self, x: np.ndarray, u: np.ndarray, tick: int, sample,
+              sensors: bool = True) -> None:
         sample_stamp = divmod(self.stamp_ns(sample.tick), _NS) if sample is not None else (0, 0)
         self._out.publish(self._sim.system, x, u, tick, *divmod(self.stamp_ns(tick), _NS),
-                          sample, sample_stamp)
+                          sample, sample_stamp, sensors)
 
 
 class SimulatorNode(SimulationMixin, Node):

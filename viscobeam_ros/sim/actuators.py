@@ -150,21 +150,31 @@ class ActuatorModel:
             command = float(self.quantise(command))
         return self.delayed(state, command)
 
-    def transform(self, commands: np.ndarray) -> np.ndarray:
-        """:meth:`step` over a whole command sequence from a fresh state, vectorised.
+    def transform(self, commands: np.ndarray,
+                  state: ActuatorState | None = None) -> np.ndarray:
+        """:meth:`step` over a command sequence, vectorised: from a fresh state, or
+        continuing ``state`` (the chunks of a streamed run).
 
         Parameters
         ----------
         commands : ndarray, shape (N,)
             The command latched at each tick.
+        state : ActuatorState, optional
+            Continued and updated (its delay line holds the last :attr:`delay` commands).
         """
         values = np.asarray(commands, dtype=float)
         if self.mode == "voltage":
             values = self.quantise(values)
-        out = np.zeros_like(values)
         d = self.delay
-        out[d:] = values[:values.size - d] if d else values
-        return out
+        if not d:
+            return np.array(values, dtype=float)
+        pending = state.pending if state is not None else ()
+        # what acts next: the latched commands, behind zeros for the ticks before the first
+        line = np.concatenate((np.zeros(d - len(pending)), np.fromiter(pending, float),
+                               values))
+        if state is not None:
+            state.pending = deque(line[values.size:].tolist())
+        return line[:values.size].copy()
 
     # -- current mode ----------------------------------------------------------------------
     @cached_property

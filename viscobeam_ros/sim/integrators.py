@@ -7,6 +7,7 @@ docs/model.md, section "Integrators".
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 from dataclasses import dataclass
@@ -41,6 +42,23 @@ DENSE_SOLVER_MAX_SEGMENTS = 64
 #: (``eps ||h A||_1`` = 9e-8) and hands over long before its error reaches the midpoint
 #: rule's truncation error (2e-5 m at the tip, docs/model.md).
 EXPONENTIAL_MAX_ROUNDING = 1e-7
+
+
+#: Step engines: the compiled step program (sim/kernels.py) and the numpy reference.
+ENGINES = ("compiled", "numpy")
+#: The engine of every stepper unless asked otherwise (the numpy reference is for the
+#: equivalence tests and the central-difference scheme, which has no compiled kernel).
+DEFAULT_ENGINE = "compiled"
+#: Relative tolerance of the banded path's Lanczos estimate of the iteration gain (the
+#: largest eigenvalue of the symmetric velocity response): it only scales the stopping
+#: test, where 1e-10 is far below any effect (the dense path's exact norm agrees to 1e-13).
+GAIN_TOLERANCE = 1e-10
+
+
+#: Relative tolerance of the Lanczos estimate of the highest mode in
+#: :func:`explicit_stability_limit` beyond the dense size: the top modes cluster as n grows
+#: (n = 4096: 0.2 s, and the limit within 1e-5 of a 1e-8 estimate that takes 7 s).
+STABILITY_LIMIT_TOLERANCE = 1e-4
 
 
 #: Why a step from a finite state and input can fail: the rotational forces (centrifugal,
@@ -338,6 +356,7 @@ class _ExponentialMap(_StepMap):
         self._spin = beam.spin.dense()
         self._block = block
         self._flow_forms: list[np.ndarray] | None = None
+        self._charge: dict[bool, np.ndarray | None] = {False: None, True: None}
         self._locked_forms: list[np.ndarray] | None = None
         if system.set_valued_friction:
             self._locked_block, self._locked_step, self._reaction = self._locked_flow()
@@ -361,46 +380,67 @@ class _ExponentialMap(_StepMap):
     def add_flows(self, flows: EnergyFlows, z: np.ndarray, force: np.ndarray,
                   x_new: np.ndarray, friction: float = 0.0, locked: bool = False) -> None:
         """Exact integrals over the step of input power and dissipation along the linear flow
-        with ``u`` and ``F`` held: quadratic forms in ``y = [x_k, u_k, F]`` (``F`` with the
-        friction torque; the held flow's forms when ``locked``)."""
+        with ``u`` and ``F`` held (``F`` with the friction torque; the held flow when
+        ``locked``): the input work in closed form (:meth:`input_work`), the dissipation as
+        quadratic forms in ``y = [x_k, u_k, F]``."""
+        y = np.concatenate((z, force))
+        if friction and not locked:
+            y[self.nx + self.nu] += friction
+        flows.input_work += self.input_work(y, x_new, locked)
+        values = [float(y @ form @ y) for form in self.flow_forms(locked)]
+        if not _extended(self.system):
+            flows.dissipated += values[0]
+            return
+        _book_extended(self.system, flows, values[0], values[1], values[2], friction,
+                       z[:self.nx], x_new)
+
+    def input_work(self, y: np.ndarray, x_new: np.ndarray, locked: bool = False) -> float:
+        """The inputs' work over the step from ``y = [x_k, u_k, F]`` to ``x_new``, J:
+        ``T (q0_{k+1} - q0_k)`` for the torque drive and ``V (c . y) + T_dist (theta_{k+1} -
+        theta_k)`` for the motor, with the step's charge ``c . y = int i ds``
+        (:meth:`charge_row`) -- exact along the flow (``q0' = v0``, ``theta' = omega``)."""
+        lay, nx = self.lay, self.nx
+        if lay.has_current:
+            charge = float(self.charge_row(locked) @ y)
+            return float(y[nx] * charge + y[nx + 1] * (x_new[lay.theta] - y[lay.theta]))
+        out = lay.output_angle
+        return float(y[nx] * (x_new[out] - y[out]))
+
+    def flow_forms(self, locked: bool = False) -> list[np.ndarray]:
+        """The dissipation forms of :meth:`add_flows` (of the held flow if ``locked``), made
+        on first use."""
         if locked:
             if self._locked_forms is None:
                 self._locked_forms = self._quadratic_integrals(self._locked_block)
-            forms = self._locked_forms
-            y = np.concatenate((z, force))
-        else:
-            if self._flow_forms is None:
-                self._flow_forms = self._quadratic_integrals(self._block)
-            forms = self._flow_forms
-            y = np.concatenate((z, force))
-            if friction:
-                y[self.nx + self.nu] += friction
-        values = [float(y @ form @ y) for form in forms]
-        flows.input_work += values[0]
-        if not _extended(self.system):
-            flows.dissipated += values[1]
-            return
-        _book_extended(self.system, flows, values[1], values[2], values[3], friction,
-                       z[:self.nx], x_new)
+            return self._locked_forms
+        if self._flow_forms is None:
+            self._flow_forms = self._quadratic_integrals(self._block)
+        return self._flow_forms
+
+    def charge_row(self, locked: bool = False) -> np.ndarray:
+        """``c`` with ``c . y = int_0^h i ds`` (the armature charge of a step) along the
+        free (or held) flow of ``y = [x_k, u_k, F]``, shape (len(y),); made on first use."""
+        if self._charge[locked] is None:
+            block = self._locked_block if locked else self._block
+            size = block.shape[0]
+            vl = np.zeros((2 * size, 2 * size))
+            vl[:size, :size] = block * self.h
+            vl[:size, size:] = np.eye(size) * self.h
+            self._charge[locked] = expm(vl)[0, size:].copy()   # e_0^T int e^{s block} ds
+        return self._charge[locked]
 
     def _quadratic_integrals(self, block: np.ndarray) -> list[np.ndarray]:
-        """``int_0^h e^{s Ab^T} Q e^{s Ab} ds`` for the power and dissipation forms ``Q``
-        of the augmented state ``y' = Ab y``, ``Ab`` = ``block``: input work, all
-        dissipation, and (extended models) the joint's and the friction's parts."""
-        system, lay, nx = self.system, self.lay, self.nx
+        """``int_0^h e^{s Ab^T} Q e^{s Ab} ds`` for the dissipation forms ``Q`` of the
+        augmented state ``y' = Ab y``, ``Ab`` = ``block``: all dissipation and (extended
+        models) the joint's and the friction's parts."""
+        system, lay = self.system, self.lay
         size = block.shape[0]
-        q_work = np.zeros((size, size))
         q_diss = np.zeros((size, size))
         beam = system.beam
         q_diss[lay.wdot, lay.wdot] = beam.damping_factor * beam.stiffness.dense()
         if lay.has_current:
             q_diss[0, 0] = system.params.motor.resistance
-            pairs = ((0, nx), (lay.omega, nx + 1))        # V i, T_dist theta'
-        else:
-            pairs = ((lay.output_rate, nx),)               # T times the output rate
-        for a, b in pairs:
-            q_work[a, b] = q_work[b, a] = 0.5
-        forms = [q_work, q_diss]
+        forms = [q_diss]
         if _extended(system):
             q_joint = np.zeros((size, size))
             if system.flexible:
@@ -488,6 +528,7 @@ class _TabulatedEvaluator:
         zero_z = np.zeros(step_map.nx + step_map.nu)
         self._lin = np.column_stack([step_map(e, zero_f) for e in np.eye(zero_z.size)])
         self._resp = np.column_stack([step_map(zero_z, e) for e in np.eye(zero_f.size)])
+        self._v_m = step_map.v_m
         self.friction = self._resp[:, 0].copy() if locked else None
         if locked:
             held = [step_map.locked(e, zero_f) for e in np.eye(zero_z.size)]
@@ -496,6 +537,10 @@ class _TabulatedEvaluator:
             self._resp_held = np.column_stack([z for z, _ in held_f])
             self._react_z = np.array([r for _, r in held])
             self._react_f = np.array([r for _, r in held_f])
+
+    def velocity_gain(self) -> float:
+        """``||dv_m / dF||_2``: the velocity change per unit force change."""
+        return float(np.linalg.norm(self._resp[self._v_m], 2))
 
     def begin(self, z: np.ndarray) -> None:
         self._zk = z
@@ -511,6 +556,185 @@ class _TabulatedEvaluator:
             self._r0_held = float(self._react_z @ self._zk)
         return (self._z0_held + self._resp_held @ force,
                 self._r0_held + float(self._react_f @ force))
+
+
+def _banded_velocity_gain(step_map: _StepMap) -> float:
+    """``||dv_m / dF||_2`` of the midpoint map in O(n) per product: its velocity response
+    ``A^-1`` is symmetric positive semi-definite, so the norm is its largest eigenvalue
+    (Lanczos, from a fixed start: the same value on every run)."""
+    from scipy.sparse.linalg import LinearOperator, eigsh
+    nf = step_map.nf
+    zero = np.zeros(step_map.nx + step_map.nu)
+
+    def response(force: np.ndarray) -> np.ndarray:
+        return step_map(zero, np.ravel(force))[step_map.v_m]
+
+    op = LinearOperator((nf, nf), matvec=response, dtype=float)
+    value = eigsh(op, k=1, which="LA", tol=GAIN_TOLERANCE, v0=np.ones(nf),
+                  return_eigenvectors=False)
+    return float(value[0])
+
+
+class _CompiledState:
+    """A stepper on the compiled engine: its step program and mutable memory (force,
+    previous force, energy flows; step counters), mirrored into the stepper's
+    :class:`StepStatistics` and :class:`EnergyFlows` after every call."""
+
+    def __init__(self, stepper: "_IteratedStepper") -> None:
+        from . import kernels
+        self.kernels = kernels
+        self.stepper = stepper
+        self.ints, self.floats = step_program(stepper)
+        nf = stepper._map.nf
+        self.mem = np.zeros(2 * nf + kernels.N_FLOWS)
+        self.flows = self.mem[2 * nf:]
+        self.counts = np.zeros(3, dtype=np.int64)
+        self.buf = np.empty(kernels.scratch_size(self.ints))
+        self._shapes = (stepper._map.nx, stepper._map.nu)
+
+    def fresh(self, stepper: "_IteratedStepper") -> "_CompiledState":
+        """The same program for ``stepper`` with zeroed memory and counters."""
+        other = copy.copy(self)
+        other.stepper = stepper
+        other.mem = np.zeros_like(self.mem)
+        other.flows = other.mem[self.mem.size - self.kernels.N_FLOWS:]
+        other.counts = np.zeros_like(self.counts)
+        other.buf = np.empty_like(self.buf)
+        return other
+
+    def check(self, x: np.ndarray, u) -> tuple[np.ndarray, np.ndarray]:
+        """``x`` and ``u`` as contiguous float arrays of the stepper's sizes."""
+        x = np.ascontiguousarray(x, dtype=float)
+        u = np.ascontiguousarray(u, dtype=float).reshape(-1)
+        if x.shape != (self._shapes[0],) or u.shape != (self._shapes[1],):
+            raise ValueError(f"state and input must have shapes ({self._shapes[0]},) and "
+                             f"({self._shapes[1]},), got {x.shape} and {u.shape}")
+        return x, u
+
+    def advance(self, x: np.ndarray, u) -> np.ndarray:
+        x, u = self.check(x, u)
+        out = np.empty_like(x)
+        status = self.kernels.advance(self.ints, self.floats, self.mem, self.counts, x, u,
+                                      out, self.buf)
+        self.sync()
+        if status != self.kernels.OK:
+            raise IntegrationError(failure_message(status == self.kernels.DIVERGED))
+        return out
+
+    def warm_up(self, x: np.ndarray) -> None:
+        """One step from ``x`` at zero input on copies of the memory: compiles (or loads)
+        the kernel of :meth:`advance` and changes nothing."""
+        x, u = self.check(x, np.zeros(self._shapes[1]))
+        self.kernels.advance(self.ints, self.floats, self.mem.copy(), self.counts.copy(), x,
+                             u, np.empty_like(x), np.empty_like(self.buf))
+
+    def sync(self) -> None:
+        """Mirror counters and flows into the stepper's dataclasses."""
+        stats, counts = self.stepper.stats, self.counts
+        stats.steps, stats.iterations, stats.unconverged = (int(v) for v in counts)
+        flows = self.stepper.flows
+        if flows is not None:
+            values = self.flows
+            flows.input_work, flows.dissipated = float(values[0]), float(values[1])
+            flows.joint, flows.friction = float(values[2]), float(values[3])
+
+
+def failure_message(diverged: bool) -> str:
+    """The :class:`IntegrationError` text of a failed step (with the divergence hint)."""
+    return "state became non-finite" + (DIVERGED_HINT if diverged else "")
+
+
+def step_program(stepper: "_IteratedStepper") -> tuple[np.ndarray, np.ndarray]:
+    """The compiled kernels' description of ``stepper``'s step: ``(ints, floats)``, the
+    sizes, flags and array offsets (slots ``I_*``, ``O_*`` of sim/kernels.py) and the
+    scalars (``F_*``) and arrays they point to -- the same matrices the numpy reference
+    evaluates."""
+    from . import kernels as k
+    system, m, ev = stepper.system, stepper._map, stepper._eval
+    lay, beam = system.layout, system.beam
+    motor = system.params.motor
+    ints = np.zeros(k.N_INTS, dtype=np.int64)
+    scalars = np.zeros(k.N_SCALARS)
+    arrays: list[np.ndarray] = []
+    offset = [k.N_SCALARS]
+
+    def put(slot: int, array: np.ndarray) -> None:
+        ints[slot] = offset[0]
+        flat = np.ascontiguousarray(array, dtype=float).reshape(-1)
+        arrays.append(flat)
+        offset[0] += flat.size
+
+    tabulated = isinstance(ev, _TabulatedEvaluator)
+    exponential = isinstance(m, _ExponentialMap)
+    ints[k.I_KIND] = k.TABULATED if tabulated else k.BANDED
+    ints[k.I_FLOWS] = 1 if exponential else 0
+    ints[k.I_NX], ints[k.I_NU], ints[k.I_NF], ints[k.I_N] = m.nx, m.nu, m.nf, m.n
+    ints[k.I_SIZE], ints[k.I_HUB] = m.size, m.hub
+    ints[k.I_SUBSTEPS], ints[k.I_MAXIT] = stepper.substeps, stepper.max_iterations
+    ints[k.I_FRICTION] = stepper._friction
+    ints[k.I_EXTENDED] = _extended(system)
+    ints[k.I_DRIVE] = {"motor": k.MOTOR, "torque": k.TORQUE,
+                       "prescribed": k.PRESCRIBED}[system.drive]
+    ints[k.I_CURRENT], ints[k.I_FLEXIBLE] = lay.has_current, system.flexible
+    ints[k.I_THETA], ints[k.I_OMEGA], ints[k.I_TIP] = lay.theta, lay.omega, lay.tip
+    ints[k.I_W], ints[k.I_WDOT] = lay.w.start, lay.wdot.start
+    ints[k.I_OUT_RATE], ints[k.I_OUT_ANGLE] = lay.output_rate, lay.output_angle
+    ints[k.I_MOTOR_ANGLE] = lay.motor_angle if system.flexible else 0
+    ints[k.I_MOTOR_RATE] = lay.motor_rate if system.flexible else 0
+    ints[k.I_SET_VALUED] = system.set_valued_friction
+    scalars[k.F_H], scalars[k.F_DT] = m.h, stepper.dt
+    scalars[k.F_TOL], scalars[k.F_GAIN] = stepper.tol, stepper._gain
+    scalars[k.F_MOBILITY] = stepper._mobility
+    scalars[k.F_BREAKAWAY], scalars[k.F_COULOMB] = system.breakaway, system.coulomb
+    scalars[k.F_VISCOUS] = system.viscous_friction
+    scalars[k.F_JOINT_K], scalars[k.F_JOINT_C] = system.joint_stiffness, system.joint_damping
+    scalars[k.F_MOTOR_J], scalars[k.F_HUB_J] = system.motor_inertia, system.hub_inertia
+    scalars[k.F_ETA], scalars[k.F_TIP_J] = beam.damping_factor, beam.tip_inertia
+    scalars[k.F_RESISTANCE], scalars[k.F_INDUCTANCE] = motor.resistance, motor.inductance
+    scalars[k.F_TORQUE_GAIN] = motor.torque_gain
+    scalars[k.F_SM_DEN] = beam._sm_denominator
+    for slot, matrix in ((k.O_SPIN, beam.spin), (k.O_STIFF, beam.stiffness)):
+        put(slot, matrix.upper_ab())
+    ints[k.I_SPIN_BW] = len(beam.spin.diagonals) - 1
+    ints[k.I_STIFF_BW] = len(beam.stiffness.diagonals) - 1
+    for slot, vector in ((k.O_MASS, beam.mass), (k.O_COUPLING, beam.coupling),
+                         (k.O_NODES, beam.x), (k.O_SLOPE, beam.tip_slope),
+                         (k.O_DINVC, beam._d_inv_c)):
+        put(slot, vector)
+    if stepper._friction:
+        put(k.O_FRICTION, ev.friction)
+    if tabulated:
+        # the new state's rows (the kernel derives the rest of Z)
+        new = m.x_new
+        put(k.O_L, ev._lin[new])
+        put(k.O_H, ev._resp[new])
+        if stepper._friction:
+            put(k.O_LH, ev._lin_held[new])
+            put(k.O_HH, ev._resp_held[new])
+            put(k.O_RZ, ev._react_z)
+            put(k.O_RF, ev._react_f)
+    else:
+        put(k.O_CHOL, m._factor)
+        ints[k.I_CHOL_BW] = m._factor.shape[0] - 1
+        put(k.O_ZB, m._z)
+        scalars[k.F_GV], scalars[k.F_GI], scalars[k.F_KAPPA] = m.gv, m.gi, m.kappa
+        if system.flexible:
+            scalars[k.F_BETA], scalars[k.F_DET] = m._beta, m._det
+            scalars[k.F_S_MOTOR], scalars[k.F_S_HUB] = m._s_motor, m._s_hub
+        else:
+            scalars[k.F_SCHUR] = m._schur
+    if exponential:
+        forms = m.flow_forms(locked=False)
+        ints[k.I_NFORMS] = len(forms)
+        put(k.O_FORMS, np.concatenate(forms))
+        if lay.has_current:
+            put(k.O_CHARGE, m.charge_row(locked=False))
+        if stepper._friction:
+            put(k.O_FORMS_HELD, np.concatenate(m.flow_forms(locked=True)))
+            if lay.has_current:
+                put(k.O_CHARGE_HELD, m.charge_row(locked=True))
+    floats = np.concatenate([scalars] + arrays)
+    return ints, floats
 
 
 class _Rollback:
@@ -547,7 +771,8 @@ class _IteratedStepper(_Rollback):
 
     def __init__(self, system: ArmSystem, dt: float, substeps: int = 1,
                  tol: float = DEFAULT_TOLERANCE,
-                 max_iterations: int = DEFAULT_MAX_ITERATIONS, solver: str = "auto") -> None:
+                 max_iterations: int = DEFAULT_MAX_ITERATIONS, solver: str = "auto",
+                 engine: str = DEFAULT_ENGINE) -> None:
         dt, substeps = _check_step(dt, substeps)
         self.system = system
         self.dt = dt
@@ -567,8 +792,9 @@ class _IteratedStepper(_Rollback):
         self.solver = solver
         self._map = step_map
         # velocity change per unit force change: bounds the iteration error from |dF|
-        resp = _TabulatedEvaluator(step_map)._resp if solver == "banded" else self._eval._resp
-        self._gain = float(np.linalg.norm(resp[step_map.v_m], 2))
+        self._gain = (self._eval.velocity_gain() if solver == "dense"
+                      else _banded_velocity_gain(step_map))
+        self._mobility = 1.0
         if self._friction:
             # end rate of the gearbox output per unit friction torque (> 0)
             self._mobility = float(self._eval.friction[step_map.out_rate])
@@ -577,11 +803,33 @@ class _IteratedStepper(_Rollback):
         self._z = np.empty(step_map.nx + step_map.nu)
         self._omega = system.layout.omega
         self.flows: EnergyFlows | None = None
+        if engine not in ENGINES:
+            raise ValueError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
+        #: ``"compiled"`` (the step program in sim/kernels.py) or ``"numpy"`` (the reference).
+        self.engine = engine
+        self._compiled: _CompiledState | None = None
+        if engine == "compiled":
+            self._compiled = _CompiledState(self)
 
     def enable_energy_ledger(self) -> EnergyFlows:
         """Start accumulating :class:`EnergyFlows` (in :attr:`flows`) at every substep."""
         self.flows = EnergyFlows()
+        if self._compiled is not None:
+            self._compiled.flows[:] = 0.0
         return self.flows
+
+    def fresh(self) -> "_IteratedStepper":
+        """A stepper of the same matrices (and compiled program) with its own memory: no
+        force history, counters or ledger (as just built)."""
+        other = copy.copy(self)
+        other.stats = StepStatistics()
+        other.flows = None
+        other._force = np.zeros(self.system.layout.coordinates)
+        other._force_old = other._force
+        other._z = np.empty_like(self._z)
+        if self._compiled is not None:
+            other._compiled = self._compiled.fresh(other)
+        return other
 
     def _build(self, system: ArmSystem, h: float, solver: str) -> tuple[_StepMap, str]:
         raise NotImplementedError
@@ -601,6 +849,8 @@ class _IteratedStepper(_Rollback):
         IntegrationError
             If the new state is not finite.
         """
+        if self._compiled is not None:
+            return self._compiled.advance(x, u)
         z = self._z
         nx = x.shape[0]
         saved = self._save()
@@ -614,8 +864,7 @@ class _IteratedStepper(_Rollback):
             diverged = self.stats.unconverged > saved[2].unconverged and \
                 math.isfinite(float(z @ z))
             self._restore(saved)  # the stepper stays usable: the failed step never happened
-            raise IntegrationError("state became non-finite" + (DIVERGED_HINT if diverged
-                                                                else ""))
+            raise IntegrationError(failure_message(diverged))
         return x
 
     def _save(self) -> tuple:
@@ -797,6 +1046,7 @@ class ExplicitCentralDifference(_Rollback):
 
     name = "central-difference"
     order = 1
+    engine = "numpy"
 
     def __init__(self, system: ArmSystem, dt: float, substeps: int = 1) -> None:
         dt, substeps = _check_step(dt, substeps)
@@ -848,11 +1098,44 @@ def explicit_stability_limit(system: ArmSystem) -> float:
     minimum.
     """
     beam = system.beam
-    mass, _, stiff = second_order_matrices(system, system.rest_state())
-    lam = eigh(stiff, mass, eigvals_only=True)
-    omega = np.sqrt(lam[lam > 1e-9 * lam.max()])
+    if beam.n <= DENSE_SOLVER_MAX_SEGMENTS:
+        mass, _, stiff = second_order_matrices(system, system.rest_state())
+        lam = eigh(stiff, mass, eigvals_only=True)
+        omega = np.sqrt(lam[lam > 1e-9 * lam.max()])
+    else:
+        # the bound falls with the frequency, so the highest mode sets it: one Lanczos
+        # eigenvalue of the sparse (O(n)) pencil instead of the dense spectrum
+        from scipy.sparse.linalg import eigsh
+        mass, stiff = _sparse_mass_stiffness(system)
+        lam = eigsh(stiff, k=1, M=mass, which="LA", tol=STABILITY_LIMIT_TOLERANCE,
+                    v0=np.ones(mass.shape[0]), return_eigenvectors=False)
+        omega = np.sqrt(lam)
     zeta = 0.5 * beam.damping_factor * omega
     return float(np.min(2.0 / omega * (np.sqrt(1.0 + zeta ** 2) - zeta)))
+
+
+def _sparse_mass_stiffness(system: ArmSystem):
+    """``M`` and ``K`` of :func:`~viscobeam_ros.model.statespace.second_order_matrices` at
+    rest as sparse matrices (arrow mass matrix, banded stiffness): O(n) entries."""
+    from scipy import sparse
+    beam, n = system.beam, system.beam.n
+
+    def banded(matrix) -> sparse.spmatrix:
+        upper = sparse.diags(list(matrix.diagonals), list(range(len(matrix.diagonals))),
+                             shape=(n, n))
+        return upper + sparse.triu(upper, 1).T
+
+    b = sparse.csr_matrix(beam.coupling[None, :])
+    mass = sparse.bmat([[sparse.csr_matrix([[system.hub_inertia]]), b],
+                        [b.T, banded(beam.beam_mass)]])
+    stiff = sparse.block_diag((sparse.csr_matrix((1, 1)), banded(beam.stiffness)))
+    if system.flexible:
+        k = system.joint_stiffness
+        mass = sparse.block_diag((sparse.csr_matrix([[system.motor_inertia]]), mass))
+        joint = sparse.csr_matrix(([k, -k, -k, k], ([0, 0, 1, 1], [0, 1, 0, 1])),
+                                  shape=(n + 2, n + 2))
+        stiff = sparse.block_diag((sparse.csr_matrix((1, 1)), stiff)) + joint
+    return sparse.csc_matrix(mass), sparse.csc_matrix(stiff)
 
 
 def exponential_rounding(system: ArmSystem, h: float) -> float:
@@ -882,8 +1165,12 @@ _STEPPERS = {"exponential": lambda: ExponentialIntegrator,
 
 
 def make_stepper(system: ArmSystem, dt: float, integrator: str = "auto",
-                 substeps: int = 1):
+                 substeps: int = 1, engine: str = DEFAULT_ENGINE):
     """Build a stepper by name (see :data:`INTEGRATORS` and :func:`resolve_integrator`).
+
+    ``engine`` (:data:`ENGINES`) selects the compiled step or the numpy reference of the
+    exponential and midpoint integrators (the same results to rounding); the
+    central-difference scheme is numpy only.
 
     Raises
     ------
@@ -898,9 +1185,12 @@ def make_stepper(system: ArmSystem, dt: float, integrator: str = "auto",
     if name not in _STEPPERS:
         raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}, got "
                          f"{integrator!r}")
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
+    options = {} if name == "central-difference" else {"engine": engine}
     try:
         with np.errstate(over="raise", divide="raise", invalid="raise"):
-            return _STEPPERS[name]()(system, dt, substeps)
+            return _STEPPERS[name]()(system, dt, substeps, **options)
     except ParameterError:
         raise
     except NUMERIC_ERRORS as exc:

@@ -176,26 +176,44 @@ class SensorModel:
         dict
             :data:`MEASURED_COLUMNS` -> ndarray, shape (N,).
         """
+        return self.measure_chunk(self.new_state(), theta, omega, tip, current)
+
+    def measure_chunk(self, state: SensorState, theta: np.ndarray, omega: np.ndarray,
+                      tip: np.ndarray, current: np.ndarray) -> dict[str, np.ndarray]:
+        """:meth:`measure_run` of the next ticks of a run, continuing ``state`` (its noise
+        stream, encoder angle and filter; the delay line is not used): the chunks of a
+        streamed run together give the numbers of one :meth:`measure_run`."""
         p = self.params
         theta, omega, tip, current = (np.asarray(a, dtype=float)
                                       for a in (theta, omega, tip, current))
         n = theta.size
-        noise = (self.new_state().rng.standard_normal((n, NOISE_CHANNELS)) if self.noisy
+        if n == 0:
+            return {name: np.empty(0) for name in MEASURED_COLUMNS}
+        noise = (state.rng.standard_normal((n, NOISE_CHANNELS)) if self.noisy
                  else np.zeros((n, NOISE_CHANNELS)))
         angle = theta + p.angle_noise * noise[:, 0]
         q = self.quantum
         if q:
             angle = np.rint(angle / q) * q
         if p.velocity == "encoder":
-            rate = np.zeros(n)
+            rate = np.empty(n)
+            rate[0] = (0.0 if state.previous_angle is None
+                       else (angle[0] - state.previous_angle) / self.dt)
             rate[1:] = (angle[1:] - angle[:-1]) / self.dt
+            state.previous_angle = float(angle[-1])
         else:
             rate = omega.copy()
         rate = rate + p.velocity_noise * noise[:, 1]
         filtered = tip.copy()
         c = self.filter_pole
-        if c and n > 1:
-            filtered[1:], _ = lfilter([1.0 - c], [1.0, -c], tip[1:], zi=[c * tip[0]])
+        if c:
+            first = 1 if state.filtered_tip is None else 0
+            previous = tip[0] if first else state.filtered_tip
+            if n > first:
+                filtered[first:], _ = lfilter([1.0 - c], [1.0, -c], tip[first:],
+                                              zi=[c * previous])
+        state.filtered_tip = float(filtered[-1])
+        state.ticks += n
         strain = filtered + p.tip_bias + p.tip_noise * noise[:, 2]
         amps = current + p.current_noise * noise[:, 3]
         return dict(zip(MEASURED_COLUMNS, (angle, rate, strain, amps)))

@@ -14,11 +14,12 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from ..model.parameters import ArmParameters
 from ..model.system import ArmSystem
 from .actuators import SUPPLY_VOLTAGE_LIMIT, ActuatorModel
-from .integrators import make_stepper
-from .sensors import SensorModel
-from .signals import InputSignal, held_input
+from .integrators import DEFAULT_ENGINE, IntegrationError, failure_message, make_stepper
+from .sensors import MEASURED_COLUMNS, SensorModel
+from .signals import InputSignal, sample_inputs
 
 #: A run whose power balance ``E - E_0 - W_in + D`` misses by more than this fraction of its
 #: energy scale is not resolved by its step or integrator and is reported (CLI warning, node
@@ -40,6 +41,13 @@ MOTOR_SIDE_COLUMNS = ("motor_angle", "motor_rate")
 MOTOR_SIDE_UNITS = ("rad", "rad/s")
 #: Column added in current mode (``actuator.mode: current``): the current command, A.
 CURRENT_COMMAND_COLUMN = "current_command"
+#: Rows of a streamed run (:func:`simulate_stream`) per chunk: 2^16 rows of 13 columns are
+#: 6.8 MB, few enough to stay in memory and many enough that a chunk costs one call.
+STREAM_CHUNK_ROWS = 1 << 16
+#: Progress reports per recorded run (the compiled loop returns to Python for each).
+PROGRESS_REPORTS = 100
+#: Fewest rows between two progress reports.
+PROGRESS_MIN_ROWS = 4096
 
 
 @dataclass
@@ -78,13 +86,15 @@ class Simulator:
         Initial state (default: rest).
     track_energy : bool, optional
         Keep an :class:`EnergyLedger` (costs three energy evaluations per step).
+    engine : {"compiled", "numpy"}, optional
+        The compiled step (default) or the numpy reference (sim/integrators.py ENGINES).
     """
 
     def __init__(self, system: ArmSystem, dt: float, integrator: str = "auto",
                  substeps: int = 1, x0: np.ndarray | None = None,
-                 track_energy: bool = False) -> None:
+                 track_energy: bool = False, engine: str = DEFAULT_ENGINE) -> None:
         self.system = system
-        self.stepper = make_stepper(system, dt, integrator, substeps)
+        self.stepper = make_stepper(system, dt, integrator, substeps, engine)
         self.dt = self.stepper.dt
         self.track_energy = track_energy
         self.reset(x0)
@@ -101,6 +111,23 @@ class Simulator:
         if self.track_energy:
             self._flows = self.stepper.enable_energy_ledger()
 
+    def clone(self) -> "Simulator":
+        """A simulator of the same system and step, at rest, sharing this one's step
+        matrices (and compiled program) but with its own state, memory and ledger."""
+        other = object.__new__(Simulator)
+        other.system, other.dt, other.track_energy = self.system, self.dt, self.track_energy
+        other.stepper = self.stepper.fresh()
+        other.reset()
+        return other
+
+    def warm_up(self) -> None:
+        """Compile the single-step kernel now, on a throw-away copy of the memory, rather
+        than in the first :meth:`step` (once per process: numba loads it from its disk
+        cache when present; nothing to do on the numpy engine)."""
+        compiled = getattr(self.stepper, "_compiled", None)
+        if compiled is not None:
+            compiled.warm_up(self.x)
+
     @property
     def time(self) -> float:
         """Simulation time ``steps * dt``, s."""
@@ -115,14 +142,147 @@ class Simulator:
             If the state would become non-finite (the state is kept as it was).
         """
         x_new = self.stepper.advance(self.x, u)
+        self._book()
+        self.x = x_new
+        self.steps += 1
+        return x_new
+
+    def _book(self) -> None:
         if self.track_energy:
             flows, ledger = self._flows, self.ledger
             ledger.input_work, ledger.dissipated = flows.input_work, flows.dissipated
             ledger.joint_dissipated = flows.joint
             ledger.friction_dissipated = flows.friction
-        self.x = x_new
-        self.steps += 1
-        return x_new
+
+    def record(self, inputs: np.ndarray, data: np.ndarray, states: np.ndarray,
+               last: int, drive: ActuatorModel | None = None) -> None:
+        """Record ``len(data)`` rows from the current step on, stepping after each row up to
+        step ``last`` (the run's final row only records).
+
+        Parameters
+        ----------
+        inputs : ndarray, shape (rows, inputs)
+            The input held on each row's step (:meth:`RunInputs.inputs`).
+        data : ndarray, shape (rows, len(RESULT_COLUMNS) [+ 2 with a flexible joint])
+            Filled: :data:`RESULT_COLUMNS` (then :data:`MOTOR_SIDE_COLUMNS`).
+        states : ndarray, shape (rows, state size) or (0, state size)
+            Filled with the states, unless it has no rows.
+        last : int
+            Index of the run's last step.
+        drive : ActuatorModel, optional
+            The current-mode drive: ``inputs[:, 0]`` is then the current command (A) and
+            the drive's law gives each step's voltage from the state (one Python step per
+            row, each a compiled kernel call).
+
+        Raises
+        ------
+        IntegrationError
+            If a step fails (the simulator stays at the state before it).
+        """
+        if not self.track_energy:
+            raise ValueError("a recorded run needs track_energy=True (it books the energy)")
+        rows, first = data.shape[0], self.steps
+        steps = min(rows, last - first)
+        compiled = getattr(self.stepper, "_compiled", None)
+        if compiled is None or drive is not None:
+            self._record_stepwise(inputs, data, states, steps, drive)
+            return
+        kernels = compiled.kernels
+        x = np.array(self.x, dtype=float)
+        status, taken = kernels.run(compiled.ints, compiled.floats, compiled.mem,
+                                    compiled.counts, x, np.ascontiguousarray(inputs), steps,
+                                    first, data, states, compiled.buf)
+        compiled.sync()
+        self.x = x
+        self.steps += int(taken)
+        self._book()
+        if status != kernels.OK:
+            raise IntegrationError(failure_message(status == kernels.DIVERGED))
+
+    def _record_stepwise(self, inputs: np.ndarray, data: np.ndarray, states: np.ndarray,
+                         steps: int, drive: ActuatorModel | None) -> None:
+        """:meth:`record` one :meth:`step` per row (the numpy reference, the current-mode
+        drive)."""
+        system, lay = self.system, self.system.layout
+        keep = states.shape[0] > 0
+        for k, u in enumerate(inputs):
+            x = self.x
+            if keep:
+                states[k] = x
+            if drive is not None:
+                u = np.array([drive.drive_voltage(u[0], x[0], x[lay.output_rate]), u[1]])
+            voltage, dist = (u[0], u[1]) if lay.has_current else (0.0, 0.0)
+            data[k, :len(RESULT_COLUMNS)] = (
+                self.time, x[lay.theta], x[lay.omega], x[lay.tip],
+                x[0] if lay.has_current else 0.0, voltage, dist, system.hub_torque(x, u),
+                system.energy(x), self.ledger.input_work, self.ledger.dissipated)
+            if lay.flexible_joint:
+                data[k, len(RESULT_COLUMNS):] = x[lay.motor_angle], x[lay.motor_rate]
+            if k < steps:
+                self.step(u)
+
+
+class RunInputs:
+    """The input and sensor stages of one recorded run, chunk by chunk.
+
+    The signal sampled at each step (held over it), after the actuator of ``system.params``
+    (voltage mode: the supply clip, DAC and delay; current mode: the delayed current
+    command, which :attr:`drive` turns into each step's voltage); and the sensors' samples
+    (:data:`~viscobeam_ros.sim.sensors.MEASURED_COLUMNS`) of the recorded rows.  Chunks
+    must be asked for in order; together they give the numbers of one whole-run call.
+
+    Parameters
+    ----------
+    system : ArmSystem
+    signal : InputSignal
+    dt : float
+        Step, s.
+    voltage_limit : float, optional
+        Supply limit of the amplifier, V: voltage-mode inputs are clipped to it (default:
+        none, the signal is the voltage), the current-mode drive saturates at it (default
+        :data:`~viscobeam_ros.sim.actuators.SUPPLY_VOLTAGE_LIMIT`).
+    """
+
+    def __init__(self, system: ArmSystem, signal: InputSignal, dt: float,
+                 voltage_limit: float | None = None) -> None:
+        self.signal, self.dt = signal, dt
+        self.actuator: ActuatorModel | None = None
+        #: The current-mode drive (``None`` in voltage mode or without a motor).
+        self.drive: ActuatorModel | None = None
+        if system.layout.has_current:
+            current_mode = system.params.actuator.mode == "current"
+            limit = voltage_limit if voltage_limit is not None else (
+                SUPPLY_VOLTAGE_LIMIT if current_mode else math.inf)
+            actuator = ActuatorModel(system.params, dt, limit)
+            if not actuator.identity:
+                self.actuator, self._actuator_state = actuator, actuator.new_state()
+            if current_mode:
+                self.drive = actuator
+        self.sensors = SensorModel(system.params.sensors, dt)
+        self._sensor_state = self.sensors.new_state()
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The columns :meth:`measured` adds."""
+        return MEASURED_COLUMNS + ((CURRENT_COMMAND_COLUMN,) if self.drive is not None else ())
+
+    def inputs(self, first: int, rows: int) -> np.ndarray:
+        """The inputs held on steps ``first .. first + rows - 1``, shape (rows, inputs)."""
+        u = sample_inputs(self.signal, (first + np.arange(rows)) * self.dt, self.dt)
+        if self.actuator is not None:
+            u[:, 0] = self.actuator.transform(u[:, 0], self._actuator_state)
+        return u
+
+    def measured(self, columns: dict[str, np.ndarray],
+                 inputs: np.ndarray) -> dict[str, np.ndarray]:
+        """The sensors' samples of the recorded rows ``columns`` (the next in the run) and,
+        in current mode, the current command of their ``inputs``."""
+        out = self.sensors.measure_chunk(self._sensor_state, columns["theta"],
+                                         columns["omega"], columns["tip_deflection"],
+                                         columns["current"])
+        if self.drive is not None:
+            out[CURRENT_COMMAND_COLUMN] = np.array(inputs[:, 0])
+        return out
 
 
 @dataclass
@@ -131,10 +291,11 @@ class SimulationResult:
 
     Attributes
     ----------
-    data : ndarray, shape (N + 1, len(RESULT_COLUMNS))
-        Row ``k`` is the state at ``t_k`` and the input held on ``[t_k, t_k + dt)``.
-    states : ndarray, shape (N + 1, state size)
-        Full state vectors.
+    data : ndarray, shape (N + 1, len(RESULT_COLUMNS) [+ 2])
+        Row ``k`` is the state at ``t_k`` and the input held on ``[t_k, t_k + dt)``; with a
+        flexible joint :data:`MOTOR_SIDE_COLUMNS` follow.
+    states : ndarray, shape (N + 1, state size), or (0, state size)
+        Full state vectors (none kept by :func:`simulate_batch` unless asked).
     """
 
     data: np.ndarray
@@ -155,119 +316,342 @@ class SimulationResult:
     def columns(self) -> dict[str, np.ndarray]:
         """Every column of :data:`RESULT_COLUMNS` by name (for a run table), then
         :data:`MOTOR_SIDE_COLUMNS` with a flexible joint."""
-        columns = {name: self.data[:, k] for k, name in enumerate(RESULT_COLUMNS)}
-        lay = self.system.layout
-        if lay.flexible_joint:
-            columns["motor_angle"] = self.states[:, lay.motor_angle]
-            columns["motor_rate"] = self.states[:, lay.motor_rate]
+        names = RESULT_COLUMNS + (MOTOR_SIDE_COLUMNS if self.system.flexible else ())
+        columns = {name: self.data[:, k] for k, name in enumerate(names)}
         columns.update(self.measured)
         return columns
 
     def power_balance_warning(self) -> str | None:
         """A sentence if the run's relative energy residual exceeds
         :data:`ENERGY_RESIDUAL_BOUND`, else ``None``."""
-        residual = self.summary()["energy_residual_relative"]
-        if residual <= ENERGY_RESIDUAL_BOUND:
-            return None
-        return (f"the power balance misses by {residual:.2e} of the run's energy (bound "
-                f"{ENERGY_RESIDUAL_BOUND:g}): the step or the integrator does not resolve "
-                f"this run; reduce the step or use --integrator midpoint")
+        return power_balance_warning(self.summary())
 
     def summary(self) -> dict[str, float]:
-        """Headline numbers: final angle and rate, peak tip deflection, energy balance."""
-        tip = self.column("tip_deflection")
-        energy = self.column("energy")
-        residual = (energy[-1] - energy[0] - self.column("input_work")[-1]
-                    + self.column("dissipated_energy")[-1])
-        scale = max(abs(energy).max(), self.column("input_work")[-1], 1e-300)
+        """Headline numbers: final angle and rate, peak tip deflection, energy balance (see
+        :class:`RunSummary`)."""
+        summary = RunSummary()
+        summary.add(self.columns())
+        return summary.result()
+
+
+def power_balance_warning(summary: dict[str, float]) -> str | None:
+    """A sentence if a run's relative energy residual (its :meth:`RunSummary.result`)
+    exceeds :data:`ENERGY_RESIDUAL_BOUND`, else ``None``."""
+    residual = summary["energy_residual_relative"]
+    if residual <= ENERGY_RESIDUAL_BOUND:
+        return None
+    return (f"the power balance misses by {residual:.2e} of the run's energy (bound "
+            f"{ENERGY_RESIDUAL_BOUND:g}): the step or the integrator does not resolve "
+            f"this run; reduce the step or use --integrator midpoint")
+
+
+class RunSummary:
+    """The headline numbers of a run, accumulated over its rows in order (one or many
+    chunks of columns): final angle and rate, peak tip deflection, energy balance."""
+
+    def __init__(self) -> None:
+        self._first: dict[str, float] | None = None
+        self._last: dict[str, float] = {}
+        self._peak = (-1.0, 0.0, 0.0)        # |tip|, tip, t
+        self._energy_scale = 0.0
+
+    def add(self, columns: dict[str, np.ndarray]) -> None:
+        """Take the next rows (columns by name, as :meth:`SimulationResult.columns`)."""
+        if len(columns["t"]) == 0:
+            return
+        if self._first is None:
+            self._first = {name: float(values[0]) for name, values in columns.items()}
+        self._last = {name: float(values[-1]) for name, values in columns.items()}
+        tip = columns["tip_deflection"]
         k = int(np.argmax(np.abs(tip)))
-        return {"t_end": float(self.column("t")[-1]),
-                "theta_end": float(self.column("theta")[-1]),
-                "omega_end": float(self.column("omega")[-1]),
-                "tip_peak": float(tip[k]), "tip_peak_time": float(self.column("t")[k]),
-                "tip_end": float(tip[-1]),
-                "energy_start": float(energy[0]), "energy_end": float(energy[-1]),
-                "input_work": float(self.column("input_work")[-1]),
-                "dissipated_energy": float(self.column("dissipated_energy")[-1]),
+        if abs(tip[k]) > self._peak[0]:
+            self._peak = (abs(float(tip[k])), float(tip[k]), float(columns["t"][k]))
+        self._energy_scale = max(self._energy_scale, float(np.abs(columns["energy"]).max()))
+
+    def result(self) -> dict[str, float]:
+        """The numbers (keys as before: ``t_end``, ``theta_end``, ..., ``energy_residual``,
+        ``energy_residual_relative``)."""
+        first, last = self._first, self._last
+        if first is None:
+            raise ValueError("a run summary needs at least one row")
+        residual = (last["energy"] - first["energy"] - last["input_work"]
+                    + last["dissipated_energy"])
+        scale = max(self._energy_scale, last["input_work"], 1e-300)
+        return {"t_end": last["t"], "theta_end": last["theta"], "omega_end": last["omega"],
+                "tip_peak": self._peak[1], "tip_peak_time": self._peak[2],
+                "tip_end": last["tip_deflection"],
+                "energy_start": first["energy"], "energy_end": last["energy"],
+                "input_work": last["input_work"],
+                "dissipated_energy": last["dissipated_energy"],
                 "energy_residual": float(residual),
                 "energy_residual_relative": float(abs(residual) / scale)}
+
+
+def _check_duration(duration: float) -> None:
+    if not (math.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
+
+
+def _recorded_width(system: ArmSystem) -> int:
+    """Columns the recording loop writes: :data:`RESULT_COLUMNS` and the motor side."""
+    return len(RESULT_COLUMNS) + (len(MOTOR_SIDE_COLUMNS) if system.flexible else 0)
+
+
+def _chunk_rows(total: int, progress: Callable | None, limit: int) -> int:
+    """Rows per call of the recording loop: at most ``limit``, and small enough for
+    :data:`PROGRESS_REPORTS` reports if someone watches."""
+    if progress is None:
+        return limit
+    return max(1, min(limit, max(PROGRESS_MIN_ROWS, total // PROGRESS_REPORTS)))
 
 
 def simulate(system: ArmSystem, signal: InputSignal, duration: float, dt: float,
              integrator: str = "auto", substeps: int = 1,
              x0: np.ndarray | None = None,
              progress: Callable[[int, int], None] | None = None,
+             engine: str = DEFAULT_ENGINE,
              voltage_limit: float | None = None) -> SimulationResult:
     """Run ``system`` for ``duration`` s driven by ``signal(t)`` (sampled at each ``t_k``).
 
-    The actuator (``actuator.*`` of ``system.params``, motor drive) acts on the input
-    samples: in voltage mode its DAC and delay transform the whole voltage sequence before
-    the loop; in current mode the signal's first input is the current command (A) and the
-    drive's law gives the voltage of every step.  After the loop the sensors
-    (``sensors.*``) add the ``measured_*`` columns (:data:`~viscobeam_ros.sim.sensors.
-    MEASURED_COLUMNS`, the samples taken at each row's time).
+    The whole loop -- steps and every recorded column -- runs in the compiled kernel
+    (sim/kernels.py) unless ``engine="numpy"``, the central-difference scheme or the
+    current-mode drive ask for one step per row (the same numbers to rounding).  The
+    actuator and the sensors act as :class:`RunInputs` says: the ``measured_*`` columns are
+    the samples taken at each row's time; in current mode the signal's first input is the
+    current command (A).
 
     Parameters
     ----------
     progress : callable, optional
         Called as ``progress(done_steps, total_steps)`` now and then.
+    engine : {"compiled", "numpy"}, optional
+        See :class:`Simulator`.
     voltage_limit : float, optional
-        Supply limit of the amplifier, V: voltage-mode inputs are clipped to it (default:
-        none, the signal is the voltage), the current-mode drive saturates at it (default
-        :data:`~viscobeam_ros.sim.actuators.SUPPLY_VOLTAGE_LIMIT`).
+        See :class:`RunInputs`.
 
     Returns
     -------
     SimulationResult
     """
-    if not (math.isfinite(duration) and duration > 0):
-        raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
-    sim = Simulator(system, dt, integrator, substeps, x0, track_energy=True)
+    _check_duration(duration)
+    sim = Simulator(system, dt, integrator, substeps, x0, track_energy=True, engine=engine)
     n_steps = int(round(duration / sim.dt))
-    lay = system.layout
-    states = np.empty((n_steps + 1, lay.size))
-    data = np.empty((n_steps + 1, len(RESULT_COLUMNS)))
-    every = max(1, n_steps // 200)
-    inputs, drive = _actuated_inputs(system, signal, n_steps, sim.dt, voltage_limit)
-    for k in range(n_steps + 1):
-        t = sim.time
-        u = inputs[k]
-        x = sim.x
-        if drive is not None:  # current mode: the drive's voltage for this step
-            u = np.array([drive.drive_voltage(u[0], x[0], x[lay.output_rate]), u[1]])
-            inputs[k, 0] = u[0]
-        states[k] = x
-        voltage, dist = (u[0], u[1]) if lay.has_current else (0.0, 0.0)
-        data[k] = (t, x[lay.theta], x[lay.omega], x[lay.tip],
-                   x[0] if lay.has_current else 0.0, voltage, dist,
-                   system.hub_torque(x, u), system.energy(x), sim.ledger.input_work,
-                   sim.ledger.dissipated)
-        if k < n_steps:
-            sim.step(u)
-        if progress is not None and (k % every == 0 or k == n_steps):
-            progress(k, n_steps)
-    result = SimulationResult(data, states, system, sim.dt, integrator,
+    run_inputs = RunInputs(system, signal, sim.dt, voltage_limit)
+    inputs = run_inputs.inputs(0, n_steps + 1)
+    states = np.empty((n_steps + 1, system.layout.size))
+    data = np.empty((n_steps + 1, _recorded_width(system)))
+    rows = _chunk_rows(n_steps + 1, progress, n_steps + 1)
+    for first in range(0, n_steps + 1, rows):
+        end = min(first + rows, n_steps + 1)
+        sim.record(inputs[first:end], data[first:end], states[first:end], n_steps,
+                   run_inputs.drive)
+        if progress is not None:
+            progress(end - 1, n_steps)
+    return _result(sim, data, states, integrator, run_inputs, inputs)
+
+
+def _result(sim: Simulator, data: np.ndarray, states: np.ndarray, integrator: str,
+            run_inputs: RunInputs, inputs: np.ndarray) -> SimulationResult:
+    """The recorded run with its measured columns."""
+    result = SimulationResult(data, states, sim.system, sim.dt, integrator,
                               {"stats": sim.stepper.stats})
-    result.measured = SensorModel(system.params.sensors, sim.dt).measure_run(
-        *(result.column(c) for c in ("theta", "omega", "tip_deflection", "current")))
-    if drive is not None:
-        result.measured[CURRENT_COMMAND_COLUMN] = drive.transform(
-            [held_input(signal, k * sim.dt, sim.dt)[0] for k in range(n_steps + 1)])
+    result.measured = run_inputs.measured(result.columns(), inputs)
     return result
 
 
-def _actuated_inputs(system: ArmSystem, signal: InputSignal, n_steps: int, dt: float,
-                     voltage_limit: float | None) -> tuple[np.ndarray, ActuatorModel | None]:
-    """The input held on each step, shape (n_steps + 1, inputs), after the voltage-mode
-    actuator; and the current-mode drive (``None`` in voltage mode or without a motor),
-    whose first input column is then the (delayed) current command."""
-    inputs = np.array([held_input(signal, k * dt, dt) for k in range(n_steps + 1)], dtype=float)
-    if not system.layout.has_current:
-        return inputs, None
-    current_mode = system.params.actuator.mode == "current"
-    limit = voltage_limit if voltage_limit is not None else (
-        SUPPLY_VOLTAGE_LIMIT if current_mode else math.inf)
-    actuator = ActuatorModel(system.params, dt, limit)
-    if not actuator.identity:
-        inputs[:, 0] = actuator.transform(inputs[:, 0])
-    return inputs, actuator if current_mode else None
+class StreamedRun:
+    """A recorded run handed over in chunks of rows (:func:`simulate_stream`): iterate
+    :meth:`chunks` once; then :attr:`summary` holds the run's :class:`RunSummary`."""
+
+    def __init__(self, sim: Simulator, run_inputs: RunInputs, n_steps: int, chunk_rows: int,
+                 progress: Callable[[int, int], None] | None) -> None:
+        self.simulator = sim
+        self.steps = n_steps
+        self.summary = RunSummary()
+        self._inputs, self._progress = run_inputs, progress
+        self._rows = _chunk_rows(n_steps + 1, progress, chunk_rows)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Column names of every chunk."""
+        extra = MOTOR_SIDE_COLUMNS if self.simulator.system.flexible else ()
+        return RESULT_COLUMNS + extra + self._inputs.names
+
+    def chunks(self):
+        """Yield the run's rows as ``{column name: values}`` (each chunk's arrays are
+        reused by the next: copy what you keep).
+
+        Raises
+        ------
+        IntegrationError
+            If a step fails (the rows before it have been yielded).
+        """
+        sim, total = self.simulator, self.steps + 1
+        data = np.empty((min(self._rows, total), _recorded_width(sim.system)))
+        no_states = np.empty((0, sim.system.layout.size))
+        recorded = self.names[:data.shape[1]]
+        for first in range(0, total, self._rows):
+            rows = min(self._rows, total - first)
+            inputs = self._inputs.inputs(first, rows)
+            sim.record(inputs, data[:rows], no_states, self.steps, self._inputs.drive)
+            columns = {name: data[:rows, k] for k, name in enumerate(recorded)}
+            columns.update(self._inputs.measured(columns, inputs))
+            self.summary.add(columns)
+            if self._progress is not None:
+                self._progress(first + rows - 1, self.steps)
+            yield columns
+
+
+def simulate_stream(system: ArmSystem, signal: InputSignal, duration: float, dt: float,
+                    integrator: str = "auto", substeps: int = 1,
+                    x0: np.ndarray | None = None,
+                    progress: Callable[[int, int], None] | None = None,
+                    engine: str = DEFAULT_ENGINE,
+                    chunk_rows: int = STREAM_CHUNK_ROWS,
+                    voltage_limit: float | None = None) -> StreamedRun:
+    """:func:`simulate` that keeps only ``chunk_rows`` rows at a time (no states): for
+    runs too long to hold, written as they go (``io/tables.py: write_table`` takes the
+    chunks).  Parameters as :func:`simulate`."""
+    _check_duration(duration)
+    sim = Simulator(system, dt, integrator, substeps, x0, track_energy=True, engine=engine)
+    return StreamedRun(sim, RunInputs(system, signal, sim.dt, voltage_limit),
+                       int(round(duration / sim.dt)), int(chunk_rows), progress)
+
+
+def simulate_batch(systems_or_parameter_sets: Sequence, signals, duration: float, dt: float,
+                   integrator: str = "auto", substeps: int = 1,
+                   keep_states: bool = False) -> list[SimulationResult | Exception]:
+    """Many independent runs in one compiled call per state layout: for sweeps and Monte
+    Carlo studies.
+
+    Each arm's results are those of :func:`simulate` of the same system, signal, duration
+    and step, bit for bit (the same step programs, inputs and kernel; tested).
+
+    Parameters
+    ----------
+    systems_or_parameter_sets : sequence of ArmSystem or ArmParameters
+        The arms; parameter sets are built with their signal's drive (equal parameter sets
+        share one set-up).
+    signals : InputSignal or sequence of them
+        One signal for every arm, or one per arm.
+    duration, dt : float
+        Simulated time and step, s (the same for every arm).
+    integrator : str, optional
+        As :func:`simulate`; central-difference and current-mode arms run one by one.
+    substeps : int, optional
+        Integrator substeps per step.
+    keep_states : bool, optional
+        Keep every arm's full states (``SimulationResult.states``); by default only the
+        recorded columns (memory: arms x steps x 11 floats).
+
+    Returns
+    -------
+    list of SimulationResult or Exception
+        Per arm, in order: its result, or the exception that stopped it -- an
+        :class:`~viscobeam_ros.sim.integrators.IntegrationError` for a diverged arm (the
+        others go on), or the error of an arm that cannot be built.
+    """
+    _check_duration(duration)
+    items = list(systems_or_parameter_sets)
+    if isinstance(signals, (list, tuple)):
+        signals = list(signals)
+        if len(signals) != len(items):
+            raise ValueError(f"simulate_batch needs one signal or one per arm: {len(items)} "
+                             f"arms, {len(signals)} signals")
+    else:
+        signals = [signals] * len(items)
+    results: list[SimulationResult | Exception | None] = [None] * len(items)
+    groups: dict[tuple, list[tuple[int, Simulator, RunInputs]]] = {}
+    shared: dict[tuple, Simulator] = {}
+    for k, (item, signal) in enumerate(zip(items, signals)):
+        try:
+            sim = _batch_arm(item, signal, dt, integrator, substeps, shared)
+            run_inputs = RunInputs(sim.system, signal, sim.dt)
+        except Exception as exc:  # noqa: BLE001 - the arm's result is its failure
+            results[k] = exc
+            continue
+        compiled = getattr(sim.stepper, "_compiled", None)
+        if compiled is None or run_inputs.drive is not None:   # this arm runs alone
+            results[k] = _single(sim, run_inputs, duration, integrator)
+            continue
+        key = (sim.system.layout, len(compiled.mem), sim.system.flexible)
+        groups.setdefault(key, []).append((k, sim, run_inputs))
+    for arms in groups.values():
+        for k, result in zip((k for k, _, _ in arms),
+                             _run_group(arms, duration, keep_states, integrator)):
+            results[k] = result
+    return results
+
+
+def _batch_arm(item, signal: InputSignal, dt: float, integrator: str, substeps: int,
+               shared: dict) -> Simulator:
+    """An arm's simulator; arms of equal parameters and drive share the step program."""
+    system = item if isinstance(item, ArmSystem) else None
+    key = None
+    if system is None:
+        key = (item, signal.drive)
+        system = ArmSystem(item, signal.drive)
+    elif isinstance(system.params, ArmParameters):
+        key = (system.params, system.drive)
+    try:
+        prototype = shared.get(key) if key is not None else None
+    except TypeError:               # parameters that cannot be compared by hash
+        key, prototype = None, None
+    if prototype is None:
+        sim = Simulator(system, dt, integrator, substeps, track_energy=True)
+        if key is not None:
+            shared[key] = sim
+        return sim
+    return prototype.clone()
+
+
+def _single(sim: Simulator, run_inputs: RunInputs, duration: float,
+            integrator: str) -> SimulationResult | Exception:
+    n_steps = int(round(duration / sim.dt))
+    try:
+        with np.errstate(over="ignore", invalid="ignore"):
+            inputs = run_inputs.inputs(0, n_steps + 1)
+            data = np.empty((n_steps + 1, _recorded_width(sim.system)))
+            states = np.empty((n_steps + 1, sim.system.layout.size))
+            sim.record(inputs, data, states, n_steps, run_inputs.drive)
+    except Exception as exc:  # noqa: BLE001 - the arm's result is its failure
+        return exc
+    return _result(sim, data, states, integrator, run_inputs, inputs)
+
+
+def _run_group(arms: list[tuple[int, Simulator, RunInputs]], duration: float,
+               keep_states: bool, integrator: str) -> list[SimulationResult | Exception]:
+    """One :func:`~viscobeam_ros.sim.kernels.run_batch` call for arms of one layout."""
+    from . import kernels
+    sims = [sim for _, sim, _ in arms]
+    first = sims[0]
+    dt, nx = first.dt, first.system.layout.size
+    n_steps = int(round(duration / dt))
+    programs = [sim.stepper._compiled for sim in sims]
+    width = _recorded_width(first.system)
+    count = len(sims)
+    floats = np.zeros((count, max(p.floats.size for p in programs)))
+    buf = np.zeros((count, max(p.buf.size for p in programs)))
+    for b, p in enumerate(programs):
+        floats[b, :p.floats.size] = p.floats
+    ints = np.stack([p.ints for p in programs])
+    mem = np.stack([p.mem for p in programs])
+    counts = np.stack([p.counts for p in programs])
+    x = np.stack([sim.x for sim in sims])
+    inputs = np.stack([run_inputs.inputs(0, n_steps + 1) for _, _, run_inputs in arms])
+    data = np.empty((count, n_steps + 1, width))
+    states = np.empty((count, n_steps + 1 if keep_states else 0, nx))
+    status = np.zeros(count, dtype=np.int64)
+    taken = np.zeros(count, dtype=np.int64)
+    kernels.run_batch(ints, floats, mem, counts, x, inputs, n_steps, data, states, buf,
+                      status, taken)
+    results: list[SimulationResult | Exception] = []
+    for b, (sim, (_, _, run_inputs)) in enumerate(zip(sims, arms)):
+        p = programs[b]
+        p.mem[:], p.counts[:] = mem[b], counts[b]
+        p.sync()
+        if status[b] != kernels.OK:
+            results.append(IntegrationError(failure_message(status[b] == kernels.DIVERGED)))
+            continue
+        results.append(_result(sim, data[b], states[b], integrator, run_inputs, inputs[b]))
+    return results
