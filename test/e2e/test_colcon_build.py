@@ -33,6 +33,12 @@ PACKAGE = "viscobeam_ros"
 IGNORE = shutil.ignore_patterns(".git", "build", "install", "log", ".venv", "venv",
                                 "__pycache__", "*.egg-info", ".pytest_cache")
 TIMEOUT = 120.0
+#: Hang guard for the installed simulator's first joint_states: a fresh install compiles its
+#: numba kernels at its first start (16 s on a quiet 2-core machine, several times that with
+#: both cores busy); a guard against a hang, not a speed check.
+START_TIMEOUT = 300.0
+#: Hang guard for the exit after SIGINT (the node exits in well under a second).
+EXIT_TIMEOUT = 60.0
 
 
 def colcon() -> str:
@@ -105,13 +111,13 @@ def test_built_simulator_runs_from_the_ament_prefix(workspace, monkeypatch, ros_
     proc = subprocess.Popen([str(exe), "--ros-args", "--params-file", str(params)],
                             env=env, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=err)
     try:
-        end = time.monotonic() + 30.0
+        end = time.monotonic() + START_TIMEOUT
         while not received and proc.poll() is None and time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
         err.seek(0)
         assert received, f"no joint_states from {exe}:\n{err.read()}"
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=10) == 0
+        assert proc.wait(timeout=EXIT_TIMEOUT) == 0
     finally:
         if proc.poll() is None:
             proc.kill()
