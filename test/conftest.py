@@ -9,6 +9,10 @@ binds every receiving socket to 127.0.0.1 (docs/simulator.md, "Domains").  The
 environment is set here, at import, before any test module imports rclpy; the
 ``ros_domain`` fixture reserves a domain for one test and puts it into ``os.environ``
 (inherited by subprocesses); ``reserved_domain`` does the same for a module-scoped fixture.
+
+At the session's start the compiled kernels are built once (or loaded from numba's disk
+cache), so that no test -- above all none that starts a node process and waits for it --
+pays for the first compilation (docs/model.md, "Compiled core").
 """
 
 import contextlib
@@ -25,6 +29,18 @@ LOOPBACK_PROFILE = Path(__file__).resolve().parents[1] / "config" / "fastdds_loo
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(LOOPBACK_PROFILE)
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+def pytest_sessionstart(session):
+    """Compile (or load) the recorded loop and the single-step kernel of both drives."""
+    from viscobeam_ros.model.parameters import ArmParameters
+    from viscobeam_ros.model.system import ArmSystem
+    from viscobeam_ros.sim.signals import TorquePulse, VoltageSquare
+    from viscobeam_ros.sim.simulator import Simulator, simulate
+    for signal in (TorquePulse(0.5, 0.001), VoltageSquare(1.0, 0.001)):
+        system = ArmSystem(ArmParameters(), signal.drive)
+        simulate(system, signal, 0.002, 0.001)
+        Simulator(system, 0.001).warm_up()
 
 
 @contextlib.contextmanager
