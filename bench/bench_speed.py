@@ -316,7 +316,7 @@ def structure(quick: bool) -> list[tuple]:
                 data = np.empty((steps + 1, 11))
                 start = time.perf_counter()
                 kernels.run(c.ints, c.floats, c.mem, c.counts, x, inputs, steps, 0, data,
-                            np.empty((0, x.size)), c.buf)
+                            np.empty((0, x.size)), c.buf, *c.flags)
                 best = min(best, time.perf_counter() - start)
             cells.append(f"{best / steps * 1e6:.2f}")
         rows.append(tuple(cells))

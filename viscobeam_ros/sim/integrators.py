@@ -585,6 +585,8 @@ class _CompiledState:
         self.kernels = kernels
         self.stepper = stepper
         self.ints, self.floats = step_program(stepper)
+        #: The compile-time switches of the kernels (``kernels.program_flags``).
+        self.flags = kernels.program_flags(self.ints)
         nf = stepper._map.nf
         self.mem = np.zeros(2 * nf + kernels.N_FLOWS)
         self.flows = self.mem[2 * nf:]
@@ -615,7 +617,7 @@ class _CompiledState:
         x, u = self.check(x, u)
         out = np.empty_like(x)
         status = self.kernels.advance(self.ints, self.floats, self.mem, self.counts, x, u,
-                                      out, self.buf)
+                                      out, self.buf, *self.flags)
         self.sync()
         if status != self.kernels.OK:
             raise IntegrationError(failure_message(status == self.kernels.DIVERGED))
@@ -626,7 +628,7 @@ class _CompiledState:
         the kernel of :meth:`advance` and changes nothing."""
         x, u = self.check(x, np.zeros(self._shapes[1]))
         self.kernels.advance(self.ints, self.floats, self.mem.copy(), self.counts.copy(), x,
-                             u, np.empty_like(x), np.empty_like(self.buf))
+                             u, np.empty_like(x), np.empty_like(self.buf), *self.flags)
 
     def sync(self) -> None:
         """Mirror counters and flows into the stepper's dataclasses."""
@@ -733,6 +735,7 @@ def step_program(stepper: "_IteratedStepper") -> tuple[np.ndarray, np.ndarray]:
             put(k.O_FORMS_HELD, np.concatenate(m.flow_forms(locked=True)))
             if lay.has_current:
                 put(k.O_CHARGE_HELD, m.charge_row(locked=True))
+    ints[k.I_SCRATCH:k.I_SCRATCH + 9] = k.scratch_layout(ints)
     floats = np.concatenate([scalars] + arrays)
     return ints, floats
 

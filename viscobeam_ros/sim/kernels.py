@@ -68,8 +68,11 @@ O_CHOL = 46
 O_ZB = 47
 O_CHARGE = 48         # exponential: e_i^T int_0^h e^{sB} ds (the step's charge per y)
 O_CHARGE_HELD = 49
+#: First of the nine scratch offsets (:func:`scratch_layout`), stored in the program so the
+#: kernels read them as run-time integers (a literal offset would compile a variant).
+I_SCRATCH = 50
 #: Length of the integer part of a program.
-N_INTS = 50
+N_INTS = 60
 
 # -- float scalar slots ---------------------------------------------------------------------
 F_H = 0                # substep, s
@@ -127,11 +130,10 @@ N_RESULT_COLUMNS = 11
 
 
 # -- scratch layout --------------------------------------------------------------------------
-@njit(cache=True)
-def _scratch(ints):
+def scratch_layout(ints: np.ndarray) -> tuple[int, ...]:
     """Offsets in ``buf`` of: z = [x_k, u_k], the saved memory, the new state, ``L_x z``,
     ``Z``, the held map's part (``size + 2``), the force iterate, the new force, work."""
-    nx, nu, nf, size = ints[I_NX], ints[I_NU], ints[I_NF], ints[I_SIZE]
+    nx, nu, nf, size = (int(ints[k]) for k in (I_NX, I_NU, I_NF, I_SIZE))
     z = 0
     saved = z + nx + nu
     x_new = saved + 2 * nf + N_FLOWS
@@ -144,6 +146,29 @@ def _scratch(ints):
     return z, saved, x_new, z0, big, held, trial, new, work
 
 
+@njit(cache=True, inline="always")
+def _scratch(ints):
+    """:func:`scratch_layout` as stored in the program."""
+    s = I_SCRATCH
+    return (ints[s], ints[s + 1], ints[s + 2], ints[s + 3], ints[s + 4], ints[s + 5],
+            ints[s + 6], ints[s + 7], ints[s + 8])
+
+
+def program_flags(ints: np.ndarray) -> tuple:
+    """The compile-time switches of a program's kernels, ``(fr, tb, bd, ex, mf, pr)``:
+    set-valued friction, tabulated map, banded map, exponential flows, midpoint flows,
+    prescribed drive -- ``1`` where the program has that path, ``None`` where it has not.
+
+    numba compiles one variant per pattern of ``None`` and prunes every ``if flag is not
+    None`` of a ``None`` flag before typing (it cannot prune on an integer's value, hence a
+    switch per path), so a step compiles, and runs, only the code of its own kind."""
+    banded = ints[I_KIND] == BANDED
+    exponential = ints[I_FLOWS] == 1
+    return tuple(1 if on else None for on in (
+        ints[I_FRICTION], not banded, banded, exponential, not exponential,
+        ints[I_DRIVE] == PRESCRIBED))
+
+
 def scratch_size(ints: np.ndarray) -> int:
     """Scratch floats :func:`advance`, :func:`run` and :func:`run_batch` need (per arm)."""
     size, nx, nu, nf, n = (int(ints[k]) for k in (I_SIZE, I_NX, I_NU, I_NF, I_N))
@@ -152,13 +177,12 @@ def scratch_size(ints: np.ndarray) -> int:
 
 
 # -- small dense and banded linear algebra (operands as array and offset) -------------------
-#: Floating-point licences of the dot products: reassociation (SIMD partial sums) and fused
-#: multiply-add -- the rounding of BLAS, not its order; no licence on NaN or infinity, so a
-#: diverging step still shows as one.
-FAST = {"reassoc", "contract"}
+# Every sum runs in index order without fused multiply-adds (no fastmath licence): the
+# batched run of sim/block.py sums each arm's products in the same order, SIMD across the
+# arms, and so gives every arm's numbers bit for bit.
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, inline="always")
 def _dot(a, ao, b, bo, n):
     total = 0.0
     for i in range(n):
@@ -198,7 +222,7 @@ def _cholesky_solve(fl, abo, bw, n, r, ro, out, oo):
         out[oo + i] = s / fl[diag + i]
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, inline="always")
 def _mat_vec(fl, ao, rows, cols, v, vo, out, oo):
     """``out = a v`` for ``a`` (C order, shape ``(rows, cols)``) at ``fl[ao]``."""
     for i in range(rows):
@@ -209,7 +233,7 @@ def _mat_vec(fl, ao, rows, cols, v, vo, out, oo):
         out[oo + i] = total
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, inline="always")
 def _quadratic(fl, fo, m, y, yo):
     """``y^T W y`` (``W``: ``m x m`` at ``fl[fo]``), as ``y . (W y)`` like the reference."""
     total = 0.0
@@ -291,16 +315,16 @@ def _sliding_friction(fl, rate):
 
 
 @njit(cache=True)
-def hub_torque(ints, fl, x, xo, u, uo, buf, wo):
+def hub_torque(ints, fl, x, xo, u, uo, buf, wo, pr):
     """Torque the drive applies to the hub (``ArmSystem.hub_torque``), N m, at the state
-    ``x[xo:]`` and input ``u[uo:]``; ``buf[wo:]``: 3n floats of scratch."""
-    if ints[I_FLEXIBLE]:
-        return (fl[F_JOINT_K] * (x[xo + ints[I_MOTOR_ANGLE]] - x[xo + ints[I_THETA]])
-                + fl[F_JOINT_C] * (x[xo + ints[I_MOTOR_RATE]] - x[xo + ints[I_OMEGA]]))
-    drive = ints[I_DRIVE]
-    if drive == MOTOR:
-        return fl[F_TORQUE_GAIN] * x[xo]
-    if drive == TORQUE:
+    ``x[xo:]`` and input ``u[uo:]``; ``buf[wo:]``: 3n floats of scratch; ``pr``: the
+    prescribed-drive switch of :func:`program_flags`."""
+    if pr is None:
+        if ints[I_FLEXIBLE]:
+            return (fl[F_JOINT_K] * (x[xo + ints[I_MOTOR_ANGLE]] - x[xo + ints[I_THETA]])
+                    + fl[F_JOINT_C] * (x[xo + ints[I_MOTOR_RATE]] - x[xo + ints[I_OMEGA]]))
+        if ints[I_DRIVE] == MOTOR:
+            return fl[F_TORQUE_GAIN] * x[xo]
         return u[uo]
     n = ints[I_N]
     w, wd = xo + ints[I_W], xo + ints[I_WDOT]
@@ -323,7 +347,7 @@ def hub_torque(ints, fl, x, xo, u, uo, buf, wo):
     return torque - _sliding_friction(fl, om)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _viscoelastic(ints, fl, x, xo, buf, wo):
     n = ints[I_N]
     wd = xo + ints[I_WDOT]
@@ -331,7 +355,7 @@ def _viscoelastic(ints, fl, x, xo, buf, wo):
     return fl[F_ETA] * _dot(x, wd, buf, wo, n)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _book(ints, mem, fo, dissipated, joint, friction, coulomb_torque, x, xo, x_new):
     """``_book_extended``: the Coulomb torque held over the step works on the output."""
     out = ints[I_OUT_ANGLE]
@@ -344,7 +368,7 @@ def _book(ints, mem, fo, dissipated, joint, friction, coulomb_torque, x, xo, x_n
 
 
 @njit(cache=True)
-def _midpoint_flows(ints, fl, mem, fo, buf, zo, x_new, friction, wo):
+def _midpoint_flows(ints, fl, mem, fo, buf, zo, x_new, friction, wo, pr):
     """``_midpoint_flows``: power and dissipation at the average state, times ``h``."""
     h = fl[F_H]
     nx = ints[I_NX]
@@ -354,10 +378,10 @@ def _midpoint_flows(ints, fl, mem, fo, buf, zo, x_new, friction, wo):
     drive = ints[I_DRIVE]
     om = buf[mid + ints[I_OMEGA]]
     u = zo + nx
-    if drive == MOTOR:
+    if pr is not None:
+        power = hub_torque(ints, fl, buf, mid, buf, u, buf, rest, pr) * om
+    elif drive == MOTOR:
         power = buf[u] * buf[mid] + buf[u + 1] * om
-    elif drive == PRESCRIBED:
-        power = hub_torque(ints, fl, buf, mid, buf, u, buf, rest) * om
     else:
         power = buf[u] * buf[mid + ints[I_OUT_RATE]]
     mem[fo + FLOW_WORK] += h * power
@@ -376,43 +400,64 @@ def _midpoint_flows(ints, fl, mem, fo, buf, zo, x_new, friction, wo):
     _book(ints, mem, fo, h * total, h * joint, h * part, friction, buf, zo, x_new)
 
 
-@njit(cache=True)
-def _exponential_flows(ints, fl, mem, fo, buf, zo, fi, x_new, friction, locked, wo):
-    """Exact flows along the linear flow with ``y = [x_k, u_k, F]`` held: the input work
-    ``T (q0_{k+1} - q0_k)``, or ``V (c . y) + T_dist (theta_{k+1} - theta_k)`` with the
-    step's charge ``c . y = int i ds`` (exact: ``q0' = v0``, ``theta' = omega``), and the
-    dissipation as quadratic forms in ``y`` (``_ExponentialMap.add_flows``)."""
-    nx, nz, nf = ints[I_NX], ints[I_NX] + ints[I_NU], ints[I_NF]
-    m = nz + nf
-    y = wo
+@njit(cache=True, inline="always")
+def _flow_vector(ints, buf, zo, mem, fi, friction, locked, y):
+    """``y = [x_k, u_k, F]`` into ``buf[y:]``, ``F`` with the sliding friction torque."""
+    nz = ints[I_NX] + ints[I_NU]
     for i in range(nz):
         buf[y + i] = buf[zo + i]
-    for i in range(nf):
+    for i in range(ints[I_NF]):
         buf[y + nz + i] = mem[fi + i]
     if not locked and friction != 0.0:
         buf[y + nz] += friction
-    u = zo + nx
+
+
+@njit(cache=True, inline="always")
+def _exponential_work(ints, fl, buf, zo, y, x_new, locked):
+    """The inputs' work over the step (``_ExponentialMap.input_work``): ``T (q0_{k+1} -
+    q0_k)``, or ``V (c . y) + T_dist (theta_{k+1} - theta_k)`` with the step's charge
+    ``c . y = int i ds`` (exact: ``q0' = v0``, ``theta' = omega``)."""
+    u = zo + ints[I_NX]
     if ints[I_CURRENT]:
+        m = ints[I_NX] + ints[I_NU] + ints[I_NF]
         charge = _dot(fl, ints[O_CHARGE_HELD] if locked else ints[O_CHARGE], buf, y, m)
         theta = ints[I_THETA]
-        work = buf[u] * charge + buf[u + 1] * (x_new[theta] - buf[zo + theta])
-    else:
-        out = ints[I_OUT_ANGLE]
-        work = buf[u] * (x_new[out] - buf[zo + out])
-    mem[fo + FLOW_WORK] += work
-    forms = ints[O_FORMS_HELD] if locked else ints[O_FORMS]
-    dissipated = _quadratic(fl, forms, m, buf, y)
+        return buf[u] * charge + buf[u + 1] * (x_new[theta] - buf[zo + theta])
+    out = ints[I_OUT_ANGLE]
+    return buf[u] * (x_new[out] - buf[zo + out])
+
+
+@njit(cache=True, inline="always")
+def _book_forms(ints, mem, fo, dissipated, joint, part, friction, z, zo, x_new):
+    """Book the values of the dissipation forms (joint and friction parts only read on an
+    extended model)."""
     if not ints[I_EXTENDED]:
         mem[fo + FLOW_DISSIPATED] += dissipated
         return
-    joint = _quadratic(fl, forms + m * m, m, buf, y)
-    part = _quadratic(fl, forms + 2 * m * m, m, buf, y)
-    _book(ints, mem, fo, dissipated, joint, part, friction, buf, zo, x_new)
+    _book(ints, mem, fo, dissipated, joint, part, friction, z, zo, x_new)
+
+
+@njit(cache=True, inline="always")
+def _exponential_flows(ints, fl, mem, fo, buf, zo, fi, x_new, friction, locked, wo):
+    """Exact flows along the linear flow with ``y = [x_k, u_k, F]`` held: the input work
+    (:func:`_exponential_work`) and the dissipation as quadratic forms in ``y``
+    (``_ExponentialMap.add_flows``)."""
+    m = ints[I_NX] + ints[I_NU] + ints[I_NF]
+    y = wo
+    _flow_vector(ints, buf, zo, mem, fi, friction, locked, y)
+    mem[fo + FLOW_WORK] += _exponential_work(ints, fl, buf, zo, y, x_new, locked)
+    forms = ints[O_FORMS_HELD] if locked else ints[O_FORMS]
+    dissipated = _quadratic(fl, forms, m, buf, y)
+    joint = part = 0.0
+    if ints[I_EXTENDED]:
+        joint = _quadratic(fl, forms + m * m, m, buf, y)
+        part = _quadratic(fl, forms + 2 * m * m, m, buf, y)
+    _book_forms(ints, mem, fo, dissipated, joint, part, friction, buf, zo, x_new)
 
 
 # -- the step map --------------------------------------------------------------------------
 @njit(cache=True)
-def _banded_map(ints, fl, buf, zo, f, fo, oo, wo):
+def _banded_map(ints, fl, buf, zo, f, fo, oo, wo, pr):
     """``_MidpointMap.__call__``: ``Z`` (at ``buf[oo:]``) of the midpoint step from
     ``z = buf[zo:]`` with the force ``f[fo:]``, in O(n); ``buf[wo:]``: 3n floats."""
     nx, nf, n, hub = ints[I_NX], ints[I_NF], ints[I_N], ints[I_HUB]
@@ -429,7 +474,7 @@ def _banded_map(ints, fl, buf, zo, f, fo, oo, wo):
     _stiff(ints, fl, buf, w, buf, kw)
     current = ints[I_CURRENT]
     gain = fl[F_TORQUE_GAIN] if current else 0.0
-    if ints[I_DRIVE] == PRESCRIBED:
+    if pr is not None:
         vm0 = om + 0.5 * h * buf[u]
         buf[vm] = vm0
         _mass_matvec(ints, fl, buf, wd, buf, r)
@@ -485,7 +530,7 @@ def _banded_map(ints, fl, buf, zo, f, fo, oo, wo):
     buf[oo + nx + nf + 2 * n] = c * (vm0 - om)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _derive(ints, fl, buf, zo, oo):
     """The rest of ``Z`` from its new state ``buf[oo:oo+nx]`` and ``z``: every step map has
     ``v_m = (v_k + v_{k+1}) / 2``, ``w_m = (w_k + w_{k+1}) / 2``, ``S w_m`` and
@@ -504,29 +549,27 @@ def _derive(ints, fl, buf, zo, oo):
 
 
 @njit(cache=True)
-def _evaluate(ints, fl, buf, lay, f, fo, full):
-    """``Z`` (into the scratch's ``Z``) of the free map with the force ``f[fo:]``; a
-    tabulated map gives only the new state unless ``full`` (the step's last evaluation
-    needs no more)."""
+def _evaluate(ints, fl, buf, lay, f, fo, tb, bd, pr):
+    """``Z`` (into the scratch's ``Z``) of the free map with the force ``f[fo:]``
+    (``bd``, ``pr``: switches of :func:`program_flags`)."""
     zo, z0, big, wo = lay[0], lay[3], lay[4], lay[8]
-    if ints[I_KIND] == TABULATED:
+    if tb is not None:
         nx = ints[I_NX]
         _mat_vec(fl, ints[O_H], nx, ints[I_NF], f, fo, buf, big)
         for i in range(nx):
             buf[big + i] = buf[z0 + i] + buf[big + i]
-        if full:
-            _derive(ints, fl, buf, zo, big)
-    else:
-        _banded_map(ints, fl, buf, zo, f, fo, big, wo)
+        _derive(ints, fl, buf, zo, big)
+    if bd is not None:
+        _banded_map(ints, fl, buf, zo, f, fo, big, wo, pr)
 
 
 @njit(cache=True)
-def _evaluate_locked(ints, fl, buf, lay, f, fo):
+def _evaluate_locked(ints, fl, buf, lay, f, fo, tb, bd, pr):
     """The held-output map into ``Z``; returns the mean reaction torque.  The tabulated
     ``[L_held z, r_z . z]`` of a step is made on first use."""
     zo, big, held, wo = lay[0], lay[4], lay[5], lay[8]
     size, nx, nf = ints[I_SIZE], ints[I_NX], ints[I_NF]
-    if ints[I_KIND] == TABULATED:
+    if tb is not None:
         nz = nx + ints[I_NU]
         if math.isnan(buf[held + size + 1]):
             _mat_vec(fl, ints[O_LH], nx, nz, buf, zo, buf, held)
@@ -537,7 +580,9 @@ def _evaluate_locked(ints, fl, buf, lay, f, fo):
             buf[big + i] = buf[held + i] + buf[big + i]
         _derive(ints, fl, buf, zo, big)
         return buf[held + size] + _dot(fl, ints[O_RF], f, fo, nf)
-    _banded_map(ints, fl, buf, zo, f, fo, big, wo)
+    if bd is None:
+        return 0.0                              # (no other map)
+    _banded_map(ints, fl, buf, zo, f, fo, big, wo, pr)
     column = ints[O_FRICTION]
     rate = ints[I_OUT_RATE]
     reaction = -buf[big + rate] / fl[column + rate]
@@ -546,7 +591,7 @@ def _evaluate_locked(ints, fl, buf, lay, f, fo):
     return reaction
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _hold(ints, buf, lay):
     zo, big = lay[0], lay[4]
     buf[big + ints[I_OUT_RATE]] = 0.0
@@ -554,7 +599,7 @@ def _hold(ints, buf, lay):
     buf[big + ints[I_NX]] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _apply(ints, fl, buf, lay, mode):
     """Add the friction torque of a stopping or sliding step to the free ``Z``."""
     zo, big = lay[0], lay[4]
@@ -575,18 +620,18 @@ def _apply(ints, fl, buf, lay, mode):
 
 
 @njit(cache=True)
-def _friction_step(ints, fl, buf, lay, f, fo, mode):
+def _friction_step(ints, fl, buf, lay, f, fo, mode, tb, bd, pr):
     """``_friction_step``: ``Z`` into the scratch; returns ``(T_f, mode)``."""
     rate = buf[lay[0] + ints[I_OUT_RATE]]
     if mode == UNDECIDED:
         if rate == 0.0:
-            reaction = _evaluate_locked(ints, fl, buf, lay, f, fo)
+            reaction = _evaluate_locked(ints, fl, buf, lay, f, fo, tb, bd, pr)
             if abs(reaction) <= fl[F_BREAKAWAY]:
                 _hold(ints, buf, lay)
                 return reaction, STICK
             mode = -1 if reaction > 0.0 else 1
         else:
-            _evaluate(ints, fl, buf, lay, f, fo, True)
+            _evaluate(ints, fl, buf, lay, f, fo, tb, bd, pr)
             end = buf[lay[4] + ints[I_OUT_RATE]]
             if abs(-end / fl[F_MOBILITY]) <= fl[F_COULOMB]:
                 mode = STOP
@@ -594,37 +639,37 @@ def _friction_step(ints, fl, buf, lay, f, fo, mode):
                 mode = 1 if end > 0.0 else -1
             return _apply(ints, fl, buf, lay, mode), mode
     if mode == STICK:
-        reaction = _evaluate_locked(ints, fl, buf, lay, f, fo)
+        reaction = _evaluate_locked(ints, fl, buf, lay, f, fo, tb, bd, pr)
         _hold(ints, buf, lay)
         return reaction, STICK
-    _evaluate(ints, fl, buf, lay, f, fo, True)
+    _evaluate(ints, fl, buf, lay, f, fo, tb, bd, pr)
     return _apply(ints, fl, buf, lay, mode), mode
 
 
 @njit(cache=True)
-def _substep(ints, fl, mem, counts, buf, lay, omega, x_new):
-    """One step ``h`` from ``z`` (``_IteratedStepper._substep``) into ``x_new``."""
+def _substep(ints, fl, mem, counts, buf, lay, omega, x_new, fr, tb, bd, ex, mf, pr):
+    """One step ``h`` from ``z`` (``_IteratedStepper._substep``) into ``x_new``; ``fr``,
+    ``bd``, ``ex``, ``pr``: the switches of :func:`program_flags`."""
     nx, nf, n, hub, size = ints[I_NX], ints[I_NF], ints[I_N], ints[I_HUB], ints[I_SIZE]
     zo, z0, big, held, trial, new, wo = lay[0], lay[3], lay[4], lay[5], lay[6], lay[7], \
         lay[8]
-    force, force_old, flows = 0, nf, 2 * nf
-    if ints[I_KIND] == TABULATED:
+    force, force_old, flows = lay[0] * 0, nf, 2 * nf      # (a run-time 0: see I_SCRATCH)
+    if tb is not None:
         _mat_vec(fl, ints[O_L], nx, nx + ints[I_NU], buf, zo, buf, z0)
     buf[held + size + 1] = np.nan
     for i in range(nf):
         buf[trial + i] = 2.0 * mem[force + i] - mem[force_old + i]
     limit = (fl[F_TOL] * (1.0 + omega) / fl[F_GAIN]) ** 2
-    friction = ints[I_FRICTION]
-    mode = UNDECIDED
+    mode = force + UNDECIDED
     iterations = 0
     converged = False
     sw0, w0, wd0 = big + nx + nf + n, big + nx + nf, big + nx + hub + 1
     while iterations < ints[I_MAXIT]:
         iterations += 1
-        if friction:
-            mode = _friction_step(ints, fl, buf, lay, buf, trial, mode)[1]
+        if fr is not None:
+            mode = _friction_step(ints, fl, buf, lay, buf, trial, mode, tb, bd, pr)[1]
         else:
-            _evaluate(ints, fl, buf, lay, buf, trial, True)
+            _evaluate(ints, fl, buf, lay, buf, trial, tb, bd, pr)
         om_m = buf[big + nx + hub]
         coriolis = _dot(buf, wd0, buf, sw0, n)
         inertia = _dot(buf, w0, buf, sw0, n)
@@ -650,22 +695,22 @@ def _substep(ints, fl, mem, counts, buf, lay, omega, x_new):
     if not converged:
         counts[C_UNCONVERGED] += 1
     torque = 0.0
-    if friction:
-        torque, mode = _friction_step(ints, fl, buf, lay, mem, force, mode)
+    if fr is not None:
+        torque, mode = _friction_step(ints, fl, buf, lay, mem, force, mode, tb, bd, pr)
     else:
-        _evaluate(ints, fl, buf, lay, mem, force, False)
+        _evaluate(ints, fl, buf, lay, mem, force, tb, bd, pr)
     for i in range(nx):
         x_new[i] = buf[big + i]
     booked = torque if mode != STICK else 0.0
-    if ints[I_FLOWS] == 1:
+    if ex is not None:
         _exponential_flows(ints, fl, mem, flows, buf, zo, force, x_new, booked,
                            mode == STICK, wo)
-    else:
-        _midpoint_flows(ints, fl, mem, flows, buf, zo, x_new, booked, wo)
+    if mf is not None:
+        _midpoint_flows(ints, fl, mem, flows, buf, zo, x_new, booked, wo, pr)
 
 
-@njit(cache=True)
-def _advance(ints, fl, mem, counts, x, u, uo, out, buf, lay):
+@njit(cache=True, inline="always")
+def _advance(ints, fl, mem, counts, x, u, uo, out, buf, lay, fr, tb, bd, ex, mf, pr):
     """``_IteratedStepper.advance`` from ``x`` with ``u[uo:]`` held into ``out``: the status
     (:data:`OK`, ...); a failed step restores ``mem`` and ``counts``."""
     nx, nu = ints[I_NX], ints[I_NU]
@@ -680,8 +725,9 @@ def _advance(ints, fl, mem, counts, x, u, uo, out, buf, lay):
     for _ in range(ints[I_SUBSTEPS]):
         for i in range(nx):
             buf[zo + i] = out[i]
-        _substep(ints, fl, mem, counts, buf, lay, abs(out[ints[I_OMEGA]]), out)
-    if math.isfinite(_dot(out, 0, out, 0, nx)):
+        _substep(ints, fl, mem, counts, buf, lay, abs(out[ints[I_OMEGA]]), out, fr, tb, bd,
+                 ex, mf, pr)
+    if math.isfinite(_dot(out, zo, out, zo, nx)):
         return OK
     diverged = counts[C_UNCONVERGED] > s2 and math.isfinite(_dot(buf, zo, buf, zo, nx + nu))
     for i in range(mem.size):
@@ -691,7 +737,7 @@ def _advance(ints, fl, mem, counts, x, u, uo, out, buf, lay):
 
 
 @njit(cache=True)
-def advance(ints, fl, mem, counts, x, u, out, buf):
+def advance(ints, fl, mem, counts, x, u, out, buf, fr, tb, bd, ex, mf, pr):
     """One step of ``dt`` (all substeps) from ``x`` with ``u`` held, into ``out``.
 
     Parameters
@@ -706,17 +752,21 @@ def advance(ints, fl, mem, counts, x, u, out, buf):
         State, held input, new state.
     buf : ndarray
         Scratch of :func:`scratch_size` floats.
+    fr, tb, bd, ex, mf, pr : int or None
+        The program's :func:`program_flags`.
 
     Returns
     -------
     int
         :data:`OK`, :data:`NON_FINITE` or :data:`DIVERGED` (state and memory unchanged).
     """
-    return _advance(ints, fl, mem, counts, x, u, 0, out, buf, _scratch(ints))
+    lay = _scratch(ints)
+    return _advance(ints, fl, mem, counts, x, u, lay[0], out, buf, lay, fr, tb, bd, ex, mf,
+                    pr)
 
 
 @njit(cache=True)
-def _record(ints, fl, step, x, inputs, k, mem, out, row, buf, wo):
+def _record(ints, fl, step, x, inputs, k, mem, out, row, buf, wo, pr):
     """Row ``k`` of a recorded run into ``out[row:]`` (sim/simulator.py RESULT_COLUMNS,
     motor side last)."""
     current = ints[I_CURRENT]
@@ -731,8 +781,9 @@ def _record(ints, fl, step, x, inputs, k, mem, out, row, buf, wo):
     data[4] = x[0] if current else 0.0
     data[5] = inputs[u] if current else 0.0
     data[6] = inputs[u + 1] if current else 0.0
-    data[7] = hub_torque(ints, fl, x, 0, inputs, u, buf, wo)
-    data[8] = energy(ints, fl, x, 0, buf, wo)
+    start = u * 0                      # the state's offset: a run-time 0 (I_SCRATCH)
+    data[7] = hub_torque(ints, fl, x, start, inputs, u, buf, wo, pr)
+    data[8] = energy(ints, fl, x, start, buf, wo)
     data[9] = mem[flows + FLOW_WORK]
     data[10] = mem[flows + FLOW_DISSIPATED]
     if ints[I_FLEXIBLE]:
@@ -741,7 +792,8 @@ def _record(ints, fl, step, x, inputs, k, mem, out, row, buf, wo):
 
 
 @njit(cache=True)
-def _run(ints, fl, mem, counts, x, inputs, steps, first, data, states, buf):
+def _run(ints, fl, mem, counts, x, inputs, steps, first, data, states, buf, fr, tb, bd, ex,
+         mf, pr):
     """:func:`run` on flat ``inputs`` (rows of ``nu``) and ``data`` (rows of ``width``)."""
     lay = _scratch(ints)
     nx, nu = ints[I_NX], ints[I_NU]
@@ -750,13 +802,14 @@ def _run(ints, fl, mem, counts, x, inputs, steps, first, data, states, buf):
     keep = states.size > 0
     x_new = np.empty(nx)
     for k in range(rows):
-        _record(ints, fl, first + k, x, inputs, k, mem, data, k * width, buf, lay[8])
+        _record(ints, fl, first + k, x, inputs, k, mem, data, k * width, buf, lay[8], pr)
         if keep:
             for i in range(nx):
                 states[k * nx + i] = x[i]
         if k >= steps:
             continue
-        status = _advance(ints, fl, mem, counts, x, inputs, k * nu, x_new, buf, lay)
+        status = _advance(ints, fl, mem, counts, x, inputs, k * nu, x_new, buf, lay, fr, tb,
+                          bd, ex, mf, pr)
         if status != OK:
             return status, k
         for i in range(nx):
@@ -765,7 +818,8 @@ def _run(ints, fl, mem, counts, x, inputs, steps, first, data, states, buf):
 
 
 @njit(cache=True)
-def run(ints, fl, mem, counts, x, inputs, steps, first, data, states, buf):
+def run(ints, fl, mem, counts, x, inputs, steps, first, data, states, buf, fr, tb, bd, ex,
+        mf, pr):
     """A recorded run: row ``k`` of ``data`` (and of ``states`` if it has rows) is the state
     at step ``first + k`` with ``inputs[k]`` held, then the first ``steps`` rows each take a
     step (a run's last row only records).
@@ -777,14 +831,17 @@ def run(ints, fl, mem, counts, x, inputs, steps, first, data, states, buf):
         after them.
     """
     return _run(ints, fl, mem, counts, x, inputs.reshape(-1), steps, first,
-                data.reshape(-1), states.reshape(-1), buf)
+                data.reshape(-1), states.reshape(-1), buf, fr, tb, bd, ex, mf, pr)
 
 
 @njit(cache=True)
-def run_batch(ints, fl, mem, counts, x, inputs, steps, data, states, buf, status, taken):
-    """:func:`run` of independent arms (axis 0 of every array), from step 0; ``status`` and
-    ``taken`` per arm (an arm that fails stops there, the others go on)."""
+def run_batch(ints, fl, mem, counts, x, inputs, steps, data, states, buf, status, taken,
+              fr, tb, bd, ex, mf, pr):
+    """:func:`run` of independent arms (axis 0 of every array; programs of the same
+    :func:`program_flags`), from step 0; ``status`` and ``taken`` per arm (an arm that fails
+    stops there, the others go on)."""
     for b in range(ints.shape[0]):
         status[b], taken[b] = _run(ints[b], fl[b], mem[b], counts[b], x[b],
-                                   inputs[b].reshape(-1), steps, 0, data[b].reshape(-1),
-                                   states[b].reshape(-1), buf[b])
+                                   inputs[b].reshape(-1), steps, steps * 0,
+                                   data[b].reshape(-1), states[b].reshape(-1), buf[b], fr, tb,
+                                   bd, ex, mf, pr)

@@ -191,7 +191,7 @@ class Simulator:
         x = np.array(self.x, dtype=float)
         status, taken = kernels.run(compiled.ints, compiled.floats, compiled.mem,
                                     compiled.counts, x, np.ascontiguousarray(inputs), steps,
-                                    first, data, states, compiled.buf)
+                                    first, data, states, compiled.buf, *compiled.flags)
         compiled.sync()
         self.x = x
         self.steps += int(taken)
@@ -574,13 +574,36 @@ def simulate_batch(systems_or_parameter_sets: Sequence, signals, duration: float
         if compiled is None or run_inputs.drive is not None:   # this arm runs alone
             results[k] = _single(sim, run_inputs, duration, integrator)
             continue
-        key = (sim.system.layout, len(compiled.mem), sim.system.flexible)
+        key = (sim.system.layout, len(compiled.mem), sim.system.flexible, compiled.flags)
         groups.setdefault(key, []).append((k, sim, run_inputs))
-    for arms in groups.values():
+    for arms in _shared_blocks(groups):
         for k, result in zip((k for k, _, _ in arms),
                              _run_group(arms, duration, keep_states, integrator)):
             results[k] = result
     return results
+
+
+def _shared_blocks(groups: dict[tuple, list]) -> list[list]:
+    """The groups of :func:`simulate_batch` with the arms that share one step program (a
+    tabulated map without set-valued friction: ``block.block_eligible``) split off into
+    groups of their own, which :func:`_run_group` steps as a block."""
+    from .block import block_eligible
+    result = []
+    for arms in groups.values():
+        shared: dict[int | None, list] = {}
+        for arm in arms:
+            compiled = arm[1].stepper._compiled
+            key = id(compiled.floats) if block_eligible(compiled.flags) else None
+            shared.setdefault(key, []).append(arm)
+        rest = shared.pop(None, [])
+        for together in shared.values():
+            if len(together) > 1:
+                result.append(together)
+            else:
+                rest.extend(together)
+        if rest:
+            result.append(rest)
+    return result
 
 
 def _batch_arm(item, signal: InputSignal, dt: float, integrator: str, substeps: int,
@@ -621,20 +644,17 @@ def _single(sim: Simulator, run_inputs: RunInputs, duration: float,
 
 def _run_group(arms: list[tuple[int, Simulator, RunInputs]], duration: float,
                keep_states: bool, integrator: str) -> list[SimulationResult | Exception]:
-    """One :func:`~viscobeam_ros.sim.kernels.run_batch` call for arms of one layout."""
-    from . import kernels
+    """One compiled call for arms of one layout and program flags: ``block.run_block`` if
+    they share one step program (:func:`_shared_blocks`), else ``kernels.run_batch``."""
+    from . import block, kernels
     sims = [sim for _, sim, _ in arms]
     first = sims[0]
     dt, nx = first.dt, first.system.layout.size
     n_steps = int(round(duration / dt))
     programs = [sim.stepper._compiled for sim in sims]
+    first_program = programs[0]
     width = _recorded_width(first.system)
     count = len(sims)
-    floats = np.zeros((count, max(p.floats.size for p in programs)))
-    buf = np.zeros((count, max(p.buf.size for p in programs)))
-    for b, p in enumerate(programs):
-        floats[b, :p.floats.size] = p.floats
-    ints = np.stack([p.ints for p in programs])
     mem = np.stack([p.mem for p in programs])
     counts = np.stack([p.counts for p in programs])
     x = np.stack([sim.x for sim in sims])
@@ -643,8 +663,20 @@ def _run_group(arms: list[tuple[int, Simulator, RunInputs]], duration: float,
     states = np.empty((count, n_steps + 1 if keep_states else 0, nx))
     status = np.zeros(count, dtype=np.int64)
     taken = np.zeros(count, dtype=np.int64)
-    kernels.run_batch(ints, floats, mem, counts, x, inputs, n_steps, data, states, buf,
-                      status, taken)
+    flags = programs[0].flags
+    if count > 1 and block.block_eligible(flags) and \
+            all(p.floats is first_program.floats for p in programs):
+        block.run_block(first_program.ints, first_program.floats, mem, counts, x, inputs,
+                        n_steps, data, states, status, taken, np.empty_like(first_program.buf),
+                        *flags[3:])
+    else:
+        floats = np.zeros((count, max(p.floats.size for p in programs)))
+        buf = np.zeros((count, max(p.buf.size for p in programs)))
+        for b, p in enumerate(programs):
+            floats[b, :p.floats.size] = p.floats
+        ints = np.stack([p.ints for p in programs])
+        kernels.run_batch(ints, floats, mem, counts, x, inputs, n_steps, data, states, buf,
+                          status, taken, *flags)
     results: list[SimulationResult | Exception] = []
     for b, (sim, (_, _, run_inputs)) in enumerate(zip(sims, arms)):
         p = programs[b]

@@ -1,0 +1,330 @@
+"""Batched runs of arms that share one step program: the state as a block, SIMD across arms.
+
+Arms of the same parameters and step (a Monte Carlo study over the inputs) have the same
+tabulated step map, so :func:`run_block` steps a tile of them together: the state is a
+``(size, arms)`` block, each map evaluation ``Z = L z + H F`` and each dissipation form
+``y^T W y`` a matrix-matrix product whose inner loop runs across the arms.  Every arm's
+sums run in the order of the single-arm kernel (sim/kernels.py, which sums in index order
+without fused multiply-adds), so every arm's numbers are those of its own run, bit for bit.
+The recorded columns and the O(n) flows of an arm use the single-arm code on its column.
+Programs with set-valued friction or the banded map take ``kernels.run_batch``.  Layout
+and measurements: docs/model.md, "Compiled core".
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from . import kernels as k
+from .kernels import _book_forms, _exponential_work, _midpoint_flows, _record
+
+#: Arms stepped together: the tile's blocks (about 60 kB at n = 8) stay in the L2 cache,
+#: and 64 arms fill the SIMD lanes many times over.
+ARM_TILE = 64
+
+
+def block_eligible(flags: tuple) -> bool:
+    """``True`` if a program of these ``kernels.program_flags`` runs in :func:`run_block`
+    (the tabulated map without set-valued friction)."""
+    friction, tabulated = flags[0], flags[1]
+    return friction is None and tabulated is not None
+
+
+@njit(cache=True, inline="always")
+def _block_mat(fl, ao, rows, cols, src, so, out, oo, tile):
+    """``out[oo + i, t] = sum_j a[i, j] src[so + j, t]`` (``a`` at ``fl[ao]``, C order), each
+    sum in index order like ``kernels._mat_vec``."""
+    for i in range(rows):
+        target = out[oo + i]
+        target[:tile] = 0.0
+        row = ao + i * cols
+        for j in range(cols):
+            a = fl[row + j]
+            column = src[so + j]
+            for t in range(tile):
+                target[t] += a * column[t]
+
+
+@njit(cache=True, inline="always")
+def _block_spin(ints, fl, big, vo, oo, tile):
+    """``kernels._symv`` of the spin matrix on rows ``vo..`` of ``big`` into rows ``oo..``."""
+    n, abo, bw = ints[k.I_N], ints[k.O_SPIN], ints[k.I_SPIN_BW]
+    diag = abo + bw * n
+    for i in range(n):
+        a = fl[diag + i]
+        for t in range(tile):
+            big[oo + i, t] = a * big[vo + i, t]
+    for d in range(1, bw + 1):
+        row = abo + (bw - d) * n
+        for j in range(d, n):
+            a = fl[row + j]
+            for t in range(tile):
+                big[oo + j - d, t] += a * big[vo + j, t]
+                big[oo + j, t] += a * big[vo + j - d, t]
+
+
+@njit(cache=True, inline="always")
+def _block_evaluate(ints, fl, zb, z0, force, big, tile):
+    """``Z`` of the tabulated map for every arm (``kernels._evaluate`` and ``_derive``)."""
+    nx, nf, n = ints[k.I_NX], ints[k.I_NF], ints[k.I_N]
+    start = tile * 0
+    _block_mat(fl, ints[k.O_H], nx, nf, force, start, big, start, tile)
+    for i in range(nx):
+        for t in range(tile):
+            big[i, t] = z0[i, t] + big[i, t]
+    v0, w0, om = ints[k.I_OUT_RATE], ints[k.I_W], ints[k.I_OMEGA]
+    for i in range(nf):
+        for t in range(tile):
+            big[nx + i, t] = 0.5 * (zb[v0 + i, t] + big[v0 + i, t])
+    w_m = nx + nf
+    for i in range(n):
+        for t in range(tile):
+            big[w_m + i, t] = 0.5 * (zb[w0 + i, t] + big[w0 + i, t])
+    _block_spin(ints, fl, big, w_m, w_m + n, tile)
+    h = fl[k.F_H]
+    for t in range(tile):
+        big[w_m + 2 * n, t] = (big[om, t] - zb[om, t]) / h
+
+
+@njit(cache=True, inline="always")
+def _block_forces(ints, big, new, cor, inertia, tile):
+    """The rotational forces at every arm's midpoint (``kernels._substep``)."""
+    nx, nf, n, hub = ints[k.I_NX], ints[k.I_NF], ints[k.I_N], ints[k.I_HUB]
+    sw0, w0, wd0 = nx + nf + n, nx + nf, nx + hub + 1
+    for t in range(tile):
+        cor[t] = 0.0
+        inertia[t] = 0.0
+    for i in range(n):
+        for t in range(tile):
+            cor[t] += big[wd0 + i, t] * big[sw0 + i, t]
+    for i in range(n):
+        for t in range(tile):
+            inertia[t] += big[w0 + i, t] * big[sw0 + i, t]
+    dd = nx + nf + 2 * n
+    for t in range(tile):
+        om_m = big[nx + hub, t]
+        om2 = om_m * om_m
+        for i in range(n):
+            new[hub + 1 + i, t] = big[sw0 + i, t] * om2
+        new[hub, t] = -2.0 * om_m * cor[t] - inertia[t] * big[dd, t]
+        if hub:
+            new[0, t] = 0.0
+
+
+@njit(cache=True, inline="always")
+def _block_quadratic(fl, fo, m, y, out, s, tile):
+    """``out[t] = y[:, t] . (W y[:, t])`` (``kernels._quadratic`` per arm)."""
+    out[:tile] = 0.0
+    for i in range(m):
+        row = fo + i * m
+        s[:tile] = 0.0
+        for j in range(m):
+            w = fl[row + j]
+            column = y[j]
+            for t in range(tile):
+                s[t] += w * column[t]
+        column = y[i]
+        for t in range(tile):
+            out[t] += column[t] * s[t]
+
+
+@njit(cache=True)
+def _run_tile(ints, fl, mem, counts, x, inputs, steps, data, states, status, taken, sb,
+              first, tile, ex, mf, pr):
+    """:func:`run_block` of the arms ``first .. first + tile - 1``."""
+    nx, nu, nf, size = ints[k.I_NX], ints[k.I_NU], ints[k.I_NF], ints[k.I_SIZE]
+    nz, maxit, substeps = nx + nu, ints[k.I_MAXIT], ints[k.I_SUBSTEPS]
+    m = nz + nf
+    rows = inputs.shape[1]
+    keep = states.shape[1] > 0
+    flows = 2 * nf
+    wo = ints[k.I_SCRATCH + 8]
+    zero = tile * 0
+    zb, z0, big = np.empty((nz, tile)), np.empty((nx, tile)), np.empty((size, tile))
+    force, force_old = np.empty((nf, tile)), np.empty((nf, tile))
+    trial, new, y = np.empty((nf, tile)), np.empty((nf, tile)), np.empty((m, tile))
+    saved = np.empty((2 * nf, tile))
+    limit, cor, inertia, s = np.empty(tile), np.empty(tile), np.empty(tile), np.empty(tile)
+    iters = np.zeros(tile, dtype=np.int64)
+    active = np.zeros(tile, dtype=np.bool_)
+    done = np.zeros(tile, dtype=np.bool_)
+    z_finite = np.zeros(tile, dtype=np.bool_)
+    forms = np.zeros((3, tile))
+    memory = np.empty((tile, mem.shape[1]))
+    tally = np.empty((tile, 3), dtype=np.int64)
+    xn = np.empty(nx)
+    for t in range(tile):
+        a = first + t
+        for i in range(nf):
+            force[i, t] = mem[a, i]
+            force_old[i, t] = mem[a, nf + i]
+    for step in range(rows):
+        for t in range(tile):
+            a = first + t
+            if done[t]:
+                continue
+            _record(ints, fl, step, x[a], inputs[a, step], zero, mem[a], data[a, step], zero,
+                    sb, wo, pr)
+            if keep:
+                for i in range(nx):
+                    states[a, step, i] = x[a, i]
+        if step >= steps:
+            continue
+        for t in range(tile):
+            a = first + t
+            for i in range(mem.shape[1]):
+                memory[t, i] = mem[a, i]
+            for i in range(3):
+                tally[t, i] = counts[a, i]
+            for i in range(nf):
+                saved[i, t] = force[i, t]
+                saved[nf + i, t] = force_old[i, t]
+            for i in range(nx):
+                zb[i, t] = x[a, i]
+            for i in range(nu):
+                zb[nx + i, t] = inputs[a, step, i]
+        for _ in range(substeps):
+            _block_mat(fl, ints[k.O_L], nx, nz, zb, zero, z0, zero, tile)
+            tol, gain, om = fl[k.F_TOL], fl[k.F_GAIN], ints[k.I_OMEGA]
+            for t in range(tile):
+                for i in range(nf):
+                    trial[i, t] = 2.0 * force[i, t] - force_old[i, t]
+                limit[t] = (tol * (1.0 + abs(zb[om, t])) / gain) ** 2
+                active[t] = not done[t]
+                iters[t] = 0
+            iteration = 0
+            while iteration < maxit:
+                iteration += 1
+                _block_evaluate(ints, fl, zb, z0, trial, big, tile)
+                _block_forces(ints, big, new, cor, inertia, tile)
+                any_active = False
+                for t in range(tile):
+                    if not active[t]:
+                        continue
+                    iters[t] += 1
+                    delta = 0.0
+                    for i in range(nf):
+                        d = new[i, t] - trial[i, t]
+                        delta += d * d
+                        trial[i, t] = new[i, t]
+                    if delta <= limit[t]:
+                        active[t] = False
+                    else:
+                        any_active = True
+                if not any_active:
+                    break
+            for t in range(tile):
+                a = first + t
+                for i in range(nf):
+                    force_old[i, t] = force[i, t]
+                    force[i, t] = trial[i, t]
+                if done[t]:
+                    continue
+                counts[a, k.C_STEPS] += 1
+                counts[a, k.C_ITERATIONS] += iters[t]
+                if active[t]:
+                    counts[a, k.C_UNCONVERGED] += 1
+            _block_evaluate(ints, fl, zb, z0, force, big, tile)
+            if ex is not None:
+                for t in range(tile):
+                    for i in range(nz):
+                        y[i, t] = zb[i, t]
+                    for i in range(nf):
+                        y[nz + i, t] = force[i, t]
+                count = ints[k.I_NFORMS]
+                for q in range(count):
+                    _block_quadratic(fl, ints[k.O_FORMS] + q * m * m, m, y, forms[q], s, tile)
+            for t in range(tile):
+                a = first + t
+                total = 0.0
+                for i in range(nz):
+                    sb[i] = zb[i, t]
+                    total += zb[i, t] * zb[i, t]
+                z_finite[t] = math.isfinite(total)
+                for i in range(nx):
+                    xn[i] = big[i, t]
+                if done[t]:
+                    continue
+                if ex is not None:
+                    for i in range(nf):
+                        sb[nz + i] = force[i, t]
+                    work = _exponential_work(ints, fl, sb, zero, zero, xn, False)
+                    mem[a, flows + k.FLOW_WORK] += work
+                    _book_forms(ints, mem[a], flows, forms[0, t], forms[1, t], forms[2, t],
+                                0.0, sb, zero, xn)
+                if mf is not None:
+                    _midpoint_flows(ints, fl, mem[a], flows, sb, zero, xn, 0.0, wo, pr)
+            for i in range(nx):
+                for t in range(tile):
+                    zb[i, t] = big[i, t]
+        for t in range(tile):
+            a = first + t
+            if done[t]:
+                continue
+            total = 0.0
+            for i in range(nx):
+                total += zb[i, t] * zb[i, t]
+            if math.isfinite(total):
+                for i in range(nx):
+                    x[a, i] = zb[i, t]
+                continue
+            # a failed step never happened: the arm keeps its state, memory and counts
+            diverged = counts[a, k.C_UNCONVERGED] > tally[t, k.C_UNCONVERGED] and z_finite[t]
+            status[a] = k.DIVERGED if diverged else k.NON_FINITE
+            taken[a] = step
+            done[t] = True
+            for i in range(mem.shape[1]):
+                mem[a, i] = memory[t, i]
+            for i in range(3):
+                counts[a, i] = tally[t, i]
+            for i in range(nf):
+                force[i, t] = saved[i, t]
+                force_old[i, t] = saved[nf + i, t]
+    for t in range(tile):
+        a = first + t
+        for i in range(nf):
+            mem[a, i] = force[i, t]
+            mem[a, nf + i] = force_old[i, t]
+        if not done[t]:
+            status[a] = k.OK
+            taken[a] = min(steps, rows)
+
+
+@njit(cache=True)
+def run_block(ints, fl, mem, counts, x, inputs, steps, data, states, status, taken, buf,
+              ex, mf, pr):
+    """``kernels.run_batch`` of arms that share the program ``(ints, fl)`` (of a tabulated
+    map without set-valued friction: :func:`block_eligible`), a tile of
+    :data:`ARM_TILE` arms at a time with the state as a block.
+
+    Parameters
+    ----------
+    ints, fl : ndarray
+        The shared step program.
+    mem : ndarray, shape (arms, memory)
+        Each arm's force, previous force and energy flows (updated).
+    counts : ndarray of int64, shape (arms, 3)
+        Each arm's step counters (updated).
+    x : ndarray, shape (arms, state size)
+        Start states; the states after the steps taken.
+    inputs : ndarray, shape (arms, rows, inputs)
+    steps : int
+        Steps to take (the first ``steps`` rows each take one).
+    data : ndarray, shape (arms, rows, width)
+        The recorded rows (``kernels.run``).
+    states : ndarray, shape (arms, rows or 0, state size)
+    status, taken : ndarray of int64, shape (arms,)
+        Per arm: the status of its last step and the steps taken (an arm that fails stops
+        there, the others go on).
+    buf : ndarray
+        Scratch of ``kernels.scratch_size`` floats (one arm's).
+    ex, mf, pr : int or None
+        The program's switches (``kernels.program_flags``).
+    """
+    arms = x.shape[0]
+    for first in range(0, arms, ARM_TILE):
+        _run_tile(ints, fl, mem, counts, x, inputs, steps, data, states, status, taken, buf,
+                  first, min(ARM_TILE, arms - first), ex, mf, pr)
