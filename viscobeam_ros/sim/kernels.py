@@ -4,7 +4,7 @@ numba (``@njit(cache=True)``) compiles the same step as the numpy reference of
 :mod:`~viscobeam_ros.sim.integrators` -- the linear step map iterated on the rotational
 force, the friction modes, the energy flows -- from a *step program*: an integer array of
 sizes, flags and offsets and a float array of scalars and matrices, built once per stepper
-(``_IteratedStepper.program``).  :func:`advance` is one step (the node's tick),
+(``sim/compiled.py: step_program``).  :func:`advance` is one step (the node's tick),
 :func:`run` a recorded run of many, :func:`run_batch` many independent arms.  Layout and
 measurements: docs/model.md, "Compiled core", and docs/benchmarks.md.
 """
