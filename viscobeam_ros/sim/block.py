@@ -116,19 +116,20 @@ def _block_forces(ints, big, new, cor, inertia, tile):
 
 @njit(cache=True, inline="always")
 def _block_quadratic(fl, fo, m, y, out, s, tile):
-    """``out[t] = y[:, t] . (W y[:, t])`` (``kernels._quadratic`` per arm)."""
+    """``out[t] = y[:, t]^T W y[:, t]`` (``kernels._quadratic`` per arm, in its order)."""
     out[:tile] = 0.0
     for i in range(m):
         row = fo + i * m
         s[:tile] = 0.0
-        for j in range(m):
+        for j in range(i + 1, m):
             w = fl[row + j]
             column = y[j]
             for t in range(tile):
                 s[t] += w * column[t]
         column = y[i]
+        diagonal = fl[row + i]
         for t in range(tile):
-            out[t] += column[t] * s[t]
+            out[t] += column[t] * (diagonal * column[t] + 2.0 * s[t])
 
 
 @njit(cache=True)

@@ -235,14 +235,15 @@ def _mat_vec(fl, ao, rows, cols, v, vo, out, oo):
 
 @njit(cache=True, inline="always")
 def _quadratic(fl, fo, m, y, yo):
-    """``y^T W y`` (``W``: ``m x m`` at ``fl[fo]``), as ``y . (W y)`` like the reference."""
+    """``y^T W y`` for a symmetric ``W`` (``m x m`` at ``fl[fo]``) from its upper triangle:
+    ``sum_i y_i (W_ii y_i + 2 sum_{j>i} W_ij y_j)``, half the products of ``y . (W y)``."""
     total = 0.0
     for i in range(m):
         row = fo + i * m
         s = 0.0
-        for j in range(m):
+        for j in range(i + 1, m):
             s += fl[row + j] * y[yo + j]
-        total += y[yo + i] * s
+        total += y[yo + i] * (fl[row + i] * y[yo + i] + 2.0 * s)
     return total
 
 
