@@ -222,28 +222,68 @@ def _cholesky_solve(fl, abo, bw, n, r, ro, out, oo):
         out[oo + i] = s / fl[diag + i]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _mat_vec(fl, ao, rows, cols, v, vo, out, oo):
-    """``out = a v`` for ``a`` (C order, shape ``(rows, cols)``) at ``fl[ao]``."""
-    for i in range(rows):
+    """``out = a v`` for ``a`` (C order, shape ``(rows, cols)``) at ``fl[ao]``: each row's
+    sum in the order of ``j``, four rows at a time (four independent chains of additions)."""
+    i = 0
+    while i + 4 <= rows:
+        r0 = ao + i * cols
+        r1, r2, r3 = r0 + cols, r0 + 2 * cols, r0 + 3 * cols
+        s0 = s1 = s2 = s3 = 0.0
+        for j in range(cols):
+            vj = v[vo + j]
+            s0 += fl[r0 + j] * vj
+            s1 += fl[r1 + j] * vj
+            s2 += fl[r2 + j] * vj
+            s3 += fl[r3 + j] * vj
+        out[oo + i], out[oo + i + 1], out[oo + i + 2], out[oo + i + 3] = s0, s1, s2, s3
+        i += 4
+    while i < rows:
         row = ao + i * cols
         total = 0.0
         for j in range(cols):
             total += fl[row + j] * v[vo + j]
         out[oo + i] = total
+        i += 1
 
 
-@njit(cache=True, inline="always")
-def _quadratic(fl, fo, m, y, yo):
-    """``y^T W y`` for a symmetric ``W`` (``m x m`` at ``fl[fo]``) from its upper triangle:
-    ``sum_i y_i (W_ii y_i + 2 sum_{j>i} W_ij y_j)``, half the products of ``y . (W y)``."""
-    total = 0.0
-    for i in range(m):
+@njit(cache=True)
+def _quadratic(fl, fo, m, y, yo, so):
+    """``y^T W y`` for a symmetric ``W`` (``m x m`` at ``fl[fo]``) from one triangle:
+    ``sum_i y_i (W_ii y_i + 2 s_i)``, ``s_i = sum_{j>i} W_ij y_j`` summed in the order of
+    ``j`` (into ``y[so:so+m]``, scratch; four rows at a time), half the products of
+    ``y . (W y)``."""
+    i = 0
+    while i + 4 <= m:
+        r0 = fo + i * m
+        r1, r2, r3 = r0 + m, r0 + 2 * m, r0 + 3 * m
+        y1, y2, y3 = y[yo + i + 1], y[yo + i + 2], y[yo + i + 3]
+        s0 = s1 = s2 = s3 = 0.0
+        s0 += fl[r0 + i + 1] * y1             # the triangle's corner, in the order of j
+        s0 += fl[r0 + i + 2] * y2
+        s1 += fl[r1 + i + 2] * y2
+        s0 += fl[r0 + i + 3] * y3
+        s1 += fl[r1 + i + 3] * y3
+        s2 += fl[r2 + i + 3] * y3
+        for j in range(i + 4, m):
+            yj = y[yo + j]
+            s0 += fl[r0 + j] * yj
+            s1 += fl[r1 + j] * yj
+            s2 += fl[r2 + j] * yj
+            s3 += fl[r3 + j] * yj
+        y[so + i], y[so + i + 1], y[so + i + 2], y[so + i + 3] = s0, s1, s2, s3
+        i += 4
+    while i < m:
         row = fo + i * m
         s = 0.0
         for j in range(i + 1, m):
             s += fl[row + j] * y[yo + j]
-        total += y[yo + i] * (fl[row + i] * y[yo + i] + 2.0 * s)
+        y[so + i] = s
+        i += 1
+    total = 0.0
+    for i in range(m):
+        total += y[yo + i] * (fl[fo + i * m + i] * y[yo + i] + 2.0 * y[so + i])
     return total
 
 
@@ -448,11 +488,11 @@ def _exponential_flows(ints, fl, mem, fo, buf, zo, fi, x_new, friction, locked, 
     _flow_vector(ints, buf, zo, mem, fi, friction, locked, y)
     mem[fo + FLOW_WORK] += _exponential_work(ints, fl, buf, zo, y, x_new, locked)
     forms = ints[O_FORMS_HELD] if locked else ints[O_FORMS]
-    dissipated = _quadratic(fl, forms, m, buf, y)
+    dissipated = _quadratic(fl, forms, m, buf, y, y + m)
     joint = part = 0.0
     if ints[I_EXTENDED]:
-        joint = _quadratic(fl, forms + m * m, m, buf, y)
-        part = _quadratic(fl, forms + 2 * m * m, m, buf, y)
+        joint = _quadratic(fl, forms + m * m, m, buf, y, y + m)
+        part = _quadratic(fl, forms + 2 * m * m, m, buf, y, y + m)
     _book_forms(ints, mem, fo, dissipated, joint, part, friction, buf, zo, x_new)
 
 
@@ -549,19 +589,25 @@ def _derive(ints, fl, buf, zo, oo):
     buf[oo + nx + nf + 2 * n] = (buf[oo + om] - buf[zo + om]) / fl[F_H]
 
 
+@njit(cache=True, inline="always")
+def _evaluate_tabulated(ints, fl, buf, lay, f, fo):
+    """``Z`` (into the scratch's ``Z``) of the tabulated map with the force ``f[fo:]``."""
+    zo, z0, big = lay[0], lay[3], lay[4]
+    nx = ints[I_NX]
+    _mat_vec(fl, ints[O_H], nx, ints[I_NF], f, fo, buf, big)
+    for i in range(nx):
+        buf[big + i] = buf[z0 + i] + buf[big + i]
+    _derive(ints, fl, buf, zo, big)
+
+
 @njit(cache=True)
 def _evaluate(ints, fl, buf, lay, f, fo, tb, bd, pr):
     """``Z`` (into the scratch's ``Z``) of the free map with the force ``f[fo:]``
-    (``bd``, ``pr``: switches of :func:`program_flags`)."""
-    zo, z0, big, wo = lay[0], lay[3], lay[4], lay[8]
+    (``tb``, ``bd``, ``pr``: switches of :func:`program_flags`)."""
     if tb is not None:
-        nx = ints[I_NX]
-        _mat_vec(fl, ints[O_H], nx, ints[I_NF], f, fo, buf, big)
-        for i in range(nx):
-            buf[big + i] = buf[z0 + i] + buf[big + i]
-        _derive(ints, fl, buf, zo, big)
+        _evaluate_tabulated(ints, fl, buf, lay, f, fo)
     if bd is not None:
-        _banded_map(ints, fl, buf, zo, f, fo, big, wo, pr)
+        _banded_map(ints, fl, buf, lay[0], f, fo, lay[4], lay[8], pr)
 
 
 @njit(cache=True)
