@@ -116,77 +116,80 @@ def _block_forces(ints, big, new, cor, inertia, tile):
 
 @njit(cache=True, inline="always")
 def _block_quadratic(fl, fo, m, y, out, s, tile):
-    """``out[t] = y[:, t]^T W y[:, t]`` (``kernels._quadratic`` per arm, in its order)."""
+    """``out[t] = y[:, t] . (W y[:, t])`` (``kernels._quadratic`` per arm, in its order)."""
     out[:tile] = 0.0
     for i in range(m):
         row = fo + i * m
         s[:tile] = 0.0
-        for j in range(i + 1, m):
+        for j in range(m):
             w = fl[row + j]
             column = y[j]
             for t in range(tile):
                 s[t] += w * column[t]
         column = y[i]
-        diagonal = fl[row + i]
         for t in range(tile):
-            out[t] += column[t] * (diagonal * column[t] + 2.0 * s[t])
+            out[t] += column[t] * s[t]
 
 
 @njit(cache=True)
-def _run_tile(ints, fl, mem, counts, x, inputs, steps, data, states, status, taken, sb,
+def _run_tile(ints, fl, mem, counts, x, inputs, steps, rows, data, states, status, taken, sb,
               first, tile, ex, mf, pr):
-    """:func:`run_block` of the arms ``first .. first + tile - 1``."""
+    """:func:`run_block` of the arms ``first .. first + tile - 1``, on the flat arrays of
+    its arguments (offsets, no views: a view per arm and step costs more than its sums)."""
     nx, nu, nf, size = ints[k.I_NX], ints[k.I_NU], ints[k.I_NF], ints[k.I_SIZE]
     nz, maxit, substeps = nx + nu, ints[k.I_MAXIT], ints[k.I_SUBSTEPS]
     m = nz + nf
-    rows = inputs.shape[1]
-    keep = states.shape[1] > 0
-    flows = 2 * nf
+    width = data.size // (x.size // nx * rows)
+    keep = states.size > 0
     wo = ints[k.I_SCRATCH + 8]
     zero = tile * 0
+    memory = mem.size // (x.size // nx)              # memory floats per arm
     zb, z0, big = np.empty((nz, tile)), np.empty((nx, tile)), np.empty((size, tile))
     force, force_old = np.empty((nf, tile)), np.empty((nf, tile))
     trial, new, y = np.empty((nf, tile)), np.empty((nf, tile)), np.empty((m, tile))
-    saved = np.empty((2 * nf, tile))
+    saved = np.empty((2 * nf + k.N_FLOWS, tile))
     limit, cor, inertia, s = np.empty(tile), np.empty(tile), np.empty(tile), np.empty(tile)
     iters = np.zeros(tile, dtype=np.int64)
     active = np.zeros(tile, dtype=np.bool_)
     done = np.zeros(tile, dtype=np.bool_)
     z_finite = np.zeros(tile, dtype=np.bool_)
     forms = np.zeros((3, tile))
-    memory = np.empty((tile, mem.shape[1]))
-    tally = np.empty((tile, 3), dtype=np.int64)
+    tally = np.empty((3, tile), dtype=np.int64)
     xn = np.empty(nx)
     for t in range(tile):
-        a = first + t
+        mo = (first + t) * memory
         for i in range(nf):
-            force[i, t] = mem[a, i]
-            force_old[i, t] = mem[a, nf + i]
+            force[i, t] = mem[mo + i]
+            force_old[i, t] = mem[mo + nf + i]
     for step in range(rows):
         for t in range(tile):
             a = first + t
             if done[t]:
                 continue
-            _record(ints, fl, step, x[a], inputs[a, step], zero, mem[a], data[a, step], zero,
-                    sb, wo, pr)
+            xo = a * nx
+            _record(ints, fl, step, x, xo, inputs, (a * rows + step) * nu, mem,
+                    a * memory + 2 * nf, data, (a * rows + step) * width, sb, wo, pr)
             if keep:
+                so = (a * rows + step) * nx
                 for i in range(nx):
-                    states[a, step, i] = x[a, i]
+                    states[so + i] = x[xo + i]
         if step >= steps:
             continue
         for t in range(tile):
             a = first + t
-            for i in range(mem.shape[1]):
-                memory[t, i] = mem[a, i]
+            fo = a * memory + 2 * nf
+            for i in range(k.N_FLOWS):
+                saved[2 * nf + i, t] = mem[fo + i]
             for i in range(3):
-                tally[t, i] = counts[a, i]
+                tally[i, t] = counts[a, i]
             for i in range(nf):
                 saved[i, t] = force[i, t]
                 saved[nf + i, t] = force_old[i, t]
             for i in range(nx):
-                zb[i, t] = x[a, i]
+                zb[i, t] = x[a * nx + i]
+            uo = (a * rows + step) * nu
             for i in range(nu):
-                zb[nx + i, t] = inputs[a, step, i]
+                zb[nx + i, t] = inputs[uo + i]
         for _ in range(substeps):
             _block_mat(fl, ints[k.O_L], nx, nz, zb, zero, z0, zero, tile)
             tol, gain, om = fl[k.F_TOL], fl[k.F_GAIN], ints[k.I_OMEGA]
@@ -239,25 +242,25 @@ def _run_tile(ints, fl, mem, counts, x, inputs, steps, data, states, status, tak
                 for q in range(count):
                     _block_quadratic(fl, ints[k.O_FORMS] + q * m * m, m, y, forms[q], s, tile)
             for t in range(tile):
-                a = first + t
                 total = 0.0
                 for i in range(nz):
                     sb[i] = zb[i, t]
                     total += zb[i, t] * zb[i, t]
                 z_finite[t] = math.isfinite(total)
-                for i in range(nx):
-                    xn[i] = big[i, t]
                 if done[t]:
                     continue
+                for i in range(nx):
+                    xn[i] = big[i, t]
+                fo = (first + t) * memory + 2 * nf
                 if ex is not None:
                     for i in range(nf):
                         sb[nz + i] = force[i, t]
-                    work = _exponential_work(ints, fl, sb, zero, zero, xn, False)
-                    mem[a, flows + k.FLOW_WORK] += work
-                    _book_forms(ints, mem[a], flows, forms[0, t], forms[1, t], forms[2, t],
-                                0.0, sb, zero, xn)
+                    mem[fo + k.FLOW_WORK] += _exponential_work(ints, fl, sb, zero, zero, xn,
+                                                               False)
+                    _book_forms(ints, mem, fo, forms[0, t], forms[1, t], forms[2, t], 0.0, sb,
+                                zero, xn)
                 if mf is not None:
-                    _midpoint_flows(ints, fl, mem[a], flows, sb, zero, xn, 0.0, wo, pr)
+                    _midpoint_flows(ints, fl, mem, fo, sb, zero, xn, 0.0, wo, pr)
             for i in range(nx):
                 for t in range(tile):
                     zb[i, t] = big[i, t]
@@ -270,25 +273,26 @@ def _run_tile(ints, fl, mem, counts, x, inputs, steps, data, states, status, tak
                 total += zb[i, t] * zb[i, t]
             if math.isfinite(total):
                 for i in range(nx):
-                    x[a, i] = zb[i, t]
+                    x[a * nx + i] = zb[i, t]
                 continue
             # a failed step never happened: the arm keeps its state, memory and counts
-            diverged = counts[a, k.C_UNCONVERGED] > tally[t, k.C_UNCONVERGED] and z_finite[t]
+            diverged = counts[a, k.C_UNCONVERGED] > tally[k.C_UNCONVERGED, t] and z_finite[t]
             status[a] = k.DIVERGED if diverged else k.NON_FINITE
             taken[a] = step
             done[t] = True
-            for i in range(mem.shape[1]):
-                mem[a, i] = memory[t, i]
+            fo = a * memory + 2 * nf
+            for i in range(k.N_FLOWS):
+                mem[fo + i] = saved[2 * nf + i, t]
             for i in range(3):
-                counts[a, i] = tally[t, i]
+                counts[a, i] = tally[i, t]
             for i in range(nf):
                 force[i, t] = saved[i, t]
                 force_old[i, t] = saved[nf + i, t]
     for t in range(tile):
         a = first + t
         for i in range(nf):
-            mem[a, i] = force[i, t]
-            mem[a, nf + i] = force_old[i, t]
+            mem[a * memory + i] = force[i, t]
+            mem[a * memory + nf + i] = force_old[i, t]
         if not done[t]:
             status[a] = k.OK
             taken[a] = min(steps, rows)
@@ -325,7 +329,11 @@ def run_block(ints, fl, mem, counts, x, inputs, steps, data, states, status, tak
     ex, mf, pr : int or None
         The program's switches (``kernels.program_flags``).
     """
-    arms = x.shape[0]
+    arms, rows = x.shape[0], inputs.shape[1]
+    flat_x, flat_mem = x.reshape(-1), mem.reshape(-1)
+    flat_inputs, flat_data, flat_states = inputs.reshape(-1), data.reshape(-1), \
+        states.reshape(-1)
     for first in range(0, arms, ARM_TILE):
-        _run_tile(ints, fl, mem, counts, x, inputs, steps, data, states, status, taken, buf,
-                  first, min(ARM_TILE, arms - first), ex, mf, pr)
+        _run_tile(ints, fl, flat_mem, counts, flat_x, flat_inputs, steps, rows, flat_data,
+                  flat_states, status, taken, buf, first, min(ARM_TILE, arms - first), ex, mf,
+                  pr)

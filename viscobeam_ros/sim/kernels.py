@@ -249,41 +249,35 @@ def _mat_vec(fl, ao, rows, cols, v, vo, out, oo):
 
 
 @njit(cache=True)
-def _quadratic(fl, fo, m, y, yo, so):
-    """``y^T W y`` for a symmetric ``W`` (``m x m`` at ``fl[fo]``) from one triangle:
-    ``sum_i y_i (W_ii y_i + 2 s_i)``, ``s_i = sum_{j>i} W_ij y_j`` summed in the order of
-    ``j`` (into ``y[so:so+m]``, scratch; four rows at a time), half the products of
-    ``y . (W y)``."""
+def _quadratic(fl, fo, m, y, yo):
+    """``y^T W y`` (``W``: ``m x m`` at ``fl[fo]``) as ``y . (W y)`` like the reference,
+    each row's sum in the order of ``j``, four rows at a time.  (Not from one triangle of
+    the symmetric ``W``: a held arm's forms cancel terms of its absolute angle, and the
+    halved sum left 20 times the rounding in its energy balance.)"""
+    total = 0.0
     i = 0
     while i + 4 <= m:
         r0 = fo + i * m
         r1, r2, r3 = r0 + m, r0 + 2 * m, r0 + 3 * m
-        y1, y2, y3 = y[yo + i + 1], y[yo + i + 2], y[yo + i + 3]
         s0 = s1 = s2 = s3 = 0.0
-        s0 += fl[r0 + i + 1] * y1             # the triangle's corner, in the order of j
-        s0 += fl[r0 + i + 2] * y2
-        s1 += fl[r1 + i + 2] * y2
-        s0 += fl[r0 + i + 3] * y3
-        s1 += fl[r1 + i + 3] * y3
-        s2 += fl[r2 + i + 3] * y3
-        for j in range(i + 4, m):
+        for j in range(m):
             yj = y[yo + j]
             s0 += fl[r0 + j] * yj
             s1 += fl[r1 + j] * yj
             s2 += fl[r2 + j] * yj
             s3 += fl[r3 + j] * yj
-        y[so + i], y[so + i + 1], y[so + i + 2], y[so + i + 3] = s0, s1, s2, s3
+        total += y[yo + i] * s0
+        total += y[yo + i + 1] * s1
+        total += y[yo + i + 2] * s2
+        total += y[yo + i + 3] * s3
         i += 4
     while i < m:
         row = fo + i * m
         s = 0.0
-        for j in range(i + 1, m):
+        for j in range(m):
             s += fl[row + j] * y[yo + j]
-        y[so + i] = s
+        total += y[yo + i] * s
         i += 1
-    total = 0.0
-    for i in range(m):
-        total += y[yo + i] * (fl[fo + i * m + i] * y[yo + i] + 2.0 * y[so + i])
     return total
 
 
@@ -488,11 +482,11 @@ def _exponential_flows(ints, fl, mem, fo, buf, zo, fi, x_new, friction, locked, 
     _flow_vector(ints, buf, zo, mem, fi, friction, locked, y)
     mem[fo + FLOW_WORK] += _exponential_work(ints, fl, buf, zo, y, x_new, locked)
     forms = ints[O_FORMS_HELD] if locked else ints[O_FORMS]
-    dissipated = _quadratic(fl, forms, m, buf, y, y + m)
+    dissipated = _quadratic(fl, forms, m, buf, y)
     joint = part = 0.0
     if ints[I_EXTENDED]:
-        joint = _quadratic(fl, forms + m * m, m, buf, y, y + m)
-        part = _quadratic(fl, forms + 2 * m * m, m, buf, y, y + m)
+        joint = _quadratic(fl, forms + m * m, m, buf, y)
+        part = _quadratic(fl, forms + 2 * m * m, m, buf, y)
     _book_forms(ints, mem, fo, dissipated, joint, part, friction, buf, zo, x_new)
 
 
@@ -813,29 +807,25 @@ def advance(ints, fl, mem, counts, x, u, out, buf, fr, tb, bd, ex, mf, pr):
 
 
 @njit(cache=True)
-def _record(ints, fl, step, x, inputs, k, mem, out, row, buf, wo, pr):
-    """Row ``k`` of a recorded run into ``out[row:]`` (sim/simulator.py RESULT_COLUMNS,
-    motor side last)."""
+def _record(ints, fl, step, x, xo, inputs, u, mem, fo, out, row, buf, wo, pr):
+    """The recorded row of step ``step`` into ``out[row:]`` (sim/simulator.py
+    RESULT_COLUMNS, motor side last) from the state ``x[xo:]``, the input ``inputs[u:]``
+    and the energy flows ``mem[fo:]``; ``buf[wo:]``: 3n floats of scratch."""
     current = ints[I_CURRENT]
-    flows = 2 * ints[I_NF]
-    nu = ints[I_NU]
-    u = k * nu
-    data = out[row:]
-    data[0] = step * fl[F_DT]
-    data[1] = x[ints[I_THETA]]
-    data[2] = x[ints[I_OMEGA]]
-    data[3] = x[ints[I_TIP]]
-    data[4] = x[0] if current else 0.0
-    data[5] = inputs[u] if current else 0.0
-    data[6] = inputs[u + 1] if current else 0.0
-    start = u * 0                      # the state's offset: a run-time 0 (I_SCRATCH)
-    data[7] = hub_torque(ints, fl, x, start, inputs, u, buf, wo, pr)
-    data[8] = energy(ints, fl, x, start, buf, wo)
-    data[9] = mem[flows + FLOW_WORK]
-    data[10] = mem[flows + FLOW_DISSIPATED]
+    out[row] = step * fl[F_DT]
+    out[row + 1] = x[xo + ints[I_THETA]]
+    out[row + 2] = x[xo + ints[I_OMEGA]]
+    out[row + 3] = x[xo + ints[I_TIP]]
+    out[row + 4] = x[xo] if current else 0.0
+    out[row + 5] = inputs[u] if current else 0.0
+    out[row + 6] = inputs[u + 1] if current else 0.0
+    out[row + 7] = hub_torque(ints, fl, x, xo, inputs, u, buf, wo, pr)
+    out[row + 8] = energy(ints, fl, x, xo, buf, wo)
+    out[row + 9] = mem[fo + FLOW_WORK]
+    out[row + 10] = mem[fo + FLOW_DISSIPATED]
     if ints[I_FLEXIBLE]:
-        data[11] = x[ints[I_MOTOR_ANGLE]]
-        data[12] = x[ints[I_MOTOR_RATE]]
+        out[row + 11] = x[xo + ints[I_MOTOR_ANGLE]]
+        out[row + 12] = x[xo + ints[I_MOTOR_RATE]]
 
 
 @njit(cache=True)
@@ -849,7 +839,8 @@ def _run(ints, fl, mem, counts, x, inputs, steps, first, data, states, buf, fr, 
     keep = states.size > 0
     x_new = np.empty(nx)
     for k in range(rows):
-        _record(ints, fl, first + k, x, inputs, k, mem, data, k * width, buf, lay[8], pr)
+        _record(ints, fl, first + k, x, lay[0], inputs, k * nu, mem, 2 * ints[I_NF], data,
+                k * width, buf, lay[8], pr)
         if keep:
             for i in range(nx):
                 states[k * nx + i] = x[i]

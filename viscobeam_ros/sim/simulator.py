@@ -608,12 +608,12 @@ def _shared_blocks(groups: dict[tuple, list]) -> list[list]:
 
 def _batch_arm(item, signal: InputSignal, dt: float, integrator: str, substeps: int,
                shared: dict) -> Simulator:
-    """An arm's simulator; arms of equal parameters and drive share the step program."""
+    """An arm's simulator; arms of equal parameters and drive share the step program (and
+    the system: an equal parameter set is not built again)."""
     system = item if isinstance(item, ArmSystem) else None
     key = None
     if system is None:
         key = (item, signal.drive)
-        system = ArmSystem(item, signal.drive)
     elif isinstance(system.params, ArmParameters):
         key = (system.params, system.drive)
     try:
@@ -621,6 +621,8 @@ def _batch_arm(item, signal: InputSignal, dt: float, integrator: str, substeps: 
     except TypeError:               # parameters that cannot be compared by hash
         key, prototype = None, None
     if prototype is None:
+        if system is None:
+            system = ArmSystem(item, signal.drive)
         sim = Simulator(system, dt, integrator, substeps, track_energy=True)
         if key is not None:
             shared[key] = sim
