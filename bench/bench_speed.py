@@ -23,7 +23,6 @@ import contextlib
 import json
 import math
 import os
-import resource
 import shutil
 import subprocess
 import sys
@@ -70,11 +69,26 @@ print(json.dumps({"times": times, "status": status}))
 """
 
 
+def _git(*args: str) -> str:
+    return subprocess.run(["git", *args], cwd=common.REPO_ROOT, capture_output=True,
+                          text=True, check=True).stdout.strip()
+
+
+def base_commit() -> str:
+    """The issue's "today's": main just before the compiled core (``sim/kernels.py``)
+    arrived -- the first parent of main's first commit with it, once main has it; before
+    that, the branch's base (``git merge-base HEAD main``)."""
+    arrivals = _git("rev-list", "--first-parent", "--reverse", "main", "--",
+                    "viscobeam_ros/sim/kernels.py").split()
+    if arrivals:
+        return _git("rev-parse", f"{arrivals[0]}^1")
+    return _git("merge-base", "HEAD", "main")
+
+
 @contextlib.contextmanager
 def base_tree():
-    """The package tree of the branch's base commit (main when the branch started)."""
-    commit = subprocess.run(["git", "merge-base", "HEAD", "main"], cwd=common.REPO_ROOT,
-                            capture_output=True, text=True, check=True).stdout.strip()
+    """The package tree of :func:`base_commit`."""
+    commit = base_commit()
     directory = Path(tempfile.mkdtemp(prefix="viscobeam-main-"))
     try:
         archive = subprocess.run(["git", "archive", commit], cwd=common.REPO_ROOT,
@@ -198,24 +212,37 @@ def batch(arms: int) -> dict:
     return rows
 
 
+#: ``viscobeam ARGV`` in a child that reports its own peak resident memory: the kernel's
+#: ``VmHWM`` of the process after its exec (``ru_maxrss`` would carry the high-water mark
+#: of the parent it was spawned from -- this benchmark's process, gigabytes after the
+#: batch runs).
+_PEAK = r"""
+import json, sys
+from viscobeam_ros.cli.main import main
+status = main(json.loads(sys.argv[1]))
+with open("/proc/self/status") as f:
+    peak = [int(line.split()[1]) * 1024 for line in f if line.startswith("VmHWM")][0]
+print(json.dumps({"status": status, "peak": peak}))
+"""
+
+
 def stream_memory(steps: int) -> tuple[float, float, float]:
     """Peak RSS (bytes) and wall time of ``viscobeam simulate`` of ``steps`` steps with
     ``--output`` in a child process, and the CSV's size."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run.csv"
-        argv = [sys.executable, "-m", "viscobeam_ros.cli.main", "simulate", *PULSE,
-                "--duration", f"{steps * 1e-3:g}", "--output", str(out)]
+        argv = ["simulate", *PULSE, "--duration", f"{steps * 1e-3:g}", "--output", str(out)]
         start = time.perf_counter()
-        subprocess.run(argv, env=_env(common.REPO_ROOT), capture_output=True, check=True,
-                       timeout=7200)
+        run = subprocess.run([sys.executable, "-c", _PEAK, json.dumps(argv)],
+                             env=_env(common.REPO_ROOT), capture_output=True, text=True,
+                             check=True, timeout=7200)
         wall = time.perf_counter() - start
         size = out.stat().st_size
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024
-    return peak, wall, size
+    return json.loads(run.stdout.splitlines()[-1])["peak"], wall, size
 
 
 _JIT = r"""
-import json, time
+import json, sys, time
 start = time.perf_counter()
 from viscobeam_ros.model.parameters import ArmParameters
 from viscobeam_ros.model.system import ArmSystem
@@ -223,24 +250,32 @@ from viscobeam_ros.sim.signals import TorquePulse
 from viscobeam_ros.sim.simulator import Simulator, simulate
 imported = time.perf_counter()
 system = ArmSystem(ArmParameters(), "torque")
-simulate(system, TorquePulse(0.55, 2.0), 0.01, 1e-3)
-ran = time.perf_counter()
-Simulator(system, 1e-3).step([0.1])
-stepped = time.perf_counter()
-print(json.dumps({"import": imported - start, "run": ran - imported, "step": stepped - ran}))
+times = {"import": imported - start}
+for first in sys.argv[1].split(","):
+    begin = time.perf_counter()
+    if first == "step":                 # the node's kernel (Simulator.warm_up)
+        Simulator(system, 1e-3).step([0.1])
+    else:                               # the recorded loop (viscobeam simulate)
+        simulate(system, TorquePulse(0.55, 2.0), 0.01, 1e-3)
+    times[first] = time.perf_counter() - begin
+print(json.dumps(times))
 """
 
 
 def jit_times() -> dict:
-    """First-call times of the recorded loop and of the single step, with an empty cache
-    (compiling) and with the cache of the first process (loading)."""
-    with tempfile.TemporaryDirectory() as cache:
-        env = _env(common.REPO_ROOT, NUMBA_CACHE_DIR=cache)
-        result = {}
-        for label in ("cold", "warm"):
-            out = subprocess.run([sys.executable, "-c", _JIT], env=env, capture_output=True,
-                                 text=True, check=True, timeout=1800)
-            result[label] = json.loads(out.stdout.splitlines()[-1])
+    """First-call times of the single step (the node's kernel) and then the recorded loop,
+    with an empty cache (compiling) and with the cache of the first process (loading); and
+    the recorded loop alone with an empty cache (a first ``viscobeam simulate``)."""
+    result = {}
+    for label, order in (("cold", "step,run"), ("warm", "step,run"), ("cold, run alone", "run")):
+        if label != "warm":
+            cache = tempfile.mkdtemp(prefix="viscobeam-numba-")
+        out = subprocess.run([sys.executable, "-c", _JIT, order],
+                             env=_env(common.REPO_ROOT, NUMBA_CACHE_DIR=cache),
+                             capture_output=True, text=True, check=True, timeout=1800)
+        result[label] = json.loads(out.stdout.splitlines()[-1])
+        if label != "cold":
+            shutil.rmtree(cache, ignore_errors=True)
     return result
 
 
@@ -356,7 +391,8 @@ def run(quick: bool = False) -> str:
 
     rtf8 = e2e[8]["branch"]
     lines += [
-        f"Base commit for \"today's\": `{commit}` (`git merge-base HEAD main`), its tree "
+        f"Base commit for \"today's\": `{commit}` (main just before the compiled core "
+        "arrived: `bench_speed.base_commit`), its tree "
         "unpacked by `git archive` and run with `PYTHONPATH` on it, in the same venv. "
         "End to end = `cli.main.main(argv)` of `viscobeam simulate --torque-pulse 0.55,2` "
         "in a fresh process after one 10 ms warm-up call (the process start and the JIT "
@@ -414,8 +450,11 @@ def run(quick: bool = False) -> str:
               f", cold {verdict(startup['cold'] <= TARGET_NODE_START)}).", "",
               "JIT (numba `cache=True`; an empty `NUMBA_CACHE_DIR`, then the same cache in a "
               "second process): " + "; ".join(
-                  f"{label}: import {t['import']:.2f} s, first recorded run {t['run']:.2f} s, "
-                  f"first single step {t['step']:.2f} s" for label, t in jit.items()) + ".",
+                  f"{label}: import {t['import']:.2f} s"
+                  + (f", first single step {t['step']:.2f} s" if "step" in t else "")
+                  + (f", then first recorded run {t['run']:.2f} s" if "step" in t else
+                     f", first recorded run {t['run']:.2f} s")
+                  for label, t in jit.items()) + ".",
               "",
               "Compiled step at n <= 64 (recorded loop, us per step; torque drive):", "",
               common.table(("n", "exponential (dense)", "midpoint (dense)",
