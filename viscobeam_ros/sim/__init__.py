@@ -3,5 +3,5 @@
 Public API: :mod:`.signals` (``TorquePulse``, ``VoltageSquare``, ``VoltageTable``,
 ``SpinUpProfile``), :func:`.integrators.make_stepper`, :class:`.simulator.Simulator` and
 :func:`.simulator.simulate` (``simulate_stream``, ``simulate_batch``); the compiled core is
-:mod:`.kernels`.  Integrators: docs/model.md.
+:mod:`.kernels` (arms that share a step program: :mod:`.block`).  Integrators: docs/model.md.
 """
