@@ -248,37 +248,14 @@ def _mat_vec(fl, ao, rows, cols, v, vo, out, oo):
         i += 1
 
 
-@njit(cache=True)
-def _quadratic(fl, fo, m, y, yo):
-    """``y^T W y`` (``W``: ``m x m`` at ``fl[fo]``) as ``y . (W y)`` like the reference,
-    each row's sum in the order of ``j``, four rows at a time.  (Not from one triangle of
-    the symmetric ``W``: a held arm's forms cancel terms of its absolute angle, and the
-    halved sum left 20 times the rounding in its energy balance.)"""
-    total = 0.0
-    i = 0
-    while i + 4 <= m:
-        r0 = fo + i * m
-        r1, r2, r3 = r0 + m, r0 + 2 * m, r0 + 3 * m
-        s0 = s1 = s2 = s3 = 0.0
-        for j in range(m):
-            yj = y[yo + j]
-            s0 += fl[r0 + j] * yj
-            s1 += fl[r1 + j] * yj
-            s2 += fl[r2 + j] * yj
-            s3 += fl[r3 + j] * yj
-        total += y[yo + i] * s0
-        total += y[yo + i + 1] * s1
-        total += y[yo + i + 2] * s2
-        total += y[yo + i + 3] * s3
-        i += 4
-    while i < m:
-        row = fo + i * m
-        s = 0.0
-        for j in range(m):
-            s += fl[row + j] * y[yo + j]
-        total += y[yo + i] * s
-        i += 1
-    return total
+@njit(cache=True, inline="always")
+def _quadratic(fl, fo, m, y, yo, so):
+    """``y^T W y`` (``W``: ``m x m`` at ``fl[fo]``) as ``y . (W y)`` like the reference, ``W y``
+    by :func:`_mat_vec` into ``y[so:so+m]`` (scratch).  (Not from one triangle of the
+    symmetric ``W``: a held arm's forms cancel terms of its absolute angle, and the halved
+    sum left 20 times the rounding in its energy balance.)"""
+    _mat_vec(fl, fo, m, m, y, yo, y, so)
+    return _dot(y, yo, y, so, m)
 
 
 # -- the model's quantities (the same formulas as model/system.py) -------------------------
@@ -482,11 +459,11 @@ def _exponential_flows(ints, fl, mem, fo, buf, zo, fi, x_new, friction, locked, 
     _flow_vector(ints, buf, zo, mem, fi, friction, locked, y)
     mem[fo + FLOW_WORK] += _exponential_work(ints, fl, buf, zo, y, x_new, locked)
     forms = ints[O_FORMS_HELD] if locked else ints[O_FORMS]
-    dissipated = _quadratic(fl, forms, m, buf, y)
+    dissipated = _quadratic(fl, forms, m, buf, y, y + m)
     joint = part = 0.0
     if ints[I_EXTENDED]:
-        joint = _quadratic(fl, forms + m * m, m, buf, y)
-        part = _quadratic(fl, forms + 2 * m * m, m, buf, y)
+        joint = _quadratic(fl, forms + m * m, m, buf, y, y + m)
+        part = _quadratic(fl, forms + 2 * m * m, m, buf, y, y + m)
     _book_forms(ints, mem, fo, dissipated, joint, part, friction, buf, zo, x_new)
 
 
