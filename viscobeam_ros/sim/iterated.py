@@ -38,6 +38,10 @@ class _IteratedStepper(_Rollback):
                  max_iterations: int = DEFAULT_MAX_ITERATIONS, solver: str = "auto",
                  engine: str = DEFAULT_ENGINE) -> None:
         dt, substeps = _check_step(dt, substeps)
+        if engine not in ENGINES:
+            raise ValueError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
+        #: ``"compiled"`` (the step program in sim/kernels.py) or ``"numpy"`` (the reference).
+        self.engine = engine
         self.system = system
         self.dt = dt
         self.substeps = substeps
@@ -67,10 +71,6 @@ class _IteratedStepper(_Rollback):
         self._z = np.empty(step_map.nx + step_map.nu)
         self._omega = system.layout.omega
         self.flows: EnergyFlows | None = None
-        if engine not in ENGINES:
-            raise ValueError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
-        #: ``"compiled"`` (the step program in sim/kernels.py) or ``"numpy"`` (the reference).
-        self.engine = engine
         self._compiled: _CompiledState | None = None
         if engine == "compiled":
             self._compiled = _CompiledState(self)

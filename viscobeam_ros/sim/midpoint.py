@@ -14,6 +14,13 @@ from ..model.system import ArmSystem
 from .iterated import _IteratedStepper
 from .stepping import DENSE_SOLVER_MAX_SEGMENTS, _StepMap
 
+#: Beam size up to which the compiled midpoint step runs the tabulated (dense) map: beyond it
+#: the banded solve is faster (recorded step, us: n = 8 dense 1.23 / banded 1.38, n = 16
+#: 2.33 / 2.13, n = 64 19.7 / 6.5; docs/benchmarks.md, "Speed of the compiled core").  The
+#: numpy reference keeps :data:`DENSE_SOLVER_MAX_SEGMENTS` (its call overhead moves the
+#: crossover to n = 64).
+COMPILED_DENSE_MAX_SEGMENTS = 12
+
 
 class _MidpointMap(_StepMap):
     """One midpoint step as a linear map of ``z = [x_k, u_k]`` and the nonlinear force ``F``.
@@ -154,12 +161,15 @@ class ImplicitMidpoint(_IteratedStepper):
         Iterations after which a step is taken as is and counted in
         :attr:`stats.unconverged <StepStatistics.unconverged>`.
     solver : {"auto", "dense", "banded"}, optional
-        How the linear map is evaluated (same results to rounding; ``auto`` picks by ``n``).
+        How the linear map is evaluated (same results to rounding; ``auto`` picks by ``n``
+        and the engine: :data:`COMPILED_DENSE_MAX_SEGMENTS`, :data:`DENSE_SOLVER_MAX_SEGMENTS`).
     """
 
     name = "midpoint"
 
     def _build(self, system: ArmSystem, h: float, solver: str) -> tuple[_StepMap, str]:
         if solver == "auto":
-            solver = "dense" if system.beam.n <= DENSE_SOLVER_MAX_SEGMENTS else "banded"
+            largest = (COMPILED_DENSE_MAX_SEGMENTS if self.engine == "compiled"
+                       else DENSE_SOLVER_MAX_SEGMENTS)
+            solver = "dense" if system.beam.n <= largest else "banded"
         return _MidpointMap(system, h), solver
