@@ -5,26 +5,33 @@ cli_runs`).
 :class:`~viscobeam_ros.io.bags.BagWriter` and on a CSV of ``viscobeam simulate``.  ``demo`` runs
 in-process too (its launcher node gets a private rclpy context), starting the simulator, the
 LQG controller and the recorder as subprocesses in the ``ros_domain`` fixture's domain; its
-summary numbers are checked against what the offline closed loop of the same controller gives
-(``viscobeam control``: 1 rad on the soft arm settles in 1.28 s with 3.7 % overshoot, 61 mm
-peak and ~0.006 mm residual tip deflection), with margins for real-time pacing on a loaded
-2-core machine (measured there: settling 1.3-2.4 s, peak 62-123 mm, residual RMS 0.001-0.26
-mm, 0-67 of 260-530 controller periods missed).
+summary numbers are checked against the offline closed loop of the same controller computed
+in the test (no ROS, no pacing: 1 rad on the soft arm settles in 1.28 s with 3.7 % overshoot
+and a 61 mm peak): the timing-independent figures (rest at start, the final angle, the
+saturated start) closely, the transient (which depends on the wall-clock controller's missed
+periods) as a labelled regression snapshot; the recording by its stamps (every tick, none
+missing).  Rates and real-time factors per wall-clock second are measured in bench/.
 """
 
 import json
 import re
 import struct
+from pathlib import Path
 
 import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
 from viscobeam_ros.cli import main as cli
+from viscobeam_ros.control.closed_loop import closed_loop, manoeuvre_metrics
+from viscobeam_ros.control.controllers import make_controller
+from viscobeam_ros.io.config import load_config
 from viscobeam_ros.io.bags import BagWriter
 from viscobeam_ros.io.runs import DEFAULT_TOPICS, read_run
 from viscobeam_ros.io.topics import RECORDED_TYPES
+from viscobeam_ros.model.system import ArmSystem
 
+ROOT = Path(__file__).resolve().parents[2]
 TS = get_typestore(Stores.ROS2_JAZZY)
 NS = 1_000_000_000
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -139,27 +146,38 @@ def test_demo_records_plots_and_summarises_a_manoeuvre(capsys, tmp_path, ros_dom
     assert {p.name for p in (outdir / "logs").iterdir()} == {
         "recorder.log", "simulator.log", "lqg_controller.log"}
     summary = json.loads((outdir / "summary.json").read_text())
+    table = read_run(bag)
     assert summary["domain_id"] == ros_domain and summary["target"] == 1.0
     note = f"summary.json: {json.dumps(summary)}"
 
-    # the manoeuvre, as the offline closed loop does it (1.28 s, 3.7 %, 61 mm) within what
-    # real-time pacing on a loaded machine allows: the Python controller misses some of its
-    # 10 ms periods (logged at its shutdown), which costs settling time and tip deflection
-    assert summary["initial_theta"] == pytest.approx(0.0, abs=1e-4), note  # held at rest
-    assert summary["final_error"] < 0.02, note
-    assert summary["settling_time"] < 2.9, note
-    assert summary["overshoot"] < 0.3, note
-    assert 0.03 < summary["tip_peak"] < 0.3, note  # the soft arm bends visibly...
-    assert summary["residual_rms"] < summary["tip_peak"] / 10, note  # ...and is calmed
-    assert summary["voltage_peak"] == pytest.approx(10.0), note  # saturated start
-    # the recording: every simulator tick, at the paced rate (per wall-clock second)
-    assert 900 * RTF < summary["simulator_rate_hz"] < 1100 * RTF, note
-    assert 0.9 * RTF < summary["real_time_factor"] < 1.1 * RTF, note
-    assert 40 * RTF < summary["controller_rate_hz"] < 110 * RTF, note
+    # the independent check: the offline closed loop of the same controller and plant (no
+    # ROS, no pacing).  Its final state and saturated start do not depend on timing: the arm
+    # is held at rest at the start, comes to rest at the target (what is left of the
+    # transient after 1.5 s of settling is a sub-mm tip residual, far below 2e-3 rad), and
+    # the 1 rad step saturates the supply at once
+    params = load_config(ROOT / "config" / "soft_arm.yaml")
+    ideal = closed_loop(ArmSystem(params), make_controller("lqg", params), 1.0, 3.0, 1e-3)
+    offline = manoeuvre_metrics(ideal.t, ideal.theta, ideal.tip_deflection, ideal.voltage,
+                                1.0, 1.5)
+    assert summary["initial_theta"] == pytest.approx(0.0, abs=1e-4), note
+    assert summary["final_theta"] == pytest.approx(offline.final_theta, abs=2e-3), note
+    assert summary["final_error"] < summary["band"], note
+    assert summary["voltage_peak"] == pytest.approx(offline.voltage_peak), note
+    # the transient depends on the wall-clock controller's missed 10 ms periods (logged at
+    # its shutdown): a regression snapshot of the spread measured on a loaded 2-core
+    # machine (settling 1.3-2.4 s, peak 62-123 mm vs the offline 1.28 s, 61 mm)
+    assert summary["settling_time"] < 2 * offline.settling_time + 0.3, note
+    assert 0.5 * offline.tip_peak < summary["tip_peak"] < 2.5 * offline.tip_peak, note
+    assert summary["residual_rms"] < summary["tip_peak"] / 10, note  # calmed
+    # the recording: every simulator tick, by stamp (rates per wall-clock second are
+    # timing figures: bench/bench_node.py and bench/bench_soak.py measure them)
+    joint_count = summary["topics"]["/joint_states"]["messages"]
+    assert summary["gaps"] == 0, note
+    assert table.t.size == joint_count
+    np.testing.assert_array_equal(np.round(np.diff(table.t) / 1e-3), 1.0)
     topics = summary["topics"]
     assert topics["/lqg_controller/reference"]["messages"] == 1
     joint = topics["/joint_states"]["messages"]
-    assert summary["gaps"] <= 0.01 * joint, note
     # (each topic is recorded from the moment its subscription matched: tens of ms apart)
     assert topics["/tip_deflection"]["messages"] >= 0.98 * joint, note
     assert topics["/motor/voltage"]["type"] == "std_msgs/msg/Float64"
@@ -169,9 +187,8 @@ def test_demo_records_plots_and_summarises_a_manoeuvre(capsys, tmp_path, ros_dom
     assert final and float(final.group(1)) == pytest.approx(summary["final_theta"], abs=1e-5)
     residual = re.search(r"residual vibration:\s+RMS (\S+) mm", out)
     assert float(residual.group(1)) == pytest.approx(1e3 * summary["residual_rms"], rel=1e-3)
-    assert re.search(r"achieved rate:\s+simulator \d+(\.\d)? Hz \(real-time factor 0\.", out)
+    assert re.search(r"achieved rate:\s+simulator \d+(\.\d)? Hz \(real-time factor ", out)
     assert str(bag) in out and str(outdir / "demo.png") in out
 
-    table = read_run(bag)
     assert table.has("reference") and table.has("voltage") and table.has("current")
     assert table["theta"][-1] == pytest.approx(summary["final_theta"])

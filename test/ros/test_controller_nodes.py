@@ -7,7 +7,8 @@ command (``lockstep``), the controller answering every measurement set on its gr
 process records ``joint_states`` and ``beam/deflection`` by stamp (:mod:`lockstep_runs`).
 Nothing depends on wall-clock timing: the ROS run equals the offline
 :func:`~viscobeam_ros.control.closed_loop.closed_loop` sample for sample.  In-process tests
-(private ``Context``) cover the exact-time pairing, stale measurements and bad parameters;
+(private ``Context``) cover the exact-time pairing, stale measurements (on /clock time) and
+bad parameters;
 subprocess tests cover the exit status.
 """
 
@@ -30,6 +31,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
+from builtin_interfaces.msg import Time
+from rosgraph_msgs.msg import Clock as RosClock
 from std_msgs.msg import Float64
 
 from viscobeam_ros.control.closed_loop import closed_loop
@@ -215,37 +218,94 @@ def test_controller_never_pairs_different_stamps(ros_context):
         node.destroy_node()
 
 
+def _set_clock(executor, probe, node, ns: int) -> None:
+    """Publish /clock = ``ns`` until the node's (simulated) clock reads it."""
+    def arrived():
+        return node.get_clock().now().nanoseconds == ns
+    for _ in range(int(START_TIMEOUT / 0.2)):
+        probe.clock.publish(RosClock(clock=Time(sec=ns // 1_000_000_000,
+                                                nanosec=ns % 1_000_000_000)))
+        deadline = time.monotonic() + 0.2
+        while not arrived() and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.01)
+        if arrived():
+            return
+    raise AssertionError(f"/clock {ns} ns never reached the controller")
+
+
 @pytest.mark.parametrize("kind", CONTROLLERS)
 def test_stale_measurement_publishes_zero_volts(ros_context, kind):
+    """On simulation time (``use_sim_time``, /clock from the test): a measurement is stale
+    exactly when the node's clock is more than ``stale_timeout`` past its arrival; each
+    timer period is released by one /clock step and awaited by the node's counters, so the
+    test depends on stamps and sequence only, never on the wall clock."""
     stale_timeout = 0.1
-    node = ControllerNode(kind, context=ros_context, parameter_overrides=[
-        Parameter("stale_timeout", value=stale_timeout),
-        Parameter("config_file", value=str(SOFT_ARM))] if kind == "lqg" else [
-        Parameter("stale_timeout", value=stale_timeout)])
+    overrides = [Parameter("stale_timeout", value=stale_timeout),
+                 Parameter("use_sim_time", value=True)]
+    if kind == "lqg":
+        overrides.append(Parameter("config_file", value=str(SOFT_ARM)))
+    node = ControllerNode(kind, context=ros_context, parameter_overrides=overrides)
     probe = Probe(kind, context=ros_context)
+    probe.clock = probe.create_publisher(RosClock, "/clock", 10)
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
     executor.add_node(probe)
+    period = round(node.controller.period * 1e9)
+
+    def periods() -> int:  # timer callbacks so far (each counts one of these)
+        return node.samples + node.stale_samples + node.skipped_samples
+
+    def release(ns: int) -> None:
+        """Advance the clock to ``ns`` (one timer period) and wait for its callback."""
+        before = periods()
+        _set_clock(executor, probe, node, ns)
+        _spin_until(executor, lambda: periods() > before, START_TIMEOUT, f"period at {ns}")
+
+    def fresh(ns: int) -> None:
+        """A measurement set stamped ``ns`` at clock ``ns``, used by the period after it."""
+        probe.measure(0.0, joint_ns=ns, tip_ns=ns)
+        _spin_until(executor, lambda: node._newest is not None and node._newest[0] == ns,
+                    START_TIMEOUT, f"the set stamped {ns}")
+        samples = node.samples
+        release(ns + period)
+        assert node.samples == samples + 1 and not node.stale
+        assert node._command > 1.0  # 0.5 rad short of the reference: positive
+        heard(node._command)
+
+    def heard(volts: float) -> None:  # the newest voltage on motor/voltage (one stream)
+        _spin_until(executor, lambda: probe.voltages and probe.voltages[-1][1] == volts,
+                    START_TIMEOUT, f"{volts} V on motor/voltage")
+
     try:
+        _set_clock(executor, probe, node, period)
         _spin_until(executor, lambda: probe.reference.get_subscription_count() > 0
-                    and len(probe.voltages) > 0, START_TIMEOUT, "discovery")
-        # fresh measurements, 0.5 rad short of the reference: a positive voltage
-        _spin_for(executor, 0.2, lambda: probe.measure(0.0))
+                    and probe.joint.get_subscription_count() > 0
+                    and probe.tip.get_subscription_count() > 0, START_TIMEOUT, "discovery")
         probe.reference.publish(Float64(data=0.5))
-        _spin_for(executor, 0.3, lambda: probe.measure(0.0))
-        assert node.reference == 0.5
-        assert not node.stale
-        assert probe.voltages[-1][1] > 1.0
-        # silence: after stale_timeout only 0 V
-        silent = time.monotonic()
-        _spin_for(executor, 0.4)
-        assert node.stale
-        late = [v for t, v in probe.voltages if t > silent + stale_timeout + 0.05]
-        assert late and all(v == 0.0 for v in late), late
+        _spin_until(executor, lambda: node.reference == 0.5, START_TIMEOUT, "the reference")
+        t = 2 * period
+        _set_clock(executor, probe, node, t)
+        for _ in range(5):
+            fresh(t)
+            t += period
+        # silence after the set that arrived at t - period (the clock is at t): held
+        # (skipped) while its age is at most stale_timeout, 0 V every period after that
+        last = t - period
+        ages = []
+        for _ in range(15):
+            t += period
+            stale, skipped = node.stale_samples, node.skipped_samples
+            release(t)
+            ages.append(t - last)
+            if t - last > stale_timeout * 1e9:
+                assert node.stale and node.stale_samples == stale + 1, t - last
+                heard(0.0)
+            else:
+                assert not node.stale and node.skipped_samples == skipped + 1, t - last
+        assert sum(age > stale_timeout * 1e9 for age in ages) == 6  # 110 .. 160 ms
         # measurements back: the controller resumes (reset at the measured angle)
-        _spin_for(executor, 0.3, lambda: probe.measure(0.0))
-        assert not node.stale
-        assert probe.voltages[-1][1] > 1.0
+        _set_clock(executor, probe, node, t)
+        fresh(t)
     finally:
         executor.shutdown()
         probe.destroy_node()

@@ -300,7 +300,6 @@ def test_outputs_of_one_tick_share_one_stamp_and_advance_by_dt(make_sim):
         assert probe.call("step").success
     assert probe.spin_until(lambda: all(len(probe.msgs[t]) >= n_steps
                                         for t in {**STAMPED, **UNSTAMPED}))
-    probe.spin_for(0.1)
     expected = [(k0 + j) * DT_NS for j in range(1, n_steps + 1)]  # origin 0 with /clock
     for topic in STAMPED:
         assert [stamp_of(m) for m in probe.msgs[topic]] == expected, topic
@@ -330,10 +329,13 @@ def test_outputs_of_one_tick_share_one_stamp_and_advance_by_dt(make_sim):
     r, theta = ArmParameters().beam.hub_radius, x[lay.theta]
     assert marker.points[0].x == pytest.approx(r * math.cos(theta))
     assert marker.points[0].y == pytest.approx(r * math.sin(theta))
-    # paused: nothing more is published
+    # paused: nothing more is published but the next ~/step (each publisher delivers in
+    # order: once its message is in, nothing between can still come)
     probe.clear()
-    probe.spin_for(0.1)
-    assert not probe.msgs["joint_states"]
+    assert probe.call("step").success
+    assert probe.spin_until(lambda: all(probe.msgs[t] for t in STAMPED))
+    for topic in STAMPED:
+        assert [stamp_of(m) for m in probe.msgs[topic]] == [(k0 + n_steps + 1) * DT_NS], topic
 
 
 def test_unpaced_sim_time_is_ticks_times_dt(make_sim):
@@ -416,10 +418,14 @@ def test_watchdog_drops_the_voltage_after_the_timeout(make_sim):
 def test_non_finite_commands_are_rejected_and_huge_ones_clipped(make_sim, capfd):
     node, probe = make_sim(start_paused=True, voltage_limit=4.0, disturbance_limit=0.5)
     probe.warm_up(["joint_states"])
-    for bad in (math.nan, math.inf, -math.inf):
-        probe.voltage.publish(Float64(data=bad))
-        probe.disturbance.publish(Float64(data=bad))
-    probe.spin_for(0.3)
+    for _ in range(int(TIMEOUT / 0.2)):  # until both best-effort subscriptions matched
+        for bad in (math.nan, math.inf, -math.inf):
+            probe.voltage.publish(Float64(data=bad))
+            probe.disturbance.publish(Float64(data=bad))
+        if probe.spin_until(lambda: node._stats.rejected >= 6, 0.2):
+            break
+    else:
+        raise AssertionError("the non-finite commands never arrived")
     assert node.latched_input == (0.0, 0.0)
     for _ in range(5):
         assert probe.call("step").success
@@ -483,7 +489,7 @@ def test_non_finite_state_stops_integration_and_reset_recovers(make_sim, capfd):
     probe.spin_for(0.1)
     assert node.ticks == ticks                    # stopped, node still up
     assert probe.spin_until(lambda: any(
-        m.status[0].level == DiagnosticStatus.ERROR for m in probe.msgs["diagnostics"]), 3.0)
+        m.status[0].level == DiagnosticStatus.ERROR for m in probe.msgs["diagnostics"]))
     assert probe.call("pause", True).success
     response = probe.call("step")
     assert not response.success and "~/reset" in response.message
@@ -495,17 +501,62 @@ def test_non_finite_state_stops_integration_and_reset_recovers(make_sim, capfd):
     assert node.ticks == ticks + 1
 
 
-def test_diagnostics_report_the_loop(make_sim):
-    node, probe = make_sim()
-    assert probe.spin_until(lambda: probe.msgs["diagnostics"], 3.0)
-    status = probe.msgs["diagnostics"][-1].status[0]
-    values = {kv.key: kv.value for kv in status.values}
-    for key in ("sim_time_s", "ticks", "overruns_total", "period_p99_ms", "slips_total",
-                "real_time_factor_achieved", "voltage_applied_v", "commands_rejected"):
-        assert key in values
-    assert int(values["overruns_total"]) >= 0
-    assert status.level in (DiagnosticStatus.OK, DiagnosticStatus.WARN)
+def _diagnostics(probe, predicate):
+    """The first ``/diagnostics`` status (with its key/values) satisfying ``predicate``."""
+    found = []
+
+    def match():
+        for msg in probe.msgs["diagnostics"]:
+            status = msg.status[0]
+            values = {kv.key: kv.value for kv in status.values}
+            if predicate(status, values):
+                found.append((status, values))
+                return True
+        return False
+    assert probe.spin_until(match), [m.status[0].message for m in probe.msgs["diagnostics"]]
+    return found[0]
+
+
+def test_diagnostics_report_the_ticks_state_and_commands(make_sim):
+    node, probe = make_sim(start_paused=True)
+    probe.warm_up(["joint_states"])
+    probe.send(probe.voltage, 3.0, lambda: node.latched_input[0] == 3.0)
+    probe.voltage.publish(Float64(data=math.nan))
+    assert probe.spin_until(lambda: node._stats.rejected == 1)
+    for _ in range(7):
+        assert probe.call("step").success
+    ticks, x = node.ticks, node.state
+    status, values = _diagnostics(probe, lambda s, v: v["ticks"] == str(ticks))
+    assert status.level == DiagnosticStatus.OK and status.message == "paused"
+    assert values["sim_time_s"] == f"{ticks * 1e-3:.6f}"
+    assert float(values["theta_rad"]) == pytest.approx(x[node.layout.theta], rel=1e-8)
+    assert values["voltage_applied_v"] == "3" and values["commands_rejected"] == "1"
+    # ~/step ticks are not paced: no lateness, no overrun, whatever the machine's load
+    assert values["overruns_total"] == "0" and values["slips_total"] == "0"
+    assert values["paused"] == "true" and values["integration_ok"] == "true"
     assert ParameterType.PARAMETER_DOUBLE == node.describe_parameter("beam.length").type
+
+
+def test_a_late_tick_is_an_overrun_and_diagnostics_warn(make_sim):
+    """A tick that takes 5 periods (injected) makes the next one start >= 1 period after
+    its release: at least that overrun is counted (load may add more), and the window
+    holding it is WARN."""
+    node, probe = make_sim()
+    assert probe.spin_until(lambda: node.ticks > 20)
+    step, slow = node._sim.step, []
+
+    def late_step(u):
+        if not slow:
+            slow.append(node.ticks)
+            time.sleep(5 * node.dt)
+        return step(u)
+    with node._exclusive_state():
+        node._sim.step = late_step
+    assert probe.spin_until(lambda: slow and node.ticks > slow[0] + 2)
+    status, values = _diagnostics(probe, lambda s, v: int(v["overruns_total"]) >= 1)
+    assert int(values["overruns_in_window"]) >= 1
+    assert status.level == DiagnosticStatus.WARN and "overruns" in status.message
+    assert float(values["max_lateness_ms"]) >= 1.0
 
 
 # -- model extensions: flexible joint, payload, friction (docs/simulator.md) ----------------
