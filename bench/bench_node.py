@@ -408,13 +408,13 @@ def _loop_variant(variant: str, seconds: float) -> dict:
             node.create_timer(1.0 / RATE_HZ, tick)
             node.create_subscription(Float64, "motor/voltage", lambda msg: None, 10)
         else:  # the node itself: dedicated thread, absolute deadlines
-            original = sn._LoopStats.record
+            original = sn.LoopStats.record
 
             def record(self, start, busy):
                 starts.append(start)
                 original(self, start, busy)
 
-            sn._LoopStats.record = record
+            sn.LoopStats.record = record
             node = sn.SimulatorNode(context=ctx, parameter_overrides=[
                 Parameter("command_timeout", value=0.0)])
         executor.add_node(node)

@@ -334,3 +334,21 @@ def test_signal_exits_zero_cleanly(driver, start, signum):
     sim.proc.send_signal(signum)
     assert sim.proc.wait(timeout=TIMEOUT) == 0, sim.stderr
     assert "Traceback" not in sim.stderr and "error" not in sim.stderr.lower(), sim.stderr
+
+
+def test_a_signal_during_start_up_ends_it_cleanly_before_it_finishes(
+        start, tmp_path, ros_domain, monkeypatch):
+    """SIGINT while the node builds (a cold numba cache: the step kernel compiles for many
+    seconds): status 0, no traceback, and the process ended inside the build -- the line
+    logged when the node runs never comes."""
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "cold-numba-cache"))
+    sim = start()
+    end = time.monotonic() + TIMEOUT
+    while "building the model" not in sim.stderr:
+        assert sim.proc.poll() is None and time.monotonic() < end, sim.stderr
+        time.sleep(0.01)
+    sim.proc.send_signal(signal.SIGINT)
+    assert sim.proc.wait(timeout=TIMEOUT) == 0, sim.stderr
+    err = sim.stderr
+    assert "simulating n =" not in err and "Traceback" not in err, err
+    assert "error" not in err.lower(), err

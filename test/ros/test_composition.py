@@ -322,3 +322,28 @@ def test_control_launch_lockstep_puts_both_nodes_in_lock_step():
     assert not any("lockstep" in p for p in plain[0].parameters if isinstance(p, dict))
     with pytest.raises(ValueError, match="lockstep: true needs use_sim_time"):
         control_system("pd", lockstep=True, use_sim_time=False)
+
+
+def test_die_with_parent_falls_back_loudly(tmp_path, monkeypatch, capsys):
+    """No prctl: one warning, children start without it.  A failing prctl in the child:
+    one line in the child's log, and the child still runs its program."""
+    import ctypes
+    import os
+
+    from viscobeam_ros.ros import launcher
+
+    def no_libc(*args, **kwargs):
+        raise OSError("libc not found")
+    monkeypatch.setattr(launcher, "_prctl_state", {})
+    monkeypatch.setattr(ctypes, "CDLL", no_libc)
+    assert launcher._preexec() is None and launcher._preexec() is None
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and "prctl unavailable" in err[0] and "libc not found" in err[0]
+
+    monkeypatch.setattr(launcher, "_prctl_state", {"prctl": lambda option, sig: -1})
+    child = launcher.Child("probe", [sys.executable, "-c", "print('ran')"],
+                           tmp_path / "child.log")
+    child.start(dict(os.environ), tmp_path)
+    assert child.process.wait(timeout=60) == 0
+    log = child.log.read_text()
+    assert log.count("prctl(PR_SET_PDEATHSIG) failed") == 1 and "ran" in log, log

@@ -7,12 +7,16 @@ traceback only when that is set; an expected start-up error is status 2.  And th
 executables themselves: a console script whose ``main`` raises.
 """
 
+import os
+import signal
+import time
+
 import pytest
 from rclpy.node import Node
 
 from viscobeam_ros.model.parameters import ParameterError
 from viscobeam_ros.ros.process import (DEBUG_VARIABLE, EXIT_BAD_PARAMETER, EXIT_FAILURE,
-                                       guarded, run_node)
+                                       EXIT_OK, guarded, run_node)
 
 
 def _one_error_line(err: str, *needles: str) -> str:
@@ -112,3 +116,40 @@ def test_every_node_executable_is_guarded(capsys, monkeypatch, module, entry):
     monkeypatch.setattr(mod, "plain_arguments", broken)
     assert getattr(mod, entry)(["exe"]) == EXIT_FAILURE
     _one_error_line(capsys.readouterr().err, "the executable failed", "IndexError")
+
+
+def test_a_node_reporting_a_fatal_error_ends_the_process_with_status_1(ros_domain, capsys):
+    """The simulator sets ``fatal_error`` when its loop thread dies: the spin loop ends,
+    the node is destroyed, one line, status 1."""
+    destroyed = []
+
+    def build():
+        node = Node("fatal_test")
+        node.fatal_error = "loop thread failed: RuntimeError: injected"
+        original = node.destroy_node
+        node.destroy_node = lambda: destroyed.append(1) or original()
+        return node
+
+    assert run_node(["node"], "test_node", build, errors=()) == EXIT_FAILURE
+    assert destroyed == [1]
+    _one_error_line(capsys.readouterr().err, "test_node: error: loop thread failed",
+                    "injected")
+
+
+def test_a_signal_during_a_long_start_up_interrupts_it(ros_domain, capsys):
+    """SIGINT while the node is still being built (a big model, a kernel compiling): the
+    build is interrupted where it is, status 0, nothing printed.  The build below would
+    take 30 s and then make a node; the signal arrives once it has started."""
+    built = []
+
+    def slow_build():
+        os.kill(os.getpid(), signal.SIGINT)
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline:
+            pass
+        built.append(Node("too_late"))
+        return built[-1]
+
+    assert run_node(["node"], "test_node", slow_build, errors=()) == EXIT_OK
+    assert built == [] and capsys.readouterr().err == ""
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored

@@ -701,3 +701,127 @@ def test_lockstep_waits_for_each_command_and_counts_missed_ones(make_sim):
         for st in m.status:
             diag.update({kv.key: kv.value for kv in st.values})
     assert int(diag["lockstep_resent"]) >= 1 and int(diag["lockstep_waits"]) >= 3
+
+
+# -- failures of the loop thread, rebuilds, shutdown (docs/simulator.md, "Failures") --------
+def _error_lines(err: str) -> list[str]:
+    return [line for line in err.splitlines() if line.startswith("[ERROR]")]
+
+
+def test_an_exception_in_a_tick_stops_integration_loudly_and_reset_recovers(make_sim,
+                                                                            capfd):
+    node, probe = make_sim(real_time_factor=0.0)
+    assert probe.spin_until(lambda: node.ticks > 10)
+    capfd.readouterr()
+    publish, injected = node._out.publish, []
+
+    def broken(*args):
+        if not injected:
+            injected.append(node.ticks)
+            raise RuntimeError("injected publication fault")
+        return publish(*args)
+    node._out.publish = broken
+    assert probe.spin_until(lambda: node.failure is not None)
+    assert "RuntimeError: injected publication fault" in node.failure
+    ticks = node.ticks
+    status, values = _diagnostics(probe, lambda s, v: s.level == DiagnosticStatus.ERROR)
+    assert "injected publication fault" in status.message
+    assert values["integration_ok"] == "false" and node._thread.is_alive()
+    assert node.ticks == ticks  # stopped where it failed, node up
+    errors = _error_lines(capfd.readouterr().err)
+    assert len(errors) == 1 and "tick failed" in errors[0] and "~/reset" in errors[0], errors
+    response = probe.call("reset")
+    assert response.success and "resumed" in response.message and node.failure is None
+    assert probe.spin_until(lambda: node.ticks > ticks + 10)
+    assert np.all(np.isfinite(node.state)) and node.fatal_error is None
+
+
+def test_a_dead_loop_thread_is_reported_and_fatal(make_sim, capfd):
+    """An exception outside a tick (here: in the loop's own bookkeeping) ends the thread:
+    diagnostics ERROR, one error line, ``fatal_error`` set (main() exits with status 1,
+    test_process.py), ~/reset refused."""
+    node, probe = make_sim(real_time_factor=0.0)
+    assert probe.spin_until(lambda: node.ticks > 10)
+    capfd.readouterr()
+
+    def broken(start, busy):
+        raise ValueError("injected bookkeeping fault")
+    node._stats.record = broken
+    assert probe.spin_until(lambda: node.fatal_error is not None)
+    thread = node._thread
+    thread.join(TIMEOUT)
+    assert not thread.is_alive()
+    assert "loop thread failed: ValueError: injected bookkeeping fault" in node.fatal_error
+    status, _ = _diagnostics(probe, lambda s, v: s.level == DiagnosticStatus.ERROR)
+    assert "loop thread failed" in status.message
+    errors = _error_lines(capfd.readouterr().err)
+    assert len(errors) == 1 and "status 1" in errors[0], errors
+    response = probe.call("reset")
+    assert not response.success and "restart the node" in response.message
+
+
+def test_a_rebuild_is_built_outside_the_state_lock_and_swapped_between_ticks(make_sim):
+    node, probe = make_sim(real_time_factor=0.0)
+    assert probe.spin_until(lambda: node.ticks > 10)
+    make, during = node._make_simulator, []
+
+    def slow_make(*args, **kwargs):  # the loop must tick on while the new model builds
+        start = node.ticks
+        end = time.monotonic() + TIMEOUT
+        while node.ticks < start + 20 and time.monotonic() < end:
+            time.sleep(0.001)
+        during.append(node.ticks - start)
+        return make(*args, **kwargs)
+    node._make_simulator = slow_make
+    old = node._sim
+    assert node.set_parameters([Parameter("beam.viscosity", value=2.0e7)])[0].successful
+    assert during and during[0] >= 20, during
+    assert node._sim is not old and node._sim.system.params.beam.viscosity == 2.0e7
+    before = node.ticks
+    assert probe.spin_until(lambda: node.ticks > before + 10)
+    assert np.all(np.isfinite(node.state))
+
+
+def test_the_post_set_callback_never_raises(make_sim, capfd):
+    """If swapping in an accepted value failed (injected: it cannot in normal operation),
+    set_parameters still returns and the failure is reported like a failed tick."""
+    node, probe = make_sim(real_time_factor=0.0)
+    assert probe.spin_until(lambda: node.ticks > 10)
+    capfd.readouterr()
+
+    def broken(prepared):
+        raise RuntimeError("injected swap fault")
+    node._swap = broken
+    result = node.set_parameters([Parameter("command_timeout", value=0.5)])[0]
+    assert result.successful
+    assert node.failure is not None and "injected swap fault" in node.failure
+    errors = _error_lines(capfd.readouterr().err)
+    assert len(errors) == 1 and "command_timeout" in errors[0], errors
+
+
+def test_destroy_under_load_joins_the_loop_before_the_interface_goes(make_sim, capfd):
+    """Unpaced, every output subscribed, commands arriving, a rebuild just done: destroy_node
+    stops and joins the loop thread before it destroys a single publisher."""
+    node, probe = make_sim(real_time_factor=0.0, marker_rate_hz=1000.0)
+    assert probe.spin_until(lambda: node.ticks > 50)
+    assert node.set_parameters([Parameter("integrator", value="midpoint")])[0].successful
+    for k in range(50):
+        probe.voltage.publish(Float64(data=0.1 * k))
+        probe.disturbance.publish(Float64(data=0.01))
+        probe.executor.spin_once(timeout_sec=0.001)
+    thread = node._thread
+    seen = []
+    for name in ("destroy_publisher", "destroy_subscription", "destroy_service",
+                 "destroy_timer"):
+        original = getattr(node, name)
+
+        def spy(handle, _original=original):
+            seen.append(thread.is_alive())
+            return _original(handle)
+        setattr(node, name, spy)
+    ticks = node.ticks
+    assert ticks > 50 and thread.is_alive()
+    node.destroy_node()
+    assert seen and not any(seen) and not thread.is_alive()
+    err = capfd.readouterr().err
+    assert not _error_lines(err) and "Traceback" not in err, err

@@ -61,12 +61,44 @@ def loopback_environment() -> dict[str, str]:
     return env
 
 
+#: prctl(2) option: the signal the kernel sends this process when its parent dies.
+PR_SET_PDEATHSIG = 1
+#: What a child whose prctl failed writes (once, into its own log) before it runs on.
+PDEATHSIG_FAILED = (b"viscobeam demo: prctl(PR_SET_PDEATHSIG) failed: this process is not "
+                    b"stopped if the demo dies abruptly\n")
+_prctl_state: dict[str, Callable | None] = {}
+
+
+def _prctl() -> Callable | None:
+    """libc's ``prctl`` (looked up once, in the demo's process), or ``None``: then one
+    warning on stderr and the children start without it (the demo still stops them on
+    every exit path it sees; only its own SIGKILL would orphan them)."""
+    if "prctl" not in _prctl_state:
+        try:
+            _prctl_state["prctl"] = ctypes.CDLL(None, use_errno=True).prctl
+        except (OSError, AttributeError) as exc:
+            _prctl_state["prctl"] = None
+            print(f"viscobeam demo: warning: prctl unavailable ({exc}): the demo's processes "
+                  f"are not stopped if the demo itself is killed", file=sys.stderr)
+    return _prctl_state["prctl"]
+
+
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
-    """Ask Linux to SIGTERM this child if the demo process dies (prctl PR_SET_PDEATHSIG)."""
-    try:
-        ctypes.CDLL(None).prctl(1, signal.SIGTERM)
-    except Exception:
-        pass
+    """Ask Linux to SIGTERM this child if the demo process dies (prctl PR_SET_PDEATHSIG).
+
+    Runs between fork and exec, where only async-signal-safe calls belong: a failure
+    (non-zero return) writes one line to the child's stderr (its log) with ``os.write``
+    and the child runs on without it.
+    """
+    if _prctl_state["prctl"](PR_SET_PDEATHSIG, int(signal.SIGTERM)) != 0:
+        os.write(2, PDEATHSIG_FAILED)
+
+
+def _preexec() -> Callable[[], None] | None:
+    """The children's ``preexec_fn``: :func:`_die_with_parent` where prctl exists."""
+    if not sys.platform.startswith("linux") or _prctl() is None:
+        return None
+    return _die_with_parent
 
 
 @dataclass
@@ -85,7 +117,7 @@ class Child:
             self.process = subprocess.Popen(
                 self.argv, env=env, cwd=cwd, stdin=subprocess.DEVNULL, stdout=fh,
                 stderr=subprocess.STDOUT, start_new_session=True,
-                preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
+                preexec_fn=_preexec())
 
     def alive(self) -> bool:
         return self.process is not None and self.process.poll() is None

@@ -4,7 +4,11 @@ Every executable of this package (``simulator``, ``pd_controller``, ``lqg_contro
 ``recorder``) runs its node through :func:`run_node`:
 
 * SIGINT and SIGTERM set a flag (rclpy's own handlers are off), the spin loop sees it within
-  one poll period, the node is destroyed and the process exits with :data:`EXIT_OK`;
+  one poll period, the node is destroyed and the process exits with :data:`EXIT_OK`; while
+  the node is still being built (a big model, a kernel compiling) the signal interrupts the
+  build at once, with the same status;
+* a node whose ``fatal_error`` attribute becomes set (the simulator's loop thread died) ends
+  the spin loop: one line ``<name>: error: <fatal_error>`` and :data:`EXIT_FAILURE`;
 * a bad parameter at start (the node constructor raises one of ``errors``) prints one line
   ``<name>: error: <message>`` on stderr and exits with :data:`EXIT_BAD_PARAMETER`, no
   traceback;
@@ -138,8 +142,13 @@ def run_node(argv: Sequence[str], name: str, build: Callable[[], Node], *,
     """
     stop = threading.Event()
 
+    starting = threading.Event()
+
     def _handler(signum, frame):  # runs in the main thread between bytecodes
         stop.set()
+        if starting.is_set():  # abort a long start-up (model build, kernel compile) now
+            starting.clear()
+            raise KeyboardInterrupt
 
     previous = {sig: signal.signal(sig, _handler) for sig in (signal.SIGINT, signal.SIGTERM)}
     node = None
@@ -150,11 +159,16 @@ def run_node(argv: Sequence[str], name: str, build: Callable[[], Node], *,
         rclpy.init(args=list(argv), signal_handler_options=SignalHandlerOptions.NO)
         executor = SingleThreadedExecutor()
         stage = "starting the node"
+        starting.set()
         try:
             node = build()
         except errors as exc:
             print(f"{name}: error: {exc}", file=sys.stderr)
             return EXIT_BAD_PARAMETER
+        finally:
+            starting.clear()
+        if stop.is_set():  # a signal in the last instructions of the build
+            raise KeyboardInterrupt
         executor.add_node(node)
         stage = "running the node"
         while not stop.is_set() and rclpy.ok():
@@ -162,6 +176,11 @@ def run_node(argv: Sequence[str], name: str, build: Callable[[], Node], *,
                 executor.spin_once(timeout_sec=poll)
             else:
                 spin_step(executor, node, stop)
+            fatal = getattr(node, "fatal_error", None)
+            if fatal:
+                print(f"{name}: error: {fatal}", file=sys.stderr)
+                status = EXIT_FAILURE
+                break
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # noqa: BLE001 - the entry-point guard: one line, status 1

@@ -13,8 +13,8 @@ import difflib
 import math
 import sys
 import threading
-import time
 from contextlib import contextmanager
+from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
 import numpy as np
@@ -30,16 +30,16 @@ from ..io import topics
 from ..model.parameters import ArmParameters, ParameterError
 from ..model.system import ArmSystem
 from ..sim.actuators import ActuatorModel
-from ..sim.integrators import IntegrationError, make_stepper
+from ..sim.integrators import make_stepper
 from ..sim.sensors import SensorModel
 from ..sim.simulator import Simulator
-from . import arm_messages
 from . import parameters as rp
 from .diagnostics import QOS_OVERRIDE_PREFIX, QOS_OVERRIDES, Diagnostics
 from .lockstep import LockstepGate
 from .loop_stats import LoopStats
 from .process import EXIT_BAD_PARAMETER, StartupError, guarded, plain_arguments, run_node
 from .sim_outputs import OutputSettings, SimulatorOutputs
+from .sim_loop import IDLE_POLL, SimulationLoop
 from .sim_status import WARN_THROTTLE, SimulatorStatus
 
 NODE_NAME = rp.NODE_NAME
@@ -59,16 +59,6 @@ DIAGNOSTICS_PERIOD = 1.0
 DIAGNOSTICS_TASK = "simulation loop"
 #: Answer of ~/pause (resume) and ~/step while a lifecycle simulator is inactive.
 INACTIVE_TEXT = "inactive: activate the node first (lifecycle transition activate)"
-#: A backlog longer than this (wall time, s) is not caught up: the schedule is re-anchored
-#: at the current time and the lost time counted as a slip (e.g. after a SIGSTOP).  Shorter
-#: stalls (the scheduler of a loaded machine: tens of ms) are caught up, so no drift.
-MAX_BACKLOG = 1.0
-#: Sleeps longer than this (s) wait on the stop event, so shutdown never waits for them.
-LONG_SLEEP = 0.02
-#: How long an unpaced loop steps aside when the executor waits for the state lock, s.
-YIELD_SLEEP = 5e-5
-#: Poll period of an idle (paused or stopped) loop thread and of main()'s spin loop, s.
-IDLE_POLL = 0.05
 #: Python thread switch interval set by main(): lets the loop thread take the GIL from the
 #: executor thread within this time (the default, 5 ms, would be 5 ticks of jitter).
 SWITCH_INTERVAL = 2.5e-4
@@ -79,7 +69,18 @@ _FOREIGN_PREFIXES = (QOS_OVERRIDE_PREFIX,)
 _NS = 1_000_000_000
 
 
-class SimulationMixin(SimulatorStatus):
+@dataclass
+class _Prepared:
+    """A parameter change built by the on-set callback, applied by the post-set one."""
+
+    changes: dict[str, Any]
+    model: ArmParameters
+    rebuild: list[str]
+    simulator: Simulator | None = None
+    actuator: ActuatorModel | None = None
+
+
+class SimulationMixin(SimulationLoop, SimulatorStatus):
     """The simulator's behaviour on any rclpy node class (plain or lifecycle).
 
     :meth:`_setup` declares the parameters; :meth:`_build` makes the model, the interface and
@@ -136,11 +137,15 @@ class SimulationMixin(SimulatorStatus):
         self._gate = LockstepGate(self._lock, values["lockstep_period"],
                                   values["lockstep_timeout"]) if values["lockstep"] else None
         self._last_publication = None
+        self.get_logger().info(f"building the model: n = {self._model.beam.segments} "
+                               f"segments, {values['integrator']} integrator (the step "
+                               f"kernel compiles unless numba's cache has it)")
         self._sim = self._make_simulator(system, system.rest_state(values["initial_angle"]))
         self._ticks = 0
         self._origin_ns = 0 if values["publish_clock"] else self.get_clock().now().nanoseconds
         self._paused = values["start_paused"]
         self._failure: str | None = None
+        self.fatal_error = None
         self._reanchor = True
         self._stats = LoopStats()
         self._out = SimulatorOutputs(self, values["publish_clock"], create_publisher,
@@ -150,9 +155,7 @@ class SimulationMixin(SimulatorStatus):
         self._make_interface()
         self._out.publish_description(self._model)
         self._publish(self._sim.x, np.zeros(2), 0)
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="viscobeam-loop", daemon=True)
-        self._thread.start()
+        self._start_loop()
         self.get_logger().info(
             f"simulating n = {self._model.beam.segments} segments at {self._rate} Hz "
             f"(dt = {self._dt:g} s, {self._sim.stepper.name} integrator, "
@@ -165,21 +168,18 @@ class SimulationMixin(SimulatorStatus):
                                    "the wall clock will see stamps drift from their time")
 
     def _teardown(self) -> None:
-        """Stop the loop thread and destroy the interface (the parameters stay)."""
-        self._stop.set()
-        self._wake.set()
-        if getattr(self, "_gate", None) is not None:
-            self._gate.wake()
-        thread, self._thread = self._thread, None
-        if thread is not None and thread.is_alive() and thread is not threading.current_thread():
-            thread.join(timeout=2.0)
+        """Stop and join the loop thread, then destroy the interface (the parameters
+        stay)."""
+        self._stop_loop()
         if self._sim is None:
             return
-        for entity in self._entities:
-            kind, handle = entity
+        for kind, handle in getattr(self, "_entities", ()):
             getattr(self, f"destroy_{kind}")(handle)
-        self._out.destroy()
-        self._diag.destroy()
+        self._entities = []
+        for part in ("_out", "_diag"):
+            if getattr(self, part, None) is not None:
+                getattr(self, part).destroy()
+                setattr(self, part, None)
         with self._state_lock, self._lock:
             self._sim = None
 
@@ -269,7 +269,9 @@ class SimulationMixin(SimulatorStatus):
         return values
 
     def _validate_parameters(self, parameters: Sequence[Parameter]) -> SetParametersResult:
-        """on-set callback: check values with the core's specs and build the new model."""
+        """on-set callback: check the values with the core's specs and build everything
+        they need (model, simulator with its compiled step, actuator) outside the locks --
+        the loop keeps ticking meanwhile; :meth:`_apply_parameters` only swaps it in."""
         changes = {}
         for p in parameters:
             param = self._params.get(p.name)
@@ -279,46 +281,79 @@ class SimulationMixin(SimulatorStatus):
                 changes[p.name] = param.spec.check(p.value)
             except ParameterError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
-        model_changes = {k: v for k, v in changes.items() if self._params[k].model}
-        rebuild = any(self._params[k].policy == rp.REBUILD for k in changes)
-        if model_changes or rebuild:
-            model = self._model if self.built else ArmParameters().with_values(
-                {k: v for k, v in self._values.items() if self._params[k].model})
-            try:
-                system = ArmSystem(model.with_values(model_changes), drive="motor")
-                if rebuild:  # the new step too: central-difference has no Coulomb step
-                    values = {**self._values, **changes}
-                    make_stepper(system, 1.0 / values["rate_hz"], values["integrator"],
-                                 values["substeps"])
-            except (ParameterError, ValueError) as exc:
-                return SetParametersResult(successful=False, reason=str(exc))
+        if not changes:  # e.g. rclpy's qos_overrides.* declared with an entity
+            return SetParametersResult(successful=True)
+        try:
+            prepared = self._prepare(changes)
+        except (ParameterError, ValueError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self._prepared = prepared  # the post-set callback of this very call takes it
         return SetParametersResult(successful=True)
 
-    def _apply_parameters(self, parameters: Sequence[Parameter]) -> None:
-        """post-set callback: apply accepted values (rebuild the model where needed)."""
-        changes = {p.name: self._params[p.name].spec.check(p.value)
-                   for p in parameters if p.name in self._params}
-        if not changes:
-            return
-        if not self.built:  # a lifecycle node before configure: used when it is configured
-            self._values.update(changes)
-            return
+    def _prepare(self, changes: dict[str, Any]) -> _Prepared:
+        """What applying ``changes`` takes, built now (raises ParameterError/ValueError)."""
+        values = {**self._values, **changes}
         model_changes = {k: v for k, v in changes.items() if self._params[k].model}
         rebuild = [k for k in changes if self._params[k].policy == rp.REBUILD]
-        with self._exclusive_state(), self._lock:
-            self._values.update(changes)
-            if model_changes:
-                self._model = self._model.with_values(model_changes)
+        base = self._model if self.built else ArmParameters().with_values(
+            {k: v for k, v in self._values.items() if self._params[k].model})
+        model = base.with_values(model_changes) if model_changes else base
+        prepared = _Prepared(changes, model, rebuild)
+        if self.built and (model_changes or values["voltage_limit"] != self._voltage_limit):
+            prepared.actuator = ActuatorModel(model, self._dt, values["voltage_limit"])
+        if not (model_changes or rebuild):
+            return prepared
+        system = ArmSystem(model, drive="motor") if model_changes or not self.built \
+            else self._sim.system
+        if not self.built:  # the new step too: central-difference has no Coulomb step
             if rebuild:
-                system = ArmSystem(self._model, drive="motor") if model_changes \
-                    else self._sim.system
-                self._sim = self._make_simulator(system, self._sim.x)
-            self._apply_live_values()
-            self._out.publish_description(self._model)
-        for key, value in changes.items():
-            what = "model rebuilt at the current state" if key in rebuild else \
+                make_stepper(system, 1.0 / values["rate_hz"], values["integrator"],
+                             values["substeps"])
+            return prepared
+        if rebuild:  # at rest for now; swapped in at the state of the tick it follows
+            prepared.simulator = self._make_simulator(system, system.rest_state(), values)
+        return prepared
+
+    def _apply_parameters(self, parameters: Sequence[Parameter]) -> None:
+        """post-set callback: swap in what :meth:`_validate_parameters` prepared, between two
+        ticks.  Nothing here can fail in normal operation; if it does anyway, it is reported
+        like a failed tick (diagnostics ERROR, one error line) instead of escaping into the
+        executor."""
+        prepared, self._prepared = getattr(self, "_prepared", None), None
+        names = {p.name for p in parameters if p.name in self._params}
+        if not names:
+            return
+        try:
+            if prepared is None or set(prepared.changes) != names:
+                raise RuntimeError(f"no prepared values for {', '.join(sorted(names))}")
+            self._swap(prepared)
+        except Exception as exc:  # noqa: BLE001 - reported, never into the executor
+            text = f"applying {', '.join(sorted(names))} failed: {type(exc).__name__}: {exc}"
+            if self.built:
+                with self._lock:
+                    self._failure = text
+            self.get_logger().error(f"{text}; integration stopped, call ~/reset")
+            return
+        for key, value in prepared.changes.items():
+            what = "model rebuilt at the current state" if key in prepared.rebuild else \
                 rp.POLICY_TEXT[self._params[key].policy]
             self.get_logger().info(f"parameter {key} = {value!r} ({what})")
+
+    def _swap(self, prepared: _Prepared) -> None:
+        """Apply prepared values (at a tick boundary: the state lock is taken)."""
+        if not self.built:  # a lifecycle node before configure: used when it is configured
+            self._values.update(prepared.changes)
+            return
+        with self._exclusive_state(), self._lock:
+            self._values.update(prepared.changes)
+            self._model = prepared.model
+            if prepared.simulator is not None:
+                prepared.simulator.reset(self._sim.x)
+                self._sim = prepared.simulator
+            if prepared.actuator is not None:
+                self._actuator = prepared.actuator
+            self._apply_live_values()
+            self._out.publish_description(self._model)
 
     @contextmanager
     def _exclusive_state(self):
@@ -332,11 +367,12 @@ class SimulationMixin(SimulatorStatus):
             self._state_wanted.clear()
             yield
 
-    def _make_simulator(self, system: ArmSystem, x0: np.ndarray) -> Simulator:
+    def _make_simulator(self, system: ArmSystem, x0: np.ndarray,
+                        values: dict[str, Any] | None = None) -> Simulator:
         """The simulator, its step kernel compiled (or loaded from the disk cache) here,
         not in the loop thread's first tick."""
-        sim = Simulator(system, self._dt, self._values["integrator"],
-                        self._values["substeps"], x0)
+        values = self._values if values is None else values
+        sim = Simulator(system, self._dt, values["integrator"], values["substeps"], x0)
         sim.warm_up()
         return sim
 
@@ -350,9 +386,6 @@ class SimulationMixin(SimulatorStatus):
         timeout = v["command_timeout"]
         self._timeout_ticks = math.ceil(timeout * self._rate - 1e-9) if timeout > 0 else 0
         self._voltage_limit = v["voltage_limit"]
-        if (self._actuator.voltage_limit != self._voltage_limit
-                or self._actuator.params is not self._model):  # the supply, R, L', N K_m
-            self._actuator = ActuatorModel(self._model, self._dt, self._voltage_limit)
         if self._gate is not None:
             self._gate.timeout = v["lockstep_timeout"]
         self._disturbance_limit = v["disturbance_limit"]
@@ -437,6 +470,10 @@ class SimulationMixin(SimulatorStatus):
                 self._disturbance = value
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response):
+        if self.fatal_error is not None:
+            response.success = False
+            response.message = f"{self.fatal_error}: restart the node"
+            return response
         with self._exclusive_state(), self._lock:
             theta = self._values["initial_angle"]
             self._sim = self._make_simulator(self._sim.system,
@@ -495,164 +532,6 @@ class SimulationMixin(SimulatorStatus):
                                     else f"integration stopped ({self._failure})")
         return response
 
-    # -- the loop ---------------------------------------------------------------------------
-    def _run(self) -> None:
-        """Loop thread body; an unexpected exception stops integration, the node stays up."""
-        try:
-            self._loop()
-        except Exception as exc:  # pragma: no cover - a bug; report it instead of dying mute
-            with self._lock:
-                self._failure = f"loop thread failed: {type(exc).__name__}: {exc}"
-            self.get_logger().error(self._failure)
-            raise
-
-    def _loop(self) -> None:
-        """Pace ticks on absolute monotonic deadlines, step, publish.
-
-        Tick ``k`` after an anchor ``(t_a, k_a)`` is released at ``t_a + (k - k_a) dt / rtf``
-        (integer nanoseconds, no accumulated rounding).  Its deadline is the next release: a
-        tick that starts after it is an overrun.  Late ticks run back to back until the
-        schedule is caught up; a backlog above :data:`MAX_BACKLOG` re-anchors the schedule at
-        the current time and counts a slip instead.  Pausing, resuming, a reset or a new
-        ``real_time_factor`` re-anchor too.
-        """
-        stats = self._stats
-        release = anchor_ns = anchor_tick = 0
-        period = 0.0
-        while not self._stop.is_set():
-            gate = self._gate
-            missed = gate.missed if gate is not None else 0
-            if gate is not None and gate.awaiting and gate.wait(self._runnable, self._resend):
-                with self._lock:  # waiting is not lateness: pace on from now
-                    self._reanchor = True
-                if gate.missed > missed:
-                    self.get_logger().warn(
-                        f"lock-step: no command within lockstep_timeout "
-                        f"{gate.timeout:g} s; the held one acts ({gate.missed} missed)",
-                        throttle_duration_sec=WARN_THROTTLE)
-                continue
-            with self._lock:
-                runnable = not self._paused and self._failure is None and self._active
-                if self._reanchor or not runnable:
-                    self._reanchor = False
-                    anchor_ns, anchor_tick = time.monotonic_ns(), self._ticks
-                    period = _NS / self._rate / self._rtf if self._rtf > 0 else 0.0
-                    release = anchor_ns + round(period)
-            if not runnable:
-                self._wake.wait(IDLE_POLL)
-                self._wake.clear()
-                continue
-            if period > 0.0:
-                remaining = (release - time.monotonic_ns()) / _NS
-                if remaining > LONG_SLEEP:
-                    self._wake.wait(remaining - LONG_SLEEP / 2)
-                    self._wake.clear()
-                    continue  # re-evaluate: woken for a change, or close to the release
-                if remaining > 0:
-                    time.sleep(remaining)
-            start = time.monotonic_ns()
-            with self._state_lock:
-                ticked = self._tick(from_loop=True)
-            busy = time.monotonic_ns() - start
-            if self._state_wanted.is_set():
-                time.sleep(YIELD_SLEEP)  # let reset/rebuild/~/step take the state lock
-            if not ticked:
-                continue
-            with self._lock:
-                if period > 0.0:
-                    late = start - release
-                    if late > MAX_BACKLOG * _NS:
-                        stats.slips += 1
-                        stats.slipped_ns += late
-                        self._reanchor = True
-                    elif late >= period:
-                        stats.overruns += 1
-                    stats.max_late_ns = max(stats.max_late_ns, late)
-                    release = anchor_ns + round((self._ticks - anchor_tick + 1) * period)
-                stats.record(start, busy)
-
-    def _runnable(self) -> bool:
-        """Whether the loop may tick now (not stopping, paused, failed or inactive)."""
-        with self._lock:
-            return (not self._stop.is_set() and not self._paused and self._failure is None
-                    and self._active)
-
-    def _resend(self) -> None:
-        """Lock-step: publish the awaited measurement set (and /clock) again."""
-        with self._state_lock:
-            if self._last_publication is not None:
-                self._send(*self._last_publication)
-
-    def _tick(self, from_loop: bool) -> bool:
-        """One tick (state lock held): latch the input, step by dt, publish.
-
-        Returns False, without ticking, after an integration failure and -- for the loop
-        thread -- when paused meanwhile or while a lock-step command is awaited.
-        """
-        with self._lock:
-            if self._failure is not None or (from_loop and (
-                    self._paused or not self._active
-                    or (self._gate is not None and self._gate.awaiting))):
-                return False
-            k = self._ticks
-            command = self._voltage
-            if self._timeout_ticks and k - self._voltage_tick >= self._timeout_ticks:
-                if not self._watchdog_tripped and command != 0.0:
-                    topic = topics.CURRENT_COMMAND if self._current_mode else topics.VOLTAGE
-                    self.get_logger().warn(
-                        f"watchdog: no valid {topic} command for "
-                        f"{self._values['command_timeout']:g} s of simulation time; "
-                        f"command 0")
-                self._watchdog_tripped = True
-                command = self._voltage = 0.0
-            disturbance = self._disturbance
-        acting = self._actuator.step(self._amplifier, command)
-        if self._current_mode:
-            x, lay = self._sim.x, self._sim.system.layout
-            acting = self._actuator.drive_voltage(acting, x[0], x[lay.output_rate])
-        u = np.array([acting, disturbance])
-        try:
-            x = self._sim.step(u)
-        except IntegrationError as exc:
-            with self._lock:
-                self._failure = f"{exc} at t = {k * self._dt:.6f} s"
-            self.get_logger().error(f"integration stopped: {self._failure}; the last finite "
-                                    f"state is kept, call ~/reset to recover")
-            return False
-        with self._lock:
-            self._ticks = k + 1
-            self._applied = (float(u[0]), float(u[1]))
-        self._publish(x, u, k + 1, self._sensors_due(k + 1))
-        return True
-
-    def _sensors_due(self, tick: int) -> bool:
-        """Whether tick ``tick`` publishes the per-tick topics: every tick when paced or in
-        lock-step, every ``publish_every``-th when unpaced."""
-        every = self._values["publish_every"]
-        return (every == 1 or self._gate is not None or self._values["real_time_factor"] != 0.0
-                or tick % every == 0)
-
-    def _publish(self, x: np.ndarray, u: np.ndarray, tick: int, sensors: bool = True) -> None:
-        """Sample the sensors at tick ``tick`` and publish every output (state lock held):
-        the tick's stamp, and the sensor sample due now with the stamp it was taken at;
-        ``sensors=False`` leaves out the per-tick topics (the sensors are still sampled:
-        their delay line runs on every tick)."""
-        system = self._sim.system
-        lay = system.layout
-        sample = self._sensors.measure(self._sensed, x[lay.theta], x[lay.omega], x[lay.tip],
-                                       x[0], arm_messages.sensor_extra(system, x))
-        if self._gate is not None:
-            with self._lock:  # before publishing: the answer may come at once
-                self._gate.arm(None if sample is None else sample.tick)
-        self._last_publication = (x, u, tick, sample)
-        self._send(x, u, tick, sample, sensors)
-
-    def _send(self, x: np.ndarray, u: np.ndarray, tick: int, sample,
-              sensors: bool = True) -> None:
-        sample_stamp = divmod(self.stamp_ns(sample.tick), _NS) if sample is not None else (0, 0)
-        self._out.publish(self._sim.system, x, u, tick, *divmod(self.stamp_ns(tick), _NS),
-                          sample, sample_stamp, sensors)
-
 
 class SimulatorNode(SimulationMixin, Node):
     """The simulator: the model core driven at a fixed rate on the ROS graph.
@@ -683,7 +562,11 @@ class SimulatorNode(SimulationMixin, Node):
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
         self._setup()
-        self._build()
+        try:
+            self._build()
+        except BaseException:  # e.g. SIGINT while the kernel compiles: no thread left over
+            self._stop_loop()
+            raise
 
 
 @guarded(NODE_NAME)
