@@ -286,7 +286,11 @@ class SimulationMixin(SimulationLoop, SimulatorStatus):
         try:
             prepared = self._prepare(changes)
         except (ParameterError, ValueError) as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
+            reason = str(exc)
+            if not any(name in reason for name in changes):  # e.g. another key's bound
+                reason = (", ".join(f"{k} = {v!r}" for k, v in changes.items())
+                          + f" refused: {reason}")
+            return SetParametersResult(successful=False, reason=reason)
         self._prepared = prepared  # the post-set callback of this very call takes it
         return SetParametersResult(successful=True)
 
