@@ -53,6 +53,14 @@ def _domain_id() -> int:
     return 201 + os.getpid() % 31
 
 
+def _environment() -> tuple[int, dict[str, str]]:
+    """A domain of this benchmark's own and the environment of its processes (loopback
+    discovery); this process's environment is set to the same."""
+    domain = _domain_id()
+    os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain))
+    return domain, dict(os.environ)
+
+
 def _cpu_seconds(pid: int) -> float:
     """User + system CPU time of process ``pid`` (and its finished children), s."""
     with open(f"/proc/{pid}/stat", encoding="ascii") as fh:
@@ -240,10 +248,7 @@ def _unpaced(probe: _Probe, seconds: float) -> dict:
 def run(quick: bool = False) -> str:
     """Run the benchmark; return a Markdown section (heading, how measured, table)."""
     k = 1 if quick else 0
-    domain = _domain_id()
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               ROS_DOMAIN_ID=str(domain))
-    os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain))
+    domain, env = _environment()
     load = [os.getloadavg()[0]]
     common = {"rate_hz": RATE_HZ, "beam.segments": SEGMENTS}
     with _simulator(env, command_timeout=0.0, marker_rate_hz=30.0, **common) as proc:

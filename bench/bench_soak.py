@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench_node import _cpu_seconds, _domain_id
+from bench_node import _cpu_seconds, _environment
 from common import fmt, table
 
 #: Goals of issue 10.
@@ -224,10 +224,7 @@ def _flood(seconds: float, at_ns: int) -> int:
 def run(quick: bool = False) -> str:
     """The soak: a Markdown section (heading, method, tables, goals met or missed)."""
     k = 1 if quick else 0
-    domain = _domain_id()
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               ROS_DOMAIN_ID=str(domain))
-    os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain))
+    domain, env = _environment()
     with tempfile.TemporaryDirectory(prefix="viscobeam-soak-") as tmp:
         return _soak(Path(tmp), env, domain, DURATION[k], FLOOD_AT[k], quick)
 

@@ -141,6 +141,7 @@ def test_a_signal_during_a_long_start_up_interrupts_it(ros_domain, capsys):
     build is interrupted where it is, status 0, nothing printed.  The build below would
     take 30 s and then make a node; the signal arrives once it has started."""
     built = []
+    before = signal.getsignal(signal.SIGINT)
 
     def slow_build():
         os.kill(os.getpid(), signal.SIGINT)
@@ -152,4 +153,4 @@ def test_a_signal_during_a_long_start_up_interrupts_it(ros_domain, capsys):
 
     assert run_node(["node"], "test_node", slow_build, errors=()) == EXIT_OK
     assert built == [] and capsys.readouterr().err == ""
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+    assert signal.getsignal(signal.SIGINT) is before  # restored
