@@ -33,6 +33,10 @@ PACKAGE = "viscobeam_ros"
 IGNORE = shutil.ignore_patterns(".git", "build", "install", "log", ".venv", "venv",
                                 "__pycache__", "*.egg-info", ".pytest_cache")
 TIMEOUT = 120.0
+#: Hang guard for the installed simulator's first joint_states: a fresh install compiles the
+#: step kernel with a cold numba cache (16 s on an idle 2-core VM, 30 s and more while two
+#: other processes keep both cores busy) before the first tick.
+FIRST_MESSAGE_TIMEOUT = 300.0
 
 
 def colcon() -> str:
@@ -105,7 +109,7 @@ def test_built_simulator_runs_from_the_ament_prefix(workspace, monkeypatch, ros_
     proc = subprocess.Popen([str(exe), "--ros-args", "--params-file", str(params)],
                             env=env, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=err)
     try:
-        end = time.monotonic() + 30.0
+        end = time.monotonic() + FIRST_MESSAGE_TIMEOUT
         while not received and proc.poll() is None and time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
         err.seek(0)

@@ -825,3 +825,17 @@ def test_destroy_under_load_joins_the_loop_before_the_interface_goes(make_sim, c
     assert seen and not any(seen) and not thread.is_alive()
     err = capfd.readouterr().err
     assert not _error_lines(err) and "Traceback" not in err, err
+
+
+def test_a_signal_at_the_end_of_the_build_leaves_no_error(ctx, monkeypatch):
+    """SIGINT (KeyboardInterrupt from run_node's handler) after the loop thread object exists
+    but before it started: the interrupt propagates as such (main() exits 0), nothing else
+    is raised while cleaning up."""
+    import threading
+
+    def interrupted(self):
+        self._thread = threading.Thread(target=self._run)
+        raise KeyboardInterrupt
+    monkeypatch.setattr(SimulatorNode, "_start_loop", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        SimulatorNode(context=ctx, parameter_overrides=[Parameter("beam.segments", value=4)])

@@ -64,8 +64,8 @@ class SimulationLoop:
         if getattr(self, "_gate", None) is not None:
             self._gate.wake()
         thread, self._thread = self._thread, None
-        if thread is None or thread is threading.current_thread():
-            return
+        if thread is None or thread is threading.current_thread() or not thread.is_alive():
+            return  # (not started: a signal interrupted the build right before its start)
         thread.join(JOIN_WARN)
         while thread.is_alive():
             self.get_logger().warn("stopping: waiting for the loop thread to finish its tick")
