@@ -300,7 +300,6 @@ def test_outputs_of_one_tick_share_one_stamp_and_advance_by_dt(make_sim):
         assert probe.call("step").success
     assert probe.spin_until(lambda: all(len(probe.msgs[t]) >= n_steps
                                         for t in {**STAMPED, **UNSTAMPED}))
-    probe.spin_for(0.1)
     expected = [(k0 + j) * DT_NS for j in range(1, n_steps + 1)]  # origin 0 with /clock
     for topic in STAMPED:
         assert [stamp_of(m) for m in probe.msgs[topic]] == expected, topic
@@ -330,10 +329,13 @@ def test_outputs_of_one_tick_share_one_stamp_and_advance_by_dt(make_sim):
     r, theta = ArmParameters().beam.hub_radius, x[lay.theta]
     assert marker.points[0].x == pytest.approx(r * math.cos(theta))
     assert marker.points[0].y == pytest.approx(r * math.sin(theta))
-    # paused: nothing more is published
+    # paused: nothing more is published but the next ~/step (each publisher delivers in
+    # order: once its message is in, nothing between can still come)
     probe.clear()
-    probe.spin_for(0.1)
-    assert not probe.msgs["joint_states"]
+    assert probe.call("step").success
+    assert probe.spin_until(lambda: all(probe.msgs[t] for t in STAMPED))
+    for topic in STAMPED:
+        assert [stamp_of(m) for m in probe.msgs[topic]] == [(k0 + n_steps + 1) * DT_NS], topic
 
 
 def test_unpaced_sim_time_is_ticks_times_dt(make_sim):
@@ -416,10 +418,14 @@ def test_watchdog_drops_the_voltage_after_the_timeout(make_sim):
 def test_non_finite_commands_are_rejected_and_huge_ones_clipped(make_sim, capfd):
     node, probe = make_sim(start_paused=True, voltage_limit=4.0, disturbance_limit=0.5)
     probe.warm_up(["joint_states"])
-    for bad in (math.nan, math.inf, -math.inf):
-        probe.voltage.publish(Float64(data=bad))
-        probe.disturbance.publish(Float64(data=bad))
-    probe.spin_for(0.3)
+    for _ in range(int(TIMEOUT / 0.2)):  # until both best-effort subscriptions matched
+        for bad in (math.nan, math.inf, -math.inf):
+            probe.voltage.publish(Float64(data=bad))
+            probe.disturbance.publish(Float64(data=bad))
+        if probe.spin_until(lambda: node._stats.rejected >= 6, 0.2):
+            break
+    else:
+        raise AssertionError("the non-finite commands never arrived")
     assert node.latched_input == (0.0, 0.0)
     for _ in range(5):
         assert probe.call("step").success
@@ -483,7 +489,7 @@ def test_non_finite_state_stops_integration_and_reset_recovers(make_sim, capfd):
     probe.spin_for(0.1)
     assert node.ticks == ticks                    # stopped, node still up
     assert probe.spin_until(lambda: any(
-        m.status[0].level == DiagnosticStatus.ERROR for m in probe.msgs["diagnostics"]), 3.0)
+        m.status[0].level == DiagnosticStatus.ERROR for m in probe.msgs["diagnostics"]))
     assert probe.call("pause", True).success
     response = probe.call("step")
     assert not response.success and "~/reset" in response.message
@@ -495,17 +501,62 @@ def test_non_finite_state_stops_integration_and_reset_recovers(make_sim, capfd):
     assert node.ticks == ticks + 1
 
 
-def test_diagnostics_report_the_loop(make_sim):
-    node, probe = make_sim()
-    assert probe.spin_until(lambda: probe.msgs["diagnostics"], 3.0)
-    status = probe.msgs["diagnostics"][-1].status[0]
-    values = {kv.key: kv.value for kv in status.values}
-    for key in ("sim_time_s", "ticks", "overruns_total", "period_p99_ms", "slips_total",
-                "real_time_factor_achieved", "voltage_applied_v", "commands_rejected"):
-        assert key in values
-    assert int(values["overruns_total"]) >= 0
-    assert status.level in (DiagnosticStatus.OK, DiagnosticStatus.WARN)
+def _diagnostics(probe, predicate):
+    """The first ``/diagnostics`` status (with its key/values) satisfying ``predicate``."""
+    found = []
+
+    def match():
+        for msg in probe.msgs["diagnostics"]:
+            status = msg.status[0]
+            values = {kv.key: kv.value for kv in status.values}
+            if predicate(status, values):
+                found.append((status, values))
+                return True
+        return False
+    assert probe.spin_until(match), [m.status[0].message for m in probe.msgs["diagnostics"]]
+    return found[0]
+
+
+def test_diagnostics_report_the_ticks_state_and_commands(make_sim):
+    node, probe = make_sim(start_paused=True)
+    probe.warm_up(["joint_states"])
+    probe.send(probe.voltage, 3.0, lambda: node.latched_input[0] == 3.0)
+    probe.voltage.publish(Float64(data=math.nan))
+    assert probe.spin_until(lambda: node._stats.rejected == 1)
+    for _ in range(7):
+        assert probe.call("step").success
+    ticks, x = node.ticks, node.state
+    status, values = _diagnostics(probe, lambda s, v: v["ticks"] == str(ticks))
+    assert status.level == DiagnosticStatus.OK and status.message == "paused"
+    assert values["sim_time_s"] == f"{ticks * 1e-3:.6f}"
+    assert float(values["theta_rad"]) == pytest.approx(x[node.layout.theta], rel=1e-8)
+    assert values["voltage_applied_v"] == "3" and values["commands_rejected"] == "1"
+    # ~/step ticks are not paced: no lateness, no overrun, whatever the machine's load
+    assert values["overruns_total"] == "0" and values["slips_total"] == "0"
+    assert values["paused"] == "true" and values["integration_ok"] == "true"
     assert ParameterType.PARAMETER_DOUBLE == node.describe_parameter("beam.length").type
+
+
+def test_a_late_tick_is_an_overrun_and_diagnostics_warn(make_sim):
+    """A tick that takes 5 periods (injected) makes the next one start >= 1 period after
+    its release: at least that overrun is counted (load may add more), and the window
+    holding it is WARN."""
+    node, probe = make_sim()
+    assert probe.spin_until(lambda: node.ticks > 20)
+    step, slow = node._sim.step, []
+
+    def late_step(u):
+        if not slow:
+            slow.append(node.ticks)
+            time.sleep(5 * node.dt)
+        return step(u)
+    with node._exclusive_state():
+        node._sim.step = late_step
+    assert probe.spin_until(lambda: slow and node.ticks > slow[0] + 2)
+    status, values = _diagnostics(probe, lambda s, v: int(v["overruns_total"]) >= 1)
+    assert int(values["overruns_in_window"]) >= 1
+    assert status.level == DiagnosticStatus.WARN and "overruns" in status.message
+    assert float(values["max_lateness_ms"]) >= 1.0
 
 
 # -- model extensions: flexible joint, payload, friction (docs/simulator.md) ----------------
@@ -650,3 +701,141 @@ def test_lockstep_waits_for_each_command_and_counts_missed_ones(make_sim):
         for st in m.status:
             diag.update({kv.key: kv.value for kv in st.values})
     assert int(diag["lockstep_resent"]) >= 1 and int(diag["lockstep_waits"]) >= 3
+
+
+# -- failures of the loop thread, rebuilds, shutdown (docs/simulator.md, "Failures") --------
+def _error_lines(err: str) -> list[str]:
+    return [line for line in err.splitlines() if line.startswith("[ERROR]")]
+
+
+def test_an_exception_in_a_tick_stops_integration_loudly_and_reset_recovers(make_sim,
+                                                                            capfd):
+    node, probe = make_sim(real_time_factor=0.0)
+    assert probe.spin_until(lambda: node.ticks > 10)
+    capfd.readouterr()
+    publish, injected = node._out.publish, []
+
+    def broken(*args):
+        if not injected:
+            injected.append(node.ticks)
+            raise RuntimeError("injected publication fault")
+        return publish(*args)
+    node._out.publish = broken
+    assert probe.spin_until(lambda: node.failure is not None)
+    assert "RuntimeError: injected publication fault" in node.failure
+    ticks = node.ticks
+    status, values = _diagnostics(probe, lambda s, v: s.level == DiagnosticStatus.ERROR)
+    assert "injected publication fault" in status.message
+    assert values["integration_ok"] == "false" and node._thread.is_alive()
+    assert node.ticks == ticks  # stopped where it failed, node up
+    errors = _error_lines(capfd.readouterr().err)
+    assert len(errors) == 1 and "tick failed" in errors[0] and "~/reset" in errors[0], errors
+    response = probe.call("reset")
+    assert response.success and "resumed" in response.message and node.failure is None
+    assert probe.spin_until(lambda: node.ticks > ticks + 10)
+    assert np.all(np.isfinite(node.state)) and node.fatal_error is None
+
+
+def test_a_dead_loop_thread_is_reported_and_fatal(make_sim, capfd):
+    """An exception outside a tick (here: in the loop's own bookkeeping) ends the thread:
+    diagnostics ERROR, one error line, ``fatal_error`` set (main() exits with status 1,
+    test_process.py), ~/reset refused."""
+    node, probe = make_sim(real_time_factor=0.0)
+    assert probe.spin_until(lambda: node.ticks > 10)
+    capfd.readouterr()
+
+    def broken(start, busy):
+        raise ValueError("injected bookkeeping fault")
+    node._stats.record = broken
+    assert probe.spin_until(lambda: node.fatal_error is not None)
+    thread = node._thread
+    thread.join(TIMEOUT)
+    assert not thread.is_alive()
+    assert "loop thread failed: ValueError: injected bookkeeping fault" in node.fatal_error
+    status, _ = _diagnostics(probe, lambda s, v: s.level == DiagnosticStatus.ERROR)
+    assert "loop thread failed" in status.message
+    errors = _error_lines(capfd.readouterr().err)
+    assert len(errors) == 1 and "status 1" in errors[0], errors
+    response = probe.call("reset")
+    assert not response.success and "restart the node" in response.message
+
+
+def test_a_rebuild_is_built_outside_the_state_lock_and_swapped_between_ticks(make_sim):
+    node, probe = make_sim(real_time_factor=0.0)
+    assert probe.spin_until(lambda: node.ticks > 10)
+    make, during = node._make_simulator, []
+
+    def slow_make(*args, **kwargs):  # the loop must tick on while the new model builds
+        start = node.ticks
+        end = time.monotonic() + TIMEOUT
+        while node.ticks < start + 20 and time.monotonic() < end:
+            time.sleep(0.001)
+        during.append(node.ticks - start)
+        return make(*args, **kwargs)
+    node._make_simulator = slow_make
+    old = node._sim
+    assert node.set_parameters([Parameter("beam.viscosity", value=2.0e7)])[0].successful
+    assert during and during[0] >= 20, during
+    assert node._sim is not old and node._sim.system.params.beam.viscosity == 2.0e7
+    before = node.ticks
+    assert probe.spin_until(lambda: node.ticks > before + 10)
+    assert np.all(np.isfinite(node.state))
+
+
+def test_the_post_set_callback_never_raises(make_sim, capfd):
+    """If swapping in an accepted value failed (injected: it cannot in normal operation),
+    set_parameters still returns and the failure is reported like a failed tick."""
+    node, probe = make_sim(real_time_factor=0.0)
+    assert probe.spin_until(lambda: node.ticks > 10)
+    capfd.readouterr()
+
+    def broken(prepared):
+        raise RuntimeError("injected swap fault")
+    node._swap = broken
+    result = node.set_parameters([Parameter("command_timeout", value=0.5)])[0]
+    assert result.successful
+    assert node.failure is not None and "injected swap fault" in node.failure
+    errors = _error_lines(capfd.readouterr().err)
+    assert len(errors) == 1 and "command_timeout" in errors[0], errors
+
+
+def test_destroy_under_load_joins_the_loop_before_the_interface_goes(make_sim, capfd):
+    """Unpaced, every output subscribed, commands arriving, a rebuild just done: destroy_node
+    stops and joins the loop thread before it destroys a single publisher."""
+    node, probe = make_sim(real_time_factor=0.0, marker_rate_hz=1000.0)
+    assert probe.spin_until(lambda: node.ticks > 50)
+    assert node.set_parameters([Parameter("integrator", value="midpoint")])[0].successful
+    for k in range(50):
+        probe.voltage.publish(Float64(data=0.1 * k))
+        probe.disturbance.publish(Float64(data=0.01))
+        probe.executor.spin_once(timeout_sec=0.001)
+    thread = node._thread
+    seen = []
+    for name in ("destroy_publisher", "destroy_subscription", "destroy_service",
+                 "destroy_timer"):
+        original = getattr(node, name)
+
+        def spy(handle, _original=original):
+            seen.append(thread.is_alive())
+            return _original(handle)
+        setattr(node, name, spy)
+    ticks = node.ticks
+    assert ticks > 50 and thread.is_alive()
+    node.destroy_node()
+    assert seen and not any(seen) and not thread.is_alive()
+    err = capfd.readouterr().err
+    assert not _error_lines(err) and "Traceback" not in err, err
+
+
+def test_a_signal_at_the_end_of_the_build_leaves_no_error(ctx, monkeypatch):
+    """SIGINT (KeyboardInterrupt from run_node's handler) after the loop thread object exists
+    but before it started: the interrupt propagates as such (main() exits 0), nothing else
+    is raised while cleaning up."""
+    import threading
+
+    def interrupted(self):
+        self._thread = threading.Thread(target=self._run)
+        raise KeyboardInterrupt
+    monkeypatch.setattr(SimulatorNode, "_start_loop", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        SimulatorNode(context=ctx, parameter_overrides=[Parameter("beam.segments", value=4)])
