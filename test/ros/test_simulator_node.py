@@ -682,11 +682,15 @@ def test_lockstep_without_publish_clock_is_refused(ctx):
 def test_lockstep_waits_for_each_command_and_counts_missed_ones(make_sim):
     node, probe = make_sim(publish_clock=True, lockstep=True, lockstep_period=5,
                            real_time_factor=0.0)
-    # tick 0 is a command instant: nothing is integrated until a command arrives (the
-    # simulator re-sends the set while it waits)
-    assert probe.spin_until(lambda: len(probe.msgs["joint_states"]) >= 2)
+    # tick 0 is a command instant: nothing is integrated until a command arrives
+    assert probe.spin_until(lambda: len(probe.msgs["joint_states"]) >= 1)
     assert node.ticks == 0
-    assert all(stamp_of(m) == 0 for m in probe.msgs["joint_states"])
+    # a reader that joins while the simulator waits gets the awaited set: re-sent for it
+    late = []
+    probe.node.create_subscription(JointState, "joint_states", late.append, 10)
+    assert probe.spin_until(lambda: late)
+    assert node.ticks == 0
+    assert all(stamp_of(m) == 0 for m in probe.msgs["joint_states"] + late)
     for j in range(1, 4):
         probe.voltage.publish(Float64(data=1.0))
         # one command: exactly one period of ticks, then the next instant waits

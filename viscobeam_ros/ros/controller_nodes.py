@@ -237,8 +237,10 @@ class ControllerNode(Node):
 
     # -- interface ---------------------------------------------------------------------------
     def _make_interface(self) -> None:
-        # Best effort subscriptions match reliable and best-effort sensor publishers alike.
-        sensor_qos = QoSProfile(depth=SENSOR_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT)
+        # Best effort subscriptions match reliable and best-effort sensor publishers alike;
+        # in lock-step no measurement may be lost (the simulator waits for its answer).
+        sensor_qos = QoSProfile(depth=SENSOR_DEPTH, reliability=(
+            ReliabilityPolicy.RELIABLE if self.lockstep else ReliabilityPolicy.BEST_EFFORT))
         qos = QoSProfile(depth=QUEUE_DEPTH)
         self._pub = self.create_publisher(Float64, topics.VOLTAGE, qos,
                                           qos_overriding_options=QOS_OVERRIDES)

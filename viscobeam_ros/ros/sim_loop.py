@@ -162,11 +162,24 @@ class SimulationLoop:
             return (not self._stop.is_set() and not self._paused and self._failure is None
                     and self._active)
 
+    def _paths_now(self) -> tuple[int, ...]:
+        """Matched readers of the awaited topics and matched writers of the command."""
+        return self._out.readers() + (self._command_sub.get_publisher_count(),)
+
     def _resend(self) -> None:
-        """Lock-step: publish the awaited measurement set (and /clock) again."""
+        """Lock-step: publish the awaited measurement set (and /clock) again if it may not
+        have reached the controller -- no command writer was matched, or a reader joined or
+        left since the last send.  With both paths matched, reliable delivery has carried
+        it and its command (a slow controller is waited for); a re-send then would be
+        answered twice, and the late copy taken for the next instant's command."""
         with self._state_lock:
-            if self._last_publication is not None:
-                self._send(*self._last_publication)
+            if self._last_publication is None:
+                return
+            paths = self._paths_now()
+            if paths[-1] and paths == self._paths:
+                return
+            self._paths = paths
+            self._send(*self._last_publication)
 
     def _tick(self, from_loop: bool) -> bool:
         """One tick (state lock held): latch the input, step by dt, publish.
@@ -247,6 +260,7 @@ class SimulationLoop:
         if self._gate is not None:
             with self._lock:  # before publishing: the answer may come at once
                 self._gate.arm(None if sample is None else sample.tick)
+            self._paths = self._paths_now()
         self._last_publication = (x, u, tick, sample)
         self._send(x, u, tick, sample, sensors)
 

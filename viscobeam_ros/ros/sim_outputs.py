@@ -119,6 +119,12 @@ class SimulatorOutputs:
             self._msg_tip_position.header.frame_id = settings.hub_frame_id
             self._settings, self._segments = settings, segments
 
+    def readers(self) -> tuple[int, ...]:
+        """Matched subscriptions of the lock-step's awaited topics (``joint_states``,
+        ``tip/position``, ``/clock``): a change means a reader joined or left since."""
+        pubs = (self.joint, self.tip_position) + ((self.clock,) if self.clock else ())
+        return tuple(pub.get_subscription_count() for pub in pubs)
+
     def publish_description(self, params: ArmParameters) -> bool:
         """Publish the URDF of ``params`` on ``robot_description`` if it changed."""
         s = self._settings

@@ -137,6 +137,8 @@ class SimulationMixin(SimulationLoop, SimulatorStatus):
         self._gate = LockstepGate(self._lock, values["lockstep_period"],
                                   values["lockstep_timeout"]) if values["lockstep"] else None
         self._last_publication = None
+        #: Lock-step: the awaited topics' readers and the command's writers at the last send.
+        self._paths: tuple[int, ...] | None = None
         self.get_logger().info(f"building the model: n = {self._model.beam.segments} "
                                f"segments, {values['integrator']} integrator (the step "
                                f"kernel compiles unless numba's cache has it)")
@@ -403,13 +405,17 @@ class SimulationMixin(SimulationLoop, SimulatorStatus):
     # -- interface --------------------------------------------------------------------------
     def _make_interface(self) -> None:
         """Subscriptions, services and the diagnostics (publications: :attr:`_out`)."""
-        # Best effort accepts reliable and best-effort publishers alike.
-        cmd_qos = QoSProfile(depth=QUEUE_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT)
+        # Best effort accepts reliable and best-effort publishers alike; in lock-step a
+        # command must never be lost (docs/simulator.md, "Lock-step"): reliable.
+        cmd_qos = QoSProfile(depth=QUEUE_DEPTH, reliability=(
+            ReliabilityPolicy.RELIABLE if self._gate is not None
+            else ReliabilityPolicy.BEST_EFFORT))
+        self._command_sub = self.create_subscription(  # the mode's command (one of two)
+            Float64, topics.CURRENT_COMMAND if self._current_mode else topics.VOLTAGE,
+            self._on_current_command if self._current_mode else self._on_voltage,
+            cmd_qos, qos_overriding_options=QOS_OVERRIDES)
         self._entities = [
-            ("subscription", self.create_subscription(  # the mode's command (one of two)
-                Float64, topics.CURRENT_COMMAND if self._current_mode else topics.VOLTAGE,
-                self._on_current_command if self._current_mode else self._on_voltage,
-                cmd_qos, qos_overriding_options=QOS_OVERRIDES)),
+            ("subscription", self._command_sub),
             ("subscription", self.create_subscription(
                 Float64, topics.DISTURBANCE, self._on_disturbance, cmd_qos,
                 qos_overriding_options=QOS_OVERRIDES)),
