@@ -260,7 +260,8 @@ class SimulationLoop:
         if self._gate is not None:
             with self._lock:  # before publishing: the answer may come at once
                 self._gate.arm(None if sample is None else sample.tick)
-            self._paths = self._paths_now()
+            if self._gate.awaiting:  # a command instant: what _resend compares against
+                self._paths = self._paths_now()
         self._last_publication = (x, u, tick, sample)
         self._send(x, u, tick, sample, sensors)
 
