@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit
 
 from . import kernels as k
-from .kernels import _book_forms, _exponential_work, _midpoint_flows, _record
+from .kernels import _at, _book_forms, _exponential_work, _midpoint_flows, _record
 
 #: Arms stepped together: the tile's blocks (about 60 kB at n = 8) stay in the L2 cache,
 #: and 64 arms fill the SIMD lanes many times over.
@@ -38,12 +38,12 @@ def _block_mat(fl, ao, rows, cols, src, so, out, oo, tile):
     """``out[oo + i, t] = sum_j a[i, j] src[so + j, t]`` (``a`` at ``fl[ao]``, C order), each
     sum in index order like ``kernels._mat_vec``."""
     for i in range(rows):
-        target = out[oo + i]
+        target = out[_at(oo + i)]
         target[:tile] = 0.0
         row = ao + i * cols
         for j in range(cols):
-            a = fl[row + j]
-            column = src[so + j]
+            a = fl[_at(row + j)]
+            column = src[_at(so + j)]
             for t in range(tile):
                 target[t] += a * column[t]
 
@@ -54,16 +54,16 @@ def _block_spin(ints, fl, big, vo, oo, tile):
     n, abo, bw = ints[k.I_N], ints[k.O_SPIN], ints[k.I_SPIN_BW]
     diag = abo + bw * n
     for i in range(n):
-        a = fl[diag + i]
+        a = fl[_at(diag + i)]
         for t in range(tile):
-            big[oo + i, t] = a * big[vo + i, t]
+            big[_at(oo + i), t] = a * big[_at(vo + i), t]
     for d in range(1, bw + 1):
         row = abo + (bw - d) * n
         for j in range(d, n):
-            a = fl[row + j]
+            a = fl[_at(row + j)]
             for t in range(tile):
-                big[oo + j - d, t] += a * big[vo + j, t]
-                big[oo + j, t] += a * big[vo + j - d, t]
+                big[_at(oo + j - d), t] += a * big[_at(vo + j), t]
+                big[_at(oo + j), t] += a * big[_at(vo + j - d), t]
 
 
 @njit(cache=True, inline="always")
@@ -78,15 +78,15 @@ def _block_evaluate(ints, fl, zb, z0, force, big, tile):
     v0, w0, om = ints[k.I_OUT_RATE], ints[k.I_W], ints[k.I_OMEGA]
     for i in range(nf):
         for t in range(tile):
-            big[nx + i, t] = 0.5 * (zb[v0 + i, t] + big[v0 + i, t])
+            big[_at(nx + i), t] = 0.5 * (zb[_at(v0 + i), t] + big[_at(v0 + i), t])
     w_m = nx + nf
     for i in range(n):
         for t in range(tile):
-            big[w_m + i, t] = 0.5 * (zb[w0 + i, t] + big[w0 + i, t])
+            big[_at(w_m + i), t] = 0.5 * (zb[_at(w0 + i), t] + big[_at(w0 + i), t])
     _block_spin(ints, fl, big, w_m, w_m + n, tile)
     h = fl[k.F_H]
     for t in range(tile):
-        big[w_m + 2 * n, t] = (big[om, t] - zb[om, t]) / h
+        big[_at(w_m + 2 * n), t] = (big[_at(om), t] - zb[_at(om), t]) / h
 
 
 @njit(cache=True, inline="always")
@@ -99,17 +99,17 @@ def _block_forces(ints, big, new, cor, inertia, tile):
         inertia[t] = 0.0
     for i in range(n):
         for t in range(tile):
-            cor[t] += big[wd0 + i, t] * big[sw0 + i, t]
+            cor[t] += big[_at(wd0 + i), t] * big[_at(sw0 + i), t]
     for i in range(n):
         for t in range(tile):
-            inertia[t] += big[w0 + i, t] * big[sw0 + i, t]
+            inertia[t] += big[_at(w0 + i), t] * big[_at(sw0 + i), t]
     dd = nx + nf + 2 * n
     for t in range(tile):
-        om_m = big[nx + hub, t]
+        om_m = big[_at(nx + hub), t]
         om2 = om_m * om_m
         for i in range(n):
-            new[hub + 1 + i, t] = big[sw0 + i, t] * om2
-        new[hub, t] = -2.0 * om_m * cor[t] - inertia[t] * big[dd, t]
+            new[_at(hub + 1 + i), t] = big[_at(sw0 + i), t] * om2
+        new[_at(hub), t] = -2.0 * om_m * cor[t] - inertia[t] * big[_at(dd), t]
         if hub:
             new[0, t] = 0.0
 
@@ -122,7 +122,7 @@ def _block_quadratic(fl, fo, m, y, out, s, tile):
         row = fo + i * m
         s[:tile] = 0.0
         for j in range(m):
-            w = fl[row + j]
+            w = fl[_at(row + j)]
             column = y[j]
             for t in range(tile):
                 s[t] += w * column[t]
@@ -141,7 +141,7 @@ def _run_tile(ints, fl, mem, counts, x, inputs, steps, rows, data, states, statu
     m = nz + nf
     width = data.size // (x.size // nx * rows)
     keep = states.size > 0
-    wo = ints[k.I_SCRATCH + 8]
+    wo = ints[_at(k.I_SCRATCH + 8)]
     zero = tile * 0
     memory = mem.size // (x.size // nx)              # memory floats per arm
     zb, z0, big = np.empty((nz, tile)), np.empty((nx, tile)), np.empty((size, tile))
@@ -159,8 +159,8 @@ def _run_tile(ints, fl, mem, counts, x, inputs, steps, rows, data, states, statu
     for t in range(tile):
         mo = (first + t) * memory
         for i in range(nf):
-            force[i, t] = mem[mo + i]
-            force_old[i, t] = mem[mo + nf + i]
+            force[i, t] = mem[_at(mo + i)]
+            force_old[i, t] = mem[_at(mo + nf + i)]
     for step in range(rows):
         for t in range(tile):
             a = first + t
@@ -172,31 +172,31 @@ def _run_tile(ints, fl, mem, counts, x, inputs, steps, rows, data, states, statu
             if keep:
                 so = (a * rows + step) * nx
                 for i in range(nx):
-                    states[so + i] = x[xo + i]
+                    states[_at(so + i)] = x[_at(xo + i)]
         if step >= steps:
             continue
         for t in range(tile):
             a = first + t
             fo = a * memory + 2 * nf
             for i in range(k.N_FLOWS):
-                saved[2 * nf + i, t] = mem[fo + i]
+                saved[_at(2 * nf + i), t] = mem[_at(fo + i)]
             for i in range(3):
                 tally[i, t] = counts[a, i]
             for i in range(nf):
                 saved[i, t] = force[i, t]
-                saved[nf + i, t] = force_old[i, t]
+                saved[_at(nf + i), t] = force_old[i, t]
             for i in range(nx):
-                zb[i, t] = x[a * nx + i]
+                zb[i, t] = x[_at(a * nx + i)]
             uo = (a * rows + step) * nu
             for i in range(nu):
-                zb[nx + i, t] = inputs[uo + i]
+                zb[_at(nx + i), t] = inputs[_at(uo + i)]
         for _ in range(substeps):
             _block_mat(fl, ints[k.O_L], nx, nz, zb, zero, z0, zero, tile)
             tol, gain, om = fl[k.F_TOL], fl[k.F_GAIN], ints[k.I_OMEGA]
             for t in range(tile):
                 for i in range(nf):
                     trial[i, t] = 2.0 * force[i, t] - force_old[i, t]
-                limit[t] = (tol * (1.0 + abs(zb[om, t])) / gain) ** 2
+                limit[t] = (tol * (1.0 + abs(zb[_at(om), t])) / gain) ** 2
                 active[t] = not done[t]
                 iters[t] = 0
             iteration = 0
@@ -237,7 +237,7 @@ def _run_tile(ints, fl, mem, counts, x, inputs, steps, rows, data, states, statu
                     for i in range(nz):
                         y[i, t] = zb[i, t]
                     for i in range(nf):
-                        y[nz + i, t] = force[i, t]
+                        y[_at(nz + i), t] = force[i, t]
                 count = ints[k.I_NFORMS]
                 for q in range(count):
                     _block_quadratic(fl, ints[k.O_FORMS] + q * m * m, m, y, forms[q], s, tile)
@@ -254,9 +254,9 @@ def _run_tile(ints, fl, mem, counts, x, inputs, steps, rows, data, states, statu
                 fo = (first + t) * memory + 2 * nf
                 if ex is not None:
                     for i in range(nf):
-                        sb[nz + i] = force[i, t]
-                    mem[fo + k.FLOW_WORK] += _exponential_work(ints, fl, sb, zero, zero, xn,
-                                                               False)
+                        sb[_at(nz + i)] = force[i, t]
+                    mem[_at(fo + k.FLOW_WORK)] += _exponential_work(ints, fl, sb, zero, zero,
+                                                                    xn, False)
                     _book_forms(ints, mem, fo, forms[0, t], forms[1, t], forms[2, t], 0.0, sb,
                                 zero, xn)
                 if mf is not None:
@@ -273,7 +273,7 @@ def _run_tile(ints, fl, mem, counts, x, inputs, steps, rows, data, states, statu
                 total += zb[i, t] * zb[i, t]
             if math.isfinite(total):
                 for i in range(nx):
-                    x[a * nx + i] = zb[i, t]
+                    x[_at(a * nx + i)] = zb[i, t]
                 continue
             # a failed step never happened: the arm keeps its state, memory and counts
             diverged = counts[a, k.C_UNCONVERGED] > tally[k.C_UNCONVERGED, t] and z_finite[t]
@@ -282,17 +282,17 @@ def _run_tile(ints, fl, mem, counts, x, inputs, steps, rows, data, states, statu
             done[t] = True
             fo = a * memory + 2 * nf
             for i in range(k.N_FLOWS):
-                mem[fo + i] = saved[2 * nf + i, t]
+                mem[_at(fo + i)] = saved[_at(2 * nf + i), t]
             for i in range(3):
                 counts[a, i] = tally[i, t]
             for i in range(nf):
                 force[i, t] = saved[i, t]
-                force_old[i, t] = saved[nf + i, t]
+                force_old[i, t] = saved[_at(nf + i), t]
     for t in range(tile):
         a = first + t
         for i in range(nf):
-            mem[a * memory + i] = force[i, t]
-            mem[a * memory + nf + i] = force_old[i, t]
+            mem[_at(a * memory + i)] = force[i, t]
+            mem[_at(a * memory + nf + i)] = force_old[i, t]
         if not done[t]:
             status[a] = k.OK
             taken[a] = min(steps, rows)

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, uintp
 
 from .program import (C_ITERATIONS, C_STEPS, C_UNCONVERGED, DIVERGED, FLOW_DISSIPATED,
                       FLOW_FRICTION, FLOW_JOINT, FLOW_WORK, F_BETA, F_BREAKAWAY, F_COULOMB, F_DET,
@@ -35,6 +35,14 @@ from .program import (  # noqa: F401
     scratch_size)
 
 
+#: An array index cast to unsigned: numba checks every signed index for a negative (Python's
+#: wraparound), and that check on each load and store kept LLVM from vectorising the loops;
+#: an unsigned index skips it (numba PR #929).  Every index here is a sum of non-negative
+#: offsets.  Measured: 1.7x per step at n = 8 (docs/benchmarks.md, "Speed of the compiled
+#: core").
+_at = uintp
+
+
 @njit(cache=True, inline="always")
 def _scratch(ints):
     """:func:`scratch_layout` as stored in the program."""
@@ -53,7 +61,7 @@ def _scratch(ints):
 def _dot(a, ao, b, bo, n):
     total = 0.0
     for i in range(n):
-        total += a[ao + i] * b[bo + i]
+        total += a[_at(ao + i)] * b[_at(bo + i)]
     return total
 
 
@@ -63,13 +71,13 @@ def _symv(fl, abo, bw, n, v, vo, out, oo):
     ``(bw + 1, n)`` at ``fl[abo]`` (``ab[bw - k, j] = A[j - k, j]``)."""
     diag = abo + bw * n
     for i in range(n):
-        out[oo + i] = fl[diag + i] * v[vo + i]
+        out[_at(oo + i)] = fl[_at(diag + i)] * v[_at(vo + i)]
     for k in range(1, bw + 1):
         row = abo + (bw - k) * n
         for j in range(k, n):
-            a = fl[row + j]
-            out[oo + j - k] += a * v[vo + j]
-            out[oo + j] += a * v[vo + j - k]
+            a = fl[_at(row + j)]
+            out[_at(oo + j - k)] += a * v[_at(vo + j)]
+            out[_at(oo + j)] += a * v[_at(vo + j - k)]
 
 
 @njit(cache=True, inline="always")
@@ -78,15 +86,15 @@ def _cholesky_solve(fl, abo, bw, n, r, ro, out, oo):
     ``fl[abo]``, shape ``(bw + 1, n)``."""
     diag = abo + bw * n
     for i in range(n):                     # U^T y = r
-        s = r[ro + i]
+        s = r[_at(ro + i)]
         for k in range(1, min(bw, i) + 1):
-            s -= fl[abo + (bw - k) * n + i] * out[oo + i - k]
-        out[oo + i] = s / fl[diag + i]
+            s -= fl[_at(abo + (bw - k) * n + i)] * out[_at(oo + i - k)]
+        out[_at(oo + i)] = s / fl[_at(diag + i)]
     for i in range(n - 1, -1, -1):         # U x = y
-        s = out[oo + i]
+        s = out[_at(oo + i)]
         for k in range(1, min(bw, n - 1 - i) + 1):
-            s -= fl[abo + (bw - k) * n + i + k] * out[oo + i + k]
-        out[oo + i] = s / fl[diag + i]
+            s -= fl[_at(abo + (bw - k) * n + i + k)] * out[_at(oo + i + k)]
+        out[_at(oo + i)] = s / fl[_at(diag + i)]
 
 
 @njit(cache=True)
@@ -99,19 +107,20 @@ def _mat_vec(fl, ao, rows, cols, v, vo, out, oo):
         r1, r2, r3 = r0 + cols, r0 + 2 * cols, r0 + 3 * cols
         s0 = s1 = s2 = s3 = 0.0
         for j in range(cols):
-            vj = v[vo + j]
-            s0 += fl[r0 + j] * vj
-            s1 += fl[r1 + j] * vj
-            s2 += fl[r2 + j] * vj
-            s3 += fl[r3 + j] * vj
-        out[oo + i], out[oo + i + 1], out[oo + i + 2], out[oo + i + 3] = s0, s1, s2, s3
+            vj = v[_at(vo + j)]
+            s0 += fl[_at(r0 + j)] * vj
+            s1 += fl[_at(r1 + j)] * vj
+            s2 += fl[_at(r2 + j)] * vj
+            s3 += fl[_at(r3 + j)] * vj
+        out[_at(oo + i)], out[_at(oo + i + 1)] = s0, s1
+        out[_at(oo + i + 2)], out[_at(oo + i + 3)] = s2, s3
         i += 4
     while i < rows:
         row = ao + i * cols
         total = 0.0
         for j in range(cols):
-            total += fl[row + j] * v[vo + j]
-        out[oo + i] = total
+            total += fl[_at(row + j)] * v[_at(vo + j)]
+        out[_at(oo + i)] = total
         i += 1
 
 
@@ -132,25 +141,25 @@ def _mass_matvec(ints, fl, v, vo, out, oo):
     tip = fl[F_TIP_J]
     if tip == 0.0:
         for i in range(n):
-            out[oo + i] = fl[mass + i] * v[vo + i]
+            out[_at(oo + i)] = fl[_at(mass + i)] * v[_at(vo + i)]
         return
     slope = ints[O_SLOPE]
     c = tip * _dot(fl, slope, v, vo, n)
     for i in range(n):
-        out[oo + i] = fl[mass + i] * v[vo + i] + c * fl[slope + i]
+        out[_at(oo + i)] = fl[_at(mass + i)] * v[_at(vo + i)] + c * fl[_at(slope + i)]
 
 
 @njit(cache=True, inline="always")
 def _mass_solve(ints, fl, r, ro, out, oo):
     n, mass = ints[I_N], ints[O_MASS]
     for i in range(n):
-        out[oo + i] = r[ro + i] / fl[mass + i]
+        out[_at(oo + i)] = r[_at(ro + i)] / fl[_at(mass + i)]
     tip = fl[F_TIP_J]
     if tip != 0.0:
         c = tip * _dot(fl, ints[O_SLOPE], out, oo, n) / fl[F_SM_DEN]
         d_inv_c = ints[O_DINVC]
         for i in range(n):
-            out[oo + i] = out[oo + i] - c * fl[d_inv_c + i]
+            out[_at(oo + i)] = out[_at(oo + i)] - c * fl[_at(d_inv_c + i)]
 
 
 @njit(cache=True, inline="always")
@@ -169,7 +178,7 @@ def energy(ints, fl, x, xo, buf, wo):
     n floats of scratch."""
     n = ints[I_N]
     w, wd = xo + ints[I_W], xo + ints[I_WDOT]
-    om = x[xo + ints[I_OMEGA]]
+    om = x[_at(xo + ints[I_OMEGA])]
     _spin(ints, fl, x, w, buf, wo)
     j = fl[F_HUB_J] + _dot(x, w, buf, wo, n)
     _mass_matvec(ints, fl, x, wd, buf, wo)
@@ -177,11 +186,11 @@ def energy(ints, fl, x, xo, buf, wo):
         + 0.5 * _dot(x, wd, buf, wo, n)
     _stiff(ints, fl, x, w, buf, wo)
     bending = 0.5 * _dot(x, w, buf, wo, n)
-    magnetic = 0.5 * fl[F_INDUCTANCE] * x[xo] ** 2 if ints[I_CURRENT] else 0.0
+    magnetic = 0.5 * fl[F_INDUCTANCE] * x[_at(xo)] ** 2 if ints[I_CURRENT] else 0.0
     total = kinetic + bending + magnetic
     if ints[I_FLEXIBLE]:
-        twist = x[xo + ints[I_MOTOR_ANGLE]] - x[xo + ints[I_THETA]]
-        total += 0.5 * (fl[F_MOTOR_J] * x[xo + ints[I_MOTOR_RATE]] ** 2
+        twist = x[_at(xo + ints[I_MOTOR_ANGLE])] - x[_at(xo + ints[I_THETA])]
+        total += 0.5 * (fl[F_MOTOR_J] * x[_at(xo + ints[I_MOTOR_RATE])] ** 2
                         + fl[F_JOINT_K] * twist * twist)
     return total
 
@@ -200,27 +209,28 @@ def hub_torque(ints, fl, x, xo, u, uo, buf, wo, pr):
     prescribed-drive switch of :func:`program_flags`."""
     if pr is None:
         if ints[I_FLEXIBLE]:
-            return (fl[F_JOINT_K] * (x[xo + ints[I_MOTOR_ANGLE]] - x[xo + ints[I_THETA]])
-                    + fl[F_JOINT_C] * (x[xo + ints[I_MOTOR_RATE]] - x[xo + ints[I_OMEGA]]))
+            twist = x[_at(xo + ints[I_MOTOR_ANGLE])] - x[_at(xo + ints[I_THETA])]
+            slip = x[_at(xo + ints[I_MOTOR_RATE])] - x[_at(xo + ints[I_OMEGA])]
+            return fl[F_JOINT_K] * twist + fl[F_JOINT_C] * slip
         if ints[I_DRIVE] == MOTOR:
-            return fl[F_TORQUE_GAIN] * x[xo]
-        return u[uo]
+            return fl[F_TORQUE_GAIN] * x[_at(xo)]
+        return u[_at(uo)]
     n = ints[I_N]
     w, wd = xo + ints[I_W], xo + ints[I_WDOT]
-    om = x[xo + ints[I_OMEGA]]
+    om = x[_at(xo + ints[I_OMEGA])]
     sw, tau, acc = wo, wo + n, wo + 2 * n
     _spin(ints, fl, x, w, buf, sw)
     eta = fl[F_ETA]
     for i in range(n):
-        buf[acc + i] = x[w + i] + eta * x[wd + i]
+        buf[_at(acc + i)] = x[_at(w + i)] + eta * x[_at(wd + i)]
     _stiff(ints, fl, buf, acc, buf, tau)
     for i in range(n):
-        buf[tau + i] = om * om * buf[sw + i] - buf[tau + i]
+        buf[_at(tau + i)] = om * om * buf[_at(sw + i)] - buf[_at(tau + i)]
     _mass_solve(ints, fl, buf, tau, buf, acc)
-    theta_dd = u[uo]
+    theta_dd = u[_at(uo)]
     nodes = ints[O_NODES]
     for i in range(n):
-        buf[acc + i] = buf[acc + i] - fl[nodes + i] * theta_dd
+        buf[_at(acc + i)] = buf[_at(acc + i)] - fl[_at(nodes + i)] * theta_dd
     torque = ((fl[F_HUB_J] + _dot(x, w, buf, sw, n)) * theta_dd
               + _dot(fl, ints[O_COUPLING], buf, acc, n) + 2.0 * om * _dot(x, wd, buf, sw, n))
     return torque - _sliding_friction(fl, om)
@@ -240,10 +250,10 @@ def _book(ints, mem, fo, dissipated, joint, friction, coulomb_torque, x, xo, x_n
     out = ints[I_OUT_ANGLE]
     coulomb = 0.0
     if coulomb_torque != 0.0:
-        coulomb = -coulomb_torque * (x_new[out] - x[xo + out])
-    mem[fo + FLOW_DISSIPATED] += dissipated + coulomb
-    mem[fo + FLOW_JOINT] += joint
-    mem[fo + FLOW_FRICTION] += friction + coulomb
+        coulomb = -coulomb_torque * (x_new[_at(out)] - x[_at(xo + out)])
+    mem[_at(fo + FLOW_DISSIPATED)] += dissipated + coulomb
+    mem[_at(fo + FLOW_JOINT)] += joint
+    mem[_at(fo + FLOW_FRICTION)] += friction + coulomb
 
 
 @njit(cache=True)
@@ -253,26 +263,26 @@ def _midpoint_flows(ints, fl, mem, fo, buf, zo, x_new, friction, wo, pr):
     nx = ints[I_NX]
     mid, rest = wo, wo + nx
     for i in range(nx):
-        buf[mid + i] = 0.5 * (buf[zo + i] + x_new[i])
+        buf[_at(mid + i)] = 0.5 * (buf[_at(zo + i)] + x_new[i])
     drive = ints[I_DRIVE]
-    om = buf[mid + ints[I_OMEGA]]
+    om = buf[_at(mid + ints[I_OMEGA])]
     u = zo + nx
     if pr is not None:
         power = hub_torque(ints, fl, buf, mid, buf, u, buf, rest, pr) * om
     elif drive == MOTOR:
-        power = buf[u] * buf[mid] + buf[u + 1] * om
+        power = buf[u] * buf[_at(mid)] + buf[_at(u + 1)] * om
     else:
-        power = buf[u] * buf[mid + ints[I_OUT_RATE]]
-    mem[fo + FLOW_WORK] += h * power
-    resistive = fl[F_RESISTANCE] * buf[mid] ** 2 if ints[I_CURRENT] else 0.0
+        power = buf[u] * buf[_at(mid + ints[I_OUT_RATE])]
+    mem[_at(fo + FLOW_WORK)] += h * power
+    resistive = fl[F_RESISTANCE] * buf[_at(mid)] ** 2 if ints[I_CURRENT] else 0.0
     if not ints[I_EXTENDED]:
-        mem[fo + FLOW_DISSIPATED] += h * (_viscoelastic(ints, fl, buf, mid, buf, rest)
-                                          + resistive)
+        mem[_at(fo + FLOW_DISSIPATED)] += h * (_viscoelastic(ints, fl, buf, mid, buf, rest)
+                                               + resistive)
         return
     joint = 0.0
     if ints[I_FLEXIBLE]:
-        joint = fl[F_JOINT_C] * (buf[mid + ints[I_MOTOR_RATE]] - om) ** 2
-    rate = buf[mid + ints[I_OUT_RATE]]
+        joint = fl[F_JOINT_C] * (buf[_at(mid + ints[I_MOTOR_RATE])] - om) ** 2
+    rate = buf[_at(mid + ints[I_OUT_RATE])]
     part = fl[F_VISCOUS] * rate * rate
     part = part + (fl[F_COULOMB] * abs(rate) if drive == PRESCRIBED else 0.0)
     total = _viscoelastic(ints, fl, buf, mid, buf, rest) + resistive + joint + part
@@ -284,11 +294,11 @@ def _flow_vector(ints, buf, zo, mem, fi, friction, locked, y):
     """``y = [x_k, u_k, F]`` into ``buf[y:]``, ``F`` with the sliding friction torque."""
     nz = ints[I_NX] + ints[I_NU]
     for i in range(nz):
-        buf[y + i] = buf[zo + i]
+        buf[_at(y + i)] = buf[_at(zo + i)]
     for i in range(ints[I_NF]):
-        buf[y + nz + i] = mem[fi + i]
+        buf[_at(y + nz + i)] = mem[_at(fi + i)]
     if not locked and friction != 0.0:
-        buf[y + nz] += friction
+        buf[_at(y + nz)] += friction
 
 
 @njit(cache=True, inline="always")
@@ -301,9 +311,9 @@ def _exponential_work(ints, fl, buf, zo, y, x_new, locked):
         m = ints[I_NX] + ints[I_NU] + ints[I_NF]
         charge = _dot(fl, ints[O_CHARGE_HELD] if locked else ints[O_CHARGE], buf, y, m)
         theta = ints[I_THETA]
-        return buf[u] * charge + buf[u + 1] * (x_new[theta] - buf[zo + theta])
+        return buf[u] * charge + buf[_at(u + 1)] * (x_new[_at(theta)] - buf[_at(zo + theta)])
     out = ints[I_OUT_ANGLE]
-    return buf[u] * (x_new[out] - buf[zo + out])
+    return buf[u] * (x_new[_at(out)] - buf[_at(zo + out)])
 
 
 @njit(cache=True, inline="always")
@@ -311,7 +321,7 @@ def _book_forms(ints, mem, fo, dissipated, joint, part, friction, z, zo, x_new):
     """Book the values of the dissipation forms (joint and friction parts only read on an
     extended model)."""
     if not ints[I_EXTENDED]:
-        mem[fo + FLOW_DISSIPATED] += dissipated
+        mem[_at(fo + FLOW_DISSIPATED)] += dissipated
         return
     _book(ints, mem, fo, dissipated, joint, part, friction, z, zo, x_new)
 
@@ -324,7 +334,7 @@ def _exponential_flows(ints, fl, mem, fo, buf, zo, fi, x_new, friction, locked, 
     m = ints[I_NX] + ints[I_NU] + ints[I_NF]
     y = wo
     _flow_vector(ints, buf, zo, mem, fi, friction, locked, y)
-    mem[fo + FLOW_WORK] += _exponential_work(ints, fl, buf, zo, y, x_new, locked)
+    mem[_at(fo + FLOW_WORK)] += _exponential_work(ints, fl, buf, zo, y, x_new, locked)
     forms = ints[O_FORMS_HELD] if locked else ints[O_FORMS]
     dissipated = _quadratic(fl, forms, m, buf, y, y + m)
     joint = part = 0.0
@@ -345,7 +355,7 @@ def _banded_map(ints, fl, buf, zo, f, fo, oo, wo, pr):
     u = zo + nx
     w, wd = zo + ints[I_W], zo + ints[I_WDOT]
     v0 = ints[I_OUT_RATE]
-    om = buf[zo + v0 + hub]
+    om = buf[_at(zo + v0 + hub)]
     vm = oo + nx
     r, t, kw = wo, wo + n, wo + 2 * n
     coupling = ints[O_COUPLING]
@@ -355,58 +365,59 @@ def _banded_map(ints, fl, buf, zo, f, fo, oo, wo, pr):
     gain = fl[F_TORQUE_GAIN] if current else 0.0
     if pr is not None:
         vm0 = om + 0.5 * h * buf[u]
-        buf[vm] = vm0
+        buf[_at(vm)] = vm0
         _mass_matvec(ints, fl, buf, wd, buf, r)
         for i in range(n):
-            buf[r + i] = c * buf[r + i] - buf[kw + i] - fl[coupling + i] * buf[u] \
-                + f[fo + 1 + i]
+            buf[_at(r + i)] = c * buf[_at(r + i)] - buf[_at(kw + i)] \
+                - fl[_at(coupling + i)] * buf[u] + f[_at(fo + 1 + i)]
         _cholesky_solve(fl, chol, cbw, n, buf, r, buf, vm + 1)
         rate0 = vm0
     else:
-        r_theta = c * (fl[F_HUB_J] * om + _dot(fl, coupling, buf, wd, n)) + f[fo + hub]
+        r_theta = c * (fl[F_HUB_J] * om + _dot(fl, coupling, buf, wd, n)) + f[_at(fo + hub)]
         drive = 0.0
         if current:
-            drive = gain * (fl[F_GV] * buf[u] + fl[F_GI] * buf[zo])
+            drive = gain * (fl[F_GV] * buf[u] + fl[F_GI] * buf[_at(zo)])
         elif not ints[I_FLEXIBLE]:
             r_theta += buf[u]
         _mass_matvec(ints, fl, buf, wd, buf, r)
         for i in range(n):
-            buf[r + i] = c * (fl[coupling + i] * om + buf[r + i]) - buf[kw + i] \
-                + f[fo + hub + 1 + i]
+            buf[_at(r + i)] = c * (fl[_at(coupling + i)] * om + buf[_at(r + i)]) \
+                - buf[_at(kw + i)] + f[_at(fo + hub + 1 + i)]
         _cholesky_solve(fl, chol, cbw, n, buf, r, buf, t)
         bt = _dot(fl, coupling, buf, t, n)
         if not ints[I_FLEXIBLE]:
             if current:
-                r_theta += drive + buf[u + 1]
+                r_theta += drive + buf[_at(u + 1)]
             vm0 = (r_theta - c * bt) / fl[F_SCHUR]
             rate0 = vm0
         else:
-            twist = fl[F_JOINT_K] * (buf[zo + ints[I_MOTOR_ANGLE]] - buf[zo + ints[I_THETA]])
-            r_motor = c * fl[F_MOTOR_J] * buf[zo + v0] + f[fo] - twist \
+            twist = fl[F_JOINT_K] * (buf[_at(zo + ints[I_MOTOR_ANGLE])]
+                                     - buf[_at(zo + ints[I_THETA])])
+            r_motor = c * fl[F_MOTOR_J] * buf[_at(zo + v0)] + f[_at(fo)] - twist \
                 + (drive if current else buf[u])
             r_hub = r_theta + twist - c * bt
             if current:
-                r_hub += buf[u + 1]
+                r_hub += buf[_at(u + 1)]
             det = fl[F_DET]
             rate0 = (fl[F_S_HUB] * r_motor + fl[F_BETA] * r_hub) / det
             vm0 = (fl[F_BETA] * r_motor + fl[F_S_MOTOR] * r_hub) / det
-            buf[vm] = rate0
-        buf[vm + hub] = vm0
+            buf[_at(vm)] = rate0
+        buf[_at(vm + hub)] = vm0
         zb = ints[O_ZB]
         for i in range(n):
-            buf[vm + hub + 1 + i] = buf[t + i] - (c * vm0) * fl[zb + i]
+            buf[_at(vm + hub + 1 + i)] = buf[_at(t + i)] - (c * vm0) * fl[_at(zb + i)]
     q0 = ints[I_OUT_ANGLE]
     for i in range(nf):
-        buf[oo + q0 + i] = buf[zo + q0 + i] + h * buf[vm + i]
-        buf[oo + v0 + i] = 2.0 * buf[vm + i] - buf[zo + v0 + i]
+        buf[_at(oo + q0 + i)] = buf[_at(zo + q0 + i)] + h * buf[_at(vm + i)]
+        buf[_at(oo + v0 + i)] = 2.0 * buf[_at(vm + i)] - buf[_at(zo + v0 + i)]
     if current:
-        i_m = fl[F_GV] * buf[u] + fl[F_GI] * buf[zo] - fl[F_KAPPA] * rate0
-        buf[oo] = 2.0 * i_m - buf[zo]
+        i_m = fl[F_GV] * buf[u] + fl[F_GI] * buf[_at(zo)] - fl[F_KAPPA] * rate0
+        buf[_at(oo)] = 2.0 * i_m - buf[_at(zo)]
     w_m = oo + nx + nf
     for i in range(n):
-        buf[w_m + i] = buf[w + i] + 0.5 * h * buf[vm + hub + 1 + i]
+        buf[_at(w_m + i)] = buf[_at(w + i)] + 0.5 * h * buf[_at(vm + hub + 1 + i)]
     _spin(ints, fl, buf, w_m, buf, w_m + n)
-    buf[oo + nx + nf + 2 * n] = c * (vm0 - om)
+    buf[_at(oo + nx + nf + 2 * n)] = c * (vm0 - om)
 
 
 @njit(cache=True, inline="always")
@@ -418,13 +429,13 @@ def _derive(ints, fl, buf, zo, oo):
     nx, nf, n = ints[I_NX], ints[I_NF], ints[I_N]
     v0, w0 = ints[I_OUT_RATE], ints[I_W]
     for i in range(nf):
-        buf[oo + nx + i] = 0.5 * (buf[zo + v0 + i] + buf[oo + v0 + i])
+        buf[_at(oo + nx + i)] = 0.5 * (buf[_at(zo + v0 + i)] + buf[_at(oo + v0 + i)])
     w_m = oo + nx + nf
     for i in range(n):
-        buf[w_m + i] = 0.5 * (buf[zo + w0 + i] + buf[oo + w0 + i])
+        buf[_at(w_m + i)] = 0.5 * (buf[_at(zo + w0 + i)] + buf[_at(oo + w0 + i)])
     _spin(ints, fl, buf, w_m, buf, w_m + n)
     om = ints[I_OMEGA]
-    buf[oo + nx + nf + 2 * n] = (buf[oo + om] - buf[zo + om]) / fl[F_H]
+    buf[_at(oo + nx + nf + 2 * n)] = (buf[_at(oo + om)] - buf[_at(zo + om)]) / fl[F_H]
 
 
 @njit(cache=True, inline="always")
@@ -434,7 +445,7 @@ def _evaluate_tabulated(ints, fl, buf, lay, f, fo):
     nx = ints[I_NX]
     _mat_vec(fl, ints[O_H], nx, ints[I_NF], f, fo, buf, big)
     for i in range(nx):
-        buf[big + i] = buf[z0 + i] + buf[big + i]
+        buf[_at(big + i)] = buf[_at(z0 + i)] + buf[_at(big + i)]
     _derive(ints, fl, buf, zo, big)
 
 
@@ -456,32 +467,32 @@ def _evaluate_locked(ints, fl, buf, lay, f, fo, tb, bd, pr):
     size, nx, nf = ints[I_SIZE], ints[I_NX], ints[I_NF]
     if tb is not None:
         nz = nx + ints[I_NU]
-        if math.isnan(buf[held + size + 1]):
+        if math.isnan(buf[_at(held + size + 1)]):
             _mat_vec(fl, ints[O_LH], nx, nz, buf, zo, buf, held)
-            buf[held + size] = _dot(fl, ints[O_RZ], buf, zo, nz)
-            buf[held + size + 1] = 0.0
+            buf[_at(held + size)] = _dot(fl, ints[O_RZ], buf, zo, nz)
+            buf[_at(held + size + 1)] = 0.0
         _mat_vec(fl, ints[O_HH], nx, nf, f, fo, buf, big)
         for i in range(nx):
-            buf[big + i] = buf[held + i] + buf[big + i]
+            buf[_at(big + i)] = buf[_at(held + i)] + buf[_at(big + i)]
         _derive(ints, fl, buf, zo, big)
-        return buf[held + size] + _dot(fl, ints[O_RF], f, fo, nf)
+        return buf[_at(held + size)] + _dot(fl, ints[O_RF], f, fo, nf)
     if bd is None:
         return 0.0                              # (no other map)
     _banded_map(ints, fl, buf, zo, f, fo, big, wo, pr)
     column = ints[O_FRICTION]
     rate = ints[I_OUT_RATE]
-    reaction = -buf[big + rate] / fl[column + rate]
+    reaction = -buf[_at(big + rate)] / fl[_at(column + rate)]
     for i in range(size):
-        buf[big + i] = buf[big + i] + reaction * fl[column + i]
+        buf[_at(big + i)] = buf[_at(big + i)] + reaction * fl[_at(column + i)]
     return reaction
 
 
 @njit(cache=True, inline="always")
 def _hold(ints, buf, lay):
     zo, big = lay[0], lay[4]
-    buf[big + ints[I_OUT_RATE]] = 0.0
-    buf[big + ints[I_OUT_ANGLE]] = buf[zo + ints[I_OUT_ANGLE]]
-    buf[big + ints[I_NX]] = 0.0
+    buf[_at(big + ints[I_OUT_RATE])] = 0.0
+    buf[_at(big + ints[I_OUT_ANGLE])] = buf[_at(zo + ints[I_OUT_ANGLE])]
+    buf[_at(big + ints[I_NX])] = 0.0
 
 
 @njit(cache=True, inline="always")
@@ -491,23 +502,23 @@ def _apply(ints, fl, buf, lay, mode):
     size, rate = ints[I_SIZE], ints[I_OUT_RATE]
     column = ints[O_FRICTION]
     if mode == STOP:
-        torque = -buf[big + rate] / fl[F_MOBILITY]
+        torque = -buf[_at(big + rate)] / fl[F_MOBILITY]
         for i in range(size):
-            buf[big + i] = buf[big + i] + torque * fl[column + i]
-        buf[big + rate] = 0.0
-        buf[big + ints[I_NX]] = 0.5 * buf[zo + rate]
+            buf[_at(big + i)] = buf[_at(big + i)] + torque * fl[_at(column + i)]
+        buf[_at(big + rate)] = 0.0
+        buf[_at(big + ints[I_NX])] = 0.5 * buf[_at(zo + rate)]
         return torque
     torque = -fl[F_COULOMB] * mode
     if torque != 0.0:
         for i in range(size):
-            buf[big + i] = buf[big + i] + torque * fl[column + i]
+            buf[_at(big + i)] = buf[_at(big + i)] + torque * fl[_at(column + i)]
     return torque
 
 
 @njit(cache=True)
 def _friction_step(ints, fl, buf, lay, f, fo, mode, tb, bd, pr):
     """``_friction_step``: ``Z`` into the scratch; returns ``(T_f, mode)``."""
-    rate = buf[lay[0] + ints[I_OUT_RATE]]
+    rate = buf[_at(lay[0] + ints[I_OUT_RATE])]
     if mode == UNDECIDED:
         if rate == 0.0:
             reaction = _evaluate_locked(ints, fl, buf, lay, f, fo, tb, bd, pr)
@@ -517,7 +528,7 @@ def _friction_step(ints, fl, buf, lay, f, fo, mode, tb, bd, pr):
             mode = -1 if reaction > 0.0 else 1
         else:
             _evaluate(ints, fl, buf, lay, f, fo, tb, bd, pr)
-            end = buf[lay[4] + ints[I_OUT_RATE]]
+            end = buf[_at(lay[4] + ints[I_OUT_RATE])]
             if abs(-end / fl[F_MOBILITY]) <= fl[F_COULOMB]:
                 mode = STOP
             else:
@@ -541,9 +552,9 @@ def _substep(ints, fl, mem, counts, buf, lay, omega, x_new, fr, tb, bd, ex, mf, 
     force, force_old, flows = lay[0] * 0, nf, 2 * nf      # (a run-time 0: see I_SCRATCH)
     if tb is not None:
         _mat_vec(fl, ints[O_L], nx, nx + ints[I_NU], buf, zo, buf, z0)
-    buf[held + size + 1] = np.nan
+    buf[_at(held + size + 1)] = np.nan
     for i in range(nf):
-        buf[trial + i] = 2.0 * mem[force + i] - mem[force_old + i]
+        buf[_at(trial + i)] = 2.0 * mem[_at(force + i)] - mem[_at(force_old + i)]
     limit = (fl[F_TOL] * (1.0 + omega) / fl[F_GAIN]) ** 2
     mode = force + UNDECIDED
     iterations = 0
@@ -555,26 +566,26 @@ def _substep(ints, fl, mem, counts, buf, lay, omega, x_new, fr, tb, bd, ex, mf, 
             mode = _friction_step(ints, fl, buf, lay, buf, trial, mode, tb, bd, pr)[1]
         else:
             _evaluate(ints, fl, buf, lay, buf, trial, tb, bd, pr)
-        om_m = buf[big + nx + hub]
+        om_m = buf[_at(big + nx + hub)]
         coriolis = _dot(buf, wd0, buf, sw0, n)
         inertia = _dot(buf, w0, buf, sw0, n)
         om2 = om_m * om_m
         for i in range(n):
-            buf[new + hub + 1 + i] = buf[sw0 + i] * om2
-        buf[new + hub] = -2.0 * om_m * coriolis - inertia * buf[big + nx + nf + 2 * n]
+            buf[_at(new + hub + 1 + i)] = buf[_at(sw0 + i)] * om2
+        buf[_at(new + hub)] = -2.0 * om_m * coriolis - inertia * buf[_at(big + nx + nf + 2 * n)]
         if hub:
-            buf[new] = 0.0
+            buf[_at(new)] = 0.0
         delta = 0.0
         for i in range(nf):
-            d = buf[new + i] - buf[trial + i]
+            d = buf[_at(new + i)] - buf[_at(trial + i)]
             delta += d * d
-            buf[trial + i] = buf[new + i]
+            buf[_at(trial + i)] = buf[_at(new + i)]
         if delta <= limit:
             converged = True
             break
     for i in range(nf):
-        mem[force_old + i] = mem[force + i]
-        mem[force + i] = buf[trial + i]
+        mem[_at(force_old + i)] = mem[_at(force + i)]
+        mem[_at(force + i)] = buf[_at(trial + i)]
     counts[C_STEPS] += 1
     counts[C_ITERATIONS] += iterations
     if not converged:
@@ -585,7 +596,7 @@ def _substep(ints, fl, mem, counts, buf, lay, omega, x_new, fr, tb, bd, ex, mf, 
     else:
         _evaluate(ints, fl, buf, lay, mem, force, tb, bd, pr)
     for i in range(nx):
-        x_new[i] = buf[big + i]
+        x_new[i] = buf[_at(big + i)]
     booked = torque if mode != STICK else 0.0
     if ex is not None:
         _exponential_flows(ints, fl, mem, flows, buf, zo, force, x_new, booked,
@@ -601,22 +612,22 @@ def _advance(ints, fl, mem, counts, x, u, uo, out, buf, lay, fr, tb, bd, ex, mf,
     nx, nu = ints[I_NX], ints[I_NU]
     zo, saved = lay[0], lay[1]
     for i in range(mem.size):
-        buf[saved + i] = mem[i]
+        buf[_at(saved + i)] = mem[i]
     s0, s1, s2 = counts[0], counts[1], counts[2]
     for i in range(nu):
-        buf[zo + nx + i] = u[uo + i]
+        buf[_at(zo + nx + i)] = u[_at(uo + i)]
     for i in range(nx):
         out[i] = x[i]
     for _ in range(ints[I_SUBSTEPS]):
         for i in range(nx):
-            buf[zo + i] = out[i]
-        _substep(ints, fl, mem, counts, buf, lay, abs(out[ints[I_OMEGA]]), out, fr, tb, bd,
+            buf[_at(zo + i)] = out[i]
+        _substep(ints, fl, mem, counts, buf, lay, abs(out[_at(ints[I_OMEGA])]), out, fr, tb, bd,
                  ex, mf, pr)
     if math.isfinite(_dot(out, zo, out, zo, nx)):
         return OK
     diverged = counts[C_UNCONVERGED] > s2 and math.isfinite(_dot(buf, zo, buf, zo, nx + nu))
     for i in range(mem.size):
-        mem[i] = buf[saved + i]
+        mem[i] = buf[_at(saved + i)]
     counts[0], counts[1], counts[2] = s0, s1, s2
     return DIVERGED if diverged else NON_FINITE
 
@@ -656,20 +667,20 @@ def _record(ints, fl, step, x, xo, inputs, u, mem, fo, out, row, buf, wo, pr):
     RESULT_COLUMNS, motor side last) from the state ``x[xo:]``, the input ``inputs[u:]``
     and the energy flows ``mem[fo:]``; ``buf[wo:]``: 3n floats of scratch."""
     current = ints[I_CURRENT]
-    out[row] = step * fl[F_DT]
-    out[row + 1] = x[xo + ints[I_THETA]]
-    out[row + 2] = x[xo + ints[I_OMEGA]]
-    out[row + 3] = x[xo + ints[I_TIP]]
-    out[row + 4] = x[xo] if current else 0.0
-    out[row + 5] = inputs[u] if current else 0.0
-    out[row + 6] = inputs[u + 1] if current else 0.0
-    out[row + 7] = hub_torque(ints, fl, x, xo, inputs, u, buf, wo, pr)
-    out[row + 8] = energy(ints, fl, x, xo, buf, wo)
-    out[row + 9] = mem[fo + FLOW_WORK]
-    out[row + 10] = mem[fo + FLOW_DISSIPATED]
+    out[_at(row)] = step * fl[F_DT]
+    out[_at(row + 1)] = x[_at(xo + ints[I_THETA])]
+    out[_at(row + 2)] = x[_at(xo + ints[I_OMEGA])]
+    out[_at(row + 3)] = x[_at(xo + ints[I_TIP])]
+    out[_at(row + 4)] = x[_at(xo)] if current else 0.0
+    out[_at(row + 5)] = inputs[u] if current else 0.0
+    out[_at(row + 6)] = inputs[_at(u + 1)] if current else 0.0
+    out[_at(row + 7)] = hub_torque(ints, fl, x, xo, inputs, u, buf, wo, pr)
+    out[_at(row + 8)] = energy(ints, fl, x, xo, buf, wo)
+    out[_at(row + 9)] = mem[_at(fo + FLOW_WORK)]
+    out[_at(row + 10)] = mem[_at(fo + FLOW_DISSIPATED)]
     if ints[I_FLEXIBLE]:
-        out[row + 11] = x[xo + ints[I_MOTOR_ANGLE]]
-        out[row + 12] = x[xo + ints[I_MOTOR_RATE]]
+        out[_at(row + 11)] = x[_at(xo + ints[I_MOTOR_ANGLE])]
+        out[_at(row + 12)] = x[_at(xo + ints[I_MOTOR_RATE])]
 
 
 @njit(cache=True)
@@ -687,7 +698,7 @@ def _run(ints, fl, mem, counts, x, inputs, steps, first, data, states, buf, fr, 
                 k * width, buf, lay[8], pr)
         if keep:
             for i in range(nx):
-                states[k * nx + i] = x[i]
+                states[_at(k * nx + i)] = x[i]
         if k >= steps:
             continue
         status = _advance(ints, fl, mem, counts, x, inputs, k * nu, x_new, buf, lay, fr, tb,
