@@ -37,8 +37,17 @@ COMMANDS: tuple[Command, ...] = (
     demo.COMMAND)
 
 
-def build_parser() -> Parser:
-    """The top-level parser with one subparser per entry of :data:`COMMANDS`."""
+def build_parser(command: str | None = None) -> Parser:
+    """The top-level parser with one subparser per entry of :data:`COMMANDS`.
+
+    Parameters
+    ----------
+    command : str, optional
+        The subcommand a command line names: only its options are added (the others keep
+        their name and help, all ``viscobeam --help`` shows).  argparse's option set-up is
+        most of a short run's time (a few ms per command, for its translation look-ups);
+        ``None`` builds every subcommand.
+    """
     parser = Parser(prog=PROG, description="Offline tools for the viscoelastic flexible "
                     "manipulator model (SI units throughout).")
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
@@ -46,9 +55,20 @@ def build_parser() -> Parser:
                                 required=True)
     for cmd in COMMANDS:
         p = sub.add_parser(cmd.name, help=cmd.help, description=cmd.description)
-        cmd.add_arguments(p)
+        if command is None or cmd.name == command:
+            cmd.add_arguments(p)
         p.set_defaults(_command=cmd, _parser=p)
     return parser
+
+
+def _named_command(argv: Sequence[str] | None) -> str | None:
+    """The subcommand ``argv`` names (its first word that is not an option), if any."""
+    words = sys.argv[1:] if argv is None else argv
+    names = {cmd.name for cmd in COMMANDS}
+    for word in words:
+        if not word.startswith("-"):
+            return word if word in names else None
+    return None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -67,7 +87,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         exception is one line on stderr and ``EXIT_FAILURE`` (with its traceback before it
         if the environment sets ``VISCOBEAM_DEBUG=1``).
     """
-    parser = build_parser()
+    parser = build_parser(_named_command(argv))
     prog = PROG
     try:
         try:

@@ -150,7 +150,9 @@ def step_program(stepper) -> tuple[np.ndarray, np.ndarray]:
             put(k.O_RZ, ev._react_z)
             put(k.O_RF, ev._react_f)
     else:
-        put(k.O_CHOL, m._factor)
+        factor = m._factor.copy()
+        factor[-1] = 1.0 / factor[-1]      # the kernel multiplies by the reciprocals
+        put(k.O_CHOL, factor)
         ints[k.I_CHOL_BW] = m._factor.shape[0] - 1
         put(k.O_ZB, m._z)
         scalars[k.F_GV], scalars[k.F_GI], scalars[k.F_KAPPA] = m.gv, m.gi, m.kappa
@@ -162,13 +164,24 @@ def step_program(stepper) -> tuple[np.ndarray, np.ndarray]:
     if exponential:
         forms = m.flow_forms(locked=False)
         ints[k.I_NFORMS] = len(forms)
-        put(k.O_FORMS, np.concatenate(forms))
+        put(k.O_FORMS, _symmetric(forms))
         if lay.has_current:
             put(k.O_CHARGE, m.charge_row(locked=False))
         if stepper._friction:
-            put(k.O_FORMS_HELD, np.concatenate(m.flow_forms(locked=True)))
+            put(k.O_FORMS_HELD, _symmetric(m.flow_forms(locked=True)))
             if lay.has_current:
                 put(k.O_CHARGE_HELD, m.charge_row(locked=True))
     ints[k.I_SCRATCH:k.I_SCRATCH + 9] = k.scratch_layout(ints)
     floats = np.concatenate([scalars] + arrays)
     return ints, floats
+
+
+def _symmetric(forms: list[np.ndarray]) -> np.ndarray:
+    """The dissipation forms, concatenated; the kernels read them by columns, which gives
+    their row sums term for term only if every form is exactly symmetric (it is by
+    construction, ``0.5 (W + W^T)``: this guards that)."""
+    for form in forms:
+        if not np.array_equal(form, form.T):
+            raise RuntimeError("a dissipation form of the exponential step is not exactly "
+                               "symmetric (sim/exponential.py builds them as 0.5 (W + W^T))")
+    return np.concatenate(forms)

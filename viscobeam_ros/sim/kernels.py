@@ -83,18 +83,22 @@ def _symv(fl, abo, bw, n, v, vo, out, oo):
 @njit(cache=True, inline="always")
 def _cholesky_solve(fl, abo, bw, n, r, ro, out, oo):
     """``out = P^-1 r`` with ``P = U^T U``, ``U`` in LAPACK upper band storage at
-    ``fl[abo]``, shape ``(bw + 1, n)``."""
+    ``fl[abo]``, shape ``(bw + 1, n)``, its diagonal row holding ``1 / U_ii`` (see
+    ``sim/compiled.py: step_program``).  Both substitutions are chains through the rows:
+    each row subtracts its farthest neighbour first and the nearest (the value just made)
+    last, and multiplies by the reciprocal, so a row waits for one multiply-subtract-multiply
+    of the previous one, not for a division (the solve is most of a banded step)."""
     diag = abo + bw * n
     for i in range(n):                     # U^T y = r
         s = r[_at(ro + i)]
-        for k in range(1, min(bw, i) + 1):
+        for k in range(min(bw, i), 0, -1):
             s -= fl[_at(abo + (bw - k) * n + i)] * out[_at(oo + i - k)]
-        out[_at(oo + i)] = s / fl[_at(diag + i)]
+        out[_at(oo + i)] = s * fl[_at(diag + i)]
     for i in range(n - 1, -1, -1):         # U x = y
         s = out[_at(oo + i)]
-        for k in range(1, min(bw, n - 1 - i) + 1):
+        for k in range(min(bw, n - 1 - i), 0, -1):
             s -= fl[_at(abo + (bw - k) * n + i + k)] * out[_at(oo + i + k)]
-        out[_at(oo + i)] = s / fl[_at(diag + i)]
+        out[_at(oo + i)] = s * fl[_at(diag + i)]
 
 
 @njit(cache=True)
