@@ -21,6 +21,10 @@ from numba import njit
 from . import kernels as k
 from .kernels import _at, _book_forms, _exponential_work, _midpoint_flows, _record
 
+#: Recorded rows staged per arm before they are copied to the arms' results: one row per
+#: arm and step written straight into ``data`` (arms far apart in memory) missed the cache
+#: on every row and cost more than the step; 64 rows of a 64-arm tile are 360 kB at n = 8.
+STAGE_ROWS = 64
 #: Arms stepped together: the tile's blocks (about 60 kB at n = 8) stay in the L2 cache,
 #: and 64 arms fill the SIMD lanes many times over.
 ARM_TILE = 64
@@ -49,21 +53,91 @@ def _block_mat(fl, ao, rows, cols, src, so, out, oo, tile):
 
 
 @njit(cache=True, inline="always")
-def _block_spin(ints, fl, big, vo, oo, tile):
-    """``kernels._symv`` of the spin matrix on rows ``vo..`` of ``big`` into rows ``oo..``."""
-    n, abo, bw = ints[k.I_N], ints[k.O_SPIN], ints[k.I_SPIN_BW]
+def _block_symv(fl, abo, bw, n, src, vo, dst, oo, tile):
+    """``kernels._symv`` (banded ``A`` at ``fl[abo]``) on rows ``vo..`` of ``src`` into rows
+    ``oo..`` of ``dst``, every arm's sums in its order."""
     diag = abo + bw * n
     for i in range(n):
         a = fl[_at(diag + i)]
         for t in range(tile):
-            big[_at(oo + i), t] = a * big[_at(vo + i), t]
+            dst[_at(oo + i), t] = a * src[_at(vo + i), t]
     for d in range(1, bw + 1):
         row = abo + (bw - d) * n
         for j in range(d, n):
             a = fl[_at(row + j)]
             for t in range(tile):
-                big[_at(oo + j - d), t] += a * big[_at(vo + j), t]
-                big[_at(oo + j), t] += a * big[_at(vo + j - d), t]
+                dst[_at(oo + j - d), t] += a * src[_at(vo + j), t]
+                dst[_at(oo + j), t] += a * src[_at(vo + j - d), t]
+
+
+@njit(cache=True, inline="always")
+def _block_spin(ints, fl, big, vo, oo, tile):
+    """``kernels._symv`` of the spin matrix on rows ``vo..`` of ``big`` into rows ``oo..``."""
+    _block_symv(fl, ints[k.O_SPIN], ints[k.I_SPIN_BW], ints[k.I_N], big, vo, big, oo, tile)
+
+
+@njit(cache=True, inline="always")
+def _block_dot(fl, ao, src, so, n, out, tile):
+    """``out[t] = sum_i fl[ao + i] src[so + i, t]`` in index order (``kernels._dot``)."""
+    for t in range(tile):
+        out[t] = 0.0
+    for i in range(n):
+        a = fl[_at(ao + i)]
+        for t in range(tile):
+            out[t] += a * src[_at(so + i), t]
+
+
+@njit(cache=True, inline="always")
+def _block_rows_dot(a, ao, b, bo, n, out, tile):
+    """``out[t] = sum_i a[ao + i, t] b[bo + i, t]`` in index order (``kernels._dot``)."""
+    for t in range(tile):
+        out[t] = 0.0
+    for i in range(n):
+        for t in range(tile):
+            out[t] += a[_at(ao + i), t] * b[_at(bo + i), t]
+
+
+@njit(cache=True)
+def _block_energy(ints, fl, zb, stored, scratch, parts, tile):
+    """``kernels.energy`` of every arm's state (rows ``0..nx`` of ``zb``) into ``stored[t]``,
+    in its order of operations (``scratch``: an ``(n, tile)`` block, ``parts``: ``(3,
+    tile)``)."""
+    n = ints[k.I_N]
+    w, wd, om = ints[k.I_W], ints[k.I_WDOT], ints[k.I_OMEGA]
+    j, coupled, kin = parts[0], parts[1], parts[2]
+    _block_symv(fl, ints[k.O_SPIN], ints[k.I_SPIN_BW], n, zb, w, scratch, 0, tile)
+    _block_rows_dot(zb, w, scratch, 0, n, j, tile)
+    tip = fl[k.F_TIP_J]
+    mass, slope = ints[k.O_MASS], ints[k.O_SLOPE]
+    if tip != 0.0:
+        _block_dot(fl, slope, zb, wd, n, coupled, tile)
+    for i in range(n):
+        a = fl[_at(mass + i)]
+        b = fl[_at(slope + i)] if tip != 0.0 else 0.0
+        for t in range(tile):
+            if tip == 0.0:
+                scratch[i, t] = a * zb[_at(wd + i), t]
+            else:
+                scratch[i, t] = a * zb[_at(wd + i), t] + (tip * coupled[t]) * b
+    _block_rows_dot(zb, wd, scratch, 0, n, kin, tile)
+    _block_dot(fl, ints[k.O_COUPLING], zb, wd, n, coupled, tile)
+    hub_j = fl[k.F_HUB_J]
+    for t in range(tile):
+        rate = zb[_at(om), t]
+        inertia = hub_j + j[t]
+        stored[t] = 0.5 * inertia * rate * rate + rate * coupled[t] + 0.5 * kin[t]
+    _block_symv(fl, ints[k.O_STIFF], ints[k.I_STIFF_BW], n, zb, w, scratch, 0, tile)
+    _block_rows_dot(zb, w, scratch, 0, n, j, tile)
+    current, flexible = ints[k.I_CURRENT], ints[k.I_FLEXIBLE]
+    inductance, motor_j, joint_k = fl[k.F_INDUCTANCE], fl[k.F_MOTOR_J], fl[k.F_JOINT_K]
+    angle, rate, theta = ints[k.I_MOTOR_ANGLE], ints[k.I_MOTOR_RATE], ints[k.I_THETA]
+    for t in range(tile):
+        magnetic = 0.5 * inductance * zb[0, t] ** 2 if current else 0.0
+        total = stored[t] + 0.5 * j[t] + magnetic
+        if flexible:
+            twist = zb[_at(angle), t] - zb[_at(theta), t]
+            total += 0.5 * (motor_j * zb[_at(rate), t] ** 2 + joint_k * twist * twist)
+        stored[t] = total
 
 
 @njit(cache=True, inline="always")
@@ -131,6 +205,18 @@ def _block_quadratic(fl, fo, m, y, out, s, tile):
             out[t] += column[t] * s[t]
 
 
+@njit(cache=True, inline="always")
+def _flush(stage, data, first, tile, rows, width, start, count):
+    """Copy ``count`` staged rows of each arm of the tile (rows ``start..`` of the run) into
+    its results (``data``, flat, arm after arm)."""
+    for t in range(tile):
+        out = ((first + t) * rows + start) * width
+        for r in range(count):
+            src = (r * tile + t) * width
+            for c in range(width):
+                data[_at(out + r * width + c)] = stage[_at(src + c)]
+
+
 @njit(cache=True)
 def _run_tile(ints, fl, mem, counts, x, inputs, steps, rows, data, states, status, taken, sb,
               first, tile, ex, mf, pr):
@@ -156,23 +242,34 @@ def _run_tile(ints, fl, mem, counts, x, inputs, steps, rows, data, states, statu
     forms = np.zeros((3, tile))
     tally = np.empty((3, tile), dtype=np.int64)
     xn = np.empty(nx)
+    stage = np.empty(STAGE_ROWS * tile * width)
+    stored, scratch, parts = np.empty(tile), np.empty((ints[k.I_N], tile)), np.empty((3, tile))
     for t in range(tile):
         mo = (first + t) * memory
         for i in range(nf):
             force[i, t] = mem[_at(mo + i)]
             force_old[i, t] = mem[_at(mo + nf + i)]
     for step in range(rows):
+        staged = step % STAGE_ROWS
+        for t in range(tile):
+            xo = (first + t) * nx
+            for i in range(nx):
+                zb[i, t] = x[_at(xo + i)]
+        _block_energy(ints, fl, zb, stored, scratch, parts, tile)
         for t in range(tile):
             a = first + t
             if done[t]:
                 continue
             xo = a * nx
             _record(ints, fl, step, x, xo, inputs, (a * rows + step) * nu, mem,
-                    a * memory + 2 * nf, data, (a * rows + step) * width, sb, wo, pr)
+                    a * memory + 2 * nf, stage, (staged * tile + t) * width, sb, wo, pr,
+                    stored[t])
             if keep:
                 so = (a * rows + step) * nx
                 for i in range(nx):
                     states[_at(so + i)] = x[_at(xo + i)]
+        if staged == STAGE_ROWS - 1 or step == rows - 1:
+            _flush(stage, data, first, tile, rows, width, step - staged, staged + 1)
         if step >= steps:
             continue
         for t in range(tile):
@@ -185,8 +282,6 @@ def _run_tile(ints, fl, mem, counts, x, inputs, steps, rows, data, states, statu
             for i in range(nf):
                 saved[i, t] = force[i, t]
                 saved[_at(nf + i), t] = force_old[i, t]
-            for i in range(nx):
-                zb[i, t] = x[_at(a * nx + i)]
             uo = (a * rows + step) * nu
             for i in range(nu):
                 zb[_at(nx + i), t] = inputs[_at(uo + i)]

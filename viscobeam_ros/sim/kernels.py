@@ -666,10 +666,11 @@ def advance(ints, fl, mem, counts, x, u, out, buf, fr, tb, bd, ex, mf, pr):
 
 
 @njit(cache=True)
-def _record(ints, fl, step, x, xo, inputs, u, mem, fo, out, row, buf, wo, pr):
+def _record(ints, fl, step, x, xo, inputs, u, mem, fo, out, row, buf, wo, pr, stored):
     """The recorded row of step ``step`` into ``out[row:]`` (sim/simulator.py
     RESULT_COLUMNS, motor side last) from the state ``x[xo:]``, the input ``inputs[u:]``
-    and the energy flows ``mem[fo:]``; ``buf[wo:]``: 3n floats of scratch."""
+    and the energy flows ``mem[fo:]``, with the stored energy ``stored`` (J, :func:`energy`
+    of the state); ``buf[wo:]``: 3n floats of scratch."""
     current = ints[I_CURRENT]
     out[_at(row)] = step * fl[F_DT]
     out[_at(row + 1)] = x[_at(xo + ints[I_THETA])]
@@ -679,7 +680,7 @@ def _record(ints, fl, step, x, xo, inputs, u, mem, fo, out, row, buf, wo, pr):
     out[_at(row + 5)] = inputs[u] if current else 0.0
     out[_at(row + 6)] = inputs[_at(u + 1)] if current else 0.0
     out[_at(row + 7)] = hub_torque(ints, fl, x, xo, inputs, u, buf, wo, pr)
-    out[_at(row + 8)] = energy(ints, fl, x, xo, buf, wo)
+    out[_at(row + 8)] = stored
     out[_at(row + 9)] = mem[_at(fo + FLOW_WORK)]
     out[_at(row + 10)] = mem[_at(fo + FLOW_DISSIPATED)]
     if ints[I_FLEXIBLE]:
@@ -699,7 +700,7 @@ def _run(ints, fl, mem, counts, x, inputs, steps, first, data, states, buf, fr, 
     x_new = np.empty(nx)
     for k in range(rows):
         _record(ints, fl, first + k, x, lay[0], inputs, k * nu, mem, 2 * ints[I_NF], data,
-                k * width, buf, lay[8], pr)
+                k * width, buf, lay[8], pr, energy(ints, fl, x, lay[0], buf, lay[8]))
         if keep:
             for i in range(nx):
                 states[_at(k * nx + i)] = x[i]
