@@ -197,7 +197,8 @@ def batch(arms: int) -> dict:
             ([base.with_values({"beam.viscosity": float(v)})
               for v in rng.uniform(20.0, 50.0, arms)], [TorquePulse(0.55, 2.0)] * arms),
     }
-    simulate_batch([base], TorquePulse(0.55, 2.0), 0.01, 1e-3)      # JIT load
+    simulate_batch([base] * 2, TorquePulse(0.55, 2.0), 0.01, 1e-3)  # JIT load: the block
+    simulate(ArmSystem(base, "torque"), TorquePulse(0.55, 2.0), 0.01, 1e-3)  # and a run
     rows = {}
     for name, (params, signals) in cases.items():
         start = time.perf_counter()
