@@ -43,10 +43,10 @@ def build_parser(command: str | None = None) -> Parser:
     Parameters
     ----------
     command : str, optional
-        The subcommand a command line names: only its options are added (the others keep
-        their name and help, all ``viscobeam --help`` shows).  argparse's option set-up is
-        most of a short run's time (a few ms per command, for its translation look-ups);
-        ``None`` builds every subcommand.
+        The subcommand a command line names: only its subparser is built (a line that
+        names one needs no other).  argparse's set-up is most of a short run's time (a few
+        ms for all of them, mostly its translation look-ups); ``None`` builds every
+        subcommand (``--help``, an unknown or missing command).
     """
     parser = Parser(prog=PROG, description="Offline tools for the viscoelastic flexible "
                     "manipulator model (SI units throughout).")
@@ -54,9 +54,10 @@ def build_parser(command: str | None = None) -> Parser:
     sub = parser.add_subparsers(title="commands", dest="command", metavar="COMMAND",
                                 required=True)
     for cmd in COMMANDS:
+        if command is not None and cmd.name != command:
+            continue
         p = sub.add_parser(cmd.name, help=cmd.help, description=cmd.description)
-        if command is None or cmd.name == command:
-            cmd.add_arguments(p)
+        cmd.add_arguments(p)
         p.set_defaults(_command=cmd, _parser=p)
     return parser
 
