@@ -55,8 +55,7 @@ BATCH_SECONDS = 5.0
 #: Calls of the batch, the best one counted: the first call of a process writes its results
 #: (440 MB for 1000 arms) into memory the process never touched, and on this virtual machine
 #: the first touch of a page costs about 10 us (measured: 1.1 ms per arm more in the first
-#: call; reported beside); the single
-#: runs reuse one run's few hundred kB.
+#: call; reported beside); the single runs reuse one run's few hundred kB.
 BATCH_CALLS = 2
 STREAM_STEPS = (10_000_000, 200_000)
 PUBLISH_EVERY = (1, 10, 100)
