@@ -383,7 +383,14 @@ def run(quick: bool = False) -> str:
                 e2e[n]["branch csv"] = seconds / cli_seconds(common.REPO_ROOT, csv, REPEATS[q])
         n8_seconds = (QUICK_END_TO_END if quick else END_TO_END)[0][1]
         radau = radau_rtf(min(n8_seconds, 10.0 if quick else 60.0))
+        # MuJoCo and the branch's n = 8 run alternate twice, each side's best counted: the
+        # load of a shared machine changes over the minutes between the two
         mj, mj_dt, mj_version = mujoco_rtf(quick)
+        n8_argv = ["simulate", *PULSE, "--duration", f"{n8_seconds:g}",
+                   "--set", "beam.segments=8"]
+        e2e[8]["branch"] = max(e2e[8]["branch"], n8_seconds / cli_seconds(
+            common.REPO_ROOT, n8_argv, REPEATS[q]))
+        mj = max(mj, mujoco_rtf(quick)[0])
         large = large_arm(common.REPO_ROOT, 4096, 0.5 if quick else 2.0)
         nodes = {"main": node_rates(main_tree, domain, quick, False),
                  "branch": node_rates(common.REPO_ROOT, domain, quick, True)}
@@ -405,7 +412,8 @@ def run(quick: bool = False) -> str:
         "End to end = `cli.main.main(argv)` of `viscobeam simulate --torque-pulse 0.55,2` "
         "in a fresh process after one 10 ms warm-up call (the process start and the JIT "
         f"load excluded), best of {REPEATS[q]}; dt = 1 ms, Table 1 arm (drive torque, the "
-        f"integrator `auto`). Load average {load[0]:.2f} -> {load[1]:.2f} on "
+        f"integrator `auto`); the n = 8 run and the MuJoCo chain twice each, alternately, "
+        f"each side's best. Load average {load[0]:.2f} -> {load[1]:.2f} on "
         f"{os.cpu_count()} shared cores: best-of numbers, ratios within this run.", "",
         common.table(("n", "simulated s", "RTF branch", "RTF branch, with CSV", "RTF main",
                       "branch / main"),
