@@ -38,6 +38,7 @@ import numpy as np
 
 from bench_node import _cpu_seconds, _environment
 from common import fmt, table
+from viscobeam_ros.ros.recorder_node import LOST_KEY
 
 #: Goals of issue 10.
 TARGET_RSS_GROWTH = 5 * 2 ** 20      # B, over the run, each process
@@ -62,11 +63,8 @@ RECOVERY_BIN = 0.1
 #: History depth of the publishers and subscriptions of this benchmark (deep enough that a
 #: reliable writer never overwrites an unacknowledged sample during the flood).
 DEPTH = 1000
-#: The recorder's ``qos_depth`` here: the flood's 10 s stay below it.  With the default
-#: (1000, 1 s of a 1 kHz topic) a recorder that the loaded machine starves for more than a
-#: third of a second during the flood loses messages from its history (measured: a quick run
-#: at load 3.1 recorded 11,725 of 35,470 commands).
-RECORDER_DEPTH = 100_000
+#: The recorder's options beyond its output: none, its defaults (keep-all subscriptions).
+RECORDER_ARGS: tuple[str, ...] = ()
 #: History depth of the simulator's per-tick publishers here (its QoS override parameters;
 #: the default is 100, 0.1 s at 1 kHz): a reliable reader that falls further behind than
 #: the writer's history -- the recorder, starved by the loaded machine during the flood --
@@ -239,7 +237,7 @@ def _soak(tmp: Path, env: dict, domain: int, duration: float, flood_at: float,
                   "-p", f"rate_hz:={RATE_HZ}", "-p", f"beam.segments:={SEGMENTS}", *depth],
                  tmp / "simulator.log", env)
     rec = _spawn([sys.executable, "-m", "viscobeam_ros.ros.recorder_main", "-o", str(bag),
-                  "--qos-depth", str(RECORDER_DEPTH)], tmp / "recorder.log", env)
+                  *RECORDER_ARGS], tmp / "recorder.log", env)
     soak = _Soak(domain, int((duration + 2 * STARTUP_TIMEOUT) * RATE_HZ))
     flood = None
     try:
@@ -345,6 +343,18 @@ def _bag_counts(bag: Path) -> tuple[dict[str, int], int, list[float]]:
             [float(v) for v in where[:10]])
 
 
+def _recorder_lost(bag: Path) -> str:
+    """What the recorder wrote into the bag's metadata as lost (``""``: nothing)."""
+    from ruamel.yaml import YAML
+    info = YAML(typ="safe").load((bag / "metadata.yaml").read_text())
+    return info["rosbag2_bagfile_information"].get("custom_data", {}).get(LOST_KEY, "")
+
+
+def _lost_total(lost: str) -> int:
+    """The sum of a ``"/a 3, /b 1"`` count list."""
+    return sum(int(item.split()[-1]) for item in lost.split(",") if item.strip())
+
+
 def _report(soak: _Soak, rss: dict, cpu: dict, wall: float, flood: tuple[int, int],
             flood_wall,
             bag: Path, sim_exit, rec_exit, load, duration: float, flood_at: float,
@@ -354,6 +364,7 @@ def _report(soak: _Soak, rss: dict, cpu: dict, wall: float, flood: tuple[int, in
     figures = _stamp_figures(stamps)
     recovery = _recovery(stamps, recv, flood_wall) if flood_wall else {}
     counts, bag_missing, gaps_at = _bag_counts(bag)
+    lost = _recorder_lost(bag)
     diag = soak.diag[-1][1] if soak.diag else {}
     published = soak.sent + flooded
     bagged = counts.get("/motor/voltage", 0)
@@ -365,10 +376,11 @@ def _report(soak: _Soak, rss: dict, cpu: dict, wall: float, flood: tuple[int, in
         f"## Soak and load: `bench/bench_soak.py`{' (quick)' if quick else ''}",
         "",
         f"The simulator at {RATE_HZ} Hz (n = {SEGMENTS}, paced) for {duration:.0f} s with "
-        f"the recorder recording its default topics (`--qos-depth {RECORDER_DEPTH}`: with "
-        f"the default 1000 a recorder starved by the loaded machine during the flood loses "
-        f"messages from its history; the simulator's per-tick publishers with depth "
-        f"{SIM_DEPTH} instead of 100 for the same reason), a subscriber counting every "
+        f"the recorder recording its default topics with its defaults (keep-all "
+        f"subscriptions) and the simulator's per-tick publishers with the depth "
+        f"docs/recording.md recommends for lossless recording (`qos_overrides./TOPIC."
+        f"publisher.depth:={SIM_DEPTH}`, {SIM_DEPTH / RATE_HZ:g} s at {RATE_HZ} Hz, instead "
+        f"of the default 100), a subscriber counting every "
         f"`joint_states` stamp and a {COMMAND_HZ:.0f} Hz `motor/voltage` publisher in this "
         f"process, and a flood publisher (`motor/voltage` as fast as one Python process "
         f"can, reliable, keep-all: as fast as the slowest reliable reader, the recorder, "
@@ -394,6 +406,10 @@ def _report(soak: _Soak, rss: dict, cpu: dict, wall: float, flood: tuple[int, in
              "**met**" if bagged == published else "**missed**"),
             ("flood publications refused by a full writer (not sent, not counted)",
              str(refused), "-", ""),
+            ("messages the recorder counted lost (its bag's `custom_data` "
+             f"`{LOST_KEY}`: sequence gaps, DDS message-lost status)", lost or "none",
+             "equal to what the bag misses", "**met**" if _lost_total(lost) == bag_missing
+             + (published - bagged) else "**missed**"),
             ("bag `joint_states`: messages, missing within its span",
              f"{counts.get('/joint_states', 0)}, {bag_missing}"
              + (f" (gaps at t = {', '.join(f'{v:.1f}' for v in gaps_at)} s of the bag; the "

@@ -25,7 +25,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.highlevel import AnyReader
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -394,7 +394,6 @@ def test_a_full_disk_stops_with_exit_1_and_a_readable_truthful_bag(tmp_path, tal
 
 
 @pytest.mark.parametrize("args, words", [
-    (["--qos-depth", "0"], "argument --qos-depth: qos_depth = 0 is out of range"),
     (["--qos-depth", "-1"], "argument --qos-depth: qos_depth = -1 is out of range"),
     (["--qos-depth", "99999999999"], "argument --qos-depth: qos_depth = 99999999999"),
     (["--qos-depth", "many"], "argument --qos-depth: 'many' is not an integer"),
@@ -579,3 +578,126 @@ def test_in_process_on_simulation_time_with_sqlite3(tmp_path, ros_domain):
     assert [s for s, _, _ in rows] == sim_ns
     assert [m.data for _, _, m in rows] == [float(k) for k in range(15)]
     assert metadata(bag)["custom_data"]["timestamps"].startswith("simulation time")
+
+
+#: Messages of the flood test: the 1 kHz-like topic and the flooded one.
+PACED_COUNT = 2000
+FLOOD_COUNT = 30000
+
+
+def test_a_flood_on_one_topic_loses_nothing_of_it_nor_of_a_1khz_topic(tmp_path, talker):
+    """One topic flooded as fast as this process can publish (reliable, keep all) while a
+    ~1 kHz topic is published from another thread; the recorder with its defaults (keep-all
+    subscriptions, taken in rounds).  The bag has every message of both, counted by their
+    stamps and values, and the recorder counts nothing lost.  The paced publisher keeps its
+    whole run (the writer-side history docs/recording.md recommends: a writer that
+    overwrites unacknowledged samples loses them whatever the reader does)."""
+    bag = tmp_path / "flood"
+    rec = Recorder(tmp_path, "-o", str(bag), "--type", "paced=sensor_msgs/msg/JointState",
+                   "--type", "flooded=std_msgs/msg/Float64")
+    try:
+        paced = talker.publisher(JointState, "paced", depth=PACED_COUNT)
+        flooded = talker.node.create_publisher(
+            Float64, "flooded", QoSProfile(depth=1, history=HistoryPolicy.KEEP_ALL))
+        talker.wait_matched([paced, flooded])
+
+        def publish_paced():
+            for k in range(PACED_COUNT):
+                paced.publish(joint_state(k))
+                time.sleep(0.001)
+
+        thread = threading.Thread(target=publish_paced)
+        thread.start()
+        k = 0
+        while k < FLOOD_COUNT:
+            try:
+                flooded.publish(Float64(data=float(k)))
+            except RuntimeError:  # the keep-all writer stayed full (the recorder's refusal)
+                continue          # is back-pressure, not loss: publish it again
+            k += 1
+        thread.join()
+        for pub in (paced, flooded):
+            assert pub.wait_for_all_acked(rclpy.duration.Duration(seconds=60))
+        assert rec.stop(signal.SIGINT) == 0, rec.log
+    finally:
+        rec.stop()
+    rows = read_rosbags(bag)
+    stamps = [m.header.stamp.sec * NS + m.header.stamp.nanosec for _, _, m in rows["/paced"]]
+    assert stamps == [(100 + k // 1000) * NS + (k % 1000) * 1_000_000
+                      for k in range(PACED_COUNT)]
+    assert [m.data for _, _, m in rows["/flooded"]] == [float(k) for k in range(FLOOD_COUNT)]
+    assert recorder_node.LOST_KEY not in metadata(bag)["custom_data"]
+    assert "lost" not in rec.log
+
+
+def test_messages_lost_before_the_recorder_are_counted_and_reported(tmp_path, ros_domain):
+    """A keep-last history of 5 that is not taken while 200 messages arrive keeps the last 5:
+    the recorder counts the 195 others from the publisher's sequence numbers, and says so on
+    /diagnostics (WARN), in its bag's metadata and when it closes."""
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, domain_id=ros_domain)
+    bag = tmp_path / "lossy"
+    statuses = []
+    try:
+        rec = RecorderNode(context=ctx, parameter_overrides=[
+            Parameter("output", value=str(bag)), Parameter("qos_depth", value=5),
+            Parameter("topics", value=["x"]),
+            Parameter("types", value=["x=std_msgs/msg/Float64"])])
+        talker = rclpy.create_node("talker", context=ctx)
+        talker.create_subscription(DiagnosticArray, "/diagnostics",
+                                   lambda m: statuses.extend(m.status), 100)
+        pub = talker.create_publisher(Float64, "x", QoSProfile(depth=1000))
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(rec)
+        executor.add_node(talker)
+
+        def spin_until(condition):
+            deadline = time.monotonic() + TIMEOUT
+            while not condition():
+                assert time.monotonic() < deadline
+                executor.spin_once(timeout_sec=0.01)
+
+        spin_until(lambda: pub.get_subscription_count() >= 1 and rec._topics["/x"].writers)
+        pub.publish(Float64(data=0.0))
+        spin_until(lambda: rec.message_count == 1)  # the sequence baseline
+        for k in range(1, 201):  # the recorder does not spin: its history keeps the last 5
+            pub.publish(Float64(data=float(k)))
+        assert pub.wait_for_all_acked(rclpy.duration.Duration(seconds=10))
+        spin_until(lambda: rec.message_count == 6)
+        assert rec.lost == {"/x": 195}
+        rec.publish_status()
+        spin_until(lambda: any(s.values and dict((v.key, v.value) for v in s.values)
+                               .get("lost") == "195" for s in statuses))
+        summary = rec.close_bag()
+        rec.destroy_node()
+        talker.destroy_node()
+        executor.shutdown()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    assert summary.topic_counts == {"/x": 6}
+    assert [m.data for _, _, m in read_rosbags(bag)["/x"]] == [0.0, *map(float, range(196, 201))]
+    assert metadata(bag)["custom_data"][recorder_node.LOST_KEY] == "/x 195"
+    lost = [s for s in statuses if dict((v.key, v.value) for v in s.values).get("lost")
+            == "195"]
+    assert lost and all(s.level == DiagnosticStatus.WARN and "195 messages lost" in s.message
+                        for s in lost if s.level != DiagnosticStatus.STALE)
+
+
+def test_sequence_gaps_count_only_with_a_single_publisher():
+    """The loss bookkeeping of one topic: gaps of one publisher's sequence numbers count; a
+    number that goes back (another writer, a restart) or several publishers void the
+    baseline instead of counting."""
+    topic = recorder_node._Recorded("/t", "std_msgs/msg/Float64", writers=1)
+    for seq in (10, 11, 14, 15):
+        topic.sequence(seq)
+    assert topic.gaps == 2
+    topic.sequence(3)  # goes back: no count, no baseline until the graph is polled again
+    assert (topic.gaps, topic.last_seq, topic.writers) == (2, None, 0)
+    topic.sequence(40)
+    assert topic.gaps == 2
+    topic.writers = 2
+    for seq in (50, 60):
+        topic.sequence(seq)
+    assert topic.gaps == 2 and topic.lost == 2
+    topic.lost_events = 7  # the DDS status counts what the sequence numbers cannot see
+    assert topic.lost == 7

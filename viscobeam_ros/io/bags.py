@@ -405,6 +405,14 @@ class BagWriter:
             if time.monotonic() >= self._due:
                 self._guarded(self._commit, "committing")
 
+    def set_custom_data(self, key: str, value: str) -> None:
+        """Set ``custom_data[key]`` of the metadata (written with the next commit and on
+        :meth:`close`; a value equal to the current one changes nothing)."""
+        with self._lock:
+            if self.custom_data.get(key) != value:
+                self.custom_data[key] = str(value)
+                self._dirty = True
+
     def flush(self) -> None:
         """Commit now (what :meth:`write` and the background thread do when it is due)."""
         with self._lock:

@@ -4,12 +4,17 @@
 :data:`~viscobeam_ros.io.topics.RECORDED` (or those given) with their types, type hashes and
 offered QoS into a bag written by :class:`~viscobeam_ros.io.bags.BagWriter` (a kill loses at
 most ``flush_interval``; a full disk stops it with exit 1 and a readable bag), adapting its QoS
-as ``ros2 bag record`` does.  Behaviour, stamps, splitting and parameters: docs/recording.md.
+as ``ros2 bag record`` does.  Messages that never reached it (a writer's or its own history
+overwritten) are counted from the publishers' sequence numbers and the DDS message-lost
+status, and reported.  Behaviour, stamps, loss, lossless settings, splitting and parameters:
+docs/recording.md.
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
+import ctypes.util
 import sys
 import threading
 import time
@@ -18,6 +23,7 @@ from typing import Any, Callable, Sequence
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -29,7 +35,7 @@ from ..io import bags, topics
 from ..model.parameters import ParameterError, ParameterSpec
 from . import parameters as rp
 from .composition import RECORDER_NODE
-from .diagnostics import ERROR, OK, QOS_OVERRIDE_PREFIX, QOS_OVERRIDES, Diagnostics
+from .diagnostics import ERROR, OK, QOS_OVERRIDE_PREFIX, QOS_OVERRIDES, WARN, Diagnostics
 from .messages import message_class
 from .process import (EXIT_BAD_PARAMETER, EXIT_FAILURE, EXIT_OK, StartupError, guarded,
                       plain_arguments, run_node)
@@ -40,8 +46,14 @@ DISCOVERY_PERIOD = 0.1
 #: Period of the recording status on ``/diagnostics`` (s, steady clock; also published when
 #: a topic's first message is written).
 STATUS_PERIOD = 1.0
-#: Default history depth of the subscriptions (1 s of a 1 kHz topic between two takes).
-DEFAULT_QOS_DEPTH = 1000
+#: ``qos_depth`` meaning "keep all": the subscriptions keep every message until it is taken,
+#: up to DDS's resource limit (5000 samples with Fast DDS's defaults), beyond which the reader
+#: refuses samples and does not acknowledge them -- a keep-all publisher then waits instead of
+#: anything being lost (docs/recording.md, "Lossless recording").
+KEEP_ALL = 0
+#: Default history of the subscriptions: keep all (a keep-last history of N loses the oldest
+#: message whenever the recorder is starved for longer than N messages of a topic take).
+DEFAULT_QOS_DEPTH = KEEP_ALL
 #: Largest accepted ``qos_depth`` (1000 s of a 1 kHz topic; DDS allocates the history).
 MAX_QOS_DEPTH = 1_000_000
 #: Pause of main()'s loop after a take with receive-time stamps, s: a 1 kHz topic then
@@ -49,8 +61,13 @@ MAX_QOS_DEPTH = 1_000_000
 BATCH_PERIOD = 0.01
 #: Most messages taken from one subscription in one drain (see ``_on_message``).
 DRAIN_LIMIT = 1000
+#: Messages taken from one subscription before the drain moves on to the next: a flooded
+#: topic delays a 1 kHz one by at most this many writes (~0.5 ms) per round.
+DRAIN_ROUND = 100
 #: Poll period of main()'s spin loop: the latency of a signal, s.
 SPIN_POLL = 0.05
+#: Key of the bag's ``custom_data`` entry counting the messages lost before the bag.
+LOST_KEY = "lost_messages"
 #: Run-time rule of every recorder parameter (in the descriptors).
 READ_ONLY_TEXT = "read-only (set at start)"
 _NS = 1_000_000_000
@@ -71,7 +88,8 @@ PARAMETER_SPECS = {spec.key: spec for spec in (
                   f"at least {bags.MIN_SPLIT_DURATION:g} s",
                   low=0.0, high=bags.MAX_SPLIT_DURATION),
     ParameterSpec("qos_depth", DEFAULT_QOS_DEPTH, int, "",
-                  "history depth of each subscription", low=1, high=MAX_QOS_DEPTH),
+                  "history of each subscription: 0 keeps all (lossless, bounded by DDS's "
+                  "resource limits), N keeps the last N messages", low=0, high=MAX_QOS_DEPTH),
     ParameterSpec("flush_interval", bags.DEFAULT_FLUSH_INTERVAL, float, "s",
                   "commit period of the bag: the most a kill (SIGKILL, crash) loses, max_loss",
                   low=bags.MIN_FLUSH_INTERVAL, high=bags.MAX_FLUSH_INTERVAL),
@@ -96,6 +114,37 @@ class _Recorded:
     topic_id: int | None = None
     last_ns: int = 0
     count: int = 0
+    #: Publishers of the topic at the last graph poll (sequence gaps count only with one).
+    writers: int = 0
+    #: Publication sequence number of the last message taken (None: no baseline).
+    last_seq: int | None = None
+    #: Messages missing between consecutive sequence numbers of its single publisher.
+    gaps: int = 0
+    #: Messages the DDS message-lost status reported (any number of publishers).
+    lost_events: int = 0
+
+    @property
+    def lost(self) -> int:
+        """Messages known lost before they reached the recorder.
+
+        The larger of the two counts: a writer that overwrote unacknowledged samples shows in
+        both (a GAP, which DDS reports as lost), the recorder's own history overwritten only
+        in the sequence numbers, a topic with several publishers only in the DDS status.
+        """
+        return max(self.gaps, self.lost_events)
+
+    def sequence(self, seq: int | None) -> None:
+        """Account for publication sequence number ``seq`` of the message just taken."""
+        if seq is None or self.writers != 1:
+            self.last_seq = None  # several publishers interleave theirs: no baseline
+            return
+        if self.last_seq is not None:
+            if seq > self.last_seq + 1:
+                self.gaps += seq - self.last_seq - 1
+            elif seq <= self.last_seq:  # another writer, or a restarted one: new baseline
+                self.writers = 0  # until the next graph poll tells how many there are
+                seq = None
+        self.last_seq = seq
 
 
 def default_output() -> str:
@@ -148,12 +197,15 @@ def offered_qos(endpoints) -> list:
 
 
 def adapted_qos(endpoints, depth: int) -> QoSProfile:
-    """The subscription QoS ``ros2 bag record`` would request from publishers ``endpoints``."""
+    """The subscription QoS ``ros2 bag record`` would request from publishers ``endpoints``
+    (reliability and durability adapted as it does); ``depth`` :data:`KEEP_ALL` (0) keeps
+    all, else the last ``depth`` messages."""
     profiles = [info.qos_profile for info in endpoints]
     reliable = all(p.reliability == ReliabilityPolicy.RELIABLE for p in profiles)
     transient = bool(profiles) and all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL
                                        for p in profiles)
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+    history = HistoryPolicy.KEEP_ALL if depth == KEEP_ALL else HistoryPolicy.KEEP_LAST
+    return QoSProfile(history=history, depth=max(depth, 1),
                       reliability=ReliabilityPolicy.RELIABLE if reliable
                       else ReliabilityPolicy.BEST_EFFORT,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if transient
@@ -314,8 +366,11 @@ class RecorderNode(Node):
             if topic.subscription is False:  # unrecordable type
                 continue
             if topic.subscription is not None:
+                endpoints = self.get_publishers_info_by_topic(topic.name)
+                if len(endpoints) != topic.writers:  # the sequence baseline is void
+                    topic.writers, topic.last_seq = len(endpoints), None
                 if topic.reliable:
-                    self._adapt(topic)
+                    self._adapt(topic, endpoints)
                 continue
             if graph is None:
                 graph = dict(self.get_topic_names_and_types())
@@ -347,12 +402,12 @@ class RecorderNode(Node):
         return [kind for kind in QOS_OVERRIDES.policy_kinds
                 if f"{prefix}{kind.name.lower()}" in given]
 
-    def _adapt(self, topic: _Recorded) -> None:
-        """Re-subscribe best effort if a best-effort publisher of ``topic`` has appeared
-        (unless its reliability is given as a QoS override)."""
+    def _adapt(self, topic: _Recorded, endpoints) -> None:
+        """Re-subscribe best effort if a best-effort publisher of ``topic`` (among its
+        publishers' ``endpoints``) has appeared (unless its reliability is given as a QoS
+        override)."""
         if any(kind.name == "RELIABILITY" for kind in self._overridden(topic)):
             return
-        endpoints = self.get_publishers_info_by_topic(topic.name)
         if all(e.qos_profile.reliability == ReliabilityPolicy.RELIABLE for e in endpoints):
             return
         self.drain()
@@ -370,13 +425,27 @@ class RecorderNode(Node):
         # applies only those the user gave (the declared defaults are the old adaptation)
         options = QOS_OVERRIDES if topic.subscription is None \
             else QoSOverridingOptions(self._overridden(topic))
+        events = SubscriptionEventCallbacks(
+            message_lost=lambda status, t=topic: self._on_lost(t, status))
         topic.subscription = self.create_subscription(
             msg_class, topic.name, lambda data, info, t=topic: self._on_message(t, data, info),
-            qos, raw=True, qos_overriding_options=options)
+            qos, raw=True, qos_overriding_options=options, event_callbacks=events)
+        topic.writers, topic.last_seq = len(endpoints), None
         topic.reliable = topic.subscription.qos_profile.reliability == ReliabilityPolicy.RELIABLE
         self._subscribed.append(topic)
+        profile = topic.subscription.qos_profile
+        history = "keep all" if profile.history == HistoryPolicy.KEEP_ALL \
+            else f"depth {profile.depth}"
         self.get_logger().info(f"subscribed to {topic.name} ({topic.msgtype}, "
-                               f"{qos.reliability.name.lower()}, depth {qos.depth})")
+                               f"{profile.reliability.name.lower()}, {history})")
+
+    def _on_lost(self, topic: _Recorded, status) -> None:
+        """The DDS message-lost status of ``topic``'s subscription changed."""
+        topic.lost_events += status.total_count_change
+        self.get_logger().warn(
+            f"{topic.name}: {status.total_count_change} message(s) lost before the recorder "
+            f"(DDS message-lost status; {topic.lost} on this topic so far)",
+            throttle_duration_sec=STATUS_PERIOD)
 
     def _on_message(self, topic: _Recorded, data: bytes, info: dict) -> None:
         """Write the message the executor took, then every message already waiting."""
@@ -388,29 +457,46 @@ class RecorderNode(Node):
 
         One executor wake-up then writes many messages (the executor's own cost per message
         is several times that of taking it); main() also calls it once more after a signal,
-        before the bag is closed.  If taking fails (an rclpy without this interface), that
-        is logged once and the executor alone delivers the messages from then on.
+        before the bag is closed.  The subscriptions are taken in rounds, at most
+        :data:`DRAIN_ROUND` messages of each per round and :data:`DRAIN_LIMIT` per drain, so
+        a flooded topic never keeps the others waiting.  If taking fails (an rclpy without
+        this interface), that is logged once and the executor alone delivers the messages
+        from then on.
         """
         written = 0
         if not self._batching:
             return written
-        for topic in self._subscribed:
-            sub = topic.subscription
-            for _ in range(DRAIN_LIMIT):
-                try:
-                    with sub.handle:
-                        taken = sub.handle.take_message(sub.msg_type, True)
-                except Exception as exc:  # noqa: BLE001 - logged, then the executor takes
-                    self._batching = False
-                    self.get_logger().warn(
-                        f"taking messages in batches failed ({type(exc).__name__}: {exc}); "
-                        f"the executor delivers them one by one from now on (more CPU)")
-                    return written
-                if taken is None:
-                    break
-                self._write(topic, taken[0], taken[1])
-                written += 1
+        budget = {id(topic): DRAIN_LIMIT for topic in self._subscribed}
+        waiting = list(self._subscribed)
+        while waiting:
+            for topic in list(waiting):
+                taken = self._take(topic, min(DRAIN_ROUND, budget[id(topic)]))
+                if taken < 0:
+                    return written - taken - 1
+                written += taken
+                budget[id(topic)] -= taken
+                if taken < DRAIN_ROUND or not budget[id(topic)]:
+                    waiting.remove(topic)  # empty, or its share of this drain is taken
         return written
+
+    def _take(self, topic: _Recorded, limit: int) -> int:
+        """Take and write up to ``limit`` messages of ``topic``: how many (``-1 - n`` after
+        ``n`` if taking failed: batching is then off)."""
+        sub = topic.subscription
+        for n in range(limit):
+            try:
+                with sub.handle:
+                    taken = sub.handle.take_message(sub.msg_type, True)
+            except Exception as exc:  # noqa: BLE001 - logged, then the executor takes
+                self._batching = False
+                self.get_logger().warn(
+                    f"taking messages in batches failed ({type(exc).__name__}: {exc}); "
+                    f"the executor delivers them one by one from now on (more CPU)")
+                return -1 - n
+            if taken is None:
+                return n
+            self._write(topic, taken[0], taken[1])
+        return limit
 
     def _write(self, topic: _Recorded, data: bytes, info: dict) -> None:
         if self._sim_time:
@@ -435,6 +521,7 @@ class RecorderNode(Node):
                 self._stop_on(exc)
                 return
         topic.count += 1
+        topic.sequence(info.get("publication_sequence_number"))
         if topic.count == 1:  # tell at once that this topic is being recorded
             self.publish_status()
 
@@ -462,23 +549,42 @@ class RecorderNode(Node):
         """
         return 0.0 if self._sim_time else BATCH_PERIOD
 
+    @property
+    def lost(self) -> dict[str, int]:
+        """Messages known lost before they reached the recorder, per topic that lost any
+        (see :attr:`_Recorded.lost` and docs/recording.md, "Lost messages")."""
+        return {t.name: t.lost for t in self._topics.values() if t.lost}
+
+    def _lost_text(self) -> str:
+        lost = self.lost
+        if not lost:
+            return ""
+        return (f"; {sum(lost.values())} messages lost before the recorder ("
+                + ", ".join(f"{name} {n}" for name, n in lost.items()) + ")")
+
     def publish_status(self) -> None:
-        """Publish the recording status on ``/diagnostics`` (messages per topic so far)."""
+        """Publish the recording status on ``/diagnostics`` (messages per topic so far, and
+        the messages lost: level WARN once any is); return freed heap to the system."""
         failed = self.check_bag()
         with self._lock:
             closed = self._closed
             files = self.bag.file_count
         committed = self.bag.summary().message_count
         counts = {t.name: t.count for t in self._topics.values()}
+        lost = self.lost
+        if lost:
+            self.bag.set_custom_data(LOST_KEY, _lost_value(lost))
         total = sum(counts.values())
         state = "failed" if failed else "closed" if closed else "recording"
         message = (f"{state}: {total} messages in {files} file{'s' if files != 1 else ''} of "
-                   f"{self.bag.path}")
-        self._diag.publish(ERROR if failed else OK,
+                   f"{self.bag.path}{self._lost_text()}")
+        self._diag.publish(ERROR if failed else WARN if lost else OK,
                            f"{message}: {self.failure}" if failed else message,
                            {"bag": str(self.bag.path), "files": str(files),
                             "committed": str(committed), "max_loss": f"{self.bag.max_loss:g}",
-                            **counts})
+                            "lost": str(sum(lost.values())), **counts,
+                            **{f"{t.name} lost": str(t.lost) for t in self._topics.values()}})
+        release_free_heap()
 
     # -- closing ----------------------------------------------------------------------------
     @property
@@ -497,6 +603,9 @@ class RecorderNode(Node):
         viscobeam_ros.io.bags.BagSummary
         """
         self.check_bag()
+        lost = self.lost
+        if lost and not self._closed:
+            self.bag.set_custom_data(LOST_KEY, _lost_value(lost))
         with self._lock:
             first = not self._closed
             if first:
@@ -516,6 +625,11 @@ class RecorderNode(Node):
                 silent = [t.name for t in self._topics.values() if t.count == 0]
                 if silent and self.failure is None:
                     self.get_logger().warn(f"no message recorded on {', '.join(silent)}")
+                if lost:
+                    self.get_logger().warn(
+                        f"{self._lost_text()[2:]}: they are not in the bag (its metadata "
+                        f"custom_data {LOST_KEY} says so too); see docs/recording.md, "
+                        f"\"Lossless recording\"")
         if first and self.context.ok():
             self.publish_status()  # the final state: closed, or failed (ERROR)
         return self.summary
@@ -525,6 +639,37 @@ class RecorderNode(Node):
         if hasattr(self, "bag"):
             self.close_bag()
         super().destroy_node()
+
+
+def _lost_value(lost: dict[str, int]) -> str:
+    """The bag's ``custom_data`` value of :data:`LOST_KEY`: ``"/a 3, /b 1"``."""
+    return ", ".join(f"{name} {n}" for name, n in lost.items())
+
+
+def _load_trim():
+    """glibc's ``malloc_trim`` (``None`` elsewhere, e.g. musl)."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        trim = libc.malloc_trim
+    except (OSError, AttributeError):
+        return None
+    trim.argtypes, trim.restype = [ctypes.c_size_t], ctypes.c_int
+    return trim
+
+
+_MALLOC_TRIM = _load_trim()
+
+
+def release_free_heap() -> None:
+    """Give the free pages of every malloc arena back to the system (glibc ``malloc_trim``).
+
+    The recorder frees everything it takes (a message's bytes, a committed chunk), but the
+    allocator keeps freed pages inside its arenas: without this the resident set keeps the
+    high-water mark of every burst (a flood) and of the arenas' fragmentation
+    (docs/recording.md, "Memory").  About a millisecond, once per status period.
+    """
+    if _MALLOC_TRIM is not None:
+        _MALLOC_TRIM(0)
 
 
 def _message_class(msgtype: str):
@@ -591,8 +736,9 @@ def _parser() -> argparse.ArgumentParser:
                         help=f"split: a new file after SECONDS of messages (0: no limit, else "
                              f">= {bags.MIN_SPLIT_DURATION:g})")
     parser.add_argument("--qos-depth", metavar="N", type=_option("qos_depth"),
-                        help=f"history depth of the subscriptions (default "
-                             f"{DEFAULT_QOS_DEPTH}, at most {MAX_QOS_DEPTH})")
+                        help=f"history of the subscriptions: 0 keeps all messages until "
+                             f"they are written (the default: lossless), N the last N (at "
+                             f"most {MAX_QOS_DEPTH})")
     parser.add_argument("--flush-interval", metavar="SECONDS", type=_option("flush_interval"),
                         help=f"commit period of the bag, the most a kill loses (default "
                              f"{bags.DEFAULT_FLUSH_INTERVAL:g}, {bags.MIN_FLUSH_INTERVAL:g} to "
