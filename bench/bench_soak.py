@@ -3,8 +3,10 @@
 Processes, each its own (a ROS domain of their own, loopback discovery):
 
 * the simulator (``python -m viscobeam_ros.ros.simulator_node``) at 1 kHz, n = 8, paced;
-* the recorder (``python -m viscobeam_ros.ros.recorder_main``) recording its default topics
-  (``joint_states``, ``tip_deflection``, ``motor/voltage``, ``motor/current``) into a bag;
+* the recorder (``python -m viscobeam_ros.ros.recorder_main``) with its defaults (keep-all
+  subscriptions) recording its default topics (``joint_states``, ``tip_deflection``,
+  ``motor/voltage``, ``motor/current``) into a bag; the simulator's per-tick publishers with
+  the depth docs/recording.md recommends for lossless recording (:data:`SIM_DEPTH`);
 * this process: a subscriber counting every ``joint_states`` stamp (and its receive time),
   a 100 Hz ``motor/voltage`` command publisher, the ``/diagnostics`` reader, and every 10 s
   the resident set size (``VmRSS``) of each process;
@@ -13,7 +15,8 @@ Processes, each its own (a ROS domain of their own, loopback discovery):
 
 Measured: ``joint_states`` received against the stamps' span (missing, duplicated, gaps),
 overruns and slips from the simulator's diagnostics, CPU of each process, RSS growth, the bag's
-message counts against what was published, how long after the flood the simulator is back at
+message counts against what was published and against what the recorder counted lost (its
+bag's ``custom_data``), how long after the flood the simulator is back at
 1.0x real time (its messages' lag behind their stamps back within :data:`RECOVERED_LAG` of the
 lag before the flood), and the time from SIGINT to exit of the simulator and the recorder.
 
@@ -66,11 +69,12 @@ DEPTH = 1000
 #: The recorder's options beyond its output: none, its defaults (keep-all subscriptions).
 RECORDER_ARGS: tuple[str, ...] = ()
 #: History depth of the simulator's per-tick publishers here (its QoS override parameters;
-#: the default is 100, 0.1 s at 1 kHz): a reliable reader that falls further behind than
-#: the writer's history -- the recorder, starved by the loaded machine during the flood --
-#: misses the overwritten samples (measured with the default: 108 joint_states missing in
-#: the bag of a quick run at load 3, none at the subscriber of this process).
-SIM_DEPTH = 1000
+#: the default is 100, 0.1 s at 1 kHz), the setting docs/recording.md recommends for
+#: lossless recording: 5 s at 1 kHz, longer than Fast DDS's 3 s heartbeat period, so that a
+#: sample the flooded transport dropped is repaired before the writer overwrites it
+#: (measured: the default lost 108 joint_states in the bag of a quick run at load 3, 1000
+#: lost 28 in the full run at load 3.2; none at the subscriber of this process).
+SIM_DEPTH = 5000
 #: The simulator's recorded per-tick topics (their publishers get SIM_DEPTH).
 SIM_RECORDED = ("joint_states", "tip_deflection", "motor/current")
 #: Longest wait for the graph to form (the recorder subscribed, the simulator publishing), s.
@@ -410,6 +414,8 @@ def _report(soak: _Soak, rss: dict, cpu: dict, wall: float, flood: tuple[int, in
              f"`{LOST_KEY}`: sequence gaps, DDS message-lost status)", lost or "none",
              "equal to what the bag misses", "**met**" if _lost_total(lost) == bag_missing
              + (published - bagged) else "**missed**"),
+            ("bag: messages per topic (the simulator publishes its three topics in every "
+             "tick)", ", ".join(f"{t} {n}" for t, n in sorted(counts.items())), "-", ""),
             ("bag `joint_states`: messages, missing within its span",
              f"{counts.get('/joint_states', 0)}, {bag_missing}"
              + (f" (gaps at t = {', '.join(f'{v:.1f}' for v in gaps_at)} s of the bag; the "

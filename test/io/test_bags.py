@@ -341,3 +341,25 @@ def test_unreadable_inputs_are_named(tmp_path):
     (tmp_path / "run" / "metadata.yaml").unlink()
     with pytest.raises(RunLogError, match="without metadata.yaml.*bag-recover"):
         read_run(tmp_path / "run")
+
+
+def test_mcap_chunk_indexes_are_kept_packed_and_summarise_every_commit(tmp_path):
+    """Each commit is one chunk; its index is packed (the writer's list keeps one entry, the
+    buffer), and the completed file's summary indexes every chunk, in order, with its first
+    and last log time, so that a seeking reader finds every message through them."""
+    path = tmp_path / "bag"
+    commits = 40
+    with BagWriter(path) as writer:
+        topic = writer.add_topic("/x", "std_msgs/msg/Float64")
+        for k in range(commits):
+            for j in range(3):
+                writer.write(topic, (10 * k + j + 1) * NS, float_cdr(float(3 * k + j)))
+            writer.flush()
+            assert len(writer._file._indexes) == 1  # white box: only the packed buffer
+    with open(path / "bag_0.mcap", "rb") as fh:
+        reader = make_reader(fh)
+        chunks = reader.get_summary().chunk_indexes
+        assert [(c.message_start_time, c.message_end_time) for c in chunks] == [
+            ((10 * k + 1) * NS, (10 * k + 3) * NS) for k in range(commits)]
+        assert [m.log_time for _, _, m in reader.iter_messages()] == [
+            (10 * k + j + 1) * NS for k in range(commits) for j in range(3)]

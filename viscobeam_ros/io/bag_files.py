@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Mapping, Sequence
 
+from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
 from mcap.writer import CompressionType, IndexType, Writer as McapWriter
 from mcap.writer import __version__ as MCAP_VERSION
@@ -367,6 +368,34 @@ class SealedMcapStream:
             os.close(fd)
 
 
+class PackedChunkIndexes:
+    """The chunk indexes of an MCAP file being written, as their serialised records in one
+    buffer (~110 bytes a chunk instead of ~470 as ``ChunkIndex`` objects).
+
+    An :class:`McapFile` commits a chunk every ``flush_interval`` (4 a second by default), and
+    the writer keeps a ``ChunkIndex`` per chunk for the summary: the one growing part of the
+    recorder's memory (1 MB per 10 minutes as objects; docs/recording.md, "Memory").  Placed
+    first in the writer's list of indexes, it writes them all where the writer writes its
+    chunk indexes (``Writer.finish`` calls ``write`` on each entry).
+    """
+
+    __slots__ = ("records",)
+
+    def __init__(self) -> None:
+        self.records = bytearray()
+
+    def add(self, indexes: list) -> None:
+        """Serialise ``indexes`` (``ChunkIndex`` records) onto the buffer."""
+        builder = RecordBuilder()
+        for index in indexes:
+            index.write(builder)
+        self.records += builder.end()
+
+    def write(self, stream: RecordBuilder) -> None:
+        """Write every packed record to ``stream`` (the writer's summary builder)."""
+        stream.write(self.records)
+
+
 class McapFile:
     """One MCAP storage file being written: chunked, uncompressed, all indexes.
 
@@ -395,6 +424,14 @@ class McapFile:
                                   use_summary_offsets=True, enable_crcs=True)
         self._schemas: dict[str, int] = {}
         self._channels: dict[int, int] = {}
+        # the writer's own list of chunk indexes (mcap 1.x; if another version has none,
+        # the indexes simply stay objects): packed after every commit
+        self._indexes = getattr(self._writer, "_Writer__chunk_indices", None)
+        self._packed = PackedChunkIndexes()
+        if isinstance(self._indexes, list):
+            self._indexes.append(self._packed)
+        else:
+            self._indexes = None
         try:
             self._writer.start(profile=MCAP_PROFILE, library=MCAP_LIBRARY)
             self._writer.flush()
@@ -424,8 +461,11 @@ class McapFile:
         self._writer.add_message(self._channels[topic_id], stamp_ns, data, publish_ns)
 
     def commit(self) -> None:
-        """Write what was added (one chunk) and the provisional end."""
+        """Write what was added (one chunk) and the provisional end; pack its index."""
         self._writer.flush()
+        if self._indexes is not None and len(self._indexes) > 1:
+            self._packed.add(self._indexes[1:])
+            del self._indexes[1:]
 
     def finish(self, metadata: str) -> None:
         """Write the summary (with rosbag2's ``serialized_metadata`` record), fsync, close."""
