@@ -628,6 +628,7 @@ def test_a_flood_on_one_topic_loses_nothing_of_it_nor_of_a_1khz_topic(tmp_path, 
     assert [m.data for _, _, m in rows["/flooded"]] == [float(k) for k in range(FLOOD_COUNT)]
     assert recorder_node.LOST_KEY not in metadata(bag)["custom_data"]
     assert "lost" not in rec.log
+    assert rec.log.count("reliable, keep all)") == 2  # the default history: keep all
 
 
 def test_messages_lost_before_the_recorder_are_counted_and_reported(tmp_path, ros_domain):
