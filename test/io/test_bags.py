@@ -363,3 +363,23 @@ def test_mcap_chunk_indexes_are_kept_packed_and_summarise_every_commit(tmp_path)
             ((10 * k + 1) * NS, (10 * k + 3) * NS) for k in range(commits)]
         assert [m.log_time for _, _, m in reader.iter_messages()] == [
             (10 * k + j + 1) * NS for k in range(commits) for j in range(3)]
+
+
+def test_a_burst_commits_every_max_commit_messages(tmp_path):
+    """Messages written faster than the flush interval commit every MAX_COMMIT_MESSAGES (a
+    chunk each: the writer's per-message index objects stay bounded); every message is in
+    the completed file, in order."""
+    path = tmp_path / "bag"
+    total = 2 * bags.MAX_COMMIT_MESSAGES + 7
+    with BagWriter(path, flush_interval=bags.MAX_FLUSH_INTERVAL) as writer:
+        topic = writer.add_topic("/x", "std_msgs/msg/Float64")
+        for k in range(total):
+            writer.write(topic, (k + 1) * NS, float_cdr(float(k)))
+        committed = writer.summary().message_count
+    assert committed == 2 * bags.MAX_COMMIT_MESSAGES  # before close: the two full commits
+    with open(path / "bag_0.mcap", "rb") as fh:
+        reader = make_reader(fh)
+        assert [c.message_start_time for c in reader.get_summary().chunk_indexes] == [
+            NS, (bags.MAX_COMMIT_MESSAGES + 1) * NS, (2 * bags.MAX_COMMIT_MESSAGES + 1) * NS]
+        assert [m.log_time for _, _, m in reader.iter_messages()] == [
+            (k + 1) * NS for k in range(total)]

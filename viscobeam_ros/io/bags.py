@@ -58,6 +58,11 @@ MAX_SPLIT_DURATION = 7 * 24 * 3600.0
 #: (simulation time may run fast); a file grows past ``max_file_size`` only while data comes
 #: faster than ``max_file_size`` per this interval (20 MiB/s at the minimum size).
 MIN_SPLIT_INTERVAL = 0.05
+#: Most messages of one commit (one MCAP chunk): a burst commits early.  The ``mcap`` writer
+#: keeps ~120 bytes of Python objects per message of the open chunk (its message index), and
+#: the allocator keeps the high-water mark of that: at 2000 it stays below ~0.25 MB however
+#: fast messages come (a 20,000 messages/s flood made 5000-message chunks otherwise).
+MAX_COMMIT_MESSAGES = 2000
 #: Bytes of the reserve file kept in the bag and deleted on a full disk, so that
 #: ``metadata.yaml`` can still be rewritten (it needs ~1 kB per topic and file).
 RESERVE_SIZE = 256 * 1024
@@ -303,6 +308,7 @@ class BagWriter:
         self._committed = MessageSpan()  # content of the open file
         self._pending = MessageSpan()    # written to the open file, not yet committed
         self._pending_bytes = 0
+        self._pending_count = 0          # messages of the open commit
         self._dirty = False              # something to commit (a message or a topic)
         self._closed = False
         self._opened = 0.0
@@ -402,7 +408,8 @@ class BagWriter:
             self._pending_bytes += size
             self._written += 1
             self._dirty = True
-            if time.monotonic() >= self._due:
+            self._pending_count += 1
+            if self._pending_count >= MAX_COMMIT_MESSAGES or time.monotonic() >= self._due:
                 self._guarded(self._commit, "committing")
 
     def set_custom_data(self, key: str, value: str) -> None:
@@ -510,6 +517,7 @@ class BagWriter:
         self._file_path = path
         self._opened = time.monotonic()
         self._committed, self._pending, self._pending_bytes = MessageSpan(), MessageSpan(), 0
+        self._pending_count = 0
         for topic_id, topic in enumerate(self._topics):
             self._file.add_topic(topic_id, topic)
         self._due = time.monotonic() + self.flush_interval
@@ -518,6 +526,7 @@ class BagWriter:
         self._file.commit()
         self._committed.merge(self._pending)
         self._pending, self._pending_bytes, self._dirty = MessageSpan(), 0, False
+        self._pending_count = 0
         self._due = time.monotonic() + self.flush_interval
 
     def _commit(self) -> None:
@@ -536,7 +545,7 @@ class BagWriter:
         """The open file (completed or rolled back) becomes a completed file of the bag."""
         self._done.append((self._file_path, self._committed))
         self._file, self._file_path, self._committed = None, None, MessageSpan()
-        self._pending, self._pending_bytes = MessageSpan(), 0
+        self._pending, self._pending_bytes, self._pending_count = MessageSpan(), 0, 0
 
     def _split(self) -> None:
         self._finish_file()
