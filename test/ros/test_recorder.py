@@ -123,6 +123,14 @@ def joint_state(k: int) -> JointState:
     return msg
 
 
+def spin_executor_until(executor, condition) -> None:
+    """Spin ``executor`` until ``condition()`` holds (fails after :data:`TIMEOUT` s)."""
+    deadline = time.monotonic() + TIMEOUT
+    while not condition():
+        assert time.monotonic() < deadline
+        executor.spin_once(timeout_sec=0.01)
+
+
 def read_rosbags(bag: Path) -> dict:
     """``{topic: [(timestamp, msgtype, message), ...]}`` via rosbags' AnyReader."""
     out: dict = {}
@@ -551,10 +559,7 @@ def test_in_process_on_simulation_time_with_sqlite3(tmp_path, ros_domain):
         executor.add_node(talker)
 
         def spin_until(condition):
-            deadline = time.monotonic() + TIMEOUT
-            while not condition():
-                assert time.monotonic() < deadline
-                executor.spin_once(timeout_sec=0.01)
+            spin_executor_until(executor, condition)
 
         spin_until(lambda: pub.get_subscription_count() >= 1
                    and clock_pub.get_subscription_count() >= 1)
@@ -653,10 +658,7 @@ def test_messages_lost_before_the_recorder_are_counted_and_reported(tmp_path, ro
         executor.add_node(talker)
 
         def spin_until(condition):
-            deadline = time.monotonic() + TIMEOUT
-            while not condition():
-                assert time.monotonic() < deadline
-                executor.spin_once(timeout_sec=0.01)
+            spin_executor_until(executor, condition)
 
         spin_until(lambda: pub.get_subscription_count() >= 1 and rec._topics["/x"].writers)
         pub.publish(Float64(data=0.0))
