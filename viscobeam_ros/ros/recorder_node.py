@@ -49,7 +49,7 @@ STATUS_PERIOD = 1.0
 #: ``qos_depth`` meaning "keep all": the subscriptions keep every message until it is taken,
 #: up to DDS's resource limit (5000 samples with Fast DDS's defaults), beyond which the reader
 #: refuses samples and does not acknowledge them -- a keep-all publisher then waits instead of
-#: anything being lost (docs/recording.md, "Lossless recording").
+#: anything being lost (docs/recording.md, "Lost messages and lossless recording").
 KEEP_ALL = 0
 #: Default history of the subscriptions: keep all (a keep-last history of N loses the oldest
 #: message whenever the recorder is starved for longer than N messages of a topic take).
@@ -629,7 +629,7 @@ class RecorderNode(Node):
                     self.get_logger().warn(
                         f"{self._lost_text()[2:]}: they are not in the bag (its metadata "
                         f"custom_data {LOST_KEY} says so too); see docs/recording.md, "
-                        f"\"Lossless recording\"")
+                        f"\"Lost messages and lossless recording\"")
         if first and self.context.ok():
             self.publish_status()  # the final state: closed, or failed (ERROR)
         return self.summary
@@ -666,7 +666,8 @@ def release_free_heap() -> None:
     The recorder frees everything it takes (a message's bytes, a committed chunk), but the
     allocator keeps freed pages inside its arenas: without this the resident set keeps the
     high-water mark of every burst (a flood) and of the arenas' fragmentation
-    (docs/recording.md, "Memory").  About a millisecond, once per status period.
+    (docs/recording.md, "Memory").  0.2 ms after a burst (measured), once per status
+    period.
     """
     if _MALLOC_TRIM is not None:
         _MALLOC_TRIM(0)
