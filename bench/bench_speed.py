@@ -52,6 +52,11 @@ QUICK_END_TO_END = ((8, 10.0), (64, 2.0), (256, 1.0))
 REPEATS = (3, 1)
 BATCH_ARMS = (1000, 50)
 BATCH_SECONDS = 5.0
+#: Calls of the batch, the best one counted: the first call of a process writes its results
+#: (440 MB for 1000 arms) into memory the process never touched, and on this virtual machine
+#: the first touch of a page costs about 10 us (measured: 1.1 ms per arm more in the first
+#: call; reported beside); the single runs reuse one run's few hundred kB.
+BATCH_CALLS = 2
 STREAM_STEPS = (10_000_000, 200_000)
 PUBLISH_EVERY = (1, 10, 100)
 
@@ -197,18 +202,21 @@ def batch(arms: int) -> dict:
             ([base.with_values({"beam.viscosity": float(v)})
               for v in rng.uniform(20.0, 50.0, arms)], [TorquePulse(0.55, 2.0)] * arms),
     }
-    simulate_batch([base], TorquePulse(0.55, 2.0), 0.01, 1e-3)      # JIT load
+    simulate_batch([base] * 2, TorquePulse(0.55, 2.0), 0.01, 1e-3)  # JIT load: the block
+    simulate(ArmSystem(base, "torque"), TorquePulse(0.55, 2.0), 0.01, 1e-3)  # and a run
     rows = {}
     for name, (params, signals) in cases.items():
-        start = time.perf_counter()
-        together = simulate_batch(params, signals, BATCH_SECONDS, 1e-3)
-        t_batch = time.perf_counter() - start
+        times = []
+        for _ in range(BATCH_CALLS):
+            start = time.perf_counter()
+            together = simulate_batch(params, signals, BATCH_SECONDS, 1e-3)
+            times.append(time.perf_counter() - start)
         start = time.perf_counter()
         single = [simulate(ArmSystem(p, s.drive), s, BATCH_SECONDS, 1e-3)
                   for p, s in zip(params, signals)]
         t_single = time.perf_counter() - start
         same = all(np.array_equal(a.data, b.data) for a, b in zip(together, single))
-        rows[name] = (t_batch / arms, t_single / arms, same)
+        rows[name] = (min(times) / arms, t_single / arms, same, times[0] / arms)
     return rows
 
 
@@ -375,7 +383,14 @@ def run(quick: bool = False) -> str:
                 e2e[n]["branch csv"] = seconds / cli_seconds(common.REPO_ROOT, csv, REPEATS[q])
         n8_seconds = (QUICK_END_TO_END if quick else END_TO_END)[0][1]
         radau = radau_rtf(min(n8_seconds, 10.0 if quick else 60.0))
+        # MuJoCo and the branch's n = 8 run alternate twice, each side's best counted: the
+        # load of a shared machine changes over the minutes between the two
         mj, mj_dt, mj_version = mujoco_rtf(quick)
+        n8_argv = ["simulate", *PULSE, "--duration", f"{n8_seconds:g}",
+                   "--set", "beam.segments=8"]
+        e2e[8]["branch"] = max(e2e[8]["branch"], n8_seconds / cli_seconds(
+            common.REPO_ROOT, n8_argv, REPEATS[q]))
+        mj = max(mj, mujoco_rtf(quick)[0])
         large = large_arm(common.REPO_ROOT, 4096, 0.5 if quick else 2.0)
         nodes = {"main": node_rates(main_tree, domain, quick, False),
                  "branch": node_rates(common.REPO_ROOT, domain, quick, True)}
@@ -397,7 +412,8 @@ def run(quick: bool = False) -> str:
         "End to end = `cli.main.main(argv)` of `viscobeam simulate --torque-pulse 0.55,2` "
         "in a fresh process after one 10 ms warm-up call (the process start and the JIT "
         f"load excluded), best of {REPEATS[q]}; dt = 1 ms, Table 1 arm (drive torque, the "
-        f"integrator `auto`). Load average {load[0]:.2f} -> {load[1]:.2f} on "
+        f"integrator `auto`); the n = 8 run and the MuJoCo chain twice each, alternately, "
+        f"each side's best. Load average {load[0]:.2f} -> {load[1]:.2f} on "
         f"{os.cpu_count()} shared cores: best-of numbers, ratios within this run.", "",
         common.table(("n", "simulated s", "RTF branch", "RTF branch, with CSV", "RTF main",
                       "branch / main"),
@@ -425,11 +441,11 @@ def run(quick: bool = False) -> str:
         f"1 ms (target >= 1: {verdict(large['rtf'] >= TARGET_RTF_4096)}).", ""]
     lines += ["Batched (`simulate_batch`, n = 8, 5 s each, "
               f"{BATCH_ARMS[q]} arms) against one `simulate` per arm, per arm:", "",
-              common.table(("arms", "batch, ms/arm", "single, ms/arm", "ratio",
-                            "bitwise equal", f"target >= {TARGET_BATCH:g}x"),
-                           [(name, f"{b * 1e3:.2f}", f"{s * 1e3:.2f}", f"{s / b:.2f}x",
-                             str(same), verdict(s / b >= TARGET_BATCH))
-                            for name, (b, s, same) in batches.items()]), ""]
+              common.table(("arms", "batch, ms/arm", "first call", "single, ms/arm",
+                            "ratio", "bitwise equal", f"target >= {TARGET_BATCH:g}x"),
+                           [(name, f"{b * 1e3:.2f}", f"{first * 1e3:.2f}", f"{s * 1e3:.2f}",
+                             f"{s / b:.2f}x", str(same), verdict(s / b >= TARGET_BATCH))
+                            for name, (b, s, same, first) in batches.items()]), ""]
     node_rows = [("CPU per tick at 1 kHz, every output subscribed",
                   f"{nodes['main']['cpu_per_tick'] * 1e6:.0f} us",
                   f"{nodes['branch']['cpu_per_tick'] * 1e6:.0f} us")]

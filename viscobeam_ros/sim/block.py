@@ -19,8 +19,12 @@ import numpy as np
 from numba import njit
 
 from . import kernels as k
-from .kernels import _book_forms, _exponential_work, _midpoint_flows, _record
+from .kernels import _at, _book_forms, _exponential_work, _midpoint_flows, _record
 
+#: Recorded rows staged per arm before they are copied to the arms' results: one row per
+#: arm and step written straight into ``data`` (arms far apart in memory) missed the cache
+#: on every row and cost more than the step; 64 rows of a 64-arm tile are 360 kB at n = 8.
+STAGE_ROWS = 64
 #: Arms stepped together: the tile's blocks (about 60 kB at n = 8) stay in the L2 cache,
 #: and 64 arms fill the SIMD lanes many times over.
 ARM_TILE = 64
@@ -38,32 +42,102 @@ def _block_mat(fl, ao, rows, cols, src, so, out, oo, tile):
     """``out[oo + i, t] = sum_j a[i, j] src[so + j, t]`` (``a`` at ``fl[ao]``, C order), each
     sum in index order like ``kernels._mat_vec``."""
     for i in range(rows):
-        target = out[oo + i]
+        target = out[_at(oo + i)]
         target[:tile] = 0.0
         row = ao + i * cols
         for j in range(cols):
-            a = fl[row + j]
-            column = src[so + j]
+            a = fl[_at(row + j)]
+            column = src[_at(so + j)]
             for t in range(tile):
                 target[t] += a * column[t]
 
 
 @njit(cache=True, inline="always")
-def _block_spin(ints, fl, big, vo, oo, tile):
-    """``kernels._symv`` of the spin matrix on rows ``vo..`` of ``big`` into rows ``oo..``."""
-    n, abo, bw = ints[k.I_N], ints[k.O_SPIN], ints[k.I_SPIN_BW]
+def _block_symv(fl, abo, bw, n, src, vo, dst, oo, tile):
+    """``kernels._symv`` (banded ``A`` at ``fl[abo]``) on rows ``vo..`` of ``src`` into rows
+    ``oo..`` of ``dst``, every arm's sums in its order."""
     diag = abo + bw * n
     for i in range(n):
-        a = fl[diag + i]
+        a = fl[_at(diag + i)]
         for t in range(tile):
-            big[oo + i, t] = a * big[vo + i, t]
+            dst[_at(oo + i), t] = a * src[_at(vo + i), t]
     for d in range(1, bw + 1):
         row = abo + (bw - d) * n
         for j in range(d, n):
-            a = fl[row + j]
+            a = fl[_at(row + j)]
             for t in range(tile):
-                big[oo + j - d, t] += a * big[vo + j, t]
-                big[oo + j, t] += a * big[vo + j - d, t]
+                dst[_at(oo + j - d), t] += a * src[_at(vo + j), t]
+                dst[_at(oo + j), t] += a * src[_at(vo + j - d), t]
+
+
+@njit(cache=True, inline="always")
+def _block_spin(ints, fl, big, vo, oo, tile):
+    """``kernels._symv`` of the spin matrix on rows ``vo..`` of ``big`` into rows ``oo..``."""
+    _block_symv(fl, ints[k.O_SPIN], ints[k.I_SPIN_BW], ints[k.I_N], big, vo, big, oo, tile)
+
+
+@njit(cache=True, inline="always")
+def _block_dot(fl, ao, src, so, n, out, tile):
+    """``out[t] = sum_i fl[ao + i] src[so + i, t]`` in index order (``kernels._dot``)."""
+    for t in range(tile):
+        out[t] = 0.0
+    for i in range(n):
+        a = fl[_at(ao + i)]
+        for t in range(tile):
+            out[t] += a * src[_at(so + i), t]
+
+
+@njit(cache=True, inline="always")
+def _block_rows_dot(a, ao, b, bo, n, out, tile):
+    """``out[t] = sum_i a[ao + i, t] b[bo + i, t]`` in index order (``kernels._dot``)."""
+    for t in range(tile):
+        out[t] = 0.0
+    for i in range(n):
+        for t in range(tile):
+            out[t] += a[_at(ao + i), t] * b[_at(bo + i), t]
+
+
+@njit(cache=True)
+def _block_energy(ints, fl, zb, stored, scratch, parts, tile):
+    """``kernels.energy`` of every arm's state (rows ``0..nx`` of ``zb``) into ``stored[t]``,
+    in its order of operations (``scratch``: an ``(n, tile)`` block, ``parts``: ``(3,
+    tile)``)."""
+    n = ints[k.I_N]
+    w, wd, om = ints[k.I_W], ints[k.I_WDOT], ints[k.I_OMEGA]
+    j, coupled, kin = parts[0], parts[1], parts[2]
+    _block_symv(fl, ints[k.O_SPIN], ints[k.I_SPIN_BW], n, zb, w, scratch, 0, tile)
+    _block_rows_dot(zb, w, scratch, 0, n, j, tile)
+    tip = fl[k.F_TIP_J]
+    mass, slope = ints[k.O_MASS], ints[k.O_SLOPE]
+    if tip != 0.0:
+        _block_dot(fl, slope, zb, wd, n, coupled, tile)
+    for i in range(n):
+        a = fl[_at(mass + i)]
+        b = fl[_at(slope + i)] if tip != 0.0 else 0.0
+        for t in range(tile):
+            if tip == 0.0:
+                scratch[i, t] = a * zb[_at(wd + i), t]
+            else:
+                scratch[i, t] = a * zb[_at(wd + i), t] + (tip * coupled[t]) * b
+    _block_rows_dot(zb, wd, scratch, 0, n, kin, tile)
+    _block_dot(fl, ints[k.O_COUPLING], zb, wd, n, coupled, tile)
+    hub_j = fl[k.F_HUB_J]
+    for t in range(tile):
+        rate = zb[_at(om), t]
+        inertia = hub_j + j[t]
+        stored[t] = 0.5 * inertia * rate * rate + rate * coupled[t] + 0.5 * kin[t]
+    _block_symv(fl, ints[k.O_STIFF], ints[k.I_STIFF_BW], n, zb, w, scratch, 0, tile)
+    _block_rows_dot(zb, w, scratch, 0, n, j, tile)
+    current, flexible = ints[k.I_CURRENT], ints[k.I_FLEXIBLE]
+    inductance, motor_j, joint_k = fl[k.F_INDUCTANCE], fl[k.F_MOTOR_J], fl[k.F_JOINT_K]
+    angle, rate, theta = ints[k.I_MOTOR_ANGLE], ints[k.I_MOTOR_RATE], ints[k.I_THETA]
+    for t in range(tile):
+        magnetic = 0.5 * inductance * zb[0, t] ** 2 if current else 0.0
+        total = stored[t] + 0.5 * j[t] + magnetic
+        if flexible:
+            twist = zb[_at(angle), t] - zb[_at(theta), t]
+            total += 0.5 * (motor_j * zb[_at(rate), t] ** 2 + joint_k * twist * twist)
+        stored[t] = total
 
 
 @njit(cache=True, inline="always")
@@ -78,15 +152,15 @@ def _block_evaluate(ints, fl, zb, z0, force, big, tile):
     v0, w0, om = ints[k.I_OUT_RATE], ints[k.I_W], ints[k.I_OMEGA]
     for i in range(nf):
         for t in range(tile):
-            big[nx + i, t] = 0.5 * (zb[v0 + i, t] + big[v0 + i, t])
+            big[_at(nx + i), t] = 0.5 * (zb[_at(v0 + i), t] + big[_at(v0 + i), t])
     w_m = nx + nf
     for i in range(n):
         for t in range(tile):
-            big[w_m + i, t] = 0.5 * (zb[w0 + i, t] + big[w0 + i, t])
+            big[_at(w_m + i), t] = 0.5 * (zb[_at(w0 + i), t] + big[_at(w0 + i), t])
     _block_spin(ints, fl, big, w_m, w_m + n, tile)
     h = fl[k.F_H]
     for t in range(tile):
-        big[w_m + 2 * n, t] = (big[om, t] - zb[om, t]) / h
+        big[_at(w_m + 2 * n), t] = (big[_at(om), t] - zb[_at(om), t]) / h
 
 
 @njit(cache=True, inline="always")
@@ -99,17 +173,17 @@ def _block_forces(ints, big, new, cor, inertia, tile):
         inertia[t] = 0.0
     for i in range(n):
         for t in range(tile):
-            cor[t] += big[wd0 + i, t] * big[sw0 + i, t]
+            cor[t] += big[_at(wd0 + i), t] * big[_at(sw0 + i), t]
     for i in range(n):
         for t in range(tile):
-            inertia[t] += big[w0 + i, t] * big[sw0 + i, t]
+            inertia[t] += big[_at(w0 + i), t] * big[_at(sw0 + i), t]
     dd = nx + nf + 2 * n
     for t in range(tile):
-        om_m = big[nx + hub, t]
+        om_m = big[_at(nx + hub), t]
         om2 = om_m * om_m
         for i in range(n):
-            new[hub + 1 + i, t] = big[sw0 + i, t] * om2
-        new[hub, t] = -2.0 * om_m * cor[t] - inertia[t] * big[dd, t]
+            new[_at(hub + 1 + i), t] = big[_at(sw0 + i), t] * om2
+        new[_at(hub), t] = -2.0 * om_m * cor[t] - inertia[t] * big[_at(dd), t]
         if hub:
             new[0, t] = 0.0
 
@@ -122,13 +196,25 @@ def _block_quadratic(fl, fo, m, y, out, s, tile):
         row = fo + i * m
         s[:tile] = 0.0
         for j in range(m):
-            w = fl[row + j]
+            w = fl[_at(row + j)]
             column = y[j]
             for t in range(tile):
                 s[t] += w * column[t]
         column = y[i]
         for t in range(tile):
             out[t] += column[t] * s[t]
+
+
+@njit(cache=True, inline="always")
+def _flush(stage, data, first, tile, rows, width, start, count):
+    """Copy ``count`` staged rows of each arm of the tile (rows ``start..`` of the run) into
+    its results (``data``, flat, arm after arm)."""
+    for t in range(tile):
+        out = ((first + t) * rows + start) * width
+        for r in range(count):
+            src = (r * tile + t) * width
+            for c in range(width):
+                data[_at(out + r * width + c)] = stage[_at(src + c)]
 
 
 @njit(cache=True)
@@ -141,7 +227,7 @@ def _run_tile(ints, fl, mem, counts, x, inputs, steps, rows, data, states, statu
     m = nz + nf
     width = data.size // (x.size // nx * rows)
     keep = states.size > 0
-    wo = ints[k.I_SCRATCH + 8]
+    wo = ints[_at(k.I_SCRATCH + 8)]
     zero = tile * 0
     memory = mem.size // (x.size // nx)              # memory floats per arm
     zb, z0, big = np.empty((nz, tile)), np.empty((nx, tile)), np.empty((size, tile))
@@ -156,47 +242,56 @@ def _run_tile(ints, fl, mem, counts, x, inputs, steps, rows, data, states, statu
     forms = np.zeros((3, tile))
     tally = np.empty((3, tile), dtype=np.int64)
     xn = np.empty(nx)
+    stage = np.empty(STAGE_ROWS * tile * width)
+    stored, scratch, parts = np.empty(tile), np.empty((ints[k.I_N], tile)), np.empty((3, tile))
     for t in range(tile):
         mo = (first + t) * memory
         for i in range(nf):
-            force[i, t] = mem[mo + i]
-            force_old[i, t] = mem[mo + nf + i]
+            force[i, t] = mem[_at(mo + i)]
+            force_old[i, t] = mem[_at(mo + nf + i)]
     for step in range(rows):
+        staged = step % STAGE_ROWS
+        for t in range(tile):
+            xo = (first + t) * nx
+            for i in range(nx):
+                zb[i, t] = x[_at(xo + i)]
+        _block_energy(ints, fl, zb, stored, scratch, parts, tile)
         for t in range(tile):
             a = first + t
             if done[t]:
                 continue
             xo = a * nx
             _record(ints, fl, step, x, xo, inputs, (a * rows + step) * nu, mem,
-                    a * memory + 2 * nf, data, (a * rows + step) * width, sb, wo, pr)
+                    a * memory + 2 * nf, stage, (staged * tile + t) * width, sb, wo, pr,
+                    stored[t])
             if keep:
                 so = (a * rows + step) * nx
                 for i in range(nx):
-                    states[so + i] = x[xo + i]
+                    states[_at(so + i)] = x[_at(xo + i)]
+        if staged == STAGE_ROWS - 1 or step == rows - 1:
+            _flush(stage, data, first, tile, rows, width, step - staged, staged + 1)
         if step >= steps:
             continue
         for t in range(tile):
             a = first + t
             fo = a * memory + 2 * nf
             for i in range(k.N_FLOWS):
-                saved[2 * nf + i, t] = mem[fo + i]
+                saved[_at(2 * nf + i), t] = mem[_at(fo + i)]
             for i in range(3):
                 tally[i, t] = counts[a, i]
             for i in range(nf):
                 saved[i, t] = force[i, t]
-                saved[nf + i, t] = force_old[i, t]
-            for i in range(nx):
-                zb[i, t] = x[a * nx + i]
+                saved[_at(nf + i), t] = force_old[i, t]
             uo = (a * rows + step) * nu
             for i in range(nu):
-                zb[nx + i, t] = inputs[uo + i]
+                zb[_at(nx + i), t] = inputs[_at(uo + i)]
         for _ in range(substeps):
             _block_mat(fl, ints[k.O_L], nx, nz, zb, zero, z0, zero, tile)
             tol, gain, om = fl[k.F_TOL], fl[k.F_GAIN], ints[k.I_OMEGA]
             for t in range(tile):
                 for i in range(nf):
                     trial[i, t] = 2.0 * force[i, t] - force_old[i, t]
-                limit[t] = (tol * (1.0 + abs(zb[om, t])) / gain) ** 2
+                limit[t] = (tol * (1.0 + abs(zb[_at(om), t])) / gain) ** 2
                 active[t] = not done[t]
                 iters[t] = 0
             iteration = 0
@@ -237,7 +332,7 @@ def _run_tile(ints, fl, mem, counts, x, inputs, steps, rows, data, states, statu
                     for i in range(nz):
                         y[i, t] = zb[i, t]
                     for i in range(nf):
-                        y[nz + i, t] = force[i, t]
+                        y[_at(nz + i), t] = force[i, t]
                 count = ints[k.I_NFORMS]
                 for q in range(count):
                     _block_quadratic(fl, ints[k.O_FORMS] + q * m * m, m, y, forms[q], s, tile)
@@ -254,9 +349,9 @@ def _run_tile(ints, fl, mem, counts, x, inputs, steps, rows, data, states, statu
                 fo = (first + t) * memory + 2 * nf
                 if ex is not None:
                     for i in range(nf):
-                        sb[nz + i] = force[i, t]
-                    mem[fo + k.FLOW_WORK] += _exponential_work(ints, fl, sb, zero, zero, xn,
-                                                               False)
+                        sb[_at(nz + i)] = force[i, t]
+                    mem[_at(fo + k.FLOW_WORK)] += _exponential_work(ints, fl, sb, zero, zero,
+                                                                    xn, False)
                     _book_forms(ints, mem, fo, forms[0, t], forms[1, t], forms[2, t], 0.0, sb,
                                 zero, xn)
                 if mf is not None:
@@ -273,7 +368,7 @@ def _run_tile(ints, fl, mem, counts, x, inputs, steps, rows, data, states, statu
                 total += zb[i, t] * zb[i, t]
             if math.isfinite(total):
                 for i in range(nx):
-                    x[a * nx + i] = zb[i, t]
+                    x[_at(a * nx + i)] = zb[i, t]
                 continue
             # a failed step never happened: the arm keeps its state, memory and counts
             diverged = counts[a, k.C_UNCONVERGED] > tally[k.C_UNCONVERGED, t] and z_finite[t]
@@ -282,17 +377,17 @@ def _run_tile(ints, fl, mem, counts, x, inputs, steps, rows, data, states, statu
             done[t] = True
             fo = a * memory + 2 * nf
             for i in range(k.N_FLOWS):
-                mem[fo + i] = saved[2 * nf + i, t]
+                mem[_at(fo + i)] = saved[_at(2 * nf + i), t]
             for i in range(3):
                 counts[a, i] = tally[i, t]
             for i in range(nf):
                 force[i, t] = saved[i, t]
-                force_old[i, t] = saved[nf + i, t]
+                force_old[i, t] = saved[_at(nf + i), t]
     for t in range(tile):
         a = first + t
         for i in range(nf):
-            mem[a * memory + i] = force[i, t]
-            mem[a * memory + nf + i] = force_old[i, t]
+            mem[_at(a * memory + i)] = force[i, t]
+            mem[_at(a * memory + nf + i)] = force_old[i, t]
         if not done[t]:
             status[a] = k.OK
             taken[a] = min(steps, rows)
