@@ -372,10 +372,10 @@ def run(quick: bool = False) -> str:
     lines = ["## Speed of the compiled core (`bench/bench_speed.py`)", ""]
     domain = 201 + os.getpid() % 31
     with base_tree() as (main_tree, commit):
-        e2e = {}
+        e2e, argvs = {}, {}
         for n, seconds in (QUICK_END_TO_END if quick else END_TO_END):
-            argv = ["simulate", *PULSE, "--duration", f"{seconds:g}",
-                    "--set", f"beam.segments={n}"]
+            argv = argvs[n] = ["simulate", *PULSE, "--duration", f"{seconds:g}",
+                               "--set", f"beam.segments={n}"]
             e2e[n] = {tree: seconds / cli_seconds(path, argv, REPEATS[q])
                       for tree, path in (("branch", common.REPO_ROOT), ("main", main_tree))}
             with tempfile.TemporaryDirectory() as tmp:
@@ -386,10 +386,8 @@ def run(quick: bool = False) -> str:
         # MuJoCo and the branch's n = 8 run alternate twice, each side's best counted: the
         # load of a shared machine changes over the minutes between the two
         mj, mj_dt, mj_version = mujoco_rtf(quick)
-        n8_argv = ["simulate", *PULSE, "--duration", f"{n8_seconds:g}",
-                   "--set", "beam.segments=8"]
         e2e[8]["branch"] = max(e2e[8]["branch"], n8_seconds / cli_seconds(
-            common.REPO_ROOT, n8_argv, REPEATS[q]))
+            common.REPO_ROOT, argvs[8], REPEATS[q]))
         mj = max(mj, mujoco_rtf(quick)[0])
         large = large_arm(common.REPO_ROOT, 4096, 0.5 if quick else 2.0)
         nodes = {"main": node_rates(main_tree, domain, quick, False),

@@ -113,12 +113,12 @@ def _block_energy(ints, fl, zb, stored, scratch, parts, tile):
         _block_dot(fl, slope, zb, wd, n, coupled, tile)
     for i in range(n):
         a = fl[_at(mass + i)]
-        b = fl[_at(slope + i)] if tip != 0.0 else 0.0
         for t in range(tile):
-            if tip == 0.0:
-                scratch[i, t] = a * zb[_at(wd + i), t]
-            else:
-                scratch[i, t] = a * zb[_at(wd + i), t] + (tip * coupled[t]) * b
+            scratch[i, t] = a * zb[_at(wd + i), t]
+        if tip != 0.0:
+            b = fl[_at(slope + i)]
+            for t in range(tile):
+                scratch[i, t] += (tip * coupled[t]) * b
     _block_rows_dot(zb, wd, scratch, 0, n, kin, tile)
     _block_dot(fl, ints[k.O_COUPLING], zb, wd, n, coupled, tile)
     hub_j = fl[k.F_HUB_J]
