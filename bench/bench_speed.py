@@ -52,10 +52,11 @@ QUICK_END_TO_END = ((8, 10.0), (64, 2.0), (256, 1.0))
 REPEATS = (3, 1)
 BATCH_ARMS = (1000, 50)
 BATCH_SECONDS = 5.0
-#: Calls of the batch, the best one counted: the first call of a process writes its results
-#: (440 MB for 1000 arms) into memory the process never touched, and on this virtual machine
-#: the first touch of a page costs about 10 us (measured: 1.1 ms per arm more in the first
-#: call; reported beside); the single runs reuse one run's few hundred kB.
+#: Fresh processes per side of the batch comparison, alternating, each side's best.  Each
+#: side starts with untouched memory and keeps its results: measured in one process, the
+#: side measured second paid for the first side's gigabyte of results (page faults on
+#: fresh memory cost about 10 us a page on this virtual machine), which made an earlier
+#: version of this benchmark report 4.6x where the fair ratio was 2.0x.
 BATCH_CALLS = 2
 STREAM_STEPS = (10_000_000, 200_000)
 PUBLISH_EVERY = (1, 10, 100)
@@ -186,37 +187,74 @@ def large_arm(tree: Path, n: int, seconds: float) -> dict:
     return json.loads(out.stdout.splitlines()[-1])
 
 
+#: One side of the batch comparison in a fresh process: ``simulate_batch`` of every arm, or
+#: one ``simulate`` per arm (a system built once per parameter set, as a user's loop would),
+#: after one short warm-up run of each (the JIT load); the results are kept, as a study
+#: keeps them.  Prints the wall time and a digest of every arm's recorded rows.
+_BATCH = r"""
+import hashlib, json, sys, time
+import numpy as np
+from viscobeam_ros.model.parameters import ArmParameters
+from viscobeam_ros.model.system import ArmSystem
+from viscobeam_ros.sim.signals import TorquePulse
+from viscobeam_ros.sim.simulator import simulate, simulate_batch
+side, case, arms, seconds = sys.argv[1], sys.argv[2], int(sys.argv[3]), float(sys.argv[4])
+rng = np.random.default_rng(13)
+base = ArmParameters()
+if case == "inputs":
+    params = [base] * arms
+    signals = [TorquePulse(float(a), 2.0) for a in rng.uniform(0.1, 1, arms)]
+else:
+    params = [base.with_values({"beam.viscosity": float(v)})
+              for v in rng.uniform(20.0, 50.0, arms)]
+    signals = [TorquePulse(0.55, 2.0)] * arms
+warm = TorquePulse(0.55, 2.0)
+simulate_batch([base] * 2, warm, 0.01, 1e-3)
+simulate_batch(params[:2], warm, 0.01, 1e-3)
+simulate(ArmSystem(base, "torque"), warm, 0.01, 1e-3)
+start = time.perf_counter()
+if side == "batch":
+    results = simulate_batch(params, signals, seconds, 1e-3)
+else:
+    systems, results = {}, []
+    for p, s in zip(params, signals):
+        if p not in systems:
+            systems[p] = ArmSystem(p, s.drive)
+        results.append(simulate(systems[p], s, seconds, 1e-3))
+wall = time.perf_counter() - start
+digests = [hashlib.sha1(np.ascontiguousarray(r.data).tobytes()).hexdigest() for r in results]
+print(json.dumps({"wall": wall, "digests": digests}))
+"""
+#: The batch cases: name -> the case argument of :data:`_BATCH`.
+BATCH_CASES = {"one parameter set, random pulse amplitudes (Monte Carlo over the input)":
+               "inputs",
+               "random eta (a parameter sweep: one set-up per arm)": "eta"}
+
+
+def _batch_side(side: str, case: str, arms: int) -> dict:
+    out = subprocess.run([sys.executable, "-c", _BATCH, side, case, str(arms),
+                          str(BATCH_SECONDS)], env=_env(common.REPO_ROOT),
+                         capture_output=True, text=True, timeout=3600)
+    if out.returncode != 0:
+        raise RuntimeError(f"batch {side} {case} failed: {out.stderr[-500:]}")
+    return json.loads(out.stdout.splitlines()[-1])
+
+
 def batch(arms: int) -> dict:
-    """``simulate_batch`` against a loop of ``simulate``: arms of one parameter set with
-    random pulse amplitudes (Monte Carlo over the input) and arms of random damping."""
-    from viscobeam_ros.model.parameters import ArmParameters
-    from viscobeam_ros.model.system import ArmSystem
-    from viscobeam_ros.sim.signals import TorquePulse
-    from viscobeam_ros.sim.simulator import simulate, simulate_batch
-    rng = np.random.default_rng(13)
-    base = ArmParameters()
-    cases = {
-        "one parameter set, random pulse amplitudes":
-            ([base] * arms, [TorquePulse(float(a), 2.0) for a in rng.uniform(0.1, 1, arms)]),
-        "random eta (one set-up per arm)":
-            ([base.with_values({"beam.viscosity": float(v)})
-              for v in rng.uniform(20.0, 50.0, arms)], [TorquePulse(0.55, 2.0)] * arms),
-    }
-    simulate_batch([base] * 2, TorquePulse(0.55, 2.0), 0.01, 1e-3)  # JIT load: the block
-    simulate(ArmSystem(base, "torque"), TorquePulse(0.55, 2.0), 0.01, 1e-3)  # and a run
+    """``simulate_batch`` against a loop of ``simulate``, each side in a fresh process that
+    keeps its results, alternately :data:`BATCH_CALLS` times, each side's best: per case,
+    (batch s per arm, single s per arm, bitwise equal)."""
     rows = {}
-    for name, (params, signals) in cases.items():
-        times = []
+    for name, case in BATCH_CASES.items():
+        times: dict[str, list[float]] = {"batch": [], "single": []}
+        digests = {}
         for _ in range(BATCH_CALLS):
-            start = time.perf_counter()
-            together = simulate_batch(params, signals, BATCH_SECONDS, 1e-3)
-            times.append(time.perf_counter() - start)
-        start = time.perf_counter()
-        single = [simulate(ArmSystem(p, s.drive), s, BATCH_SECONDS, 1e-3)
-                  for p, s in zip(params, signals)]
-        t_single = time.perf_counter() - start
-        same = all(np.array_equal(a.data, b.data) for a, b in zip(together, single))
-        rows[name] = (min(times) / arms, t_single / arms, same, times[0] / arms)
+            for side in times:
+                run = _batch_side(side, case, arms)
+                times[side].append(run["wall"] / arms)
+                digests[side] = run["digests"]
+        rows[name] = (min(times["batch"]), min(times["single"]),
+                      digests["batch"] == digests["single"])
     return rows
 
 
@@ -438,12 +476,20 @@ def run(quick: bool = False) -> str:
         f"{verdict(large['peak'] < TARGET_MEMORY_4096)}), RTF {large['rtf']:.2f} at dt = "
         f"1 ms (target >= 1: {verdict(large['rtf'] >= TARGET_RTF_4096)}).", ""]
     lines += ["Batched (`simulate_batch`, n = 8, 5 s each, "
-              f"{BATCH_ARMS[q]} arms) against one `simulate` per arm, per arm:", "",
-              common.table(("arms", "batch, ms/arm", "first call", "single, ms/arm",
-                            "ratio", "bitwise equal", f"target >= {TARGET_BATCH:g}x"),
-                           [(name, f"{b * 1e3:.2f}", f"{first * 1e3:.2f}", f"{s * 1e3:.2f}",
-                             f"{s / b:.2f}x", str(same), verdict(s / b >= TARGET_BATCH))
-                            for name, (b, s, same, first) in batches.items()]), ""]
+              f"{BATCH_ARMS[q]} arms) against one `simulate` per arm (a system built once "
+              "per parameter set), per arm; each side in a fresh process that keeps its "
+              f"results, {BATCH_CALLS} times alternately, each side's best; *bitwise equal*: "
+              "every arm's recorded rows have the same SHA-1 on both sides. The target is "
+              "the issue's (1,000 arms in one call); the sweep row is reported beside it:",
+              "",
+              common.table(("arms", "batch, ms/arm", "single, ms/arm", "ratio",
+                            "bitwise equal", f"target >= {TARGET_BATCH:g}x"),
+                           [(name, f"{b * 1e3:.2f}", f"{s * 1e3:.2f}", f"{s / b:.2f}x",
+                             str(same), verdict(s / b >= TARGET_BATCH) if case == "inputs"
+                             else "reported")
+                            for (name, (b, s, same)), case in zip(batches.items(),
+                                                                  BATCH_CASES.values())]),
+              ""]
     node_rows = [("CPU per tick at 1 kHz, every output subscribed",
                   f"{nodes['main']['cpu_per_tick'] * 1e6:.0f} us",
                   f"{nodes['branch']['cpu_per_tick'] * 1e6:.0f} us")]
