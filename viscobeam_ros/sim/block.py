@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit
 
 from . import kernels as k
-from .kernels import _at, _book_forms, _exponential_work, _midpoint_flows, _record
+from .kernels import _at, _book_forms, _exponential_work, _inner, _midpoint_flows, _record
 
 #: Recorded rows staged per arm before they are copied to the arms' results: one row per
 #: arm and step written straight into ``data`` (arms far apart in memory) missed the cache
@@ -97,7 +97,7 @@ def _block_rows_dot(a, ao, b, bo, n, out, tile):
             out[t] += a[_at(ao + i), t] * b[_at(bo + i), t]
 
 
-@njit(cache=True)
+@_inner
 def _block_energy(ints, fl, zb, stored, scratch, parts, tile):
     """``kernels.energy`` of every arm's state (rows ``0..nx`` of ``zb``) into ``stored[t]``,
     in its order of operations (``scratch``: an ``(n, tile)`` block, ``parts``: ``(3,
@@ -217,7 +217,7 @@ def _flush(stage, data, first, tile, rows, width, start, count):
                 data[_at(out + r * width + c)] = stage[_at(src + c)]
 
 
-@njit(cache=True)
+@_inner
 def _run_tile(ints, fl, mem, counts, x, inputs, steps, rows, data, states, status, taken, sb,
               first, tile, ex, mf, pr):
     """:func:`run_block` of the arms ``first .. first + tile - 1``, on the flat arrays of

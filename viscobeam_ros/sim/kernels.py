@@ -42,6 +42,15 @@ from .program import (  # noqa: F401
 #: core").
 _at = uintp
 
+#: The decorator of a kernel only other kernels call: no CPython and C wrappers (numba
+#: lowers, optimises and emits them for every compiled function; only :func:`advance`,
+#: :func:`run`, :func:`run_batch` and ``block.run_block`` are called from Python).  Such a
+#: kernel is compiled once and linked into its callers, where LLVM inlines it or not; an
+#: ``inline="always"`` kernel is instead copied into every caller's numba IR and typed
+#: again there, which is the costlier part of a first compile (docs/model.md, "Compiled
+#: core").
+_inner = njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
+
 
 @njit(cache=True, inline="always")
 def _scratch(ints):
@@ -57,7 +66,7 @@ def _scratch(ints):
 # arms, and so gives every arm's numbers bit for bit.
 
 
-@njit(cache=True, inline="always")
+@_inner
 def _dot(a, ao, b, bo, n):
     total = 0.0
     for i in range(n):
@@ -101,7 +110,7 @@ def _cholesky_solve(fl, abo, bw, n, r, ro, out, oo):
         out[_at(oo + i)] = s * fl[_at(diag + i)]
 
 
-@njit(cache=True)
+@_inner
 def _mat_vec(fl, ao, rows, cols, v, vo, out, oo):
     """``out = a v`` for ``a`` (C order, shape ``(rows, cols)``) at ``fl[ao]``: each row's
     sum in the order of ``j``, four rows at a time (four independent chains of additions)."""
@@ -128,7 +137,7 @@ def _mat_vec(fl, ao, rows, cols, v, vo, out, oo):
         i += 1
 
 
-@njit(cache=True, inline="always")
+@_inner
 def _quadratic(fl, fo, m, y, yo, so):
     """``y^T W y`` (``W``: ``m x m`` at ``fl[fo]``) as ``y . (W y)`` like the reference, ``W y``
     by :func:`_mat_vec` into ``y[so:so+m]`` (scratch).  (Not from one triangle of the
@@ -139,7 +148,7 @@ def _quadratic(fl, fo, m, y, yo, so):
 
 
 # -- the model's quantities (the same formulas as model/system.py) -------------------------
-@njit(cache=True, inline="always")
+@_inner
 def _mass_matvec(ints, fl, v, vo, out, oo):
     n, mass = ints[I_N], ints[O_MASS]
     tip = fl[F_TIP_J]
@@ -153,7 +162,7 @@ def _mass_matvec(ints, fl, v, vo, out, oo):
         out[_at(oo + i)] = fl[_at(mass + i)] * v[_at(vo + i)] + c * fl[_at(slope + i)]
 
 
-@njit(cache=True, inline="always")
+@_inner
 def _mass_solve(ints, fl, r, ro, out, oo):
     n, mass = ints[I_N], ints[O_MASS]
     for i in range(n):
@@ -176,7 +185,7 @@ def _stiff(ints, fl, v, vo, out, oo):
     _symv(fl, ints[O_STIFF], ints[I_STIFF_BW], ints[I_N], v, vo, out, oo)
 
 
-@njit(cache=True)
+@_inner
 def energy(ints, fl, x, xo, buf, wo):
     """Stored energy of the state at ``x[xo:]`` (``ArmSystem.energy``), J; ``buf[wo:]``:
     n floats of scratch."""
@@ -199,14 +208,14 @@ def energy(ints, fl, x, xo, buf, wo):
     return total
 
 
-@njit(cache=True, inline="always")
+@_inner
 def _sliding_friction(fl, rate):
     if rate == 0.0:
         return 0.0
     return -math.copysign(fl[F_COULOMB], rate) - fl[F_VISCOUS] * rate
 
 
-@njit(cache=True)
+@_inner
 def hub_torque(ints, fl, x, xo, u, uo, buf, wo, pr):
     """Torque the drive applies to the hub (``ArmSystem.hub_torque``), N m, at the state
     ``x[xo:]`` and input ``u[uo:]``; ``buf[wo:]``: 3n floats of scratch; ``pr``: the
@@ -240,7 +249,7 @@ def hub_torque(ints, fl, x, xo, u, uo, buf, wo, pr):
     return torque - _sliding_friction(fl, om)
 
 
-@njit(cache=True, inline="always")
+@_inner
 def _viscoelastic(ints, fl, x, xo, buf, wo):
     n = ints[I_N]
     wd = xo + ints[I_WDOT]
@@ -248,7 +257,7 @@ def _viscoelastic(ints, fl, x, xo, buf, wo):
     return fl[F_ETA] * _dot(x, wd, buf, wo, n)
 
 
-@njit(cache=True, inline="always")
+@_inner
 def _book(ints, mem, fo, dissipated, joint, friction, coulomb_torque, x, xo, x_new):
     """``_book_extended``: the Coulomb torque held over the step works on the output."""
     out = ints[I_OUT_ANGLE]
@@ -260,7 +269,7 @@ def _book(ints, mem, fo, dissipated, joint, friction, coulomb_torque, x, xo, x_n
     mem[_at(fo + FLOW_FRICTION)] += friction + coulomb
 
 
-@njit(cache=True)
+@_inner
 def _midpoint_flows(ints, fl, mem, fo, buf, zo, x_new, friction, wo, pr):
     """``_midpoint_flows``: power and dissipation at the average state, times ``h``."""
     h = fl[F_H]
@@ -349,7 +358,7 @@ def _exponential_flows(ints, fl, mem, fo, buf, zo, fi, x_new, friction, locked, 
 
 
 # -- the step map --------------------------------------------------------------------------
-@njit(cache=True)
+@_inner
 def _banded_map(ints, fl, buf, zo, f, fo, oo, wo, pr):
     """``_MidpointMap.__call__``: ``Z`` (at ``buf[oo:]``) of the midpoint step from
     ``z = buf[zo:]`` with the force ``f[fo:]``, in O(n); ``buf[wo:]``: 3n floats."""
@@ -453,7 +462,7 @@ def _evaluate_tabulated(ints, fl, buf, lay, f, fo):
     _derive(ints, fl, buf, zo, big)
 
 
-@njit(cache=True)
+@_inner
 def _evaluate(ints, fl, buf, lay, f, fo, tb, bd, pr):
     """``Z`` (into the scratch's ``Z``) of the free map with the force ``f[fo:]``
     (``tb``, ``bd``, ``pr``: switches of :func:`program_flags`)."""
@@ -463,7 +472,7 @@ def _evaluate(ints, fl, buf, lay, f, fo, tb, bd, pr):
         _banded_map(ints, fl, buf, lay[0], f, fo, lay[4], lay[8], pr)
 
 
-@njit(cache=True)
+@_inner
 def _evaluate_locked(ints, fl, buf, lay, f, fo, tb, bd, pr):
     """The held-output map into ``Z``; returns the mean reaction torque.  The tabulated
     ``[L_held z, r_z . z]`` of a step is made on first use."""
@@ -519,7 +528,7 @@ def _apply(ints, fl, buf, lay, mode):
     return torque
 
 
-@njit(cache=True)
+@_inner
 def _friction_step(ints, fl, buf, lay, f, fo, mode, tb, bd, pr):
     """``_friction_step``: ``Z`` into the scratch; returns ``(T_f, mode)``."""
     rate = buf[_at(lay[0] + ints[I_OUT_RATE])]
@@ -546,7 +555,7 @@ def _friction_step(ints, fl, buf, lay, f, fo, mode, tb, bd, pr):
     return _apply(ints, fl, buf, lay, mode), mode
 
 
-@njit(cache=True)
+@_inner
 def _substep(ints, fl, mem, counts, buf, lay, omega, x_new, fr, tb, bd, ex, mf, pr):
     """One step ``h`` from ``z`` (``_IteratedStepper._substep``) into ``x_new``; ``fr``,
     ``bd``, ``ex``, ``pr``: the switches of :func:`program_flags`."""
@@ -665,7 +674,7 @@ def advance(ints, fl, mem, counts, x, u, out, buf, fr, tb, bd, ex, mf, pr):
                     pr)
 
 
-@njit(cache=True)
+@_inner
 def _record(ints, fl, step, x, xo, inputs, u, mem, fo, out, row, buf, wo, pr, stored):
     """The recorded row of step ``step`` into ``out[row:]`` (sim/simulator.py
     RESULT_COLUMNS, motor side last) from the state ``x[xo:]``, the input ``inputs[u:]``
@@ -688,7 +697,7 @@ def _record(ints, fl, step, x, xo, inputs, u, mem, fo, out, row, buf, wo, pr, st
         out[_at(row + 12)] = x[_at(xo + ints[I_MOTOR_RATE])]
 
 
-@njit(cache=True)
+@_inner
 def _run(ints, fl, mem, counts, x, inputs, steps, first, data, states, buf, fr, tb, bd, ex,
          mf, pr):
     """:func:`run` on flat ``inputs`` (rows of ``nu``) and ``data`` (rows of ``width``)."""
