@@ -55,7 +55,7 @@ class _CompiledState:
     def advance(self, x: np.ndarray, u) -> np.ndarray:
         x, u = self.check(x, u)
         out = np.empty_like(x)
-        status = self.kernels.advance(self.ints, self.floats, self.mem, self.counts, x, u,
+        status = self.kernels.advance(self.ints, self.floats, self.mem, self.counts, x, u, 0,
                                       out, self.buf, *self.flags)
         self.sync()
         if status != self.kernels.OK:
@@ -67,7 +67,7 @@ class _CompiledState:
         the kernel of :meth:`advance` and changes nothing."""
         x, u = self.check(x, np.zeros(self._shapes[1]))
         self.kernels.advance(self.ints, self.floats, self.mem.copy(), self.counts.copy(), x,
-                             u, np.empty_like(x), np.empty_like(self.buf), *self.flags)
+                             u, 0, np.empty_like(x), np.empty_like(self.buf), *self.flags)
 
     def sync(self) -> None:
         """Mirror counters and flows into the stepper's dataclasses."""

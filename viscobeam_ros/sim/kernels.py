@@ -555,99 +555,17 @@ def _friction_step(ints, fl, buf, lay, f, fo, mode, tb, bd, pr):
     return _apply(ints, fl, buf, lay, mode), mode
 
 
-@_inner
-def _substep(ints, fl, mem, counts, buf, lay, omega, x_new, fr, tb, bd, ex, mf, pr):
-    """One step ``h`` from ``z`` (``_IteratedStepper._substep``) into ``x_new``; ``fr``,
-    ``bd``, ``ex``, ``pr``: the switches of :func:`program_flags`."""
-    nx, nf, n, hub, size = ints[I_NX], ints[I_NF], ints[I_N], ints[I_HUB], ints[I_SIZE]
-    zo, z0, big, held, trial, new, wo = lay[0], lay[3], lay[4], lay[5], lay[6], lay[7], \
-        lay[8]
-    force, force_old, flows = lay[0] * 0, nf, 2 * nf      # (a run-time 0: see I_SCRATCH)
-    if tb is not None:
-        _mat_vec(fl, ints[O_L], nx, nx + ints[I_NU], buf, zo, buf, z0)
-    buf[_at(held + size + 1)] = np.nan
-    for i in range(nf):
-        buf[_at(trial + i)] = 2.0 * mem[_at(force + i)] - mem[_at(force_old + i)]
-    limit = (fl[F_TOL] * (1.0 + omega) / fl[F_GAIN]) ** 2
-    mode = force + UNDECIDED
-    iterations = 0
-    converged = False
-    sw0, w0, wd0 = big + nx + nf + n, big + nx + nf, big + nx + hub + 1
-    while iterations < ints[I_MAXIT]:
-        iterations += 1
-        if fr is not None:
-            mode = _friction_step(ints, fl, buf, lay, buf, trial, mode, tb, bd, pr)[1]
-        else:
-            _evaluate(ints, fl, buf, lay, buf, trial, tb, bd, pr)
-        om_m = buf[_at(big + nx + hub)]
-        coriolis = _dot(buf, wd0, buf, sw0, n)
-        inertia = _dot(buf, w0, buf, sw0, n)
-        om2 = om_m * om_m
-        for i in range(n):
-            buf[_at(new + hub + 1 + i)] = buf[_at(sw0 + i)] * om2
-        buf[_at(new + hub)] = -2.0 * om_m * coriolis - inertia * buf[_at(big + nx + nf + 2 * n)]
-        if hub:
-            buf[_at(new)] = 0.0
-        delta = 0.0
-        for i in range(nf):
-            d = buf[_at(new + i)] - buf[_at(trial + i)]
-            delta += d * d
-            buf[_at(trial + i)] = buf[_at(new + i)]
-        if delta <= limit:
-            converged = True
-            break
-    for i in range(nf):
-        mem[_at(force_old + i)] = mem[_at(force + i)]
-        mem[_at(force + i)] = buf[_at(trial + i)]
-    counts[C_STEPS] += 1
-    counts[C_ITERATIONS] += iterations
-    if not converged:
-        counts[C_UNCONVERGED] += 1
-    torque = 0.0
-    if fr is not None:
-        torque, mode = _friction_step(ints, fl, buf, lay, mem, force, mode, tb, bd, pr)
-    else:
-        _evaluate(ints, fl, buf, lay, mem, force, tb, bd, pr)
-    for i in range(nx):
-        x_new[i] = buf[_at(big + i)]
-    booked = torque if mode != STICK else 0.0
-    if ex is not None:
-        _exponential_flows(ints, fl, mem, flows, buf, zo, force, x_new, booked,
-                           mode == STICK, wo)
-    if mf is not None:
-        _midpoint_flows(ints, fl, mem, flows, buf, zo, x_new, booked, wo, pr)
-
-
-@njit(cache=True, inline="always")
-def _advance(ints, fl, mem, counts, x, u, uo, out, buf, lay, fr, tb, bd, ex, mf, pr):
-    """``_IteratedStepper.advance`` from ``x`` with ``u[uo:]`` held into ``out``: the status
-    (:data:`OK`, ...); a failed step restores ``mem`` and ``counts``."""
-    nx, nu = ints[I_NX], ints[I_NU]
-    zo, saved = lay[0], lay[1]
-    for i in range(mem.size):
-        buf[_at(saved + i)] = mem[i]
-    s0, s1, s2 = counts[0], counts[1], counts[2]
-    for i in range(nu):
-        buf[_at(zo + nx + i)] = u[_at(uo + i)]
-    for i in range(nx):
-        out[i] = x[i]
-    for _ in range(ints[I_SUBSTEPS]):
-        for i in range(nx):
-            buf[_at(zo + i)] = out[i]
-        _substep(ints, fl, mem, counts, buf, lay, abs(out[_at(ints[I_OMEGA])]), out, fr, tb, bd,
-                 ex, mf, pr)
-    if math.isfinite(_dot(out, zo, out, zo, nx)):
-        return OK
-    diverged = counts[C_UNCONVERGED] > s2 and math.isfinite(_dot(buf, zo, buf, zo, nx + nu))
-    for i in range(mem.size):
-        mem[i] = buf[_at(saved + i)]
-    counts[0], counts[1], counts[2] = s0, s1, s2
-    return DIVERGED if diverged else NON_FINITE
-
-
 @njit(cache=True)
-def advance(ints, fl, mem, counts, x, u, out, buf, fr, tb, bd, ex, mf, pr):
-    """One step of ``dt`` (all substeps) from ``x`` with ``u`` held, into ``out``.
+def advance(ints, fl, mem, counts, x, u, uo, out, buf, fr, tb, bd, ex, mf, pr):
+    """One step of ``dt`` from ``x`` with ``u[uo:]`` held, into ``out``: every substep ``h``
+    (``_IteratedStepper.advance`` and ``_substep``); a failed step restores ``mem`` and
+    ``counts``.
+
+    The substep is written out here, not called: this function is the node's kernel and
+    the recorded run's step (:func:`run` calls it), and a substep compiled on its own would
+    be optimised and emitted twice, in its own machine code and again linked into this
+    one's; inlined in numba's IR it would be copied and typed again (first compile:
+    docs/model.md, "Compiled core").
 
     Parameters
     ----------
@@ -658,7 +576,9 @@ def advance(ints, fl, mem, counts, x, u, out, buf, fr, tb, bd, ex, mf, pr):
     counts : ndarray of int64, shape (3,)
         Steps, iterations, unconverged steps (updated).
     x, u, out : ndarray
-        State, held input, new state.
+        State, inputs (the held input at ``u[uo:]``), new state.
+    uo : int
+        Offset of the held input in ``u``.
     buf : ndarray
         Scratch of :func:`scratch_size` floats.
     fr, tb, bd, ex, mf, pr : int or None
@@ -670,8 +590,84 @@ def advance(ints, fl, mem, counts, x, u, out, buf, fr, tb, bd, ex, mf, pr):
         :data:`OK`, :data:`NON_FINITE` or :data:`DIVERGED` (state and memory unchanged).
     """
     lay = _scratch(ints)
-    return _advance(ints, fl, mem, counts, x, u, lay[0], out, buf, lay, fr, tb, bd, ex, mf,
-                    pr)
+    nx, nu, nf, n, hub, size = ints[I_NX], ints[I_NU], ints[I_NF], ints[I_N], ints[I_HUB], \
+        ints[I_SIZE]
+    zo, saved, z0, big, held, trial, new, wo = lay[0], lay[1], lay[3], lay[4], lay[5], \
+        lay[6], lay[7], lay[8]
+    force, force_old, flows = lay[0] * 0, nf, 2 * nf      # (a run-time 0: see I_SCRATCH)
+    for i in range(mem.size):
+        buf[_at(saved + i)] = mem[i]
+    s0, s1, s2 = counts[0], counts[1], counts[2]
+    for i in range(nu):
+        buf[_at(zo + nx + i)] = u[_at(uo + i)]
+    for i in range(nx):
+        out[i] = x[i]
+    sw0, w0, wd0 = big + nx + nf + n, big + nx + nf, big + nx + hub + 1
+    for _ in range(ints[I_SUBSTEPS]):
+        # one step h from z = (out, u) into out (_IteratedStepper._substep)
+        for i in range(nx):
+            buf[_at(zo + i)] = out[i]
+        omega = abs(out[_at(ints[I_OMEGA])])
+        if tb is not None:
+            _mat_vec(fl, ints[O_L], nx, nx + nu, buf, zo, buf, z0)
+        buf[_at(held + size + 1)] = np.nan
+        for i in range(nf):
+            buf[_at(trial + i)] = 2.0 * mem[_at(force + i)] - mem[_at(force_old + i)]
+        limit = (fl[F_TOL] * (1.0 + omega) / fl[F_GAIN]) ** 2
+        mode = force + UNDECIDED
+        iterations = 0
+        converged = False
+        while iterations < ints[I_MAXIT]:
+            iterations += 1
+            if fr is not None:
+                mode = _friction_step(ints, fl, buf, lay, buf, trial, mode, tb, bd, pr)[1]
+            else:
+                _evaluate(ints, fl, buf, lay, buf, trial, tb, bd, pr)
+            om_m = buf[_at(big + nx + hub)]
+            coriolis = _dot(buf, wd0, buf, sw0, n)
+            inertia = _dot(buf, w0, buf, sw0, n)
+            om2 = om_m * om_m
+            for i in range(n):
+                buf[_at(new + hub + 1 + i)] = buf[_at(sw0 + i)] * om2
+            buf[_at(new + hub)] = -2.0 * om_m * coriolis \
+                - inertia * buf[_at(big + nx + nf + 2 * n)]
+            if hub:
+                buf[_at(new)] = 0.0
+            delta = 0.0
+            for i in range(nf):
+                d = buf[_at(new + i)] - buf[_at(trial + i)]
+                delta += d * d
+                buf[_at(trial + i)] = buf[_at(new + i)]
+            if delta <= limit:
+                converged = True
+                break
+        for i in range(nf):
+            mem[_at(force_old + i)] = mem[_at(force + i)]
+            mem[_at(force + i)] = buf[_at(trial + i)]
+        counts[C_STEPS] += 1
+        counts[C_ITERATIONS] += iterations
+        if not converged:
+            counts[C_UNCONVERGED] += 1
+        torque = 0.0
+        if fr is not None:
+            torque, mode = _friction_step(ints, fl, buf, lay, mem, force, mode, tb, bd, pr)
+        else:
+            _evaluate(ints, fl, buf, lay, mem, force, tb, bd, pr)
+        for i in range(nx):
+            out[i] = buf[_at(big + i)]
+        booked = torque if mode != STICK else 0.0
+        if ex is not None:
+            _exponential_flows(ints, fl, mem, flows, buf, zo, force, out, booked,
+                               mode == STICK, wo)
+        if mf is not None:
+            _midpoint_flows(ints, fl, mem, flows, buf, zo, out, booked, wo, pr)
+    if math.isfinite(_dot(out, zo, out, zo, nx)):
+        return OK
+    diverged = counts[C_UNCONVERGED] > s2 and math.isfinite(_dot(buf, zo, buf, zo, nx + nu))
+    for i in range(mem.size):
+        mem[i] = buf[_at(saved + i)]
+    counts[0], counts[1], counts[2] = s0, s1, s2
+    return DIVERGED if diverged else NON_FINITE
 
 
 @_inner
@@ -697,10 +693,21 @@ def _record(ints, fl, step, x, xo, inputs, u, mem, fo, out, row, buf, wo, pr, st
         out[_at(row + 12)] = x[_at(xo + ints[I_MOTOR_RATE])]
 
 
-@_inner
-def _run(ints, fl, mem, counts, x, inputs, steps, first, data, states, buf, fr, tb, bd, ex,
-         mf, pr):
-    """:func:`run` on flat ``inputs`` (rows of ``nu``) and ``data`` (rows of ``width``)."""
+@njit(cache=True)
+def run(ints, fl, mem, counts, x, inputs, steps, first, data, states, buf, fr, tb, bd, ex,
+        mf, pr):
+    """A recorded run: row ``k`` of ``data`` (and of ``states`` if it has rows) is the state
+    at step ``first + k`` with ``inputs[k]`` held, then the first ``steps`` rows each take a
+    step (a run's last row only records).  (:func:`run_batch` calls it per arm: one
+    function, so its machine code is made once, not again in a caller.)
+
+    Returns
+    -------
+    (int, int)
+        The status of the last step and the number of steps taken; ``x`` is the state
+        after them.
+    """
+    inputs, data, states = inputs.reshape(-1), data.reshape(-1), states.reshape(-1)
     lay = _scratch(ints)
     nx, nu = ints[I_NX], ints[I_NU]
     rows = inputs.size // nu
@@ -715,30 +722,13 @@ def _run(ints, fl, mem, counts, x, inputs, steps, first, data, states, buf, fr, 
                 states[_at(k * nx + i)] = x[i]
         if k >= steps:
             continue
-        status = _advance(ints, fl, mem, counts, x, inputs, k * nu, x_new, buf, lay, fr, tb,
-                          bd, ex, mf, pr)
+        status = advance(ints, fl, mem, counts, x, inputs, k * nu, x_new, buf, fr, tb, bd, ex,
+                         mf, pr)
         if status != OK:
             return status, k
         for i in range(nx):
             x[i] = x_new[i]
     return OK, min(steps, rows)
-
-
-@njit(cache=True)
-def run(ints, fl, mem, counts, x, inputs, steps, first, data, states, buf, fr, tb, bd, ex,
-        mf, pr):
-    """A recorded run: row ``k`` of ``data`` (and of ``states`` if it has rows) is the state
-    at step ``first + k`` with ``inputs[k]`` held, then the first ``steps`` rows each take a
-    step (a run's last row only records).
-
-    Returns
-    -------
-    (int, int)
-        The status of the last step and the number of steps taken; ``x`` is the state
-        after them.
-    """
-    return _run(ints, fl, mem, counts, x, inputs.reshape(-1), steps, first,
-                data.reshape(-1), states.reshape(-1), buf, fr, tb, bd, ex, mf, pr)
 
 
 @njit(cache=True)
@@ -748,7 +738,6 @@ def run_batch(ints, fl, mem, counts, x, inputs, steps, data, states, buf, status
     :func:`program_flags`), from step 0; ``status`` and ``taken`` per arm (an arm that fails
     stops there, the others go on)."""
     for b in range(ints.shape[0]):
-        status[b], taken[b] = _run(ints[b], fl[b], mem[b], counts[b], x[b],
-                                   inputs[b].reshape(-1), steps, steps * 0,
-                                   data[b].reshape(-1), states[b].reshape(-1), buf[b], fr, tb,
-                                   bd, ex, mf, pr)
+        status[b], taken[b] = run(ints[b], fl[b], mem[b], counts[b], x[b], inputs[b], steps,
+                                  steps * 0, data[b], states[b], buf[b], fr, tb, bd, ex, mf,
+                                  pr)
