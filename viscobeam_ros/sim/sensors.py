@@ -17,7 +17,6 @@ from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import numpy as np
-from scipy.signal import lfilter
 
 from ..model.parameters import SensorParameters
 
@@ -210,6 +209,9 @@ class SensorModel:
             first = 1 if state.filtered_tip is None else 0
             previous = tip[0] if first else state.filtered_tip
             if n > first:
+                # imported here: scipy.signal takes 0.5 s to import (it loads scipy.stats),
+                # a third of the simulator node's start, which never calls this
+                from scipy.signal import lfilter
                 filtered[first:], _ = lfilter([1.0 - c], [1.0, -c], tip[first:],
                                               zi=[c * previous])
         state.filtered_tip = float(filtered[-1])
