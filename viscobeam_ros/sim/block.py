@@ -165,7 +165,7 @@ def _block_evaluate(ints, fl, zb, z0, force, big, tile):
 
 @njit(cache=True, inline="always")
 def _block_forces(ints, big, new, cor, inertia, tile):
-    """The rotational forces at every arm's midpoint (``kernels._substep``)."""
+    """The rotational forces at every arm's midpoint (``kernels.advance``)."""
     nx, nf, n, hub = ints[k.I_NX], ints[k.I_NF], ints[k.I_N], ints[k.I_HUB]
     sw0, w0, wd0 = nx + nf + n, nx + nf, nx + hub + 1
     for t in range(tile):
