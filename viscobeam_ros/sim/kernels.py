@@ -42,6 +42,15 @@ from .program import (  # noqa: F401
 #: core").
 _at = uintp
 
+#: The decorator of a kernel only other kernels call: no CPython and C wrappers (numba
+#: lowers, optimises and emits them for every compiled function; only :func:`advance`,
+#: :func:`run`, :func:`run_batch` and ``block.run_block`` are called from Python).  Such a
+#: kernel is compiled once and linked into its callers, where LLVM inlines it or not; an
+#: ``inline="always"`` kernel is instead copied into every caller's numba IR and typed
+#: again there, which is the costlier part of a first compile (docs/model.md, "Compiled
+#: core").
+_inner = njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
+
 
 @njit(cache=True, inline="always")
 def _scratch(ints):
@@ -57,7 +66,7 @@ def _scratch(ints):
 # arms, and so gives every arm's numbers bit for bit.
 
 
-@njit(cache=True, inline="always")
+@_inner
 def _dot(a, ao, b, bo, n):
     total = 0.0
     for i in range(n):
@@ -101,7 +110,7 @@ def _cholesky_solve(fl, abo, bw, n, r, ro, out, oo):
         out[_at(oo + i)] = s * fl[_at(diag + i)]
 
 
-@njit(cache=True)
+@_inner
 def _mat_vec(fl, ao, rows, cols, v, vo, out, oo):
     """``out = a v`` for ``a`` (C order, shape ``(rows, cols)``) at ``fl[ao]``: each row's
     sum in the order of ``j``, four rows at a time (four independent chains of additions)."""
@@ -128,7 +137,7 @@ def _mat_vec(fl, ao, rows, cols, v, vo, out, oo):
         i += 1
 
 
-@njit(cache=True, inline="always")
+@_inner
 def _quadratic(fl, fo, m, y, yo, so):
     """``y^T W y`` (``W``: ``m x m`` at ``fl[fo]``) as ``y . (W y)`` like the reference, ``W y``
     by :func:`_mat_vec` into ``y[so:so+m]`` (scratch).  (Not from one triangle of the
@@ -139,7 +148,7 @@ def _quadratic(fl, fo, m, y, yo, so):
 
 
 # -- the model's quantities (the same formulas as model/system.py) -------------------------
-@njit(cache=True, inline="always")
+@_inner
 def _mass_matvec(ints, fl, v, vo, out, oo):
     n, mass = ints[I_N], ints[O_MASS]
     tip = fl[F_TIP_J]
@@ -153,7 +162,7 @@ def _mass_matvec(ints, fl, v, vo, out, oo):
         out[_at(oo + i)] = fl[_at(mass + i)] * v[_at(vo + i)] + c * fl[_at(slope + i)]
 
 
-@njit(cache=True, inline="always")
+@_inner
 def _mass_solve(ints, fl, r, ro, out, oo):
     n, mass = ints[I_N], ints[O_MASS]
     for i in range(n):
@@ -176,7 +185,7 @@ def _stiff(ints, fl, v, vo, out, oo):
     _symv(fl, ints[O_STIFF], ints[I_STIFF_BW], ints[I_N], v, vo, out, oo)
 
 
-@njit(cache=True)
+@_inner
 def energy(ints, fl, x, xo, buf, wo):
     """Stored energy of the state at ``x[xo:]`` (``ArmSystem.energy``), J; ``buf[wo:]``:
     n floats of scratch."""
@@ -199,14 +208,14 @@ def energy(ints, fl, x, xo, buf, wo):
     return total
 
 
-@njit(cache=True, inline="always")
+@_inner
 def _sliding_friction(fl, rate):
     if rate == 0.0:
         return 0.0
     return -math.copysign(fl[F_COULOMB], rate) - fl[F_VISCOUS] * rate
 
 
-@njit(cache=True)
+@_inner
 def hub_torque(ints, fl, x, xo, u, uo, buf, wo, pr):
     """Torque the drive applies to the hub (``ArmSystem.hub_torque``), N m, at the state
     ``x[xo:]`` and input ``u[uo:]``; ``buf[wo:]``: 3n floats of scratch; ``pr``: the
@@ -240,7 +249,7 @@ def hub_torque(ints, fl, x, xo, u, uo, buf, wo, pr):
     return torque - _sliding_friction(fl, om)
 
 
-@njit(cache=True, inline="always")
+@_inner
 def _viscoelastic(ints, fl, x, xo, buf, wo):
     n = ints[I_N]
     wd = xo + ints[I_WDOT]
@@ -248,7 +257,7 @@ def _viscoelastic(ints, fl, x, xo, buf, wo):
     return fl[F_ETA] * _dot(x, wd, buf, wo, n)
 
 
-@njit(cache=True, inline="always")
+@_inner
 def _book(ints, mem, fo, dissipated, joint, friction, coulomb_torque, x, xo, x_new):
     """``_book_extended``: the Coulomb torque held over the step works on the output."""
     out = ints[I_OUT_ANGLE]
@@ -260,7 +269,7 @@ def _book(ints, mem, fo, dissipated, joint, friction, coulomb_torque, x, xo, x_n
     mem[_at(fo + FLOW_FRICTION)] += friction + coulomb
 
 
-@njit(cache=True)
+@_inner
 def _midpoint_flows(ints, fl, mem, fo, buf, zo, x_new, friction, wo, pr):
     """``_midpoint_flows``: power and dissipation at the average state, times ``h``."""
     h = fl[F_H]
@@ -349,7 +358,7 @@ def _exponential_flows(ints, fl, mem, fo, buf, zo, fi, x_new, friction, locked, 
 
 
 # -- the step map --------------------------------------------------------------------------
-@njit(cache=True)
+@_inner
 def _banded_map(ints, fl, buf, zo, f, fo, oo, wo, pr):
     """``_MidpointMap.__call__``: ``Z`` (at ``buf[oo:]``) of the midpoint step from
     ``z = buf[zo:]`` with the force ``f[fo:]``, in O(n); ``buf[wo:]``: 3n floats."""
@@ -453,7 +462,7 @@ def _evaluate_tabulated(ints, fl, buf, lay, f, fo):
     _derive(ints, fl, buf, zo, big)
 
 
-@njit(cache=True)
+@_inner
 def _evaluate(ints, fl, buf, lay, f, fo, tb, bd, pr):
     """``Z`` (into the scratch's ``Z``) of the free map with the force ``f[fo:]``
     (``tb``, ``bd``, ``pr``: switches of :func:`program_flags`)."""
@@ -463,7 +472,7 @@ def _evaluate(ints, fl, buf, lay, f, fo, tb, bd, pr):
         _banded_map(ints, fl, buf, lay[0], f, fo, lay[4], lay[8], pr)
 
 
-@njit(cache=True)
+@_inner
 def _evaluate_locked(ints, fl, buf, lay, f, fo, tb, bd, pr):
     """The held-output map into ``Z``; returns the mean reaction torque.  The tabulated
     ``[L_held z, r_z . z]`` of a step is made on first use."""
@@ -519,7 +528,7 @@ def _apply(ints, fl, buf, lay, mode):
     return torque
 
 
-@njit(cache=True)
+@_inner
 def _friction_step(ints, fl, buf, lay, f, fo, mode, tb, bd, pr):
     """``_friction_step``: ``Z`` into the scratch; returns ``(T_f, mode)``."""
     rate = buf[_at(lay[0] + ints[I_OUT_RATE])]
@@ -547,98 +556,16 @@ def _friction_step(ints, fl, buf, lay, f, fo, mode, tb, bd, pr):
 
 
 @njit(cache=True)
-def _substep(ints, fl, mem, counts, buf, lay, omega, x_new, fr, tb, bd, ex, mf, pr):
-    """One step ``h`` from ``z`` (``_IteratedStepper._substep``) into ``x_new``; ``fr``,
-    ``bd``, ``ex``, ``pr``: the switches of :func:`program_flags`."""
-    nx, nf, n, hub, size = ints[I_NX], ints[I_NF], ints[I_N], ints[I_HUB], ints[I_SIZE]
-    zo, z0, big, held, trial, new, wo = lay[0], lay[3], lay[4], lay[5], lay[6], lay[7], \
-        lay[8]
-    force, force_old, flows = lay[0] * 0, nf, 2 * nf      # (a run-time 0: see I_SCRATCH)
-    if tb is not None:
-        _mat_vec(fl, ints[O_L], nx, nx + ints[I_NU], buf, zo, buf, z0)
-    buf[_at(held + size + 1)] = np.nan
-    for i in range(nf):
-        buf[_at(trial + i)] = 2.0 * mem[_at(force + i)] - mem[_at(force_old + i)]
-    limit = (fl[F_TOL] * (1.0 + omega) / fl[F_GAIN]) ** 2
-    mode = force + UNDECIDED
-    iterations = 0
-    converged = False
-    sw0, w0, wd0 = big + nx + nf + n, big + nx + nf, big + nx + hub + 1
-    while iterations < ints[I_MAXIT]:
-        iterations += 1
-        if fr is not None:
-            mode = _friction_step(ints, fl, buf, lay, buf, trial, mode, tb, bd, pr)[1]
-        else:
-            _evaluate(ints, fl, buf, lay, buf, trial, tb, bd, pr)
-        om_m = buf[_at(big + nx + hub)]
-        coriolis = _dot(buf, wd0, buf, sw0, n)
-        inertia = _dot(buf, w0, buf, sw0, n)
-        om2 = om_m * om_m
-        for i in range(n):
-            buf[_at(new + hub + 1 + i)] = buf[_at(sw0 + i)] * om2
-        buf[_at(new + hub)] = -2.0 * om_m * coriolis - inertia * buf[_at(big + nx + nf + 2 * n)]
-        if hub:
-            buf[_at(new)] = 0.0
-        delta = 0.0
-        for i in range(nf):
-            d = buf[_at(new + i)] - buf[_at(trial + i)]
-            delta += d * d
-            buf[_at(trial + i)] = buf[_at(new + i)]
-        if delta <= limit:
-            converged = True
-            break
-    for i in range(nf):
-        mem[_at(force_old + i)] = mem[_at(force + i)]
-        mem[_at(force + i)] = buf[_at(trial + i)]
-    counts[C_STEPS] += 1
-    counts[C_ITERATIONS] += iterations
-    if not converged:
-        counts[C_UNCONVERGED] += 1
-    torque = 0.0
-    if fr is not None:
-        torque, mode = _friction_step(ints, fl, buf, lay, mem, force, mode, tb, bd, pr)
-    else:
-        _evaluate(ints, fl, buf, lay, mem, force, tb, bd, pr)
-    for i in range(nx):
-        x_new[i] = buf[_at(big + i)]
-    booked = torque if mode != STICK else 0.0
-    if ex is not None:
-        _exponential_flows(ints, fl, mem, flows, buf, zo, force, x_new, booked,
-                           mode == STICK, wo)
-    if mf is not None:
-        _midpoint_flows(ints, fl, mem, flows, buf, zo, x_new, booked, wo, pr)
+def advance(ints, fl, mem, counts, x, u, uo, out, buf, fr, tb, bd, ex, mf, pr):
+    """One step of ``dt`` from ``x`` with ``u[uo:]`` held, into ``out``: every substep ``h``
+    (``_IteratedStepper.advance`` and ``_substep``); a failed step restores ``mem`` and
+    ``counts``.
 
-
-@njit(cache=True, inline="always")
-def _advance(ints, fl, mem, counts, x, u, uo, out, buf, lay, fr, tb, bd, ex, mf, pr):
-    """``_IteratedStepper.advance`` from ``x`` with ``u[uo:]`` held into ``out``: the status
-    (:data:`OK`, ...); a failed step restores ``mem`` and ``counts``."""
-    nx, nu = ints[I_NX], ints[I_NU]
-    zo, saved = lay[0], lay[1]
-    for i in range(mem.size):
-        buf[_at(saved + i)] = mem[i]
-    s0, s1, s2 = counts[0], counts[1], counts[2]
-    for i in range(nu):
-        buf[_at(zo + nx + i)] = u[_at(uo + i)]
-    for i in range(nx):
-        out[i] = x[i]
-    for _ in range(ints[I_SUBSTEPS]):
-        for i in range(nx):
-            buf[_at(zo + i)] = out[i]
-        _substep(ints, fl, mem, counts, buf, lay, abs(out[_at(ints[I_OMEGA])]), out, fr, tb, bd,
-                 ex, mf, pr)
-    if math.isfinite(_dot(out, zo, out, zo, nx)):
-        return OK
-    diverged = counts[C_UNCONVERGED] > s2 and math.isfinite(_dot(buf, zo, buf, zo, nx + nu))
-    for i in range(mem.size):
-        mem[i] = buf[_at(saved + i)]
-    counts[0], counts[1], counts[2] = s0, s1, s2
-    return DIVERGED if diverged else NON_FINITE
-
-
-@njit(cache=True)
-def advance(ints, fl, mem, counts, x, u, out, buf, fr, tb, bd, ex, mf, pr):
-    """One step of ``dt`` (all substeps) from ``x`` with ``u`` held, into ``out``.
+    The substep is written out here, not called: this function is the node's kernel and
+    the recorded run's step (:func:`run` calls it), and a substep compiled on its own would
+    be optimised and emitted twice, in its own machine code and again linked into this
+    one's; inlined in numba's IR it would be copied and typed again (first compile:
+    docs/model.md, "Compiled core").
 
     Parameters
     ----------
@@ -649,7 +576,9 @@ def advance(ints, fl, mem, counts, x, u, out, buf, fr, tb, bd, ex, mf, pr):
     counts : ndarray of int64, shape (3,)
         Steps, iterations, unconverged steps (updated).
     x, u, out : ndarray
-        State, held input, new state.
+        State, inputs (the held input at ``u[uo:]``), new state.
+    uo : int
+        Offset of the held input in ``u``.
     buf : ndarray
         Scratch of :func:`scratch_size` floats.
     fr, tb, bd, ex, mf, pr : int or None
@@ -661,11 +590,87 @@ def advance(ints, fl, mem, counts, x, u, out, buf, fr, tb, bd, ex, mf, pr):
         :data:`OK`, :data:`NON_FINITE` or :data:`DIVERGED` (state and memory unchanged).
     """
     lay = _scratch(ints)
-    return _advance(ints, fl, mem, counts, x, u, lay[0], out, buf, lay, fr, tb, bd, ex, mf,
-                    pr)
+    nx, nu, nf, n, hub, size = ints[I_NX], ints[I_NU], ints[I_NF], ints[I_N], ints[I_HUB], \
+        ints[I_SIZE]
+    zo, saved, z0, big, held, trial, new, wo = lay[0], lay[1], lay[3], lay[4], lay[5], \
+        lay[6], lay[7], lay[8]
+    force, force_old, flows = lay[0] * 0, nf, 2 * nf      # (a run-time 0: see I_SCRATCH)
+    for i in range(mem.size):
+        buf[_at(saved + i)] = mem[i]
+    s0, s1, s2 = counts[0], counts[1], counts[2]
+    for i in range(nu):
+        buf[_at(zo + nx + i)] = u[_at(uo + i)]
+    for i in range(nx):
+        out[i] = x[i]
+    sw0, w0, wd0 = big + nx + nf + n, big + nx + nf, big + nx + hub + 1
+    for _ in range(ints[I_SUBSTEPS]):
+        # one step h from z = (out, u) into out (_IteratedStepper._substep)
+        for i in range(nx):
+            buf[_at(zo + i)] = out[i]
+        omega = abs(out[_at(ints[I_OMEGA])])
+        if tb is not None:
+            _mat_vec(fl, ints[O_L], nx, nx + nu, buf, zo, buf, z0)
+        buf[_at(held + size + 1)] = np.nan
+        for i in range(nf):
+            buf[_at(trial + i)] = 2.0 * mem[_at(force + i)] - mem[_at(force_old + i)]
+        limit = (fl[F_TOL] * (1.0 + omega) / fl[F_GAIN]) ** 2
+        mode = force + UNDECIDED
+        iterations = 0
+        converged = False
+        while iterations < ints[I_MAXIT]:
+            iterations += 1
+            if fr is not None:
+                mode = _friction_step(ints, fl, buf, lay, buf, trial, mode, tb, bd, pr)[1]
+            else:
+                _evaluate(ints, fl, buf, lay, buf, trial, tb, bd, pr)
+            om_m = buf[_at(big + nx + hub)]
+            coriolis = _dot(buf, wd0, buf, sw0, n)
+            inertia = _dot(buf, w0, buf, sw0, n)
+            om2 = om_m * om_m
+            for i in range(n):
+                buf[_at(new + hub + 1 + i)] = buf[_at(sw0 + i)] * om2
+            buf[_at(new + hub)] = -2.0 * om_m * coriolis \
+                - inertia * buf[_at(big + nx + nf + 2 * n)]
+            if hub:
+                buf[_at(new)] = 0.0
+            delta = 0.0
+            for i in range(nf):
+                d = buf[_at(new + i)] - buf[_at(trial + i)]
+                delta += d * d
+                buf[_at(trial + i)] = buf[_at(new + i)]
+            if delta <= limit:
+                converged = True
+                break
+        for i in range(nf):
+            mem[_at(force_old + i)] = mem[_at(force + i)]
+            mem[_at(force + i)] = buf[_at(trial + i)]
+        counts[C_STEPS] += 1
+        counts[C_ITERATIONS] += iterations
+        if not converged:
+            counts[C_UNCONVERGED] += 1
+        torque = 0.0
+        if fr is not None:
+            torque, mode = _friction_step(ints, fl, buf, lay, mem, force, mode, tb, bd, pr)
+        else:
+            _evaluate(ints, fl, buf, lay, mem, force, tb, bd, pr)
+        for i in range(nx):
+            out[i] = buf[_at(big + i)]
+        booked = torque if mode != STICK else 0.0
+        if ex is not None:
+            _exponential_flows(ints, fl, mem, flows, buf, zo, force, out, booked,
+                               mode == STICK, wo)
+        if mf is not None:
+            _midpoint_flows(ints, fl, mem, flows, buf, zo, out, booked, wo, pr)
+    if math.isfinite(_dot(out, zo, out, zo, nx)):
+        return OK
+    diverged = counts[C_UNCONVERGED] > s2 and math.isfinite(_dot(buf, zo, buf, zo, nx + nu))
+    for i in range(mem.size):
+        mem[i] = buf[_at(saved + i)]
+    counts[0], counts[1], counts[2] = s0, s1, s2
+    return DIVERGED if diverged else NON_FINITE
 
 
-@njit(cache=True)
+@_inner
 def _record(ints, fl, step, x, xo, inputs, u, mem, fo, out, row, buf, wo, pr, stored):
     """The recorded row of step ``step`` into ``out[row:]`` (sim/simulator.py
     RESULT_COLUMNS, motor side last) from the state ``x[xo:]``, the input ``inputs[u:]``
@@ -689,9 +694,20 @@ def _record(ints, fl, step, x, xo, inputs, u, mem, fo, out, row, buf, wo, pr, st
 
 
 @njit(cache=True)
-def _run(ints, fl, mem, counts, x, inputs, steps, first, data, states, buf, fr, tb, bd, ex,
-         mf, pr):
-    """:func:`run` on flat ``inputs`` (rows of ``nu``) and ``data`` (rows of ``width``)."""
+def run(ints, fl, mem, counts, x, inputs, steps, first, data, states, buf, fr, tb, bd, ex,
+        mf, pr):
+    """A recorded run: row ``k`` of ``data`` (and of ``states`` if it has rows) is the state
+    at step ``first + k`` with ``inputs[k]`` held, then the first ``steps`` rows each take a
+    step (a run's last row only records).  (:func:`run_batch` calls it per arm: one
+    function, so its machine code is made once, not again in a caller.)
+
+    Returns
+    -------
+    (int, int)
+        The status of the last step and the number of steps taken; ``x`` is the state
+        after them.
+    """
+    inputs, data, states = inputs.reshape(-1), data.reshape(-1), states.reshape(-1)
     lay = _scratch(ints)
     nx, nu = ints[I_NX], ints[I_NU]
     rows = inputs.size // nu
@@ -706,30 +722,13 @@ def _run(ints, fl, mem, counts, x, inputs, steps, first, data, states, buf, fr, 
                 states[_at(k * nx + i)] = x[i]
         if k >= steps:
             continue
-        status = _advance(ints, fl, mem, counts, x, inputs, k * nu, x_new, buf, lay, fr, tb,
-                          bd, ex, mf, pr)
+        status = advance(ints, fl, mem, counts, x, inputs, k * nu, x_new, buf, fr, tb, bd, ex,
+                         mf, pr)
         if status != OK:
             return status, k
         for i in range(nx):
             x[i] = x_new[i]
     return OK, min(steps, rows)
-
-
-@njit(cache=True)
-def run(ints, fl, mem, counts, x, inputs, steps, first, data, states, buf, fr, tb, bd, ex,
-        mf, pr):
-    """A recorded run: row ``k`` of ``data`` (and of ``states`` if it has rows) is the state
-    at step ``first + k`` with ``inputs[k]`` held, then the first ``steps`` rows each take a
-    step (a run's last row only records).
-
-    Returns
-    -------
-    (int, int)
-        The status of the last step and the number of steps taken; ``x`` is the state
-        after them.
-    """
-    return _run(ints, fl, mem, counts, x, inputs.reshape(-1), steps, first,
-                data.reshape(-1), states.reshape(-1), buf, fr, tb, bd, ex, mf, pr)
 
 
 @njit(cache=True)
@@ -739,7 +738,6 @@ def run_batch(ints, fl, mem, counts, x, inputs, steps, data, states, buf, status
     :func:`program_flags`), from step 0; ``status`` and ``taken`` per arm (an arm that fails
     stops there, the others go on)."""
     for b in range(ints.shape[0]):
-        status[b], taken[b] = _run(ints[b], fl[b], mem[b], counts[b], x[b],
-                                   inputs[b].reshape(-1), steps, steps * 0,
-                                   data[b].reshape(-1), states[b].reshape(-1), buf[b], fr, tb,
-                                   bd, ex, mf, pr)
+        status[b], taken[b] = run(ints[b], fl[b], mem[b], counts[b], x[b], inputs[b], steps,
+                                  steps * 0, data[b], states[b], buf[b], fr, tb, bd, ex, mf,
+                                  pr)
