@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit
 
 from . import kernels as k
-from .kernels import _at, _book_forms, _exponential_work, _midpoint_flows, _record
+from .kernels import _at, _midpoint_flows
 
 #: Recorded rows staged per arm before they are copied to the arms' results: one row per
 #: arm and step written straight into ``data`` (arms far apart in memory) missed the cache
@@ -40,16 +40,28 @@ def block_eligible(flags: tuple) -> bool:
 @njit(cache=True, inline="always")
 def _block_mat(fl, ao, rows, cols, src, so, out, oo, tile):
     """``out[oo + i, t] = sum_j a[i, j] src[so + j, t]`` (``a`` at ``fl[ao]``, C order), each
-    sum in index order like ``kernels._mat_vec``."""
+    sum in index order like ``kernels._mat_vec``: four terms of a row per pass, added one
+    after the other (one load and store of the partial sums per four products)."""
     for i in range(rows):
-        target = out[_at(oo + i)]
-        target[:tile] = 0.0
+        o = _at(oo + i)
         row = ao + i * cols
-        for j in range(cols):
-            a = fl[_at(row + j)]
-            column = src[_at(so + j)]
+        for t in range(tile):
+            out[o, t] = 0.0
+        j = 0
+        while j + 4 <= cols:
+            a0, a1 = fl[_at(row + j)], fl[_at(row + j + 1)]
+            a2, a3 = fl[_at(row + j + 2)], fl[_at(row + j + 3)]
+            c0, c1, c2, c3 = _at(so + j), _at(so + j + 1), _at(so + j + 2), _at(so + j + 3)
             for t in range(tile):
-                target[t] += a * column[t]
+                out[o, t] = out[o, t] + a0 * src[c0, t] + a1 * src[c1, t] \
+                    + a2 * src[c2, t] + a3 * src[c3, t]
+            j += 4
+        while j < cols:
+            a = fl[_at(row + j)]
+            c = _at(so + j)
+            for t in range(tile):
+                out[o, t] += a * src[c, t]
+            j += 1
 
 
 @njit(cache=True, inline="always")
@@ -190,19 +202,15 @@ def _block_forces(ints, big, new, cor, inertia, tile):
 
 @njit(cache=True, inline="always")
 def _block_quadratic(fl, fo, m, y, out, s, tile):
-    """``out[t] = y[:, t] . (W y[:, t])`` (``kernels._quadratic`` per arm, in its order)."""
-    out[:tile] = 0.0
+    """``out[t] = y[:, t] . (W y[:, t])`` (``kernels._quadratic`` per arm, in its order):
+    each row of ``W y`` by :func:`_block_mat` into ``s``, then added."""
+    zero = tile * 0
+    for t in range(tile):
+        out[t] = 0.0
     for i in range(m):
-        row = fo + i * m
-        s[:tile] = 0.0
-        for j in range(m):
-            w = fl[_at(row + j)]
-            column = y[j]
-            for t in range(tile):
-                s[t] += w * column[t]
-        column = y[i]
+        _block_mat(fl, fo + i * m, 1, m, y, zero, s, zero, tile)
         for t in range(tile):
-            out[t] += column[t] * s[t]
+            out[t] += y[_at(i), t] * s[0, t]
 
 
 @njit(cache=True, inline="always")
@@ -217,11 +225,113 @@ def _flush(stage, data, first, tile, rows, width, start, count):
                 data[_at(out + r * width + c)] = stage[_at(src + c)]
 
 
+@njit(cache=True, inline="always")
+def _block_record(ints, fl, step, zb, flows, stored, stage, so, width, tile, sb, wo, pr):
+    """Every arm's recorded row of step ``step`` (``kernels._record``: the same columns, the
+    hub torque by ``kernels.hub_torque``'s formulas) into ``stage[so:]``, rows of ``width``
+    arm after arm; ``zb`` holds the state and the step's inputs, ``flows`` the energy
+    flows, ``stored`` the stored energy."""
+    nx, nz = ints[k.I_NX], ints[k.I_NX] + ints[k.I_NU]
+    current, flexible, motor = ints[k.I_CURRENT], ints[k.I_FLEXIBLE], \
+        ints[k.I_DRIVE] == k.MOTOR
+    theta, om, tip = ints[k.I_THETA], ints[k.I_OMEGA], ints[k.I_TIP]
+    angle, rate = ints[k.I_MOTOR_ANGLE], ints[k.I_MOTOR_RATE]
+    joint_k, joint_c, gain = fl[k.F_JOINT_K], fl[k.F_JOINT_C], fl[k.F_TORQUE_GAIN]
+    time = step * fl[k.F_DT]
+    for t in range(tile):
+        row = so + t * width
+        stage[_at(row)] = time
+        stage[_at(row + 1)] = zb[_at(theta), t]
+        stage[_at(row + 2)] = zb[_at(om), t]
+        stage[_at(row + 3)] = zb[_at(tip), t]
+        stage[_at(row + 4)] = zb[0, t] if current else 0.0
+        stage[_at(row + 5)] = zb[_at(nx), t] if current else 0.0
+        stage[_at(row + 6)] = zb[_at(nx + 1), t] if current else 0.0
+        if pr is not None:               # the prescribed drive's inverse dynamics, per arm
+            for i in range(nz):
+                sb[i] = zb[i, t]
+            torque = k.hub_torque(ints, fl, sb, 0, sb, nx, sb, wo, pr)
+        elif flexible:
+            twist = zb[_at(angle), t] - zb[_at(theta), t]
+            slip = zb[_at(rate), t] - zb[_at(om), t]
+            torque = joint_k * twist + joint_c * slip
+        elif motor:
+            torque = gain * zb[0, t]
+        else:
+            torque = zb[_at(nx), t]
+        stage[_at(row + 7)] = torque
+        stage[_at(row + 8)] = stored[t]
+        stage[_at(row + 9)] = flows[k.FLOW_WORK, t]
+        stage[_at(row + 10)] = flows[k.FLOW_DISSIPATED, t]
+        if flexible:
+            stage[_at(row + 11)] = zb[_at(angle), t]
+            stage[_at(row + 12)] = zb[_at(rate), t]
+
+
+@njit(cache=True, inline="always")
+def _block_flows(ints, fl, zb, force, big, y, forms, charge, flows, s, tile):
+    """The exponential flows of every arm's step (``kernels._exponential_flows`` without
+    set-valued friction): the input work (``kernels._exponential_work``) and the
+    dissipation forms in ``y = [x_k, u_k, F]``, booked into ``flows``."""
+    nx, nz, nf = ints[k.I_NX], ints[k.I_NX] + ints[k.I_NU], ints[k.I_NF]
+    m = nz + nf
+    for i in range(nz):
+        for t in range(tile):
+            y[i, t] = zb[i, t]
+    for i in range(nf):
+        for t in range(tile):
+            y[_at(nz + i), t] = force[i, t]
+    if ints[k.I_CURRENT]:
+        theta = ints[k.I_THETA]
+        _block_dot(fl, ints[k.O_CHARGE], y, tile * 0, m, charge, tile)
+        for t in range(tile):
+            flows[k.FLOW_WORK, t] += zb[_at(nx), t] * charge[t] + zb[_at(nx + 1), t] * (
+                big[_at(theta), t] - zb[_at(theta), t])
+    else:
+        out = ints[k.I_OUT_ANGLE]
+        for t in range(tile):
+            flows[k.FLOW_WORK, t] += zb[_at(nx), t] * (big[_at(out), t] - zb[_at(out), t])
+    for q in range(ints[k.I_NFORMS]):
+        _block_quadratic(fl, ints[k.O_FORMS] + q * m * m, m, y, forms[q], s, tile)
+    if not ints[k.I_EXTENDED]:
+        for t in range(tile):
+            flows[k.FLOW_DISSIPATED, t] += forms[0, t]
+        return
+    # kernels._book with no Coulomb torque held over the step (its "+ 0.0" kept: the sign
+    # of a zero)
+    for t in range(tile):
+        flows[k.FLOW_DISSIPATED, t] += forms[0, t] + 0.0
+        flows[k.FLOW_JOINT, t] += forms[1, t]
+        flows[k.FLOW_FRICTION, t] += forms[2, t] + 0.0
+
+
+@njit(cache=True, inline="always")
+def _copy_rows(src, dst, rows, tile):
+    """``dst[:rows, :tile] = src[:rows, :tile]``."""
+    for i in range(rows):
+        for t in range(tile):
+            dst[i, t] = src[i, t]
+
+
+@njit(cache=True, inline="always")
+def _restore(t, xs, zb, nx, saved, blocks):
+    """Lane ``t`` of the state block and of every block of ``blocks`` from the copies made
+    at the start of the step (``xs`` and ``saved``, in the same order)."""
+    for i in range(nx):
+        zb[i, t] = xs[i, t]
+    for b in range(len(blocks)):
+        for i in range(blocks[b].shape[0]):
+            blocks[b][i, t] = saved[b][i, t]
+
+
 @njit(cache=True)
 def _run_tile(ints, fl, mem, counts, x, inputs, steps, rows, data, states, status, taken, sb,
               first, tile, ex, mf, pr):
     """:func:`run_block` of the arms ``first .. first + tile - 1``, on the flat arrays of
-    its arguments (offsets, no views: a view per arm and step costs more than its sums)."""
+    its arguments (offsets, no views: a view per arm and step costs more than its sums).
+    The state, inputs, forces, energy flows and step counters of the tile live in blocks
+    for the whole run; an arm whose step fails gets its blocks' lanes back as they were
+    before that step and keeps them (its lanes go on being computed, unused)."""
     nx, nu, nf, size = ints[k.I_NX], ints[k.I_NU], ints[k.I_NF], ints[k.I_SIZE]
     nz, maxit, substeps = nx + nu, ints[k.I_MAXIT], ints[k.I_SUBSTEPS]
     m = nz + nf
@@ -233,162 +343,144 @@ def _run_tile(ints, fl, mem, counts, x, inputs, steps, rows, data, states, statu
     zb, z0, big = np.empty((nz, tile)), np.empty((nx, tile)), np.empty((size, tile))
     force, force_old = np.empty((nf, tile)), np.empty((nf, tile))
     trial, new, y = np.empty((nf, tile)), np.empty((nf, tile)), np.empty((m, tile))
-    saved = np.empty((2 * nf + k.N_FLOWS, tile))
-    limit, cor, inertia, s = np.empty(tile), np.empty(tile), np.empty(tile), np.empty(tile)
+    flows, cnt = np.empty((k.N_FLOWS, tile)), np.empty((3, tile), dtype=np.int64)
+    xs, tally = np.empty((nx, tile)), np.empty((3, tile), dtype=np.int64)
+    saved = (np.empty((nf, tile)), np.empty((nf, tile)), np.empty((k.N_FLOWS, tile)))
+    limit, cor, inertia, delta = np.empty(tile), np.empty(tile), np.empty(tile), \
+        np.empty(tile)
+    charge, z_sum, x_sum, s = np.empty(tile), np.empty(tile), np.empty(tile), \
+        np.empty((1, tile))
     iters = np.zeros(tile, dtype=np.int64)
+    live = np.ones(tile, dtype=np.int64)             # 0 once the arm's step failed
     active = np.zeros(tile, dtype=np.bool_)
-    done = np.zeros(tile, dtype=np.bool_)
-    z_finite = np.zeros(tile, dtype=np.bool_)
     forms = np.zeros((3, tile))
-    tally = np.empty((3, tile), dtype=np.int64)
-    xn = np.empty(nx)
+    xn, fm = np.empty(nx), np.empty(k.N_FLOWS)
     stage = np.empty(STAGE_ROWS * tile * width)
     stored, scratch, parts = np.empty(tile), np.empty((ints[k.I_N], tile)), np.empty((3, tile))
     for t in range(tile):
-        mo = (first + t) * memory
+        a = first + t
+        for i in range(nx):
+            zb[i, t] = x[_at(a * nx + i)]
+        mo = a * memory
         for i in range(nf):
             force[i, t] = mem[_at(mo + i)]
             force_old[i, t] = mem[_at(mo + nf + i)]
+        for i in range(k.N_FLOWS):
+            flows[i, t] = mem[_at(mo + 2 * nf + i)]
+        for i in range(3):
+            cnt[i, t] = counts[a, i]
+    tol, gain, om = fl[k.F_TOL], fl[k.F_GAIN], ints[k.I_OMEGA]
     for step in range(rows):
         staged = step % STAGE_ROWS
         for t in range(tile):
-            xo = (first + t) * nx
-            for i in range(nx):
-                zb[i, t] = x[_at(xo + i)]
+            uo = ((first + t) * rows + step) * nu
+            for i in range(nu):
+                zb[_at(nx + i), t] = inputs[_at(uo + i)]
         _block_energy(ints, fl, zb, stored, scratch, parts, tile)
-        for t in range(tile):
-            a = first + t
-            if done[t]:
-                continue
-            xo = a * nx
-            _record(ints, fl, step, x, xo, inputs, (a * rows + step) * nu, mem,
-                    a * memory + 2 * nf, stage, (staged * tile + t) * width, sb, wo, pr,
-                    stored[t])
-            if keep:
-                so = (a * rows + step) * nx
+        _block_record(ints, fl, step, zb, flows, stored, stage, staged * tile * width, width,
+                      tile, sb, wo, pr)
+        if keep:
+            for t in range(tile):
+                so = ((first + t) * rows + step) * nx
                 for i in range(nx):
-                    states[_at(so + i)] = x[_at(xo + i)]
+                    states[_at(so + i)] = zb[i, t]
         if staged == STAGE_ROWS - 1 or step == rows - 1:
             _flush(stage, data, first, tile, rows, width, step - staged, staged + 1)
         if step >= steps:
             continue
-        for t in range(tile):
-            a = first + t
-            fo = a * memory + 2 * nf
-            for i in range(k.N_FLOWS):
-                saved[_at(2 * nf + i), t] = mem[_at(fo + i)]
-            for i in range(3):
-                tally[i, t] = counts[a, i]
-            for i in range(nf):
-                saved[i, t] = force[i, t]
-                saved[_at(nf + i), t] = force_old[i, t]
-            uo = (a * rows + step) * nu
-            for i in range(nu):
-                zb[_at(nx + i), t] = inputs[_at(uo + i)]
+        _copy_rows(zb, xs, nx, tile)
+        _copy_rows(force, saved[0], nf, tile)
+        _copy_rows(force_old, saved[1], nf, tile)
+        _copy_rows(flows, saved[2], k.N_FLOWS, tile)
+        _copy_rows(cnt, tally, 3, tile)
         for _ in range(substeps):
             _block_mat(fl, ints[k.O_L], nx, nz, zb, zero, z0, zero, tile)
-            tol, gain, om = fl[k.F_TOL], fl[k.F_GAIN], ints[k.I_OMEGA]
             for t in range(tile):
-                for i in range(nf):
-                    trial[i, t] = 2.0 * force[i, t] - force_old[i, t]
                 limit[t] = (tol * (1.0 + abs(zb[_at(om), t])) / gain) ** 2
-                active[t] = not done[t]
+                active[t] = live[t] != 0
                 iters[t] = 0
+            for i in range(nf):
+                for t in range(tile):
+                    trial[i, t] = 2.0 * force[i, t] - force_old[i, t]
             iteration = 0
             while iteration < maxit:
                 iteration += 1
                 _block_evaluate(ints, fl, zb, z0, trial, big, tile)
                 _block_forces(ints, big, new, cor, inertia, tile)
+                for t in range(tile):
+                    delta[t] = 0.0
+                for i in range(nf):
+                    for t in range(tile):
+                        d = new[i, t] - trial[i, t]
+                        delta[t] += d * d
+                        trial[i, t] = new[i, t] if active[t] else trial[i, t]
                 any_active = False
                 for t in range(tile):
-                    if not active[t]:
-                        continue
-                    iters[t] += 1
-                    delta = 0.0
-                    for i in range(nf):
-                        d = new[i, t] - trial[i, t]
-                        delta += d * d
-                        trial[i, t] = new[i, t]
-                    if delta <= limit[t]:
-                        active[t] = False
-                    else:
-                        any_active = True
+                    if active[t]:
+                        iters[t] += 1
+                        if delta[t] <= limit[t]:
+                            active[t] = False
+                        else:
+                            any_active = True
                 if not any_active:
                     break
+            _copy_rows(force, force_old, nf, tile)
+            _copy_rows(trial, force, nf, tile)
             for t in range(tile):
-                a = first + t
-                for i in range(nf):
-                    force_old[i, t] = force[i, t]
-                    force[i, t] = trial[i, t]
-                if done[t]:
-                    continue
-                counts[a, k.C_STEPS] += 1
-                counts[a, k.C_ITERATIONS] += iters[t]
-                if active[t]:
-                    counts[a, k.C_UNCONVERGED] += 1
+                cnt[k.C_STEPS, t] += 1
+                cnt[k.C_ITERATIONS, t] += iters[t]
+                cnt[k.C_UNCONVERGED, t] += 1 if active[t] else 0
             _block_evaluate(ints, fl, zb, z0, force, big, tile)
             if ex is not None:
+                _block_flows(ints, fl, zb, force, big, y, forms, charge, flows, s, tile)
+            if mf is not None:
                 for t in range(tile):
                     for i in range(nz):
-                        y[i, t] = zb[i, t]
-                    for i in range(nf):
-                        y[_at(nz + i), t] = force[i, t]
-                count = ints[k.I_NFORMS]
-                for q in range(count):
-                    _block_quadratic(fl, ints[k.O_FORMS] + q * m * m, m, y, forms[q], s, tile)
+                        sb[i] = zb[i, t]
+                    for i in range(nx):
+                        xn[i] = big[i, t]
+                    for i in range(k.N_FLOWS):
+                        fm[i] = flows[i, t]
+                    _midpoint_flows(ints, fl, fm, zero, sb, zero, xn, 0.0, wo, pr)
+                    for i in range(k.N_FLOWS):
+                        flows[i, t] = fm[i]
             for t in range(tile):
-                total = 0.0
-                for i in range(nz):
-                    sb[i] = zb[i, t]
-                    total += zb[i, t] * zb[i, t]
-                z_finite[t] = math.isfinite(total)
-                if done[t]:
-                    continue
-                for i in range(nx):
-                    xn[i] = big[i, t]
-                fo = (first + t) * memory + 2 * nf
-                if ex is not None:
-                    for i in range(nf):
-                        sb[_at(nz + i)] = force[i, t]
-                    mem[_at(fo + k.FLOW_WORK)] += _exponential_work(ints, fl, sb, zero, zero,
-                                                                    xn, False)
-                    _book_forms(ints, mem, fo, forms[0, t], forms[1, t], forms[2, t], 0.0, sb,
-                                zero, xn)
-                if mf is not None:
-                    _midpoint_flows(ints, fl, mem, fo, sb, zero, xn, 0.0, wo, pr)
-            for i in range(nx):
+                z_sum[t] = 0.0
+            for i in range(nz):
                 for t in range(tile):
-                    zb[i, t] = big[i, t]
+                    z_sum[t] += zb[i, t] * zb[i, t]
+            _copy_rows(big, zb, nx, tile)
         for t in range(tile):
-            a = first + t
-            if done[t]:
+            x_sum[t] = 0.0
+        for i in range(nx):
+            for t in range(tile):
+                x_sum[t] += zb[i, t] * zb[i, t]
+        for t in range(tile):
+            if live[t] and math.isfinite(x_sum[t]):
                 continue
-            total = 0.0
-            for i in range(nx):
-                total += zb[i, t] * zb[i, t]
-            if math.isfinite(total):
-                for i in range(nx):
-                    x[_at(a * nx + i)] = zb[i, t]
-                continue
-            # a failed step never happened: the arm keeps its state, memory and counts
-            diverged = counts[a, k.C_UNCONVERGED] > tally[k.C_UNCONVERGED, t] and z_finite[t]
-            status[a] = k.DIVERGED if diverged else k.NON_FINITE
-            taken[a] = step
-            done[t] = True
-            fo = a * memory + 2 * nf
-            for i in range(k.N_FLOWS):
-                mem[_at(fo + i)] = saved[_at(2 * nf + i), t]
+            if live[t]:
+                # a failed step never happened: the arm keeps its state, memory and counts
+                diverged = cnt[k.C_UNCONVERGED, t] > tally[k.C_UNCONVERGED, t] and \
+                    math.isfinite(z_sum[t])
+                status[first + t] = k.DIVERGED if diverged else k.NON_FINITE
+                taken[first + t] = step
+                live[t] = 0
+            _restore(t, xs, zb, nx, saved, (force, force_old, flows))
             for i in range(3):
-                counts[a, i] = tally[i, t]
-            for i in range(nf):
-                force[i, t] = saved[i, t]
-                force_old[i, t] = saved[_at(nf + i), t]
+                cnt[i, t] = tally[i, t]
     for t in range(tile):
         a = first + t
+        for i in range(nx):
+            x[_at(a * nx + i)] = zb[i, t]
+        mo = a * memory
         for i in range(nf):
-            mem[_at(a * memory + i)] = force[i, t]
-            mem[_at(a * memory + nf + i)] = force_old[i, t]
-        if not done[t]:
+            mem[_at(mo + i)] = force[i, t]
+            mem[_at(mo + nf + i)] = force_old[i, t]
+        for i in range(k.N_FLOWS):
+            mem[_at(mo + 2 * nf + i)] = flows[i, t]
+        for i in range(3):
+            counts[a, i] = cnt[i, t]
+        if live[t]:
             status[a] = k.OK
             taken[a] = min(steps, rows)
 
