@@ -13,7 +13,7 @@ from viscobeam_ros.model.parameters import ArmParameters
 from viscobeam_ros.model.system import ArmSystem
 from viscobeam_ros.sim import block
 from viscobeam_ros.sim.integrators import IntegrationError
-from viscobeam_ros.sim.signals import TorquePulse, VoltageSquare
+from viscobeam_ros.sim.signals import SpinUpProfile, TorquePulse, VoltageSquare
 from viscobeam_ros.sim.simulator import simulate, simulate_batch
 
 PAYLOAD = {"payload.mass": 0.4, "payload.inertia": 0.02}
@@ -29,12 +29,15 @@ def signals(drive, count):
     amplitudes = np.linspace(0.1, 1.0, count)
     if drive == "torque":
         return [TorquePulse(float(a), 0.1) for a in amplitudes]
+    if drive == "prescribed":
+        return [SpinUpProfile(float(4.0 * a), 0.1) for a in amplitudes]
     return [VoltageSquare(float(4.0 * a), 0.1) for a in amplitudes]
 
 
 def assert_same(batched, single):
     assert np.array_equal(batched.data, single.data)
     assert np.array_equal(batched.states, single.states)
+    assert batched.extras["stats"] == single.extras["stats"]      # steps and iterations
 
 
 @pytest.mark.parametrize("drive, integrator, values, substeps", [
@@ -42,6 +45,7 @@ def assert_same(batched, single):
     ("torque", "midpoint", PAYLOAD, 1),
     ("motor", "exponential", JOINT, 2),
     ("motor", "midpoint", JOINT, 1),
+    ("prescribed", "midpoint", {}, 1),
 ])
 def test_arms_of_one_program_run_as_a_block_bit_for_bit(drive, integrator, values,
                                                         substeps):
