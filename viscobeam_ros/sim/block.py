@@ -21,9 +21,10 @@ from numba import njit
 from . import kernels as k
 from .kernels import _at, _midpoint_flows
 
-#: Recorded rows staged per arm before they are copied to the arms' results: one row per
-#: arm and step written straight into ``data`` (arms far apart in memory) missed the cache
-#: on every row and cost more than the step; 64 rows of a 64-arm tile are 360 kB at n = 8.
+#: Recorded rows (and inputs) staged per arm before they are copied to the arms' results
+#: (from the arms' inputs), each arm's rows in one contiguous run: one row per arm and step
+#: written straight into ``data`` (arms far apart in memory) missed the cache on every row
+#: and cost more than the step; 64 rows of a 64-arm tile are 360 kB at n = 8.
 STAGE_ROWS = 64
 #: Arms stepped together: the tile's blocks (about 60 kB at n = 8) stay in the L2 cache,
 #: and 64 arms fill the SIMD lanes many times over.
@@ -216,21 +217,30 @@ def _block_quadratic(fl, fo, m, y, out, s, tile):
 @njit(cache=True, inline="always")
 def _flush(stage, data, first, tile, rows, width, start, count):
     """Copy ``count`` staged rows of each arm of the tile (rows ``start..`` of the run) into
-    its results (``data``, flat, arm after arm)."""
+    its results (``data``, flat, arm after arm): one contiguous run per arm."""
     for t in range(tile):
         out = ((first + t) * rows + start) * width
-        for r in range(count):
-            src = (r * tile + t) * width
-            for c in range(width):
-                data[_at(out + r * width + c)] = stage[_at(src + c)]
+        src = t * STAGE_ROWS * width
+        for e in range(count * width):
+            data[_at(out + e)] = stage[_at(src + e)]
 
 
 @njit(cache=True, inline="always")
-def _block_record(ints, fl, step, zb, flows, stored, stage, so, width, tile, sb, wo, pr):
+def _stage_inputs(inputs, staged, first, tile, rows, nu, start, count):
+    """The inputs of rows ``start .. start + count - 1`` of each arm of the tile into
+    ``staged[r * nu + i, t]`` (read from each arm's rows in one run)."""
+    for t in range(tile):
+        src = ((first + t) * rows + start) * nu
+        for e in range(count * nu):
+            staged[_at(e), t] = inputs[_at(src + e)]
+
+
+@njit(cache=True, inline="always")
+def _block_record(ints, fl, step, zb, flows, stored, stage, so, stride, tile, sb, wo, pr):
     """Every arm's recorded row of step ``step`` (``kernels._record``: the same columns, the
-    hub torque by ``kernels.hub_torque``'s formulas) into ``stage[so:]``, rows of ``width``
-    arm after arm; ``zb`` holds the state and the step's inputs, ``flows`` the energy
-    flows, ``stored`` the stored energy."""
+    hub torque by ``kernels.hub_torque``'s formulas) into ``stage[so + t * stride:]`` for
+    arm ``t``; ``zb`` holds the state and the step's inputs, ``flows`` the energy flows,
+    ``stored`` the stored energy."""
     nx, nz = ints[k.I_NX], ints[k.I_NX] + ints[k.I_NU]
     current, flexible, motor = ints[k.I_CURRENT], ints[k.I_FLEXIBLE], \
         ints[k.I_DRIVE] == k.MOTOR
@@ -239,7 +249,7 @@ def _block_record(ints, fl, step, zb, flows, stored, stage, so, width, tile, sb,
     joint_k, joint_c, gain = fl[k.F_JOINT_K], fl[k.F_JOINT_C], fl[k.F_TORQUE_GAIN]
     time = step * fl[k.F_DT]
     for t in range(tile):
-        row = so + t * width
+        row = so + t * stride
         stage[_at(row)] = time
         stage[_at(row + 1)] = zb[_at(theta), t]
         stage[_at(row + 2)] = zb[_at(om), t]
@@ -355,7 +365,7 @@ def _run_tile(ints, fl, mem, counts, x, inputs, steps, rows, data, states, statu
     active = np.zeros(tile, dtype=np.bool_)
     forms = np.zeros((3, tile))
     xn, fm = np.empty(nx), np.empty(k.N_FLOWS)
-    stage = np.empty(STAGE_ROWS * tile * width)
+    stage, in_stage = np.empty(STAGE_ROWS * tile * width), np.empty((STAGE_ROWS * nu, tile))
     stored, scratch, parts = np.empty(tile), np.empty((ints[k.I_N], tile)), np.empty((3, tile))
     for t in range(tile):
         a = first + t
@@ -372,13 +382,15 @@ def _run_tile(ints, fl, mem, counts, x, inputs, steps, rows, data, states, statu
     tol, gain, om = fl[k.F_TOL], fl[k.F_GAIN], ints[k.I_OMEGA]
     for step in range(rows):
         staged = step % STAGE_ROWS
-        for t in range(tile):
-            uo = ((first + t) * rows + step) * nu
-            for i in range(nu):
-                zb[_at(nx + i), t] = inputs[_at(uo + i)]
+        if staged == 0:
+            _stage_inputs(inputs, in_stage, first, tile, rows, nu, step,
+                          min(STAGE_ROWS, rows - step))
+        for i in range(nu):
+            for t in range(tile):
+                zb[_at(nx + i), t] = in_stage[_at(staged * nu + i), t]
         _block_energy(ints, fl, zb, stored, scratch, parts, tile)
-        _block_record(ints, fl, step, zb, flows, stored, stage, staged * tile * width, width,
-                      tile, sb, wo, pr)
+        _block_record(ints, fl, step, zb, flows, stored, stage, staged * width,
+                      STAGE_ROWS * width, tile, sb, wo, pr)
         if keep:
             for t in range(tile):
                 so = ((first + t) * rows + step) * nx
