@@ -41,28 +41,79 @@ def block_eligible(flags: tuple) -> bool:
 @njit(cache=True, inline="always")
 def _block_mat(fl, ao, rows, cols, src, so, out, oo, tile):
     """``out[oo + i, t] = sum_j a[i, j] src[so + j, t]`` (``a`` at ``fl[ao]``, C order), each
-    sum in index order like ``kernels._mat_vec``: four terms of a row per pass, added one
-    after the other (one load and store of the partial sums per four products)."""
-    for i in range(rows):
-        o = _at(oo + i)
-        row = ao + i * cols
+    sum in index order like ``kernels._mat_vec``.  Two rows and up to eight terms per pass
+    over the tile, the terms added one after the other to the partial sums: a pass is a
+    loop over the arms whose setup costs about as much as a few of its products, so the
+    fewer passes the better."""
+    for i in range(0, rows - 1, 2):
+        _block_rows(fl, ao + i * cols, cols, src, so, out, _at(oo + i), _at(oo + i + 1), tile)
+    if rows % 2:
+        _block_row(fl, ao + (rows - 1) * cols, cols, src, so, out, _at(oo + rows - 1), tile)
+
+
+@njit(cache=True, inline="always")
+def _block_rows(fl, r0, cols, src, so, out, o0, o1, tile):
+    """Rows ``o0`` and ``o1 = o0 + 1`` of :func:`_block_mat` (coefficients from
+    ``fl[r0:]``)."""
+    r1 = r0 + cols
+    for t in range(tile):
+        out[o0, t] = 0.0
+        out[o1, t] = 0.0
+    j = 0
+    while j + 8 <= cols:
+        a0, a1, a2, a3 = fl[_at(r0 + j)], fl[_at(r0 + j + 1)], fl[_at(r0 + j + 2)], \
+            fl[_at(r0 + j + 3)]
+        a4, a5, a6, a7 = fl[_at(r0 + j + 4)], fl[_at(r0 + j + 5)], fl[_at(r0 + j + 6)], \
+            fl[_at(r0 + j + 7)]
+        b0, b1, b2, b3 = fl[_at(r1 + j)], fl[_at(r1 + j + 1)], fl[_at(r1 + j + 2)], \
+            fl[_at(r1 + j + 3)]
+        b4, b5, b6, b7 = fl[_at(r1 + j + 4)], fl[_at(r1 + j + 5)], fl[_at(r1 + j + 6)], \
+            fl[_at(r1 + j + 7)]
+        c = so + j
         for t in range(tile):
-            out[o, t] = 0.0
-        j = 0
-        while j + 4 <= cols:
-            a0, a1 = fl[_at(row + j)], fl[_at(row + j + 1)]
-            a2, a3 = fl[_at(row + j + 2)], fl[_at(row + j + 3)]
-            c0, c1, c2, c3 = _at(so + j), _at(so + j + 1), _at(so + j + 2), _at(so + j + 3)
-            for t in range(tile):
-                out[o, t] = out[o, t] + a0 * src[c0, t] + a1 * src[c1, t] \
-                    + a2 * src[c2, t] + a3 * src[c3, t]
-            j += 4
-        while j < cols:
-            a = fl[_at(row + j)]
-            c = _at(so + j)
-            for t in range(tile):
-                out[o, t] += a * src[c, t]
-            j += 1
+            y0, y1, y2, y3 = src[_at(c), t], src[_at(c + 1), t], src[_at(c + 2), t], \
+                src[_at(c + 3), t]
+            y4, y5, y6, y7 = src[_at(c + 4), t], src[_at(c + 5), t], src[_at(c + 6), t], \
+                src[_at(c + 7), t]
+            out[o0, t] = out[o0, t] + a0 * y0 + a1 * y1 + a2 * y2 + a3 * y3 + a4 * y4 \
+                + a5 * y5 + a6 * y6 + a7 * y7
+            out[o1, t] = out[o1, t] + b0 * y0 + b1 * y1 + b2 * y2 + b3 * y3 + b4 * y4 \
+                + b5 * y5 + b6 * y6 + b7 * y7
+        j += 8
+    while j < cols:
+        a0, a1 = fl[_at(r0 + j)], fl[_at(r1 + j)]
+        c = _at(so + j)
+        for t in range(tile):
+            y0 = src[c, t]
+            out[o0, t] += a0 * y0
+            out[o1, t] += a1 * y0
+        j += 1
+
+
+@njit(cache=True, inline="always")
+def _block_row(fl, r0, cols, src, so, out, o0, tile):
+    """Row ``o0`` of :func:`_block_mat` alone (coefficients from ``fl[r0:]``)."""
+    for t in range(tile):
+        out[o0, t] = 0.0
+    j = 0
+    while j + 8 <= cols:
+        a0, a1, a2, a3 = fl[_at(r0 + j)], fl[_at(r0 + j + 1)], fl[_at(r0 + j + 2)], \
+            fl[_at(r0 + j + 3)]
+        a4, a5, a6, a7 = fl[_at(r0 + j + 4)], fl[_at(r0 + j + 5)], fl[_at(r0 + j + 6)], \
+            fl[_at(r0 + j + 7)]
+        c = so + j
+        for t in range(tile):
+            out[o0, t] = out[o0, t] + a0 * src[_at(c), t] + a1 * src[_at(c + 1), t] \
+                + a2 * src[_at(c + 2), t] + a3 * src[_at(c + 3), t] \
+                + a4 * src[_at(c + 4), t] + a5 * src[_at(c + 5), t] \
+                + a6 * src[_at(c + 6), t] + a7 * src[_at(c + 7), t]
+        j += 8
+    while j < cols:
+        a0 = fl[_at(r0 + j)]
+        c = _at(so + j)
+        for t in range(tile):
+            out[o0, t] += a0 * src[c, t]
+        j += 1
 
 
 @njit(cache=True, inline="always")
@@ -202,16 +253,12 @@ def _block_forces(ints, big, new, cor, inertia, tile):
 
 
 @njit(cache=True, inline="always")
-def _block_quadratic(fl, fo, m, y, out, s, tile):
-    """``out[t] = y[:, t] . (W y[:, t])`` (``kernels._quadratic`` per arm, in its order):
-    each row of ``W y`` by :func:`_block_mat` into ``s``, then added."""
+def _block_quadratic(fl, fo, m, y, out, wy, tile):
+    """``out[t] = y[:, t] . (W y[:, t])`` (``kernels._quadratic`` per arm, in its order),
+    ``W y`` by :func:`_block_mat` into ``wy`` (an ``(m, tile)`` block)."""
     zero = tile * 0
-    for t in range(tile):
-        out[t] = 0.0
-    for i in range(m):
-        _block_mat(fl, fo + i * m, 1, m, y, zero, s, zero, tile)
-        for t in range(tile):
-            out[t] += y[_at(i), t] * s[0, t]
+    _block_mat(fl, fo, m, m, y, zero, wy, zero, tile)
+    _block_rows_dot(y, zero, wy, zero, m, out, tile)
 
 
 @njit(cache=True, inline="always")
@@ -359,7 +406,7 @@ def _run_tile(ints, fl, mem, counts, x, inputs, steps, rows, data, states, statu
     limit, cor, inertia, delta = np.empty(tile), np.empty(tile), np.empty(tile), \
         np.empty(tile)
     charge, z_sum, x_sum, s = np.empty(tile), np.empty(tile), np.empty(tile), \
-        np.empty((1, tile))
+        np.empty((m, tile))
     iters = np.zeros(tile, dtype=np.int64)
     live = np.ones(tile, dtype=np.int64)             # 0 once the arm's step failed
     active = np.zeros(tile, dtype=np.bool_)
