@@ -24,11 +24,12 @@ from .kernels import _at, _midpoint_flows
 #: Recorded rows (and inputs) staged per arm before they are copied to the arms' results
 #: (from the arms' inputs), each arm's rows in one contiguous run: one row per arm and step
 #: written straight into ``data`` (arms far apart in memory) missed the cache on every row
-#: and cost more than the step; 64 rows of a 64-arm tile are 360 kB at n = 8.
+#: and cost more than the step; 64 rows of a 128-arm tile are 720 kB at n = 8.
 STAGE_ROWS = 64
-#: Arms stepped together: the tile's blocks (about 60 kB at n = 8) stay in the L2 cache,
-#: and 64 arms fill the SIMD lanes many times over.
-ARM_TILE = 64
+#: Arms stepped together: the tile's blocks (about 150 kB at n = 8) stay in the L2 cache,
+#: and every loop over the arms is long enough that its setup is a small part of it
+#: (measured at n = 8, 1,000 arms: 128 arms 9 % faster per step than 64, 32 slower).
+ARM_TILE = 128
 
 
 def block_eligible(flags: tuple) -> bool:
