@@ -6,9 +6,12 @@ tabulated step map, so :func:`run_block` steps a tile of them together: the stat
 ``y^T W y`` a matrix-matrix product whose inner loop runs across the arms.  Every arm's
 sums run in the order of the single-arm kernel (sim/kernels.py, which sums in index order
 without fused multiply-adds), so every arm's numbers are those of its own run, bit for bit.
-The recorded columns and the O(n) flows of an arm use the single-arm code on its column.
-Programs with set-valued friction or the banded map take ``kernels.run_batch``.  Layout
-and measurements: docs/model.md, "Compiled core".
+The tile's state, forces, energy flows and counters stay in blocks for the whole run; the
+stored energy, the recorded row and the exponential flows are computed across the arms in
+the single-arm kernel's order of operations (the prescribed drive's hub torque and the
+midpoint flows call the single-arm code per arm).  Programs with set-valued friction or
+the banded map take ``kernels.run_batch``.  Layout and measurements: docs/model.md,
+"Compiled core".
 """
 
 from __future__ import annotations
