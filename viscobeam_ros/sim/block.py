@@ -56,6 +56,13 @@ def _block_mat(fl, ao, rows, cols, src, so, out, oo, tile):
 
 
 @njit(cache=True, inline="always")
+def _eight(fl, r):
+    """``fl[r:r + 8]`` as eight numbers (a pass's coefficients)."""
+    return (fl[_at(r)], fl[_at(r + 1)], fl[_at(r + 2)], fl[_at(r + 3)], fl[_at(r + 4)],
+            fl[_at(r + 5)], fl[_at(r + 6)], fl[_at(r + 7)])
+
+
+@njit(cache=True, inline="always")
 def _block_rows(fl, r0, cols, src, so, out, o0, o1, tile):
     """Rows ``o0`` and ``o1 = o0 + 1`` of :func:`_block_mat` (coefficients from
     ``fl[r0:]``)."""
@@ -65,14 +72,8 @@ def _block_rows(fl, r0, cols, src, so, out, o0, o1, tile):
         out[o1, t] = 0.0
     j = 0
     while j + 8 <= cols:
-        a0, a1, a2, a3 = fl[_at(r0 + j)], fl[_at(r0 + j + 1)], fl[_at(r0 + j + 2)], \
-            fl[_at(r0 + j + 3)]
-        a4, a5, a6, a7 = fl[_at(r0 + j + 4)], fl[_at(r0 + j + 5)], fl[_at(r0 + j + 6)], \
-            fl[_at(r0 + j + 7)]
-        b0, b1, b2, b3 = fl[_at(r1 + j)], fl[_at(r1 + j + 1)], fl[_at(r1 + j + 2)], \
-            fl[_at(r1 + j + 3)]
-        b4, b5, b6, b7 = fl[_at(r1 + j + 4)], fl[_at(r1 + j + 5)], fl[_at(r1 + j + 6)], \
-            fl[_at(r1 + j + 7)]
+        a0, a1, a2, a3, a4, a5, a6, a7 = _eight(fl, r0 + j)
+        b0, b1, b2, b3, b4, b5, b6, b7 = _eight(fl, r1 + j)
         c = so + j
         for t in range(tile):
             y0, y1, y2, y3 = src[_at(c), t], src[_at(c + 1), t], src[_at(c + 2), t], \
@@ -101,10 +102,7 @@ def _block_row(fl, r0, cols, src, so, out, o0, tile):
         out[o0, t] = 0.0
     j = 0
     while j + 8 <= cols:
-        a0, a1, a2, a3 = fl[_at(r0 + j)], fl[_at(r0 + j + 1)], fl[_at(r0 + j + 2)], \
-            fl[_at(r0 + j + 3)]
-        a4, a5, a6, a7 = fl[_at(r0 + j + 4)], fl[_at(r0 + j + 5)], fl[_at(r0 + j + 6)], \
-            fl[_at(r0 + j + 7)]
+        a0, a1, a2, a3, a4, a5, a6, a7 = _eight(fl, r0 + j)
         c = so + j
         for t in range(tile):
             out[o0, t] = out[o0, t] + a0 * src[_at(c), t] + a1 * src[_at(c + 1), t] \
