@@ -42,13 +42,15 @@ def block_eligible(flags: tuple) -> bool:
     return friction is None and tabulated is not None
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _block_mat(fl, ao, rows, cols, src, so, out, oo, tile):
     """``out[oo + i, t] = sum_j a[i, j] src[so + j, t]`` (``a`` at ``fl[ao]``, C order), each
     sum in index order like ``kernels._mat_vec``.  Two rows and up to eight terms per pass
     over the tile, the terms added one after the other to the partial sums: a pass is a
     loop over the arms whose setup costs about as much as a few of its products, so the
-    fewer passes the better."""
+    fewer passes the better.  A called function, not inlined like the smaller helpers: its
+    four inlined copies (and two of :func:`_block_evaluate`) took the block's first compile
+    from 8 to 17 s, and one call per product over a tile costs nothing measurable."""
     for i in range(0, rows - 1, 2):
         _block_rows(fl, ao + i * cols, cols, src, so, out, _at(oo + i), _at(oo + i + 1), tile)
     if rows % 2:
@@ -206,7 +208,7 @@ def _block_energy(ints, fl, zb, stored, scratch, parts, tile):
         stored[t] = total
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _block_evaluate(ints, fl, zb, z0, force, big, tile):
     """``Z`` of the tabulated map for every arm (``kernels._evaluate`` and ``_derive``)."""
     nx, nf, n = ints[k.I_NX], ints[k.I_NF], ints[k.I_N]
