@@ -18,6 +18,7 @@ from ..model.parameters import ArmParameters
 from ..model.system import ArmSystem
 from .actuators import SUPPLY_VOLTAGE_LIMIT, ActuatorModel
 from .integrators import DEFAULT_ENGINE, IntegrationError, failure_message, make_stepper
+from .memory import populated_empty
 from .sensors import MEASURED_COLUMNS, SensorModel
 from .signals import InputSignal, sample_inputs
 
@@ -660,9 +661,13 @@ def _run_group(arms: list[tuple[int, Simulator, RunInputs]], duration: float,
     mem = np.stack([p.mem for p in programs])
     counts = np.stack([p.counts for p in programs])
     x = np.stack([sim.x for sim in sims])
-    inputs = np.stack([run_inputs.inputs(0, n_steps + 1) for _, _, run_inputs in arms])
-    data = np.empty((count, n_steps + 1, width))
-    states = np.empty((count, n_steps + 1 if keep_states else 0, nx))
+    held = arms[0][2].inputs(0, n_steps + 1)
+    inputs = populated_empty((count, *held.shape))
+    inputs[0] = held
+    for b, (_, _, run_inputs) in enumerate(arms[1:], 1):
+        inputs[b] = run_inputs.inputs(0, n_steps + 1)
+    data = populated_empty((count, n_steps + 1, width))
+    states = populated_empty((count, n_steps + 1 if keep_states else 0, nx))
     status = np.zeros(count, dtype=np.int64)
     taken = np.zeros(count, dtype=np.int64)
     flags = programs[0].flags
