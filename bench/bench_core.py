@@ -250,13 +250,18 @@ def measure_rtf(configs: list[tuple[str, int, str]], seconds: float,
         signal = _signal(drive)
         inputs = [np.asarray(signal(k * RTF_DT), dtype=float) for k in range(steps)]
         runs.append((system, inputs, RtfResult(drive, n, solver, steps, [], [], [])))
+
+    def build(system, res):
+        if res.solver == "auto":      # the product default: make_stepper's choice
+            return make_stepper(system, RTF_DT)
+        return ImplicitMidpoint(system, RTF_DT, solver=res.solver)
+
+    for system, inputs, res in runs:  # untimed: loads each compiled step from numba's cache
+        stepper = build(system, res)
+        stepper.advance(system.rest_state(), inputs[0])
     for rep in range(repeats):
         for system, inputs, res in runs:
-            if res.solver == "auto":      # the product default: make_stepper's choice
-                elapsed, stepper = common.timed(lambda: make_stepper(system, RTF_DT))
-            else:
-                elapsed, stepper = common.timed(
-                    lambda: ImplicitMidpoint(system, RTF_DT, solver=res.solver))
+            elapsed, stepper = common.timed(lambda: build(system, res))
             res.setup.append(elapsed)
             res.chosen = f"{stepper.name}, {stepper.solver}"
             x0 = system.rest_state()
