@@ -35,6 +35,7 @@ from recordings import NS, TS, assert_readable, metadata, small_disk, storage_fi
 from viscobeam_ros.io import bags
 from viscobeam_ros.io.bag_recovery import recover
 from viscobeam_ros.ros import recorder_node
+from viscobeam_ros.ros.dds_memory import DYNAMIC_HISTORY, PROFILES_ENV
 from viscobeam_ros.ros.recorder_node import RecorderNode
 
 TIMEOUT = 20.0
@@ -186,6 +187,9 @@ def test_bag_holds_exactly_the_published_messages(tmp_path, talker):
     finally:
         rec.stop()
     assert "closed" in rec.log
+    # the executable's default, merged into the loopback profile of conftest.py
+    profile = os.environ[PROFILES_ENV]
+    assert f"{DYNAMIC_HISTORY} (freed once taken, merged into {profile})" in rec.log
 
     expected = {"/joint_states": [0.001 * k for k in range(n)],
                 "/tip_deflection": [1e-4 * k for k in range(n)],
@@ -342,8 +346,10 @@ def test_sigkill_loses_at_most_max_loss_and_leaves_a_readable_split_bag(tmp_path
 
 def test_split_by_duration_at_the_minimum_drops_nothing_and_honours_sigint(tmp_path, talker):
     bag = tmp_path / "split"
+    # also: rmw_fastrtps's own reader histories (the option that keeps them)
     rec = Recorder(tmp_path, "-o", str(bag), "--max-bag-duration",
-                   str(bags.MIN_SPLIT_DURATION), "--type", "seq=std_msgs/msg/Float64")
+                   str(bags.MIN_SPLIT_DURATION), "--type", "seq=std_msgs/msg/Float64",
+                   "--dds-history", "preallocated")
     source = Sequence(talker)
     try:
         talker.wait_matched([source.pub])
@@ -353,6 +359,7 @@ def test_split_by_duration_at_the_minimum_drops_nothing_and_honours_sigint(tmp_p
     finally:
         source.stop()
         rec.stop()
+    assert DYNAMIC_HISTORY not in rec.log
     info = metadata(bag)
     files = info["relative_file_paths"]
     assert len(files) >= 2 and files == [f"split_{k}.mcap" for k in range(len(files))]
@@ -417,6 +424,7 @@ def test_a_full_disk_stops_with_exit_1_and_a_readable_truthful_bag(tmp_path, tal
     (["--flush-interval", "0"], "argument --flush-interval: flush_interval = 0.0 is out of "
                                 "range"),
     (["--flush-interval", "1e400"], "argument --flush-interval: flush_interval = inf"),
+    (["--dds-history", "static"], "argument --dds-history: invalid choice: 'static'"),
 ])
 def test_bad_options_exit_2_with_one_line_naming_the_option(tmp_path, capsys, args, words):
     """Checked before rclpy starts (in this process: the parser is all that runs)."""

@@ -29,6 +29,7 @@ from ..io import topics
 from ..io.config import config_folders
 from . import composition
 from .composition import RECORDER_NODE, SIMULATOR_NODE
+from .dds_memory import PROFILES_ENV
 
 #: Longest wait for the processes to appear on the graph, s.
 STARTUP_TIMEOUT = 60.0
@@ -41,9 +42,8 @@ CONTROLLER_NODE = composition.controller_node(CONTROLLER)
 RECORDED_AT_START = tuple(f"/{name}" for name in topics.RECORDED)
 #: Lines of a failed process's log shown in an error.
 LOG_TAIL = 8
-#: Environment variable naming the Fast DDS XML profiles file (the only name Fast DDS 2.x,
-#: i.e. ROS 2 Jazzy, reads).
-PROFILES_VARIABLE = "FASTRTPS_DEFAULT_PROFILES_FILE"
+#: Environment variable naming the Fast DDS XML profiles file.
+PROFILES_VARIABLE = PROFILES_ENV
 #: The shipped Fast DDS profile that binds the demo's receiving sockets to 127.0.0.1.
 LOOPBACK_PROFILE = "fastdds_loopback.xml"
 

@@ -33,7 +33,7 @@ def main(args: Sequence[str] | None = None) -> int:
     ``args`` is the whole command line (default ``sys.argv``)."""
     hold_stop_signals()
     from .recorder_node import main as recorder_main  # slow: rclpy, rosbags, mcap
-    return recorder_main(args, on_start=release_stop_signals)
+    return recorder_main(args, on_start=release_stop_signals, own_process=True)
 
 
 if __name__ == "__main__":

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import ctypes
 import ctypes.util
+import os
 import sys
 import threading
 import time
@@ -35,6 +36,7 @@ from ..io import bags, topics
 from ..model.parameters import ParameterError, ParameterSpec
 from . import parameters as rp
 from .composition import RECORDER_NODE
+from .dds_memory import ProfileChoice, dynamic_history_environment
 from .diagnostics import ERROR, OK, QOS_OVERRIDE_PREFIX, QOS_OVERRIDES, WARN, Diagnostics
 from .messages import message_class
 from .process import (EXIT_BAD_PARAMETER, EXIT_FAILURE, EXIT_OK, StartupError, guarded,
@@ -56,6 +58,8 @@ KEEP_ALL = 0
 DEFAULT_QOS_DEPTH = KEEP_ALL
 #: Largest accepted ``qos_depth`` (1000 s of a 1 kHz topic; DDS allocates the history).
 MAX_QOS_DEPTH = 1_000_000
+#: Choices of ``--dds-history`` (the first is the default): docs/recording.md, "Memory".
+DDS_HISTORIES = ("dynamic", "preallocated")
 #: Pause of main()'s loop after a take with receive-time stamps, s: a 1 kHz topic then
 #: gathers ~10 messages per wake-up of the executor (far below ``qos_depth``).
 BATCH_PERIOD = 0.01
@@ -744,6 +748,11 @@ def _parser() -> argparse.ArgumentParser:
                         help=f"commit period of the bag, the most a kill loses (default "
                              f"{bags.DEFAULT_FLUSH_INTERVAL:g}, {bags.MIN_FLUSH_INTERVAL:g} to "
                              f"{bags.MAX_FLUSH_INTERVAL:g})")
+    parser.add_argument("--dds-history", choices=DDS_HISTORIES, default=DDS_HISTORIES[0],
+                        help="memory of the subscriptions' DDS histories: 'dynamic' (the "
+                             "default) frees a message's memory once it is taken, so a burst "
+                             "leaves no high-water mark; 'preallocated' keeps rmw_fastrtps's "
+                             "(Fast DDS only; docs/recording.md, Memory)")
     return parser
 
 
@@ -767,7 +776,7 @@ def _overrides(args: argparse.Namespace) -> list[Parameter]:
 
 @guarded(NODE_NAME)
 def main(args: Sequence[str] | None = None,
-         on_start: Callable[[], None] | None = None) -> int:
+         on_start: Callable[[], None] | None = None, own_process: bool = False) -> int:
     """Run the recorder (``ros2 run viscobeam_ros recorder``); returns the exit status.
 
     0 after SIGINT/SIGTERM (bag complete), :data:`EXIT_BAD_PARAMETER` after one line on stderr
@@ -783,6 +792,10 @@ def main(args: Sequence[str] | None = None,
     on_start : callable, optional
         Called once the stop signals are handled, before the node is built (the console
         script's :func:`~viscobeam_ros.ros.recorder_main.main` releases the signals it held).
+    own_process : bool, optional
+        The process is the recorder's alone (the executable): ``--dds-history dynamic``
+        then sets the middleware's environment (:mod:`~viscobeam_ros.ros.dds_memory`) before
+        rclpy starts.  In a shared process the option has no effect.
     """
     argv = list(sys.argv if args is None else args)
     try:
@@ -793,10 +806,19 @@ def main(args: Sequence[str] | None = None,
     except SystemExit as exc:  # --help, or a bad option (the parser said which)
         return EXIT_OK if exc.code in (0, None) else EXIT_BAD_PARAMETER
 
+    profile = None
+    if own_process and options.dds_history == "dynamic":
+        profile = dynamic_history_environment()
+        os.environ.update(profile.updates)
+
     def build() -> RecorderNode:
         if on_start is not None:
             on_start()  # run_node's handlers are in place: a held signal stops us now
-        return RecorderNode(parameter_overrides=_overrides(options))
+        node = RecorderNode(parameter_overrides=_overrides(options))
+        if profile is not None:  # the participant exists: it has read the profile
+            _remove_profile(profile)
+            node.get_logger().info(profile.reason)
+        return node
 
     def spin_step(executor, node, stop):
         taken = node.message_count
@@ -806,8 +828,18 @@ def main(args: Sequence[str] | None = None,
         elif node.batch_period and node.message_count != taken:
             stop.wait(node.batch_period)  # let messages gather; the next take drains them
 
-    return run_node(argv, NODE_NAME, build, errors=(RecorderError, ValueError),
-                    spin_step=spin_step, finish=_close, catch_failures=True)
+    try:
+        return run_node(argv, NODE_NAME, build, errors=(RecorderError, ValueError),
+                        spin_step=spin_step, finish=_close, catch_failures=True)
+    finally:
+        if profile is not None:
+            _remove_profile(profile)
+
+
+def _remove_profile(profile: ProfileChoice) -> None:
+    """Remove the profile file :func:`dynamic_history_environment` wrote (if any)."""
+    if profile.path is not None:
+        profile.path.unlink(missing_ok=True)
 
 
 def _close(node: "RecorderNode") -> int:
