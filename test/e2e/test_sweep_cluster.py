@@ -87,14 +87,24 @@ def test_workers_of_another_version_are_refused(tmp_path, capsys, monkeypatch,
     assert err.count("\n") == 1 and not (tmp_path / "r.csv").exists()
 
 
+def _default_sigint() -> None:
+    """The child's SIGINT as a terminal's Ctrl-C finds it: default, not inherited ignored."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_ctrl_c_stops_a_cluster_sweep_and_keeps_its_rows(tmp_path):
+    """Ctrl-C: exit 130, the finished rows kept, ``--resume`` completes them.  The child
+    starts with SIGINT at its default: a test runner started in the background of a
+    non-interactive shell has it ignored, the child would inherit that, and Python then
+    installs no KeyboardInterrupt handler (the sweep would rightly ignore the signal)."""
     argv = ["sweep", "--torque-pulse", "0.5,1", "--duration", "0.2", "--batch", "1",
             "--vary", "beam.viscosity=0:100:30"]
     out = tmp_path / "r.csv"
     process = subprocess.Popen([str(BIN / "viscobeam"), *argv, "--workers", "1",
                                 "--output", str(out)], stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, text=True, cwd=tmp_path,
-                               env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                               env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                               preexec_fn=_default_sigint)
     journal = tmp_path / "r.csv.part"
     deadline = time.monotonic() + STARTUP_TIMEOUT
     try:
