@@ -41,7 +41,10 @@ import numpy as np
 
 from bench_node import _cpu_seconds, _environment
 from common import fmt, table
-from viscobeam_ros.ros.recorder_node import LOST_KEY
+from viscobeam_ros.ros.composition import (LOSSLESS_DEPTH, SIMULATOR_STREAMS,
+                                           lossless_publishers)
+from viscobeam_ros.io.bag_files import LOST_KEY
+from viscobeam_ros.io.bag_recovery import recorded_losses
 
 #: Goals of issue 10.
 TARGET_RSS_GROWTH = 5 * 2 ** 20      # B, over the run, each process
@@ -69,14 +72,11 @@ DEPTH = 1000
 #: The recorder's options beyond its output: none, its defaults (keep-all subscriptions).
 RECORDER_ARGS: tuple[str, ...] = ()
 #: History depth of the simulator's per-tick publishers here (its QoS override parameters;
-#: the default is 100, 0.1 s at 1 kHz), the setting docs/recording.md recommends for
-#: lossless recording: 5 s at 1 kHz, longer than Fast DDS's 3 s heartbeat period, so that a
-#: sample the flooded transport dropped is repaired before the writer overwrites it
-#: (measured: the default lost 108 joint_states in the bag of a quick run at load 3, 1000
-#: lost 28 in the full run at load 3.2; none at the subscriber of this process).
-SIM_DEPTH = 5000
-#: The simulator's recorded per-tick topics (their publishers get SIM_DEPTH).
-SIM_RECORDED = ("joint_states", "tip_deflection", "motor/current")
+#: the default is 100, 0.1 s at 1 kHz): what a composition that records gives them, the
+#: setting docs/recording.md recommends for lossless recording (measured before: the default
+#: lost 108 joint_states in the bag of a quick run at load 3, 1000 lost 28 in the full run at
+#: load 3.2; none at the subscriber of this process).
+SIM_DEPTH = LOSSLESS_DEPTH
 #: Longest wait for the graph to form (the recorder subscribed, the simulator publishing), s.
 STARTUP_TIMEOUT = 60.0
 NS = 1_000_000_000
@@ -235,8 +235,8 @@ def _soak(tmp: Path, env: dict, domain: int, duration: float, flood_at: float,
           quick: bool) -> str:
     bag = tmp / "bag"
     load = [os.getloadavg()[0]]
-    depth = [a for topic in SIM_RECORDED
-             for a in ("-p", f"qos_overrides./{topic}.publisher.depth:={SIM_DEPTH}")]
+    depth = [a for key, value in lossless_publishers(SIMULATOR_STREAMS, depth=SIM_DEPTH).items()
+             for a in ("-p", f"{key}:={value}")]
     sim = _spawn([sys.executable, "-m", "viscobeam_ros.ros.simulator_node", "--ros-args",
                   "-p", f"rate_hz:={RATE_HZ}", "-p", f"beam.segments:={SEGMENTS}", *depth],
                  tmp / "simulator.log", env)
@@ -347,13 +347,6 @@ def _bag_counts(bag: Path) -> tuple[dict[str, int], int, list[float]]:
             [float(v) for v in where[:10]])
 
 
-def _recorder_lost(bag: Path) -> str:
-    """What the recorder wrote into the bag's metadata as lost (``""``: nothing)."""
-    from ruamel.yaml import YAML
-    info = YAML(typ="safe").load((bag / "metadata.yaml").read_text())
-    return info["rosbag2_bagfile_information"].get("custom_data", {}).get(LOST_KEY, "")
-
-
 def _lost_total(lost: str) -> int:
     """The sum of a ``"/a 3, /b 1"`` count list."""
     return sum(int(item.split()[-1]) for item in lost.split(",") if item.strip())
@@ -368,7 +361,7 @@ def _report(soak: _Soak, rss: dict, cpu: dict, wall: float, flood: tuple[int, in
     figures = _stamp_figures(stamps)
     recovery = _recovery(stamps, recv, flood_wall) if flood_wall else {}
     counts, bag_missing, gaps_at = _bag_counts(bag)
-    lost = _recorder_lost(bag)
+    lost = recorded_losses(bag)
     diag = soak.diag[-1][1] if soak.diag else {}
     published = soak.sent + flooded
     bagged = counts.get("/motor/voltage", 0)

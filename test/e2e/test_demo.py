@@ -172,6 +172,7 @@ def test_demo_records_plots_and_summarises_a_manoeuvre(capsys, tmp_path, ros_dom
     # the recording: every simulator tick, by stamp (rates per wall-clock second are
     # timing figures: bench/bench_node.py and bench/bench_soak.py measure them)
     joint_count = summary["topics"]["/joint_states"]["messages"]
+    assert summary["lost"] == "", note  # the recorder counted nothing lost before the bag
     assert summary["gaps"] == 0, note
     assert table.t.size == joint_count
     np.testing.assert_array_equal(np.round(np.diff(table.t) / 1e-3), 1.0)

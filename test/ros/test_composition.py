@@ -254,6 +254,16 @@ def test_control_launch_records_the_controllers_reference(launch_api):
     ctl = next(a for a in actions if a.kwargs["executable"] == "pd_controller")
     assert {"publish_clock": True}.items() <= sim.kwargs["parameters"][-1].items()
     assert ctl.kwargs["parameters"][-1] == {"use_sim_time": True}
+    # lossless recording: the recorded publishers (namespaced) keep 5 s of 1 kHz ticks
+    assert sim.kwargs["parameters"][0] == {
+        f"qos_overrides./arm1/{topic}.publisher.depth": composition.LOSSLESS_DEPTH
+        for topic in ("joint_states", "tip_deflection", "motor/current")}
+    assert ctl.kwargs["parameters"][0] == {
+        "qos_overrides./arm1/motor/voltage.publisher.depth": composition.LOSSLESS_DEPTH}
+    _, unrecorded = launch(LAUNCH / "control.launch.py", controller="pd", namespace="arm1")
+    assert not any(key.startswith("qos_overrides") for action in unrecorded
+                   for item in action.kwargs["parameters"] if isinstance(item, dict)
+                   for key in item)
 
 
 def test_robot_state_publisher_gets_the_simulators_urdf(launch_api, tmp_path):
@@ -291,8 +301,10 @@ def test_demo_starts_the_control_launch_composition(tmp_path):
     assert [c.argv for c in children] == [s.command(sys.executable) for s in specs]
     assert [c.name for c in children] == ["recorder", "simulator", "lqg_controller"]
     sim = specs[1]
+    depth = [a for topic in ("joint_states", "tip_deflection", "motor/current")
+             for a in ("-p", f"qos_overrides./{topic}.publisher.depth:=5000")]
     assert sim.command()[3:] == ["simulator", "--ros-args", "-r", "__node:=viscobeam_simulator",
-                                 "--params-file", str(tmp_path / "params.yaml"),
+                                 *depth, "--params-file", str(tmp_path / "params.yaml"),
                                  "-p", "real_time_factor:=0.5", "-p", "publish_clock:=true"]
 
 

@@ -33,7 +33,7 @@ from std_msgs.msg import Float64
 
 from recordings import NS, TS, assert_readable, metadata, small_disk, storage_files, survey
 from viscobeam_ros.io import bags
-from viscobeam_ros.io.bag_recovery import recover
+from viscobeam_ros.io.bag_recovery import recorded_losses, recover
 from viscobeam_ros.ros import recorder_node
 from viscobeam_ros.ros.dds_memory import DYNAMIC_HISTORY, PROFILES_ENV
 from viscobeam_ros.ros.recorder_node import RecorderNode
@@ -640,6 +640,7 @@ def test_a_flood_on_one_topic_loses_nothing_of_it_nor_of_a_1khz_topic(tmp_path, 
                       for k in range(PACED_COUNT)]
     assert [m.data for _, _, m in rows["/flooded"]] == [float(k) for k in range(FLOOD_COUNT)]
     assert recorder_node.LOST_KEY not in metadata(bag)["custom_data"]
+    assert recorded_losses(bag) == ""
     assert "lost" not in rec.log
     assert rec.log.count("reliable, keep all)") == 2  # the default history: keep all
 
@@ -688,6 +689,7 @@ def test_messages_lost_before_the_recorder_are_counted_and_reported(tmp_path, ro
     assert summary.topic_counts == {"/x": 6}
     assert [m.data for _, _, m in read_rosbags(bag)["/x"]] == [0.0, *map(float, range(196, 201))]
     assert metadata(bag)["custom_data"][recorder_node.LOST_KEY] == "/x 195"
+    assert recorded_losses(bag) == "/x 195"  # what the demo and the soak report
     lost = [s for s in statuses if dict((v.key, v.value) for v in s.values).get("lost")
             == "195"]
     assert lost and all(s.level == DiagnosticStatus.WARN and "195 messages lost" in s.message

@@ -19,6 +19,7 @@ import numpy as np
 
 from ..control.closed_loop import manoeuvre_metrics
 from ..io import topics
+from ..io.bag_recovery import recorded_losses
 from ..io.config import find_config, load_config, model_params_yaml
 from ..io.files import write_text_atomic
 from ..io.runs import read_run
@@ -242,7 +243,7 @@ def _report(args, outdir: Path, bag: Path, config: Path, domain: int) -> int:
     """Read the bag, measure, plot, print the summary and write ``summary.json``."""
     try:
         run = read_run(bag)
-        m = demo_metrics(run, args.target)
+        m = demo_metrics(run, args.target) | {"lost": recorded_losses(bag)}
     except (RunLogError, ValueError) as exc:
         raise CliError(f"demo failed: {exc} (bag {bag}, logs in {outdir / 'logs'})",
                        status=EXIT_FAILURE) from None
@@ -305,6 +306,8 @@ def _summary_rows(args, m: dict, run: RunTable, bag: Path, config: Path,
                                f"{m['residual_from']:.3g} s after the step"),
         ("peak voltage", f"{m['voltage_peak']:.4g} V"),
         ("achieved rate", ", ".join(rates) + f"; {m['gaps']} gaps in the joint_states stamps"),
+        ("lost", f"{m['lost'] or 'none'} (messages the recorder counted lost before the "
+                 f"bag)"),
         ("bag", f"{bag} ({sum(n for _, n in run.topics.values())} messages in {files} "
                 f"file{'s' if files != 1 else ''}: "
                 + ", ".join(f"{name} {n}" for name, (_, n) in run.topics.items()) + ")"),

@@ -43,6 +43,9 @@ STORAGES = {"mcap": ".mcap", "sqlite3": ".db3"}
 METADATA_NAME = "metadata.yaml"
 #: Top-level key of ``metadata.yaml``.
 METADATA_KEY = "rosbag2_bagfile_information"
+#: Key of the ``custom_data`` entry in which the recorder counts the messages lost before
+#: the bag (``"/joint_states 28, ..."``; docs/recording.md, "Lost messages").
+LOST_KEY = "lost_messages"
 #: Serialization format of every topic (the CDR bytes as received).
 SERIALIZATION_FORMAT = "cdr"
 #: MCAP profile, schema encoding and message encoding of ROS 2 (MCAP's ``ros2`` profile).

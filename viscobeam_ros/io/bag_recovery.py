@@ -26,10 +26,10 @@ from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 
 from ..model.parameters import ParameterError
-from .bag_files import (MCAP_MAGIC, MCAP_PROVISIONAL_END, MCAP_RECORD_PREFIX, METADATA_KEY,
-                        METADATA_NAME, SQLITE_JOURNAL_MODE, STORAGES, BagFileInfo, McapFile,
-                        MessageSpan, Sqlite3File, TopicInfo, bag_metadata, fsync_path,
-                        metadata_text, temporary_metadata, write_metadata)
+from .bag_files import (LOST_KEY, MCAP_MAGIC, MCAP_PROVISIONAL_END, MCAP_RECORD_PREFIX,
+                        METADATA_KEY, METADATA_NAME, SQLITE_JOURNAL_MODE, STORAGES, BagFileInfo,
+                        McapFile, MessageSpan, Sqlite3File, TopicInfo, bag_metadata,
+                        fsync_path, metadata_text, temporary_metadata, write_metadata)
 from .bags import RESERVE_NAME
 from .config import read_yaml_text
 from .files import MAX_METADATA_BYTES, read_input_text
@@ -525,6 +525,14 @@ def _old_metadata(directory: Path) -> tuple[dict, str]:
     except (OSError, UnicodeDecodeError, ParameterError, TypeError, KeyError,
             ValueError) as exc:
         return {}, f"old {METADATA_NAME} unreadable ({type(exc).__name__}): rebuilt"
+
+
+def recorded_losses(directory: str | Path) -> str:
+    """What the recorder wrote into bag ``directory``'s metadata as lost before the bag
+    (``custom_data`` :data:`~viscobeam_ros.io.bag_files.LOST_KEY`, ``"/a 3, /b 1"``);
+    ``""``: nothing lost, or no readable ``metadata.yaml``."""
+    custom = _old_metadata(Path(directory))[0].get("custom_data")
+    return str(custom.get(LOST_KEY, "")) if isinstance(custom, dict) else ""
 
 
 def recover(path: str | Path, keep_damaged: bool = True) -> RecoveryReport:

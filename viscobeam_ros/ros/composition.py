@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import importlib
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Mapping, Sequence
 
 from ..io import topics
@@ -28,6 +28,15 @@ RECORDER_NODE = "recorder"
 CONTROLLERS = ("pd", "lqg")
 #: The simulator's default tick rate, Hz (its ``rate_hz``; declared from here).
 SIMULATOR_RATE_HZ = 1000
+#: The recorded topics of the simulator (per tick) and of a controller (per sample): reliable
+#: keep-last publishers, default depths 100 and 10.
+SIMULATOR_STREAMS = (topics.JOINT_STATES, topics.TIP, topics.CURRENT)
+CONTROLLER_STREAMS = (topics.VOLTAGE,)
+#: Their history depth in a composition that records: 5 s at 1 kHz, longer than Fast DDS's
+#: 3 s heartbeat period, so that a sample the recorder's loaded transport dropped is
+#: repaired before the writer overwrites it (docs/recording.md, "Lost messages and lossless
+#: recording").
+LOSSLESS_DEPTH = 5000
 
 
 @dataclass(frozen=True)
@@ -256,6 +265,14 @@ def robot_state_publisher_node(namespace: str, config: str, params_file: str) ->
                     package="robot_state_publisher")
 
 
+def lossless_publishers(streams: Sequence[str] = SIMULATOR_STREAMS, namespace: str = "",
+                        depth: int = LOSSLESS_DEPTH) -> dict[str, int]:
+    """The ``qos_overrides`` parameters giving a node's publishers of ``streams`` (relative
+    topic names, in ``namespace``) history ``depth``, for a lossless recording."""
+    prefix = f"/{namespace.strip('/')}" if namespace.strip("/") else ""
+    return {f"qos_overrides.{prefix}/{topic}.publisher.depth": depth for topic in streams}
+
+
 def control_system(controller: str = "lqg", namespace: str = "", config: str = "",
                    params_file: str = "", real_time_factor: Any = 1.0,
                    use_sim_time: Any = True, record: Any = False, bag: str = "",
@@ -268,7 +285,10 @@ def control_system(controller: str = "lqg", namespace: str = "", config: str = "
     ``lockstep`` both run in lock-step (the simulator's ``lockstep_period`` is its default
     rate over the controllers' default rate: 10).  The recorder records
     :data:`~viscobeam_ros.io.topics.RECORDED` and the controller's reference, each
-    subscribed at once with its type, plus ``recorder_topics``.
+    subscribed at once with its type, plus ``recorder_topics``; with it, the recorded
+    publishers of simulator and controller keep :data:`LOSSLESS_DEPTH` samples
+    (:func:`lossless_publishers`, before the plant's sources: a params file's
+    ``qos_overrides`` still win).
 
     Raises
     ------
@@ -283,6 +303,7 @@ def control_system(controller: str = "lqg", namespace: str = "", config: str = "
     if locked and not sim_time:
         raise ValueError("launch argument lockstep: true needs use_sim_time:=true (a "
                          "lock-step run is on the simulator's /clock)")
+    record = _flag(record, "record")
     nodes = simulation(namespace, config, params_file, real_time_factor, sim_time, managed,
                        robot_state_publisher, lockstep_ticks() if locked else None)
     name = controller_node(controller)
@@ -290,7 +311,10 @@ def control_system(controller: str = "lqg", namespace: str = "", config: str = "
                    _plant(config, params_file) + ({"use_sim_time": sim_time}
                                                   | ({"lockstep": True} if locked else {}),))
     nodes.append(ctl)
-    if _flag(record, "record"):
+    if record:
+        for k, streams in ((0, SIMULATOR_STREAMS), (-1, CONTROLLER_STREAMS)):
+            nodes[k] = replace(nodes[k], parameters=(lossless_publishers(streams, namespace),)
+                               + nodes[k].parameters)
         nodes.insert(0, recorder_node(namespace, bag, ctl, recorder_topics))
     return nodes
 

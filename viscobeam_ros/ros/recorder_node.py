@@ -33,6 +33,7 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 from rosbags.typesys import Stores, get_typestore
 
 from ..io import bags, topics
+from ..io.bag_files import LOST_KEY
 from ..model.parameters import ParameterError, ParameterSpec
 from . import parameters as rp
 from .composition import RECORDER_NODE
@@ -70,8 +71,6 @@ DRAIN_LIMIT = 1000
 DRAIN_ROUND = 100
 #: Poll period of main()'s spin loop: the latency of a signal, s.
 SPIN_POLL = 0.05
-#: Key of the bag's ``custom_data`` entry counting the messages lost before the bag.
-LOST_KEY = "lost_messages"
 #: Run-time rule of every recorder parameter (in the descriptors).
 READ_ONLY_TEXT = "read-only (set at start)"
 _NS = 1_000_000_000
