@@ -150,16 +150,17 @@ def _stamp(msg, ns: int):
 class Probe(Node):
     """Publishes stamped measurements and a reference; records the controller's voltages."""
 
-    def __init__(self, kind: str, **kwargs) -> None:
+    def __init__(self, kind: str, listen: bool = True, **kwargs) -> None:
         super().__init__("controller_probe", **kwargs)
         self.joint = self.create_publisher(JointState, "joint_states", 100)
         self.tip = self.create_publisher(PointStamped, "tip/position", 100)
         self.reference = self.create_publisher(Float64, f"{kind}_controller/reference", 10)
         self.voltages: list[tuple[float, float]] = []
         self.stamp_ns = 0
-        self.create_subscription(Float64, "motor/voltage",
-                                 lambda m: self.voltages.append((time.monotonic(), m.data)),
-                                 10)
+        if listen:
+            self.create_subscription(Float64, "motor/voltage",
+                                     lambda m: self.voltages.append((time.monotonic(),
+                                                                     m.data)), 10)
 
     def measure(self, theta: float, tip: float = 0.0, joint_ns: int | None = None,
                 tip_ns: int | None = None) -> None:
@@ -215,6 +216,66 @@ def test_controller_never_pairs_different_stamps(ros_context):
     finally:
         executor.shutdown()
         probe.destroy_node()
+        node.destroy_node()
+
+
+class CommandListener(Node):
+    """A reader of motor/voltage that joins when created: the values it received."""
+
+    def __init__(self, name: str, **kwargs) -> None:
+        super().__init__(name, **kwargs)
+        self.values: list[float] = []
+        self.create_subscription(Float64, "motor/voltage",
+                                 lambda m: self.values.append(m.data), 10)
+
+
+def test_lockstep_command_that_reached_nobody_is_written_again_once(ros_context):
+    """Lock-step: a command written before any reader of motor/voltage matched is written
+    again when the first one matches (the simulator's subscription seen late by the
+    controller's writer), and only then: each reader gets every command once."""
+    node = ControllerNode("pd", context=ros_context, parameter_overrides=[
+        Parameter("lockstep", value=True), Parameter("reference", value=0.5)])
+    probe = Probe("pd", listen=False, context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    executor.add_node(probe)
+    period_ns = 10_000_000  # the default 100 Hz
+    listeners = []
+
+    def answer(k: int, theta: float) -> float:
+        probe.measure(theta, 0.0, joint_ns=k * period_ns, tip_ns=k * period_ns)
+        _spin_until(executor, lambda: node.samples == k, START_TIMEOUT, f"sample {k}")
+        return node._command
+
+    def join(name: str) -> CommandListener:
+        listener = CommandListener(name, context=ros_context)
+        executor.add_node(listener)
+        listeners.append(listener)
+        _spin_until(executor, lambda: node._pub.get_subscription_count() == len(listeners),
+                    START_TIMEOUT, f"{name} matched")
+        return listener
+
+    try:
+        _spin_until(executor, lambda: probe.joint.get_subscription_count() > 0
+                    and probe.tip.get_subscription_count() > 0, START_TIMEOUT, "discovery")
+        first = answer(1, 0.0)  # nobody listens yet: the command reaches no reader
+        assert node.late_matches == 0
+        early = join("early_listener")
+        _spin_until(executor, lambda: early.values, START_TIMEOUT, "the command again")
+        assert node.late_matches == 1
+        second = answer(2, 0.1)
+        _spin_until(executor, lambda: len(early.values) == 2, START_TIMEOUT, "sample 2")
+        assert early.values == [first, second] and first != second
+        late = join("late_listener")  # the last command reached a reader: not written again
+        third = answer(3, 0.2)
+        _spin_until(executor, lambda: len(early.values) == 3 and late.values, START_TIMEOUT,
+                    "sample 3")
+        assert early.values == [first, second, third] and late.values == [third]
+        assert node.late_matches == 1
+    finally:
+        executor.shutdown()
+        for other in (*listeners, probe):
+            other.destroy_node()
         node.destroy_node()
 
 

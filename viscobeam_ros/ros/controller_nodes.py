@@ -17,6 +17,7 @@ from typing import Any, Sequence
 from geometry_msgs.msg import PointStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -127,6 +128,10 @@ class ControllerNode(Node):
     repeated_samples : int
         Lock-step: sets of a stamp already answered (the simulator re-sent them while it
         waited), answered with the same command again.
+    late_matches : int
+        Lock-step: answers published while no reader was matched on the command topic yet,
+        published again when the first one matched (so a simulator whose subscription the
+        controller's writer matched late still gets its command, and only once).
     sync : ExactTimeSync
         The pairing; ``sync.dropped`` counts incomplete sets.
     """
@@ -153,7 +158,9 @@ class ControllerNode(Node):
         self._reference: float | None = self._declare_reference()
         self._need_reset = True
         self.samples = self.stale_samples = self.missed_periods = self.old_measurements = 0
-        self.skipped_samples = self.repeated_samples = 0
+        self.skipped_samples = self.repeated_samples = self.late_matches = 0
+        #: Lock-step: the last command, while it reached no reader (see ``late_matches``).
+        self._unheard: float | None = None
         self._last_sample_ns: int | None = None
         self._used_stamp: int | None = None  # stamp of the last set given to the controller
         self._command = 0.0
@@ -242,8 +249,11 @@ class ControllerNode(Node):
         sensor_qos = QoSProfile(depth=SENSOR_DEPTH, reliability=(
             ReliabilityPolicy.RELIABLE if self.lockstep else ReliabilityPolicy.BEST_EFFORT))
         qos = QoSProfile(depth=QUEUE_DEPTH)
+        events = PublisherEventCallbacks(matched=self._on_command_matched) \
+            if self.lockstep else None
         self._pub = self.create_publisher(Float64, topics.VOLTAGE, qos,
-                                          qos_overriding_options=QOS_OVERRIDES)
+                                          qos_overriding_options=QOS_OVERRIDES,
+                                          event_callbacks=events)
         subscriptions = [(JointState, topics.JOINT_STATES, self._on_joint_states, sensor_qos),
                          (PointStamped, topics.TIP_POSITION, self._on_tip, sensor_qos),
                          (Float64, topics.REFERENCE, self._on_reference, qos),
@@ -272,7 +282,8 @@ class ControllerNode(Node):
             "samples": self.samples, "stale_samples": self.stale_samples,
             "missed_periods": self.missed_periods, "old_measurements": self.old_measurements,
             "skipped_samples": self.skipped_samples, "incomplete_sets": self.sync.dropped,
-            "repeated_samples": self.repeated_samples, "lockstep": str(self.lockstep).lower(),
+            "repeated_samples": self.repeated_samples,
+            "late_matches": self.late_matches, "lockstep": str(self.lockstep).lower(),
             "reference_rad": "" if self._reference is None else f"{self._reference:.9g}",
             "rate_hz": f"{self.controller.design.rate_hz:g}",
             "voltage_limit_v": f"{self.controller.voltage_limit:g}"})
@@ -326,13 +337,32 @@ class ControllerNode(Node):
         if last is not None and stamp_ns <= last:
             if stamp_ns == last:  # re-sent while the simulator waited: the same answer
                 self.repeated_samples += 1
-                self._pub.publish(Float64(data=self._command))
+                self._send(self._command)
             else:
                 self.old_measurements += 1
             return
         if last is not None:
             self.skipped_samples += max((stamp_ns - last) // self._period_ns - 1, 0)
         self._control(stamp_ns, stamp_ns, measurement)
+
+    def _send(self, volts: float) -> None:
+        """Publish the command ``volts``.  In lock-step, a command that reached no reader
+        (none matched when it was written: the count is read after the write, so a reader
+        matched in between is counted) is kept for :meth:`_on_command_matched`."""
+        self._pub.publish(Float64(data=volts))
+        if self.lockstep:
+            self._unheard = volts if self._pub.get_subscription_count() == 0 else None
+
+    def _on_command_matched(self, info) -> None:
+        """Lock-step: the command publisher's matched readers changed.  Discovery is not
+        symmetric: the simulator may see this writer (and send no more measurements, since
+        the path looks complete) before the writer sees its subscription, and a command
+        written then reached nobody.  Once a reader is matched it is written again, so the
+        simulator gets it, and no reader gets it twice (docs/simulator.md, "Lock-step")."""
+        if self._unheard is not None and info.current_count > 0:
+            volts, self._unheard = self._unheard, None
+            self.late_matches += 1
+            self._pub.publish(Float64(data=volts))
 
     def _control(self, t_ns: int, stamp_ns: int, measurement: Measurement) -> bool:
         """Run the controller at ``t_ns`` on ``measurement`` (stamped ``stamp_ns``) and
@@ -350,7 +380,7 @@ class ControllerNode(Node):
             return False
         self._used_stamp = stamp_ns
         self._command = voltage
-        self._pub.publish(Float64(data=voltage))
+        self._send(voltage)
         self._reference = self.controller.reference  # moves along a trajectory
         self.samples += 1
         return True
@@ -464,14 +494,15 @@ class ControllerNode(Node):
             f"measurements), {self.missed_periods} missed periods, {self.old_measurements} "
             f"with a measurement stamp older than the sample time, {self.skipped_samples} "
             f"skipped (no new complete set), {self.sync.dropped} incomplete sets dropped, "
-            f"{self.repeated_samples} repeated")
+            f"{self.repeated_samples} repeated, {self.late_matches} sent again after a late "
+            f"match")
         super().destroy_node()
 
     def _zero(self, reason: str | None) -> None:
         """Publish 0 V; warn (throttled) with ``reason`` unless it is ``None``."""
         self.stale_samples += 1
         self._need_reset = True
-        self._pub.publish(Float64(data=0.0))
+        self._send(0.0)
         if reason is not None:
             self.get_logger().warn(f"{reason}: publishing 0 V",
                                    throttle_duration_sec=WARN_THROTTLE)
