@@ -158,9 +158,13 @@ class Probe(Node):
         self.voltages: list[tuple[float, float]] = []
         self.stamp_ns = 0
         if listen:
-            self.create_subscription(Float64, "motor/voltage",
-                                     lambda m: self.voltages.append((time.monotonic(),
-                                                                     m.data)), 10)
+            self.listen()
+
+    def listen(self):
+        """Subscribe to motor/voltage (recorded in ``voltages``); the subscription."""
+        return self.create_subscription(
+            Float64, "motor/voltage", lambda m: self.voltages.append((time.monotonic(), m.data)),
+            10)
 
     def measure(self, theta: float, tip: float = 0.0, joint_ns: int | None = None,
                 tip_ns: int | None = None) -> None:
@@ -229,10 +233,15 @@ class CommandListener(Node):
                                  lambda m: self.values.append(m.data), 10)
 
 
-def test_lockstep_command_that_reached_nobody_is_written_again_once(ros_context):
-    """Lock-step: a command written before any reader of motor/voltage matched is written
-    again when the first one matches (the simulator's subscription seen late by the
-    controller's writer), and only then: each reader gets every command once."""
+def test_lockstep_commands_reach_the_simulator_once_whatever_matched_first(ros_context):
+    """Lock-step, the two start-up races of the command path, by counts:
+
+    * the first command is held until the node sending the measurements (here the probe,
+      in the simulator's place) subscribes to motor/voltage and every reader is matched: a
+      recorder-like listener matched before gets it once, like the sender;
+    * a command written while no reader was matched is written again when one matches,
+      and a reader joining after a command that reached a reader gets no old one.
+    """
     node = ControllerNode("pd", context=ros_context, parameter_overrides=[
         Parameter("lockstep", value=True), Parameter("reference", value=0.5)])
     probe = Probe("pd", listen=False, context=ros_context)
@@ -247,31 +256,51 @@ def test_lockstep_command_that_reached_nobody_is_written_again_once(ros_context)
         _spin_until(executor, lambda: node.samples == k, START_TIMEOUT, f"sample {k}")
         return node._command
 
+    def matched(count: int, what: str) -> None:
+        _spin_until(executor, lambda: node._pub.get_subscription_count() == count,
+                    START_TIMEOUT, what)
+
     def join(name: str) -> CommandListener:
         listener = CommandListener(name, context=ros_context)
         executor.add_node(listener)
         listeners.append(listener)
-        _spin_until(executor, lambda: node._pub.get_subscription_count() == len(listeners),
-                    START_TIMEOUT, f"{name} matched")
         return listener
+
+    def sent() -> list[float]:
+        return [v for _, v in probe.voltages]
 
     try:
         _spin_until(executor, lambda: probe.joint.get_subscription_count() > 0
                     and probe.tip.get_subscription_count() > 0, START_TIMEOUT, "discovery")
-        first = answer(1, 0.0)  # nobody listens yet: the command reaches no reader
+        recorder = join("recorder_like")
+        matched(1, "the recorder-like listener")
+        first = answer(1, 0.0)  # the sender has no command subscription yet: held
+        assert node.held_commands == 1 and node._held == first and not node._path_ready
+        command_sub = probe.listen()
+        _spin_until(executor, lambda: sent() and recorder.values, START_TIMEOUT,
+                    "the held command")
+        second = answer(2, 0.1)
+        _spin_until(executor, lambda: len(sent()) == 2 and len(recorder.values) == 2,
+                    START_TIMEOUT, "sample 2")
+        assert sent() == recorder.values == [first, second] and first != second
+        # every reader gone: the next command reaches nobody, and goes to the next reader
+        probe.destroy_subscription(command_sub)
+        executor.remove_node(recorder)
+        recorder.destroy_node()
+        listeners.remove(recorder)
+        matched(0, "no reader")
+        third = answer(3, 0.2)
         assert node.late_matches == 0
         early = join("early_listener")
         _spin_until(executor, lambda: early.values, START_TIMEOUT, "the command again")
         assert node.late_matches == 1
-        second = answer(2, 0.1)
-        _spin_until(executor, lambda: len(early.values) == 2, START_TIMEOUT, "sample 2")
-        assert early.values == [first, second] and first != second
         late = join("late_listener")  # the last command reached a reader: not written again
-        third = answer(3, 0.2)
-        _spin_until(executor, lambda: len(early.values) == 3 and late.values, START_TIMEOUT,
-                    "sample 3")
-        assert early.values == [first, second, third] and late.values == [third]
-        assert node.late_matches == 1
+        matched(2, "the late listener")
+        fourth = answer(4, 0.3)
+        _spin_until(executor, lambda: len(early.values) == 2 and late.values, START_TIMEOUT,
+                    "sample 4")
+        assert early.values == [third, fourth] and late.values == [fourth]
+        assert node.late_matches == 1 and node.held_commands == 1
     finally:
         executor.shutdown()
         for other in (*listeners, probe):

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 from typing import Any, Sequence
 
 from geometry_msgs.msg import PointStamped
@@ -20,7 +21,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSCompatibility, QoSProfile, ReliabilityPolicy, qos_check_compatible
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from trajectory_msgs.msg import JointTrajectory
@@ -49,6 +50,10 @@ QUEUE_DEPTH = 10
 SENSOR_DEPTH = 5
 #: Minimum interval between two warnings of the same kind, s (steady clock).
 WARN_THROTTLE = 2.0
+#: Lock-step: poll period while the first command is held for the command path, and the
+#: longest hold before it is written anyway (with a warning), s (steady clock).
+HOLD_POLL = 0.01
+HOLD_LIMIT = 5.0
 #: Poll period of main()'s spin loop (the latency of a signal), s.
 SPIN_POLL = 0.05
 NS_PER_S = 1_000_000_000
@@ -128,6 +133,9 @@ class ControllerNode(Node):
     repeated_samples : int
         Lock-step: sets of a stamp already answered (the simulator re-sent them while it
         waited), answered with the same command again.
+    held_commands : int
+        Lock-step: first commands held until the command path was complete (see
+        :meth:`_command_path_ready`).
     late_matches : int
         Lock-step: answers published while no reader was matched on the command topic yet,
         published again when the first one matched (so a simulator whose subscription the
@@ -159,8 +167,15 @@ class ControllerNode(Node):
         self._need_reset = True
         self.samples = self.stale_samples = self.missed_periods = self.old_measurements = 0
         self.skipped_samples = self.repeated_samples = self.late_matches = 0
+        self.held_commands = 0
         #: Lock-step: the last command, while it reached no reader (see ``late_matches``).
         self._unheard: float | None = None
+        #: Lock-step: the command held for the command path, when its hold began (monotonic
+        #: s), the poll timer, and whether the path was found complete once (then never again).
+        self._held: float | None = None
+        self._held_since = 0.0
+        self._hold_timer = None
+        self._path_ready = not self.lockstep
         self._last_sample_ns: int | None = None
         self._used_stamp: int | None = None  # stamp of the last set given to the controller
         self._command = 0.0
@@ -258,9 +273,10 @@ class ControllerNode(Node):
                          (PointStamped, topics.TIP_POSITION, self._on_tip, sensor_qos),
                          (Float64, topics.REFERENCE, self._on_reference, qos),
                          (JointTrajectory, topics.TRAJECTORY, self._on_trajectory, qos)]
-        for msg_type, topic, callback, profile in subscriptions:
-            self.create_subscription(msg_type, topic, callback, profile,
-                                     qos_overriding_options=QOS_OVERRIDES)
+        made = [self.create_subscription(msg_type, topic, callback, profile,
+                                         qos_overriding_options=QOS_OVERRIDES)
+                for msg_type, topic, callback, profile in subscriptions]
+        self._measurement_topic = made[0].topic_name
         # lock-step samples on the measurements' stamps, not on a timer
         self._timer = None if self.lockstep else self.create_timer(self.controller.period,
                                                                    self._on_timer)
@@ -282,7 +298,7 @@ class ControllerNode(Node):
             "samples": self.samples, "stale_samples": self.stale_samples,
             "missed_periods": self.missed_periods, "old_measurements": self.old_measurements,
             "skipped_samples": self.skipped_samples, "incomplete_sets": self.sync.dropped,
-            "repeated_samples": self.repeated_samples,
+            "repeated_samples": self.repeated_samples, "held_commands": self.held_commands,
             "late_matches": self.late_matches, "lockstep": str(self.lockstep).lower(),
             "reference_rad": "" if self._reference is None else f"{self._reference:.9g}",
             "rate_hz": f"{self.controller.design.rate_hz:g}",
@@ -346,12 +362,67 @@ class ControllerNode(Node):
         self._control(stamp_ns, stamp_ns, measurement)
 
     def _send(self, volts: float) -> None:
-        """Publish the command ``volts``.  In lock-step, a command that reached no reader
-        (none matched when it was written: the count is read after the write, so a reader
-        matched in between is counted) is kept for :meth:`_on_command_matched`."""
+        """Publish the command ``volts``.  In lock-step the first one waits until the
+        command path is complete (:meth:`_command_path_ready`), and a command that reached
+        no reader (none matched when it was written: the count is read after the write, so a
+        reader matched in between is counted) is kept for :meth:`_on_command_matched`."""
+        if not self._path_ready:
+            if not self._command_path_ready():
+                if self._held is None:
+                    self.held_commands += 1
+                    self._held_since = time.monotonic()
+                    self._hold_timer = self.create_timer(
+                        HOLD_POLL, self._on_hold_timer,
+                        clock=Clock(clock_type=ClockType.STEADY_TIME))
+                self._held = volts
+                return
+            self._release_path()
         self._pub.publish(Float64(data=volts))
         if self.lockstep:
             self._unheard = volts if self._pub.get_subscription_count() == 0 else None
+
+    def _command_path_ready(self) -> bool:
+        """Lock-step: whether this writer has matched the command subscription of the node
+        that sends the measurements (the simulator), and every compatible reader of the
+        command topic that the graph shows.  The simulator may see this writer before the
+        writer sees the simulator's subscription; a command written then would reach the
+        other readers (a recorder) but not the simulator, which would wait for ever."""
+        me = (self.get_namespace(), self.get_name())
+        offered = [i.qos_profile for i in self.get_publishers_info_by_topic(self._pub.topic_name)
+                   if (i.node_namespace, i.node_name) == me]
+        if not offered:  # the graph does not show this writer yet (its QoS as DDS has it)
+            return False
+        senders = {(i.node_namespace, i.node_name)
+                   for i in self.get_publishers_info_by_topic(self._measurement_topic)}
+        readers = [i for i in self.get_subscriptions_info_by_topic(self._pub.topic_name)
+                   if qos_check_compatible(offered[0], i.qos_profile)[0]
+                   != QoSCompatibility.ERROR]
+        return (any((i.node_namespace, i.node_name) in senders for i in readers)
+                and self._pub.get_subscription_count() >= len(readers))
+
+    def _on_hold_timer(self) -> None:
+        """Lock-step: write the held command once the path is complete, or after
+        :data:`HOLD_LIMIT` s (a sender without a command subscription of its own)."""
+        if self._held is None:
+            self._release_path()
+            return
+        if not self._command_path_ready():
+            if time.monotonic() - self._held_since < HOLD_LIMIT:
+                return
+            self.get_logger().warn(
+                f"lock-step: no node that publishes {self._measurement_topic} subscribes "
+                f"{self._pub.topic_name} after {HOLD_LIMIT:g} s; writing the command anyway")
+        volts, self._held = self._held, None
+        self._release_path()
+        self._send(volts)
+
+    def _release_path(self) -> None:
+        """The command path is complete: no more holding (the poll timer goes)."""
+        self._path_ready = True
+        if self._hold_timer is not None:
+            self._hold_timer.cancel()
+            self.destroy_timer(self._hold_timer)
+            self._hold_timer = None
 
     def _on_command_matched(self, info) -> None:
         """Lock-step: the command publisher's matched readers changed.  Discovery is not
@@ -494,8 +565,8 @@ class ControllerNode(Node):
             f"measurements), {self.missed_periods} missed periods, {self.old_measurements} "
             f"with a measurement stamp older than the sample time, {self.skipped_samples} "
             f"skipped (no new complete set), {self.sync.dropped} incomplete sets dropped, "
-            f"{self.repeated_samples} repeated, {self.late_matches} sent again after a late "
-            f"match")
+            f"{self.repeated_samples} repeated, {self.held_commands} held for the command path, "
+            f"{self.late_matches} sent again after a late match")
         super().destroy_node()
 
     def _zero(self, reason: str | None) -> None:
