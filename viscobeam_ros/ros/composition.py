@@ -83,6 +83,12 @@ def controller_node(kind: str) -> str:
     return f"{kind}_controller"
 
 
+def qualified(namespace: str, name: str) -> str:
+    """``name`` (a node or a relative topic) in ``namespace``: ``/<namespace>/<name>``."""
+    ns = namespace.strip("/")
+    return f"/{ns}/{name}" if ns else f"/{name}"
+
+
 @dataclass(frozen=True)
 class NodeSpec:
     """One node of a composition: what a launch file's ``Node`` action says.
@@ -119,8 +125,7 @@ class NodeSpec:
     @property
     def fully_qualified_name(self) -> str:
         """``/<namespace>/<name>``."""
-        ns = self.namespace.strip("/")
-        return f"/{ns}/{self.name}" if ns else f"/{self.name}"
+        return qualified(self.namespace, self.name)
 
     def ros_arguments(self) -> list[str]:
         """The ``--ros-args`` part of the node's command line (name, namespace, parameters)."""
@@ -269,8 +274,8 @@ def lossless_publishers(streams: Sequence[str] = SIMULATOR_STREAMS, namespace: s
                         depth: int = LOSSLESS_DEPTH) -> dict[str, int]:
     """The ``qos_overrides`` parameters giving a node's publishers of ``streams`` (relative
     topic names, in ``namespace``) history ``depth``, for a lossless recording."""
-    prefix = f"/{namespace.strip('/')}" if namespace.strip("/") else ""
-    return {f"qos_overrides.{prefix}/{topic}.publisher.depth": depth for topic in streams}
+    return {f"qos_overrides.{qualified(namespace, topic)}.publisher.depth": depth
+            for topic in streams}
 
 
 def control_system(controller: str = "lqg", namespace: str = "", config: str = "",

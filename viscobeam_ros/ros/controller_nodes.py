@@ -403,22 +403,21 @@ class ControllerNode(Node):
     def _on_hold_timer(self) -> None:
         """Lock-step: write the held command once the path is complete, or after
         :data:`HOLD_LIMIT` s (a sender without a command subscription of its own)."""
-        if self._held is None:
-            self._release_path()
-            return
         if not self._command_path_ready():
             if time.monotonic() - self._held_since < HOLD_LIMIT:
                 return
             self.get_logger().warn(
                 f"lock-step: no node that publishes {self._measurement_topic} subscribes "
                 f"{self._pub.topic_name} after {HOLD_LIMIT:g} s; writing the command anyway")
-        volts, self._held = self._held, None
+        volts = self._held
         self._release_path()
         self._send(volts)
 
     def _release_path(self) -> None:
-        """The command path is complete: no more holding (the poll timer goes)."""
+        """The command path is complete: no more holding (a held command is dropped: the
+        caller writes it or a newer one; the poll timer goes)."""
         self._path_ready = True
+        self._held = None
         if self._hold_timer is not None:
             self._hold_timer.cancel()
             self.destroy_timer(self._hold_timer)
