@@ -14,7 +14,8 @@ Every comparison is measured in this run, each side the best of its repeats:
   rate with and without a subscriber for ``publish_every`` 1, 10, 100, before (the base
   commit) and after;
 * JIT compile and cached load times, node start-up to the first ``joint_states``;
-* a recorded run of 1e7 steps streamed to CSV: peak memory.
+* a recorded run of 1e7 steps streamed to CSV: peak memory;
+* the CSV's cells: the compiled formatter against Arrow's CSV writer and Python's ``repr``.
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ TARGET_MEMORY_4096 = 100e6     # bytes
 TARGET_RTF_4096 = 1.0
 TARGET_BATCH = 3.0             # x faster per arm than single compiled runs
 TARGET_NODE_START = 3.0        # s, process start to the first joint_states
+TARGET_CSV_SHARE = 0.5         # the CSV's part of an end-to-end run with --output
 
 PULSE = ["--torque-pulse", "0.55,2"]
 #: (segments, simulated seconds of the end-to-end runs): the issue's 60 s at n = 8; the
@@ -371,6 +373,45 @@ def node_rates(tree: Path, domain: int, quick: bool, publish_every: bool) -> dic
     return result
 
 
+def csv_formatting(quick: bool) -> dict[str, float]:
+    """Nanoseconds per cell of the n = 8 run's table (60 s: 60,001 rows of 15 columns) as
+    CSV text: ``io.tables`` (the compiled formatter), Arrow's CSV writer (what the tables
+    used before) and Python's ``repr``; best of 3 each, in this process."""
+    import io
+
+    import pyarrow as pa
+    import pyarrow.csv as pa_csv
+
+    from viscobeam_ros.io.tables import _NumericRows
+    from viscobeam_ros.model.parameters import ArmParameters
+    from viscobeam_ros.model.system import ArmSystem
+    from viscobeam_ros.sim.signals import TorquePulse
+    from viscobeam_ros.sim.simulator import simulate_stream
+    run = simulate_stream(ArmSystem(ArmParameters(), "torque"), TorquePulse(0.55, 2.0),
+                          10.0 if quick else 60.0, 1e-3, chunk_rows=10 ** 6)
+    columns = [np.array(v) for v in next(run.chunks()).values()]
+    cells = columns[0].size * len(columns)
+    options = pa_csv.WriteOptions(include_header=False, quoting_style="none")
+    formatter = _NumericRows()
+    sides = {
+        "compiled (io.float_text)": lambda: formatter.text(columns),
+        "Arrow CSV writer": lambda: pa_csv.write_csv(
+            pa.table({str(k): pa.array(c) for k, c in enumerate(columns)}), io.BytesIO(),
+            options),
+        "Python repr": lambda: "\n".join(",".join(map(repr, row))
+                                         for row in np.column_stack(columns).tolist())}
+    result = {}
+    for name, call in sides.items():
+        call()
+        best = math.inf
+        for _ in range(3):
+            start = time.perf_counter()
+            call()
+            best = min(best, time.perf_counter() - start)
+        result[name] = best / cells * 1e9
+    return result
+
+
 def structure(quick: bool) -> list[tuple]:
     """Compiled step (no recording) per integrator at n <= 64: us per step."""
     from viscobeam_ros.model.parameters import ArmParameters
@@ -435,10 +476,14 @@ def run(quick: bool = False) -> str:
     jit = jit_times()
     structures = structure(quick)
     peak, stream_wall, stream_size = stream_memory(STREAM_STEPS[q])
+    formatting = csv_formatting(quick)
     load.append(os.getloadavg()[0])
 
     def verdict(ok: bool) -> str:
         return "**met**" if ok else "**missed**"
+
+    def csv_share(rates: dict) -> float:
+        return 1.0 - rates["branch csv"] / rates["branch"]
 
     rtf8 = e2e[8]["branch"]
     lines += [
@@ -451,11 +496,19 @@ def run(quick: bool = False) -> str:
         f"integrator `auto`); the n = 8 run and the MuJoCo chain twice each, alternately, "
         f"each side's best. Load average {load[0]:.2f} -> {load[1]:.2f} on "
         f"{os.cpu_count()} shared cores: best-of numbers, ratios within this run.", "",
-        common.table(("n", "simulated s", "RTF branch", "RTF branch, with CSV", "RTF main",
-                      "branch / main"),
+        common.table(("n", "simulated s", "RTF branch", "RTF branch, with CSV", "CSV share",
+                      "RTF main", "branch / main"),
                      [(n, f"{s:g}", f"{e2e[n]['branch']:.0f}", f"{e2e[n]['branch csv']:.0f}",
-                       f"{e2e[n]['main']:.1f}", f"{e2e[n]['branch'] / e2e[n]['main']:.1f}x")
+                       f"{csv_share(e2e[n]):.0%}", f"{e2e[n]['main']:.1f}",
+                       f"{e2e[n]['branch'] / e2e[n]['main']:.1f}x")
                       for n, s in (QUICK_END_TO_END if quick else END_TO_END)]), "",
+        "*CSV share*: the part of the run with `--output` that writing the CSV adds, "
+        "1 - (RTF with CSV) / (RTF without); the issue's \"dominated by the loop, not by "
+        f"writing the CSV\" is a share below {TARGET_CSV_SHARE:.0%}: " + ", ".join(
+            f"n = {n} {verdict(csv_share(e2e[n]) < TARGET_CSV_SHARE)}"
+            for n, _ in (QUICK_END_TO_END if quick else END_TO_END)) + ". The cells of the "
+        "n = 8 run's table (15 columns), ns per cell, best of 3 in one process: " + ", ".join(
+            f"{name} {ns:.0f}" for name, ns in formatting.items()) + ".", "",
         common.table(("baseline (n = 8)", "RTF", "branch / baseline", "target", "verdict"), [
             (f"MuJoCo {mj_version} chain, implicitfast at its stable step "
              f"{mj_dt:.4g} s, per-step loop", f"{mj:.1f}",

@@ -21,7 +21,7 @@ from typing import IO, Iterable, Iterator, Mapping, Sequence
 import numpy as np
 
 from ..sim.signals import InputError, VoltageTable
-from . import topics
+from . import float_text, topics
 from .files import (MAX_TABLE_BYTES, MAX_VOLTAGE_TABLE_BYTES, InputFileError, atomic_output,
                     decode_error, open_input)
 
@@ -44,12 +44,12 @@ def write_table(path: str | Path,
     """Write equal-length columns as CSV: comment lines, a header line, one row per sample.
 
     Number cells are the shortest decimal that reads back as the same float64 (positional
-    below 1e16 and above 1e-7, e.g. ``0.00001``, ``3``; scientific beyond, ``1e-7``,
-    ``1e+20``); ``nan`` and infinities are empty cells.  Integer and boolean columns are
-    written as integers (``1``/``0`` for booleans), text columns (``str`` values) as CSV
-    text cells, quoted where they hold a comma or a quote.  Numeric tables are formatted
-    by one vectorised call per chunk (pyarrow's CSV writer: its float formatting is 3x
-    Python's ``repr``, docs/benchmarks.md).
+    from 1e-6 to below 1e10, e.g. ``0.00001``, ``3``, ``1234567890``; scientific beyond,
+    ``1e-7``, ``1.5e+10``); ``nan`` and infinities are empty cells.  Integer and boolean
+    columns are written as integers (``1``/``0`` for booleans), text columns (``str``
+    values) as CSV text cells, quoted where they hold a comma or a quote.  Numeric tables
+    are formatted by one compiled call per chunk (:mod:`~viscobeam_ros.io.float_text`: half
+    the time of Arrow's CSV writer, a fourteenth of Python's ``repr``; docs/benchmarks.md).
 
     Parameters
     ----------
@@ -85,16 +85,18 @@ def write_table(path: str | Path,
     with atomic_output(path, binary=True) as fh:
         head = "".join(f"{COMMENT}{' ' if line else ''}{line}\n" for line in comments)
         fh.write((head + ",".join(names) + "\n").encode())
+        formatter = _NumericRows()
         chunk = first
         while chunk is not None:
             if list(chunk) != names:
                 raise ValueError(f"a chunk's columns {list(chunk)} differ from the "
                                  f"table's {names}")
-            _write_rows(fh, names, chunk)
+            _write_rows(fh, names, chunk, formatter)
             chunk = next(chunks, None)
 
 
-def _write_rows(fh: IO[bytes], names: list[str], columns: Mapping) -> None:
+def _write_rows(fh: IO[bytes], names: list[str], columns: Mapping,
+                formatter: "_NumericRows") -> None:
     """Append the rows of one chunk of ``columns`` to the binary file ``fh``."""
     arrays = [np.asarray(columns[name]) for name in names]
     lengths = {a.reshape(-1).shape[0] if a.ndim else 1 for a in arrays}
@@ -104,30 +106,47 @@ def _write_rows(fh: IO[bytes], names: list[str], columns: Mapping) -> None:
     if lengths == {0}:
         return
     if all(a.dtype.kind in "biuf" for a in arrays):
-        _write_numeric(fh, arrays)
+        fh.write(formatter.text(arrays))
         return
     cells = [_column_cells(name, columns[name]) for name in names]
     fh.write("".join(",".join(row) + "\n" for row in zip(*cells)).encode())
 
 
-def _write_numeric(fh: IO[bytes], arrays: list[np.ndarray]) -> None:
-    """Numeric columns in one call of pyarrow's CSV writer (non-finite values as nulls,
-    i.e. empty cells; booleans as 1/0)."""
-    import pyarrow as pa
-    import pyarrow.csv as pa_csv
-    fields = {}
-    for k, a in enumerate(arrays):
-        a = a.reshape(-1)
-        if a.dtype.kind == "b":
-            a = a.astype(np.int8)
-        if a.dtype.kind == "f":
-            a = a.astype(np.float64, copy=False)
-            finite = np.isfinite(a)
-            fields[str(k)] = pa.array(a, mask=None if finite.all() else ~finite)
-        else:
-            fields[str(k)] = pa.array(a.astype(np.int64, copy=False))
-    options = pa_csv.WriteOptions(include_header=False, quoting_style="none")
-    pa_csv.write_csv(pa.table(fields), fh, options)
+class _NumericRows:
+    """The text of numeric chunks, one compiled call each (float columns as the shortest
+    round-trip decimal, non-finite values as empty cells; integers and booleans as
+    integers); the buffers are kept for the next chunk (fresh pages cost more than
+    formatting them)."""
+
+    def __init__(self) -> None:
+        self._floats = np.empty((0, 0))
+        self._ints = np.empty((0, 0), dtype=np.int64)
+        self._out = np.empty(0, dtype=np.uint8)
+
+    def text(self, arrays: list[np.ndarray]) -> memoryview:
+        """The CSV rows of equal-length numeric columns ``arrays`` (valid until the next
+        call)."""
+        rows = arrays[0].reshape(-1).shape[0] if arrays[0].ndim else 1
+        is_float = np.array([a.dtype.kind == "f" for a in arrays])
+        kinds = np.where(is_float, float_text.FLOAT_COLUMN, float_text.INT_COLUMN)
+        index = np.where(is_float, np.cumsum(is_float) - 1, np.cumsum(~is_float) - 1)
+        floats = self._buffer("_floats", (rows, int(is_float.sum())), np.float64)
+        ints = self._buffer("_ints", (rows, int((~is_float).sum())), np.int64)
+        for a, kind, k in zip(arrays, kinds, index):
+            (floats if kind == float_text.FLOAT_COLUMN else ints)[:, k] = a.reshape(-1)
+        out = self._buffer("_out", (rows * len(arrays) * float_text.CELL_BYTES,), np.uint8)
+        size = float_text.format_rows(floats.view(np.uint64), ints, kinds.astype(np.int64),
+                                      index.astype(np.int64), out)
+        return memoryview(out[:size])
+
+    def _buffer(self, name: str, shape: tuple[int, ...], dtype) -> np.ndarray:
+        """A C-contiguous ``shape`` view of the kept buffer ``name``, grown if needed."""
+        kept = getattr(self, name)
+        size = math.prod(shape)
+        if kept.size < size:
+            kept = np.empty(size, dtype=dtype)
+            setattr(self, name, kept)
+        return kept.reshape(-1)[:size].reshape(shape)
 
 
 def _column_cells(name: str, values: Sequence | np.ndarray) -> list[str]:
