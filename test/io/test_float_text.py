@@ -10,6 +10,7 @@ same float64.
 import io
 import math
 import struct
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pyarrow as pa
@@ -137,7 +138,9 @@ def test_tables_are_byte_for_byte_arrows():
                rng.integers(0, 255, rows).astype(np.uint8), floats.astype(np.float32)]
     expected = arrow_text([c.astype(np.float64) if c.dtype == np.float32 else c
                            for c in columns])
-    assert bytes(tables._NumericRows().text(columns)) == expected
+    assert b"".join(tables._NumericRows().text(columns)) == expected
+    with ThreadPoolExecutor(max_workers=1) as helper:      # two halves at once
+        assert b"".join(tables._NumericRows(helper).text(columns)) == expected
 
 
 def test_a_chunked_table_is_the_table_written_whole(tmp_path):

@@ -12,7 +12,9 @@ from __future__ import annotations
 import csv
 import itertools
 import math
+import os
 from array import array
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,6 +34,10 @@ UNITS = {"t": "s", "theta": "rad", "omega": "rad/s", "tip_deflection": "m", "vol
          "current": "A", topics.REFERENCE_NAME: "rad"}
 #: Start of a comment line above the header of a table (:func:`write_table`).
 COMMENT = "#"
+#: Rows of a chunk from which :func:`write_table` makes its text in two halves at once, on
+#: two cores: 1,024 rows of 15 columns take 0.76 ms in one thread and 0.52 ms in two, 4,096
+#: rows 3.2 and 2.1 ms; below ~300 rows handing half over costs more than it saves.
+SPLIT_ROWS = 1024
 
 
 class RunLogError(ValueError):
@@ -82,10 +88,10 @@ def write_table(path: str | Path,
         raise ValueError(f"column names must not contain commas or line breaks: {names}")
     if any("\n" in line or "\r" in line for line in comments):
         raise ValueError("comment lines must not contain line breaks")
-    with atomic_output(path, binary=True) as fh:
+    with atomic_output(path, binary=True) as fh, _helper_thread() as helper:
         head = "".join(f"{COMMENT}{' ' if line else ''}{line}\n" for line in comments)
         fh.write((head + ",".join(names) + "\n").encode())
-        formatter = _NumericRows()
+        formatter = _NumericRows(helper)
         chunk = first
         while chunk is not None:
             if list(chunk) != names:
@@ -106,38 +112,60 @@ def _write_rows(fh: IO[bytes], names: list[str], columns: Mapping,
     if lengths == {0}:
         return
     if all(a.dtype.kind in "biuf" for a in arrays):
-        fh.write(formatter.text(arrays))
+        for part in formatter.text(arrays):
+            fh.write(part)
         return
     cells = [_column_cells(name, columns[name]) for name in names]
     fh.write("".join(",".join(row) + "\n" for row in zip(*cells)).encode())
+
+
+@contextmanager
+def _helper_thread() -> Iterator[ThreadPoolExecutor | None]:
+    """A thread for the second half of each chunk's text, if this process may use two
+    cores."""
+    if len(os.sched_getaffinity(0)) < 2:
+        yield None
+        return
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="viscobeam-csv") as pool:
+        yield pool
 
 
 class _NumericRows:
     """The text of numeric chunks, one compiled call each (float columns as the shortest
     round-trip decimal, non-finite values as empty cells; integers and booleans as
     integers); the buffers are kept for the next chunk (fresh pages cost more than
-    formatting them)."""
+    formatting them).  With a ``helper`` thread, a chunk of :data:`SPLIT_ROWS` rows or
+    more is made in two halves at once (the formatter releases the GIL)."""
 
-    def __init__(self) -> None:
+    def __init__(self, helper: ThreadPoolExecutor | None = None) -> None:
+        self._helper = helper
         self._floats = np.empty((0, 0))
         self._ints = np.empty((0, 0), dtype=np.int64)
         self._out = np.empty(0, dtype=np.uint8)
 
-    def text(self, arrays: list[np.ndarray]) -> memoryview:
-        """The CSV rows of equal-length numeric columns ``arrays`` (valid until the next
-        call)."""
+    def text(self, arrays: list[np.ndarray]) -> list[memoryview]:
+        """The CSV rows of equal-length numeric columns ``arrays``, in order, as one or two
+        parts (valid until the next call)."""
         rows = arrays[0].reshape(-1).shape[0] if arrays[0].ndim else 1
         is_float = np.array([a.dtype.kind == "f" for a in arrays])
         kinds = np.where(is_float, float_text.FLOAT_COLUMN, float_text.INT_COLUMN)
         index = np.where(is_float, np.cumsum(is_float) - 1, np.cumsum(~is_float) - 1)
+        kinds, index = kinds.astype(np.int64), index.astype(np.int64)
         floats = self._buffer("_floats", (rows, int(is_float.sum())), np.float64)
         ints = self._buffer("_ints", (rows, int((~is_float).sum())), np.int64)
         for a, kind, k in zip(arrays, kinds, index):
             (floats if kind == float_text.FLOAT_COLUMN else ints)[:, k] = a.reshape(-1)
-        out = self._buffer("_out", (rows * len(arrays) * float_text.CELL_BYTES,), np.uint8)
-        size = float_text.format_rows(floats.view(np.uint64), ints, kinds.astype(np.int64),
-                                      index.astype(np.int64), out)
-        return memoryview(out[:size])
+        row_bytes = len(arrays) * float_text.CELL_BYTES
+        out = self._buffer("_out", (rows * row_bytes,), np.uint8)
+        bits = floats.view(np.uint64)
+        if self._helper is None or rows < SPLIT_ROWS:
+            return [memoryview(out[:float_text.format_rows(bits, ints, kinds, index, out)])]
+        half = rows // 2
+        second = out[half * row_bytes:]
+        later = self._helper.submit(float_text.format_rows, bits[half:], ints[half:], kinds,
+                                    index, second)
+        first = float_text.format_rows(bits[:half], ints[:half], kinds, index, out)
+        return [memoryview(out[:first]), memoryview(second[:later.result()])]
 
     def _buffer(self, name: str, shape: tuple[int, ...], dtype) -> np.ndarray:
         """A C-contiguous ``shape`` view of the kept buffer ``name``, grown if needed."""
