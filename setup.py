@@ -43,6 +43,9 @@ setup(
         "mcap>=1.5,<2",
         "ruamel.yaml>=0.17",
         "tqdm>=4.66",
+        # one BLAS thread for a step's small matrices (viscobeam_ros/sim/blas.py): OpenBLAS's
+        # threads otherwise spin on the other core after every set-up
+        "threadpoolctl>=3.1",
         # viscobeam sweep: the Dask distributed scheduler (LocalCluster or an existing
         # cluster) and Parquet output with the sweep definition in the schema metadata
         "dask[distributed]>=2024.1",

@@ -13,6 +13,7 @@ import numpy as np
 
 from ..model.parameters import NUMERIC_ERRORS, ParameterError, build_error
 from ..model.system import ArmSystem
+from .blas import one_blas_thread
 from .central_difference import ExplicitCentralDifference, explicit_stability_limit
 from .compiled import step_program
 from .exponential import EXPONENTIAL_MAX_ROUNDING, ExponentialIntegrator, exponential_rounding
@@ -76,7 +77,7 @@ def make_stepper(system: ArmSystem, dt: float, integrator: str = "auto",
         raise ValueError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
     options = {} if name == "central-difference" else {"engine": engine}
     try:
-        with np.errstate(over="raise", divide="raise", invalid="raise"):
+        with np.errstate(over="raise", divide="raise", invalid="raise"), one_blas_thread():
             return _STEPPERS[name]()(system, dt, substeps, **options)
     except ParameterError:
         raise
