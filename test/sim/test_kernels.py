@@ -10,9 +10,10 @@ import pytest
 
 from viscobeam_ros.model.parameters import ArmParameters
 from viscobeam_ros.model.system import ArmSystem
-from viscobeam_ros.sim.integrators import IntegrationError, make_stepper
+from viscobeam_ros.sim.integrators import (IntegrationError, explicit_stability_limit,
+                                           make_stepper)
 from viscobeam_ros.sim.signals import SpinUpProfile, TorquePulse, VoltageSquare
-from viscobeam_ros.sim.simulator import (RESULT_COLUMNS, Simulator, simulate,
+from viscobeam_ros.sim.simulator import (RESULT_COLUMNS, Simulator, StreamedRun, simulate,
                                          simulate_stream)
 
 PAYLOAD = {"payload.mass": 0.4, "payload.inertia": 0.02}
@@ -145,15 +146,53 @@ def test_the_compiled_step_refuses_wrong_shapes():
         stepper.advance(system.rest_state()[:-1], [1.0, 0.0])
 
 
+@pytest.mark.parametrize("ahead", [False, True])
 @pytest.mark.parametrize("chunk", [1, 7, 4096])
-def test_streamed_chunks_are_the_held_run(chunk):
+def test_streamed_chunks_are_the_held_run(chunk, ahead):
     system = make("motor", 8, **JOINT)
     signal = SIGNALS["motor"]
     held = simulate(system, signal, 0.5, 1e-3)
     stream = simulate_stream(system, signal, 0.5, 1e-3, chunk_rows=chunk)
-    rows = [np.column_stack(list(columns.values())) for columns in stream.chunks()]
+    # copied as they come: with ``ahead`` the worker fills the other buffer meanwhile
+    rows = [np.column_stack(list(columns.values())) for columns in stream.chunks(ahead)]
     table = np.concatenate(rows)
     expected = np.column_stack(list(held.columns().values()))
     assert np.array_equal(table, expected)
     assert stream.summary.result() == held.summary()
     assert stream.names == tuple(held.columns())
+
+
+def test_a_run_stepped_ahead_fails_after_the_rows_before_the_failure():
+    """A step that fails in the worker is raised in order, after every chunk before it:
+    the explicit scheme 5 % above its stability limit diverges after ~100 steps."""
+    system = make("torque", 8)
+    dt = 1.05 * explicit_stability_limit(system)
+    chunks = {ahead: simulate_stream(system, TorquePulse(0.55, 2.0), 1.0, dt,
+                                     "central-difference", chunk_rows=16)
+              for ahead in (False, True)}
+    seen = {}
+    for ahead, stream in chunks.items():
+        seen[ahead] = []
+        with np.errstate(over="ignore", invalid="ignore"), pytest.raises(IntegrationError):
+            for columns in stream.chunks(ahead):
+                seen[ahead].append(columns["theta"].copy())
+    assert len(seen[True]) == len(seen[False]) > 2
+    assert all(np.array_equal(a, b) for a, b in zip(seen[True], seen[False]))
+
+
+def test_the_chunks_stepped_ahead_run_under_the_callers_numpy_error_state(monkeypatch):
+    """numpy's errstate is a context variable: the worker steps in a copy of the caller's
+    context, so ``viscobeam simulate``'s ``errstate(over="ignore")`` holds there too."""
+    seen = []
+    chunk = StreamedRun._chunk
+
+    def watched(self, first, data):
+        seen.append(np.geterr()["over"])
+        return chunk(self, first, data)
+
+    monkeypatch.setattr(StreamedRun, "_chunk", watched)
+    stream = simulate_stream(make("torque", 8), TorquePulse(0.55, 2.0), 0.1, 1e-3,
+                             chunk_rows=20)
+    with np.errstate(over="ignore"):
+        assert len(list(stream.chunks(ahead=True))) == 6
+    assert seen == ["ignore"] * 6

@@ -152,13 +152,12 @@ def _run(args: argparse.Namespace, system: ArmSystem, signal, n_steps: int,
         with progress(args._parser.prog) as bar, np.errstate(over="ignore", invalid="ignore"):
             run = simulate_stream(system, signal, n_steps * dt, dt, args.integrator,
                                   args.substeps, progress=bar)
-            chunks = _checked(run.chunks())
             if output is None:
-                for _ in chunks:
+                for _ in _checked(run.chunks()):
                     pass
             else:
                 try:
-                    write_table(output, chunks)
+                    write_table(output, _checked(run.chunks(ahead=True)))
                 except OSError as exc:
                     raise write_error(output, exc) from None
             return run, len(run.names)

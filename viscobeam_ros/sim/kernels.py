@@ -693,7 +693,7 @@ def _record(ints, fl, step, x, xo, inputs, u, mem, fo, out, row, buf, wo, pr, st
         out[_at(row + 12)] = x[_at(xo + ints[I_MOTOR_RATE])]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def run(ints, fl, mem, counts, x, inputs, steps, first, data, states, buf, fr, tb, bd, ex,
         mf, pr):
     """A recorded run: row ``k`` of ``data`` (and of ``states`` if it has rows) is the state

@@ -8,7 +8,10 @@ advanced by exactly ``dt`` per :meth:`Simulator.step` with the input held over t
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
@@ -471,6 +474,7 @@ class StreamedRun:
         self.summary = RunSummary()
         self._inputs, self._progress = run_inputs, progress
         self._rows = _chunk_rows(n_steps + 1, progress, chunk_rows)
+        self._no_states = np.empty((0, sim.system.layout.size))
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -478,29 +482,54 @@ class StreamedRun:
         extra = MOTOR_SIDE_COLUMNS if self.simulator.system.flexible else ()
         return RESULT_COLUMNS + extra + self._inputs.names
 
-    def chunks(self):
-        """Yield the run's rows as ``{column name: values}`` (each chunk's arrays are
-        reused by the next: copy what you keep).
+    def chunks(self, ahead: bool = False):
+        """Yield the run's rows as ``{column name: values}``.
+
+        Parameters
+        ----------
+        ahead : bool, optional
+            Step the next chunk in a worker thread while the caller works on this one (the
+            compiled loop releases the GIL): for a caller that writes each chunk.  The
+            chunks are the same, bit for bit; a chunk's arrays are then reused by the chunk
+            after the next, without it by the next one: copy what you keep.  (Off by
+            default: the hand-over costs ~0.3 ms a chunk, more than a caller that only
+            looks at the chunks saves.)
 
         Raises
         ------
         IntegrationError
             If a step fails (the rows before it have been yielded).
         """
-        sim, total = self.simulator, self.steps + 1
-        data = np.empty((min(self._rows, total), _recorded_width(sim.system)))
-        no_states = np.empty((0, sim.system.layout.size))
-        recorded = self.names[:data.shape[1]]
-        for first in range(0, total, self._rows):
-            rows = min(self._rows, total - first)
-            inputs = self._inputs.inputs(first, rows)
-            sim.record(inputs, data[:rows], no_states, self.steps, self._inputs.drive)
-            columns = {name: data[:rows, k] for k, name in enumerate(recorded)}
-            columns.update(self._inputs.measured(columns, inputs))
-            self.summary.add(columns)
-            if self._progress is not None:
-                self._progress(first + rows - 1, self.steps)
-            yield columns
+        total = self.steps + 1
+        buffers = [np.empty((min(self._rows, total), _recorded_width(self.simulator.system)))
+                   for _ in range(2 if ahead else 1)]
+        starts = range(0, total, self._rows)
+        with contextlib.ExitStack() as stack:
+            pool = stack.enter_context(ThreadPoolExecutor(
+                max_workers=1, thread_name_prefix="viscobeam-run")) if ahead else None
+            # the worker steps in the caller's context: numpy's errstate is a context variable
+            context, pending = contextvars.copy_context(), None
+            for k, first in enumerate(starts):
+                if pending is None:
+                    columns = self._chunk(first, buffers[0])
+                else:
+                    columns = pending.result()
+                if pool is not None and k + 1 < len(starts):
+                    pending = pool.submit(context.run, self._chunk, starts[k + 1],
+                                          buffers[(k + 1) % 2])
+                self.summary.add(columns)
+                if self._progress is not None:
+                    self._progress(first + len(columns["t"]) - 1, self.steps)
+                yield columns
+
+    def _chunk(self, first: int, data: np.ndarray) -> dict[str, np.ndarray]:
+        """Record the rows from step ``first`` on into ``data`` (as many as are left)."""
+        sim, rows = self.simulator, min(data.shape[0], self.steps + 1 - first)
+        inputs = self._inputs.inputs(first, rows)
+        sim.record(inputs, data[:rows], self._no_states, self.steps, self._inputs.drive)
+        columns = {name: data[:rows, k] for k, name in enumerate(self.names[:data.shape[1]])}
+        columns.update(self._inputs.measured(columns, inputs))
+        return columns
 
 
 def simulate_stream(system: ArmSystem, signal: InputSignal, duration: float, dt: float,
