@@ -267,7 +267,7 @@ def _put_digits(out, pos, digits, count, point):
     start = pos + 1 if inside else pos
     end = start + count
     at = end
-    if count > 8:                     # the low eight digits, zeros included
+    for _ in range((count - 1) // 8):           # eight digits at a time, zeros included
         low = np.uint32(digits % _POW10[8])
         digits //= _POW10[8]
         for _ in range(4):
@@ -276,15 +276,6 @@ def _put_digits(out, pos, digits, count, point):
             at -= 2
             out[_at(at)] = _DIGIT_PAIRS[_at(pair)]
             out[_at(at + 1)] = _DIGIT_PAIRS[_at(pair + 1)]
-        if count > 16:
-            low = np.uint32(digits % _POW10[8])
-            digits //= _POW10[8]
-            for _ in range(4):
-                pair = 2 * (low % 100)
-                low //= 100
-                at -= 2
-                out[_at(at)] = _DIGIT_PAIRS[_at(pair)]
-                out[_at(at + 1)] = _DIGIT_PAIRS[_at(pair + 1)]
     _emit(out, at, np.uint32(digits))
     if inside:
         for k in range(point):
