@@ -504,9 +504,8 @@ class StreamedRun:
         buffers = [np.empty((min(self._rows, total), _recorded_width(self.simulator.system)))
                    for _ in range(2 if ahead else 1)]
         starts = range(0, total, self._rows)
-        with contextlib.ExitStack() as stack:
-            pool = stack.enter_context(ThreadPoolExecutor(
-                max_workers=1, thread_name_prefix="viscobeam-run")) if ahead else None
+        with (ThreadPoolExecutor(max_workers=1, thread_name_prefix="viscobeam-run")
+              if ahead else contextlib.nullcontext()) as pool:
             # the worker steps in the caller's context: numpy's errstate is a context variable
             context, pending = contextvars.copy_context(), None
             for k, first in enumerate(starts):
