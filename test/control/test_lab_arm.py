@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from doc_tables import assert_fresh
 from viscobeam_ros.cli import main as cli
 from viscobeam_ros.control.closed_loop import closed_loop
 from viscobeam_ros.control.controllers import make_controller
@@ -39,8 +40,11 @@ def study():
 
 
 def test_the_docs_table_is_the_study_s(study):
-    assert sensor_table(study) in (ROOT / "docs" / "control.md").read_text(encoding="utf-8"), \
-        "regenerate with: python bench/lab_arm_study.py --write"
+    # metrics of seeded closed loops printed to 3-4 digits: within 1e-3 relative plus the last
+    # printed digit (their rounding between machines is ~1e-12; a quantised encoder count
+    # flipped by it would move a metric by far less than 1e-3 of its value)
+    assert_fresh(sensor_table(study), (ROOT / "docs" / "control.md").read_text(encoding="utf-8"),
+                 "regenerate with: python bench/lab_arm_study.py --write", rtol=1e-3)
 
 
 def test_what_the_kalman_filter_buys_on_the_lab_arm(study):

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from doc_tables import assert_fresh
 from viscobeam_ros.cli import main as cli
 from viscobeam_ros.control.closed_loop import closed_loop, profile_study, profile_table
 from viscobeam_ros.control.controllers import PDController, make_controller
@@ -162,9 +163,11 @@ def test_profile_study_and_the_table_of_the_docs():
         assert m[kind, "minimum-jerk"].tip_peak < m[kind, "step"].tip_peak / 2
         assert m[kind, "minimum-jerk"].voltage_peak < m[kind, "step"].voltage_peak
         assert m[kind, "minimum-jerk"].final_error < 1e-3
-    assert profile_table(runs) in (ROOT / "docs" / "control.md").read_text(encoding="utf-8"), \
-        "docs/control.md: paste python -m viscobeam_ros.viz.runs --profile-study " \
-        "docs/figures/control_profiles.png"
+    # closed-loop metrics printed to 3-4 digits: within 1e-3 relative plus the last printed
+    # digit (their rounding between machines is ~1e-12 relative)
+    assert_fresh(profile_table(runs), (ROOT / "docs" / "control.md").read_text(encoding="utf-8"),
+                 "docs/control.md: paste python -m viscobeam_ros.viz.runs --profile-study "
+                 "docs/figures/control_profiles.png", rtol=1e-3)
 
 
 def test_cli_control_profile(capsys):

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from doc_tables import assert_fresh, fragment_present, numbers_close
 from viscobeam_ros.io.config import load_config
 from viscobeam_ros.io.tables import write_table
 from viscobeam_ros.model.motor import DCMotor
@@ -253,20 +254,51 @@ def test_validation_doc_lists_every_case_and_is_up_to_date():
         assert f"| {case} |" in text, case
         assert f"viscobeam validate --case {case}" in text or "--case <case>" in text
     assert "| FAIL |" not in text
-    # regenerate the rows computed from eigenproblems: the doc must carry them verbatim
-    for row in validation_rows(FULL, EXACT_CASES):
-        line = "| " + " | ".join(c.replace("|", "\\|") for c in row.cells()) + " |"
-        assert line in text, f"docs/validation.md is stale; run viscobeam validate " \
-                             f"--markdown docs/validation.md ({line})"
+    # regenerate the rows computed from eigenproblems: the doc must carry each, its text
+    # verbatim and its computed value and error within 1 % of the row's own tolerance (the
+    # rounding of these eigenvalues moves them by < 1e-4 of it between machines) plus the
+    # printing's last digit
+    rows = {markdown_line(row): row for row in validation_rows(FULL, EXACT_CASES)}
+    assert_fresh(list(rows), text, "run viscobeam validate --markdown docs/validation.md",
+                 rtol=0.0, close=lambda line, found: row_matches(rows[line], found))
+
+
+#: Share of a row's tolerance by which a regenerated value may differ from the doc's.
+FRESHNESS_SHARE = 0.01
+
+
+def markdown_line(row):
+    return "| " + " | ".join(c.replace("|", "\\|") for c in row.cells()) + " |"
+
+
+def row_matches(row, found):
+    """Whether the doc's line ``found`` is ``row``: every text cell equal, the computed value
+    and the error within :data:`FRESHNESS_SHARE` of the row's tolerance."""
+    cells = [c.strip() for c in re.split(r"(?<!\\)\|", found)[1:-1]]
+    expected = [c.replace("|", "\\|") for c in row.cells()]
+    if len(cells) != len(expected):
+        return False
+    computed, error = 4, 5
+    slack = FRESHNESS_SHARE * row.tolerance
+    scale = abs(row.reference) if row.relative and row.reference else 1.0
+    texts = [i for i in range(len(cells)) if i not in (computed, error)]
+    return (all(cells[i] == expected[i] for i in texts)
+            and cells[error].endswith(" rel") == row.relative
+            and numbers_close(cells[computed], expected[computed], 0.0, slack * scale)
+            and numbers_close(cells[error].removesuffix(" rel"),
+                              expected[error].removesuffix(" rel"), 0.0, slack))
 
 
 def test_paper_notes_cover_every_discrepancy():
     text = (DOCS / "paper-notes.md").read_text(encoding="utf-8")
     for item in DISCREPANCIES:
         assert f"`{item}`" in text, item
-    # the eigenproblem items are quoted verbatim, so they cannot drift
+    # the eigenproblem items are quoted, their text verbatim and their numbers within 1e-4
+    # (eigenvalues of n = 8 matrices: rounding below 1e-10 relative) plus the printing's last
+    # digit, so they cannot drift
     for row in discrepancy_rows(FULL, CHEAP_DISCREPANCIES):
-        assert row.measured in text, row.item
+        assert fragment_present(row.measured, text, rtol=1e-4), \
+            f"docs/paper-notes.md is stale for {row.item}: {row.measured}"
 
 
 def test_figure_data_is_consistent():

@@ -125,10 +125,16 @@ def test_a_held_arm_does_not_creep(integrator, drive, held, flexible):
     for _ in range(3000):
         x = sim.step(held)
         assert x[lay.output_rate] == 0.0 and x[lay.output_angle] == 0.3
-    # the held step's ledger is exact for its linear flow: measured <= 7e-9 of the energy
-    # scale (the exponential's projected flow, flexible joint: rounding of e^{hA})
+    # the held step's ledger is exact for its linear flow, so what is left is rounding.  Its
+    # floor: a flexible joint's step mixes the held angle (0.3 rad) into every component, and
+    # the energy reads it back through the twist phi - theta, so each step rounds at the scale
+    # k_j theta^2 / 2 (22.5 J here, against the link's 3e-9 J); over N steps an unbiased walk
+    # gives sqrt(N) eps k_j theta^2 / 2 = 2.7e-13 J.  Measured: 2.6e-15 J (AMD EPYC, AVX-512),
+    # 1e-17 J at 0.03 rad, 3e-21 J at 0 rad (it scales with the held angle, not the link).
+    held_scale = 0.5 * system.joint_stiffness * 0.3 ** 2 if flexible else 0.0
+    floor = np.sqrt(3000) * np.finfo(float).eps * held_scale
     assert abs(sim.ledger.residual(system.energy(sim.x))) < 1e-7 * max(
-        sim.ledger.input_work, system.energy(x0))
+        sim.ledger.input_work, system.energy(x0)) + floor
     assert sim.ledger.friction_dissipated == 0.0
 
 

@@ -187,6 +187,14 @@ def oscillation_amplitude(t: np.ndarray, y: np.ndarray, start: float, stop: floa
 
 
 # -- a validation row -----------------------------------------------------------------------
+#: Absolute resolution of an observed order of convergence, printed to it.  The order is log2
+#: of a ratio of finite-difference errors of 1e-5..1e-3 relative, so the eigenvalues' rounding
+#: (up to ~1e-7 relative at n = 128: condition ~n^4, non-symmetric for the free hub's state
+#: space) moves it between CPUs and BLAS kernels: seen 1.40e-3 against 1.35e-3 (clamped) and
+#: 2.01 against 2.00 (free hub with payload).  Its acceptance band is 0.1.
+ORDER_RESOLUTION = 1e-2
+
+
 @dataclass(frozen=True)
 class ValidationRow:
     """One row of the validation table.
@@ -213,6 +221,10 @@ class ValidationRow:
         Resolution of the computation (``n``, ``dt``, ...).
     digits : int
         Significant digits when printing the values.
+    error_resolution : float or None
+        For an ill-conditioned quantity (an observed order from nearly equal errors), the
+        absolute resolution its rounding allows; the value and the error are printed in
+        fixed point to it (``None``: ``digits`` and three significant digits).
     """
 
     case: str
@@ -225,6 +237,7 @@ class ValidationRow:
     relative: bool = True
     settings: str = ""
     digits: int = 6
+    error_resolution: float | None = None
 
     @property
     def passed(self) -> bool:
@@ -238,8 +251,13 @@ class ValidationRow:
         """Formatted cells: case, quantity, reference, source, computed, error, tolerance,
         status, settings."""
         kind = " rel" if self.relative else ""
+        if self.error_resolution is None:
+            computed, error = f"{self.computed:.{self.digits}g}", f"{self.error:+.2e}"
+        else:
+            decimals = max(0, -math.floor(math.log10(self.error_resolution)))
+            computed, error = f"{self.computed:.{decimals}f}", f"{self.error:+.{decimals}f}"
         return (self.case, self.quantity, f"{self.reference:.{self.digits}g}", self.source,
-                f"{self.computed:.{self.digits}g}", f"{self.error:+.2e}{kind}",
+                computed, f"{error}{kind}",
                 f"{self.tolerance:.1e}{kind}", "ok" if self.passed else "FAIL",
                 self.settings)
 

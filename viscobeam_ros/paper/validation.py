@@ -18,8 +18,9 @@ from ..model.parameters import ArmParameters, MotorParameters
 from ..model.statespace import linearize, modal_summary
 from ..sim.signals import TorquePulse, VoltageSquare
 from ..sim.simulator import simulate
-from .common import (CANTILEVER_ROOTS, FREE_HUB_ROOT, FULL, HEAVY_HUB, INTEGRATOR, PRODUCT_DT,
-                     PULSE_AMPLITUDE, PULSE_WIDTH, REFERENCE_ROUNDING, ROTATING_GAMMAS,
+from .common import (CANTILEVER_ROOTS, FREE_HUB_ROOT, FULL, HEAVY_HUB, INTEGRATOR,
+                     ORDER_RESOLUTION, PRODUCT_DT, PULSE_AMPLITUDE, PULSE_WIDTH,
+                     REFERENCE_ROUNDING, ROTATING_GAMMAS,
                      ROTATING_REFERENCE, SPINUP_PERIOD, SPINUP_RATES, VOLTAGE_AMPLITUDE,
                      VOLTAGE_HALF_PERIOD, StudySettings, ValidationRow, arm, frequency_scale,
                      make_row)
@@ -138,7 +139,8 @@ def _case_frequencies(kind: str, settings: StudySettings) -> list[ValidationRow]
                    f"from differences")
         rows.append(make_row(kind, f"observed order in n, {stencil} root ({how})", order,
                              f"{'second' if order == 2 else 'first'}-order stencil",
-                             observed, 0.1, relative=False, digits=3))
+                             observed, 0.1, relative=False, digits=3,
+                             error_resolution=ORDER_RESOLUTION))
     return rows
 
 
@@ -343,7 +345,11 @@ def validation_markdown(rows: Sequence[ValidationRow], settings: StudySettings =
              "`viscobeam_ros/paper/validation.py`; do not edit by hand.  Every row is "
              "reproduced by "
              "the command `viscobeam validate --case <case>` (first column).  Errors are "
-             "relative (rel) or absolute; each tolerance is justified under the table.", "",
+             "relative (rel) or absolute; each tolerance is justified under the table.  "
+             "Values at the level of rounding (the rows whose reference is an exact "
+             "identity, 0) differ in their digits from machine to machine; the tolerance is "
+             "what holds everywhere.  Observed orders are printed to 0.01, the digits that are "
+             "stable across CPUs and BLAS kernels.", "",
              "| " + " | ".join(VALIDATION_HEADER) + " |",
              "|" + "---|" * len(VALIDATION_HEADER)]
     lines += ["| " + " | ".join(cell.replace("|", "\\|") for cell in row.cells()) + " |"

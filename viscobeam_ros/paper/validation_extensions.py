@@ -19,7 +19,8 @@ from ..sim.signals import TorquePulse, VoltageSquare
 from ..model.system import ArmSystem
 from ..sim.simulator import Simulator, simulate
 from . import extensions as ext
-from .common import (PRODUCT_DT, PULSE_AMPLITUDE, PULSE_WIDTH, VOLTAGE_AMPLITUDE,
+from .common import (ORDER_RESOLUTION, PRODUCT_DT, PULSE_AMPLITUDE, PULSE_WIDTH,
+                     VOLTAGE_AMPLITUDE,
                      VOLTAGE_HALF_PERIOD, StudySettings, ValidationRow, arm, frequency_scale,
                      make_row)
 from .continuum import two_inertia_frequency
@@ -88,7 +89,7 @@ def _fd_rows(case: str, what: str, params: ArmParameters, settings: StudySetting
     order = ext.observed_order(fd, exact)[modes[0]]
     rows.append(make_row(case, f"{what}: observed order, mode {modes[0] + 1} "
                          f"(n = {sizes[0]} → {fine})", 2.0, "second-order stencil", order, 0.1,
-                         relative=False, digits=3))
+                         relative=False, digits=3, error_resolution=ORDER_RESOLUTION))
     return rows
 
 
@@ -113,7 +114,8 @@ def case_payload(settings: StudySettings) -> list[ValidationRow]:
                              settings=f"n = {fine}", digits=7))
         order = math.log2(abs(beta[sizes[0]] - exact) / abs(beta[fine] - exact))
         rows.append(make_row("payload", f"{label}: observed order (n = {sizes[0]} → {fine})", 2.0,
-                             "second-order stencil", order, 0.1, relative=False, digits=3))
+                             "second-order stencil", order, 0.1, relative=False, digits=3,
+                             error_resolution=ORDER_RESOLUTION))
     rows += _fd_rows("payload", "clamped, tip mass 1 kg + rotary inertia 0.1 kg m²",
                      ext.model(**_kw(ROTARY_PAYLOAD)),
                      settings, clamped=True)
