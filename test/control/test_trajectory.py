@@ -11,16 +11,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from doc_tables import assert_fresh
 from viscobeam_ros.cli import main as cli
-from viscobeam_ros.control.closed_loop import closed_loop, profile_study, profile_table
+from viscobeam_ros.control.closed_loop import closed_loop
 from viscobeam_ros.control.controllers import PDController, make_controller
 from viscobeam_ros.control.design import Measurement, PDDesign
 from viscobeam_ros.control.trajectory import (Feedforward, MinimumJerk, PointTrajectory,
                                               ReferenceSample, parse_profile)
 from viscobeam_ros.io.config import load_config
 from viscobeam_ros.model.system import ArmSystem
-from viscobeam_ros.viz.runs import STUDY_CONFIG, STUDY_MOVE_TIME
 
 ROOT = Path(__file__).resolve().parents[2]
 SOFT_ARM = ROOT / "config" / "soft_arm.yaml"
@@ -150,24 +148,6 @@ def test_lqg_follows_a_minimum_jerk_move_closely_with_its_feedforward():
         during = result.t <= move.end_time
         lag[kind] = np.max(np.abs(result.theta - result.reference)[during])
     assert lag["lqg"] < 0.015 < 0.1 < lag["pd"], lag
-
-
-def test_profile_study_and_the_table_of_the_docs():
-    """The minimum-jerk move cuts the PD's residual vibration (factor 3.1 measured) and its
-    peak tip deflection (89.8 -> 30.1 mm); the table in docs/control.md is this study's
-    (regression snapshot of the code's own numbers)."""
-    runs = profile_study(load_config(ROOT / "config" / STUDY_CONFIG), STUDY_MOVE_TIME)
-    m = {(r.controller, r.profile.split(":")[0]): r.metrics for r in runs}
-    assert m["pd", "minimum-jerk"].residual_rms < m["pd", "step"].residual_rms / 2
-    for kind in ("pd", "lqg"):
-        assert m[kind, "minimum-jerk"].tip_peak < m[kind, "step"].tip_peak / 2
-        assert m[kind, "minimum-jerk"].voltage_peak < m[kind, "step"].voltage_peak
-        assert m[kind, "minimum-jerk"].final_error < 1e-3
-    # closed-loop metrics printed to 3-4 digits: within 1e-3 relative plus the last printed
-    # digit (their rounding between machines is ~1e-12 relative)
-    assert_fresh(profile_table(runs), (ROOT / "docs" / "control.md").read_text(encoding="utf-8"),
-                 "docs/control.md: paste python -m viscobeam_ros.viz.runs --profile-study "
-                 "docs/figures/control_profiles.png", rtol=1e-3)
 
 
 def test_cli_control_profile(capsys):

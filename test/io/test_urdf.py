@@ -35,7 +35,7 @@ def chain_tip(robot, theta: float, angles, hub: str = "hub_joint") -> np.ndarray
 
 def test_shipped_urdf_is_the_default_configs():
     assert SHIPPED.read_text(encoding="utf-8") == robot_description(), \
-        "urdf/ drifted: python -m viscobeam_ros.io.urdf > urdf/viscobeam_arm.urdf"
+        "urdf/ drifted: ./dev docs urdf"
 
 
 @pytest.mark.parametrize("config", [None, ROOT / "config" / "soft_arm.yaml"])

@@ -48,7 +48,7 @@ def test_keys_are_exactly_the_documented_ones():
 
 def test_default_yaml_is_generated_from_the_specs():
     assert DEFAULT_YAML.read_text() == render_config_yaml(), \
-        "config/default.yaml is stale: regenerate it with render_config_yaml()"
+        "config/default.yaml is stale: regenerate it with ./dev docs default-config"
     assert load_config(DEFAULT_YAML) == ArmParameters()
 
 

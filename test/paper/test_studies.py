@@ -315,5 +315,5 @@ def test_shipped_kane_config_is_generated_from_the_kane_beam():
     # README's spin-up example runs on config/kane.yaml; one source of truth: KANE_BEAM
     shipped = Path(__file__).resolve().parents[2] / "config" / "kane.yaml"
     assert shipped.read_text(encoding="utf-8") == kane_config_yaml(), \
-        "config/kane.yaml is stale: regenerate it with paper.spinup.kane_config_yaml()"
+        "config/kane.yaml is stale: regenerate it with ./dev docs kane-config"
     assert load_config(shipped) == ArmParameters().with_values(KANE_BEAM)

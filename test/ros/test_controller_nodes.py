@@ -454,4 +454,4 @@ def test_docs_parameter_table_is_generated(kind):
     text = (REPO / "docs" / "control.md").read_text(encoding="utf-8")
     begin, end = f"<!-- {kind}-parameters -->\n", f"<!-- /{kind}-parameters -->"
     assert text.split(begin)[1].split(end)[0] == markdown_table(kind), \
-        f"regenerate with: python -m viscobeam_ros.ros.controller_nodes {kind} --markdown"
+        f"regenerate with: ./dev docs {kind}-parameters"

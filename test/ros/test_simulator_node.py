@@ -217,7 +217,7 @@ def test_params_file_loads_through_rcl_with_the_right_types(ctx):
 
 def test_docs_parameter_table_is_generated():
     assert rp.markdown_table() in DOC_FILE.read_text(encoding="utf-8"), \
-        "docs/simulator.md: paste python -m viscobeam_ros.ros.parameters --markdown"
+        "docs/simulator.md is stale: ./dev docs simulator-parameters"
 
 
 #: Without the reflected rotor inertia a tiny hub makes the lumped mass matrix indefinite.

@@ -163,7 +163,7 @@ STUDY_LINES = {"step": "--", "profile": "-"}
 
 def plot_profile_study(runs, path: Path, title: str = "") -> Path:
     """Hub angle, tip deflection and voltage of a
-    :func:`~viscobeam_ros.control.closed_loop.profile_study`: every run in one panel each.
+    :func:`~viscobeam_ros.studies.profiles.profile_study`: every run in one panel each.
 
     Returns
     -------
@@ -178,7 +178,7 @@ def plot_profile_study(runs, path: Path, title: str = "") -> Path:
 
 def plot_sensor_study(runs, path: Path, title: str = "") -> Path:
     """Hub angle, tip deflection and voltage of a
-    :func:`~viscobeam_ros.control.sensor_study.sensor_study`: ideal sensors dashed, the
+    :func:`~viscobeam_ros.studies.sensors.sensor_study`: ideal sensors dashed, the
     profile's solid, one colour per controller design.
 
     Returns
@@ -209,32 +209,3 @@ def _plot_study(runs, path: Path, title: str, label_of, color_of, dashed) -> Pat
     caption = "; ".join(f"{label_of(r)}: residual RMS "
                         f"{MM_PER_M * r.metrics.residual_rms:.3g} mm" for r in runs)
     return render.save(render.build_figure(panels, title, caption), path)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m viscobeam_ros.viz.runs --profile-study PNG``: the study of docs/control.md.
-
-    Runs :func:`~viscobeam_ros.control.closed_loop.profile_study` on the soft arm (1 rad,
-    minimum-jerk move of :data:`STUDY_MOVE_TIME` s), draws it to PNG and prints its table.
-    """
-    import argparse
-
-    from ..control.closed_loop import profile_study, profile_table
-    from ..io.config import find_config, load_config
-    parser = argparse.ArgumentParser(description=main.__doc__.splitlines()[0])
-    parser.add_argument("--profile-study", metavar="PNG", type=Path, required=True)
-    args = parser.parse_args(argv)
-    runs = profile_study(load_config(find_config(STUDY_CONFIG)), STUDY_MOVE_TIME)
-    plot_profile_study(runs, args.profile_study,
-                       f"Step vs minimum-jerk move ({STUDY_MOVE_TIME:g} s), 1 rad on the soft "
-                       f"arm")
-    print(profile_table(runs), end="")
-    return 0
-
-
-#: The profile study of docs/control.md: plant and duration of the minimum-jerk move, s.
-STUDY_CONFIG = "soft_arm.yaml"
-STUDY_MOVE_TIME = 1.0
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,4 +1,5 @@
-"""The Monte Carlo example of docs/studies.md: measured, its table and figure regenerated.
+"""The Monte Carlo example of docs/studies.md: measured, its table and figure regenerated
+(``./dev docs mc-study``; 1,000 runs take minutes).
 
 LQG designed on the nominal soft arm (config/soft_arm.yaml) carrying a 50 g tip payload (the
 study's nominal: a sensor and its mount at the tip of the strip), a 1 rad rest-to-rest
@@ -6,28 +7,22 @@ manoeuvre recorded for 6 s, 1,000 Latin-hypercube samples with +-20 % uniform un
 the beam stiffness (Young's modulus), the payload and the motor constant, and the pass rate
 against ``settling_time<=2.5`` and ``tip_rms<=5e-5`` (residual window t >= 3 s).  An
 uncertain key the model does not have, or whose nominal is zero, is left out and the table
-says so::
-
-    python bench/mc_study.py            # 1,000 runs, writes docs/figures/mc_lqg.png and
-                                        # the table between the markers of docs/studies.md
-    python bench/mc_study.py --runs 50 --output /tmp/mc.md   # a quick look
+says so.
 """
 
 from __future__ import annotations
 
-import argparse
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-import common
-from viscobeam_ros.cli import main as cli
-from viscobeam_ros.io.config import find_config, load_config
-from viscobeam_ros.model.parameters import parameter_specs
-from viscobeam_ros.sweep.output import parse_spec_line, read_results
+from ..cli import main as cli
+from ..io.config import find_config, load_config
+from ..io.markdown import fmt, table
+from ..model.parameters import parameter_specs
+from ..sweep.output import parse_spec_line, read_results
 
 #: Keys with +-UNCERTAINTY around the nominal soft arm (those the model has are used).
 UNCERTAIN = ("beam.youngs_modulus", "payload.mass", "motor.torque_constant")
@@ -44,9 +39,8 @@ SEED = 1
 #: payload (23 % of the strip's 0.173 kg, so that its uncertainty matters).
 CONFIG_NAME = "config/soft_arm.yaml"
 NOMINAL = ("payload.mass=0.05",)
-FIGURE = common.REPO_ROOT / "docs" / "figures" / "mc_lqg.png"
-DOC = common.REPO_ROOT / "docs" / "studies.md"
-BEGIN, END = "<!-- mc-study:begin -->", "<!-- mc-study:end -->"
+#: Samples of the study in docs/studies.md.
+RUNS = 1000
 
 
 def varies(nominal: dict) -> tuple[list[str], list[str]]:
@@ -62,7 +56,9 @@ def varies(nominal: dict) -> tuple[list[str], list[str]]:
     return args, missing
 
 
-def measure(runs: int, figure: Path) -> str:
+def measure(figure: Path, revision: str, runs: int = RUNS) -> str:
+    """Run the study, draw its histograms to ``figure`` and return the Markdown section
+    (``revision``: the git revision the text names)."""
     config = find_config("soft_arm.yaml")
     nominal = load_config(config, NOMINAL).to_flat()
     vary, missing = varies(nominal)
@@ -76,14 +72,14 @@ def measure(runs: int, figure: Path) -> str:
         status = cli.main(argv)
         wall = time.perf_counter() - start
         if status != 0:
-            raise SystemExit(f"mc_study: viscobeam sweep exited with {status}")
+            raise RuntimeError(f"mc-study: viscobeam sweep exited with {status}")
         _, rows = read_results(out)
     shown = [CONFIG_NAME if a == str(config) else a for a in argv[:-4]]
     command = "viscobeam " + " ".join(a if "(" not in a else f"'{a}'" for a in shown)
     ok = sum(r["passed"] for r in rows)
     failed = sum(1 for r in rows if r["error"])
-    table = [(key, f"{nominal[key]:g}", f"uniform ±{100 * UNCERTAINTY:g} %")
-             for key in UNCERTAIN if key not in missing]
+    uncertain = [(key, f"{nominal[key]:g}", f"uniform ±{100 * UNCERTAINTY:g} %")
+                 for key in UNCERTAIN if key not in missing]
     stats = []
     for metric, unit, scale in (("settling_time", "s", 1.0), ("tip_rms", "mm", 1e3),
                                 ("peak_tip", "mm", 1e3), ("theta_error", "mrad", 1e3),
@@ -91,7 +87,7 @@ def measure(runs: int, figure: Path) -> str:
         v = scale * np.array([r[metric] for r in rows], dtype=float)
         finite = v[np.isfinite(v)]
         q = np.percentile(finite, [5, 50, 95]) if finite.size else [np.nan] * 3
-        stats.append((f"{metric} [{unit}]", *(common.fmt(x) for x in q),
+        stats.append((f"{metric} [{unit}]", *(fmt(x) for x in q),
                       f"{v.size - finite.size}"))
     per_spec = []
     for text in SPECS:
@@ -100,45 +96,21 @@ def measure(runs: int, figure: Path) -> str:
         per_spec.append((f"`{text}`", f"{meets} of {len(rows)} "
                                       f"({100 * meets / len(rows):.1f} %)"))
     lines = [
-        f"Measured {time.strftime('%Y-%m-%d')} by `python bench/mc_study.py` on a 2-core "
+        f"Measured {time.strftime('%Y-%m-%d')} by `./dev docs mc-study` on a 2-core "
         f"machine shared with other work ({len(rows)} runs in {wall:.0f} s with the default "
-        f"workers; git {common._git('rev-parse', '--short', 'HEAD') or '?'}).", "",
+        f"workers; git {revision}).", "",
         "```", command, "```", "",
-        common.table(("uncertain key", "nominal", "distribution"), table, align="lll"), "",
+        table(("uncertain key", "nominal", "distribution"), uncertain, align="lll"), "",
     ]
     if missing:
         lines += [f"Not in this model yet, or zero in the nominal arm (left out of this "
-                  f"measurement; rerun the script once they exist): "
+                  f"measurement; rerun `./dev docs mc-study` once they exist): "
                   f"{', '.join(f'`{k}`' for k in missing)}.", ""]
     lines += [
         f"**Pass rate: {ok} of {len(rows)} runs ({100 * ok / len(rows):.1f} %)** meet "
         f"{' and '.join(f'`{s}`' for s in SPECS)} ({failed} runs failed).", "",
-        common.table(("spec line", "runs meeting it"), per_spec, align="lr"), "",
-        common.table(("metric", "5 %", "median", "95 %", "not finite"), stats), "",
+        table(("spec line", "runs meeting it"), per_spec, align="lr"), "",
+        table(("metric", "5 %", "median", "95 %", "not finite"), stats), "",
         f"![Monte Carlo histograms](figures/{figure.name})",
     ]
     return "\n".join(lines)
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", type=int, default=1000, help="samples (default 1000)")
-    parser.add_argument("--output", type=Path, default=DOC,
-                        help="Markdown file whose marked section is replaced (default "
-                             "docs/studies.md); any other file gets the section alone")
-    args = parser.parse_args(argv)
-    figure = FIGURE if args.output == DOC else args.output.with_suffix(".png")
-    section = measure(args.runs, figure)
-    if args.output == DOC:
-        text = DOC.read_text(encoding="utf-8")
-        head, rest = text.split(BEGIN, 1)
-        _, tail = rest.split(END, 1)
-        DOC.write_text(f"{head}{BEGIN}\n{section}\n{END}{tail}", encoding="utf-8")
-    else:
-        args.output.write_text(section + "\n", encoding="utf-8")
-    print(f"mc_study: wrote {args.output} and {figure}", file=sys.stderr)
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -5,7 +5,7 @@ soft arm twice, on ideal sensors and on the sensors and amplifier of a hardware 
 (``config/lab_arm.yaml``), plus the LQG designed for that profile (its hub rate not trusted:
 ``use_hub_rate = false``, the filter estimates it from the encoder angle);
 :func:`sensor_table` renders the table of docs/control.md, "On real sensors: the lab arm"
-(``python bench/lab_arm_study.py``).
+(``./dev docs control-lab-arm``).
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ import numpy as np
 
 from ..model.parameters import ArmParameters
 from ..model.system import ArmSystem
-from .closed_loop import ClosedLoopResult, ManoeuvreMetrics, measured_manoeuvre
-from .controllers import make_controller
+from ..control.closed_loop import ClosedLoopResult, ManoeuvreMetrics, measured_manoeuvre
+from ..control.controllers import make_controller
 
 #: Manoeuvre: hub-angle step (rad), duration (s), start of the residual window (s), step (s).
 STUDY_TARGET, STUDY_DURATION, STUDY_RESIDUAL_FROM, STUDY_DT = 1.0, 4.0, 2.0, 1e-3

@@ -13,7 +13,7 @@ from doc_tables import assert_fresh
 from viscobeam_ros.cli import main as cli
 from viscobeam_ros.control.closed_loop import closed_loop
 from viscobeam_ros.control.controllers import make_controller
-from viscobeam_ros.control.sensor_study import sensor_study, sensor_table
+from viscobeam_ros.studies.sensors import sensor_study, sensor_table
 from viscobeam_ros.io.config import load_config, render_config_yaml
 from viscobeam_ros.model.system import ArmSystem
 
@@ -44,7 +44,7 @@ def test_the_docs_table_is_the_study_s(study):
     # printed digit (their rounding between machines is ~1e-12; a quantised encoder count
     # flipped by it would move a metric by far less than 1e-3 of its value)
     assert_fresh(sensor_table(study), (ROOT / "docs" / "control.md").read_text(encoding="utf-8"),
-                 "regenerate with: python bench/lab_arm_study.py --write", rtol=1e-3)
+                 "regenerate with: ./dev docs control-lab-arm", rtol=1e-3)
 
 
 def test_what_the_kalman_filter_buys_on_the_lab_arm(study):

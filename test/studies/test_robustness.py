@@ -7,7 +7,7 @@ import pytest
 
 from viscobeam_ros.control.closed_loop import closed_loop, manoeuvre_metrics
 from viscobeam_ros.control.controllers import LQGController
-from viscobeam_ros.control.robustness import (STUDY_EXTENSIONS, STUDY_PAYLOADS, loop_is_stable,
+from viscobeam_ros.studies.robustness import (STUDY_EXTENSIONS, STUDY_PAYLOADS, loop_is_stable,
                                               loop_matrix, payload_robustness,
                                               robustness_markdown)
 from viscobeam_ros.io.config import load_config

@@ -4,7 +4,7 @@
 on a plant model with a given payload (and flexible joint), closes it offline around plants
 carrying other payloads, and measures each manoeuvre; beside it the LQG redesigned for the
 true payload shows what the mismatch costs.  :func:`robustness_markdown` renders the table of
-docs/control.md (``python bench/robustness_table.py``).
+docs/control.md (``./dev docs control-robustness``).
 """
 
 from __future__ import annotations
@@ -17,9 +17,9 @@ import numpy as np
 
 from ..model.parameters import ArmParameters
 from ..model.system import ArmSystem
-from .closed_loop import ManoeuvreMetrics, closed_loop, manoeuvre_metrics
-from .controllers import LQGController
-from .design import LQGDesign
+from ..control.closed_loop import ManoeuvreMetrics, closed_loop, manoeuvre_metrics
+from ..control.controllers import LQGController
+from ..control.design import LQGDesign
 
 #: Model extensions of the study, on top of the soft arm: a 0.1 kg tip payload (the strip
 #: itself is 0.17 kg) and a 20 N m/rad flexible joint (joint mode 6.1 Hz, first mode 1.7 Hz).
