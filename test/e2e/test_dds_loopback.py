@@ -8,13 +8,24 @@ socket inodes of ``/proc/<pid>/fd``.  What is asserted is what docs/simulator.md
 documents: every socket bound to a fixed (non-ephemeral) port is on 127.0.0.1, and at most the
 two send-only sockets rmw_fastrtps adds for LOCALHOST remain on other addresses, on ephemeral
 ports of ``/proc/sys/net/ipv4/ip_local_port_range``.
+
+Those two sockets do take datagrams from other hosts, so the last two tests put the nodes in
+a network namespace joined by a veth pair to a second one, the other host (needs root; skipped
+otherwise): datagrams from there to every port of the simulator and the recorder are refused
+or land unread in the send-only sockets, and a participant there is never discovered; without
+the profile it is (the control).
 """
 
+import contextlib
 import ipaddress
+import json
 import os
+import secrets
+import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -180,3 +191,267 @@ def test_the_demo_processes_get_the_profile_unless_the_user_has_one(monkeypatch,
     own = tmp_path / "mine.xml"
     monkeypatch.setenv(PROFILES_VARIABLE, str(own))
     assert launch_environment(7)[PROFILES_VARIABLE] == str(own)
+
+
+# --- Another host on a network: two network namespaces joined by a veth pair ---------------
+
+#: The helper processes run in the namespaces (listener, talker, datagram sender).
+PEER_SCRIPT = Path(__file__).with_name("netns_peer.py")
+#: Addresses of the veth pair, from 198.18.0.0/15 (reserved for benchmarking, RFC 2544); they
+#: exist only inside the test's namespaces.
+NODE_ADDRESS, PEER_ADDRESS, PREFIX_LENGTH = "198.18.0.1", "198.18.0.2", 30
+#: Size of each RTPS-looking datagram, bytes, and how many go to each port that takes them.
+PAYLOAD, REPEAT = 512, 8
+#: Packets of the other host's participant that reach the node's interface before the graphs
+#: are read: its announcements go to four participant ports and the multicast group, so 25
+#: packets are at least five rounds of announcements.
+PEER_PACKETS = 25
+#: joint_states messages the listener must receive after a step (the nodes ran meanwhile).
+MESSAGES_AFTER = 100
+#: The recorder's log line once its subscriptions exist.
+RECORDER_READY = "] [recorder]: recording "
+
+
+def _ip(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=TIMEOUT)
+
+
+@contextlib.contextmanager
+def veth_namespaces():
+    """Two network namespaces joined by a veth pair, deleted at the end.
+
+    Yields ``(node namespace, peer namespace, node-side interface)``; the node side holds
+    :data:`NODE_ADDRESS`, the peer side :data:`PEER_ADDRESS` with a default route to the
+    node (multicast included).  Skips the test where namespaces cannot be made.
+    """
+    if shutil.which("ip") is None or os.geteuid() != 0:
+        pytest.skip("network namespaces need root and iproute2's ip")
+    tag = f"{os.getpid() % 10**6}{secrets.token_hex(2)}"  # interface names: <= 15 characters
+    node_ns, peer_ns, node_if, peer_if = (f"vb{tag}{s}" for s in ("n", "p", "a", "b"))
+    made = []
+    try:
+        for ns in (node_ns, peer_ns):
+            result = _ip("netns", "add", ns)
+            if result.returncode != 0:
+                pytest.skip(f"cannot create a network namespace: {result.stderr.strip()}")
+            made.append(ns)
+        steps = [("link", "add", node_if, "type", "veth", "peer", "name", peer_if),
+                 ("link", "set", node_if, "netns", node_ns),
+                 ("link", "set", peer_if, "netns", peer_ns)]
+        for ns, dev, address in ((node_ns, node_if, NODE_ADDRESS),
+                                 (peer_ns, peer_if, PEER_ADDRESS)):
+            steps += [("-n", ns, "addr", "add", f"{address}/{PREFIX_LENGTH}", "dev", dev),
+                      ("-n", ns, "link", "set", "lo", "up"),
+                      ("-n", ns, "link", "set", dev, "up")]
+        steps.append(("-n", peer_ns, "route", "add", "default", "dev", peer_if))
+        for step in steps:
+            result = _ip(*step)
+            assert result.returncode == 0, (step, result.stderr)
+        # every refused datagram gets its ICMP answer (the namespace's rate limit is off)
+        sysctl = _ip("netns", "exec", node_ns, "sysctl", "-qw", "net.ipv4.icmp_ratelimit=0")
+        assert sysctl.returncode == 0, sysctl.stderr
+        yield node_ns, peer_ns, node_if
+    finally:
+        for ns in made:  # deleting a namespace deletes its end of the veth pair, and the pair
+            _ip("netns", "del", ns)
+
+
+class NamespaceProcess:
+    """A process run in a network namespace (``ip netns exec``); its JSON stdout lines are
+    collected by a thread."""
+
+    def __init__(self, ns: str, args: list[str], env: dict, err: Path):
+        self._err = err.open("w")
+        self.process = subprocess.Popen(["ip", "netns", "exec", ns, *args], env=env,
+                                        stdout=subprocess.PIPE, stderr=self._err, text=True)
+        self.lines: list[dict] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.process.stdout:
+            if line.startswith("{"):
+                self.lines.append(json.loads(line))
+
+    @property
+    def last(self) -> dict:
+        return self.lines[-1] if self.lines else {}
+
+    def wait_for(self, predicate, what: str) -> dict:
+        """The first status line for which ``predicate`` holds (fails after :data:`TIMEOUT`)."""
+        deadline = time.monotonic() + TIMEOUT
+        while time.monotonic() < deadline and self.process.poll() is None:
+            if self.lines and predicate(self.last):
+                return self.last
+            time.sleep(0.05)
+        pytest.fail(f"never {what}: last status {self.last}, exit {self.process.poll()}")
+
+    def stop(self) -> None:
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGINT)
+            try:
+                self.process.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+        self._reader.join(timeout=5)
+        self._err.close()
+
+
+def _environment(profile: bool, **updates: str) -> dict:
+    env = dict(os.environ, **updates)
+    if not profile:
+        env.pop(PROFILES_VARIABLE, None)
+    return env
+
+
+def _received_packets(pid: int, interface: str) -> int:
+    """Packets received on ``interface`` of the namespace of ``pid`` (/proc/<pid>/net/dev)."""
+    for line in Path(f"/proc/{pid}/net/dev").read_text().splitlines():
+        name, _, counters = line.partition(":")
+        if name.strip() == interface:
+            return int(counters.split()[1])
+    raise AssertionError(f"no interface {interface} in the namespace of {pid}")
+
+
+def _queues(pid: int, inodes: set[int]) -> dict[int, tuple[int, int]]:
+    """``{inode: (bytes queued unread, datagrams dropped)}`` of UDP sockets of ``pid``."""
+    out = {}
+    for line in Path(f"/proc/{pid}/net/udp").read_text().splitlines()[1:]:
+        parts = line.split()
+        if int(parts[9]) in inodes:
+            out[int(parts[9])] = (int(parts[4].split(":")[1], 16), int(parts[12]))
+    return out
+
+
+def _peer_env(env: dict) -> dict:
+    """The other host's participant: normal discovery, and the node's address as a peer."""
+    return _environment(False, ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET",
+                        ROS_STATIC_PEERS=NODE_ADDRESS, ROS_DOMAIN_ID=env["ROS_DOMAIN_ID"])
+
+
+def _send_datagrams(peer_ns: str, refused: list[int], queued: list[int]) -> dict:
+    """Run the datagram sender of :data:`PEER_SCRIPT` in ``peer_ns``; its report."""
+    sender = subprocess.run(
+        ["ip", "netns", "exec", peer_ns, sys.executable, str(PEER_SCRIPT), "datagrams",
+         NODE_ADDRESS, str(PAYLOAD), str(REPEAT), ",".join(map(str, refused)),
+         ",".join(map(str, queued))], capture_output=True, text=True, timeout=TIMEOUT)
+    assert sender.returncode == 0, sender.stderr
+    return json.loads(sender.stdout)
+
+
+def test_nothing_from_another_network_namespace_reaches_the_nodes(ros_domain, tmp_path):
+    """The simulator, the recorder and a listener with the loopback profile in one namespace,
+    a host on the other end of a veth pair: datagrams to every port of the simulator and the
+    recorder reach no socket they read, and a participant of the other host is never
+    discovered (by counts: the packets that arrived, the messages received meanwhile)."""
+    env = _environment(True)
+    procs = []
+    with veth_namespaces() as (node_ns, peer_ns, node_if):
+        try:
+            nodes = {
+                "simulator": [sys.executable, "-m", "viscobeam_ros.ros.simulator_node"],
+                "recorder": [sys.executable, "-m", "viscobeam_ros.ros.recorder_main",
+                             "joint_states", "intruder", "-o", str(tmp_path / "bag")]}
+            for name, args in nodes.items():
+                nodes[name] = NamespaceProcess(node_ns, args, env, tmp_path / f"{name}.err")
+                procs.append(nodes[name])
+            listener = NamespaceProcess(node_ns, [sys.executable, str(PEER_SCRIPT), "listen"],
+                                        env, tmp_path / "listener.err")
+            procs.append(listener)
+            seen = listener.wait_for(lambda s: s["joint_states"] >= 10,
+                                     "received joint_states on loopback")
+            _wait_for_line(tmp_path / "recorder.err", RECORDER_READY)  # its readers exist
+            loopback, outside = set(), {}
+            for name, node in nodes.items():
+                sockets = _wait_for_sockets(node, tmp_path / f"{name}.err")
+                loopback |= {s.port for s in sockets if s.loopback}
+                outside[node.process.pid] = [s for s in sockets if not s.loopback]
+                # the two send-only sockets of the rmw's UDPv4 transport, as on the host
+                assert sorted(s.address for s in outside[node.process.pid]) == \
+                    ["0.0.0.0", NODE_ADDRESS], (name, [str(s) for s in sockets])
+
+            # 1. RTPS-looking datagrams from the other host to every port of the nodes
+            report = _send_datagrams(peer_ns, sorted(loopback),
+                                     [s.port for group in outside.values() for s in group])
+            # every port of a loopback socket: the kernel answered "port unreachable"
+            assert report["refused"] == sorted(loopback) and report["not_refused"] == {}, report
+            # the send-only sockets took theirs and hold them unread
+            queued = {pid: _wait_for_queue(pid, {s.inode for s in group})
+                      for pid, group in outside.items()}
+            seen = listener.wait_for(
+                lambda s, n=seen["joint_states"]: s["joint_states"] >= n + MESSAGES_AFTER,
+                "received joint_states after the datagrams")
+            # the simulator published 100 more messages; neither node read a datagram
+            assert {pid: _queues(pid, set(q)) for pid, q in queued.items()} == queued
+
+            # 2. A ROS participant on the other host, with the node's address as its peer
+            pid = nodes["simulator"].process.pid
+            before = _received_packets(pid, node_if)
+            talker = NamespaceProcess(peer_ns, [sys.executable, str(PEER_SCRIPT), "talk"],
+                                      _peer_env(env), tmp_path / "talker.err")
+            procs.append(talker)
+            talker.wait_for(lambda s: "/intruder" in s["topics"], "started publishing")
+            deadline = time.monotonic() + TIMEOUT
+            while _received_packets(pid, node_if) < before + PEER_PACKETS:
+                assert time.monotonic() < deadline, "the other host's packets never came"
+                time.sleep(0.05)
+            listener.wait_for(
+                lambda s, n=seen["joint_states"]: s["joint_states"] >= n + MESSAGES_AFTER,
+                "received joint_states after the other host's announcements")
+            assert listener.last["intruder_publishers"] == 0 and listener.last["intruder"] == 0
+            assert "/joint_states" not in talker.last["topics"], talker.last
+        finally:
+            for proc in reversed(procs):
+                proc.stop()
+
+
+def _wait_for_sockets(node: NamespaceProcess, err: Path) -> list[Socket]:
+    """The inet sockets of ``node`` once its participant has its two send-only sockets."""
+    deadline = time.monotonic() + TIMEOUT
+    while True:
+        sockets, _ = process_sockets(node.process.pid)
+        if sum(not s.loopback for s in sockets) >= RMW_SEND_SOCKETS:
+            return sockets
+        assert time.monotonic() < deadline and node.process.poll() is None, err.read_text()
+        time.sleep(0.05)
+
+
+def _wait_for_line(err: Path, text: str) -> None:
+    """Wait until the log ``err`` has a line with ``text``."""
+    deadline = time.monotonic() + TIMEOUT
+    while text not in err.read_text():
+        assert time.monotonic() < deadline, err.read_text()
+        time.sleep(0.05)
+
+
+def _wait_for_queue(pid: int, inodes: set[int]) -> dict[int, tuple[int, int]]:
+    """:func:`_queues` once each socket holds :data:`REPEAT` datagrams' payload, with no drop."""
+    deadline = time.monotonic() + TIMEOUT
+    while True:
+        queued = _queues(pid, inodes)
+        if len(queued) == len(inodes) and all(q >= REPEAT * PAYLOAD for q, _ in queued.values()):
+            assert all(drops == 0 for _, drops in queued.values()), queued
+            return queued
+        assert time.monotonic() < deadline, f"datagrams never queued: {queued}"
+        time.sleep(0.05)
+
+
+def test_without_the_profile_a_node_hears_another_network_namespace(ros_domain, tmp_path):
+    """Control of the test above: ``LOCALHOST`` alone binds the receiving sockets on all
+    interfaces, and a listener hears the other host's publisher."""
+    env = _environment(False)
+    procs = []
+    with veth_namespaces() as (node_ns, peer_ns, _):
+        try:
+            listener = NamespaceProcess(node_ns, [sys.executable, str(PEER_SCRIPT), "listen"],
+                                        env, tmp_path / "listener.err")
+            procs.append(listener)
+            procs.append(NamespaceProcess(peer_ns, [sys.executable, str(PEER_SCRIPT), "talk"],
+                                          _peer_env(env), tmp_path / "talker.err"))
+            status = listener.wait_for(lambda s: s["intruder"] >= 1,
+                                       "heard the other host's publisher")
+            assert status["intruder_publishers"] == 1
+        finally:
+            for proc in reversed(procs):
+                proc.stop()
