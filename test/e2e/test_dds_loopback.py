@@ -204,12 +204,16 @@ NODE_ADDRESS, PEER_ADDRESS, PREFIX_LENGTH = "198.18.0.1", "198.18.0.2", 30
 PAYLOAD, REPEAT = 512, 8
 #: Packets of the other host's participant that reach the node's interface before the graphs
 #: are read: its announcements go to four participant ports and the multicast group, so 25
-#: packets are at least five rounds of announcements.
+#: packets are about five rounds of announcements (a few ARP packets aside).
 PEER_PACKETS = 25
 #: joint_states messages the listener must receive after a step (the nodes ran meanwhile).
 MESSAGES_AFTER = 100
 #: The recorder's log line once its subscriptions exist.
 RECORDER_READY = "] [recorder]: recording "
+#: The node namespace's minimum interval between ICMP errors to one host, ms (set to 0).
+ICMP_RATELIMIT = "/proc/sys/net/ipv4/icmp_ratelimit"
+#: Period of polling a process's state, s.
+POLL = 0.05
 
 
 def _ip(*args: str) -> subprocess.CompletedProcess:
@@ -248,17 +252,20 @@ def veth_namespaces():
             result = _ip(*step)
             assert result.returncode == 0, (step, result.stderr)
         # every refused datagram gets its ICMP answer (the namespace's rate limit is off)
-        sysctl = _ip("netns", "exec", node_ns, "sysctl", "-qw", "net.ipv4.icmp_ratelimit=0")
+        sysctl = _ip("netns", "exec", node_ns, sys.executable, "-c",
+                     f"open({ICMP_RATELIMIT!r}, 'w').write('0')")
         assert sysctl.returncode == 0, sysctl.stderr
         yield node_ns, peer_ns, node_if
     finally:
         for ns in made:  # deleting a namespace deletes its end of the veth pair, and the pair
             _ip("netns", "del", ns)
+        _ip("link", "del", node_if)  # (the pair, if it never left this namespace; else a no-op)
 
 
 class NamespaceProcess:
-    """A process run in a network namespace (``ip netns exec``); its JSON stdout lines are
-    collected by a thread."""
+    """A process run in a network namespace (``ip netns exec``, which execs it: the pid is
+    the process's); its JSON stdout lines are collected by a thread.  Leaving the ``with``
+    block stops it (SIGINT, then SIGKILL after 20 s)."""
 
     def __init__(self, ns: str, args: list[str], env: dict, err: Path):
         self._err = err.open("w")
@@ -277,14 +284,20 @@ class NamespaceProcess:
     def last(self) -> dict:
         return self.lines[-1] if self.lines else {}
 
+    def __enter__(self) -> "NamespaceProcess":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
     def wait_for(self, predicate, what: str) -> dict:
-        """The first status line for which ``predicate`` holds (fails after :data:`TIMEOUT`)."""
-        deadline = time.monotonic() + TIMEOUT
-        while time.monotonic() < deadline and self.process.poll() is None:
-            if self.lines and predicate(self.last):
-                return self.last
-            time.sleep(0.05)
-        pytest.fail(f"never {what}: last status {self.last}, exit {self.process.poll()}")
+        """The latest status line once ``predicate`` holds of it (fails after :data:`TIMEOUT`
+        or if the process ends)."""
+        _poll(lambda: self.process.poll() is not None or bool(self.lines)
+              and predicate(self.last), bool, what, lambda: self.last)
+        if self.process.poll() is not None:
+            pytest.fail(f"never {what}: exit {self.process.returncode}, last {self.last}")
+        return self.last
 
     def stop(self) -> None:
         if self.process.poll() is None:
@@ -298,11 +311,27 @@ class NamespaceProcess:
         self._err.close()
 
 
-def _environment(profile: bool, **updates: str) -> dict:
-    env = dict(os.environ, **updates)
-    if not profile:
-        env.pop(PROFILES_VARIABLE, None)
-    return env
+def _poll(read, done, what: str, context=lambda: ""):
+    """``read()`` once ``done`` holds of it, polled every :data:`POLL` s; fails after
+    :data:`TIMEOUT` s saying ``what`` never happened (and ``context()``)."""
+    deadline = time.monotonic() + TIMEOUT
+    while True:
+        value = read()
+        if done(value):
+            return value
+        if time.monotonic() > deadline:
+            pytest.fail(f"never {what}: {value} {context()}")
+        time.sleep(POLL)
+
+
+def _send_datagrams(peer_ns: str, refused: list[int], queued: list[int]) -> dict:
+    """Run the datagram sender of :data:`PEER_SCRIPT` in ``peer_ns``; its report."""
+    sender = subprocess.run(
+        ["ip", "netns", "exec", peer_ns, sys.executable, str(PEER_SCRIPT), "datagrams",
+         NODE_ADDRESS, str(PAYLOAD), str(REPEAT), ",".join(map(str, refused)),
+         ",".join(map(str, queued))], capture_output=True, text=True, timeout=TIMEOUT)
+    assert sender.returncode == 0, sender.stderr
+    return json.loads(sender.stdout)
 
 
 def _received_packets(pid: int, interface: str) -> int:
@@ -324,20 +353,21 @@ def _queues(pid: int, inodes: set[int]) -> dict[int, tuple[int, int]]:
     return out
 
 
-def _peer_env(env: dict) -> dict:
-    """The other host's participant: normal discovery, and the node's address as a peer."""
-    return _environment(False, ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET",
-                        ROS_STATIC_PEERS=NODE_ADDRESS, ROS_DOMAIN_ID=env["ROS_DOMAIN_ID"])
+def _environment(profile: bool) -> dict:
+    """The environment of the nodes: this one (LOCALHOST, the test's domain), with or without
+    the loopback profile."""
+    env = dict(os.environ)
+    if not profile:
+        env.pop(PROFILES_VARIABLE, None)
+    return env
 
 
-def _send_datagrams(peer_ns: str, refused: list[int], queued: list[int]) -> dict:
-    """Run the datagram sender of :data:`PEER_SCRIPT` in ``peer_ns``; its report."""
-    sender = subprocess.run(
-        ["ip", "netns", "exec", peer_ns, sys.executable, str(PEER_SCRIPT), "datagrams",
-         NODE_ADDRESS, str(PAYLOAD), str(REPEAT), ",".join(map(str, refused)),
-         ",".join(map(str, queued))], capture_output=True, text=True, timeout=TIMEOUT)
-    assert sender.returncode == 0, sender.stderr
-    return json.loads(sender.stdout)
+def _peer(peer_ns: str, err: Path) -> NamespaceProcess:
+    """The other host's participant: normal discovery (``SUBNET``) with the node's address
+    as a static peer, no profile, publishing ``intruder``."""
+    env = dict(_environment(False), ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET",
+               ROS_STATIC_PEERS=NODE_ADDRESS)
+    return NamespaceProcess(peer_ns, [sys.executable, str(PEER_SCRIPT), "talk"], env, err)
 
 
 def test_nothing_from_another_network_namespace_reaches_the_nodes(ros_domain, tmp_path):
@@ -346,112 +376,77 @@ def test_nothing_from_another_network_namespace_reaches_the_nodes(ros_domain, tm
     recorder reach no socket they read, and a participant of the other host is never
     discovered (by counts: the packets that arrived, the messages received meanwhile)."""
     env = _environment(True)
-    procs = []
-    with veth_namespaces() as (node_ns, peer_ns, node_if):
-        try:
-            nodes = {
-                "simulator": [sys.executable, "-m", "viscobeam_ros.ros.simulator_node"],
-                "recorder": [sys.executable, "-m", "viscobeam_ros.ros.recorder_main",
-                             "joint_states", "intruder", "-o", str(tmp_path / "bag")]}
-            for name, args in nodes.items():
-                nodes[name] = NamespaceProcess(node_ns, args, env, tmp_path / f"{name}.err")
-                procs.append(nodes[name])
-            listener = NamespaceProcess(node_ns, [sys.executable, str(PEER_SCRIPT), "listen"],
-                                        env, tmp_path / "listener.err")
-            procs.append(listener)
-            seen = listener.wait_for(lambda s: s["joint_states"] >= 10,
-                                     "received joint_states on loopback")
-            _wait_for_line(tmp_path / "recorder.err", RECORDER_READY)  # its readers exist
-            loopback, outside = set(), {}
-            for name, node in nodes.items():
-                sockets = _wait_for_sockets(node, tmp_path / f"{name}.err")
-                loopback |= {s.port for s in sockets if s.loopback}
-                outside[node.process.pid] = [s for s in sockets if not s.loopback]
-                # the two send-only sockets of the rmw's UDPv4 transport, as on the host
-                assert sorted(s.address for s in outside[node.process.pid]) == \
-                    ["0.0.0.0", NODE_ADDRESS], (name, [str(s) for s in sockets])
+    with veth_namespaces() as (node_ns, peer_ns, node_if), contextlib.ExitStack() as stack:
+        nodes = {
+            "simulator": [sys.executable, "-m", "viscobeam_ros.ros.simulator_node"],
+            "recorder": [sys.executable, "-m", "viscobeam_ros.ros.recorder_main",
+                         "joint_states", "intruder", "-o", str(tmp_path / "bag")]}
+        for name, args in nodes.items():
+            nodes[name] = stack.enter_context(
+                NamespaceProcess(node_ns, args, env, tmp_path / f"{name}.err"))
+        listener = stack.enter_context(NamespaceProcess(
+            node_ns, [sys.executable, str(PEER_SCRIPT), "listen"], env,
+            tmp_path / "listener.err"))
+        seen = listener.wait_for(lambda s: s["joint_states"] >= 10,
+                                 "received joint_states on loopback")
+        recorder_log = tmp_path / "recorder.err"
+        _poll(recorder_log.read_text, lambda text: RECORDER_READY in text,
+              "a recorder with subscriptions")
+        loopback, outside = set(), {}
+        for name, node in nodes.items():
+            # once the participant has opened its output channels
+            sockets = _poll(lambda pid=node.process.pid: process_sockets(pid)[0],
+                            lambda found: sum(not s.loopback for s in found)
+                            >= RMW_SEND_SOCKETS,
+                            f"the {name}'s send sockets")
+            loopback |= {s.port for s in sockets if s.loopback}
+            outside[node.process.pid] = [s for s in sockets if not s.loopback]
+            # the two send-only sockets of the rmw's UDPv4 transport, as on the host
+            assert sorted(s.address for s in outside[node.process.pid]) == \
+                ["0.0.0.0", NODE_ADDRESS], (name, [str(s) for s in sockets])
 
-            # 1. RTPS-looking datagrams from the other host to every port of the nodes
-            report = _send_datagrams(peer_ns, sorted(loopback),
-                                     [s.port for group in outside.values() for s in group])
-            # every port of a loopback socket: the kernel answered "port unreachable"
-            assert report["refused"] == sorted(loopback) and report["not_refused"] == {}, report
-            # the send-only sockets took theirs and hold them unread
-            queued = {pid: _wait_for_queue(pid, {s.inode for s in group})
-                      for pid, group in outside.items()}
-            seen = listener.wait_for(
-                lambda s, n=seen["joint_states"]: s["joint_states"] >= n + MESSAGES_AFTER,
-                "received joint_states after the datagrams")
-            # the simulator published 100 more messages; neither node read a datagram
-            assert {pid: _queues(pid, set(q)) for pid, q in queued.items()} == queued
+        # 1. RTPS-looking datagrams from the other host to every port of the nodes
+        report = _send_datagrams(peer_ns, sorted(loopback),
+                                 [s.port for group in outside.values() for s in group])
+        # every port of a loopback socket: the kernel answered "port unreachable"
+        assert report["refused"] == sorted(loopback) and report["not_refused"] == {}, report
 
-            # 2. A ROS participant on the other host, with the node's address as its peer
-            pid = nodes["simulator"].process.pid
-            before = _received_packets(pid, node_if)
-            talker = NamespaceProcess(peer_ns, [sys.executable, str(PEER_SCRIPT), "talk"],
-                                      _peer_env(env), tmp_path / "talker.err")
-            procs.append(talker)
-            talker.wait_for(lambda s: "/intruder" in s["topics"], "started publishing")
-            deadline = time.monotonic() + TIMEOUT
-            while _received_packets(pid, node_if) < before + PEER_PACKETS:
-                assert time.monotonic() < deadline, "the other host's packets never came"
-                time.sleep(0.05)
-            listener.wait_for(
-                lambda s, n=seen["joint_states"]: s["joint_states"] >= n + MESSAGES_AFTER,
-                "received joint_states after the other host's announcements")
-            assert listener.last["intruder_publishers"] == 0 and listener.last["intruder"] == 0
-            assert "/joint_states" not in talker.last["topics"], talker.last
-        finally:
-            for proc in reversed(procs):
-                proc.stop()
+        def all_queued(queues):
+            return len(queues) == RMW_SEND_SOCKETS and all(
+                size >= REPEAT * PAYLOAD and drops == 0 for size, drops in queues.values())
+        # the send-only sockets took theirs and hold them unread (the queue counts each
+        # datagram's buffer, at least its payload), none dropped
+        queued = {pid: _poll(lambda pid=pid, group=group: _queues(pid, {s.inode for s in group}),
+                             all_queued, "the datagrams queued")
+                  for pid, group in outside.items()}
+        seen = listener.wait_for(
+            lambda s, n=seen["joint_states"]: s["joint_states"] >= n + MESSAGES_AFTER,
+            "received joint_states after the datagrams")
+        # the simulator published 100 more messages; neither node read a datagram
+        assert {pid: _queues(pid, set(q)) for pid, q in queued.items()} == queued
 
-
-def _wait_for_sockets(node: NamespaceProcess, err: Path) -> list[Socket]:
-    """The inet sockets of ``node`` once its participant has its two send-only sockets."""
-    deadline = time.monotonic() + TIMEOUT
-    while True:
-        sockets, _ = process_sockets(node.process.pid)
-        if sum(not s.loopback for s in sockets) >= RMW_SEND_SOCKETS:
-            return sockets
-        assert time.monotonic() < deadline and node.process.poll() is None, err.read_text()
-        time.sleep(0.05)
-
-
-def _wait_for_line(err: Path, text: str) -> None:
-    """Wait until the log ``err`` has a line with ``text``."""
-    deadline = time.monotonic() + TIMEOUT
-    while text not in err.read_text():
-        assert time.monotonic() < deadline, err.read_text()
-        time.sleep(0.05)
-
-
-def _wait_for_queue(pid: int, inodes: set[int]) -> dict[int, tuple[int, int]]:
-    """:func:`_queues` once each socket holds :data:`REPEAT` datagrams' payload, with no drop."""
-    deadline = time.monotonic() + TIMEOUT
-    while True:
-        queued = _queues(pid, inodes)
-        if len(queued) == len(inodes) and all(q >= REPEAT * PAYLOAD for q, _ in queued.values()):
-            assert all(drops == 0 for _, drops in queued.values()), queued
-            return queued
-        assert time.monotonic() < deadline, f"datagrams never queued: {queued}"
-        time.sleep(0.05)
+        # 2. A ROS participant on the other host, with the node's address as its peer
+        pid = nodes["simulator"].process.pid
+        before = _received_packets(pid, node_if)
+        talker = stack.enter_context(_peer(peer_ns, tmp_path / "talker.err"))
+        talker.wait_for(lambda s: "/intruder" in s["topics"], "started publishing")
+        _poll(lambda: _received_packets(pid, node_if) - before,
+              lambda n: n >= PEER_PACKETS, "the other host's packets")
+        listener.wait_for(
+            lambda s, n=seen["joint_states"]: s["joint_states"] >= n + MESSAGES_AFTER,
+            "received joint_states after the other host's announcements")
+        assert listener.last["intruder_publishers"] == 0 and listener.last["intruder"] == 0
+        assert "/joint_states" not in talker.last["topics"], talker.last
 
 
 def test_without_the_profile_a_node_hears_another_network_namespace(ros_domain, tmp_path):
     """Control of the test above: ``LOCALHOST`` alone binds the receiving sockets on all
     interfaces, and a listener hears the other host's publisher."""
-    env = _environment(False)
-    procs = []
-    with veth_namespaces() as (node_ns, peer_ns, _):
-        try:
-            listener = NamespaceProcess(node_ns, [sys.executable, str(PEER_SCRIPT), "listen"],
-                                        env, tmp_path / "listener.err")
-            procs.append(listener)
-            procs.append(NamespaceProcess(peer_ns, [sys.executable, str(PEER_SCRIPT), "talk"],
-                                          _peer_env(env), tmp_path / "talker.err"))
-            status = listener.wait_for(lambda s: s["intruder"] >= 1,
-                                       "heard the other host's publisher")
-            assert status["intruder_publishers"] == 1
-        finally:
-            for proc in reversed(procs):
-                proc.stop()
+    with veth_namespaces() as (node_ns, peer_ns, _), contextlib.ExitStack() as stack:
+        listener = stack.enter_context(NamespaceProcess(
+            node_ns, [sys.executable, str(PEER_SCRIPT), "listen"], _environment(False),
+            tmp_path / "listener.err"))
+        stack.enter_context(_peer(peer_ns, tmp_path / "talker.err"))
+        status = listener.wait_for(lambda s: s["intruder"] >= 1,
+                                   "heard the other host's publisher")
+        assert status["intruder_publishers"] == 1
