@@ -11,11 +11,18 @@
 
   What it does: one UDPv4 transport restricted to 127.0.0.1 (listening and sending sockets)
   plus shared memory, no builtin transports, unicast discovery on 127.0.0.1 only (no
-  multicast locator, initial peers 127.0.0.1).  With LOCALHOST, rmw_fastrtps appends its own
-  SHM and unrestricted UDPv4 transport to whatever the profile configures, and no element of
-  this file can remove it: every receiving socket is on 127.0.0.1, but each process keeps two
-  send-only sockets, 0.0.0.0:<ephemeral> and <external address>:<ephemeral>.  Measured and
-  tested: docs/simulator.md, section "Domains"; test/e2e/test_dds_loopback.py.
+  multicast locator, initial peers 127.0.0.1): every receiving socket is on 127.0.0.1.
+
+  What it cannot do: with LOCALHOST, rmw_fastrtps turns the builtin transports off and
+  appends, in code after reading this file, its own shared-memory transport and a UDPv4
+  transport without an interface allowlist (maxInitialPeersRange 32).  Fast DDS opens for
+  that transport two send-only sockets, 0.0.0.0:<ephemeral> and <external address>:
+  <ephemeral>.  An allowlist here applies only to the descriptors of this file, and
+  FASTDDS_BUILTIN_TRANSPORTS is not read once the builtin transports are off, so no setting
+  removes them.  They take datagrams from other hosts but Fast DDS never reads them: a test
+  with another host in a network namespace shows nothing from it reaches the nodes, and that
+  without this file a participant there is heard.  docs/simulator.md, section "Domains";
+  test/e2e/test_dds_loopback.py.
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
