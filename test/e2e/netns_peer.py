@@ -11,8 +11,8 @@ JSON line whenever the set of topics it has discovered changes.
 ``python netns_peer.py datagrams ADDRESS PAYLOAD REPEAT REFUSED QUEUED``: sends RTPS-looking
 datagrams of PAYLOAD bytes to ADDRESS: one to each port of the comma-separated REFUSED, from a
 connected socket, waiting for the ICMP port-unreachable answer; REPEAT to each port of QUEUED.
-Prints one JSON line: the ports that refused, the ports that answered nothing the socket could
-report (with the error, if any), and the datagrams sent.
+Prints one JSON line: the ports that refused, those of REFUSED that did not (with what
+happened instead: a timeout, a datagram back, another error), and the datagrams sent.
 
 docs/simulator.md, "Domains".
 """
