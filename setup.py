@@ -65,7 +65,10 @@ setup(
         "test": ["pytest>=7", "flake8>=6", "import-linter>=2.1", "colcon-common-extensions",
                  "mcap-ros2-support", "hypothesis>=6",
                  # ROS's own URDF parser (urdf_parser_py), to check the robot model
-                 "urdfdom-py"],
+                 "urdfdom-py",
+                 # the type check of .ci/run (setup.cfg [mypy]; the checked minor: a new one
+                 # may add checks) and SciPy's own stubs (pip picks the newest for the Python)
+                 "mypy>=2.5,<2.6", "scipy-stubs"],
         # the optional MuJoCo baseline of bench/bench_speed.py (bench/mujoco_peer.py; the
         # measured version, MuJoCo 4 renamed parts of its API)
         "bench": ["mujoco>=4.0.1,<5"],
