@@ -9,16 +9,19 @@ discretisation and its boundary rows: docs/model.md, "Discretisation" and "Exten
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import sparse
 from scipy.linalg.blas import dsbmv
 
+from .arrays import FloatArray
 from .parameters import ArmParameters, ParameterError
 
 #: Half-bandwidth of the bending stiffness matrix (five-point fourth difference).
 STIFFNESS_BANDWIDTH = 2
+#: Diagonals of the second-difference operator ``D`` (:func:`curvature_operator`).
+_CURVATURE_OFFSETS = (0, -1, -2)
 
 
 @dataclass(frozen=True, eq=False)
@@ -31,28 +34,29 @@ class SymmetricBanded:
         ``diagonals[k]`` is the ``k``-th super-diagonal, shape ``(n - k,)``.
     """
 
-    diagonals: tuple[np.ndarray, ...]
+    diagonals: tuple[FloatArray, ...]
+    #: LAPACK upper band storage (:meth:`upper_ab`), kept for the BLAS matrix-vector product.
+    _ab: FloatArray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        # LAPACK upper band storage, kept for the BLAS matrix-vector product
         object.__setattr__(self, "_ab", self.upper_ab())
 
     @property
     def size(self) -> int:
         return self.diagonals[0].size
 
-    def matvec(self, v: np.ndarray) -> np.ndarray:
+    def matvec(self, v: FloatArray) -> FloatArray:
         """Return ``A @ v`` in O(n bandwidth) operations (BLAS ``dsbmv``), shape ``(n,)``."""
         return dsbmv(len(self.diagonals) - 1, 1.0, self._ab, v)
 
-    def dense(self) -> np.ndarray:
+    def dense(self) -> FloatArray:
         """Return the full ``(n, n)`` matrix."""
         a = np.diag(self.diagonals[0])
         for k, d in enumerate(self.diagonals[1:], start=1):
             a += np.diag(d, k) + np.diag(d, -k)
         return a
 
-    def upper_ab(self) -> np.ndarray:
+    def upper_ab(self) -> FloatArray:
         """Upper banded storage of LAPACK (``scipy.linalg.cholesky_banded``, lower=False)."""
         u = len(self.diagonals) - 1
         ab = np.zeros((u + 1, self.size))
@@ -75,7 +79,7 @@ class SymmetricBanded:
 
 
 def curvature_operator(n: int, stencil: str,
-                       tip_moment: bool = False) -> tuple[sparse.csr_matrix, np.ndarray]:
+                       tip_moment: bool = False) -> tuple[sparse.csr_matrix, FloatArray]:
     """Second-difference operator and quadrature weights of the bending energy.
 
     Parameters
@@ -100,19 +104,22 @@ def curvature_operator(n: int, stencil: str,
     """
     weights = np.ones(n)
     # kappa_i h^2 = w_{i-1} - 2 w_i + w_{i+1}; column j holds w_{j+1}, w_0 = 0
-    main = np.ones(n)
-    below = np.full(n - 1, -2.0)
-    second = np.ones(max(n - 2, 0))
+    # the diagonals 0, -1, -2 as the rows of DIA storage (what sparse.diags builds; its stubs
+    # take no list of arrays): diagonal -k holds entry (j + k, j) at column j
+    bands = np.zeros((len(_CURVATURE_OFFSETS), n))
+    bands[0] = 1.0
+    bands[1, :-1] = -2.0
+    bands[2, :-2] = 1.0
     # node 0: ghost node eliminated by the root condition
-    main[0] = 2.0 if stencil == "central" else 1.0
+    bands[0, 0] = 2.0 if stencil == "central" else 1.0
     weights[0] = 0.5 if stencil == "central" else 1.0
-    d = sparse.diags([main, below, second], [0, -1, -2], shape=(n, n), format="csr")
+    d = sparse.dia_matrix((bands, _CURVATURE_OFFSETS), shape=(n, n)).tocsr()
     if tip_moment:
         weights[-1] += 0.5
     return d, weights
 
 
-def _banded_product(d: sparse.csr_matrix, weights: np.ndarray,
+def _banded_product(d: sparse.csr_matrix, weights: FloatArray,
                     bandwidth: int) -> SymmetricBanded:
     """``D^T diag(weights) D`` as a symmetric banded matrix, in O(n) (sparse product: each
     entry sums the same few products as the dense one, and here they are exact)."""
@@ -163,20 +170,23 @@ class BeamHubModel:
 
     n: int
     h: float
-    x: np.ndarray
-    mass: np.ndarray
-    coupling: np.ndarray
+    x: FloatArray
+    mass: FloatArray
+    coupling: FloatArray
     rigid_inertia: float
     stiffness: SymmetricBanded
     geometric: SymmetricBanded
     spin: SymmetricBanded
     damping_factor: float
     tip_inertia: float
-    tip_slope: np.ndarray
+    tip_slope: FloatArray
     beam_mass: SymmetricBanded
+    # Sherman-Morrison pieces of M_w^-1 = (D + J_p c c^T)^-1, D = diag(m): D^-1 c
+    # (1/(kg m)) and 1 + J_p c^T D^-1 c (dimensionless); sim/compiled.py reads them too
+    _d_inv_c: FloatArray = field(init=False, repr=False)
+    _sm_denominator: float = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        # Sherman-Morrison pieces of M_w^-1 = (D + J_p c c^T)^-1, D = diag(m)
         d_inv_c = self.tip_slope / self.mass
         object.__setattr__(self, "_d_inv_c", d_inv_c)
         object.__setattr__(self, "_sm_denominator",
@@ -218,13 +228,13 @@ class BeamHubModel:
                     tip_inertia=tip_inertia, tip_slope=slope, beam_mass=beam_mass)
         return model
 
-    def mass_matvec(self, v: np.ndarray) -> np.ndarray:
+    def mass_matvec(self, v: FloatArray) -> FloatArray:
         """``M_w v`` in O(n), shape (n,)."""
         if self.tip_inertia == 0.0:
             return self.mass * v
         return self.mass * v + (self.tip_inertia * float(self.tip_slope @ v)) * self.tip_slope
 
-    def mass_solve(self, r: np.ndarray) -> np.ndarray:
+    def mass_solve(self, r: FloatArray) -> FloatArray:
         """``M_w^-1 r`` in O(n) (Sherman-Morrison for the rotary payload), shape (n,)."""
         if self.tip_inertia == 0.0:
             return r / self.mass
@@ -248,7 +258,7 @@ class BeamHubModel:
         """Index of the tip node in ``w`` (last node)."""
         return self.n - 1
 
-    def mass_matrix(self, w: np.ndarray, extra_hub_inertia: float = 0.0) -> np.ndarray:
+    def mass_matrix(self, w: FloatArray, extra_hub_inertia: float = 0.0) -> FloatArray:
         """Dense mass matrix ``M(q)`` of ``q = [theta, w_1..w_n]``, shape (n+1, n+1)."""
         m = np.zeros((self.n + 1, self.n + 1))
         m[0, 0] = self.rigid_inertia + extra_hub_inertia + w @ self.spin.matvec(w)
@@ -256,7 +266,7 @@ class BeamHubModel:
         m[1:, 1:] = self.beam_mass.dense()
         return m
 
-    def natural_frequencies_clamped(self) -> np.ndarray:
+    def natural_frequencies_clamped(self) -> FloatArray:
         """Frequencies of the beam with the hub held fixed (theta clamped), rad/s, ascending."""
         from scipy.linalg import eigh
         lam = eigh(self.stiffness.dense(), self.beam_mass.dense(), eigvals_only=True)

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
+from .arrays import FloatArray
 from .parameters import MotorParameters
 
 STATE_NAMES = ("theta", "omega", "current")
@@ -39,7 +40,7 @@ class DCMotor:
     params: MotorParameters
 
     @property
-    def matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def matrices(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """``(A, B, C, D)`` of Eq. 37-38, shapes (3, 3), (3, 2), (2, 3), (2, 2)."""
         p = self.params
         je, g = p.effective_inertia, p.torque_gain
@@ -52,7 +53,7 @@ class DCMotor:
         c = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
         return a, b, c, np.zeros((2, 2))
 
-    def f(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    def f(self, t: float, x: FloatArray, u: FloatArray) -> FloatArray:
         """Dynamics ``dx/dt``; ``x`` shape (3,), ``u`` shape (2,)."""
         a, b, _, _ = self.matrices
         return a @ x + b @ u
@@ -66,7 +67,7 @@ class DCMotor:
         """``L' / R`` in s."""
         return self.params.inductance / self.params.resistance
 
-    def simulate(self, x0: np.ndarray, inputs: np.ndarray, dt: float) -> np.ndarray:
+    def simulate(self, x0: FloatArray, inputs: FloatArray, dt: float) -> FloatArray:
         """Exact response to a zero-order-hold input sequence.
 
         Parameters
@@ -92,7 +93,7 @@ class DCMotor:
         return out
 
 
-def zoh_discretise(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+def zoh_discretise(a: FloatArray, b: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
     """Zero-order-hold discretisation by one matrix exponential (Van Loan block form).
 
     Returns ``(A_d, B_d)`` with ``x[k+1] = A_d x[k] + B_d u[k]`` exact for inputs held

@@ -18,6 +18,7 @@ from typing import Iterable
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 
+from .arrays import ComplexArray, FloatArray
 from .motor import zoh_discretise
 from .system import ArmSystem
 
@@ -74,15 +75,15 @@ class StateSpaceModel:
     Models compare by identity (``eq=False``); compare the arrays to compare contents.
     """
 
-    A: np.ndarray
-    B: np.ndarray
-    C: np.ndarray
-    D: np.ndarray
+    A: FloatArray
+    B: FloatArray
+    C: FloatArray
+    D: FloatArray
     state_names: tuple[str, ...]
     input_names: tuple[str, ...]
     output_names: tuple[str, ...]
-    x_eq: np.ndarray
-    u_eq: np.ndarray
+    x_eq: FloatArray
+    u_eq: FloatArray
     dt: float | None = None
 
     def __post_init__(self) -> None:
@@ -131,7 +132,7 @@ class StateSpaceModel:
 
 
 # -- second-order and quasi-linear forms ---------------------------------------------------
-def _split_state(system: ArmSystem, x: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+def _split_state(system: ArmSystem, x: FloatArray) -> tuple[FloatArray, float, FloatArray]:
     x = np.asarray(x, dtype=float)
     size = system.layout.size
     if x.shape != (size,):
@@ -141,7 +142,7 @@ def _split_state(system: ArmSystem, x: np.ndarray) -> tuple[np.ndarray, float, n
 
 
 def second_order_matrices(system: ArmSystem,
-                          x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                          x: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Matrices ``M(q)``, ``C(q, q')``, ``K`` of Eq. 39 at state ``x``.
 
     ``M q'' + C q' + K q = e_0 T_act + e_theta T_dist`` holds exactly for the equations of
@@ -186,8 +187,8 @@ def second_order_matrices(system: ArmSystem,
     return mass, damping, stiffness
 
 
-def _add_joint_and_friction(system: ArmSystem, damping: np.ndarray,
-                            stiffness: np.ndarray) -> None:
+def _add_joint_and_friction(system: ArmSystem, damping: FloatArray,
+                            stiffness: FloatArray) -> None:
     """Add the joint spring and damper (between ``q[0] = phi`` and ``q[1] = theta``) and the
     viscous friction on ``q[0]`` to the second-order matrices, in place."""
     if system.flexible:
@@ -197,8 +198,8 @@ def _add_joint_and_friction(system: ArmSystem, damping: np.ndarray,
     damping[0, 0] += system.viscous_friction
 
 
-def _assemble(system: ArmSystem, mass: np.ndarray, damping: np.ndarray,
-              stiffness: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _assemble(system: ArmSystem, mass: FloatArray, damping: FloatArray,
+              stiffness: FloatArray) -> tuple[FloatArray, FloatArray]:
     """``A, B`` of ``q' = v``, ``M v' = e_0 T_act + e_theta T_dist - C v - K q`` plus the
     armature (its back-emf from the gearbox-output rate ``v[0]``)."""
     lay = system.layout
@@ -230,7 +231,7 @@ def _assemble(system: ArmSystem, mass: np.ndarray, damping: np.ndarray,
     return a, b
 
 
-def quasi_linear(system: ArmSystem, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def quasi_linear(system: ArmSystem, x: FloatArray) -> tuple[FloatArray, FloatArray]:
     """The paper's quasi-linear form ``A(X), B(X)`` (Eq. 40-44, corrected as in
     docs/paper-notes.md, item 8).
 
@@ -266,7 +267,7 @@ def quasi_linear(system: ArmSystem, x: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 # -- outputs, operating point, linearisation ------------------------------------------------
 def output_matrices(system: ArmSystem,
-                    outputs: Iterable[str] = DEFAULT_OUTPUTS) -> tuple[np.ndarray, np.ndarray]:
+                    outputs: Iterable[str] = DEFAULT_OUTPUTS) -> tuple[FloatArray, FloatArray]:
     """Output matrices ``C, D`` of Eq. 45 for the named outputs.
 
     Parameters
@@ -316,7 +317,7 @@ def _check_outputs(system: ArmSystem, outputs: Iterable[str]) -> tuple[str, ...]
     return outputs
 
 
-def equilibrium(system: ArmSystem, omega: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def equilibrium(system: ArmSystem, omega: float = 0.0) -> tuple[FloatArray, FloatArray]:
     """Operating point: rest (``omega = 0``) or steady spin ``theta' = omega`` with ``w = 0``.
 
     An undeformed beam spinning at constant rate is an exact equilibrium of the deflection
@@ -497,7 +498,7 @@ class Mode:
         return self.eigenvalue.imag != 0.0
 
 
-def _deflate(model: StateSpaceModel) -> tuple[int, np.ndarray]:
+def _deflate(model: StateSpaceModel) -> tuple[int, ComplexArray]:
     """Split off the exact rigid-body eigenvalues; return their count and the rest (1/s).
 
     A state whose column of ``A - s I`` is zero (``s = 0`` continuous, ``s = 1`` discrete)
@@ -521,18 +522,19 @@ def _deflate(model: StateSpaceModel) -> tuple[int, np.ndarray]:
                 removed = True
                 break
     rigid = model.n_states - len(keep)
-    eig = np.linalg.eigvals(shifted[np.ix_(keep, keep)]).astype(complex) if keep \
+    eig: ComplexArray = np.linalg.eigvals(shifted[np.ix_(keep, keep)]).astype(complex) if keep \
         else np.zeros(0, dtype=complex)
-    if model.is_discrete:
+    if model.dt is not None:  # discrete
         # lambda = log(z) / dt with z = 1 + eig, accurate for z near 1 (slow modes);
         # z = 0 (impossible for a ZOH model) would be an infinitely fast decay
         with np.errstate(divide="ignore"):
-            eig = np.log1p(eig) / model.dt
+            log_z: ComplexArray = np.log1p(eig)
+            eig = log_z / model.dt
     exact_zero = eig == 0.0
     return rigid + int(np.count_nonzero(exact_zero)), eig[~exact_zero]
 
 
-def _twist_coordinates(model: StateSpaceModel) -> np.ndarray:
+def _twist_coordinates(model: StateSpaceModel) -> FloatArray:
     """``A`` with a flexible joint's motor-side angle and rate replaced by the twist
     ``phi - theta`` and its rate (a similarity transform with entries 0 and +-1).
 

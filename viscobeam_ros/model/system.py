@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .arrays import FloatArray
 from .beam import BeamHubModel
 from .parameters import NUMERIC_ERRORS, ArmParameters, ParameterError, build_error
 
@@ -225,7 +226,7 @@ class ArmSystem:
     def n_inputs(self) -> int:
         return len(self.input_names)
 
-    def rest_state(self, theta: float = 0.0) -> np.ndarray:
+    def rest_state(self, theta: float = 0.0) -> FloatArray:
         """State at rest with hub angle ``theta`` (rad); a flexible joint unloaded
         (``phi = theta``)."""
         x = np.zeros(self.layout.size)
@@ -235,25 +236,36 @@ class ArmSystem:
         return x
 
     # -- dynamics ----------------------------------------------------------------------
-    def actuator_torque(self, x: np.ndarray, u: np.ndarray) -> float:
+    def actuator_torque(self, x: FloatArray, u: FloatArray) -> float:
         """Torque of the drive at the gearbox output, N m: ``N K_m i`` (motor) or ``T``
         (torque); for a prescribed motion the torque that produces it (:meth:`hub_torque`)."""
         if self.drive == "motor":
-            return self.params.motor.torque_gain * x[0]
+            current: float = x[0]
+            return self.params.motor.torque_gain * current
         if self.drive == "prescribed":
             return self.hub_torque(x, u)
         return float(u[0])
 
-    def joint_torque(self, x: np.ndarray) -> float:
+    def joint_torque(self, x: FloatArray) -> float:
         """Torque of a flexible joint on the hub, ``k_j (phi - theta) + c_j (phi' - theta')``,
         N m (0 with a rigid joint)."""
         if not self.flexible:
             return 0.0
-        lay = self.layout
-        return (self.joint_stiffness * (x[lay.motor_angle] - x[lay.theta])
-                + self.joint_damping * (x[lay.motor_rate] - x[lay.omega]))
+        angle, rate = self._motor_side(x)
+        hub_angle: float = x[self.layout.theta]
+        hub_rate: float = x[self.layout.omega]
+        return self.joint_stiffness * (angle - hub_angle) + self.joint_damping * (rate - hub_rate)
 
-    def hub_torque(self, x: np.ndarray, u: np.ndarray) -> float:
+    def _motor_side(self, x: FloatArray) -> tuple[float, float]:
+        """Motor-side angle ``phi`` (rad) and rate ``phi'`` (rad/s) of a flexible joint."""
+        lay = self.layout
+        assert lay.motor_angle is not None and lay.motor_rate is not None, \
+            "a rigid joint has no motor side"
+        angle: float = x[lay.motor_angle]
+        rate: float = x[lay.motor_rate]
+        return angle, rate
+
+    def hub_torque(self, x: FloatArray, u: FloatArray) -> float:
         """Torque the drive applies to the hub, N m (friction and disturbance excluded).
 
         ``N K_m i`` (motor) or ``T`` (torque) with a rigid joint, the joint torque with a
@@ -263,7 +275,8 @@ class ArmSystem:
         if self.flexible:
             return self.joint_torque(x)
         if self.drive == "motor":
-            return self.params.motor.torque_gain * x[0]
+            current: float = x[0]
+            return self.params.motor.torque_gain * current
         if self.drive == "prescribed":
             lay, beam = self.layout, self.beam
             w, om, wd = x[lay.w], x[lay.omega], x[lay.wdot]
@@ -274,14 +287,15 @@ class ArmSystem:
             return torque - self.sliding_friction(om)
         return float(u[0])
 
-    def external_hub_torque(self, x: np.ndarray, u: np.ndarray) -> float:
+    def external_hub_torque(self, x: FloatArray, u: FloatArray) -> float:
         """All torque on the hub but friction: drive (or joint) plus disturbance, N m (not
         for ``prescribed``)."""
         if self.flexible:
             torque = self.joint_torque(x)
             return torque + float(u[1]) if self.drive == "motor" else torque
         if self.drive == "motor":
-            return self.params.motor.torque_gain * x[0] + float(u[1])
+            current: float = x[0]
+            return self.params.motor.torque_gain * current + float(u[1])
         return float(u[0])
 
     def sliding_friction(self, rate: float) -> float:
@@ -312,7 +326,7 @@ class ArmSystem:
             return -driving
         return -math.copysign(self.coulomb, driving)
 
-    def accelerations(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    def accelerations(self, x: FloatArray, u: FloatArray) -> FloatArray:
         """Generalised accelerations ``q''`` (``[phi'', theta'', w'']`` or
         ``[theta'', w'']``), shape (coordinates,), O(n)."""
         lay, beam = self.layout, self.beam
@@ -330,7 +344,7 @@ class ArmSystem:
             if self.flexible:
                 motor = self.actuator_torque(x, u) - self.joint_torque(x)
                 if self.viscous_friction or self.set_valued_friction:
-                    motor += self.friction_torque(x[lay.motor_rate], motor)
+                    motor += self.friction_torque(self._motor_side(x)[1], motor)
                 acc[0] = motor / self.motor_inertia
             elif self.viscous_friction or self.set_valued_friction:
                 driving += self.friction_torque(om, driving)
@@ -339,7 +353,7 @@ class ArmSystem:
         acc[hub + 1:] = beam.mass_solve(tau_w) - beam.x * theta_dd
         return acc
 
-    def f(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    def f(self, t: float, x: FloatArray, u: FloatArray) -> FloatArray:
         """Right-hand side ``dx/dt`` for state ``x`` (shape ``(layout.size,)``) and input ``u``.
 
         ``t`` (s) is accepted for the ``f(t, x, u)`` contract; the system is autonomous.
@@ -355,7 +369,7 @@ class ArmSystem:
         return dx
 
     # -- generalised matrices ------------------------------------------------------------
-    def mass_matrix(self, w: np.ndarray) -> np.ndarray:
+    def mass_matrix(self, w: FloatArray) -> FloatArray:
         """Dense mass matrix ``M(q)`` of all generalised coordinates (the motor side's
         ``N^2 J_m`` first with a flexible joint), shape (coordinates, coordinates)."""
         beam = self.beam
@@ -368,34 +382,40 @@ class ArmSystem:
         return m
 
     # -- energy ------------------------------------------------------------------------
-    def energy(self, x: np.ndarray) -> float:
+    def energy(self, x: FloatArray) -> float:
         """Total stored energy, J: kinetic + bending + magnetic ``L' i^2 / 2`` (+ motor side
         ``N^2 J_m phi'^2 / 2`` and joint spring ``k_j (phi - theta)^2 / 2``)."""
         lay, beam = self.layout, self.beam
-        w, om, wd = x[lay.w], x[lay.omega], x[lay.wdot]
+        w, wd = x[lay.w], x[lay.wdot]
+        om: float = x[lay.omega]
         j = self.hub_inertia + float(w @ beam.spin.matvec(w))
         kinetic = 0.5 * j * om * om + om * float(beam.coupling @ wd) \
             + 0.5 * float(wd @ beam.mass_matvec(wd))
         bending = 0.5 * float(w @ beam.stiffness.matvec(w))
-        magnetic = 0.5 * self.params.motor.inductance * x[0] ** 2 if lay.has_current else 0.0
+        current: float = x[0] if lay.has_current else 0.0
+        magnetic = 0.5 * self.params.motor.inductance * current ** 2
         total = kinetic + bending + magnetic
         if self.flexible:
-            twist = x[lay.motor_angle] - x[lay.theta]
-            total += 0.5 * (self.motor_inertia * x[lay.motor_rate] ** 2
+            motor_angle, motor_rate = self._motor_side(x)
+            hub_angle: float = x[lay.theta]
+            twist = motor_angle - hub_angle
+            total += 0.5 * (self.motor_inertia * motor_rate ** 2
                             + self.joint_stiffness * twist * twist)
         return total
 
-    def input_power(self, x: np.ndarray, u: np.ndarray) -> float:
+    def input_power(self, x: FloatArray, u: FloatArray) -> float:
         """Power delivered by the inputs, W (``V i + T_dist theta'``, else the drive torque
         times the gearbox-output rate)."""
-        om = x[self.layout.omega]
+        om: float = x[self.layout.omega]
         if self.drive == "motor":
-            return float(u[0]) * x[0] + float(u[1]) * om
+            current: float = x[0]
+            return float(u[0]) * current + float(u[1]) * om
         if self.drive == "prescribed":
             return self.hub_torque(x, u) * om
-        return float(u[0]) * x[self.layout.output_rate]
+        rate: float = x[self.layout.output_rate]
+        return float(u[0]) * rate
 
-    def dissipation_parts(self, x: np.ndarray, coulomb: bool = True) -> dict[str, float]:
+    def dissipation_parts(self, x: FloatArray, coulomb: bool = True) -> dict[str, float]:
         """Dissipated power by mechanism, W (each >= 0).
 
         Keys: ``viscoelastic`` (Kelvin-Voigt), ``resistive`` (armature), ``joint`` (joint
@@ -404,18 +424,18 @@ class ArmSystem:
         """
         lay, beam = self.layout, self.beam
         wd = x[lay.wdot]
-        parts = {"viscoelastic": beam.damping_factor * float(wd @ beam.stiffness.matvec(wd)),
-                 "resistive": (self.params.motor.resistance * x[0] ** 2
-                               if lay.has_current else 0.0),
-                 "joint": 0.0, "friction": 0.0}
+        parts: dict[str, float] = {
+            "viscoelastic": beam.damping_factor * float(wd @ beam.stiffness.matvec(wd)),
+            "resistive": self.params.motor.resistance * x[0] ** 2 if lay.has_current else 0.0,
+            "joint": 0.0, "friction": 0.0}
         if self.flexible:
-            parts["joint"] = self.joint_damping * (x[lay.motor_rate] - x[lay.omega]) ** 2
+            parts["joint"] = self.joint_damping * (self._motor_side(x)[1] - x[lay.omega]) ** 2
         rate = x[lay.output_rate]
         parts["friction"] = self.viscous_friction * rate * rate \
             + (self.coulomb * abs(rate) if coulomb else 0.0)
         return parts
 
-    def dissipation(self, x: np.ndarray, coulomb: bool = True) -> float:
+    def dissipation(self, x: FloatArray, coulomb: bool = True) -> float:
         """Power dissipated by damping, armature resistance and friction, W (>= 0); see
         :meth:`dissipation_parts`."""
         wd = x[self.layout.wdot]
@@ -428,11 +448,11 @@ class ArmSystem:
         return power
 
     # -- outputs -----------------------------------------------------------------------
-    def outputs(self, x: np.ndarray) -> np.ndarray:
+    def outputs(self, x: FloatArray) -> FloatArray:
         """Measured outputs ``Y = [theta, w_tip]`` (Eq. 45), rad and m."""
         return np.array([x[self.layout.theta], x[self.layout.tip]])
 
-    def deflection_profile(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def deflection_profile(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Node positions from the hub axis (m) and deflections (m), root node included."""
         xs = np.concatenate(([self.params.beam.hub_radius], self.beam.x))
         return xs, np.concatenate(([0.0], x[self.layout.w]))
