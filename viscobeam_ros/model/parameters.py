@@ -15,7 +15,7 @@ import difflib
 import math
 import numbers
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Mapping
+from typing import Any, ClassVar, Iterable, Mapping, TypeAlias, TypeVar
 
 import numpy as np
 
@@ -36,6 +36,11 @@ MAX_DELAY_TICKS = 1000
 #: Largest noise seed (numpy's PCG64 takes any non-negative integer; ROS integers are int64,
 #: and 32 bits are plenty of distinct streams).
 MAX_SEED = 2 ** 32 - 1
+
+
+#: The value of a parameter: its spec's ``kind``.
+ParameterValue: TypeAlias = bool | int | float | str
+_Value = TypeVar("_Value", bool, int, float, str)
 
 
 class ParameterError(ValueError):
@@ -70,8 +75,8 @@ class ParameterSpec:
     """
 
     key: str
-    default: Any
-    kind: type
+    default: ParameterValue
+    kind: type[ParameterValue]
     unit: str
     description: str
     low: float | None = None
@@ -98,26 +103,27 @@ class ParameterSpec:
             text = f"{self.off:g} (off) or {text}"
         return f"{text} ({self.unit})" if self.unit else text
 
-    def check(self, value: Any) -> Any:
+    def check(self, value: object) -> ParameterValue:
         """Return ``value`` converted to :attr:`kind`, or raise :class:`ParameterError`."""
-        value = _coerce(self, value)
-        if self.kind in (int, float):
-            if not math.isfinite(value):
-                raise ParameterError(f"{self.key} = {value!r} is not finite; "
+        checked = _coerce(self, value)
+        # kind int or float (a bool, whose kind is bool, is an int too)
+        if isinstance(checked, (int, float)) and not isinstance(checked, bool):
+            if not math.isfinite(checked):
+                raise ParameterError(f"{self.key} = {checked!r} is not finite; "
                                      f"allowed: {self.range_text()}")
             too_low = self.low is not None and (
-                value <= self.low if self.low_open else value < self.low)
-            too_high = self.high is not None and value > self.high
-            if (too_low or too_high) and value != self.off:
-                raise ParameterError(f"{self.key} = {value!r} is out of range; "
+                checked <= self.low if self.low_open else checked < self.low)
+            too_high = self.high is not None and checked > self.high
+            if (too_low or too_high) and checked != self.off:
+                raise ParameterError(f"{self.key} = {checked!r} is out of range; "
                                      f"allowed: {self.range_text()}")
-        if self.choices is not None and value not in self.choices:
-            raise ParameterError(f"{self.key} = {value!r} is not allowed; "
+        if self.choices is not None and checked not in self.choices:
+            raise ParameterError(f"{self.key} = {checked!r} is not allowed; "
                                  f"allowed: {self.range_text()}")
-        return value
+        return checked
 
 
-def _coerce(spec: ParameterSpec, value: Any) -> Any:
+def _coerce(spec: ParameterSpec, value: object) -> ParameterValue:
     wrong = ParameterError(f"{spec.key} must be {_kind_name(spec.kind)}, got "
                            f"{type(value).__name__} {value!r}; allowed: {spec.range_text()}")
     if spec.kind is bool:
@@ -130,7 +136,7 @@ def _coerce(spec: ParameterSpec, value: Any) -> Any:
         if isinstance(value, numbers.Integral):
             return int(value)
         if isinstance(value, numbers.Real) and float(value).is_integer():
-            return int(value)
+            return int(math.trunc(value))  # exactly int(value), for any Real
         raise wrong
     if spec.kind is float:
         if isinstance(value, numbers.Real):
@@ -141,12 +147,14 @@ def _coerce(spec: ParameterSpec, value: Any) -> Any:
     raise wrong
 
 
-def _kind_name(kind: type) -> str:
+def _kind_name(kind: type[ParameterValue]) -> str:
     return {float: "a number", int: "an integer", bool: "a boolean", str: "a string"}[kind]
 
 
-def _param(default: Any, unit: str, description: str, **limits: Any) -> Any:
-    """Declare one parameter field: its default plus the spec metadata."""
+def _param(default: _Value, unit: str, description: str,
+           **limits: float | tuple[str, ...]) -> _Value:
+    """Declare one parameter field: its default plus the spec metadata (``limits``: the
+    :class:`ParameterSpec` fields ``low``, ``high``, ``low_open``, ``choices``, ``off``)."""
     return field(default=default, metadata={"unit": unit, "description": description,
                                             **limits})
 
@@ -155,6 +163,8 @@ class _Section:
     """Mixin: validate every field against its spec when the frozen object is built."""
 
     SECTION = ""
+    #: Set by ``@dataclass`` on each section (what :func:`dataclasses.fields` reads).
+    __dataclass_fields__: ClassVar[dict[str, dataclasses.Field[Any]]]
 
     def __post_init__(self) -> None:
         for spec in _section_specs(type(self)):
@@ -373,12 +383,15 @@ _SECTIONS = {cls.SECTION: cls for cls in
               JointParameters, FrictionParameters, SensorParameters, ActuatorParameters)}
 
 
-def _section_specs(cls: type) -> list[ParameterSpec]:
+def _section_specs(cls: type[_Section]) -> list[ParameterSpec]:
     specs = []
     for f in dataclasses.fields(cls):
         meta = dict(f.metadata)
-        specs.append(ParameterSpec(key=f"{cls.SECTION}.{f.name}", default=f.default,
-                                   kind=type(f.default), unit=meta.pop("unit"),
+        default = f.default
+        assert isinstance(default, (bool, int, float, str)), \
+            "every section field has a default (_param)"
+        specs.append(ParameterSpec(key=f"{cls.SECTION}.{f.name}", default=default,
+                                   kind=type(default), unit=meta.pop("unit"),
                                    description=meta.pop("description"), **meta))
     return specs
 
@@ -406,7 +419,7 @@ class ArmParameters:
     sensors: SensorParameters = field(default_factory=SensorParameters)
     actuator: ActuatorParameters = field(default_factory=ActuatorParameters)
 
-    def to_flat(self) -> dict[str, Any]:
+    def to_flat(self) -> dict[str, ParameterValue]:
         """Return ``{dotted key: value}`` for every parameter."""
         return {key: getattr(getattr(self, key.split(".")[0]), key.split(".")[1])
                 for key in parameter_specs()}
@@ -415,15 +428,17 @@ class ArmParameters:
         """The ``count`` numeric keys farthest from their defaults (in decades), as
         ``"key = value"``: the suspects when a model cannot be built from these values."""
         specs = parameter_specs()
-        distance = {}
+        distance: dict[str, float] = {}
         for key, value in self.to_flat().items():
             default = specs[key].default
-            if specs[key].kind is float and value > 0 and default > 0 and value != default:
+            # the float parameters (kind float: a float default, a float value once checked)
+            if isinstance(value, float) and isinstance(default, float) \
+                    and value > 0 and default > 0 and value != default:
                 distance[key] = abs(math.log10(value / default))
-        ranked = sorted(distance, key=distance.get, reverse=True)[:count]
+        ranked = sorted(distance, key=distance.__getitem__, reverse=True)[:count]
         return [f"{key} = {self.to_flat()[key]:g}" for key in ranked]
 
-    def with_values(self, values: Mapping[str, Any]) -> "ArmParameters":
+    def with_values(self, values: Mapping[str, object]) -> "ArmParameters":
         """Return a copy with the given dotted keys replaced (validated).
 
         Raises
@@ -432,7 +447,7 @@ class ArmParameters:
             For an unknown key or an invalid value; the message names the key.
         """
         specs = parameter_specs()
-        per_section: dict[str, dict[str, Any]] = {}
+        per_section: dict[str, dict[str, ParameterValue]] = {}
         for key, value in values.items():
             if key not in specs:
                 raise ParameterError(_unknown_key_message(key, specs))
@@ -443,7 +458,8 @@ class ArmParameters:
         return dataclasses.replace(self, **changes)
 
     @classmethod
-    def from_mapping(cls, data: Mapping[str, Any], source: str = "config") -> "ArmParameters":
+    def from_mapping(cls, data: Mapping[str, object],
+                     source: str = "config") -> "ArmParameters":
         """Build from a nested (``{"beam": {"length": 1}}``) or dotted mapping.
 
         Errors name ``source`` (e.g. the file) as well as the key.
@@ -474,7 +490,8 @@ def _unknown_key_message(key: str, specs: Iterable[str]) -> str:
     return (f"unknown parameter '{key}'{hint}; known keys: " + ", ".join(specs))
 
 
-def flatten_mapping(data: Any, source: str = "config", prefix: str = "") -> dict[str, Any]:
+def flatten_mapping(data: object, source: str = "config",
+                    prefix: str = "") -> dict[str, object]:
     """Flatten nested dicts into dotted keys.
 
     Raises
@@ -486,7 +503,7 @@ def flatten_mapping(data: Any, source: str = "config", prefix: str = "") -> dict
         where = f"'{prefix[:-1]}'" if prefix else "the top level"
         raise ParameterError(f"{source}: {where} must be a mapping of keys to values, "
                              f"got {type(data).__name__}")
-    flat: dict[str, Any] = {}
+    flat: dict[str, object] = {}
     for key, value in data.items():
         dotted = f"{prefix}{key}"
         if isinstance(value, Mapping):
