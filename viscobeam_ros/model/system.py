@@ -471,8 +471,3 @@ def _check_payload(params: ArmParameters) -> None:
                 f"link's own (rho L{'^3' if unit != 'kg' else ''} = {scale:.4g} {unit}, from "
                 f"beam.mass_per_length and beam.length): the model's link is then a massless "
                 f"spring under the payload; allowed: <= {PAYLOAD_MAX_RATIO * scale:.4g} {unit}")
-
-
-def make_system(params: ArmParameters | None = None, drive: str = "motor") -> ArmSystem:
-    """Convenience: the arm with ``params`` (defaults: the paper's system)."""
-    return ArmSystem(params or ArmParameters(), drive)
