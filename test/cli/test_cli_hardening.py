@@ -322,3 +322,28 @@ def test_outputs_are_regular_files_only(capsys, tmp_path):
     os.mkfifo(fifo)
     assert_usage_error(*run_bounded(capsys, *PULSE, "--output", fifo), "--output",
                        "not a regular file")
+
+
+# -- a voltage table whose header names a column twice (issue 22, item 9) ----------------------
+@pytest.mark.parametrize("header, repeated, places", [
+    ("t,voltage,t", "t", "1, 3"), ("voltage,t,voltage", "voltage", "1, 3"),
+    ("t,t,voltage", "t", "1, 2")])
+@pytest.mark.parametrize("command", [
+    ["simulate", "--duration", "0.01"],
+    ["sweep", "--duration", "0.01", "--vary", "beam.viscosity=1,2", "--workers", "0",
+     "--output", "r.csv"]], ids=["simulate", "sweep"])
+def test_a_voltage_table_naming_a_column_twice_is_refused(capsys, tmp_path, monkeypatch,
+                                                          header, repeated, places, command):
+    monkeypatch.chdir(tmp_path)
+    table = tmp_path / "volts.csv"
+    table.write_text(header + "\n0,1,2\n1,3,4\n")
+    assert_usage_error(*run(capsys, *command, "--voltage-csv", table), "--voltage-csv",
+                       str(table), f"column {repeated!r} 2 times (columns {places})")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["volts.csv"]  # nothing written
+
+
+def test_a_voltage_table_with_a_further_column_is_still_read(capsys, tmp_path):
+    table = tmp_path / "volts.csv"
+    table.write_text("t,voltage,note\n0,1,7\n1,3,8\n")
+    status, out, err = run(capsys, "simulate", "--duration", "0.01", "--voltage-csv", table)
+    assert status == 0 and "voltage table (2 breakpoints)" in out, err

@@ -475,14 +475,21 @@ def read_voltage_table(path: str | Path) -> VoltageTable:
     Raises
     ------
     InputError
-        If the file cannot be read, lacks a column, or its values are not finite or ``t``
-        does not increase; the message names the file.
+        If the file cannot be read, lacks a column, names a column twice (which of the two
+        is meant is unknowable), or its values are not finite or ``t`` does not increase;
+        the message names the file.
     """
     path = Path(path)
     try:
         header, data = read_table(path, "voltage file", MAX_VOLTAGE_TABLE_BYTES)
     except RunLogError as exc:
         raise InputError(str(exc)) from None
+    repeated = next((name for k, name in enumerate(header) if name in header[:k]), None)
+    if repeated is not None:
+        places = [str(k + 1) for k, name in enumerate(header) if name == repeated]
+        raise InputError(f"voltage file {path}: the header names column {repeated!r} "
+                         f"{len(places)} times (columns {', '.join(places)}); each column "
+                         f"once")
     if not {"t", "voltage"} <= set(header):
         raise InputError(f"voltage file {path} needs a header with columns t and voltage")
     times = data[:, header.index("t")]
