@@ -113,6 +113,10 @@ def _free_port():
       "hub.inertia=1,2", "--plot", "p.png"], "draws one or two varied keys"),
     (["--vary", "beam.viscosity=1,2", "--target", "1"], "need --controller"),
     (["--vary", "beam.viscosity=1,2", "--output", "r.txt"], "unknown suffix '.txt'"),
+    (["--vary", "beam.viscosity=uniform(1,2)", "--samples", "2", "--seed", "-1"],
+     "argument --seed: must be an integer >= 0, got '-1'"),
+    (["--vary", "beam.viscosity=uniform(1,2)", "--samples", "2", "--seed", "nan"],
+     "argument --seed: 'nan' is not an integer"),
 ])
 def test_bad_input_is_one_line_and_status_2(capsys, tmp_path, monkeypatch, argv, words):
     monkeypatch.chdir(tmp_path)

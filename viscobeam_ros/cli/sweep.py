@@ -51,7 +51,7 @@ def _sweep_arguments(parser: argparse.ArgumentParser) -> None:
                             "(repeatable: a full grid, or joint samples)")
     study.add_argument("--samples", metavar="N", type=positive_int,
                        help="Monte Carlo: N joint samples of the --vary distributions")
-    study.add_argument("--seed", metavar="S", type=int, default=0,
+    study.add_argument("--seed", metavar="S", type=nonnegative_int, default=0,
                        help="seed of the samples (default %(default)s; the same seed gives "
                             "the same samples)")
     study.add_argument("--lhs", action="store_true",
