@@ -180,3 +180,79 @@ class _Wrapped:
         if self.calls == self.stop_at:
             raise KeyboardInterrupt
         return self.func(points, plan)
+
+
+# -- the embedded cluster's size (issue 22, item 6) ----------------------------------------------
+#: OPEN without its ``--workers 0``.
+OPEN_DEFAULT_WORKERS = OPEN[:-2]
+
+
+def _machine(monkeypatch, cores, available):
+    """Pretend this machine has ``cores`` cores and ``available`` bytes of free memory."""
+    monkeypatch.setattr(engine.os, "cpu_count", lambda: cores)
+    monkeypatch.setattr("psutil.virtual_memory", lambda: type("Memory", (), {
+        "available": available})())
+
+
+class _RecordingExecutors:
+    """Stands in for DaskExecutor: records the workers asked for, runs in this process."""
+
+    def __init__(self):
+        self.asked = []
+
+    def local(self, workers):
+        self.asked.append(workers)
+        return engine.InProcess()
+
+
+@pytest.mark.parametrize("cores, available, workers, words", [
+    (2, 1.0e9, 4, "at most 3 (8 for its 2 cores at 4 per core, 3 in its 1 GB of available "
+                  "memory at ~300 MB each)"),
+    (2, 64e9, 9, "at most 8 (8 for its 2 cores"),
+    (1, 1.0e8, 2, "at most 1 (4 for its 1 core at 4 per core, 0 in its 0.1 GB"),
+])
+def test_workers_beyond_the_machine_are_refused_before_anything_starts(
+        capsys, tmp_path, monkeypatch, cores, available, workers, words):
+    _machine(monkeypatch, cores, available)
+    monkeypatch.setattr(sweep_command, "DaskExecutor", None)  # reaching it fails the test
+    monkeypatch.setattr(sweep_command, "ResultStore", None)
+    status, out, err = run(capsys, "sweep", *OPEN_DEFAULT_WORKERS, "--workers", workers,
+                           "--output", tmp_path / "r.csv")
+    assert status == 2 and err.count("\n") == 1 and out == "", err
+    assert f"argument --workers: {workers} worker processes are more than" in err
+    assert words in err and "--scheduler" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_workers_beyond_this_machine_are_refused(capsys, tmp_path):
+    too_many = engine.local_worker_limit().workers + 1
+    status, _, err = run(capsys, "sweep", *OPEN_DEFAULT_WORKERS, "--workers", too_many,
+                         "--output", tmp_path / "r.csv")
+    assert status == 2 and "argument --workers" in err and err.count("\n") == 1, err
+
+
+def test_the_default_workers_are_bounded_by_memory_with_a_warning(capsys, tmp_path,
+                                                                  monkeypatch):
+    _machine(monkeypatch, 16, 1.0e9)
+    executors = _RecordingExecutors()
+    monkeypatch.setattr(sweep_command, "DaskExecutor", executors)
+    status, out, err = run(capsys, "sweep", *OPEN_DEFAULT_WORKERS, "--output",
+                           tmp_path / "r.csv")
+    assert status == 0, err
+    assert executors.asked == [3]
+    assert err.splitlines() == ["viscobeam sweep: warning: starting 3 worker processes, not "
+                                "one per core (16): this machine runs at most 3 (64 for its "
+                                "16 cores at 4 per core, 3 in its 1 GB of available memory "
+                                "at ~300 MB each)"]
+    assert len(read_results(tmp_path / "r.csv")[1]) == 4
+
+
+def test_the_default_workers_are_one_per_core_within_the_bound(capsys, tmp_path,
+                                                               monkeypatch):
+    _machine(monkeypatch, 2, 64e9)
+    executors = _RecordingExecutors()
+    monkeypatch.setattr(sweep_command, "DaskExecutor", executors)
+    status, _, err = run(capsys, "sweep", *OPEN_DEFAULT_WORKERS, "--output",
+                         tmp_path / "r.csv")
+    assert status == 0 and err == "", err
+    assert executors.asked == [2]

@@ -9,6 +9,7 @@ from viscobeam_ros import __version__
 from viscobeam_ros.model.parameters import ArmParameters
 from viscobeam_ros.sim.signals import TorquePulse, VoltageSquare
 from viscobeam_ros.sweep.definition import SweepDefinition, make_vary
+from viscobeam_ros.sweep import engine
 from viscobeam_ros.sweep.engine import batches, run_points
 from viscobeam_ros.sweep.output import (META_DEFINITION, META_VERSION, OutputError,
                                         ResultStore, parse_spec_line, read_results)
@@ -160,3 +161,15 @@ def test_lqg_is_designed_on_the_nominal_model_unless_asked_otherwise():
     a, b = (run_points(d.points(), run_batch, d.plan())[0] for d in (
         SweepDefinition(**same), SweepDefinition(**same, design_on="run")))
     assert a["final_theta"] == b["final_theta"] and a["peak_tip"] == b["peak_tip"]
+
+
+def test_an_embedded_cluster_beyond_the_machine_is_refused_before_it_starts(monkeypatch):
+    limit = engine.local_worker_limit()
+    assert limit.workers == max(1, min(limit.by_cores, limit.by_memory))
+    assert limit.by_cores == engine.WORKERS_PER_CORE * limit.cores
+    assert limit.by_memory == limit.available // engine.WORKER_MEMORY
+    monkeypatch.setitem(__import__("sys").modules, "distributed", None)  # never imported
+    for workers in (0, limit.workers + 1):
+        with pytest.raises(engine.ExecutionError, match=f"^{workers} worker processes: "
+                           f"this machine runs 1 to {limit.workers} "):
+            engine.DaskExecutor.local(workers)

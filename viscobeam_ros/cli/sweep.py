@@ -178,6 +178,7 @@ def run_sweep(args: argparse.Namespace) -> int:
     KeyboardInterrupt
         After Ctrl-C, once the finished rows are written.
     """
+    workers = _workers(args)
     definition = build_definition(args)
     output = output_path(args.output, tuple(FORMATS))
     plot = output_path(args.plot, (".png",))
@@ -194,7 +195,7 @@ def run_sweep(args: argparse.Namespace) -> int:
         warn(args, store.version_warning)
     total = definition.run_count()
     todo = [point for point in definition.points() if point.run not in store.done()]
-    executor = _executor(args, len(todo))
+    executor = _executor(args, workers, len(todo))
     print(f"sweep: {total} runs ({total - len(todo)} already in {output}), {executor.description}"
           + (f", tasks of {args.batch} runs" if todo else ""))
     if executor.dashboard:
@@ -234,14 +235,41 @@ def _text(path: Path | None) -> str | None:
     return None if path is None else str(path.resolve())
 
 
-def _executor(args: argparse.Namespace, runs: int):
-    """In-process, an embedded cluster, or a client of ``--scheduler``."""
+def _workers(args: argparse.Namespace) -> int:
+    """Worker processes of the embedded cluster (0: none), checked against this machine
+    before anything else is built (:func:`~viscobeam_ros.sweep.engine.local_worker_limit`).
+
+    Raises
+    ------
+    CliError
+        If ``--workers`` is beyond the limit (the line names it and why).
+    """
+    if args.scheduler is not None or args.workers == 0:
+        return 0
+    from ..sweep.engine import local_worker_limit
+    limit = local_worker_limit()
+    if args.workers is None:
+        cores = os.cpu_count() or 1
+        if cores > limit.workers:
+            warn(args, f"starting {limit.workers} worker processes, not one per core "
+                       f"({cores}): this machine runs at most {limit.workers} "
+                       f"({limit.reason})")
+        return min(cores, limit.workers)
+    if args.workers > limit.workers:
+        raise CliError(f"argument --workers: {args.workers} worker processes are more than "
+                       f"this machine runs: at most {limit.workers} ({limit.reason}); use "
+                       f"fewer, or --scheduler ADDRESS for a larger cluster")
+    return args.workers
+
+
+def _executor(args: argparse.Namespace, workers: int, runs: int):
+    """In-process, an embedded cluster of ``workers`` processes, or a client of
+    ``--scheduler``."""
     if args.scheduler is not None:
         try:
             return DaskExecutor.connect(args.scheduler)
         except ExecutionError as exc:
             raise CliError(f"argument --scheduler: {exc}") from None
-    workers = os.cpu_count() or 1 if args.workers is None else args.workers
     if workers == 0 or runs == 0:
         return InProcess()
     return DaskExecutor.local(workers)

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import importlib.metadata
 import logging
+import os
+from dataclasses import dataclass
 from typing import Any, Callable, Iterator, Sequence
 
 from .. import __version__
@@ -26,6 +28,61 @@ CONNECT_TIMEOUT = 5.0
 PACKAGE = "viscobeam_ros"
 #: Interface the embedded cluster binds to (scheduler, workers, dashboard).
 LOOPBACK = "127.0.0.1"
+#: Most embedded worker processes per core: a worker runs one task at a time on one thread,
+#: so more workers than cores only share the cores (a few per core still overlap a task's
+#: set-up and result transfer with another's run).
+WORKERS_PER_CORE = 4
+#: Memory one embedded worker process needs, bytes: its resident size after a sweep task
+#: was 286 MB (162 MB of it its own, the rest shared libraries), measured on 2026-12-25
+#: with psutil (2 workers, open-loop runs of 1 s); rounded up.
+WORKER_MEMORY = 300_000_000
+
+
+@dataclass(frozen=True)
+class WorkerLimit:
+    """The most worker processes an embedded cluster may start on this machine, and why.
+
+    Attributes
+    ----------
+    workers : int
+        ``min(by_cores, by_memory)``, at least 1.
+    cores : int
+        ``os.cpu_count()``.
+    by_cores : int
+        :data:`WORKERS_PER_CORE` per core.
+    available : int
+        Memory available to new processes now, bytes (``psutil.virtual_memory()``).
+    by_memory : int
+        How many :data:`WORKER_MEMORY` fit into ``available``.
+    """
+
+    workers: int
+    cores: int
+    by_cores: int
+    available: int
+    by_memory: int
+
+    @property
+    def reason(self) -> str:
+        """The bound in words: cores, memory and which of them sets it."""
+        cores = f"{self.cores} core" + ("" if self.cores == 1 else "s")
+        return (f"{self.by_cores} for its {cores} at {WORKERS_PER_CORE} per core, "
+                f"{self.by_memory} in its {self.available / 1e9:.3g} GB of available memory "
+                f"at ~{WORKER_MEMORY / 1e6:.0f} MB each")
+
+
+def local_worker_limit() -> WorkerLimit:
+    """The bound of :meth:`DaskExecutor.local` on this machine (cheap: no process starts).
+
+    Available memory from ``psutil`` (a dependency of ``distributed``): it counts the
+    page cache that can be reclaimed, which ``os.sysconf`` does not.
+    """
+    import psutil
+    cores = os.cpu_count() or 1
+    available = int(psutil.virtual_memory().available)
+    by_cores, by_memory = WORKERS_PER_CORE * cores, available // WORKER_MEMORY
+    return WorkerLimit(max(1, min(by_cores, by_memory)), cores, by_cores, available,
+                       by_memory)
 
 
 class ExecutionError(RuntimeError):
@@ -70,7 +127,18 @@ class DaskExecutor:
     @classmethod
     def local(cls, workers: int) -> "DaskExecutor":
         """An embedded cluster of ``workers`` single-threaded worker processes on loopback,
-        its dashboard on a free loopback port (its plots need ``bokeh``)."""
+        its dashboard on a free loopback port (its plots need ``bokeh``).
+
+        Raises
+        ------
+        ExecutionError
+            If ``workers`` is beyond :func:`local_worker_limit` (checked before any process
+            starts: a hundred thousand workers took 55 s and 460 MB before the first).
+        """
+        limit = local_worker_limit()
+        if not 1 <= workers <= limit.workers:
+            raise ExecutionError(f"{workers} worker processes: this machine runs 1 to "
+                                 f"{limit.workers} ({limit.reason})")
         from distributed import Client, LocalCluster
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                host=LOOPBACK, scheduler_port=0,
