@@ -1,5 +1,8 @@
 """Helpers shared by the CLI test modules."""
 
+import errno
+import os
+
 from viscobeam_ros.cli import main as cli
 from viscobeam_ros.io.tables import read_table
 
@@ -31,3 +34,27 @@ def assert_usage_error(status, out, err, *needles):
     assert lines[0].startswith("viscobeam") and ": error: " in lines[0], err
     for needle in needles:
         assert needle in lines[0], f"{needle!r} not in {lines[0]!r}"
+
+
+class DiskFull:
+    """``open`` of files whose disk fills during their ``fill``-th write (counted over every
+    file opened through it): that write stores the first ``part`` bytes (a short write, as
+    the kernel's at a full disk), each later one raises ENOSPC.  Patch it in as a module's
+    ``open`` (``monkeypatch.setattr(module, "open", DiskFull(3, 40).open, raising=False)``)."""
+
+    def __init__(self, fill, part):
+        self.fill, self.part, self.calls = fill, part, 0
+
+    def open(self, *args, **kwargs):
+        fh = open(*args, **kwargs)
+        write = fh.write
+
+        def limited(data):
+            self.calls += 1
+            if self.calls == self.fill:
+                return write(bytes(data[:self.part]))
+            if self.calls > self.fill:
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+            return write(data)
+        fh.write = limited
+        return fh

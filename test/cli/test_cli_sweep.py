@@ -1,20 +1,35 @@
 """``viscobeam sweep`` in this process (``--workers 0``): rows against ``simulate`` and
 ``control``, plots, bad input, Ctrl-C and ``--resume``.  The Dask executions: test/e2e."""
 
+import errno
+import json
 import math
+import os
+import resource
 import socket
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from cli_helpers import read_columns, run
+from cli_helpers import DiskFull, read_columns, run
 
+from viscobeam_ros.cli import main as cli
 from viscobeam_ros.cli import sweep as sweep_command
 from viscobeam_ros.control.closed_loop import manoeuvre_metrics
+from viscobeam_ros.io import files
 from viscobeam_ros.sweep import engine
+from viscobeam_ros.sweep import output as sweep_output
 from viscobeam_ros.sweep.output import read_results
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+#: The console scripts of this environment.
+BIN = Path(sys.executable).parent
+#: Longest a ``viscobeam sweep`` process of a few runs may take before the test fails, s
+#: (a hang guard, not a timing: such a process needs a few seconds).
+SUBPROCESS_TIMEOUT = 120
 #: A tiny open-loop grid: 2 x 2 runs of 0.2 s of the motor-driven arm.
 OPEN = ["--voltage-square", "6,0.05", "--duration", "0.2", "--vary", "beam.viscosity=10,60",
         "--vary", "motor.torque_constant=0.04,0.06", "--workers", "0"]
@@ -256,3 +271,151 @@ def test_the_default_workers_are_one_per_core_within_the_bound(capsys, tmp_path,
                          tmp_path / "r.csv")
     assert status == 0 and err == "", err
     assert executors.asked == [2]
+
+
+# -- a full disk, a cut journal, a read-only folder (issue 22, items 5 and 7) --------------------
+#: OPEN in tasks of one run (a journal write per run).
+OPEN_BY_RUN = [*OPEN, "--batch", "1"]
+
+
+def _no_room(*args, **kwargs):
+    """``os.fdopen`` of a full disk: the output's temporary file cannot take a byte."""
+    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".parquet"])
+def test_a_full_disk_during_a_sweep_is_one_line_and_resume_completes(capsys, tmp_path,
+                                                                     monkeypatch, suffix):
+    reference = tmp_path / f"ref{suffix}"
+    assert run(capsys, "sweep", *OPEN_BY_RUN, "--output", reference)[0] == 0
+    out = tmp_path / f"r{suffix}"
+    journal = tmp_path / f"r{suffix}.part"
+    # the journal's first line and two runs fit, the third run's line is cut by the disk
+    monkeypatch.setattr(sweep_output, "open", DiskFull(4, part=30).open, raising=False)
+    monkeypatch.setattr(files.os, "fdopen", _no_room)
+    status, text, err = run(capsys, "sweep", *OPEN_BY_RUN, "--output", out)
+    assert status == 2 and err.count("\n") == 1 and "Traceback" not in err, err
+    assert err == (f"viscobeam sweep: error: argument --output: cannot write {journal}: No "
+                   f"space left on device; 2 of 4 runs kept in {journal} (cannot write {out}: "
+                   f"No space left on device) (--resume continues once there is room)\n")
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([reference.name, journal.name])
+    monkeypatch.undo()                        # room again
+    status, text, err = run(capsys, "sweep", *OPEN_BY_RUN, "--output", out, "--resume")
+    assert status == 0 and "(2 already in" in text and err == "", err
+    assert repr(read_results(out)) == repr(read_results(reference))
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([reference.name, out.name])
+
+
+def test_a_full_disk_at_the_end_keeps_every_run_in_the_journal(capsys, tmp_path, monkeypatch):
+    out, journal = tmp_path / "r.parquet", tmp_path / "r.parquet.part"
+    monkeypatch.setattr(files.os, "fdopen", _no_room)
+    status, _, err = run(capsys, "sweep", *OPEN, "--output", out)
+    assert status == 2 and err.count("\n") == 1, err
+    assert (f"argument --output: cannot write {out}: No space left on device; 4 of 4 runs "
+            f"kept in {journal} (--resume writes {out} once there is room)") in err
+    monkeypatch.undo()
+    monkeypatch.setattr(sweep_command, "run_batch", None)  # nothing is run again
+    status, text, err = run(capsys, "sweep", *OPEN, "--output", out, "--resume")
+    assert status == 0 and "(4 already in" in text, err
+    assert len(read_results(out)[1]) == 4 and not journal.exists()
+
+
+def _file_size_limit(limit):
+    """``preexec_fn`` of a process that may write files of at most ``limit`` bytes (EFBIG
+    beyond; Python ignores SIGXFSZ)."""
+    return lambda: resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+
+def _journal_sizes(tmp_path):
+    """Bytes of OPEN's journal before its first row, and of its longest row line."""
+    args = cli.build_parser("sweep").parse_args(["sweep", *OPEN, "--output", "x.csv"])
+    store = sweep_output.ResultStore(tmp_path / "probe.csv",
+                                     sweep_command.build_definition(args), resume=False)
+    head = store.journal.stat().st_size
+    store.discard()
+    _, rows = read_results(tmp_path / "ref.parquet")
+    return head, max(len(json.dumps(row)) + 1 for row in rows)
+
+
+def test_a_journal_cut_by_a_file_size_limit_resumes_or_restarts(capsys, tmp_path):
+    """The real write path in a process whose files may not grow beyond a limit (EFBIG, as
+    ENOSPC for a full disk): the journal's end is cut (and the Parquet output does not fit),
+    then resumed without deleting anything."""
+    assert run(capsys, "sweep", *OPEN_BY_RUN, "--output", tmp_path / "ref.parquet")[0] == 0
+    head, row = _journal_sizes(tmp_path)
+    out, journal = tmp_path / "r.parquet", tmp_path / "r.parquet.part"
+    argv = [str(BIN / "viscobeam"), "sweep", *OPEN_BY_RUN, "--output", str(out)]
+    for limit, kept in ((head // 2, None), (head + 2 * row + row // 2, 2)):
+        done = subprocess.run(argv, capture_output=True, text=True, timeout=SUBPROCESS_TIMEOUT,
+                              preexec_fn=_file_size_limit(limit))
+        lines = done.stderr.splitlines()
+        assert done.returncode == 2 and len(lines) == 1, done.stderr
+        assert f"cannot write {journal}: File too large" in lines[0]
+        if kept is None:   # not even the first line: refused, nothing left behind
+            assert not journal.exists() and not out.exists()
+            continue
+        assert f"{kept} of 4 runs kept in {journal}" in lines[0]
+        assert journal.read_bytes().count(b"\n") == 1 + kept      # ends after a whole line
+        assert journal.read_bytes().endswith(b"\n")
+    status, text, err = run(capsys, "sweep", *OPEN_BY_RUN, "--output", out, "--resume")
+    assert status == 0 and "(2 already in" in text and err == "", err
+    assert repr(read_results(out)) == repr(read_results(tmp_path / "ref.parquet"))
+
+
+@pytest.mark.parametrize("content, note", [
+    (b"", "a sweep journal without a finished run"),
+    (b'{"meta": {"viscobeam_ros.vers', "a sweep journal without a finished run")])
+@pytest.mark.parametrize("resume", [[], ["--resume"]])
+def test_an_empty_or_cut_journal_is_removed_with_one_line(capsys, tmp_path, content, note,
+                                                          resume):
+    out = tmp_path / "r.parquet"
+    journal = tmp_path / "r.parquet.part"
+    journal.write_bytes(content)
+    status, text, err = run(capsys, "sweep", *OPEN, "--output", out, *resume)
+    assert status == 0, err
+    assert err == f"viscobeam sweep: note: removed {journal}: {note} (its sweep stopped " \
+                  f"before writing one); nothing is lost\n"
+    assert "4 runs (0 already in" in text and len(read_results(out)[1]) == 4
+
+
+def test_a_journal_cut_inside_a_row_resumes_with_one_line(capsys, tmp_path, monkeypatch):
+    out = tmp_path / "r.csv"
+    journal = tmp_path / "r.csv.part"
+    real = sweep_command.run_batch        # killed (no finish) during the third task
+    monkeypatch.setattr(sweep_command, "run_batch", _Wrapped(real, stop_at=3))
+    monkeypatch.setattr(sweep_output.ResultStore, "finish", _killed)
+    assert run(capsys, "sweep", *OPEN_BY_RUN, "--output", out)[0] == 130
+    monkeypatch.undo()
+    journal.write_bytes(journal.read_bytes()[:-5])          # its last line cut
+    status, text, err = run(capsys, "sweep", *OPEN_BY_RUN, "--output", out, "--resume")
+    assert status == 0 and "(1 already in" in text, err
+    assert err == (f"viscobeam sweep: note: {journal}: left out its end, cut when its sweep "
+                   f"stopped; 1 finished runs taken from it\n")
+    assert [row["run"] for row in read_results(out)[1]] == [0, 1, 2, 3]
+
+
+def _killed(store, specs=()):
+    """``ResultStore.finish`` of a process killed before it could write the output."""
+    raise KeyboardInterrupt
+
+
+@pytest.mark.parametrize("where", ["/sys", "read-only"])
+def test_an_output_folder_that_cannot_be_written_is_refused_before_any_run(
+        capsys, tmp_path, monkeypatch, where):
+    if where == "/sys":  # sysfs refuses new files, to root as well
+        folder = Path("/sys")
+        if not folder.is_dir() or os.access(folder, os.W_OK) and os.geteuid() != 0:
+            pytest.skip("no /sys that refuses new files")
+        reason = ("Permission denied", "Read-only file system")
+    else:
+        folder = tmp_path
+
+        def read_only(*args, **kwargs):
+            raise OSError(errno.EROFS, os.strerror(errno.EROFS))
+        monkeypatch.setattr(sweep_output, "open", read_only, raising=False)
+        reason = ("Read-only file system",)
+    monkeypatch.setattr(sweep_command, "run_batch", None)   # reaching a run fails the test
+    status, out, err = run(capsys, "sweep", *OPEN, "--output", folder / "r.parquet")
+    assert status == 2 and out == "" and err.count("\n") == 1, err
+    assert f"argument --output: cannot write {folder / 'r.parquet.part'}: " in err
+    assert any(text in err for text in reason), err

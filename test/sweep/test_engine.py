@@ -1,15 +1,20 @@
 """The sweep engine in this process: rows, failures, batching, result files and resume."""
 
+import errno
 import json
 import math
+import os
 
 import pytest
 
+from cli_helpers import DiskFull
+
 from viscobeam_ros import __version__
+from viscobeam_ros.io import files
 from viscobeam_ros.model.parameters import ArmParameters
 from viscobeam_ros.sim.signals import TorquePulse, VoltageSquare
 from viscobeam_ros.sweep.definition import SweepDefinition, make_vary
-from viscobeam_ros.sweep import engine
+from viscobeam_ros.sweep import engine, output
 from viscobeam_ros.sweep.engine import batches, run_points
 from viscobeam_ros.sweep.output import (META_DEFINITION, META_VERSION, OutputError,
                                         ResultStore, parse_spec_line, read_results)
@@ -173,3 +178,111 @@ def test_an_embedded_cluster_beyond_the_machine_is_refused_before_it_starts(monk
         with pytest.raises(engine.ExecutionError, match=f"^{workers} worker processes: "
                            f"this machine runs 1 to {limit.workers} "):
             engine.DaskExecutor.local(workers)
+
+
+# -- the journal of a sweep that stopped, and a full disk (issue 22, item 5) ---------------------
+def _header(d, tmp_path):
+    """The journal's first line for ``d`` (a store that added nothing, not finished)."""
+    store = ResultStore(tmp_path / "header.csv", d, resume=False)
+    data = store.journal.read_bytes()
+    store.discard()
+    assert not store.journal.exists()  # discard removes a journal without rows
+    return data
+
+
+@pytest.mark.parametrize("cut", ["empty", "inside the first line", "after the first line"])
+@pytest.mark.parametrize("resume", [False, True])
+def test_a_journal_without_a_row_is_removed_and_the_sweep_starts(tmp_path, grid_rows, cut,
+                                                                 resume):
+    d, rows = grid_rows
+    header = _header(d, tmp_path)
+    path = tmp_path / "r.parquet"
+    journal = path.with_name(path.name + ".part")
+    journal.write_bytes({"empty": b"", "inside the first line": header[:len(header) // 2],
+                         "after the first line": header}[cut])
+    store = ResultStore(path, d, resume=resume)
+    assert store.notes == [f"removed {journal}: a sweep journal without a finished run (its "
+                           f"sweep stopped before writing one); nothing is lost"]
+    assert store.done() == set() and journal.read_bytes() == header
+    store.add(rows)
+    assert all(_same(a, b) for a, b in zip(store.finish(), rows))
+    assert not journal.exists()
+
+
+def test_a_journal_cut_inside_a_row_resumes_after_its_last_complete_row(tmp_path, grid_rows):
+    d, rows = grid_rows
+    path = tmp_path / "r.csv"
+    first = ResultStore(path, d, resume=False)
+    first.add(rows[:2])
+    first.add(rows[2:3])
+    first.discard()                                  # killed: no finish()
+    data = first.journal.read_bytes()
+    first.journal.write_bytes(data[:-7])             # ... while it wrote run 2's line
+    second = ResultStore(path, d, resume=True)
+    assert second.done() == {0, 1}
+    assert second.notes == [f"{first.journal}: left out its end, cut when its sweep stopped; "
+                            f"2 finished runs taken from it"]
+    assert first.journal.read_bytes() == data[:data.rindex(b"\n", 0, -1) + 1]  # cut dropped
+    second.add(rows[2:4])                            # killed again
+    second.discard()
+    third = ResultStore(path, d, resume=True)        # the rows after the cut are read back
+    assert third.done() == {0, 1, 2, 3} and third.notes == []
+    third.add(rows[4:])
+    assert all(_same(a, b) for a, b in zip(third.finish(), rows))
+
+
+def test_a_file_that_is_not_a_journal_is_refused_and_kept(tmp_path, grid_rows):
+    d, _ = grid_rows
+    path = tmp_path / "r.csv"
+    journal = path.with_name("r.csv.part")
+    for text in (b"notes of mine", b"[1, 2]\n{\"run\": 0}\n"):
+        journal.write_bytes(text)
+        with pytest.raises(OutputError, match="not a viscobeam sweep journal"):
+            ResultStore(path, d, resume=True)
+        assert journal.read_bytes() == text
+
+
+@pytest.mark.parametrize("fill, kept", [(1, None), (2, 0), (3, 2)])
+def test_a_full_disk_keeps_the_complete_rows_in_the_journal(tmp_path, grid_rows, monkeypatch,
+                                                            fill, kept):
+    d, rows = grid_rows
+    path = tmp_path / "r.parquet"
+    journal = path.with_name("r.parquet.part")
+    monkeypatch.setattr(output, "open", DiskFull(fill, part=40).open, raising=False)
+    if kept is None:  # its first line does not fit: refused, and no journal left behind
+        with pytest.raises(OutputError, match=f"cannot write {journal}: No space left"):
+            ResultStore(path, d, resume=False)
+        assert list(tmp_path.iterdir()) == []
+        return
+    store = ResultStore(path, d, resume=False)
+    if fill == 3:
+        store.add(rows[:2])
+    with pytest.raises(OutputError, match=f"^cannot write {journal}: No space left on device$"):
+        store.add(rows[2:4])
+    assert store.kept_text(4) == (f"2 of 4 runs kept in {journal}" if kept else
+                                  "0 of 4 runs kept")
+    assert journal.exists() == bool(kept)   # a journal without rows is not left behind
+    monkeypatch.undo()
+    again = ResultStore(path, d, resume=True)  # no cut line: the end was dropped at once
+    assert again.done() == set(range(kept)) and again.notes == []
+    again.add([row for row in rows if row["run"] >= kept])
+    assert all(_same(a, b) for a, b in zip(again.finish(), rows))
+
+
+def test_an_output_that_cannot_be_written_keeps_the_journal(tmp_path, grid_rows, monkeypatch):
+    d, rows = grid_rows
+    path = tmp_path / "r.parquet"
+    store = ResultStore(path, d, resume=False)
+    store.add(rows)
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    monkeypatch.setattr(files.os, "fdopen", full)  # the atomic output's file
+    with pytest.raises(OutputError, match=f"^cannot write {path}: No space left on device$"):
+        store.finish()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.parquet.part"]  # no temporary
+    assert store.kept_text(6) == f"6 of 6 runs kept in {store.journal}"
+    monkeypatch.undo()
+    again = ResultStore(path, d, resume=True)
+    assert again.done() == set(range(len(rows)))
+    assert all(_same(a, b) for a, b in zip(again.finish(), rows))

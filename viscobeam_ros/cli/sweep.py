@@ -191,11 +191,17 @@ def run_sweep(args: argparse.Namespace) -> int:
         store = ResultStore(output, definition, args.resume)
     except OutputError as exc:
         raise CliError(f"argument --output: {exc}") from None
+    for note in store.notes:
+        print(f"{args._parser.prog}: note: {note}", file=sys.stderr)
     if store.version_warning:
         warn(args, store.version_warning)
     total = definition.run_count()
     todo = [point for point in definition.points() if point.run not in store.done()]
-    executor = _executor(args, workers, len(todo))
+    try:
+        executor = _executor(args, workers, len(todo))
+    except BaseException:
+        store.discard()
+        raise
     print(f"sweep: {total} runs ({total - len(todo)} already in {output}), {executor.description}"
           + (f", tasks of {args.batch} runs" if todo else ""))
     if executor.dashboard:
@@ -213,22 +219,36 @@ def run_sweep(args: argparse.Namespace) -> int:
             run_points(todo, run_batch, definition.plan(_text(traces)), executor,
                        args.batch, on_rows=stored)
     except KeyboardInterrupt:
-        store.finish(args.spec)
-        print(f"stopped: {len(store.rows)} of {total} runs kept in {output} "
-              f"(--resume continues)", file=sys.stderr)
+        print(f"stopped: {_stop(store, args.spec, total)} (--resume continues)",
+              file=sys.stderr)
         raise
     except ExecutionError as exc:
-        store.finish(args.spec)
-        raise CliError(f"{exc}; {len(store.rows)} of {total} runs kept in {output} "
-                       f"(--resume continues)", status=1) from None
+        raise CliError(f"{exc}; {_stop(store, args.spec, total)} (--resume continues)",
+                       status=1) from None
+    except OutputError as exc:  # the journal cannot be written: a full disk, ...
+        raise CliError(f"argument --output: {exc}; {_stop(store, args.spec, total)} "
+                       f"(--resume continues once there is room)") from None
     finally:
         executor.close()
     wall = time.perf_counter() - start
-    rows = store.finish(args.spec)
+    try:
+        rows = store.finish(args.spec)
+    except OutputError as exc:
+        raise CliError(f"argument --output: {exc}; {store.kept_text(total)} (--resume "
+                       f"writes {output} once there is room)") from None
     if plot is not None:
         _plot(plot, definition, rows, args.spec)
     _print_summary(rows, len(todo), wall, output, plot, args.spec)
     return EXIT_OK
+
+
+def _stop(store: ResultStore, specs: list[SpecLine], total: int) -> str:
+    """Write the finished rows of a sweep that stops; say where they are kept."""
+    try:
+        store.finish(specs)
+    except OutputError as exc:
+        return f"{store.kept_text(total)} ({exc})"
+    return store.kept_text(total)
 
 
 def _text(path: Path | None) -> str | None:

@@ -1,7 +1,9 @@
 """Result files of a sweep: Parquet (or CSV), their metadata, the journal, ``--resume``.
 
 Finished rows go to a journal beside the output (``<output>.part``, one JSON line per row,
-flushed after every task) as they arrive, so an interrupted sweep loses no finished run; when
+written unbuffered after every task; created with its metadata line before the first run, so
+an output that cannot be written is refused at once) as they arrive, so an interrupted sweep
+loses no finished run, and a full disk leaves it ending after a complete line; when
 the sweep ends (or stops) the journal is merged with the rows already in the output, sorted
 by ``run`` and written atomically to the output file, and the journal removed.  The output
 holds the sweep definition (JSON) and the package version: Parquet in the schema metadata,
@@ -13,13 +15,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
 from .. import __version__
+from ..io.files import atomic_output
 from ..io.tables import RunLogError, read_records, write_table
 from .definition import SweepDefinition, differences
 from .runner import DIVERGED, ERROR, METRICS
@@ -28,6 +30,9 @@ from .runner import DIVERGED, ERROR, METRICS
 FORMATS = {".parquet": "parquet", ".csv": "csv"}
 #: Suffix of the journal beside the output file.
 JOURNAL_SUFFIX = ".part"
+#: Start of a journal's first line, ``{"meta": {...}}`` (bytes): a journal cut before the
+#: end of that line holds no row.
+JOURNAL_HEAD = b'{"meta": '
 #: Metadata keys (Parquet schema metadata; CSV comment lines ``# key: value``).
 META_DEFINITION = "viscobeam_ros.sweep"
 META_VERSION = "viscobeam_ros.version"
@@ -119,8 +124,29 @@ def output_format(path: Path) -> str:
                           f"{' or '.join(FORMATS)}") from None
 
 
+@dataclass(frozen=True)
+class _Journal:
+    """What a journal on disk holds (:meth:`ResultStore._scan_journal`).
+
+    ``meta`` is ``None`` if no complete first line was written (an empty journal, or one
+    cut inside its first line: it holds no row); ``size`` is the length in bytes of its
+    complete lines; ``cut`` says that bytes after them were left out (a line cut when the
+    sweep stopped while writing it).
+    """
+
+    meta: Mapping[str, str] | None
+    rows: list
+    size: int
+    cut: bool
+
+
 class ResultStore:
     """The rows of one sweep on disk (see the module docstring).
+
+    The journal is opened (created, with its first line) when the store is made, so an
+    output that cannot be written is refused before any run; a journal left by a sweep that
+    stopped is taken up: one that holds no row (empty, or cut inside its first line) is
+    removed, a line cut at its end is left out (:attr:`notes` says so).
 
     Parameters
     ----------
@@ -134,8 +160,8 @@ class ResultStore:
     Raises
     ------
     OutputError
-        If the output or its journal exists without ``resume``, or belongs to another
-        definition, or cannot be read.
+        If the output or a journal with rows exists without ``resume``, or belongs to
+        another definition, or cannot be read, or the journal cannot be written.
     """
 
     def __init__(self, path: Path, definition: SweepDefinition, resume: bool) -> None:
@@ -145,16 +171,34 @@ class ResultStore:
         self.journal = self.path.with_name(self.path.name + JOURNAL_SUFFIX)
         self.columns = columns_of(definition, with_passed=False)
         self.version_warning: str | None = None
+        #: What was done to a journal left by an earlier sweep, one line each.
+        self.notes: list[str] = []
         self.rows: dict[int, dict] = {}
-        existing = [p for p in (self.path, self.journal) if p.exists()]
+        self._fh = None
+        self._created = False
+        self._in_output: set[int] = set()
+        self._in_journal: set[int] = set()
+        found = self._scan_journal() if self.journal.exists() else None
+        if found is not None and not found.rows:
+            self._remove_journal()
+            self.notes.append(f"removed {self.journal}: a sweep journal without a finished "
+                              f"run (its sweep stopped before writing one); nothing is lost")
+            found = None
+        existing = [p for p in (self.path, self.journal if found else None)
+                    if p is not None and p.exists()]
         if existing and not resume:
             raise OutputError(f"{existing[0]} exists; use --resume to continue that sweep "
                               f"or choose another --output")
         if self.path.exists():
             self._adopt(*self._read_output())
-        if self.journal.exists():
-            self._adopt(*self._read_journal())
-        self._fh = None
+            self._in_output = set(self.rows)
+        if found is not None:
+            self._adopt(self.journal, found.meta, found.rows)
+            self._in_journal = {int(row["run"]) for row in found.rows}
+            if found.cut:
+                self.notes.append(f"{self.journal}: left out its end, cut when its sweep "
+                                  f"stopped; {len(found.rows)} finished runs taken from it")
+        self._open_journal(found.size if found is not None else None)
 
     # -- reading ------------------------------------------------------------------------------
     def _adopt(self, source: Path, meta: Mapping[str, str], rows: Iterable[dict]) -> None:
@@ -188,37 +232,139 @@ class ResultStore:
             raise OutputError(f"cannot resume: {exc}") from None
         return self.path, meta, rows
 
-    def _read_journal(self) -> tuple[Path, dict, list[dict]]:
+    def _scan_journal(self) -> _Journal:
+        """The journal's metadata and complete rows (a line without its line break at the end
+        was cut: it is left out, as is everything from a line that is not JSON).
+
+        Raises
+        ------
+        OutputError
+            If it cannot be read or is not a journal (a first line that is not the metadata,
+            or text that is not the start of one).
+        """
         try:
-            lines = self.journal.read_text(encoding="utf-8").splitlines()
-        except (OSError, UnicodeDecodeError) as exc:
-            raise OutputError(f"cannot resume {self.journal}: {exc}") from None
-        records = []
+            data = self.journal.read_bytes()
+        except OSError as exc:
+            raise OutputError(f"cannot resume {self.journal}: {exc.strerror or exc}") from None
+        *lines, tail = data.split(b"\n")
+        if not lines:  # no complete line: empty, or cut inside the metadata line
+            if JOURNAL_HEAD.startswith(tail) or tail.startswith(JOURNAL_HEAD):
+                return _Journal(None, [], 0, bool(tail))
+            raise OutputError(f"cannot resume {self.journal}: not a viscobeam sweep journal")
+        records, size = [], 0
         for line in lines:
             try:
                 records.append(json.loads(line))
-            except json.JSONDecodeError:  # the last line of a killed sweep may be cut
+            except (json.JSONDecodeError, UnicodeDecodeError):
                 break
+            size += len(line) + 1
         if not records or not isinstance(records[0], dict) or "meta" not in records[0]:
             raise OutputError(f"cannot resume {self.journal}: not a viscobeam sweep journal")
-        return self.journal, records[0]["meta"], records[1:]
+        return _Journal(records[0]["meta"], records[1:], size, size < len(data))
 
     # -- writing ------------------------------------------------------------------------------
+    def _open_journal(self, size: int | None) -> None:
+        """Open the journal to append rows: a new one with its metadata line (``size``
+        ``None``), or the one found, its cut end (after ``size`` bytes) dropped."""
+        try:
+            if size is None:
+                self._fh = open(self.journal, "xb", buffering=0)
+                self._created = True
+                self._append(json.dumps({"meta": self._meta([])}).encode() + b"\n")
+            else:
+                self._fh = open(self.journal, "r+b", buffering=0)
+                self._fh.truncate(size)
+                self._fh.seek(size)
+        except OSError as exc:
+            self.discard()
+            raise OutputError(f"cannot write {self.journal}: {exc.strerror or exc}") from None
+
+    def _append(self, data: bytes) -> int:
+        """Write ``data`` (complete lines) at the journal's end; return the lines written.
+
+        Raises
+        ------
+        OSError
+            If a write fails (a full disk); the journal then ends after the last complete
+            line written (a cut one is dropped) and the exception's ``lines`` attribute
+            counts those of ``data``.
+        """
+        view, written = memoryview(data), 0
+        try:
+            while written < len(data):
+                written += self._fh.write(view[written:])
+        except OSError as exc:
+            complete = data.rfind(b"\n", 0, written) + 1
+            exc.lines = data.count(b"\n", 0, complete)
+            try:  # a cut line would end the journal there: drop it (frees space, too)
+                self._fh.truncate(self._fh.tell() - (written - complete))
+            except OSError:
+                pass
+            raise
+        return data.count(b"\n")
+
     def done(self) -> set[int]:
         """Run indices already stored."""
         return set(self.rows)
 
+    @property
+    def kept(self) -> int:
+        """Runs kept on disk: in the output or the journal (a later ``--resume`` has them)."""
+        return len(self._in_output | self._in_journal)
+
+    def kept_text(self, total: int) -> str:
+        """:attr:`kept` of ``total`` runs and where, in words (``"2 of 4 runs kept in
+        r.csv.part"``)."""
+        files = [str(p) for p, runs in ((self.path, self._in_output),
+                                        (self.journal, self._in_journal)) if runs]
+        return f"{self.kept} of {total} runs kept" + (f" in {' and '.join(files)}" if files
+                                                      else "")
+
     def add(self, rows: Sequence[dict]) -> None:
-        """Store finished rows: in memory and, at once, in the journal."""
+        """Store finished rows: in memory and, at once, in the journal.
+
+        Raises
+        ------
+        OutputError
+            If the journal cannot be written (a full disk): the journal then holds the rows
+            written before (:attr:`kept`), ending after its last complete line.
+        """
         if self._fh is None:
-            new = not self.journal.exists()
-            self._fh = self.journal.open("a", encoding="utf-8")
-            if new:
-                self._fh.write(json.dumps({"meta": self._meta([])}) + "\n")
+            raise OutputError(f"{self.journal} is closed")
         for row in rows:
             self.rows[int(row["run"])] = row
-            self._fh.write(json.dumps(row) + "\n")
-        self._fh.flush()
+        try:
+            self._append(b"".join(json.dumps(row).encode() + b"\n" for row in rows))
+        except OSError as exc:
+            self._in_journal.update(int(row["run"]) for row in rows[:exc.lines])
+            self.discard()
+            raise OutputError(f"cannot write {self.journal}: {exc.strerror or exc}") from None
+        self._in_journal.update(int(row["run"]) for row in rows)
+
+    def _close_journal(self) -> None:
+        if self._fh is not None:
+            fh, self._fh = self._fh, None
+            try:
+                fh.close()
+            except OSError:  # unbuffered: nothing is left to write
+                pass
+
+    def _remove_journal(self) -> None:
+        try:
+            self.journal.unlink(missing_ok=True)
+        except OSError as exc:
+            raise OutputError(f"cannot remove {self.journal}: {exc.strerror or exc}") from None
+
+    def discard(self) -> None:
+        """Close the journal; remove it if this store created it and added no row to it
+        (the sweep did not start)."""
+        self._close_journal()
+        if self._created and not self._in_journal:
+            self._created = False
+            try:
+                self.journal.unlink(missing_ok=True)
+            except OSError:  # it holds no row: a later sweep removes it
+                pass
 
     def finish(self, specs: Sequence[SpecLine] = ()) -> list[dict]:
         """Write every stored row, sorted by ``run``, to the output; remove the journal.
@@ -227,26 +373,34 @@ class ResultStore:
         -------
         list of dict
             The rows, with a ``passed`` column if ``specs`` are given.
+
+        Raises
+        ------
+        OutputError
+            If the output cannot be written (a full disk): it is then as it was, with no
+            temporary file beside it, and the journal is kept.
         """
-        if self._fh is not None:
-            self._fh.close()
-            self._fh = None
+        self._close_journal()
         rows = [dict(self.rows[run]) for run in sorted(self.rows)]
         for row in rows:
             row.pop(PASSED, None)
             if specs:
                 row[PASSED] = passed(row, specs)
         columns = columns_of(self.definition, with_passed=bool(specs))
-        temporary = self.path.with_name(f".{self.path.name}.tmp")
-        if self.format == "parquet":
-            _write_parquet(temporary, rows, columns, self._meta(specs))
-        else:
-            write_table(temporary, {name: [_csv_value(kind, row[name]) for row in rows]
-                                    for name, kind, _ in columns},
-                        comments=[f"{key}: {value}" for key, value in
-                                  self._meta(specs).items()])
-        os.replace(temporary, self.path)
-        self.journal.unlink(missing_ok=True)
+        try:
+            if self.format == "parquet":
+                with atomic_output(self.path, binary=True) as fh:
+                    _write_parquet(fh, rows, columns, self._meta(specs))
+            else:
+                write_table(self.path, {name: [_csv_value(kind, row[name]) for row in rows]
+                                        for name, kind, _ in columns},
+                            comments=[f"{key}: {value}" for key, value in
+                                      self._meta(specs).items()])
+        except OSError as exc:
+            raise OutputError(f"cannot write {self.path}: {exc.strerror or exc}") from None
+        self._in_output, self._in_journal = set(self.rows), set()
+        self._remove_journal()
+        self._created = False
         return rows
 
     def _meta(self, specs: Sequence[SpecLine]) -> dict[str, str]:
@@ -269,7 +423,8 @@ def _csv_value(kind: type, value):
     return value if kind in (str, bool, int) else float(value)
 
 
-def _write_parquet(path: Path, rows: Sequence[dict], columns, meta: Mapping[str, str]) -> None:
+def _write_parquet(sink, rows: Sequence[dict], columns, meta: Mapping[str, str]) -> None:
+    """Write the rows as Parquet to ``sink`` (a path or a binary file object)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
     types = {int: pa.int64(), float: pa.float64(), bool: pa.bool_(), str: pa.string()}
@@ -278,7 +433,7 @@ def _write_parquet(path: Path, rows: Sequence[dict], columns, meta: Mapping[str,
                        metadata={k: v for k, v in meta.items()})
     table = pa.Table.from_pylist([{name: row[name] for name, _, _ in columns} for row in rows],
                                  schema=schema)
-    pq.write_table(table, path)
+    pq.write_table(table, sink)
 
 
 def read_results(path: Path) -> tuple[dict[str, str], list[dict]]:
