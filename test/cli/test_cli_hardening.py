@@ -347,3 +347,42 @@ def test_a_voltage_table_with_a_further_column_is_still_read(capsys, tmp_path):
     table.write_text("t,voltage,note\n0,1,7\n1,3,8\n")
     status, out, err = run(capsys, "simulate", "--duration", "0.01", "--voltage-csv", table)
     assert status == 0 and "voltage table (2 breakpoints)" in out, err
+
+
+# -- reproduce on a full disk (issue 22, item 5) -----------------------------------------------
+class _FullAfter:
+    """``os.fdopen`` whose files after the first ``files`` cannot take a byte (ENOSPC)."""
+
+    def __init__(self, files):
+        self.files, self.real = files, os.fdopen
+
+    def __call__(self, fd, mode="r", *args, **kwargs):
+        fh = self.real(fd, mode, *args, **kwargs)
+        if "w" in mode:
+            self.files -= 1
+            if self.files < 0:
+                def full(data):
+                    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+                fh.write = full
+        return fh
+
+
+@pytest.mark.parametrize("room, exists, left", [
+    (0, False, "nothing written; removed the directory {outdir} it had created"),
+    (0, True, "nothing written to {outdir}"),
+    (2, False, "wrote fig3_pulse.png, fig3_pulse.csv in {outdir} before it")])
+def test_reproduce_on_a_full_disk_is_one_line_and_leaves_no_empty_folder(
+        capsys, tmp_path, monkeypatch, room, exists, left):
+    outdir = tmp_path / "figures"
+    if exists:
+        outdir.mkdir()
+    monkeypatch.setattr(files.os, "fdopen", _FullAfter(room))
+    status, out, err = run(capsys, "reproduce", "--quick", "--figure", "3", "--figure", "7",
+                           "--outdir", outdir)
+    monkeypatch.undo()
+    failed = outdir / ("fig7_motor.png" if room else "fig3_pulse.png")
+    assert status == 2 and err.count("\n") == 1, err
+    assert err == (f"viscobeam reproduce: error: cannot write {failed}: No space left on "
+                   f"device; {left.format(outdir=outdir)}\n")
+    names = sorted(p.name for p in outdir.iterdir()) if outdir.exists() else None
+    assert names == {0: [] if exists else None, 2: ["fig3_pulse.csv", "fig3_pulse.png"]}[room]

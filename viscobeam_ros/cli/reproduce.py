@@ -73,19 +73,26 @@ def run_reproduce(args: argparse.Namespace) -> int:
     Raises
     ------
     CliError
-        If the output directory cannot be used (status 2) or a file cannot be written.
+        If the output directory cannot be used or a file cannot be written (a full disk;
+        status 2): the line names the file and the files written before it; a directory
+        this command created and left empty is removed.
     """
+    created = not args.outdir.exists()
     outdir = output_directory(args.outdir, "--outdir")
     settings = settings_for(args.quick)
+    written: list[Path] = []
     for key in selected_figures(args.figure):
         start = time.perf_counter()
         data = FIGURES[key](settings)
         png, csv = outdir / f"{data.name}.png", outdir / f"{data.name}.csv"
-        try:
-            render.render(data, png)
-            write_table(csv, data.columns)
-        except OSError as exc:
-            raise CliError(f"cannot write to {outdir}: {exc.strerror or exc}") from None
+        for path, write in ((png, lambda: render.render(data, png)),
+                            (csv, lambda: write_table(csv, data.columns))):
+            try:
+                write()
+            except OSError as exc:
+                raise CliError(f"cannot write {path}: {exc.strerror or exc}; "
+                               f"{_written(written, outdir, created)}") from None
+            written.append(path)
         label = f"fig. {key}" if key.isdigit() else key
         print(f"{label}: {data.title}")
         rows = len(next(iter(data.columns.values())))
@@ -94,6 +101,21 @@ def run_reproduce(args: argparse.Namespace) -> int:
         _print_summary(data.summary)
         sys.stdout.flush()
     return EXIT_OK
+
+
+def _written(written: list[Path], outdir: Path, created: bool) -> str:
+    """What a failed ``reproduce`` leaves, in words; removes ``outdir`` if this command
+    created it and nothing is in it."""
+    if written:
+        return f"wrote {', '.join(path.name for path in written)} in {outdir} before it"
+    if created:
+        try:
+            outdir.rmdir()
+        except OSError:  # not empty (another writer), or it cannot be removed: leave it
+            pass
+        else:
+            return f"nothing written; removed the directory {outdir} it had created"
+    return f"nothing written to {outdir}"
 
 
 # -- validate ------------------------------------------------------------------------------
