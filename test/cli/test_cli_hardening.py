@@ -10,6 +10,7 @@ import errno
 import json
 import os
 import random
+import re
 import threading
 
 import numpy as np
@@ -19,6 +20,7 @@ from cli_helpers import assert_usage_error, read_columns, run
 from recordings import NS, float_cdr, joint_cdr, write_run
 from viscobeam_ros.cli import common, main as cli
 from viscobeam_ros.cli import simulate as simulate_command
+from viscobeam_ros.cli import statespace as statespace_command
 from viscobeam_ros.io import files
 from viscobeam_ros.io.bags import BagWriter, qos
 from viscobeam_ros.io.runs import DEFAULT_TOPICS
@@ -386,3 +388,49 @@ def test_reproduce_on_a_full_disk_is_one_line_and_leaves_no_empty_folder(
                    f"device; {left.format(outdir=outdir)}\n")
     names = sorted(p.name for p in outdir.iterdir()) if outdir.exists() else None
     assert names == {0: [] if exists else None, 2: ["fig3_pulse.csv", "fig3_pulse.png"]}[room]
+
+
+# -- statespace of a large model: each stage on stderr (issue 22, item 6) ----------------------
+#: A stage's time as the lines print it (3 significant digits), s.
+SECONDS = r"\d[\d.e+-]* s"
+
+
+@pytest.mark.parametrize("dt, stages", [
+    ([], ["linearising the 19-state model", "writing {path}",
+          "the modes: the eigenvalues of a 19 x 19 matrix"]),
+    (["--dt", "0.01"], ["linearising the 19-state model",
+                        "the zero-order hold: the exponential of a 21 x 21 matrix",
+                        "writing {path}", "the modes: the eigenvalues of a 19 x 19 matrix"])])
+def test_a_large_statespace_model_reports_each_stage_as_it_starts(capsys, tmp_path,
+                                                                  monkeypatch, dt, stages):
+    path = tmp_path / "m.npz"
+    status, quiet, err = run(capsys, "statespace", *dt, "--output", path)
+    assert status == 0 and err == ""        # 19 states: below PROGRESS_STATES, no lines
+    monkeypatch.setattr(statespace_command, "PROGRESS_STATES", 19)
+    status, out, err = run(capsys, "statespace", *dt, "--output", path)
+    assert status == 0 and out == quiet     # the same summary on stdout
+    count = len(stages)
+    expected = [re.escape(f"viscobeam statespace: [1/{count}] {stages[0]} ...")]
+    expected += [re.escape(f"viscobeam statespace: [{k + 1}/{count}] "
+                           f"{text.format(path=path)} ... ([{k}/{count}] took ") + SECONDS
+                 + r"\)" for k, text in enumerate(stages[1:], start=1)]
+    expected.append(re.escape(f"viscobeam statespace: done ([{count}/{count}] took ")
+                    + SECONDS + r"\)")
+    lines = err.splitlines()
+    assert len(lines) == len(expected), err
+    for line, pattern in zip(lines, expected):
+        assert re.fullmatch(pattern, line), (line, pattern)
+
+
+@pytest.mark.parametrize("drive, omega, dt", [("motor", 0.0, None), ("torque", 3.0, None),
+                                              ("motor", 0.0, 0.01)])
+def test_one_modal_analysis_gives_the_rigid_modes_and_the_summary(drive, omega, dt):
+    from viscobeam_ros.model import statespace
+    from viscobeam_ros.model.parameters import ArmParameters
+    from viscobeam_ros.model.system import ArmSystem
+    model = statespace.linearize(ArmSystem(ArmParameters(), drive), omega=omega)
+    if dt is not None:
+        model = statespace.discretize(model, dt)
+    rigid, modes = statespace.modal_analysis(model)
+    assert rigid == statespace.rigid_body_modes(model) >= 1
+    assert modes == statespace.modal_summary(model) and modes  # the same eigvals call: equal

@@ -23,7 +23,7 @@ from .system import ArmSystem
 
 __all__ = ["OUTPUTS", "StateSpaceModel", "Mode", "second_order_matrices",
            "quasi_linear", "output_matrices", "equilibrium", "linearize", "discretize",
-           "modal_summary", "rigid_body_modes"]
+           "modal_summary", "rigid_body_modes", "modal_analysis"]
 
 #: Output names accepted by :func:`output_matrices` ("current" only for the motor drive).
 OUTPUTS = ("theta", "tip_deflection", "omega", "current")
@@ -552,6 +552,26 @@ def _twist_coordinates(model: StateSpaceModel) -> np.ndarray:
     return a
 
 
+def modal_analysis(model: StateSpaceModel) -> tuple[int, list[Mode]]:
+    """:func:`rigid_body_modes` and :func:`modal_summary` of ``model`` from one eigenvalue
+    computation (the cost of each alone: ``O(n^3)``, minutes for thousands of states).
+
+    Parameters
+    ----------
+    model : StateSpaceModel
+        Continuous or discrete model.
+
+    Returns
+    -------
+    rigid : int
+        Number of rigid-body (zero) eigenvalues, see :func:`rigid_body_modes`.
+    modes : list of Mode
+        The other modes, see :func:`modal_summary`.
+    """
+    rigid, eig = _deflate(model)
+    return rigid, _modes(eig)
+
+
 def rigid_body_modes(model: StateSpaceModel) -> int:
     """Number of zero eigenvalues (``z = 1`` for a discrete model) skipped by
     :func:`modal_summary`: rigid-body modes such as a free hub angle.
@@ -587,7 +607,12 @@ def modal_summary(model: StateSpaceModel) -> list[Mode]:
     list of Mode
         ``frequency`` ``|lambda|`` in rad/s, ``damping_ratio`` ``-Re(lambda) / |lambda|``.
     """
-    _, eig = _deflate(model)
+    return _modes(_deflate(model)[1])
+
+
+def _modes(eig: np.ndarray) -> list[Mode]:
+    """The :class:`Mode` list of :func:`modal_summary` from the eigenvalues (1/s) left after
+    the rigid-body ones."""
     oscillatory = sorted((lam for lam in eig if lam.imag > 0.0), key=abs)
     real = sorted((lam for lam in eig if lam.imag == 0.0), key=abs)
     modes = []
