@@ -286,3 +286,17 @@ def test_an_output_that_cannot_be_written_keeps_the_journal(tmp_path, grid_rows,
     again = ResultStore(path, d, resume=True)
     assert again.done() == set(range(len(rows)))
     assert all(_same(a, b) for a, b in zip(again.finish(), rows))
+
+
+def test_a_journal_line_that_is_not_a_row_ends_what_is_taken_from_it(tmp_path, grid_rows):
+    d, rows = grid_rows
+    path = tmp_path / "r.csv"
+    first = ResultStore(path, d, resume=False)
+    first.add(rows[:2])
+    first.discard()
+    with first.journal.open("ab") as fh:  # JSON, but no row: [1, 2], then a real row
+        fh.write(b"[1, 2]\n" + json.dumps(rows[2]).encode() + b"\n")
+    again = ResultStore(path, d, resume=True)
+    assert again.done() == {0, 1} and "left out its end" in again.notes[0]
+    again.add(rows[2:])
+    assert all(_same(a, b) for a, b in zip(again.finish(), rows))

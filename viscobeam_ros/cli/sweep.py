@@ -292,7 +292,10 @@ def _executor(args: argparse.Namespace, workers: int, runs: int):
             raise CliError(f"argument --scheduler: {exc}") from None
     if workers == 0 or runs == 0:
         return InProcess()
-    return DaskExecutor.local(workers)
+    try:
+        return DaskExecutor.local(workers)
+    except ExecutionError as exc:  # the memory went since _workers looked
+        raise CliError(f"argument --workers: {exc}") from None
 
 
 def _columns(rows: list[dict], names) -> dict[str, np.ndarray]:

@@ -145,8 +145,8 @@ class ResultStore:
 
     The journal is opened (created, with its first line) when the store is made, so an
     output that cannot be written is refused before any run; a journal left by a sweep that
-    stopped is taken up: one that holds no row (empty, or cut inside its first line) is
-    removed, a line cut at its end is left out (:attr:`notes` says so).
+    stopped is taken up: one that holds no row (empty, cut inside its first line, or that
+    line alone) is removed, a line cut at its end is left out (:attr:`notes` says so).
 
     Parameters
     ----------
@@ -254,9 +254,12 @@ class ResultStore:
         records, size = [], 0
         for line in lines:
             try:
-                records.append(json.loads(line))
+                record = json.loads(line)
             except (json.JSONDecodeError, UnicodeDecodeError):
                 break
+            if records and not (isinstance(record, dict) and "run" in record):
+                break  # not a row: the journal is taken up to here
+            records.append(record)
             size += len(line) + 1
         if not records or not isinstance(records[0], dict) or "meta" not in records[0]:
             raise OutputError(f"cannot resume {self.journal}: not a viscobeam sweep journal")
