@@ -10,6 +10,7 @@ import errno
 import json
 import os
 import random
+import re
 import threading
 
 import numpy as np
@@ -19,6 +20,7 @@ from cli_helpers import assert_usage_error, read_columns, run
 from recordings import NS, float_cdr, joint_cdr, write_run
 from viscobeam_ros.cli import common, main as cli
 from viscobeam_ros.cli import simulate as simulate_command
+from viscobeam_ros.cli import statespace as statespace_command
 from viscobeam_ros.io import files
 from viscobeam_ros.io.bags import BagWriter, qos
 from viscobeam_ros.io.runs import DEFAULT_TOPICS
@@ -322,3 +324,113 @@ def test_outputs_are_regular_files_only(capsys, tmp_path):
     os.mkfifo(fifo)
     assert_usage_error(*run_bounded(capsys, *PULSE, "--output", fifo), "--output",
                        "not a regular file")
+
+
+# -- a voltage table whose header names a column twice (issue 22, item 9) ----------------------
+@pytest.mark.parametrize("header, repeated, places", [
+    ("t,voltage,t", "t", "1, 3"), ("voltage,t,voltage", "voltage", "1, 3"),
+    ("t,t,voltage", "t", "1, 2")])
+@pytest.mark.parametrize("command", [
+    ["simulate", "--duration", "0.01"],
+    ["sweep", "--duration", "0.01", "--vary", "beam.viscosity=1,2", "--workers", "0",
+     "--output", "r.csv"]], ids=["simulate", "sweep"])
+def test_a_voltage_table_naming_a_column_twice_is_refused(capsys, tmp_path, monkeypatch,
+                                                          header, repeated, places, command):
+    monkeypatch.chdir(tmp_path)
+    table = tmp_path / "volts.csv"
+    table.write_text(header + "\n0,1,2\n1,3,4\n")
+    assert_usage_error(*run(capsys, *command, "--voltage-csv", table), "--voltage-csv",
+                       str(table), f"column {repeated!r} 2 times (columns {places})")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["volts.csv"]  # nothing written
+
+
+def test_a_voltage_table_with_a_further_column_is_still_read(capsys, tmp_path):
+    table = tmp_path / "volts.csv"
+    table.write_text("t,voltage,note\n0,1,7\n1,3,8\n")
+    status, out, err = run(capsys, "simulate", "--duration", "0.01", "--voltage-csv", table)
+    assert status == 0 and "voltage table (2 breakpoints)" in out, err
+
+
+# -- reproduce on a full disk (issue 22, item 5) -----------------------------------------------
+class _FullAfter:
+    """``os.fdopen`` whose files after the first ``files`` cannot take a byte (ENOSPC)."""
+
+    def __init__(self, files):
+        self.files, self.real = files, os.fdopen
+
+    def __call__(self, fd, mode="r", *args, **kwargs):
+        fh = self.real(fd, mode, *args, **kwargs)
+        if "w" in mode:
+            self.files -= 1
+            if self.files < 0:
+                def full(data):
+                    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+                fh.write = full
+        return fh
+
+
+@pytest.mark.parametrize("room, exists, left", [
+    (0, False, "nothing written; removed the directory {outdir} it had created"),
+    (0, True, "nothing written to {outdir}"),
+    (2, False, "wrote fig3_pulse.png, fig3_pulse.csv in {outdir} before it")])
+def test_reproduce_on_a_full_disk_is_one_line_and_leaves_no_empty_folder(
+        capsys, tmp_path, monkeypatch, room, exists, left):
+    outdir = tmp_path / "figures"
+    if exists:
+        outdir.mkdir()
+    monkeypatch.setattr(files.os, "fdopen", _FullAfter(room))
+    status, out, err = run(capsys, "reproduce", "--quick", "--figure", "3", "--figure", "7",
+                           "--outdir", outdir)
+    monkeypatch.undo()
+    failed = outdir / ("fig7_motor.png" if room else "fig3_pulse.png")
+    assert status == 2 and err.count("\n") == 1, err
+    assert err == (f"viscobeam reproduce: error: cannot write {failed}: No space left on "
+                   f"device; {left.format(outdir=outdir)}\n")
+    names = sorted(p.name for p in outdir.iterdir()) if outdir.exists() else None
+    assert names == {0: [] if exists else None, 2: ["fig3_pulse.csv", "fig3_pulse.png"]}[room]
+
+
+# -- statespace of a large model: each stage on stderr (issue 22, item 6) ----------------------
+#: A stage's time as the lines print it (3 significant digits), s.
+SECONDS = r"\d[\d.e+-]* s"
+
+
+@pytest.mark.parametrize("dt, stages", [
+    ([], ["linearising the 19-state model", "writing {path}",
+          "the modes: the eigenvalues of a 19 x 19 matrix"]),
+    (["--dt", "0.01"], ["linearising the 19-state model",
+                        "the zero-order hold: the exponential of a 21 x 21 matrix",
+                        "writing {path}", "the modes: the eigenvalues of a 19 x 19 matrix"])])
+def test_a_large_statespace_model_reports_each_stage_as_it_starts(capsys, tmp_path,
+                                                                  monkeypatch, dt, stages):
+    path = tmp_path / "m.npz"
+    status, quiet, err = run(capsys, "statespace", *dt, "--output", path)
+    assert status == 0 and err == ""        # 19 states: below PROGRESS_STATES, no lines
+    monkeypatch.setattr(statespace_command, "PROGRESS_STATES", 19)
+    status, out, err = run(capsys, "statespace", *dt, "--output", path)
+    assert status == 0 and out == quiet     # the same summary on stdout
+    count = len(stages)
+    expected = [re.escape(f"viscobeam statespace: [1/{count}] {stages[0]} ...")]
+    expected += [re.escape(f"viscobeam statespace: [{k + 1}/{count}] "
+                           f"{text.format(path=path)} ... ([{k}/{count}] took ") + SECONDS
+                 + r"\)" for k, text in enumerate(stages[1:], start=1)]
+    expected.append(re.escape(f"viscobeam statespace: done ([{count}/{count}] took ")
+                    + SECONDS + r"\)")
+    lines = err.splitlines()
+    assert len(lines) == len(expected), err
+    for line, pattern in zip(lines, expected):
+        assert re.fullmatch(pattern, line), (line, pattern)
+
+
+@pytest.mark.parametrize("drive, omega, dt", [("motor", 0.0, None), ("torque", 3.0, None),
+                                              ("motor", 0.0, 0.01)])
+def test_one_modal_analysis_gives_the_rigid_modes_and_the_summary(drive, omega, dt):
+    from viscobeam_ros.model import statespace
+    from viscobeam_ros.model.parameters import ArmParameters
+    from viscobeam_ros.model.system import ArmSystem
+    model = statespace.linearize(ArmSystem(ArmParameters(), drive), omega=omega)
+    if dt is not None:
+        model = statespace.discretize(model, dt)
+    rigid, modes = statespace.modal_analysis(model)
+    assert rigid == statespace.rigid_body_modes(model) >= 1
+    assert modes == statespace.modal_summary(model) and modes  # the same eigvals call: equal

@@ -51,7 +51,7 @@ def _sweep_arguments(parser: argparse.ArgumentParser) -> None:
                             "(repeatable: a full grid, or joint samples)")
     study.add_argument("--samples", metavar="N", type=positive_int,
                        help="Monte Carlo: N joint samples of the --vary distributions")
-    study.add_argument("--seed", metavar="S", type=int, default=0,
+    study.add_argument("--seed", metavar="S", type=nonnegative_int, default=0,
                        help="seed of the samples (default %(default)s; the same seed gives "
                             "the same samples)")
     study.add_argument("--lhs", action="store_true",
@@ -178,6 +178,7 @@ def run_sweep(args: argparse.Namespace) -> int:
     KeyboardInterrupt
         After Ctrl-C, once the finished rows are written.
     """
+    workers = _workers(args)
     definition = build_definition(args)
     output = output_path(args.output, tuple(FORMATS))
     plot = output_path(args.plot, (".png",))
@@ -190,11 +191,17 @@ def run_sweep(args: argparse.Namespace) -> int:
         store = ResultStore(output, definition, args.resume)
     except OutputError as exc:
         raise CliError(f"argument --output: {exc}") from None
+    for note in store.notes:
+        print(f"{args._parser.prog}: note: {note}", file=sys.stderr)
     if store.version_warning:
         warn(args, store.version_warning)
     total = definition.run_count()
     todo = [point for point in definition.points() if point.run not in store.done()]
-    executor = _executor(args, len(todo))
+    try:
+        executor = _executor(args, workers, len(todo))
+    except BaseException:
+        store.discard()
+        raise
     print(f"sweep: {total} runs ({total - len(todo)} already in {output}), {executor.description}"
           + (f", tasks of {args.batch} runs" if todo else ""))
     if executor.dashboard:
@@ -212,39 +219,83 @@ def run_sweep(args: argparse.Namespace) -> int:
             run_points(todo, run_batch, definition.plan(_text(traces)), executor,
                        args.batch, on_rows=stored)
     except KeyboardInterrupt:
-        store.finish(args.spec)
-        print(f"stopped: {len(store.rows)} of {total} runs kept in {output} "
-              f"(--resume continues)", file=sys.stderr)
+        print(f"stopped: {_stop(store, args.spec, total)} (--resume continues)",
+              file=sys.stderr)
         raise
     except ExecutionError as exc:
-        store.finish(args.spec)
-        raise CliError(f"{exc}; {len(store.rows)} of {total} runs kept in {output} "
-                       f"(--resume continues)", status=1) from None
+        raise CliError(f"{exc}; {_stop(store, args.spec, total)} (--resume continues)",
+                       status=1) from None
+    except OutputError as exc:  # the journal cannot be written: a full disk, ...
+        raise CliError(f"argument --output: {exc}; {_stop(store, args.spec, total)} "
+                       f"(--resume continues once there is room)") from None
     finally:
         executor.close()
     wall = time.perf_counter() - start
-    rows = store.finish(args.spec)
+    try:
+        rows = store.finish(args.spec)
+    except OutputError as exc:
+        raise CliError(f"argument --output: {exc}; {store.kept_text(total)} (--resume "
+                       f"writes {output} once there is room)") from None
     if plot is not None:
         _plot(plot, definition, rows, args.spec)
     _print_summary(rows, len(todo), wall, output, plot, args.spec)
     return EXIT_OK
 
 
+def _stop(store: ResultStore, specs: list[SpecLine], total: int) -> str:
+    """Write the finished rows of a sweep that stops; say where they are kept."""
+    try:
+        store.finish(specs)
+    except OutputError as exc:
+        return f"{store.kept_text(total)} ({exc})"
+    return store.kept_text(total)
+
+
 def _text(path: Path | None) -> str | None:
     return None if path is None else str(path.resolve())
 
 
-def _executor(args: argparse.Namespace, runs: int):
-    """In-process, an embedded cluster, or a client of ``--scheduler``."""
+def _workers(args: argparse.Namespace) -> int:
+    """Worker processes of the embedded cluster (0: none), checked against this machine
+    before anything else is built (:func:`~viscobeam_ros.sweep.engine.local_worker_limit`).
+
+    Raises
+    ------
+    CliError
+        If ``--workers`` is beyond the limit (the line names it and why).
+    """
+    if args.scheduler is not None or args.workers == 0:
+        return 0
+    from ..sweep.engine import local_worker_limit
+    limit = local_worker_limit()
+    if args.workers is None:
+        cores = os.cpu_count() or 1
+        if cores > limit.workers:
+            warn(args, f"starting {limit.workers} worker processes, not one per core "
+                       f"({cores}): this machine runs at most {limit.workers} "
+                       f"({limit.reason})")
+        return min(cores, limit.workers)
+    if args.workers > limit.workers:
+        raise CliError(f"argument --workers: {args.workers} worker processes are more than "
+                       f"this machine runs: at most {limit.workers} ({limit.reason}); use "
+                       f"fewer, or --scheduler ADDRESS for a larger cluster")
+    return args.workers
+
+
+def _executor(args: argparse.Namespace, workers: int, runs: int):
+    """In-process, an embedded cluster of ``workers`` processes, or a client of
+    ``--scheduler``."""
     if args.scheduler is not None:
         try:
             return DaskExecutor.connect(args.scheduler)
         except ExecutionError as exc:
             raise CliError(f"argument --scheduler: {exc}") from None
-    workers = os.cpu_count() or 1 if args.workers is None else args.workers
     if workers == 0 or runs == 0:
         return InProcess()
-    return DaskExecutor.local(workers)
+    try:
+        return DaskExecutor.local(workers)
+    except ExecutionError as exc:  # the memory went since _workers looked
+        raise CliError(f"argument --workers: {exc}") from None
 
 
 def _columns(rows: list[dict], names) -> dict[str, np.ndarray]:
