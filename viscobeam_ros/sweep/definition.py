@@ -62,10 +62,6 @@ class Vary:
     spec: Spec
     parameter: ParameterSpec
 
-    @property
-    def is_design(self) -> bool:
-        return self.key.startswith(DESIGN_PREFIX)
-
 
 def known_keys(controller: str | None) -> list[str]:
     """The keys ``--vary`` accepts: every model key, and ``design.*`` with a controller."""
