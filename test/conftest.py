@@ -43,6 +43,17 @@ def pytest_sessionstart(session):
         Simulator(system, 0.001).warm_up()
 
 
+#: The end-to-end tier: every test there starts installed executables as processes.
+E2E_DIR = Path(__file__).resolve().parent / "e2e"
+
+
+def pytest_collection_modifyitems(config, items):
+    """Every end-to-end test is ``slow`` (``./dev test -m "not slow"`` leaves them out)."""
+    for item in items:
+        if E2E_DIR in Path(str(item.fspath)).parents:
+            item.add_marker(pytest.mark.slow)
+
+
 @contextlib.contextmanager
 def reserved_domain():
     """A domain id reserved for the block (released at its end)."""

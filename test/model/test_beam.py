@@ -48,6 +48,7 @@ def test_banded_matvec_equals_dense():
         assert np.allclose(a.matvec(v), a.dense() @ v, rtol=1e-13, atol=1e-12)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("stiffening", [False, True])
 def test_mass_matrix_spd_for_random_states(stiffening):
     rng = np.random.default_rng(1)

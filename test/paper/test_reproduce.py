@@ -29,6 +29,7 @@ def reproduced(tmp_path_factory):
     return status, outdir
 
 
+@pytest.mark.slow
 def test_every_figure_has_a_png_and_a_csv(reproduced):
     status, outdir = reproduced
     assert status == 0
@@ -56,6 +57,7 @@ def test_output_lists_the_files(capsys, tmp_path):
         "fig3_pulse.csv", "fig3_pulse.png", "fig7_motor.csv", "fig7_motor.png"]
 
 
+@pytest.mark.slow
 def test_fig6_numbers(reproduced):
     _, outdir = reproduced
     c = read_csv(outdir / "fig6_damping.csv")
@@ -69,6 +71,7 @@ def test_fig6_numbers(reproduced):
     assert np.all(np.isfinite(c["tip_2s_explicit [m]"][eta < limit]))
 
 
+@pytest.mark.slow
 def test_spinup_numbers(reproduced):
     _, outdir = reproduced
     c = read_csv(outdir / "spinup_kane.csv")
@@ -87,6 +90,7 @@ def test_spinup_numbers(reproduced):
         assert np.nanmin(late) > 100.0 * np.abs(stiff).max()
 
 
+@pytest.mark.slow
 def test_coupled_and_motor_numbers(reproduced):
     _, outdir = reproduced
     c = read_csv(outdir / "coupled_motor_beam.csv")

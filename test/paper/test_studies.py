@@ -248,6 +248,7 @@ def test_cheap_validation_rows_pass():
     assert not failed
 
 
+@pytest.mark.slow
 def test_validation_doc_lists_every_case_and_is_up_to_date():
     text = (DOCS / "validation.md").read_text(encoding="utf-8")
     for case in VALIDATION_CASES:
