@@ -420,6 +420,22 @@ def test_lqg_node_uses_the_configured_plant(ros_context):
         node.destroy_node()
 
 
+@pytest.mark.parametrize("kind", CONTROLLERS)
+def test_reference_parameter_is_known_and_used(ros_context, kind, capfd):
+    """``-p reference:=1.0`` (issue 22.12): used, and no "unknown parameter" warning for it;
+    a parameter no node has still gets one, naming it."""
+    node = ControllerNode(kind, context=ros_context, cli_args=[
+        "--ros-args", "-p", "reference:=1.0", "-p", "no_such_key:=3.0"])
+    try:
+        assert node.reference == 1.0 and node.controller.reference == 1.0
+        assert node.get_parameter("reference").value == 1.0
+    finally:
+        node.destroy_node()
+    err = capfd.readouterr().err
+    assert "ignoring unknown parameter 'reference'" not in err, err
+    assert "ignoring unknown parameter 'no_such_key'" in err, err
+
+
 @pytest.mark.parametrize("kind, name, value, needles", [
     ("pd", "kp", -1.0, ("kp", "out of range")),
     ("pd", "kp", 5, ("kp", "expected double", "5.0")),

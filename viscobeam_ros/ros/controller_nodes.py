@@ -155,6 +155,7 @@ class ControllerNode(Node):
                   for name, spec in design_class(kind).specs().items()}
         node_values = {spec.key: self._declare(spec) for spec in NODE_SPECS}
         params = self._declare_model() if kind == "lqg" else None
+        self._declared.add(REFERENCE_PARAMETER)  # declared below, once the controller exists
         self._warn_unknown()
         self.controller = make_controller(kind, params, design)  # ParameterError: named
         self.model_parameters = params
@@ -214,7 +215,6 @@ class ControllerNode(Node):
             name=REFERENCE_PARAMETER, description=REFERENCE_DESCRIPTION,
             additional_constraints=f"allowed: any finite value (rad) or unset; at run time: "
                                    f"{READ_ONLY_TEXT}", read_only=True)
-        self._declared.add(REFERENCE_PARAMETER)
         try:
             value = self.declare_parameter(REFERENCE_PARAMETER, Parameter.Type.DOUBLE,
                                            descriptor).value
