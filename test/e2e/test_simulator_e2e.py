@@ -352,3 +352,19 @@ def test_a_signal_during_start_up_ends_it_cleanly_before_it_finishes(
     err = sim.stderr
     assert "simulating n =" not in err and "Traceback" not in err, err
     assert "error" not in err.lower(), err
+
+
+def test_a_simulator_whose_name_is_taken_refuses_to_run(driver, start):
+    """Issue 22.8: a simulator started while a node of its fully qualified name is on the
+    graph (here the test's, which never gives way) ends with status 1 and one error line
+    naming the name, before anything else goes wrong; the other node is untouched."""
+    other = rclpy.create_node(NODE, context=driver.ctx)
+    try:
+        sim = start("-p", "beam.segments:=4")
+        assert sim.proc.wait(timeout=3 * TIMEOUT) == 1, sim.stderr
+    finally:
+        other.destroy_node()
+    lines = [line for line in sim.stderr.splitlines() if "error" in line]
+    assert len(lines) == 1 and lines[0].startswith(f"{NODE}: error: another node named "
+                                                   f"/{NODE} is on the graph"), sim.stderr
+    assert "Traceback" not in sim.stderr

@@ -16,7 +16,7 @@ from rclpy.node import Node
 
 from viscobeam_ros.model.parameters import ParameterError
 from viscobeam_ros.ros.process import (DEBUG_VARIABLE, EXIT_BAD_PARAMETER, EXIT_FAILURE,
-                                       EXIT_OK, guarded, run_node)
+                                       EXIT_OK, guarded, name_clash, run_node)
 
 
 def _one_error_line(err: str, *needles: str) -> str:
@@ -154,3 +154,48 @@ def test_a_signal_during_a_long_start_up_interrupts_it(ros_domain, capsys):
     assert run_node(["node"], "test_node", slow_build, errors=()) == EXIT_OK
     assert built == [] and capsys.readouterr().err == ""
     assert signal.getsignal(signal.SIGINT) is before  # restored
+
+
+def _stop_after(seconds: float):
+    """A spin step that ends the spin loop after ``seconds`` (a bound on a failing test,
+    never what it asserts)."""
+    end = time.monotonic() + seconds
+
+    def step(executor, node, stop):
+        executor.spin_once(timeout_sec=0.05)
+        if time.monotonic() > end:
+            stop.set()
+    return step
+
+
+def test_a_node_whose_name_is_taken_refuses_to_run(ros_context, capsys):
+    """Issue 22.8: a node of the same fully qualified name already on the graph (in a context
+    of its own: another DDS participant, as another process is): the new node ends with
+    status 1 and one line naming the name and how to choose another."""
+    other = Node("twin_test", namespace="/arm", context=ros_context)
+    try:
+        status = run_node(["node"], "test_node", lambda: Node("twin_test", namespace="/arm"),
+                          errors=(), spin_step=_stop_after(60.0))
+    finally:
+        other.destroy_node()
+    assert status == EXIT_FAILURE
+    _one_error_line(capsys.readouterr().err,
+                    "test_node: error: another node named /arm/twin_test is on the graph",
+                    "__node:=NAME")
+
+
+def test_name_clash_is_the_same_name_in_the_same_namespace(ros_context):
+    """Two nodes of one name in one context clash; the same name in another namespace does
+    not (checked while all three are on the graph: the local graph lists them at once)."""
+    first = Node("twin_test", context=ros_context)
+    second = Node("twin_test", context=ros_context)
+    elsewhere = Node("twin_test", namespace="/other", context=ros_context)
+    try:
+        names = first.get_node_names_and_namespaces()
+        assert names.count(("twin_test", "/")) == 2 and ("twin_test", "/other") in names
+        for node in (first, second):
+            assert "another node named /twin_test " in name_clash(node)
+        assert name_clash(elsewhere) is None
+    finally:
+        for node in (first, second, elsewhere):
+            node.destroy_node()

@@ -9,6 +9,9 @@ Every executable of this package (``simulator``, ``pd_controller``, ``lqg_contro
   build at once, with the same status;
 * a node whose ``fatal_error`` attribute becomes set (the simulator's loop thread died) ends
   the spin loop: one line ``<name>: error: <fatal_error>`` and :data:`EXIT_FAILURE`;
+* a node that finds another node of its fully qualified name on the graph in its first
+  :data:`NAME_CHECK_WINDOW` seconds (:func:`name_clash`) refuses to run: one line naming it
+  and :data:`EXIT_FAILURE` (two simulators of one name would interleave their streams);
 * a bad parameter at start (the node constructor raises one of ``errors``) prints one line
   ``<name>: error: <message>`` on stderr and exits with :data:`EXIT_BAD_PARAMETER`, no
   traceback;
@@ -25,6 +28,7 @@ import os
 import signal
 import sys
 import threading
+import time
 import traceback
 from typing import Callable, Sequence
 
@@ -47,6 +51,14 @@ SPIN_POLL = 0.05
 #: Environment variable that makes an unexpected error print its traceback (``=1``); the
 #: same as the ``viscobeam`` command's.
 DEBUG_VARIABLE = "VISCOBEAM_DEBUG"
+#: How long after its start a node looks for another node of its fully qualified name, s
+#: (wall clock): discovering the nodes already on a loopback graph takes 0.1-1 s, more on a
+#: loaded machine (a lost first announcement: Fast DDS repeats it after 3 s).  A node that
+#: appears later is that node's own check to make; two started within this window both
+#: refuse.
+NAME_CHECK_WINDOW = 5.0
+#: Period of that look at the graph, s.
+NAME_CHECK_PERIOD = 0.1
 
 SpinStep = Callable[[SingleThreadedExecutor, Node, threading.Event], None]
 
@@ -69,6 +81,24 @@ def plain_arguments(argv: Sequence[str]) -> list[str]:
     except RuntimeError as exc:  # rclpy's RCLInvalidROSArgsError is a RuntimeError
         text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise StartupError(text.split(", at /")[0]) from None
+
+
+def name_clash(node: Node) -> str | None:
+    """One line if the graph shows another node with the fully qualified name of ``node``,
+    else ``None``.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node (its own entry on the graph is not a clash).
+    """
+    me = (node.get_name(), node.get_namespace())
+    if sum(1 for entry in node.get_node_names_and_namespaces() if tuple(entry) == me) < 2:
+        return None
+    return (f"another node named {node.get_fully_qualified_name()} is on the graph (ROS "
+            f"domain {node.context.get_domain_id()}): two nodes of one name would mix their "
+            f"topics, services and parameters; stop it, or start this one with another name "
+            f"or namespace (--ros-args -r __node:=NAME or -r __ns:=/NAMESPACE)")
 
 
 def report_unexpected(name: str, what: str, exc: BaseException) -> int:
@@ -171,7 +201,13 @@ def run_node(argv: Sequence[str], name: str, build: Callable[[], Node], *,
             raise KeyboardInterrupt
         executor.add_node(node)
         stage = "running the node"
+        name_check = _NameCheck(node)
         while not stop.is_set() and rclpy.ok():
+            clash = name_check.poll()
+            if clash:
+                print(f"{name}: error: {clash}", file=sys.stderr)
+                status = EXIT_FAILURE
+                break
             if spin_step is None:
                 executor.spin_once(timeout_sec=poll)
             else:
@@ -190,6 +226,24 @@ def run_node(argv: Sequence[str], name: str, build: Callable[[], Node], *,
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return status
+
+
+class _NameCheck:
+    """:func:`name_clash` every :data:`NAME_CHECK_PERIOD` s for :data:`NAME_CHECK_WINDOW` s
+    from its creation (monotonic clock)."""
+
+    def __init__(self, node: Node) -> None:
+        self._node = node
+        self._next = time.monotonic()
+        self._end = self._next + NAME_CHECK_WINDOW
+
+    def poll(self) -> str | None:
+        """The clash text when a check is due and finds one, else ``None``."""
+        now = time.monotonic()
+        if now < self._next or now > self._end:
+            return None
+        self._next = now + NAME_CHECK_PERIOD
+        return name_clash(self._node)
 
 
 def _shut_down(name: str, node: Node | None, executor: SingleThreadedExecutor | None,
