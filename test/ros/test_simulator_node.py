@@ -707,6 +707,40 @@ def test_lockstep_waits_for_each_command_and_counts_missed_ones(make_sim):
     assert int(diag["lockstep_resent"]) >= 1 and int(diag["lockstep_waits"]) >= 3
 
 
+def test_a_lockstep_stall_is_said_in_a_warning_and_the_diagnostics(make_sim, capfd):
+    """Issue 22.10: lock-step with lockstep_timeout 0 and no controller answering keeps
+    waiting, and says so: a WARN line and a WARN diagnostics status naming the instant and
+    what it waits for; once a command arrives the next instant is waited for (told by ticks
+    and by the instant named, not by time)."""
+    node, probe = make_sim(publish_clock=True, lockstep=True, lockstep_period=5,
+                           lockstep_timeout=0.0, real_time_factor=0.0)
+    wanted = ("lock-step: waiting", "at the command instant t = {t} s (tick {k}) for a "
+              "command on /motor/voltage from a controller running with lockstep:=true",
+              "waiting for ever (lockstep_timeout 0)")
+
+    def stalled_status(k):
+        return [st for m in probe.msgs["diagnostics"] for st in m.status
+                if st.level == DiagnosticStatus.WARN
+                and all(w.format(t=f"{k * 1e-3:.6f}", k=k) in st.message for w in wanted)]
+
+    err = []
+
+    def warned():  # the loop thread logs it, the diagnostics timer says it: either first
+        err.append(capfd.readouterr().err)
+        return [line for line in "".join(err).splitlines()
+                if line.startswith("[WARN]") and "lock-step: waiting" in line]
+
+    assert probe.spin_until(lambda: stalled_status(0) and warned())
+    assert node.ticks == 0
+    warns = warned()
+    assert all(w.format(t="0.000000", k=0) in warns[0] for w in wanted), warns
+    assert "publisher(s) of it matched" in warns[0]
+    probe.voltage.publish(Float64(data=1.0))
+    assert probe.spin_until(lambda: node.ticks == 5)
+    assert probe.spin_until(lambda: stalled_status(5))
+    assert node.ticks == 5
+
+
 # -- failures of the loop thread, rebuilds, shutdown (docs/simulator.md, "Failures") --------
 def _error_lines(err: str) -> list[str]:
     return [line for line in err.splitlines() if line.startswith("[ERROR]")]

@@ -47,6 +47,8 @@ class LockstepGate:
         Command instants waited for.
     waited_ns : int
         Wall time spent waiting, ns.
+    instant : int or None
+        Tick at which the awaited set was taken (the command instant), while :attr:`awaiting`.
     """
 
     def __init__(self, lock: threading.RLock, period: int, timeout: float) -> None:
@@ -57,6 +59,8 @@ class LockstepGate:
         self._fresh = False
         self.missed = self.resent = self.waits = 0
         self.waited_ns = 0
+        self.instant: int | None = None
+        self._armed_at = 0.0
 
     def is_instant(self, sample_tick: int | None) -> bool:
         """Whether the set taken at ``sample_tick`` is on the command grid."""
@@ -67,6 +71,16 @@ class LockstepGate:
         it is on the grid; a command from now on is the one for it."""
         self.awaiting = self.is_instant(sample_tick)
         self._fresh = False
+        if self.awaiting:
+            self.instant = sample_tick
+            self._armed_at = time.monotonic()
+
+    def waiting_for(self) -> float:
+        """Wall seconds since the awaited set was published (0 when nothing is awaited or its
+        command has arrived; lock held)."""
+        if not self.awaiting or self._fresh:
+            return 0.0
+        return time.monotonic() - self._armed_at
 
     def disarm(self) -> None:
         """Stop waiting for the current instant (reset, lock held)."""

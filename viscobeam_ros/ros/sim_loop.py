@@ -34,6 +34,10 @@ YIELD_SLEEP = 5e-5
 IDLE_POLL = 0.05
 #: How long teardown waits for the loop thread between two warnings that it still runs, s.
 JOIN_WARN = 5.0
+#: Lock-step: a command instant waited for longer than this (wall time, s) is a stall, said
+#: in a warning (throttled) and in the diagnostics status; a round trip to a running
+#: lock-step controller takes 1-5 ms here.
+STALL_AFTER = 1.0
 _NS = 1_000_000_000
 
 
@@ -107,7 +111,8 @@ class SimulationLoop:
         while not self._stop.is_set():
             gate = self._gate
             missed = gate.missed if gate is not None else 0
-            if gate is not None and gate.awaiting and gate.wait(self._runnable, self._resend):
+            if gate is not None and gate.awaiting and gate.wait(self._runnable,
+                                                                self._while_waiting):
                 with self._lock:  # waiting is not lateness: pace on from now
                     self._reanchor = True
                 if gate.missed > missed:
@@ -165,6 +170,33 @@ class SimulationLoop:
     def _paths_now(self) -> tuple[int, ...]:
         """Matched readers of the awaited topics and matched writers of the command."""
         return self._out.readers() + (self._command_sub.get_publisher_count(),)
+
+    def _while_waiting(self) -> None:
+        """Lock-step, every re-send interval of a wait: re-send if needed (:meth:`_resend`)
+        and, once the wait is a stall, warn (throttled) with what it waits for."""
+        self._resend()
+        stall = self.stall_text()
+        if stall is not None:
+            self.get_logger().warn(stall, throttle_duration_sec=WARN_THROTTLE)
+
+    def stall_text(self) -> str | None:
+        """What a stalled lock-step wait waits for (one line), or ``None``: not in
+        lock-step, nothing awaited, waiting less than :data:`STALL_AFTER`, or paused."""
+        gate = self._gate
+        if gate is None:
+            return None
+        with self._lock:
+            waited = gate.waiting_for()
+            if waited < STALL_AFTER or self._paused or self._failure is not None:
+                return None
+            instant, timeout = gate.instant, gate.timeout
+        writers = self._command_sub.get_publisher_count()
+        until = "for ever (lockstep_timeout 0)" if not timeout else \
+            f"until lockstep_timeout {timeout:g} s"
+        return (f"lock-step: waiting {waited:.1f} s at the command instant t = "
+                f"{instant * self._dt:.6f} s (tick {instant}) for a command on "
+                f"{self._command_sub.topic_name} from a controller running with "
+                f"lockstep:=true ({writers} publisher(s) of it matched); waiting {until}")
 
     def _resend(self) -> None:
         """Lock-step: publish the awaited measurement set (and /clock) again if it may not

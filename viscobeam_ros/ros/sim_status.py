@@ -43,6 +43,7 @@ class SimulatorStatus:
             gate = self._gate
             lockstep = None if gate is None else (gate.awaiting, gate.waits, gate.missed,
                                                   gate.resent, gate.waited_ns)
+        stall = self.stall_text()
         if failure is not None:
             level, message = ERROR, (failure if fatal is not None
                                      else f"integration stopped: {failure}")
@@ -88,6 +89,8 @@ class SimulatorStatus:
                            "lockstep_missed_commands": str(missed),
                            "lockstep_resent": str(resent),
                            "lockstep_wait_s": f"{waited_ns / _NS:.3f}"})
-            if missed and level == OK:
+            if stall is not None and level == OK:
+                level, message = WARN, stall
+            elif missed and level == OK:
                 level, message = WARN, f"{missed} lock-step commands missed"
         self._diag.publish(level, message, values)
