@@ -18,8 +18,10 @@ import time
 import numpy as np
 import pytest
 import rclpy
+from cli_helpers import assert_usage_error, run
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.duration import Duration
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.typesys import Stores, get_typestore
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -28,7 +30,7 @@ from std_msgs.msg import Float64
 from viscobeam_ros.io.bags import BagWriter, qos
 from viscobeam_ros.io.playback import Playback, playback_qos, release_offset_ns
 from viscobeam_ros.io.tables import RunLogError
-from viscobeam_ros.ros.player import BagPlayer, PlayStats
+from viscobeam_ros.ros.player import BagPlayer, PlayerError, PlayStats, load_qos_overrides
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 NS = 1_000_000_000
@@ -215,6 +217,50 @@ def test_player_publishes_the_bag_with_its_qos_and_clock(ctx, bag):
     assert result[0].clock == len(stamps)
 
 
+def test_qos_overrides_file_as_ros2_bag_play_reads_it(tmp_path):
+    """The --qos-profile-overrides-path schema: short keys, {sec, nsec} durations; a topic's
+    entry replaces its profile, what it leaves out is rosbag2's default."""
+    path = tmp_path / "overrides.yaml"
+    path.write_text("/joint_states:\n  history: keep_all\n  reliability: best_effort\n"
+                    "  deadline: {sec: 1, nsec: 500}\n"
+                    "tip_deflection:\n  depth: 50\n  durability: transient_local\n"
+                    "  avoid_ros_namespace_conventions: true\n", encoding="utf-8")
+    got = load_qos_overrides(path)
+    assert set(got) == {"/joint_states", "/tip_deflection"}
+    joint, tip = got["/joint_states"], got["/tip_deflection"]
+    assert joint.history == HistoryPolicy.KEEP_ALL
+    assert joint.reliability == ReliabilityPolicy.BEST_EFFORT
+    assert joint.durability == DurabilityPolicy.VOLATILE  # not given: rosbag2's default
+    assert joint.deadline == Duration(seconds=1, nanoseconds=500)
+    assert tip.history == HistoryPolicy.KEEP_LAST and tip.depth == 50
+    assert tip.reliability == ReliabilityPolicy.RELIABLE
+    assert tip.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    assert tip.avoid_ros_namespace_conventions is True
+
+
+@pytest.mark.parametrize("text, words", [
+    ("/a:\n  realiability: best_effort\n",
+     ("/a", "unknown policy 'realiability'", "did you mean reliability")),
+    ("/a:\n  reliability: sometimes\n", ("/a.reliability = 'sometimes'", "best_effort")),
+    ("/a:\n  durability: unknown\n", ("/a.durability = 'unknown'", "transient_local")),
+    ("/a:\n  depth: -1\n", ("/a.depth = -1", "integer >= 0")),
+    ("/a:\n  depth: 0\n", ("/a", "keep_last needs a depth >= 1")),
+    ("/a:\n  lifespan: {sec: 1}\n", ("/a.lifespan", "{sec: S, nsec: N}")),
+    ("/a: best_effort\n", ("/a", "expected a mapping of policies")),
+    ("- /a\n", ("expected a mapping of topic names",)),
+    ("/a: {depth: [\n", ("not valid YAML",)),
+])
+def test_bad_qos_overrides_are_one_line_naming_the_problem(tmp_path, text, words):
+    path = tmp_path / "overrides.yaml"
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(PlayerError) as info:
+        load_qos_overrides(path)
+    message = str(info.value)
+    assert "\n" not in message and str(path) in message, message
+    for word in words:
+        assert word in message, message
+
+
 # -- viscobeam play as a process -------------------------------------------------------------
 def run_cli(*args, timeout=60):
     return subprocess.run([sys.executable, "-m", "viscobeam_ros.cli.main", *map(str, args)],
@@ -258,6 +304,52 @@ def test_viscobeam_play_loops_until_sigint(ctx, bag):
     assert "best_effort, transient_local" in err
 
 
+def test_viscobeam_play_delivers_every_message_to_a_running_subscriber(ctx, bag, tmp_path):
+    """Issue 22.11: a reliable depth-1000 subscriber spinning in its own thread before the
+    replay starts (no --delay; --wait-for-readers 1, so that a slow discovery cannot fail
+    the test) gets every joint_states message of the bag, in order, the last ones too (the
+    player waits for the acknowledgements); the overrides file's profile is what the graph
+    shows for the topic it names."""
+    probe = rclpy.create_node("probe", context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(probe)
+    got = []
+    probe.create_subscription(JointState, "/joint_states",
+                              lambda m: got.append(m.header.stamp.nanosec),
+                              QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+    offered = {}
+
+    def seen_offer():
+        for info in probe.get_publishers_info_by_topic("/tip_deflection"):
+            offered["tip"] = info.qos_profile
+    stop = threading.Event()
+
+    def spin():
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=0.01)
+            if not offered:
+                seen_offer()
+    thread = threading.Thread(target=spin)
+    thread.start()
+    overrides = tmp_path / "overrides.yaml"
+    overrides.write_text("/tip_deflection:\n  reliability: reliable\n  depth: 50\n",
+                         encoding="utf-8")
+    try:
+        out = run_cli("play", bag, "--qos-profile-overrides-path", overrides,
+                      "--wait-for-readers", 1)
+    finally:
+        stop.set()
+        thread.join(TIMEOUT)
+        executor.shutdown()
+        probe.destroy_node()
+    assert out.returncode == 0, out.stderr
+    assert got == [k * 1_000_000 for k in range(TICKS)], (len(got), out.stderr)
+    assert "reliable, volatile, depth 10 (as recorded)" in out.stderr
+    assert f"reliable, volatile, depth 50 (override from {overrides})" in out.stderr
+    assert offered["tip"].reliability == ReliabilityPolicy.RELIABLE
+    assert offered["tip"].durability == DurabilityPolicy.VOLATILE
+
+
 def test_viscobeam_play_refuses_bad_input_in_one_line(bag, tmp_path):
     for args, words in (((tmp_path / "nope",), "does not exist"),
                         ((bag, "--topics", "/nope"), "no topic /nope"),
@@ -267,6 +359,18 @@ def test_viscobeam_play_refuses_bad_input_in_one_line(bag, tmp_path):
         out = run_cli("play", *args)
         assert out.returncode == 2, out
         assert words in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
+
+
+def test_viscobeam_play_refuses_a_bad_overrides_file_in_one_line(bag, tmp_path, capsys):
+    """In-process (the file is read before rclpy starts): status 2, one line."""
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("/joint_states:\n  depth: many\n", encoding="utf-8")
+    for path, words in ((tmp_path / "none.yaml", "cannot read QoS overrides"),
+                        (bad, "/joint_states.depth = 'many'")):
+        assert_usage_error(*run(capsys, "play", bag, "--qos-profile-overrides-path", path),
+                           words)
+    assert_usage_error(*run(capsys, "play", bag, "--wait-for-readers", -1),
+                       "--wait-for-readers")
 
 
 def test_other_commands_do_not_load_rclpy():

@@ -11,12 +11,14 @@ import argparse
 import sys
 from pathlib import Path
 
-from .common import EXIT_OK, MAX_DURATION, CliError, Command, number
+from .common import EXIT_OK, MAX_DURATION, CliError, Command, integer, number
 
 #: Fastest and slowest playback speed, times real time.
 MIN_RATE, MAX_RATE = 1e-3, 1e3
 #: Longest start offset and start delay, s.
 MAX_OFFSET = MAX_DURATION
+#: Most subscriptions --wait-for-readers can ask for.
+MAX_READERS = 10_000
 
 
 def _play_arguments(parser: argparse.ArgumentParser) -> None:
@@ -36,8 +38,18 @@ def _play_arguments(parser: argparse.ArgumentParser) -> None:
                         default=0.0,
                         help="start S seconds of bag time after its first message")
     parser.add_argument("--delay", metavar="S", type=number(0.0, MAX_OFFSET, "s"), default=0.0,
-                        help="wall seconds between creating the publishers and the first "
-                             "message, for subscribers to discover them (default 0)")
+                        help="wall seconds more between the subscriptions being matched "
+                             "and the first message (default 0)")
+    parser.add_argument("--wait-for-readers", metavar="N", type=integer(0, MAX_READERS),
+                        default=0,
+                        help="start once N subscriptions of the played topics are matched "
+                             "(waits for ever for them, as ros2 topic pub -w); default 0: "
+                             "once those the graph shows are, at most 5 s")
+    parser.add_argument("--qos-profile-overrides-path", metavar="FILE", type=Path,
+                        default=None,
+                        help="YAML file of QoS profiles by topic, as ros2 bag play takes it "
+                             "(history, depth, reliability, durability, ...); the topics it "
+                             "names are offered these instead of their recorded QoS")
 
 
 def run_play(args: argparse.Namespace) -> int:
@@ -56,7 +68,8 @@ def run_play(args: argparse.Namespace) -> int:
         print(f"{prog}: {text}", file=sys.stderr)
     try:
         stats = play(args.bag, args.rate, args.clock, args.loop, args.topics,
-                     args.start_offset, args.delay, say)
+                     args.start_offset, args.delay, say, args.qos_profile_overrides_path,
+                     args.wait_for_readers)
     except PlayerError as exc:
         raise CliError(str(exc)) from None
     print(f"published {stats.messages} messages in {stats.passes} full "
@@ -70,6 +83,9 @@ COMMAND = Command(
     add_arguments=_play_arguments,
     description="Publish the messages of a rosbag2 bag (ours or any ros2 bag of installed "
                 "message types) with their original timing (scaled by --rate) and the QoS "
-                "their publishers offered when recorded, optionally with /clock from the bag, "
-                "so that controllers or plots can be fed from a recording without ros2 bag.",
+                "their publishers offered when recorded (or those of an overrides file), "
+                "optionally with /clock from the bag, so that controllers or plots can be fed "
+                "from a recording without ros2 bag. It starts once the subscriptions already "
+                "on the graph are matched, and ends once reliable readers acknowledged every "
+                "message.",
     run=run_play)
