@@ -44,7 +44,8 @@ def _play_arguments(parser: argparse.ArgumentParser) -> None:
                         default=0,
                         help="start once N subscriptions of the played topics are matched "
                              "(waits for ever for them, as ros2 topic pub -w); default 0: "
-                             "once those the graph shows are, at most 5 s")
+                             "once another node is on the graph and the subscriptions it "
+                             "shows are matched, at most 10 s")
     parser.add_argument("--qos-profile-overrides-path", metavar="FILE", type=Path,
                         default=None,
                         help="YAML file of QoS profiles by topic, as ros2 bag play takes it "

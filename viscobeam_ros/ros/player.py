@@ -42,12 +42,13 @@ from .messages import message_class
 NODE_NAME = "viscobeam_player"
 #: Sleeps longer than this (s) wait on the stop event, so a signal ends them at once.
 LONG_SLEEP = 0.02
-#: Before the first message: the graph's subscriptions of the played topics must be matched
-#: and unchanged for this long (wall s; another local participant is seen 0.06-0.1 s after
-#: start, seldom up to 3 s on a loaded machine), at most :data:`READERS_LIMIT` s in all
-#: unless a number of subscriptions is asked for; polled every :data:`READERS_POLL` s.
+#: Before the first message: another node must be on the graph, and the graph's
+#: subscriptions of the played topics matched, both unchanged for this long (wall s), at
+#: most :data:`READERS_LIMIT` s in all unless a number of subscriptions is asked for; polled
+#: every :data:`READERS_POLL` s.  Another local process is seen 0.06-0.1 s after start, but
+#: at a load of 6 on 2 cores often 1-3 s (docs/benchmarks.md, "Replay delivery").
 READERS_SETTLE = 1.0
-READERS_LIMIT = 5.0
+READERS_LIMIT = 10.0
 READERS_POLL = 0.01
 #: After the last message: how long reliable readers get to acknowledge everything, wall s.
 ACK_LIMIT = 5.0
@@ -227,6 +228,12 @@ class BagPlayer:
     def _all_publishers(self) -> list:
         return list(self.publishers.values()) + ([self.clock] if self.clock else [])
 
+    def others(self) -> int:
+        """Nodes on the graph besides the player's."""
+        me = (self.node.get_name(), self.node.get_namespace())
+        return sum(1 for entry in self.node.get_node_names_and_namespaces()
+                   if tuple(entry) != me)
+
     def readers(self) -> tuple[tuple[int, int], ...]:
         """Per publisher: compatible subscriptions the graph shows, and those it matched."""
         counts = []
@@ -241,10 +248,11 @@ class BagPlayer:
     def wait_for_readers(self, stop: threading.Event, at_least: int = 0,
                          settle: float = READERS_SETTLE,
                          limit: float = READERS_LIMIT) -> tuple[int, bool]:
-        """Wait (wall time) until every subscription the graph shows on a played topic is
-        matched, at least ``at_least`` in all, and the picture has not changed for ``settle``
-        s, so that a subscriber already running gets the first message; at most ``limit`` s
-        (with ``at_least`` 0), or until ``stop``.
+        """Wait (wall time) until another node is on the graph, every subscription the graph
+        shows on a played topic is matched, at least ``at_least`` in all, and that picture
+        has not changed for ``settle`` s, so that a subscriber already running gets the
+        first message; at most ``limit`` s (with ``at_least`` 0), or until ``stop``.  (A
+        graph without another node cannot tell a subscriber not yet discovered from none.)
 
         Returns
         -------
@@ -256,12 +264,12 @@ class BagPlayer:
         start = time.monotonic()
         last, since = None, start
         while True:
-            counts = self.readers()
+            others, counts = self.others(), self.readers()
             now = time.monotonic()
-            if counts != last:
-                last, since = counts, now
+            if (others, counts) != last:
+                last, since = (others, counts), now
             total = sum(m for _, m in counts)
-            complete = all(matched >= shown for shown, matched in counts)
+            complete = others and all(matched >= shown for shown, matched in counts)
             if complete and total >= at_least and now - since >= settle:
                 return total, True
             if (not at_least and now - start >= limit) or stop.wait(READERS_POLL):
