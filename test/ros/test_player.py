@@ -261,6 +261,28 @@ def test_bad_qos_overrides_are_one_line_naming_the_problem(tmp_path, text, words
         assert word in message, message
 
 
+def test_the_player_waits_for_the_graph_s_subscriptions(ctx, bag):
+    """wait_for_readers: settled once another node's subscription is matched (counted);
+    with no other node on the graph it gives up at its limit, unsettled."""
+    player_node = rclpy.create_node("viscobeam_player", context=ctx)
+    try:
+        with Playback(bag, ["/joint_states"]) as pb:
+            player = BagPlayer(pb, player_node)
+            stop = threading.Event()
+            assert player.others() == 0
+            assert player.wait_for_readers(stop, settle=0.05, limit=0.2) == (0, False)
+            probe = rclpy.create_node("probe", context=ctx)
+            try:
+                probe.create_subscription(JointState, "/joint_states", lambda m: None,
+                                          QoSProfile(depth=10))
+                assert player.wait_for_readers(stop, at_least=1, settle=0.05) == (1, True)
+                assert player.readers() == ((1, 1),) and player.others() == 1
+            finally:
+                probe.destroy_node()
+    finally:
+        player_node.destroy_node()
+
+
 # -- viscobeam play as a process -------------------------------------------------------------
 def run_cli(*args, timeout=60):
     return subprocess.run([sys.executable, "-m", "viscobeam_ros.cli.main", *map(str, args)],

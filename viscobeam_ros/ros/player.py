@@ -235,12 +235,20 @@ class BagPlayer:
                    if tuple(entry) != me)
 
     def readers(self) -> tuple[tuple[int, int], ...]:
-        """Per publisher: compatible subscriptions the graph shows, and those it matched."""
+        """Per publisher: compatible subscriptions the graph shows, and those it matched.
+
+        Compatibility is judged on the offer as the graph shows it (rclpy's own profile
+        spells an infinite deadline 0, the graph's the maximum: they would not compare);
+        until the graph shows the offer every subscription counts.
+        """
+        me = (self.node.get_name(), self.node.get_namespace())
         counts = []
         for pub in self._all_publishers():
-            offered = pub.qos_profile
+            offered = [i.qos_profile for i in
+                       self.node.get_publishers_info_by_topic(pub.topic_name)
+                       if (i.node_name, i.node_namespace) == me]
             shown = sum(1 for info in self.node.get_subscriptions_info_by_topic(pub.topic_name)
-                        if qos_check_compatible(offered, info.qos_profile)[0]
+                        if not offered or qos_check_compatible(offered[0], info.qos_profile)[0]
                         != QoSCompatibility.ERROR)
             counts.append((shown, pub.get_subscription_count()))
         return tuple(counts)
@@ -339,8 +347,9 @@ def play(path, rate: float = 1.0, clock: bool = False, loop: bool = False,
     Runs its own node ``viscobeam_player`` in the environment's ROS domain; SIGINT and
     SIGTERM end the replay cleanly.  Each topic is offered its recorded QoS, or the profile
     the ``qos_overrides`` file gives it (:func:`load_qos_overrides`).  The first message
-    goes out once the subscriptions the graph shows are matched, at least
-    ``wait_for_readers`` of them (:meth:`BagPlayer.wait_for_readers`), then ``delay`` more
+    goes out once another node is on the graph and the subscriptions the graph shows are
+    matched, at least ``wait_for_readers`` of them (:meth:`BagPlayer.wait_for_readers`;
+    at most :data:`READERS_LIMIT` s without ``wait_for_readers``), then ``delay`` more
     wall seconds (as ``ros2 bag play --delay``); a replay that ends by itself waits for
     reliable readers to acknowledge everything (:meth:`BagPlayer.wait_for_acks`).
 
@@ -387,9 +396,11 @@ def play(path, rate: float = 1.0, clock: bool = False, loop: bool = False,
             if wait_for_readers:
                 say(f"waiting for {wait_for_readers} subscription(s) of the played topics")
             matched, settled = player.wait_for_readers(stop, wait_for_readers)
+            unsettled = "no other node on the graph" if not player.others() else \
+                "discovery still changing"
             say(f"{matched} subscription(s) matched"
                 + ("" if settled or stop.is_set() else
-                   f" (discovery still changing after {READERS_LIMIT:g} s: starting anyway)"))
+                   f" ({unsettled} after {READERS_LIMIT:g} s: starting anyway)"))
             stop.wait(delay)
             stats = player.play(stop, rate, start_offset, loop)
             stats.matched = matched

@@ -52,10 +52,9 @@ SPIN_POLL = 0.05
 #: same as the ``viscobeam`` command's.
 DEBUG_VARIABLE = "VISCOBEAM_DEBUG"
 #: How long after its start a node looks for another node of its fully qualified name, s
-#: (wall clock): discovering the nodes already on a loopback graph takes 0.1-1 s, more on a
-#: loaded machine (a lost first announcement: Fast DDS repeats it after 3 s).  A node that
-#: appears later is that node's own check to make; two started within this window both
-#: refuse.
+#: (wall clock): a new process saw the nodes already on a loopback graph after 0.06-0.1 s,
+#: once after 2.8 s, at a load of 6 on 2 cores.  A node that appears later is that node's
+#: own check to make; two started within this window both refuse.
 NAME_CHECK_WINDOW = 5.0
 #: Period of that look at the graph, s.
 NAME_CHECK_PERIOD = 0.1

@@ -181,13 +181,15 @@ class SimulationLoop:
 
     def stall_text(self) -> str | None:
         """What a stalled lock-step wait waits for (one line), or ``None``: not in
-        lock-step, nothing awaited, waiting less than :data:`STALL_AFTER`, or paused."""
+        lock-step, nothing awaited, waiting less than :data:`STALL_AFTER`, or not running
+        (paused, failed, an inactive lifecycle node)."""
         gate = self._gate
         if gate is None:
             return None
         with self._lock:
             waited = gate.waiting_for()
-            if waited < STALL_AFTER or self._paused or self._failure is not None:
+            if (waited < STALL_AFTER or self._paused or self._failure is not None
+                    or not self._active):
                 return None
             instant, timeout = gate.instant, gate.timeout
         writers = self._command_sub.get_publisher_count()
