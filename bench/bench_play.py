@@ -206,8 +206,9 @@ def run(quick: bool = False) -> str:
         f"the player; {repeats} run(s) of each player, interleaved, in a reserved domain on "
         f"loopback. *before*: the replay as it was before issue 22.11 (publishers created, the "
         f"first message at once, the node destroyed after the last one); *after*: `viscobeam "
-        f"play BAG` (first message once the graph's subscriptions are matched and unchanged "
-        f"for 1 s, then a wait for the acknowledgements). Counted by stamp; *lost at start / "
+        f"play BAG` (first message once another node is on the graph and the subscriptions it "
+        f"shows are matched, both unchanged for 1 s; a wait for the acknowledgements at the "
+        f"end). Counted by stamp; *lost at start / "
         f"middle / end*: before the first received, gaps, after the last; *first message*: "
         f"wall s from starting the player process to the first message received. Load "
         f"average {load_start:.2f} at the start, {load_end:.2f} at the end.",
