@@ -19,6 +19,7 @@ from cli_helpers import assert_usage_error, read_columns, run
 from recordings import NS, float_cdr, joint_cdr, write_run
 from viscobeam_ros.cli import common, main as cli
 from viscobeam_ros.cli import simulate as simulate_command
+from viscobeam_ros.cli import statespace as statespace_command
 from viscobeam_ros.io import files
 from viscobeam_ros.io.bags import BagWriter, qos
 from viscobeam_ros.io.runs import DEFAULT_TOPICS
@@ -275,7 +276,7 @@ def test_a_parameter_error_escaping_a_command_is_an_input_error(capsys, monkeypa
     def refuse(args):
         raise ParameterError("beam.length: out of its physical range")
 
-    monkeypatch.setattr(cli.statespace, "model_parameters", refuse)
+    monkeypatch.setattr(statespace_command, "model_parameters", refuse)
     assert_usage_error(*run(capsys, "statespace", "--output", "m.json"), "beam.length")
 
 

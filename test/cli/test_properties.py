@@ -272,8 +272,9 @@ def parse_only(monkeypatch):
         seen.update(vars(args))
         return 0
 
-    monkeypatch.setattr(cli, "COMMANDS", tuple(dataclasses.replace(c, run=stub)
-                                               for c in cli.COMMANDS))
+    load = cli.load_command
+    monkeypatch.setattr(cli, "load_command",
+                        lambda entry: dataclasses.replace(load(entry), run=stub))
     return seen
 
 

@@ -52,7 +52,7 @@ def run_bag_recover(args: argparse.Namespace) -> int:
 
 
 COMMAND = Command(
-    "bag-recover", help="rebuild a bag's metadata and MCAP summaries after a crash (reindex)",
+    "bag-recover",
     add_arguments=_arguments,
     description="Make a rosbag2 bag readable again after a crash, a kill or a full disk, as "
                 "'ros2 bag reindex' does: every intact message of every file is kept, MCAP "

@@ -154,7 +154,7 @@ def _print_summary(args, controller, metrics, result, wall, output, plot) -> Non
 
 
 COMMAND = Command(
-    "control", help="close a PD or LQG controller around the model; manoeuvre metrics",
+    "control",
     add_arguments=_control_arguments,
     description="Run a rest-to-rest hub manoeuvre offline: the controller of the ROS "
                 "nodes (pd or lqg) at its own rate around the model stepping at --dt, "

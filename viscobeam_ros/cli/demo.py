@@ -315,8 +315,7 @@ def _summary_rows(args, m: dict, run: RunTable, bag: Path, config: Path,
 
 
 COMMAND = Command(
-    "demo", help="simulator + LQG controller + recorder on ROS: a hub manoeuvre, its bag, "
-                 "plot and summary",
+    "demo",
     add_arguments=_demo_arguments,
     description="Start the simulator, the LQG controller and the recorder as separate "
                 "processes on the local ROS graph (localhost discovery, a ROS domain of "

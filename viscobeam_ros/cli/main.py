@@ -1,10 +1,11 @@
-"""The ``viscobeam`` command: the parser of every subcommand and the entry point.
+"""The ``viscobeam`` command: the table of subcommands, their parsers and the entry point.
 
 Each subcommand lives in a module of its own and exposes a
-:class:`~viscobeam_ros.cli.common.Command`; :data:`COMMANDS` lists them in ``--help`` order.
-Errors are one line on stderr with exit status 2 (bad input) or 1 (a failed run; an
-unexpected error too, its traceback only with ``VISCOBEAM_DEBUG=1``); usage:
-``viscobeam --help`` and README.md.
+:class:`~viscobeam_ros.cli.base.Command`; :data:`COMMANDS` names them in ``--help`` order
+without importing them, and a command line imports only the module of the command it names
+(``viscobeam --help`` none: start-up, docs/benchmarks.md).  Errors are one line on stderr
+with exit status 2 (bad input) or 1 (a failed run; an unexpected error too, its traceback
+only with ``VISCOBEAM_DEBUG=1``); usage: ``viscobeam --help`` and README.md.
 """
 
 from __future__ import annotations
@@ -12,29 +13,89 @@ from __future__ import annotations
 import os
 import sys
 import traceback
+from dataclasses import dataclass
+from importlib import import_module
 from typing import Sequence
 
-import numpy as np
+from ..io.files import error_text
+from .base import (DEBUG_VARIABLE, EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, PROG,
+                   CliError, Command, Parser)
 
-from .. import __version__
-from ..io.files import InputFileError, error_text
-from ..io.tables import RunLogError
-from ..model.parameters import ParameterError
-from ..sim.signals import InputError
-from . import bag_recover, control, demo, play, reproduce, runs, simulate, statespace, sweep
-from .common import (DEBUG_VARIABLE, EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, PROG,
-                     CliError, Command, Parser)
 
-#: Errors of the package that always mean bad input (the message names it): exit status 2
-#: even where a subcommand did not translate them into a CliError.
-INPUT_ERRORS = (ParameterError, InputError, InputFileError, RunLogError)
+@dataclass(frozen=True)
+class CommandEntry:
+    """A subcommand as ``viscobeam --help`` lists it, before its module is imported.
+
+    Attributes
+    ----------
+    name : str
+        Subcommand word; the loaded :class:`~viscobeam_ros.cli.base.Command` has the same.
+    help : str
+        Its line of ``viscobeam --help``.
+    module : str
+        The module of :mod:`viscobeam_ros.cli` that defines it.
+    attribute : str
+        The module's name of the :class:`~viscobeam_ros.cli.base.Command`.
+    """
+
+    name: str
+    help: str
+    module: str
+    attribute: str = "COMMAND"
+
 
 #: Subcommands, in ``--help`` order.
-COMMANDS: tuple[Command, ...] = (
-    simulate.COMMAND, statespace.COMMAND, reproduce.REPRODUCE_COMMAND,
-    reproduce.VALIDATE_COMMAND, reproduce.DISCREPANCIES_COMMAND, control.COMMAND,
-    sweep.COMMAND, runs.PLOT_COMMAND, runs.EXPORT_COMMAND, play.COMMAND, bag_recover.COMMAND,
-    demo.COMMAND)
+COMMANDS: tuple[CommandEntry, ...] = (
+    CommandEntry("simulate", "run the model for a given input; summary and optional CSV",
+                 "simulate"),
+    CommandEntry("statespace", "linearise the model and write A, B, C, D (and Ad, Bd)",
+                 "statespace"),
+    CommandEntry("reproduce", "regenerate the paper's figures (PNG + CSV each)", "reproduce",
+                 "REPRODUCE_COMMAND"),
+    CommandEntry("validate", "compare the model with published and closed-form results",
+                 "reproduce", "VALIDATE_COMMAND"),
+    CommandEntry("discrepancies", "measure where the paper's printed model is wrong",
+                 "reproduce", "DISCREPANCIES_COMMAND"),
+    CommandEntry("control", "close a PD or LQG controller around the model; manoeuvre "
+                 "metrics", "control"),
+    CommandEntry("sweep", "parameter sweeps and Monte Carlo studies (Dask, in-process or a "
+                 "cluster)", "sweep"),
+    CommandEntry("plot", "plot a recorded run (bag, .mcap or CSV) to a PNG", "runs",
+                 "PLOT_COMMAND"),
+    CommandEntry("export", "write a recorded bag as one CSV table", "runs", "EXPORT_COMMAND"),
+    CommandEntry("play", "replay a bag onto the ROS graph (timing, QoS, optional /clock)",
+                 "play"),
+    CommandEntry("bag-recover", "rebuild a bag's metadata and MCAP summaries after a crash "
+                 "(reindex)", "bag_recover"),
+    CommandEntry("demo", "simulator + LQG controller + recorder on ROS: a hub manoeuvre, its "
+                 "bag, plot and summary", "demo"),
+)
+
+
+def load_command(entry: CommandEntry) -> Command:
+    """Import ``entry``'s module and return its :class:`~viscobeam_ros.cli.base.Command`."""
+    return getattr(import_module(f".{entry.module}", __package__), entry.attribute)
+
+
+#: Errors of the package that always mean bad input (the message names it), as (module,
+#: class): exit status 2 even where a subcommand did not translate them into a CliError.
+INPUT_ERRORS = (("viscobeam_ros.model.parameters", "ParameterError"),
+                ("viscobeam_ros.sim.signals", "InputError"),
+                ("viscobeam_ros.io.files", "InputFileError"),
+                ("viscobeam_ros.io.tables", "RunLogError"))
+
+
+def input_errors() -> tuple[type[Exception], ...]:
+    """The classes of :data:`INPUT_ERRORS` whose modules are loaded: an error of a module
+    the command never imported cannot have been raised, and reporting one must not import
+    numba or scipy."""
+    loaded = ((sys.modules.get(module), name) for module, name in INPUT_ERRORS)
+    return tuple(getattr(module, name) for module, name in loaded if module is not None)
+
+
+def _version() -> str:
+    from .. import __version__
+    return __version__
 
 
 def build_parser(command: str | None = None) -> Parser:
@@ -43,29 +104,31 @@ def build_parser(command: str | None = None) -> Parser:
     Parameters
     ----------
     command : str, optional
-        The subcommand a command line names: only its subparser is built (a line that
-        names one needs no other).  argparse's set-up is most of a short run's time (a few
-        ms for all of them, mostly its translation look-ups); ``None`` builds every
-        subcommand (``--help``, an unknown or missing command).
+        The subcommand a command line names: only its module is imported and only its
+        subparser gets its options (a line that names one needs no other).  ``None``
+        (``--help``, an unknown or missing command) lists every subcommand by its
+        :attr:`CommandEntry.help` and imports none.
     """
     parser = Parser(prog=PROG, description="Offline tools for the viscoelastic flexible "
                     "manipulator model (SI units throughout).")
-    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(title="commands", dest="command", metavar="COMMAND",
                                 required=True)
-    for cmd in COMMANDS:
-        if command is not None and cmd.name != command:
-            continue
-        p = sub.add_parser(cmd.name, help=cmd.help, description=cmd.description)
-        cmd.add_arguments(p)
-        p.set_defaults(_command=cmd, _parser=p)
+    for entry in COMMANDS:
+        if command is None:
+            sub.add_parser(entry.name, help=entry.help)
+        elif entry.name == command:
+            cmd = load_command(entry)
+            p = sub.add_parser(cmd.name, help=entry.help, description=cmd.description)
+            cmd.add_arguments(p)
+            p.set_defaults(_command=cmd, _parser=p)
     return parser
 
 
 def _named_command(argv: Sequence[str] | None) -> str | None:
     """The subcommand ``argv`` names (its first word that is not an option), if any."""
     words = sys.argv[1:] if argv is None else argv
-    names = {cmd.name for cmd in COMMANDS}
+    names = {entry.name for entry in COMMANDS}
     for word in words:
         if not word.startswith("-"):
             return word if word in names else None
@@ -88,9 +151,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         exception is one line on stderr and ``EXIT_FAILURE`` (with its traceback before it
         if the environment sets ``VISCOBEAM_DEBUG=1``).
     """
-    parser = build_parser(_named_command(argv))
     prog = PROG
     try:
+        parser = build_parser(_named_command(argv))
         try:
             args, extras = parser.parse_known_args(argv)
         except SystemExit as exc:  # --help, --version
@@ -99,7 +162,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         if extras:
             args._parser.error(f"unrecognized arguments: {' '.join(extras)}")
         # numpy's floating-point warnings would be lines of noise around the one-line
-        # error: the commands check their results for finiteness themselves
+        # error: the commands check their results for finiteness themselves (numpy is
+        # imported here, once a command that uses it is known: its module has loaded it)
+        import numpy as np
         with np.errstate(all="ignore"):
             return args._command.run(args)
     except CliError as exc:
@@ -111,10 +176,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # stdout closed early (``viscobeam ... | head``)
         _silence_stdout()
         return EXIT_FAILURE
-    except INPUT_ERRORS as exc:
-        print(f"{prog}: error: {error_text(exc)}", file=sys.stderr)
-        return EXIT_USAGE
     except Exception as exc:  # noqa: BLE001 - the entry-point guard: nobody sees a traceback
+        if isinstance(exc, input_errors()):
+            print(f"{prog}: error: {error_text(exc)}", file=sys.stderr)
+            return EXIT_USAGE
         return unexpected_error(prog, exc)
 
 

@@ -66,7 +66,7 @@ def run_play(args: argparse.Namespace) -> int:
 
 
 COMMAND = Command(
-    "play", help="replay a bag onto the ROS graph (timing, QoS, optional /clock)",
+    "play",
     add_arguments=_play_arguments,
     description="Publish the messages of a rosbag2 bag (ours or any ros2 bag of installed "
                 "message types) with their original timing (scaled by --rate) and the QoS "

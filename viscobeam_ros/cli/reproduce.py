@@ -171,7 +171,7 @@ def run_discrepancies(args: argparse.Namespace) -> int:
 
 
 REPRODUCE_COMMAND = Command(
-    "reproduce", help="regenerate the paper's figures (PNG + CSV each)",
+    "reproduce",
     add_arguments=_reproduce_arguments,
     description="Regenerate Figs. 3-7 of Esfandiar & Daneshmand (2013), the coupled "
                 "motor + beam response of Section 7 and the Kane-Ryan-Banerjee spin-up "
@@ -183,7 +183,7 @@ REPRODUCE_COMMAND = Command(
 
 
 VALIDATE_COMMAND = Command(
-    "validate", help="compare the model with published and closed-form results",
+    "validate",
     add_arguments=_validate_arguments,
     description="Run the validation cases (clamped and free-hub frequencies and their "
                 "convergence in n for both root stencils, rotating-cantilever "
@@ -195,7 +195,7 @@ VALIDATE_COMMAND = Command(
 
 
 DISCREPANCIES_COMMAND = Command(
-    "discrepancies", help="measure where the paper's printed model is wrong",
+    "discrepancies",
     add_arguments=_discrepancies_arguments,
     description="Measure each discrepancy between the paper's printed model and the "
                 "consistent model (docs/paper-notes.md): Table 1, the printed mass and "

@@ -107,7 +107,7 @@ def run_export(args: argparse.Namespace) -> int:
 
 
 PLOT_COMMAND = Command(
-    "plot", help="plot a recorded run (bag, .mcap or CSV) to a PNG",
+    "plot",
     add_arguments=_plot_arguments,
     description="Draw hub angle, hub rate, tip deflection, motor voltage and current "
                 "against time from a rosbag2 bag directory (recorder node, ros2 bag "
@@ -117,7 +117,7 @@ PLOT_COMMAND = Command(
 
 
 EXPORT_COMMAND = Command(
-    "export", help="write a recorded bag as one CSV table",
+    "export",
     add_arguments=_export_arguments,
     description="Write the run in a bag (or .mcap file) as a CSV with the columns t, "
                 "theta, omega, tip_deflection, voltage, current (SI units; plus "

@@ -206,7 +206,7 @@ def _print_simulation_summary(args, signal, system, s, n_steps, wall, output,
 
 
 COMMAND = Command(
-    "simulate", help="run the model for a given input; summary and optional CSV",
+    "simulate",
     description="Simulate the arm at a fixed step and print a summary: final angle and "
                 "rate, peak tip deflection, energy balance, cost.  With --output, write every "
                 "step to a CSV file (columns: " + ", ".join(RESULT_COLUMNS) + ", "

@@ -103,7 +103,7 @@ def _print_modes(args: argparse.Namespace, model, discrete, output: Path,
 
 
 COMMAND = Command(
-    "statespace", help="linearise the model and write A, B, C, D (and Ad, Bd)",
+    "statespace",
     add_arguments=_statespace_arguments,
     description="Linearise the arm about rest (or a steady spin --omega), write the "
                 "state-space matrices A, B, C, D (deviations from the operating point "

@@ -292,7 +292,7 @@ def _print_summary(rows, new: int, wall: float, output: Path, plot: Path | None,
 
 
 COMMAND = Command(
-    "sweep", help="parameter sweeps and Monte Carlo studies (Dask, in-process or a cluster)",
+    "sweep",
     add_arguments=_sweep_arguments,
     description="Run the model (open loop, as 'simulate') or a closed-loop manoeuvre (as "
                 "'control') over a grid of parameter values or Monte Carlo samples, one "
