@@ -94,9 +94,10 @@ def base_commit() -> str:
 
 
 @contextlib.contextmanager
-def base_tree():
-    """The package tree of :func:`base_commit`."""
-    commit = base_commit()
+def base_tree(commit: str | None = None):
+    """The package tree of ``commit`` (default :func:`base_commit`) in a temporary
+    directory; yields it and the commit's short hash."""
+    commit = commit or base_commit()
     directory = Path(tempfile.mkdtemp(prefix="viscobeam-main-"))
     try:
         archive = subprocess.run(["git", "archive", commit], cwd=common.REPO_ROOT,
