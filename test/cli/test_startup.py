@@ -56,3 +56,59 @@ def test_every_entry_of_the_table_loads_its_command():
     for entry in cli.COMMANDS:
         command = cli.load_command(entry)
         assert command.name == entry.name and entry.help and command.description
+
+
+#: After ``viscobeam warm-up``, the default runs of every command that steps the compiled
+#: core (and the simulator node's step, built as the node builds it) and prints the kernel
+#: signatures they added: none, if the warm-up compiled them all.
+_AFTER_WARM_UP = r"""
+import contextlib, io, json, sys
+from viscobeam_ros.cli.main import main
+from viscobeam_ros.io import float_text
+from viscobeam_ros.model.parameters import ArmParameters
+from viscobeam_ros.model.system import ArmSystem
+from viscobeam_ros.sim import block, kernels
+from viscobeam_ros.sim.simulator import Simulator
+
+def signatures():
+    return {f"{module.__name__}.{name}:{signature}"
+            for module in (kernels, block, float_text) for name, item in vars(module).items()
+            if hasattr(item, "py_func") for signature in item.signatures}
+
+out = sys.argv[1]
+with contextlib.redirect_stdout(io.StringIO()):
+    assert main(["warm-up"]) == 0
+    warm = signatures()
+    for line in json.loads(sys.argv[2]):
+        assert main([word.format(dir=out) for word in line]) == 0, line
+Simulator(ArmSystem(ArmParameters(), "motor"), 1e-3).warm_up()
+print(json.dumps(sorted(signatures() - warm)))
+"""
+
+#: Default runs a user starts first (``{dir}``: a temporary directory).
+DEFAULT_RUNS = (
+    ["simulate", "--torque-pulse", "0.55,2", "--duration", "0.003", "--output",
+     "{dir}/a.csv"],
+    ["simulate", "--voltage-square", "5,2.5", "--duration", "0.003"],
+    ["simulate", "--hub-angle-profile", "spinup:6,15", "--duration", "0.003"],
+    ["control", "--controller", "pd", "--target", "1", "--duration", "0.003"],
+    ["control", "--controller", "lqg", "--target", "1", "--duration", "0.003", "--output",
+     "{dir}/c.csv"],
+    ["sweep", "--vary", "beam.viscosity=1e5,3e5,9e5", "--voltage-square", "5,2.5",
+     "--duration", "0.003", "--workers", "0", "--output", "{dir}/s.csv"],
+)
+
+
+def test_warm_up_compiles_every_kernel_of_the_default_runs(tmp_path):
+    out = subprocess.run([sys.executable, "-c", _AFTER_WARM_UP, str(tmp_path),
+                          json.dumps(DEFAULT_RUNS)], capture_output=True, text=True,
+                         timeout=600)
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout.splitlines()[-1]) == []
+
+
+def test_warm_up_reports_a_failing_line_by_its_status(monkeypatch, capsys):
+    monkeypatch.setattr(cli, "WARM_UP_LINES", (("simulate", "--duration", "0"),))
+    assert cli.main(["warm-up"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("viscobeam simulate: error:") and len(err.splitlines()) == 1, err

@@ -32,15 +32,15 @@ class CommandEntry:
         Subcommand word; the loaded :class:`~viscobeam_ros.cli.base.Command` has the same.
     help : str
         Its line of ``viscobeam --help``.
-    module : str
-        The module of :mod:`viscobeam_ros.cli` that defines it.
+    module : str or None
+        The module of :mod:`viscobeam_ros.cli` that defines it (``None``: this one).
     attribute : str
         The module's name of the :class:`~viscobeam_ros.cli.base.Command`.
     """
 
     name: str
     help: str
-    module: str
+    module: str | None
     attribute: str = "COMMAND"
 
 
@@ -69,11 +69,28 @@ COMMANDS: tuple[CommandEntry, ...] = (
                  "(reindex)", "bag_recover"),
     CommandEntry("demo", "simulator + LQG controller + recorder on ROS: a hub manoeuvre, its "
                  "bag, plot and summary", "demo"),
+    CommandEntry("warm-up", "compile the kernels of the commands' runs into numba's cache "
+                 "(once per install)", None, "WARM_UP_COMMAND"),
+)
+
+#: The short runs of ``viscobeam warm-up``: between them every kernel a default
+#: ``simulate`` (any drive, with a CSV), ``control``, ``sweep`` and the simulator node use
+#: (its step is ``control``'s; test/cli/test_startup.py checks that they add none).
+#: ``{dir}`` is a temporary directory.
+WARM_UP_LINES = (
+    ("simulate", "--torque-pulse", "0.55,2", "--duration", "0.002", "--output",
+     "{dir}/simulate.csv"),
+    ("simulate", "--hub-angle-profile", "spinup:6,15", "--duration", "0.002"),
+    ("control", "--controller", "lqg", "--target", "0.5", "--duration", "0.002"),
+    ("sweep", "--vary", "beam.viscosity=1e5,2e5", "--torque-pulse", "0.55,2", "--duration",
+     "0.002", "--workers", "0", "--output", "{dir}/sweep.csv"),
 )
 
 
 def load_command(entry: CommandEntry) -> Command:
     """Import ``entry``'s module and return its :class:`~viscobeam_ros.cli.base.Command`."""
+    if entry.module is None:
+        return globals()[entry.attribute]
     return getattr(import_module(f".{entry.module}", __package__), entry.attribute)
 
 
@@ -181,6 +198,50 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"{prog}: error: {error_text(exc)}", file=sys.stderr)
             return EXIT_USAGE
         return unexpected_error(prog, exc)
+
+
+def run_warm_up(args) -> int:
+    """``viscobeam warm-up``: run :data:`WARM_UP_LINES` in this process, one line each.
+
+    numba compiles a kernel the first time a process calls it and writes it to its cache
+    (``cache=True``: ``__pycache__`` beside the kernels' modules if writable, else the user's
+    cache directory, or ``NUMBA_CACHE_DIR``); every later process of the install that finds
+    it there loads it instead.  Run once after installing, the first real run is then as
+    quick as any later one (costs: docs/benchmarks.md, "What a user waits for").
+
+    Returns
+    -------
+    int
+        :data:`~viscobeam_ros.cli.base.EXIT_OK`, or the status of the first line that failed
+        (its own one-line error printed).
+    """
+    import contextlib
+    import io
+    import tempfile
+    import time
+    with tempfile.TemporaryDirectory(prefix="viscobeam-warm-up-") as tmp:
+        begin = time.perf_counter()
+        for line in WARM_UP_LINES:
+            words = [word.format(dir=tmp) for word in line]
+            start = time.perf_counter()
+            with contextlib.redirect_stdout(io.StringIO()):
+                status = main(words)
+            if status != EXIT_OK:
+                return status
+            print(f"{' '.join(line[:2]):<30}  {time.perf_counter() - start:6.2f} s")
+        print(f"{'all':<30}  {time.perf_counter() - begin:6.2f} s (compiled, or loaded "
+              f"from numba's cache where it had them)")
+    return EXIT_OK
+
+
+WARM_UP_COMMAND = Command(
+    "warm-up",
+    description="Compile the kernels that the default runs of simulate (every drive, with a "
+                "CSV), control, sweep and the simulator node use, by running each for two "
+                "steps, into numba's cache, from which every later process of this install "
+                "loads them (a minute of compiling once, instead of 5-15 s in each "
+                "command's first run; other configurations compile at their first use).",
+    add_arguments=lambda parser: None, run=run_warm_up)
 
 
 def debugging() -> bool:
