@@ -14,7 +14,8 @@ archive`` and run with ``PYTHONPATH`` on it, in the same venv), the two trees al
   by design).
 
 Baselines in the same run: the interpreter alone and the import of the libraries every
-stepping command needs (numpy, scipy.linalg, numba).  A portable numba cache
+stepping command needs (numpy, scipy.linalg, numba).  ``viscobeam warm-up`` on an empty
+cache and the first process of each case after it.  A portable numba cache
 (``NUMBA_CPU_NAME=generic``): its compile, its run and whether its CSV is the host build's,
 byte for byte.  Targets and verdicts: docs/benchmarks.md.
 """
@@ -138,23 +139,36 @@ def baseline(code: str, repeats: int) -> tuple[float, float]:
                      for _ in range(repeats)])
 
 
-def node_costs(tree: Path, domain: int, repeats: int, run_seconds: float) -> dict:
-    """Process start to the first stepped joint_states (``publish_clock``: stamp > 0), with
-    an empty and then a warm cache, and the CPU per tick at 1 kHz."""
+#: The node's parameters in every case here.
+NODE_PARAMS = {"rate_hz": 1000, "publish_clock": True, "beam.segments": 8}
+
+
+def first_joint_states(env: dict, domain: int) -> float:
+    """Process start of a simulator node to its first stepped joint_states
+    (``publish_clock``: stamp > 0), s."""
     import bench_node as bn
+    with bn._probe(domain, ("joint_states",)) as probe:
+        start = time.monotonic()
+        with bn._simulator(env, **NODE_PARAMS):
+            ok = probe.spin_until(lambda: any(probe.stamps), 120.0)
+            return time.monotonic() - start if ok else math.nan
+
+
+def _node_env(tree: Path, cache: Path, domain: int) -> dict:
     os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain))
-    params = {"rate_hz": 1000, "publish_clock": True, "beam.segments": 8}
-    result = {"warm": math.inf}
+    return dict(_env(tree, cache), ROS_DOMAIN_ID=str(domain))
+
+
+def node_costs(tree: Path, domain: int, repeats: int, run_seconds: float) -> dict:
+    """:func:`first_joint_states` with an empty and then a warm cache, and the CPU per tick
+    at 1 kHz."""
+    import bench_node as bn
+    result = {}
     with tempfile.TemporaryDirectory() as cache:
-        env = dict(_env(tree, Path(cache)), ROS_DOMAIN_ID=str(domain))
-        for label in ["cold"] + ["warm"] * repeats:
-            with bn._probe(domain, ("joint_states",)) as probe:
-                start = time.monotonic()
-                with bn._simulator(env, **params):
-                    ok = probe.spin_until(lambda: any(probe.stamps), 120.0)
-                    seconds = time.monotonic() - start if ok else math.nan
-            result[label] = min(result.get(label, math.inf), seconds)
-        with bn._simulator(env, command_timeout=0.0, **params) as proc:
+        env = _node_env(tree, Path(cache), domain)
+        result["cold"] = first_joint_states(env, domain)
+        result["warm"] = min(first_joint_states(env, domain) for _ in range(repeats))
+        with bn._simulator(env, command_timeout=0.0, **NODE_PARAMS) as proc:
             with bn._probe(domain, ("joint_states",)) as probe:
                 paced = bn._paced(probe, proc, run_seconds)
     result["tick"] = paced["cpu"] / paced["tick_rate"]
@@ -172,6 +186,20 @@ def demo_costs(tree: Path, domain: int) -> dict:
             words = ["demo", "--duration", f"{DEMO_SECONDS:g}", "--outdir",
                      str(where / label), "--domain-id", str(domain)]
             result[label] = process(_MAIN, words, env, where)
+    return result
+
+
+def warm_up_costs(domain: int) -> dict:
+    """``viscobeam warm-up`` on an empty cache, then the first process of each command line
+    case and of the node on the cache it filled (branch only)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        where = Path(tmp)
+        env = _env(common.REPO_ROOT, where / "numba")
+        result = {"warm-up": process(_MAIN, ["warm-up"], env, where)}
+        for name, (words, short, _) in CASES.items():
+            result[name] = process(_MAIN, _words(words, short, where), env, where)
+        result["node"] = first_joint_states(_node_env(common.REPO_ROOT, where / "numba",
+                                                      domain), domain)
     return result
 
 
@@ -255,13 +283,14 @@ def run(quick: bool = False) -> str:
                 results[side]["demo"] = demo_costs(tree, domain)
             except RuntimeError as exc:
                 results[side]["demo"] = {"error": str(exc)}
+    warm_up = warm_up_costs(domain)
     portable = portable_cache(repeats)
     load.append(os.getloadavg()[0])
-    return report(results, floor, portable, commit, repeats, load, quick)
+    return report(results, floor, warm_up, portable, commit, repeats, load, quick)
 
 
-def report(results: dict, floor: dict, portable: dict, commit: str, repeats: int,
-           load: list[float], quick: bool) -> str:
+def report(results: dict, floor: dict, warm_up: dict, portable: dict, commit: str,
+           repeats: int, load: list[float], quick: bool) -> str:
     branch, main = results["branch"], results["main"]
     rows = [("`viscobeam --help`", _s(main["help"]), _s(branch["help"]), "-", "-", "-",
              f"{main['help'][0] / branch['help'][0]:.1f}x")]
@@ -314,6 +343,12 @@ def report(results: dict, floor: dict, portable: dict, commit: str, repeats: int
             _verdict(branch["simulate"]["warm"][0], TARGET_SIMULATE), TARGET_NODE,
             _verdict(bn["warm"], TARGET_NODE), TARGET_FIRST_RUN,
             _verdict(first, TARGET_FIRST_RUN), first), "",
+        f"`viscobeam warm-up` (what `./dev` runs after installing) on an empty cache: "
+        f"{_s(warm_up['warm-up'])}; then the first process of each case on that cache: "
+        + ", ".join(f"`{name}` {_s(warm_up[name])}" for name in CASES)
+        + f", the node to its first joint_states {_s(warm_up['node'])} (first run after a "
+        f"fresh install with the warm-up <= {TARGET_FIRST_RUN:g} s: `simulate` "
+        f"{_verdict(warm_up['simulate'][0], TARGET_FIRST_RUN)}).", "",
         "A portable cache (`NUMBA_CPU_NAME=generic`, `viscobeam simulate`): first run "
         f"{_s(portable['cold'])}, warm {_s(portable['warm'])}; a process without the "
         "variable on that cache (numba keys its index by CPU name and features, so it "
