@@ -148,12 +148,17 @@ class _Probe:
 
 
 def _start_simulator(env: dict, **params) -> subprocess.Popen:
+    """The simulator node as ``python -m``, in the tree ``env``'s ``PYTHONPATH`` names if it
+    names one: ``-m`` puts the working directory first on ``sys.path``, and the bench's own
+    would shadow the tree under comparison (bench_speed, bench_startup)."""
     args = [sys.executable, "-m", "viscobeam_ros.ros.simulator_node", "--ros-args"]
     for key, value in params.items():
         text = str(value).lower() if isinstance(value, bool) else repr(value)
         args += ["-p", f"{key}:={text}"]
-    return subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            text=True)
+    first = env.get("PYTHONPATH", "").split(os.pathsep)[0]
+    tree = first if first and os.path.isdir(os.path.join(first, "viscobeam_ros")) else None
+    return subprocess.Popen(args, env=env, cwd=tree, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
 
 
 def _stop(proc: subprocess.Popen) -> None:
