@@ -55,7 +55,7 @@ CASES = {
 #: Seconds the demo records (its real-time run), and its long case's.
 DEMO_SECONDS = 1.0
 #: Warm repeats (full, quick); the cold case runs once per tree.
-REPEATS = (3, 2)
+REPEATS = (5, 2)
 #: Seconds of the node's paced run whose CPU per tick is measured (full, quick).
 NODE_RUN_SECONDS = (10.0, 3.0)
 #: Processes of the baselines.
@@ -143,15 +143,17 @@ def baseline(code: str, repeats: int) -> tuple[float, float]:
 NODE_PARAMS = {"rate_hz": 1000, "publish_clock": True, "beam.segments": 8}
 
 
-def first_joint_states(env: dict, domain: int) -> float:
+def first_joint_states(env: dict, domain: int) -> tuple[float, float]:
     """Process start of a simulator node to its first stepped joint_states
-    (``publish_clock``: stamp > 0), s."""
+    (``publish_clock``: stamp > 0): wall and the node's CPU seconds by then."""
     import bench_node as bn
     with bn._probe(domain, ("joint_states",)) as probe:
         start = time.monotonic()
-        with bn._simulator(env, **NODE_PARAMS):
+        with bn._simulator(env, **NODE_PARAMS) as proc:
             ok = probe.spin_until(lambda: any(probe.stamps), 120.0)
-            return time.monotonic() - start if ok else math.nan
+            if not ok:
+                return math.nan, math.nan
+            return time.monotonic() - start, bn._cpu_seconds(proc.pid)
 
 
 def _node_env(tree: Path, cache: Path, domain: int) -> dict:
@@ -167,7 +169,7 @@ def node_costs(tree: Path, domain: int, repeats: int, run_seconds: float) -> dic
     with tempfile.TemporaryDirectory() as cache:
         env = _node_env(tree, Path(cache), domain)
         result["cold"] = first_joint_states(env, domain)
-        result["warm"] = min(first_joint_states(env, domain) for _ in range(repeats))
+        result["warm"] = best([first_joint_states(env, domain) for _ in range(repeats)])
         with bn._simulator(env, command_timeout=0.0, **NODE_PARAMS) as proc:
             with bn._probe(domain, ("joint_states",)) as probe:
                 paced = bn._paced(probe, proc, run_seconds)
@@ -259,6 +261,11 @@ def _minus(a: tuple[float, float], b: tuple[float, float]) -> tuple[float, float
     return a[0] - b[0], a[1] - b[1]
 
 
+def _ratio(a: tuple[float, float], b: tuple[float, float]) -> str:
+    """``a / b`` of two (wall, CPU) samples, as ``wall x (CPU x)``."""
+    return f"{a[0] / b[0]:.1f}x ({a[1] / b[1]:.1f}x)"
+
+
 def _verdict(measured: float, target: float) -> str:
     return common.verdict(measured, target, higher_is_better=False)
 
@@ -293,18 +300,18 @@ def report(results: dict, floor: dict, warm_up: dict, portable: dict, commit: st
            repeats: int, load: list[float], quick: bool) -> str:
     branch, main = results["branch"], results["main"]
     rows = [("`viscobeam --help`", _s(main["help"]), _s(branch["help"]), "-", "-", "-",
-             f"{main['help'][0] / branch['help'][0]:.1f}x")]
+             _ratio(main["help"], branch["help"]))]
     for name in CASES:
         b, m = branch[name], main[name]
         rows.append((f"`viscobeam {name}`", _s(m["warm"]), _s(b["warm"]),
                      _s(_minus(m["cold"], m["warm"])), _s(_minus(b["cold"], b["warm"])),
                      f"{m['run']:.2f} s / {b['run']:.2f} s ({b['simulated']:g} s simulated)",
-                     f"{m['warm'][0] / b['warm'][0]:.1f}x"))
+                     _ratio(m["warm"], b["warm"])))
     bn, mn = branch["node"], main["node"]
     rows.append(("simulator node, to its first joint_states", _s(mn["warm"]), _s(bn["warm"]),
-                 _s(mn["cold"] - mn["warm"]), _s(bn["cold"] - bn["warm"]),
+                 _s(_minus(mn["cold"], mn["warm"])), _s(_minus(bn["cold"], bn["warm"])),
                  f"{mn['tick'] * 1e6:.0f} / {bn['tick'] * 1e6:.0f} us CPU per tick",
-                 f"{mn['warm'] / bn['warm']:.1f}x"))
+                 _ratio(mn["warm"], bn["warm"])))
     bd, md = branch["demo"], main["demo"]
     if "error" in bd or "error" in md:
         rows.append(("`viscobeam demo`", "-", "-", "-", "-", "-",
@@ -314,7 +321,7 @@ def report(results: dict, floor: dict, warm_up: dict, portable: dict, commit: st
                      _s(md["warm"]), _s(bd["warm"]), _s(_minus(md["cold"], md["warm"])),
                      _s(_minus(bd["cold"], bd["warm"])),
                      f"{DEMO_SECONDS:g} s recorded, real time",
-                     f"{md['warm'][0] / bd['warm'][0]:.1f}x"))
+                     _ratio(md["warm"], bd["warm"])))
     first = branch["simulate"]["cold"][0]
     lines = [
         "## What a user waits for (`bench/bench_startup.py`)", "",
@@ -330,7 +337,7 @@ def report(results: dict, floor: dict, warm_up: dict, portable: dict, commit: st
         "this run.", "",
         common.table(("", "start-up, main", "start-up, branch", "first-run compile, main",
                       "first-run compile, branch", "the run (main / branch)",
-                      "start-up main / branch"), rows, align="lllllll"), "",
+                      "start-up main / branch, wall (CPU)"), rows, align="lllllll"), "",
         "Baselines (processes, best of {}): ".format(repeats) + "; ".join(
             f"{name} {_s(sample)}" for name, sample in floor.items()) + ". A command that "
         "steps the compiled core also pays numba's first cached load (its target context "
@@ -341,14 +348,21 @@ def report(results: dict, floor: dict, warm_up: dict, portable: dict, commit: st
         "<= {:g} s: {} ({:.2f} s).".format(
             TARGET_HELP, _verdict(branch["help"][0], TARGET_HELP), TARGET_SIMULATE,
             _verdict(branch["simulate"]["warm"][0], TARGET_SIMULATE), TARGET_NODE,
-            _verdict(bn["warm"], TARGET_NODE), TARGET_FIRST_RUN,
-            _verdict(first, TARGET_FIRST_RUN), first), "",
+            _verdict(bn["warm"][0], TARGET_NODE), TARGET_FIRST_RUN,
+            _verdict(first, TARGET_FIRST_RUN), first)
+        + " By CPU time (a single-threaded start's wall time on an idle machine, about): "
+        "`--help` {}, `simulate` {}, the node {}, the first `simulate` {}.".format(
+            _verdict(branch["help"][1], TARGET_HELP),
+            _verdict(branch["simulate"]["warm"][1], TARGET_SIMULATE),
+            _verdict(bn["warm"][1], TARGET_NODE),
+            _verdict(branch["simulate"]["cold"][1], TARGET_FIRST_RUN)), "",
         f"`viscobeam warm-up` (what `./dev` runs after installing) on an empty cache: "
         f"{_s(warm_up['warm-up'])}; then the first process of each case on that cache: "
         + ", ".join(f"`{name}` {_s(warm_up[name])}" for name in CASES)
         + f", the node to its first joint_states {_s(warm_up['node'])} (first run after a "
         f"fresh install with the warm-up <= {TARGET_FIRST_RUN:g} s: `simulate` "
-        f"{_verdict(warm_up['simulate'][0], TARGET_FIRST_RUN)}).", "",
+        f"{_verdict(warm_up['simulate'][0], TARGET_FIRST_RUN)}, by CPU "
+        f"{_verdict(warm_up['simulate'][1], TARGET_FIRST_RUN)}).", "",
         "A portable cache (`NUMBA_CPU_NAME=generic`, `viscobeam simulate`): first run "
         f"{_s(portable['cold'])}, warm {_s(portable['warm'])}; a process without the "
         "variable on that cache (numba keys its index by CPU name and features, so it "
