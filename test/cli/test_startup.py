@@ -15,8 +15,9 @@ from viscobeam_ros.cli import main as cli
 #: Libraries that no command line which names no subcommand may import.
 SUBCOMMAND_LIBRARIES = ("numpy", "scipy", "numba", "matplotlib", "rclpy", "dask", "pyarrow",
                         "ruamel", "tqdm", "rosbags", "mcap")
-#: Libraries of other subcommands (figures, sweeps, bags, ROS) that ``simulate`` never needs.
-NOT_FOR_SIMULATE = ("matplotlib", "scipy.stats", "rclpy", "dask", "pyarrow", "rosbags", "mcap")
+#: Libraries of other subcommands (figures, sweeps, bags, ROS) that a ``simulate`` or a
+#: ``control`` without ``--plot`` never needs.
+NOT_FOR_A_RUN = ("matplotlib", "scipy.stats", "rclpy", "dask", "pyarrow", "rosbags", "mcap")
 
 #: Runs ``cli.main.main(argv)`` in a fresh interpreter and prints its status and which of
 #: the given modules it loaded.
@@ -45,9 +46,11 @@ def test_a_line_naming_no_command_imports_no_subcommand_library(argv, status):
     assert loaded_after(argv, list(SUBCOMMAND_LIBRARIES)) == (status, [])
 
 
-def test_simulate_imports_only_what_it_uses():
-    argv = ["simulate", "--duration", "0.01", "--torque-pulse", "1,0.005"]
-    status, loaded = loaded_after(argv, list(NOT_FOR_SIMULATE) + ["numba"])
+@pytest.mark.parametrize("argv", [
+    ["simulate", "--duration", "0.01", "--torque-pulse", "1,0.005"],
+    ["control", "--controller", "lqg", "--target", "0.5", "--duration", "0.01"]])
+def test_a_run_imports_only_what_it_uses(argv):
+    status, loaded = loaded_after(argv, list(NOT_FOR_A_RUN) + ["numba"])
     assert status == 0
     assert loaded == ["numba"]          # the compiled core: the probe sees what it reports
 

@@ -21,7 +21,7 @@ from ..model.parameters import ParameterError
 from ..model.system import ArmSystem
 from ..sim.integrators import IntegrationError
 from ..sim.sensors import MEASURED_COLUMNS
-from ..viz.runs import MM_PER_M, plot_manoeuvre
+from ..viz.spec import MM_PER_M
 from .common import (DEFAULT_DT, EXIT_FAILURE, EXIT_OK, MAX_DURATION, CliError, Command,
                      add_design_option, add_model_options, add_target_option,
                      add_window_options, design_values, duration_type, finite_result,
@@ -116,6 +116,7 @@ def run_control(args: argparse.Namespace) -> int:
         except OSError as exc:
             raise write_error(output, exc) from None
     if plot is not None:
+        from ..viz.runs import plot_manoeuvre  # matplotlib: loaded only to draw
         try:
             plot_manoeuvre(result, metrics, f"{args.controller.upper()} controller",
                            controller.voltage_limit, plot)

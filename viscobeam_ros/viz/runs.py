@@ -14,7 +14,7 @@ from typing import Sequence
 import numpy as np
 
 from . import render
-from .spec import Curve, Panel
+from .spec import MM_PER_M, Curve, Panel
 
 #: Panels of a run plot: (column, axis label, scale to the unit of the label).
 RUN_QUANTITIES = (("theta", "hub angle θ [rad]", 1.0),
@@ -22,8 +22,6 @@ RUN_QUANTITIES = (("theta", "hub angle θ [rad]", 1.0),
                   ("tip_deflection", "tip deflection [mm]", 1e3),
                   ("voltage", "motor voltage [V]", 1.0),
                   ("current", "motor current [A]", 1.0))
-#: Millimetres per metre (tip deflections are drawn in mm).
-MM_PER_M = 1e3
 #: Palette index of the reference and limit lines (black).
 REFERENCE_COLOR_INDEX = 6
 #: Width of thin reference lines, points.

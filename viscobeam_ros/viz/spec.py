@@ -10,6 +10,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+#: Millimetres per metre (tip deflections are drawn and reported in mm).
+MM_PER_M = 1e3
+
 
 @dataclass(frozen=True)
 class Curve:
