@@ -46,6 +46,7 @@ def test_a_line_naming_no_command_imports_no_subcommand_library(argv, status):
     assert loaded_after(argv, list(SUBCOMMAND_LIBRARIES)) == (status, [])
 
 
+@pytest.mark.slow  # a run in a fresh interpreter: a second or two
 @pytest.mark.parametrize("argv", [
     ["simulate", "--duration", "0.01", "--torque-pulse", "1,0.005"],
     ["control", "--controller", "lqg", "--target", "0.5", "--duration", "0.01"]])
@@ -102,6 +103,7 @@ DEFAULT_RUNS = (
 )
 
 
+@pytest.mark.slow  # seven runs in a fresh interpreter (a minute of compiling on an empty cache)
 def test_warm_up_compiles_every_kernel_of_the_default_runs(tmp_path):
     out = subprocess.run([sys.executable, "-c", _AFTER_WARM_UP, str(tmp_path),
                           json.dumps(DEFAULT_RUNS)], capture_output=True, text=True,
