@@ -47,11 +47,18 @@ def test_a_line_naming_no_command_imports_no_subcommand_library(argv, status):
 
 
 @pytest.mark.slow  # a run in a fresh interpreter: a second or two
-@pytest.mark.parametrize("argv", [
-    ["simulate", "--duration", "0.01", "--torque-pulse", "1,0.005"],
-    ["control", "--controller", "lqg", "--target", "0.5", "--duration", "0.01"]])
-def test_a_run_imports_only_what_it_uses(argv):
-    status, loaded = loaded_after(argv, list(NOT_FOR_A_RUN) + ["numba"])
+@pytest.mark.parametrize("argv, absent", [
+    (["simulate", "--duration", "0.01", "--torque-pulse", "1,0.005"], NOT_FOR_A_RUN),
+    (["control", "--controller", "lqg", "--target", "0.5", "--duration", "0.01"],
+     NOT_FOR_A_RUN),
+    # an in-process grid sweep to CSV: no Dask, no Arrow, no figure (its definitions load
+    # scipy.stats for the Monte Carlo distributions)
+    (["sweep", "--vary", "beam.viscosity=1e5,2e5", "--torque-pulse", "1,0.005", "--duration",
+      "0.01", "--workers", "0", "--output", "{dir}/sweep.csv"],
+     ("matplotlib", "rclpy", "dask", "distributed", "pyarrow", "rosbags", "mcap"))])
+def test_a_run_imports_only_what_it_uses(argv, absent, tmp_path):
+    argv = [word.format(dir=tmp_path) for word in argv]
+    status, loaded = loaded_after(argv, list(absent) + ["numba"])
     assert status == 0
     assert loaded == ["numba"]          # the compiled core: the probe sees what it reports
 

@@ -25,7 +25,6 @@ from ..sweep.engine import DaskExecutor, ExecutionError, InProcess, run_points
 from ..sweep.output import (FORMATS, OutputError, ResultStore, SpecLine, parse_spec_line,
                             passed)
 from ..sweep.runner import DIVERGED, ERROR, METRICS, run_batch
-from ..viz.sweeps import plot_sweep
 from .common import (DEFAULT_DT, EXIT_OK, CliError, Command, add_design_option,
                      add_model_options, add_open_loop_inputs, add_target_option,
                      add_window_options, design_values, duration_type, input_signal,
@@ -266,6 +265,7 @@ def _plot(path: Path, definition: SweepDefinition, rows: list[dict],
         ok = sum(row["passed"] for row in rows)
         caption += (f"; {ok} of {len(rows)} ({100 * ok / len(rows):.1f} %) pass "
                     f"{' and '.join(spec.text for spec in specs)}")
+    from ..viz.sweeps import plot_sweep  # matplotlib: loaded only to draw --plot
     try:
         plot_sweep(path, columns, varied, metrics, definition.monte_carlo, lines,
                    title=f"viscobeam {kind}", caption=caption)
