@@ -277,7 +277,7 @@ def test_a_parameter_error_escaping_a_command_is_an_input_error(capsys, monkeypa
     def refuse(args):
         raise ParameterError("beam.length: out of its physical range")
 
-    monkeypatch.setattr(cli.statespace, "model_parameters", refuse)
+    monkeypatch.setattr(statespace_command, "model_parameters", refuse)
     assert_usage_error(*run(capsys, "statespace", "--output", "m.json"), "beam.length")
 
 
