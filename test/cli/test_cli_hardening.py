@@ -159,9 +159,14 @@ def test_the_substeps_bound_is_the_nodes():
 
 
 def test_the_input_bounds_are_the_nodes_command_limits():
+    # one table (model/limits.py) for both: the CLI refuses what the node refuses
+    from viscobeam_ros.model import limits
     params = node_parameters.ros_parameters()
-    assert params["voltage_limit"].spec.high == common.MAX_VOLTAGE
-    assert params["disturbance_limit"].spec.high == common.MAX_TORQUE
+    assert params["voltage_limit"].spec.high == common.MAX_VOLTAGE == limits.MAX_VOLTAGE
+    assert params["disturbance_limit"].spec.high == common.MAX_TORQUE == limits.MAX_TORQUE
+    angle = params["initial_angle"].spec
+    assert angle.high == -angle.low == limits.MAX_ANGLE == common.MAX_ANGLE
+    assert common.angle_type(str(limits.MAX_ANGLE)) == limits.MAX_ANGLE
 
 
 def test_demo_outdir_that_cannot_be_created(capsys, monkeypatch):

@@ -21,8 +21,8 @@ from tqdm import tqdm
 from ..control.closed_loop import DEFAULT_SETTLING_BAND
 from ..io.config import load_config, parse_overrides
 from ..io.tables import read_voltage_table
+from ..model.limits import MAX_ANGLE, MAX_RATE, MAX_SUBSTEPS, MAX_TORQUE, MAX_VOLTAGE  # noqa: F401
 from ..model.parameters import ArmParameters, ParameterError
-from ..sim.integrators import MAX_SUBSTEPS
 from ..sim.signals import InputError, SpinUpProfile, TorquePulse, VoltageSquare
 from .base import (  # noqa: F401 - the subcommands take these from here
     DEBUG_VARIABLE, EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, NEGATIVE_NUMBER, PROG,
@@ -42,19 +42,8 @@ MAX_STEP = 1.0
 MAX_DURATION = 1e6
 #: Largest memory a recorded run may need (states + CSV columns, float64), bytes.
 MAX_RESULT_BYTES = 2 * 1024 ** 3
-#: Largest hub angle of a reference (``--target``), rad (160 turns).
-MAX_ANGLE = 1e3
-#: Largest hub rate (``--omega``, spin-up ``OMEGA``), rad/s (95,000 rpm): the centrifugal
-#: stiffening (omega^2) stays a finite number for every model of the parameter ranges.
-MAX_RATE = 1e4
-#: Largest motor voltage of an input (``--voltage-square``, ``--voltage-csv``), V: the upper
-#: bound of the simulator node's ``voltage_limit``.
-MAX_VOLTAGE = 1e4
-#: Largest hub torque of an input (``--torque-pulse``), N m: the upper bound of the
-#: simulator node's ``disturbance_limit``.
-MAX_TORQUE = 1e6
-#: Most integrator substeps per step (``--substeps``; the node's ``substeps`` too).
-MAX_SUBSTEPS = MAX_SUBSTEPS
+# the bounds of angles, rates, voltages, torques and substeps: model/limits.py, shared with
+# the ROS parameters
 
 
 #: Runs expected to take at most this long (s, wall time) show no progress bar.

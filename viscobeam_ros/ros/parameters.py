@@ -23,9 +23,10 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 
 from ..io import urdf
 from ..io.config import find_config, load_config, ros_params_file, yaml_scalar
+from ..model.limits import MAX_ANGLE, MAX_SUBSTEPS, MAX_TORQUE, MAX_VOLTAGE, MIN_VOLTAGE_LIMIT
 from ..model.parameters import ParameterError, ParameterSpec, parameter_specs
 from ..sim.actuators import SUPPLY_VOLTAGE_LIMIT
-from ..sim.integrators import INTEGRATORS, MAX_SUBSTEPS
+from ..sim.integrators import INTEGRATORS
 from ..sim.simulator import Simulator
 from .composition import SIMULATOR_NODE, SIMULATOR_RATE_HZ
 
@@ -91,8 +92,6 @@ MIN_TIMEOUT = 1e-3
 MIN_MARKER_RATE_HZ = 0.01
 #: Most ticks between two publications of an unpaced run (``publish_every``).
 MAX_PUBLISH_EVERY = 100000
-#: Largest initial hub angle, rad (about 1600 turns: beyond it float64 angles lose mrad).
-MAX_ANGLE = 1e4
 
 #: The node's own parameters (the model keys follow from the core).
 NODE_SPECS = (
@@ -130,7 +129,8 @@ NODE_SPECS = (
      LIVE),
     (ParameterSpec("voltage_limit", SUPPLY_VOLTAGE_LIMIT, float, "V",
                    "the amplifier's supply: voltage commands are clipped to +-voltage_limit, "
-                   "a current-mode drive saturates there", low=1e-3, high=1.0e4),
+                   "a current-mode drive saturates there", low=MIN_VOLTAGE_LIMIT,
+                   high=MAX_VOLTAGE),
      LIVE),
     (ParameterSpec("lockstep", False, bool, "",
                    "lock-step: after publishing a measurement set stamped on the command grid "
@@ -148,7 +148,7 @@ NODE_SPECS = (
      LIVE),
     (ParameterSpec("disturbance_limit", 20.0, float, "N m",
                    "hub disturbance torque commands are clipped to +-disturbance_limit",
-                   low=0.0, high=1.0e6),
+                   low=0.0, high=MAX_TORQUE),
      LIVE),
     (ParameterSpec("joint_name", urdf.HUB_JOINT, str, "",
                    "name of the hub joint in joint_states and in the robot description"),

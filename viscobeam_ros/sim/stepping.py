@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..model.limits import MAX_SUBSTEPS  # noqa: F401 - the steppers' bound, re-exported
 from ..model.system import ArmSystem
 
 #: Relative tolerance of the iteration on the midpoint velocities.  The error left after
@@ -22,9 +23,6 @@ from ..model.system import ArmSystem
 DEFAULT_TOLERANCE = 1e-6
 #: Iterations after which a step counts as unconverged (it is still taken, and counted).
 DEFAULT_MAX_ITERATIONS = 30
-#: Most substeps per step of one stepper: the bound of ``viscobeam simulate --substeps`` and
-#: of the simulator node's ``substeps`` (1,000 substeps of a 1 ms tick are 1 us steps).
-MAX_SUBSTEPS = 1000
 #: Beam size from which the banded solver is faster than the dense inverse (bench/).
 DENSE_SOLVER_MAX_SEGMENTS = 64
 #: Step engines: the compiled step program (sim/kernels.py) and the numpy reference.
