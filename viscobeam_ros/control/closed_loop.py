@@ -150,14 +150,7 @@ def closed_loop(system: ArmSystem, controller: Controller, target: float | Traje
         non-positive duration, a negative delay, or a controller period that is not a
         whole number of steps.
     """
-    if not system.layout.has_current:
-        raise ValueError(f"the controllers drive the motor voltage: system.drive must be "
-                         f"'motor', got {system.drive!r}")
-    if system.params.actuator.mode != "voltage":
-        raise ValueError(f"the controllers command a voltage: actuator.mode must be "
-                         f"'voltage', got {system.params.actuator.mode!r}")
-    if not (math.isfinite(duration) and duration > 0.0):
-        raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
+    _check_loop(system, duration)
     every = controller_steps(controller.period, dt)
     n_steps = int(round(duration / dt))
     delays = _sample_delays(measurement_delay, n_steps // every + 1)
@@ -165,10 +158,7 @@ def closed_loop(system: ArmSystem, controller: Controller, target: float | Traje
     sensors = SensorModel(system.params.sensors, dt)
     actuator = ActuatorModel(system.params, dt, voltage_limit)
     sensed, amplifier = sensors.new_state(), actuator.new_state()
-    if hasattr(target, "sample"):
-        controller.set_trajectory(target)
-    else:
-        controller.set_reference(target)
+    _set_target(controller, target)
     rows = np.empty((n_steps + 1, len(ClosedLoopResult.COLUMNS)))
     taken = np.empty((n_steps + 1, len(MEASURED_COLUMNS)))
     lay = system.layout
@@ -182,11 +172,7 @@ def closed_loop(system: ArmSystem, controller: Controller, target: float | Traje
         published = sensors.measure(sensed, x[lay.theta], x[lay.omega], x[lay.tip], x[0])
         taken[k] = sensed.last[1:5]
         if published is not None and published.tick % every == 0:
-            sample = published
-            extra = delays[sample.tick // every]
-            if extra:
-                sample = SensorSample(max(sample.tick - extra, 0),
-                                      *taken[max(sample.tick - extra, 0)])
+            sample = _delayed(published, delays[published.tick // every], taken)
             seen = measurement_of(sample, gain)
             if not started:
                 controller.reset(seen)
@@ -205,6 +191,34 @@ def closed_loop(system: ArmSystem, controller: Controller, target: float | Traje
         controller.reset(Measurement.from_state(system, sim.x))
     return ClosedLoopResult(*rows.T, dissipated_energy=dissipated,
                             measured=dict(zip(MEASURED_COLUMNS, taken.T)))
+
+
+def _check_loop(system: ArmSystem, duration: float) -> None:
+    """Refuse a plant the controllers cannot drive, or a run of no length (ValueError)."""
+    if not system.layout.has_current:
+        raise ValueError(f"the controllers drive the motor voltage: system.drive must be "
+                         f"'motor', got {system.drive!r}")
+    if system.params.actuator.mode != "voltage":
+        raise ValueError(f"the controllers command a voltage: actuator.mode must be "
+                         f"'voltage', got {system.params.actuator.mode!r}")
+    if not (math.isfinite(duration) and duration > 0.0):
+        raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
+
+
+def _set_target(controller: Controller, target: float | Trajectory) -> None:
+    if hasattr(target, "sample"):
+        controller.set_trajectory(target)
+    else:
+        controller.set_reference(target)
+
+
+def _delayed(published: SensorSample, extra: int, taken: np.ndarray) -> SensorSample:
+    """The sample the controller sees ``extra`` steps before ``published`` (recorded rows
+    ``taken`` of the measured columns)."""
+    if not extra:
+        return published
+    tick = max(published.tick - extra, 0)
+    return SensorSample(tick, *taken[tick])
 
 
 def measurement_of(sample: SensorSample, torque_gain: float) -> Measurement:
