@@ -21,7 +21,7 @@ import tqdm.std
 from cli_helpers import assert_usage_error, read_csv, run
 from viscobeam_ros.cli import main as cli
 from viscobeam_ros.cli import simulate as simulate_command
-from viscobeam_ros.cli.common import progress
+from viscobeam_ros.cli.outputs import progress
 from viscobeam_ros.io.config import load_config
 from viscobeam_ros.io.modelfiles import SUFFIXES, load
 from viscobeam_ros.sim.sensors import MEASURED_COLUMNS
@@ -448,7 +448,7 @@ def test_module_entry_point_good_run(tmp_path):
     assert read_csv(tmp_path / "out.csv")[1].shape == (51, len(RESULT_COLUMNS + MEASURED_COLUMNS))
 
 
-# -- progress bar (tqdm behind common.progress) ---------------------------------------------
+# -- progress bar (tqdm behind outputs.progress) ---------------------------------------------
 class FakeTTY(io.StringIO):
     """A text stream that claims to be a terminal."""
 

@@ -18,7 +18,7 @@ import pytest
 
 from cli_helpers import assert_usage_error, read_columns, run
 from recordings import NS, float_cdr, joint_cdr, write_run
-from viscobeam_ros.cli import common, main as cli
+from viscobeam_ros.cli import base, main as cli, options
 from viscobeam_ros.cli import simulate as simulate_command
 from viscobeam_ros.cli import statespace as statespace_command
 from viscobeam_ros.io import files
@@ -145,8 +145,8 @@ def test_a_statespace_sample_time_whose_matrices_overflow_is_refused_with_a_reas
 
 def test_statespace_at_the_largest_bounds_writes_finite_matrices(capsys, tmp_path):
     path = tmp_path / "m.json"
-    status, out, err = run(capsys, "statespace", "--omega", str(common.MAX_RATE), "--dt",
-                           str(common.MAX_STEP), "--output", path)
+    status, out, err = run(capsys, "statespace", "--omega", str(options.MAX_RATE), "--dt",
+                           str(options.MAX_STEP), "--output", path)
     assert status == 0, err
     assert err == ""
     data = json.loads(path.read_text())  # strict JSON: a bare NaN would not even parse here
@@ -155,18 +155,27 @@ def test_statespace_at_the_largest_bounds_writes_finite_matrices(capsys, tmp_pat
 
 def test_the_substeps_bound_is_the_nodes():
     spec = node_parameters.ros_parameters()["substeps"].spec
-    assert spec.high == common.MAX_SUBSTEPS
+    assert spec.high == options.MAX_SUBSTEPS
 
 
 def test_the_input_bounds_are_the_nodes_command_limits():
     # one table (model/limits.py) for both: the CLI refuses what the node refuses
     from viscobeam_ros.model import limits
     params = node_parameters.ros_parameters()
-    assert params["voltage_limit"].spec.high == common.MAX_VOLTAGE == limits.MAX_VOLTAGE
-    assert params["disturbance_limit"].spec.high == common.MAX_TORQUE == limits.MAX_TORQUE
+    assert params["voltage_limit"].spec.high == limits.MAX_VOLTAGE
+    assert params["disturbance_limit"].spec.high == limits.MAX_TORQUE
     angle = params["initial_angle"].spec
-    assert angle.high == -angle.low == limits.MAX_ANGLE == common.MAX_ANGLE
-    assert common.angle_type(str(limits.MAX_ANGLE)) == limits.MAX_ANGLE
+    assert angle.high == -angle.low == limits.MAX_ANGLE
+    assert options.angle_type(str(limits.MAX_ANGLE)) == limits.MAX_ANGLE
+
+
+@pytest.mark.parametrize("option, bound", [("--voltage-square", "MAX_VOLTAGE"),
+                                           ("--torque-pulse", "MAX_TORQUE")])
+def test_the_cli_inputs_stop_at_the_table_s_bound(capsys, option, bound):
+    from viscobeam_ros.model import limits
+    high = getattr(limits, bound)
+    status, _, err = run(capsys, "simulate", option, f"{2 * high:g},1", "--duration", "0.01")
+    assert status == 2 and f"<= {high:g}" in err, err
 
 
 def test_demo_outdir_that_cannot_be_created(capsys, monkeypatch):
@@ -263,7 +272,7 @@ def test_an_unexpected_exception_is_one_line_and_status_1(capsys, monkeypatch):
         raise KeyError("something nobody expected")
 
     monkeypatch.setattr(simulate_command, "model_parameters", broken)
-    monkeypatch.delenv(common.DEBUG_VARIABLE, raising=False)
+    monkeypatch.delenv(base.DEBUG_VARIABLE, raising=False)
     status, out, err = run(capsys, *PULSE)
     assert status == 1
     lines = err.splitlines()
@@ -271,7 +280,7 @@ def test_an_unexpected_exception_is_one_line_and_status_1(capsys, monkeypatch):
     assert lines[0].startswith("viscobeam simulate: error: unexpected KeyError")
     assert "something nobody expected" in lines[0] and "VISCOBEAM_DEBUG=1" in lines[0]
 
-    monkeypatch.setenv(common.DEBUG_VARIABLE, "1")
+    monkeypatch.setenv(base.DEBUG_VARIABLE, "1")
     status, out, err = run(capsys, *PULSE)
     assert status == 1
     assert "Traceback" in err and "broken" in err

@@ -30,7 +30,7 @@ from ruamel.yaml import YAML
 
 from cli_helpers import read_columns
 from recordings import write_run
-from viscobeam_ros.cli import common, main as cli
+from viscobeam_ros.cli import main as cli, options
 from viscobeam_ros.io.config import parse_overrides
 from viscobeam_ros.model.parameters import MAX_SEGMENTS, parameter_specs
 from viscobeam_ros.sim.simulator import ENERGY_RESIDUAL_BOUND
@@ -241,23 +241,23 @@ NUMBER_TEXT = st.one_of(
                      "5e-324", "1,2", "spinup:1,2"]))
 #: (subcommand words before the option, option, value check of an accepted value).
 OPTIONS = [
-    (["simulate", "--torque-pulse", "1,1"], "--duration", common.duration_type),
-    (["simulate", "--torque-pulse", "1,1", "--duration", "1"], "--dt", common.step_type),
+    (["simulate", "--torque-pulse", "1,1"], "--duration", options.duration_type),
+    (["simulate", "--torque-pulse", "1,1", "--duration", "1"], "--dt", options.step_type),
     (["simulate", "--torque-pulse", "1,1", "--duration", "1"], "--substeps",
-     common.substeps_type),
+     options.substeps_type),
     (["simulate", "--duration", "1"], "--torque-pulse", None),
     (["simulate", "--duration", "1"], "--voltage-square", None),
     (["simulate", "--duration", "1"], "--hub-angle-profile", None),
-    (["control", "--controller", "pd", "--duration", "1"], "--target", common.angle_type),
+    (["control", "--controller", "pd", "--duration", "1"], "--target", options.angle_type),
     (["control", "--controller", "pd", "--target", "1", "--duration", "1"], "--band", None),
     (["control", "--controller", "pd", "--target", "1", "--duration", "1"],
      "--residual-from", None),
-    (["statespace", "--output", "m.json"], "--omega", common.rate_type),
-    (["statespace", "--output", "m.json"], "--dt", common.step_type),
+    (["statespace", "--output", "m.json"], "--omega", options.rate_type),
+    (["statespace", "--output", "m.json"], "--dt", options.step_type),
     (["demo"], "--duration", None),
     (["demo"], "--real-time-factor", None),
     (["demo"], "--domain-id", None),
-    (["demo"], "--target", common.angle_type),
+    (["demo"], "--target", options.angle_type),
     (["plot", "run.csv"], "--title", None),
 ]
 

@@ -12,7 +12,7 @@ import sqlite3
 from pathlib import Path
 
 from ..io.bag_recovery import DAMAGED_SUFFIX, RecoveryError, recover
-from .common import EXIT_FAILURE, EXIT_OK, CliError, Command
+from .base import CliError, Command, EXIT_FAILURE, EXIT_OK
 
 
 def _arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,7 +30,7 @@ def run_bag_recover(args: argparse.Namespace) -> int:
     Returns
     -------
     int
-        :data:`~viscobeam_ros.cli.common.EXIT_OK`.
+        :data:`~viscobeam_ros.cli.base.EXIT_OK`.
 
     Raises
     ------

@@ -2,8 +2,8 @@
 
 :mod:`viscobeam_ros.cli.main` builds the top-level parser from this module alone, so
 ``viscobeam --help`` imports none of the libraries of the subcommands (numpy, numba, scipy,
-matplotlib, Dask, rclpy); :mod:`viscobeam_ros.cli.common` re-exports it for the
-subcommands.  Conventions (one-line errors, exit codes): docs/recording.md.
+matplotlib, Dask, rclpy); the subcommands share it with :mod:`.options`, :mod:`.inputs`
+and :mod:`.outputs`.  Conventions (one-line errors, exit codes): docs/recording.md.
 """
 
 from __future__ import annotations

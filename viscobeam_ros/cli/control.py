@@ -22,11 +22,11 @@ from ..model.system import ArmSystem
 from ..sim.integrators import IntegrationError
 from ..sim.sensors import MEASURED_COLUMNS
 from ..viz.spec import MM_PER_M
-from .common import (DEFAULT_DT, EXIT_FAILURE, EXIT_OK, MAX_DURATION, CliError, Command,
-                     add_design_option, add_model_options, add_target_option,
-                     add_window_options, design_values, duration_type, finite_result,
-                     model_parameters, output_path, print_rows, progress, residual_window,
-                     run_steps, step_type, write_error)
+from .base import CliError, Command, EXIT_FAILURE, EXIT_OK
+from .options import (DEFAULT_DT, MAX_DURATION, add_design_option, add_model_options,
+                      add_target_option, add_window_options, design_values, duration_type,
+                      model_parameters, residual_window, run_steps, step_type)
+from .outputs import finite_result, output_path, print_rows, progress, write_error
 
 
 def _control_arguments(parser: argparse.ArgumentParser) -> None:

@@ -27,8 +27,9 @@ from ..io.tables import RunLogError, RunTable
 from ..model.parameters import ArmParameters, ParameterError
 from ..ros.domains import DomainReservation, NoFreeDomainError, reserve_domain
 from ..viz.runs import MM_PER_M, plot_run
-from .common import (EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, CliError, Command, angle_type,
-                     integer, number, print_rows)
+from .base import CliError, Command, EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK
+from .options import angle_type, integer, number
+from .outputs import print_rows
 
 #: Default manoeuvre: hub angle reference, rad, and seconds recorded after the step.
 DEMO_TARGET = 1.0

@@ -255,7 +255,7 @@ def unexpected_error(prog: str, exc: BaseException) -> int:
     Returns
     -------
     int
-        :data:`~viscobeam_ros.cli.common.EXIT_FAILURE`.
+        :data:`~viscobeam_ros.cli.base.EXIT_FAILURE`.
     """
     if debugging():
         traceback.print_exception(exc, file=sys.stderr)

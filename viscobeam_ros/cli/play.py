@@ -11,7 +11,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from .common import EXIT_OK, MAX_DURATION, CliError, Command, integer, number
+from .base import CliError, Command, EXIT_OK
+from .options import MAX_DURATION, integer, number
 
 #: Fastest and slowest playback speed, times real time.
 MIN_RATE, MAX_RATE = 1e-3, 1e3

@@ -21,7 +21,8 @@ from ..paper.figures import FIGURES
 from ..paper.validation import (VALIDATION_CASES, VALIDATION_HEADER, validation_markdown,
                                 validation_rows)
 from ..viz import render
-from .common import EXIT_FAILURE, EXIT_OK, CliError, Command, output_directory, output_path
+from .base import CliError, Command, EXIT_FAILURE, EXIT_OK
+from .outputs import output_directory, output_path
 
 #: ``--figure`` values; ``all`` is every figure of :data:`viscobeam_ros.paper.figures.FIGURES`.
 FIGURE_CHOICES = tuple(FIGURES) + ("all",)
@@ -68,7 +69,7 @@ def run_reproduce(args: argparse.Namespace) -> int:
     Returns
     -------
     int
-        :data:`~viscobeam_ros.cli.common.EXIT_OK`.
+        :data:`~viscobeam_ros.cli.base.EXIT_OK`.
 
     Raises
     ------
@@ -136,8 +137,8 @@ def run_validate(args: argparse.Namespace) -> int:
     Returns
     -------
     int
-        :data:`~viscobeam_ros.cli.common.EXIT_OK` if every row passes, else
-        :data:`~viscobeam_ros.cli.common.EXIT_FAILURE`.
+        :data:`~viscobeam_ros.cli.base.EXIT_OK` if every row passes, else
+        :data:`~viscobeam_ros.cli.base.EXIT_FAILURE`.
     """
     if args.markdown is not None:
         output_path(args.markdown, (".md", ".markdown"), "--markdown")
@@ -180,7 +181,7 @@ def run_discrepancies(args: argparse.Namespace) -> int:
     Returns
     -------
     int
-        :data:`~viscobeam_ros.cli.common.EXIT_OK`.
+        :data:`~viscobeam_ros.cli.base.EXIT_OK`.
     """
     for row in discrepancy_rows(settings_for(args.quick), args.item):
         print(f"{row.item}")

@@ -13,7 +13,8 @@ from pathlib import Path
 from ..io.runs import read_run
 from ..io.tables import RunLogError, RunTable
 from ..viz.runs import default_plot_path, plot_run, run_caption, undrawn_notes
-from .common import EXIT_OK, CliError, Command, output_path, write_error
+from .base import CliError, Command, EXIT_OK
+from .outputs import output_path, write_error
 
 
 def _plot_arguments(parser: argparse.ArgumentParser) -> None:
@@ -55,7 +56,7 @@ def run_plot(args: argparse.Namespace) -> int:
     Returns
     -------
     int
-        :data:`~viscobeam_ros.cli.common.EXIT_OK`.
+        :data:`~viscobeam_ros.cli.base.EXIT_OK`.
 
     Raises
     ------
@@ -87,7 +88,7 @@ def run_export(args: argparse.Namespace) -> int:
     Returns
     -------
     int
-        :data:`~viscobeam_ros.cli.common.EXIT_OK`.
+        :data:`~viscobeam_ros.cli.base.EXIT_OK`.
 
     Raises
     ------

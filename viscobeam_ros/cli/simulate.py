@@ -20,11 +20,12 @@ from ..sim.signals import SpinUpProfile, TorquePulse, VoltageSquare, off_grid_sw
 from ..sim.sensors import MEASURED_COLUMNS
 from ..sim.simulator import (CURRENT_COMMAND_COLUMN, MOTOR_SIDE_COLUMNS, RESULT_COLUMNS,
                              StreamedRun, power_balance_warning, simulate_stream)
-from .common import (DEFAULT_DT, EXIT_OK, EXIT_FAILURE, MAX_DURATION, MAX_SUBSTEPS, CliError,
-                     Command, add_input_options, add_model_options, duration_type,
-                     finite_result, fmt, hub_profile, input_signal, model_parameters,
-                     output_path, print_rows, progress, run_steps, step_type, substeps_type,
-                     warn, write_error)
+from ..model.limits import MAX_SUBSTEPS
+from .base import CliError, Command, EXIT_FAILURE, EXIT_OK
+from .inputs import add_input_options, hub_profile, input_signal
+from .options import (DEFAULT_DT, MAX_DURATION, add_model_options, duration_type, model_parameters,
+                      run_steps, step_type, substeps_type)
+from .outputs import finite_result, fmt, output_path, print_rows, progress, warn, write_error
 
 __all__ = ["COMMAND", "hub_profile"]
 
@@ -76,7 +77,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     Returns
     -------
     int
-        :data:`~viscobeam_ros.cli.common.EXIT_OK`, or ``EXIT_FAILURE`` if the integration
+        :data:`~viscobeam_ros.cli.base.EXIT_OK`, or ``EXIT_FAILURE`` if the integration
         diverged.
 
     Raises

@@ -12,8 +12,9 @@ from ..io import modelfiles
 from ..model import statespace
 from ..model.parameters import ParameterError
 from ..model.system import DRIVES, ArmSystem
-from .common import (EXIT_OK, CliError, Command, add_model_options, fmt, model_parameters,
-                     output_path, rate_type, step_type, write_error)
+from .base import CliError, Command, EXIT_OK
+from .options import add_model_options, model_parameters, rate_type, step_type
+from .outputs import fmt, output_path, write_error
 
 #: Most modes printed; the file always holds the full model.
 MAX_MODE_ROWS = 30

@@ -25,11 +25,12 @@ from ..sweep.engine import DaskExecutor, ExecutionError, InProcess, run_points
 from ..sweep.output import (FORMATS, OutputError, ResultStore, SpecLine, parse_spec_line,
                             passed)
 from ..sweep.runner import DIVERGED, ERROR, METRICS, run_batch
-from .common import (DEFAULT_DT, EXIT_OK, CliError, Command, add_design_option,
-                     add_model_options, add_open_loop_inputs, add_target_option,
-                     add_window_options, design_values, duration_type, input_signal,
-                     model_parameters, nonnegative_int, output_directory, output_path,
-                     positive_int, print_rows, progress, residual_window, step_type, warn)
+from .base import CliError, Command, EXIT_OK
+from .inputs import add_open_loop_inputs, input_signal
+from .options import (DEFAULT_DT, add_design_option, add_model_options, add_target_option,
+                      add_window_options, design_values, duration_type, model_parameters,
+                      nonnegative_int, positive_int, residual_window, step_type)
+from .outputs import output_directory, output_path, print_rows, progress, warn
 
 #: Runs per task unless ``--batch`` says otherwise (docs/benchmarks.md: at about 0.1 s of
 #: work per run, ten runs make the scheduler's per-task cost negligible).
