@@ -13,8 +13,12 @@ import shutil
 import sqlite3
 import struct
 
+import numpy as np
 import pytest
 from mcap.reader import make_reader
+from mcap.records import MessageIndex
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
 
 from recordings import NS, float_cdr, assert_readable, metadata, survey
 from cli_helpers import run
@@ -39,6 +43,32 @@ def write_chunks(bag, chunks: int, per_chunk: int, storage: str = "mcap") -> Non
                 writer.flush()
 
 
+#: Bytes of a ``/seq`` message record: opcode and length (9), channel id, sequence, log and
+#: publish time (22), the CDR of a Float64 (12).
+SEQ_RECORD = 9 + 22 + 12
+#: Bytes of random data written over a complete bag (issue 22: 4 KiB).
+CORRUPT_BYTES = 4096
+
+
+def chunk_indexes(path):
+    """The chunk indexes of a complete MCAP file, in file order."""
+    with open(path, "rb") as stream:
+        return make_reader(stream).get_summary().chunk_indexes
+
+
+def complete_before(path, cut: int) -> int:
+    """``/seq`` messages of an uncompressed MCAP file whose records end at or before byte
+    ``cut``, from its chunk indexes and message indexes (mcap's own reader)."""
+    with open(path, "rb") as stream:
+        indexes = [r for r in StreamReader(stream, emit_chunks=True).records
+                   if isinstance(r, MessageIndex)]
+    count = 0
+    for chunk, index in zip(chunk_indexes(path), indexes):
+        records = chunk.chunk_start_offset + 9 + 8 + 8 + 8 + 4 + 4 + len(chunk.compression) + 8
+        count += sum(records + offset + SEQ_RECORD <= cut for _, offset in index.records)
+    return count
+
+
 def test_an_mcap_cut_mid_chunk_keeps_every_intact_message(tmp_path):
     bag = tmp_path / "bag"
     write_chunks(bag, 10, 400)
@@ -48,8 +78,8 @@ def test_an_mcap_cut_mid_chunk_keeps_every_intact_message(tmp_path):
     assert len(chunks) == 10  # one per commit, 400 messages each
     middle = chunks[7]  # cut inside the 8th chunk
     cut = middle.chunk_start_offset + middle.chunk_length // 2
-    intact = 400 * sum(c.chunk_start_offset + c.chunk_length <= cut for c in chunks)
-    assert intact == 7 * 400
+    intact = complete_before(path, cut)  # the complete records of the 8th chunk too
+    assert 7 * 400 < intact < 8 * 400
     with open(path, "r+b") as stream:
         stream.truncate(cut)
     before = survey(bag)
@@ -218,3 +248,150 @@ def test_the_command_reports_what_it_kept_and_refuses_bad_input(tmp_path, capsys
         status, out, err = run(capsys, "bag-recover", target)
         assert status == 2 and out == "" and len(err.strip().splitlines()) == 1
         assert err.startswith("viscobeam bag-recover: error: argument BAG: ") and words in err
+
+
+# -- issue 22: cut and corrupted chunks, files that are not bags ----------------------------
+@pytest.mark.parametrize("chunk, fraction, as_file", [(0, 0.75, False), (1, 0.5, False),
+                                                      (1, 0.5, True)])
+def test_a_cut_chunk_keeps_every_complete_message_of_it(tmp_path, chunk, fraction, as_file):
+    """Issue 22.1: a bag of three chunks cut inside one (the first at three quarters, the
+    second at half, as a directory or a lone file): every message whose record is complete
+    before the cut is kept, not only those of the chunks before."""
+    bag = tmp_path / "bag"
+    write_chunks(bag, 3, 2000)
+    path = bag / "bag_0.mcap"
+    cut_chunk = chunk_indexes(path)[chunk]
+    cut = cut_chunk.chunk_start_offset + int(cut_chunk.chunk_length * fraction)
+    kept = complete_before(path, cut)
+    assert 2000 * chunk < kept < 2000 * (chunk + 1)  # a part of the cut chunk
+    with open(path, "r+b") as stream:
+        stream.truncate(cut)
+    target = path if as_file else bag
+    (item,) = recover(target).files
+    assert f"CHUNK record at byte {cut_chunk.chunk_start_offset} cut" in item.damage
+    assert f"{kept - 2000 * chunk} messages of it kept" in item.damage
+    assert item.message_count == kept and item.kept_as is not None
+    found = assert_readable(target, kept)
+    for reading in found.readings.values():
+        assert sequence(reading.messages) == list(range(kept))
+
+
+def recompressed(source, target, compression, **options) -> None:
+    """``source`` rewritten by mcap's own writer in chunks of ~512 KiB compressed with
+    ``compression`` (what another recorder may write; ``options`` for the writer)."""
+    with open(source, "rb") as stream, open(target, "wb") as out:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        writer = Writer(out, chunk_size=512 * 1024, compression=CompressionType[compression],
+                        **options)
+        writer.start(profile="ros2")
+        for schema in summary.schemas.values():
+            writer.register_schema(schema.name, schema.encoding, schema.data)
+        for channel in summary.channels.values():
+            writer.register_channel(channel.topic, channel.message_encoding,
+                                    channel.schema_id, channel.metadata)
+        for _, channel, message in reader.iter_messages():
+            writer.add_message(channel.id, message.log_time, message.data,
+                               message.publish_time)
+        writer.finish()
+
+
+@pytest.mark.parametrize("compression", ["ZSTD", "LZ4"])
+def test_a_cut_compressed_chunk_keeps_what_its_stream_decompresses(tmp_path, compression):
+    """Issue 22.1: a compressed chunk cut at half keeps the complete records of what the
+    streaming decompressor gives for its first half (zstd and lz4 decompress by blocks of
+    64 to 128 KiB: chunks of 512 KiB)."""
+    write_chunks(tmp_path / "source", 1, 30_000)
+    path = tmp_path / "other.mcap"
+    recompressed(tmp_path / "source" / "source_0.mcap", path, compression)
+    chunks = chunk_indexes(path)
+    assert len(chunks) >= 3 and all(c.compression == compression.lower() for c in chunks)
+    with open(path, "rb") as stream:  # the messages of the first chunk, kept whole
+        first = sum(message.log_time < chunks[1].message_start_time
+                    for _, _, message in make_reader(stream).iter_messages())
+    assert 0 < first < 30_000
+    cut = chunks[1].chunk_start_offset + chunks[1].chunk_length // 2
+    with open(path, "r+b") as stream:
+        stream.truncate(cut)
+    (item,) = recover(path).files
+    assert "CHUNK record at byte" in item.damage and "messages of it kept" in item.damage
+    assert first < item.message_count < 30_000
+    found = assert_readable(path, item.message_count)
+    assert sequence(found.readings["rosbags"].messages) == list(range(item.message_count))
+
+
+def corrupt(path, offset: int) -> None:
+    """:data:`CORRUPT_BYTES` random bytes written into ``path`` at ``offset``."""
+    noise = np.random.default_rng(22).bytes(CORRUPT_BYTES)
+    with open(path, "r+b") as stream:
+        stream.seek(offset)
+        stream.write(noise)
+
+
+@pytest.mark.parametrize("spot", ["inside a chunk", "a chunk's end and its index",
+                                  "an index and the next chunk"])
+def test_a_corrupted_chunk_is_lost_alone(tmp_path, spot):
+    """Issue 22.2: random bytes inside a complete bag fail its chunks' CRCs: what they hit is
+    reported lost, every other chunk is kept (reading resumes at the next intact chunk), and
+    the file is rewritten, not called intact."""
+    bag = tmp_path / "bag"
+    write_chunks(bag, 4, 500)
+    path = bag / "bag_0.mcap"
+    chunks = chunk_indexes(path)
+    second = chunks[1].chunk_start_offset
+    lost = f"in chunk at byte {second} lost: CRC mismatch"
+    if spot == "inside a chunk":
+        corrupt(path, second + chunks[1].chunk_length // 2 - CORRUPT_BYTES // 2)
+        kept, words = [*range(500), *range(1000, 2000)], [f"500 messages {lost}"]
+    elif spot == "a chunk's end and its index":
+        corrupt(path, second + chunks[1].chunk_length - CORRUPT_BYTES // 2)
+        kept, words = [*range(500), *range(1000, 2000)], [lost, "unreadable"]
+    else:  # the message index of the second chunk (8 kB) and the start of the third
+        corrupt(path, chunks[2].chunk_start_offset - CORRUPT_BYTES // 2)
+        kept, words = [*range(1000), *range(1500, 2000)], ["unreadable"]
+    assert survey(bag).errors()  # the readers fail on it
+    (item,) = recover(bag).files
+    for needle in words:
+        assert needle in item.damage
+    assert f"{2000 - len(kept)} messages lost in all (the summary counts 2000)" in item.damage
+    assert item.message_count == len(kept) and item.kept_as is not None
+    assert item.topic_counts == {"/seq": len(kept), "/silent": 0}
+    found = assert_readable(bag, len(kept))
+    for reading in found.readings.values():
+        assert sequence(reading.messages) == kept
+    assert recover(bag).files[0].action.startswith("complete")  # idempotent
+
+
+def test_damage_outside_the_chunks_fails_the_data_section_crc(tmp_path):
+    """A message index entry changed (outside every chunk): the chunks pass their CRCs, the
+    data section's CRC (a writer may store one) does not; every message is kept, the file
+    rewritten with new indexes and the original kept."""
+    write_chunks(tmp_path / "source", 1, 3000)
+    path = tmp_path / "crc.mcap"
+    recompressed(tmp_path / "source" / "source_0.mcap", path, "NONE", enable_data_crcs=True)
+    data = path.read_bytes()
+    chunk = chunk_indexes(path)[0]
+    index_at = chunk.chunk_start_offset + chunk.chunk_length
+    assert data[index_at] == 0x07  # the chunk's message index follows it
+    with open(path, "r+b") as stream:
+        stream.seek(index_at + 9 + 2 + 4 + 8)  # the offset of its first entry
+        stream.write(b"\xff\xff")
+    (item,) = recover(path).files
+    assert item.damage == "data section CRC mismatch (outside the chunks, which pass theirs)"
+    assert item.message_count == 3000 and item.kept_as is not None
+    found = assert_readable(path, 3000)
+    assert sequence(found.readings["mcap-seeking"].messages) == list(range(3000))
+
+
+def test_a_corrupted_first_chunk_loses_its_messages_only(tmp_path):
+    """The first chunk carries the schema and channel records: with it lost, the other
+    chunks' messages keep their topic through the summary's channels."""
+    bag = tmp_path / "bag"
+    write_chunks(bag, 3, 500)
+    path = bag / "bag_0.mcap"
+    first = chunk_indexes(path)[0]
+    corrupt(path, first.chunk_start_offset + first.chunk_length - CORRUPT_BYTES - 100)
+    (item,) = recover(bag).files
+    assert f"500 messages in chunk at byte {first.chunk_start_offset} lost" in item.damage
+    found = assert_readable(bag, 1000)
+    assert sequence(found.readings["rosbags"].messages) == list(range(500, 1500))

@@ -1,32 +1,37 @@
 """Repair of a bag after a crash, a kill or a full disk (``viscobeam bag-recover``).
 
 :func:`recover` plays the role of ``ros2 bag reindex``: it reads every intact message of every
-storage file of a bag, rewrites MCAP files that lack their summary or are damaged (through the
-same :class:`~viscobeam_ros.io.bag_files.McapFile` the recorder writes with), opens sqlite3
-files read-write (sqlite then applies or rolls back a left-over journal or WAL) and copies the
-readable rows of a corrupt one, and writes a ``metadata.yaml`` that counts what the files hold.
-What it keeps and what it reports: docs/recording.md.
+storage file of a bag (MCAP chunks checked by their CRCs, a cut chunk read as far as it goes),
+rewrites MCAP files that lack their summary or are damaged (through the same
+:class:`~viscobeam_ros.io.bag_files.McapFile` the recorder writes with), opens sqlite3 files
+read-write (sqlite then applies or rolls back a left-over journal or WAL) and copies the
+readable rows of a corrupt one, and writes a ``metadata.yaml``
+that counts what the files hold.  What it keeps and what it reports: docs/recording.md.
 """
 
 from __future__ import annotations
 
+import io
 import os
 import re
 import shutil
 import sqlite3
 import struct
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Mapping
 
+import lz4.frame
+import zstandard
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
-from mcap.records import Channel, Message, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, DataEnd, Footer, Message, MessageIndex, Schema, Statistics
 
 from ..model.parameters import ParameterError
-from .bag_files import (LOST_KEY, MCAP_MAGIC, MCAP_PROVISIONAL_END, MCAP_RECORD_PREFIX,
+from .bag_files import (LOST_KEY, MCAP_MAGIC, MCAP_RECORD_PREFIX,
                         METADATA_KEY, METADATA_NAME, SQLITE_JOURNAL_MODE, STORAGES, BagFileInfo,
                         McapFile, MessageSpan, Sqlite3File, TopicInfo, bag_metadata,
                         fsync_path, metadata_text, temporary_metadata, write_metadata)
@@ -40,8 +45,18 @@ DAMAGED_SUFFIX = ".damaged"
 RECOVERING_SUFFIX = ".recovering"
 #: MCAP record opcodes a file may hold at its top level (MCAP specification).
 MCAP_OPCODES = frozenset(int(op) for op in Opcode)
-#: Bytes of an MCAP footer record (prefix, summary start, summary offset start, CRC).
-MCAP_FOOTER_SIZE = MCAP_RECORD_PREFIX + 20
+#: Bytes of an MCAP footer's fields before its CRC (summary start, summary offset start),
+#: which the CRC covers with the summary section and the footer's prefix.
+MCAP_FOOTER_CRC_AT = 16
+#: Bytes of an MCAP chunk record's fields before its compression string: message start and
+#: end time, uncompressed size, uncompressed CRC, the string's length.
+MCAP_CHUNK_HEAD = 8 + 8 + 8 + 4 + 4
+#: Bytes of the length of a chunk's records, after the compression string.
+MCAP_CHUNK_RECORDS_LENGTH = 8
+#: Compressions of an MCAP chunk (MCAP specification; ``""``: none).
+MCAP_COMPRESSIONS = ("", "zstd", "lz4")
+#: Bytes searched at a time for the next intact chunk after damage in an MCAP data section.
+RESYNC_BLOCK = 1024 * 1024
 #: Messages that :func:`recover` copies between two commits of a rewritten file.
 RECOVER_COMMIT_MESSAGES = 10_000
 #: Row ids that :func:`recover` reads from a damaged database per query.
@@ -176,74 +191,77 @@ def _parse_qos_text(text: str) -> list:
 
 
 # -- MCAP -----------------------------------------------------------------------------------
-class _PrefixStream:
-    """Read stream of the first ``end`` bytes of a file followed by ``tail``."""
+@dataclass(frozen=True)
+class _ChunkHead:
+    """The fields of an MCAP chunk record before its records (MCAP specification)."""
 
-    def __init__(self, stream, end: int, tail: bytes) -> None:
-        self._stream, self._end, self._tail, self._pos = stream, end, tail, 0
-
-    def read(self, size: int = -1) -> bytes:
-        total = self._end + len(self._tail)
-        size = total - self._pos if size is None or size < 0 else size
-        chunks = []
-        if self._pos < self._end and size:
-            self._stream.seek(self._pos)
-            chunks.append(self._stream.read(min(size, self._end - self._pos)))
-        start = max(0, self._pos + sum(map(len, chunks)) - self._end)
-        chunks.append(self._tail[start:start + size - sum(map(len, chunks))])
-        data = b"".join(chunks)
-        self._pos += len(data)
-        return data
+    start_ns: int
+    end_ns: int
+    size: int  # uncompressed bytes of the records
+    crc: int  # CRC-32 of the uncompressed records (0: none)
+    compression: str
+    records_at: int  # offset of the records in the record's body
 
 
-def _mcap_layout(path: Path) -> tuple[int, bool, str, bool]:
-    """Where the intact data records of an MCAP file end, and what is wrong after them.
+def _chunk_head(body: bytes, length: int) -> _ChunkHead | None:
+    """The head of a chunk record from the first bytes of its ``body`` (``length`` bytes
+    declared by its prefix); ``None`` if they are too few or do not fit together."""
+    if len(body) < MCAP_CHUNK_HEAD:
+        return None
+    start, end, size, crc, name_length = struct.unpack_from("<QQQII", body)
+    records_at = MCAP_CHUNK_HEAD + name_length + MCAP_CHUNK_RECORDS_LENGTH
+    if name_length > max(map(len, MCAP_COMPRESSIONS)) or len(body) < records_at:
+        return None
+    compression = bytes(body[MCAP_CHUNK_HEAD:MCAP_CHUNK_HEAD + name_length]).decode("latin-1")
+    (records_length,) = struct.unpack_from("<Q", body, records_at - MCAP_CHUNK_RECORDS_LENGTH)
+    if compression not in MCAP_COMPRESSIONS or records_at + records_length != length \
+            or start > end:
+        return None
+    return _ChunkHead(start, end, size, crc, compression, records_at)
 
-    Walks the top-level records by their length prefixes (no payload is read).
 
-    Returns
-    -------
-    data_end : int
-        Byte offset after the last complete data record.
-    summary : bool
-        Whether a complete footer follows with a summary section.
-    damage : str
-        ``""`` if the file ends with a valid footer, else what is wrong.
-    cut : bool
-        Whether bytes that may hold messages follow ``data_end`` (a cut or invalid record).
+def _decompressed(head: _ChunkHead, data: bytes) -> bytes:
+    """The records of a chunk from its compressed bytes, or from the first of them as far as
+    the stream decompresses (zstd and lz4 frames decode block by block).
+
+    Raises
+    ------
+    ValueError
+        If the bytes do not decompress.
     """
-    size = path.stat().st_size
-    with open(path, "rb") as stream:
-        if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
-            return 0, False, ("empty file" if not size else "no MCAP magic at the start"), \
-                bool(size)
-        pos = len(MCAP_MAGIC)
-        while True:
-            head = stream.read(MCAP_RECORD_PREFIX)
-            if len(head) < MCAP_RECORD_PREFIX:
-                return pos, False, (f"no footer: the file ends at byte {size}" if not head
-                                    else f"record at byte {pos} cut at the end of the file"
-                                    ), bool(head)
-            opcode, length = struct.unpack("<BQ", head)
-            if opcode not in MCAP_OPCODES:
-                return pos, False, f"invalid record (opcode {opcode:#04x}) at byte {pos}", True
-            if pos + MCAP_RECORD_PREFIX + length > size:
-                return pos, False, (f"{Opcode(opcode).name} record at byte {pos} cut: "
-                                    f"{length} bytes declared, "
-                                    f"{size - pos - MCAP_RECORD_PREFIX} present"), True
-            if opcode in (Opcode.DATA_END, Opcode.FOOTER):
-                break
-            stream.seek(length, os.SEEK_CUR)
-            pos += MCAP_RECORD_PREFIX + length
-        end_size = MCAP_FOOTER_SIZE + len(MCAP_MAGIC)
-        if size - end_size < pos:
-            return pos, False, "no footer after the data end", False
-        stream.seek(size - end_size)
-        end = stream.read()
-    opcode, length, summary_start = struct.unpack("<BQQ", end[:17])
-    if (opcode, length) != (Opcode.FOOTER, 20) or end[-len(MCAP_MAGIC):] != MCAP_MAGIC:
-        return pos, False, "no valid footer after the data (summary section damaged)", False
-    return pos, bool(summary_start), "", False
+    if not head.compression:
+        return bytes(data)
+    try:
+        if head.compression == "zstd":
+            return zstandard.ZstdDecompressor().decompressobj().decompress(data)
+        return lz4.frame.LZ4FrameDecompressor().decompress(data)
+    except (zstandard.ZstdError, RuntimeError) as exc:  # lz4 raises RuntimeError
+        raise ValueError(f"{head.compression} data that do not decompress ({exc})") from None
+
+
+def _inner_records(data: bytes) -> tuple[list[tuple[int, memoryview]], bool]:
+    """The complete records ``(opcode, body)`` at the start of a chunk's uncompressed
+    records, and whether they take all of ``data``."""
+    records, pos, view = [], 0, memoryview(data)
+    while pos + MCAP_RECORD_PREFIX <= len(data):
+        opcode, length = struct.unpack_from("<BQ", data, pos)
+        end = pos + MCAP_RECORD_PREFIX + length
+        if end > len(data):
+            break
+        records.append((opcode, view[pos + MCAP_RECORD_PREFIX:end]))
+        pos = end
+    return records, pos == len(data)
+
+
+def _message_count(records) -> int:
+    return sum(opcode == Opcode.MESSAGE for opcode, _ in records)
+
+
+def _parse(record_class, body: bytes):
+    """An ``mcap.records`` record read from its body."""
+    stream = ReadDataStream(io.BytesIO(body))
+    return record_class.read(stream, len(body)) if record_class is Message \
+        else record_class.read(stream)
 
 
 def _channel_topic(channel, schemas: Mapping[int, object]) -> TopicInfo:
@@ -255,36 +273,305 @@ def _channel_topic(channel, schemas: Mapping[int, object]) -> TopicInfo:
                      _parse_qos_text(channel.metadata.get("offered_qos_profiles", "")))
 
 
-def _read_mcap(path: Path, end: int, found: _Found, on_message: OnMessage) -> str:
-    """Read the records of ``path`` up to byte ``end`` into ``found``; return the damage.
+@dataclass
+class _Copier:
+    """Where the messages of an MCAP file being read go: ``found`` counts them and their
+    topics, ``on_message`` gets each; channels are the file's own, or the summary's
+    (``fallback``) for a channel whose record was in a chunk that is lost."""
 
-    ``on_message`` gets every message; reading stops at the first record that does not
-    parse or fails its CRC (a chunk is kept whole or not at all).
-    """
-    schemas: dict[int, object] = {}
-    channels: dict[int, int] = {}
-    skipped = 0
-    if not end:
-        return ""  # not even the magic: nothing to read
-    with open(path, "rb") as stream:
-        reader = StreamReader(_PrefixStream(stream, end, MCAP_PROVISIONAL_END),
-                              validate_crcs=True)
+    found: _Found
+    on_message: OnMessage
+    fallback: "_McapScan"
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, int] = field(default_factory=dict)  # channel id -> topic id
+    skipped: int = 0  # messages of channels declared nowhere
+    unreadable: int = 0  # records that do not parse
+
+    def record(self, opcode: int, body: bytes) -> None:
+        """Read one schema, channel or message record (any other is ignored; one that does
+        not parse is counted in :attr:`unreadable`)."""
         try:
-            for record in reader.records:
-                if isinstance(record, Schema):
-                    schemas[record.id] = record
-                elif isinstance(record, Channel):
-                    channels[record.id] = found.topic_id(_channel_topic(record, schemas))
-                elif isinstance(record, Message):
-                    if record.channel_id not in channels:
-                        skipped += 1
-                        continue
-                    topic_id = channels[record.channel_id]
-                    found.span.add(topic_id, record.log_time)
-                    on_message(topic_id, record.log_time, record.data, record.publish_time)
-        except MCAP_READ_ERRORS as exc:
-            return f"unreadable record in the data ({type(exc).__name__}: {exc})"
-    return f"{skipped} messages of undeclared channels skipped" if skipped else ""
+            self._record(opcode, body)
+        except MCAP_READ_ERRORS:
+            self.unreadable += 1
+
+    def _record(self, opcode: int, body: bytes) -> None:
+        if opcode == Opcode.SCHEMA:
+            schema = _parse(Schema, body)
+            self.schemas[schema.id] = schema
+        elif opcode == Opcode.CHANNEL:
+            self.channel(_parse(Channel, body), self.schemas)
+        elif opcode == Opcode.MESSAGE:
+            message = _parse(Message, body)
+            topic_id = self.channels.get(message.channel_id)
+            if topic_id is None and message.channel_id in self.fallback.channels:
+                topic_id = self.channel(self.fallback.channels[message.channel_id],
+                                        self.fallback.schemas)
+            if topic_id is None:
+                self.skipped += 1
+                return
+            self.found.span.add(topic_id, message.log_time)
+            self.on_message(topic_id, message.log_time, message.data, message.publish_time)
+
+    def channel(self, channel: Channel, schemas: Mapping[int, Schema]) -> int:
+        """Register ``channel`` (its schema from ``schemas``); its topic id."""
+        topic_id = self.found.topic_id(_channel_topic(channel, schemas))
+        self.channels[channel.id] = topic_id
+        return topic_id
+
+    def finish(self) -> None:
+        """Register the summary's channels that no record of the data declared."""
+        for cid, channel in self.fallback.channels.items():
+            if cid not in self.channels:
+                self.channel(channel, self.fallback.schemas)
+
+
+@dataclass
+class _LostChunk:
+    """A chunk that fails its check, until its message indexes (which follow it) are read."""
+
+    pos: int
+    head: _ChunkHead | None  # None: its header is damaged
+    reason: str
+    counted: int  # message records found in it by their length prefixes
+    counted_all: bool  # whether those prefixes spanned all of its records
+    indexed: int | None = None  # messages its message indexes list
+
+    def text(self) -> str:
+        count = (f"{self.indexed}" if self.indexed is not None
+                 else f"{self.counted}" if self.counted_all else f"at least {self.counted}")
+        span = (f" ({self.head.start_ns / _NS:.3f} s to {self.head.end_ns / _NS:.3f} s)"
+                if self.head else "")
+        return f"{count} messages in chunk at byte {self.pos} lost: {self.reason}{span}"
+
+
+class _McapScan:
+    """One pass over the top-level records of an MCAP file (see :func:`recover`'s Notes).
+
+    Parameters
+    ----------
+    path : Path
+        The file.
+    copier : _Copier, optional
+        Gets every record of the data that is kept; without it the records are only checked.
+
+    Attributes
+    ----------
+    damage : list of str
+        What is wrong, in file order.
+    lost : bool
+        Whether bytes of the data section are dropped (the original is kept then).
+    complete : bool
+        Whether every record checked and a footer with a summary (its CRC checked) ends the
+        file: it can be left as it is.
+    schemas, channels : dict
+        Schema and channel records of the summary section, by id.
+    statistics : mcap.records.Statistics or None
+        The summary's statistics record.
+    """
+
+    def __init__(self, path: Path, copier: _Copier | None = None) -> None:
+        self.path, self.copier = path, copier
+        self.damage: list[str] = []
+        self.lost = False
+        self.complete = False
+        self.schemas: dict[int, Schema] = {}
+        self.channels: dict[int, Channel] = {}
+        self.statistics: Statistics | None = None
+        self._lost_chunk: _LostChunk | None = None
+        self._summary_start = 0  # byte after the data end record (0: not reached)
+        self._crc = 0  # CRC-32 of the data section read so far, then of the summary section
+
+    def run(self) -> "_McapScan":
+        """Walk the file; returns ``self``."""
+        size = self.path.stat().st_size
+        with open(self.path, "rb") as stream:
+            magic = stream.read(len(MCAP_MAGIC))
+            if magic != MCAP_MAGIC:  # empty, or cut in the magic (others are no MCAP)
+                self._note("empty file" if not size else "cut in its magic", lost=bool(size))
+                return self
+            self._crc = zlib.crc32(magic)
+            pos = len(MCAP_MAGIC)
+            while pos is not None:
+                pos = self._step(stream, pos, size)
+        self._flush()
+        return self
+
+    def _note(self, text: str, lost: bool) -> None:
+        self.damage.append(text)
+        self.lost = self.lost or lost
+
+    def _flush(self) -> None:
+        """Report the chunk that failed its check, now that its indexes were read."""
+        if self._lost_chunk is not None:
+            self._note(self._lost_chunk.text(), lost=True)
+            self._lost_chunk = None
+
+    def _step(self, stream, pos: int, size: int) -> int | None:
+        """Read the record at ``pos``; the position of the next (``None``: the end)."""
+        stream.seek(pos)
+        prefix = stream.read(MCAP_RECORD_PREFIX)
+        in_summary = bool(self._summary_start)
+        if len(prefix) < MCAP_RECORD_PREFIX:
+            self._flush()
+            self._note(f"no footer: the file ends at byte {size}" if not prefix
+                       else f"record at byte {pos} cut at the end of the file",
+                       lost=bool(prefix) and not in_summary)
+            return None
+        opcode, length = struct.unpack("<BQ", prefix)
+        end = pos + MCAP_RECORD_PREFIX + length
+        if opcode in MCAP_OPCODES and end <= size:
+            body = stream.read(length)
+            if opcode == Opcode.FOOTER:
+                self._footer(stream, pos, prefix, body)
+                return None
+            if opcode == Opcode.DATA_END and not self._summary_start:
+                self._data_end(body, end)
+                return end
+            self._crc = zlib.crc32(body, zlib.crc32(prefix, self._crc))
+            try:
+                self._record(pos, opcode, body)
+            except MCAP_READ_ERRORS as exc:
+                self._note(f"unreadable {Opcode(opcode).name} record at byte {pos} "
+                           f"({type(exc).__name__}: {exc})", lost=not self._summary_start)
+            return end
+        self._flush()
+        what = (f"{Opcode(opcode).name} record at byte {pos} cut: {length} bytes declared, "
+                f"{size - pos - MCAP_RECORD_PREFIX} present" if opcode in MCAP_OPCODES
+                else f"invalid record (opcode {opcode:#04x}) at byte {pos}")
+        if in_summary:  # the data are intact: the summary is rewritten
+            self._note(f"summary section damaged: {what}", lost=False)
+            return None
+        resume = _next_chunk(stream, pos + 1, size)
+        if resume is not None:
+            self._note(f"{what}: bytes {pos} to {resume} unreadable (reading resumed at the "
+                       f"chunk there)", lost=True)
+            return resume
+        stream.seek(pos + MCAP_RECORD_PREFIX)
+        body = stream.read() if opcode == Opcode.CHUNK else b""
+        head = _chunk_head(body, length) if body else None
+        self._note(what if head is None else f"{what}; {self._cut_chunk(head, body)}",
+                   lost=True)
+        return None
+
+    def _data_end(self, body: bytes, end: int) -> None:
+        """Check the data section's CRC (if the writer stored one); the summary follows."""
+        self._flush()
+        expected = _parse(DataEnd, body).data_section_crc
+        if expected and expected != self._crc and not self.damage:
+            self._note("data section CRC mismatch (outside the chunks, which pass theirs)",
+                       lost=True)
+        self._summary_start, self._crc = end, 0
+
+    def _record(self, pos: int, opcode: int, body: bytes) -> None:
+        """Check and pass on one complete top-level record (not the footer)."""
+        if self._summary_start:
+            if opcode == Opcode.SCHEMA:
+                schema = _parse(Schema, body)
+                self.schemas[schema.id] = schema
+            elif opcode == Opcode.CHANNEL:
+                channel = _parse(Channel, body)
+                self.channels[channel.id] = channel
+            elif opcode == Opcode.STATISTICS:
+                self.statistics = _parse(Statistics, body)
+        elif opcode == Opcode.CHUNK:
+            self._flush()
+            self._chunk(pos, body)
+        elif opcode == Opcode.MESSAGE_INDEX:
+            if self._lost_chunk is not None:
+                entries = len(_parse(MessageIndex, body).records)
+                self._lost_chunk.indexed = (self._lost_chunk.indexed or 0) + entries
+        elif self.copier is not None:
+            self.copier.record(opcode, body)
+
+    def _chunk(self, pos: int, body: bytes) -> None:
+        """Check a complete chunk (decompresses, size, CRC) and pass on its records."""
+        head = _chunk_head(body, len(body))
+        if head is None:
+            self._lost_chunk = _LostChunk(pos, None, "its header is damaged", 0, False)
+            return
+        data = b""
+        try:
+            data = _decompressed(head, memoryview(body)[head.records_at:])
+            if len(data) != head.size:
+                raise ValueError(f"{len(data)} bytes of records, {head.size} declared")
+            if head.crc and zlib.crc32(data) != head.crc:
+                raise ValueError("CRC mismatch")
+        except ValueError as exc:
+            records, whole = _inner_records(data)
+            self._lost_chunk = _LostChunk(pos, head, str(exc), _message_count(records), whole)
+            return
+        if self.copier is not None:  # (a check alone needs no records)
+            self._pass_on(_inner_records(data)[0])
+
+    def _cut_chunk(self, head: _ChunkHead, body: bytes) -> str:
+        """Pass on the complete records of a chunk cut at the end of the file; what was
+        kept."""
+        try:
+            data = _decompressed(head, memoryview(body)[head.records_at:])
+        except ValueError as exc:
+            return f"none of it kept: {exc}"
+        records = _inner_records(data)[0]
+        self._pass_on(records)
+        return f"{_message_count(records)} messages of it kept"
+
+    def _pass_on(self, records) -> None:
+        if self.copier is not None:
+            for opcode, body in records:
+                self.copier.record(opcode, body)
+
+    def _footer(self, stream, pos: int, prefix: bytes, body: bytes) -> None:
+        """Check the footer (summary CRC, the magic after it): is the file complete?"""
+        self._flush()
+        footer = _parse(Footer, body)
+        crc = zlib.crc32(body[:MCAP_FOOTER_CRC_AT], zlib.crc32(prefix, self._crc))
+        if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            self._note("no MCAP magic after the footer", lost=False)
+        elif not footer.summary_start:
+            self._note("no summary (the provisional end of an open or stopped recording)",
+                       lost=False)
+        elif footer.summary_start != self._summary_start:
+            self._note(f"the footer points at a summary at byte {footer.summary_start}, the "
+                       f"data end at {self._summary_start}", lost=False)
+        elif footer.summary_crc and footer.summary_crc != crc:
+            self._note("summary section CRC mismatch", lost=False)
+        self.complete = not self.damage
+
+
+def _next_chunk(stream, start: int, size: int) -> int | None:
+    """Byte offset of the first chunk record at or after ``start`` (``None``: none) whose
+    head fits its length and whose records pass their CRC: where reading resumes after
+    damage in the data section."""
+    block_at = start
+    while block_at < size:
+        stream.seek(block_at)
+        block = stream.read(RESYNC_BLOCK)
+        hit = block.find(bytes([Opcode.CHUNK]))
+        while hit >= 0:
+            if _is_chunk(stream, block_at + hit, size):
+                return block_at + hit
+            hit = block.find(bytes([Opcode.CHUNK]), hit + 1)
+        block_at += len(block)
+    return None
+
+
+def _is_chunk(stream, pos: int, size: int) -> bool:
+    """Whether a complete chunk record that passes its checks starts at byte ``pos``."""
+    stream.seek(pos)
+    start = stream.read(MCAP_RECORD_PREFIX + MCAP_CHUNK_HEAD + max(map(len, MCAP_COMPRESSIONS))
+                        + MCAP_CHUNK_RECORDS_LENGTH)
+    if len(start) < MCAP_RECORD_PREFIX:
+        return False
+    length = struct.unpack_from("<Q", start, 1)[0]
+    head = _chunk_head(start[MCAP_RECORD_PREFIX:], length)
+    if head is None or pos + MCAP_RECORD_PREFIX + length > size:
+        return False
+    stream.seek(pos + MCAP_RECORD_PREFIX + head.records_at)
+    try:
+        data = _decompressed(head, stream.read(length - head.records_at))
+    except ValueError:
+        return False
+    return len(data) == head.size and (not head.crc or zlib.crc32(data) == head.crc)
 
 
 def _summary_content(path: Path) -> _Found | None:
@@ -336,12 +623,12 @@ def _file_metadata(path: Path, storage: str, found: _Found) -> str:
 
 def _recover_mcap(path: Path, keep_damaged: bool) -> tuple[FileRecovery, _Found]:
     """Recover one MCAP file (see :func:`recover`)."""
-    data_end, has_summary, damage, cut = _mcap_layout(path)
-    if has_summary:
+    check = _McapScan(path).run()
+    if check.complete:
         found = _summary_content(path)
         if found is not None:
-            return found.result(path, "", "complete (summary present): left as it is"), found
-        damage = "summary unreadable"
+            return found.result(path, "", "complete (summary present, chunk CRCs checked): "
+                                          "left as it is"), found
     tmp = _free_name(path.with_name(path.name + RECOVERING_SUFFIX))
     found, out = _Found(), McapFile(tmp, sync=False)
     registered: set[int] = set()
@@ -355,7 +642,9 @@ def _recover_mcap(path: Path, keep_damaged: bool) -> tuple[FileRecovery, _Found]
             out.commit()
 
     try:
-        read_damage = _read_mcap(path, data_end, found, copy)
+        copier = _Copier(found, copy, check)
+        scan = _McapScan(path, copier).run()
+        copier.finish()
         for topic_id in range(len(found.names)):  # channels that carried no message
             if topic_id not in registered:
                 out.add_topic(topic_id, found.topics[found.names[topic_id]])
@@ -364,10 +653,19 @@ def _recover_mcap(path: Path, keep_damaged: bool) -> tuple[FileRecovery, _Found]
         out.rollback()
         tmp.unlink(missing_ok=True)
         raise
-    damage = "; ".join(d for d in (damage or "no summary (the provisional end of an open or "
-                                   "stopped recording)", read_damage) if d)
-    kept = _replace_original(path, tmp, keep_damaged and (cut or bool(read_damage)))
-    return found.result(path, damage, "rewritten with summary and indexes", kept), found
+    damage = scan.damage if scan.damage else ["summary unreadable"]
+    if copier.skipped:
+        damage.append(f"{copier.skipped} messages of undeclared channels skipped")
+    if copier.unreadable:
+        damage.append(f"{copier.unreadable} records of intact chunks unreadable, skipped")
+    counted = check.statistics.message_count if check.statistics else 0
+    if counted > found.span.count:
+        damage.append(f"{counted - found.span.count} messages lost in all (the summary "
+                      f"counts {counted})")
+    lost = scan.lost or bool(copier.skipped or copier.unreadable)
+    kept = _replace_original(path, tmp, keep_damaged and lost)
+    return found.result(path, "; ".join(damage), "rewritten with summary and indexes",
+                        kept), found
 
 
 # -- sqlite3 --------------------------------------------------------------------------------
@@ -562,16 +860,23 @@ def recover(path: str | Path, keep_damaged: bool = True) -> RecoveryReport:
 
     Notes
     -----
-    Per MCAP file: the top-level records are walked by their length prefixes up to the first
-    cut or invalid one; a file with a valid footer and summary is left as it is (its summary
-    gives the counts); any other is read with ``mcap``'s ``StreamReader`` (CRCs checked, up
-    to the first record that fails) and rewritten into ``<name>.recovering``, then renamed
-    over the original.  Per sqlite3 file: opened read-write, so that sqlite applies a
-    left-over WAL or rolls back an interrupted transaction from its hot journal, then checked
-    (``quick_check``) and counted; a corrupt database has its readable rows copied into a new
-    one.  Then ``metadata.yaml`` is written from the files' real content, in the old
-    metadata's file order (unlisted files follow by split index), with its ``custom_data``
-    and the topics it listed.
+    Per MCAP file: the top-level records are walked by their length prefixes, each chunk
+    decompressed and checked against its uncompressed size and CRC, the data section and the
+    summary against their CRCs where the writer stored them.  A file in which everything
+    checks and that ends with a footer and a summary is left as it is (its summary gives the
+    counts).  Any other is read again and rewritten into ``<name>.recovering``, then renamed
+    over the original: every chunk that checks is kept; one that fails is lost alone (its
+    messages counted by the message indexes after it); after an invalid record, reading
+    resumes at the next intact chunk; of a chunk cut at the end of the file every complete
+    record is kept (of a compressed one, as far as its stream decompresses).  A channel
+    whose record was in a lost chunk is taken from the summary.
+
+    Per sqlite3 file: opened read-write, so that sqlite applies a left-over WAL or rolls back
+    an interrupted transaction from its hot journal, then checked (``quick_check``) and
+    counted; a corrupt database has its readable rows copied into a new one.  Then
+    ``metadata.yaml`` is written from the files' real content, in the old metadata's file
+    order (unlisted files follow by split index), with its ``custom_data`` and the topics it
+    listed.
     """
     path = Path(path)
     if path.is_file():
