@@ -21,7 +21,7 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from recordings import NS, float_cdr, assert_readable, metadata, survey
-from cli_helpers import run
+from cli_helpers import assert_usage_error, run
 from viscobeam_ros.io import bag_files, bags
 from viscobeam_ros.io.bag_recovery import DAMAGED_SUFFIX, RECOVERING_SUFFIX, RecoveryError, \
     recover
@@ -395,3 +395,65 @@ def test_a_corrupted_first_chunk_loses_its_messages_only(tmp_path):
     assert f"500 messages in chunk at byte {first.chunk_start_offset} lost" in item.damage
     found = assert_readable(bag, 1000)
     assert sequence(found.readings["rosbags"].messages) == list(range(500, 1500))
+
+
+#: Files that are no bag, by name: random bytes, a CSV table, a text, a sqlite3 database of
+#: something else.
+NOT_BAGS = {"random.mcap": np.random.default_rng(3).bytes(20_000),
+            "table.mcap": b"t,theta\n0,0.1\n0.001,0.2\n",
+            "notes.mcap": "A note about the run.\n".encode(),
+            "random.db3": np.random.default_rng(4).bytes(20_000),
+            "table.db3": b"t,theta\n0,0.1\n"}
+
+
+def _other_database(path) -> None:
+    conn = sqlite3.connect(path)
+    conn.execute("CREATE TABLE readings (t REAL, theta REAL)")
+    conn.execute("INSERT INTO readings VALUES (0.0, 0.1)")
+    conn.commit()
+    conn.close()
+
+
+@pytest.mark.parametrize("as_directory", [False, True])
+@pytest.mark.parametrize("name", [*NOT_BAGS, "other.db3"])
+def test_files_that_are_not_bags_are_refused_untouched(tmp_path, capsys, name, as_directory):
+    """Issue 22.3: no bag, as a file or as a directory of it: one line, exit 2, nothing
+    written, renamed or removed."""
+    folder = tmp_path / "bag"
+    folder.mkdir()
+    path = folder / name
+    if name in NOT_BAGS:
+        path.write_bytes(NOT_BAGS[name])
+    else:
+        _other_database(path)
+    before = {p.name: p.read_bytes() for p in folder.iterdir()}
+    status, out, err = run(capsys, "bag-recover", folder if as_directory else path)
+    assert_usage_error(status, out, err, name, "not a")
+    assert {p.name: p.read_bytes() for p in folder.iterdir()} == before
+
+
+def test_a_bag_with_a_file_that_is_no_bag_is_refused_before_any_change(tmp_path, capsys):
+    """A stray file among the bag's own (after the damaged one in the order): refused by
+    name before the damaged file is rewritten or the metadata touched."""
+    bag = tmp_path / "bag"
+    write_chunks(bag, 2, 100)
+    path = bag / "bag_0.mcap"
+    with open(path, "r+b") as stream:
+        stream.truncate(path.stat().st_size - 100)
+    (bag / "bag_1.mcap").write_bytes(NOT_BAGS["notes.mcap"])
+    before = {p.name: p.read_bytes() for p in bag.iterdir()}
+    status, out, err = run(capsys, "bag-recover", bag)
+    assert_usage_error(status, out, err, "bag_1.mcap", "nothing was changed")
+    assert {p.name: p.read_bytes() for p in bag.iterdir()} == before
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_an_empty_storage_file_is_a_bag_file_with_nothing(tmp_path, storage):
+    """What a kill right after a split may leave: an empty next file, recovered with 0
+    messages beside the others (not refused as no bag)."""
+    bag = tmp_path / "bag"
+    write_chunks(bag, 1, 100, storage)
+    (bag / f"bag_1{bags.STORAGES[storage]}").touch()
+    report = recover(bag)
+    assert [f.message_count for f in report.files] == [100, 0]
+    assert_readable(bag, 100)

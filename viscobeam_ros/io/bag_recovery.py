@@ -5,7 +5,7 @@ storage file of a bag (MCAP chunks checked by their CRCs, a cut chunk read as fa
 rewrites MCAP files that lack their summary or are damaged (through the same
 :class:`~viscobeam_ros.io.bag_files.McapFile` the recorder writes with), opens sqlite3 files
 read-write (sqlite then applies or rolls back a left-over journal or WAL) and copies the
-readable rows of a corrupt one, and writes a ``metadata.yaml``
+readable rows of a corrupt one, refuses files that are no bag, and writes a ``metadata.yaml``
 that counts what the files hold.  What it keeps and what it reports: docs/recording.md.
 """
 
@@ -804,6 +804,48 @@ def _salvage_rows(conn: sqlite3.Connection, file_size: int):
 _RECOVER = {STORAGES["mcap"]: _recover_mcap, STORAGES["sqlite3"]: _recover_db3}
 
 
+def _not_a_bag(path: Path) -> str:
+    """Why storage file ``path`` is no file of its storage (``""``: it is one, maybe damaged,
+    or it is empty or cut in its magic, as a crash may leave a file just created)."""
+    with open(path, "rb") as stream:
+        start = stream.read(len(SQLITE_MAGIC))
+    mcap = path.suffix == STORAGES["mcap"]
+    magic = MCAP_MAGIC if mcap else SQLITE_MAGIC
+    if start.startswith(magic) if len(start) >= len(magic) else magic.startswith(start):
+        return "" if mcap or len(start) < len(magic) else _not_rosbag2_database(path)
+    return f"no {'MCAP magic' if mcap else 'sqlite3 header'} at its start"
+
+
+def _not_rosbag2_database(path: Path) -> str:
+    """Why sqlite3 database ``path`` is no rosbag2 file (``""``: it is one, or its tables
+    cannot be read, which the salvage of a damaged database handles)."""
+    try:
+        conn = sqlite3.connect(f"file:{path}?immutable=1", uri=True)  # reads, writes nothing
+    except sqlite3.Error:
+        return ""
+    try:
+        tables = {row[0] for row in conn.execute("SELECT name FROM sqlite_master "
+                                                 "WHERE type = 'table'")}
+    except sqlite3.Error:
+        return ""
+    finally:
+        conn.close()
+    if tables and "messages" not in tables:
+        return f"an sqlite3 database without rosbag2's messages table (it has " \
+               f"{', '.join(sorted(tables))})"
+    return ""
+
+
+def _check_storage_files(paths) -> None:
+    """Raise :class:`RecoveryError` for the first of ``paths`` that is no storage file
+    (before anything is changed)."""
+    for path in paths:
+        reason = _not_a_bag(path)
+        if reason:
+            raise RecoveryError(f"{path} is not a rosbag2 storage file: {reason}; nothing "
+                                f"was changed")
+
+
 # -- bags -----------------------------------------------------------------------------------
 def _split_index(path: Path) -> tuple[str, int, str]:
     """Sort key of a storage file: stem without ``_<k>``, ``k``, name."""
@@ -852,8 +894,10 @@ def recover(path: str | Path, keep_damaged: bool = True) -> RecoveryReport:
     Raises
     ------
     RecoveryError
-        If ``path`` is no bag directory or storage file, holds no storage file, or mixes
-        storages.
+        If ``path`` is no bag directory or storage file, holds no storage file, mixes
+        storages, or is (or holds) a file that is no storage file of its suffix: no MCAP
+        magic, no sqlite3 header, a database without rosbag2's ``messages`` table (checked
+        before anything is changed).
     OSError
         If a file cannot be read or written (e.g. a disk still full; the bag is left as it
         was, no half-written file remains).
@@ -882,6 +926,7 @@ def recover(path: str | Path, keep_damaged: bool = True) -> RecoveryReport:
     if path.is_file():
         if path.suffix not in _RECOVER:
             raise RecoveryError(f"{path}: not a storage file (.mcap or .db3)")
+        _check_storage_files([path])
         return RecoveryReport(path, (_RECOVER[path.suffix](path, keep_damaged)[0],), False)
     if not path.is_dir():
         raise RecoveryError(f"{path}: no such bag directory or storage file")
@@ -898,6 +943,7 @@ def recover(path: str | Path, keep_damaged: bool = True) -> RecoveryReport:
         raise RecoveryError(f"{path}: no storage file (.mcap or .db3) to recover")
     if len(suffixes) > 1:
         raise RecoveryError(f"{path}: mixes storages ({', '.join(sorted(suffixes))})")
+    _check_storage_files(found[name] for name in order)
     results = [_RECOVER[found[name].suffix](found[name], keep_damaged) for name in order]
     topics: dict[str, TopicInfo] = {}
     counts: dict[str, int] = {}
