@@ -20,12 +20,15 @@ from mcap.records import MessageIndex
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from recordings import NS, float_cdr, assert_readable, metadata, survey
+from recordings import NS, float_cdr, assert_readable, metadata, survey, write_run
 from cli_helpers import assert_usage_error, run
 from viscobeam_ros.io import bag_files, bags
 from viscobeam_ros.io.bag_recovery import DAMAGED_SUFFIX, RECOVERING_SUFFIX, RecoveryError, \
     recover
 from viscobeam_ros.io.bags import BagWriter
+from viscobeam_ros.io.playback import Playback
+from viscobeam_ros.io.runs import read_run
+from viscobeam_ros.io.tables import RunLogError
 
 
 def sequence(messages) -> list[int]:
@@ -395,6 +398,31 @@ def test_a_corrupted_first_chunk_loses_its_messages_only(tmp_path):
     assert f"500 messages in chunk at byte {first.chunk_start_offset} lost" in item.damage
     found = assert_readable(bag, 1000)
     assert sequence(found.readings["rosbags"].messages) == list(range(500, 1500))
+
+
+def test_readers_refuse_a_corrupted_chunk_with_a_hint_that_works(tmp_path, capsys):
+    """Issue 22.2: ``export``/``plot`` (read_run) and ``play`` (Playback) refuse a bag whose
+    chunk fails its CRC, naming ``bag-recover``; after it they read every other chunk."""
+    bag = tmp_path / "run"
+    summary = write_run(bag, n=3000)  # 9300 messages: commits of 2000 (5 chunks)
+    path = bag / "run_0.mcap"
+    chunks = chunk_indexes(path)
+    assert len(chunks) >= 3
+    corrupt(path, chunks[1].chunk_start_offset + chunks[1].chunk_length // 2)
+    with pytest.raises(RunLogError, match="bag-recover"):
+        read_run(bag)
+    with pytest.raises(RunLogError, match="bag-recover"):
+        with Playback(bag) as playback:
+            for _ in playback.messages():
+                pass
+    status, out, err = run(capsys, "bag-recover", bag)
+    assert status == 0 and err == "" and "lost: CRC mismatch" in out, out
+    (item,) = recover(bag).files
+    table = read_run(bag)
+    assert 0 < item.message_count < summary.message_count
+    assert len(table.t) == item.topic_counts["/joint_states"] < 3000
+    with Playback(bag) as playback:
+        assert sum(1 for _ in playback.messages()) == item.message_count
 
 
 #: Files that are no bag, by name: random bytes, a CSV table, a text, a sqlite3 database of

@@ -127,7 +127,7 @@ class Playback:
                                      default_typestore=get_typestore(Stores.ROS2_JAZZY))
             self._reader.open()
         except self._errors as exc:
-            raise RunLogError(f"cannot read bag {self.path}: {exc}") from None
+            raise self._read_error(exc) from None
         by_topic: dict[str, list] = {}
         for conn in self._reader.connections:
             by_topic.setdefault(conn.topic, []).append(conn)
@@ -162,14 +162,22 @@ class Playback:
         Raises
         ------
         RunLogError
-            If the bag cannot be read further.
+            If the bag cannot be read further (a chunk fails its CRC, a file is cut): the
+            message names ``viscobeam bag-recover``, which keeps every other chunk.
         """
         try:
             for conn, stamp, data in self._reader.messages(connections=self._connections,
                                                            start=start_ns):
                 yield conn.topic, int(stamp), bytes(data)
         except self._errors as exc:
-            raise RunLogError(f"cannot read bag {self.path}: {exc}") from None
+            raise self._read_error(exc) from None
+
+    def _read_error(self, exc: Exception) -> RunLogError:
+        """The error of a bag that cannot be read, with the repair that keeps what is
+        intact."""
+        return RunLogError(f"cannot read bag {self.path}: {exc} ('viscobeam bag-recover "
+                           f"{self.path}' keeps every intact message of a cut or corrupted "
+                           f"bag)")
 
     def close(self) -> None:
         self._reader.close()
