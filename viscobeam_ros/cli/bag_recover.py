@@ -55,9 +55,12 @@ COMMAND = Command(
     "bag-recover", help="rebuild a bag's metadata and MCAP summaries after a crash (reindex)",
     add_arguments=_arguments,
     description="Make a rosbag2 bag readable again after a crash, a kill or a full disk, as "
-                "'ros2 bag reindex' does: every intact message of every file is kept, MCAP "
-                "files without summary (or damaged) are rewritten with one, sqlite3 files "
-                "have a left-over journal applied (or their readable rows copied), and "
-                "metadata.yaml is written from what the files hold.  Prints, per file, the "
-                "messages kept, their time range, the damage found and what was done.",
+                "'ros2 bag reindex' does: every intact message of every file is kept (MCAP "
+                "chunks are checked by their CRCs: one that fails is reported lost with its "
+                "message count, every other is kept; of a cut chunk, every complete "
+                "record), MCAP files without summary (or damaged) are rewritten with one, "
+                "sqlite3 files have a left-over journal applied (or their readable rows "
+                "copied), and metadata.yaml is written from what the files hold.  Prints, "
+                "per file, the messages kept, their time range, the damage found and what "
+                "was done.  A file that is no bag is refused (exit 2), nothing changed.",
     run=run_bag_recover)
