@@ -59,17 +59,23 @@ def chunk_indexes(path):
         return make_reader(stream).get_summary().chunk_indexes
 
 
-def complete_before(path, cut: int) -> int:
-    """``/seq`` messages of an uncompressed MCAP file whose records end at or before byte
-    ``cut``, from its chunk indexes and message indexes (mcap's own reader)."""
+def message_records(path) -> list[int]:
+    """Byte offsets of the ``/seq`` message records of a complete uncompressed MCAP file, in
+    file order, from its chunk indexes and message indexes (mcap's own reader)."""
     with open(path, "rb") as stream:
         indexes = [r for r in StreamReader(stream, emit_chunks=True).records
                    if isinstance(r, MessageIndex)]
-    count = 0
+    offsets = []
     for chunk, index in zip(chunk_indexes(path), indexes):
         records = chunk.chunk_start_offset + 9 + 8 + 8 + 8 + 4 + 4 + len(chunk.compression) + 8
-        count += sum(records + offset + SEQ_RECORD <= cut for _, offset in index.records)
-    return count
+        offsets += sorted(records + offset for _, offset in index.records)
+    return offsets
+
+
+def complete_before(path, cut: int) -> int:
+    """``/seq`` messages of an uncompressed MCAP file whose records end at or before byte
+    ``cut``."""
+    return sum(offset + SEQ_RECORD <= cut for offset in message_records(path))
 
 
 def test_an_mcap_cut_mid_chunk_keeps_every_intact_message(tmp_path):
@@ -485,3 +491,22 @@ def test_an_empty_storage_file_is_a_bag_file_with_nothing(tmp_path, storage):
     report = recover(bag)
     assert [f.message_count for f in report.files] == [100, 0]
     assert_readable(bag, 100)
+
+
+def test_a_cut_chunk_keeps_its_records_up_to_the_first_implausible_one(tmp_path):
+    """A cut chunk has no CRC to check: its records are kept up to the first implausible
+    one, here a message whose log time was overwritten (stamped outside the chunk)."""
+    bag = tmp_path / "bag"
+    write_chunks(bag, 3, 2000)
+    path = bag / "bag_0.mcap"
+    second = chunk_indexes(path)[1]
+    damaged = message_records(path)[2500]  # the 501st message of the second chunk
+    with open(path, "r+b") as stream:
+        stream.seek(damaged + 9 + 2 + 4)  # its log time
+        stream.write(struct.pack("<Q", second.message_end_time + NS))
+        stream.truncate(second.chunk_start_offset + second.chunk_length * 3 // 4)
+    (item,) = recover(bag).files
+    assert "500 messages of it kept, the" in item.damage
+    assert "records after them implausible (damaged: dropped)" in item.damage
+    found = assert_readable(bag, 2500)
+    assert sequence(found.readings["rosbags"].messages) == list(range(2500))

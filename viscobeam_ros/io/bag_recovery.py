@@ -55,6 +55,12 @@ MCAP_CHUNK_HEAD = 8 + 8 + 8 + 4 + 4
 MCAP_CHUNK_RECORDS_LENGTH = 8
 #: Compressions of an MCAP chunk (MCAP specification; ``""``: none).
 MCAP_COMPRESSIONS = ("", "zstd", "lz4")
+#: Records an MCAP chunk may hold (MCAP specification).
+MCAP_CHUNK_OPCODES = frozenset((Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE))
+#: Bytes of an MCAP message record's fields before its data (channel id, sequence, log
+#: time, publish time), and the offset of its log time.
+MCAP_MESSAGE_HEAD = 2 + 4 + 8 + 8
+MCAP_MESSAGE_LOG_TIME_AT = 2 + 4
 #: Bytes searched at a time for the next intact chunk after damage in an MCAP data section.
 RESYNC_BLOCK = 1024 * 1024
 #: Messages that :func:`recover` copies between two commits of a rewritten file.
@@ -251,6 +257,22 @@ def _inner_records(data: bytes) -> tuple[list[tuple[int, memoryview]], bool]:
         records.append((opcode, view[pos + MCAP_RECORD_PREFIX:end]))
         pos = end
     return records, pos == len(data)
+
+
+def _plausible(records, head: _ChunkHead) -> int:
+    """How many of the first ``records`` of a chunk whose CRC cannot be checked (it is cut)
+    are plausible: schema, channel and message records only, each message stamped within
+    the chunk's time range.  Damage in the chunk breaks this within a record or two."""
+    for index, (opcode, body) in enumerate(records):
+        if opcode not in MCAP_CHUNK_OPCODES:
+            return index
+        if opcode == Opcode.MESSAGE:
+            if len(body) < MCAP_MESSAGE_HEAD:
+                return index
+            (stamp,) = struct.unpack_from("<Q", body, MCAP_MESSAGE_LOG_TIME_AT)
+            if not head.start_ns <= stamp <= head.end_ns:
+                return index
+    return len(records)
 
 
 def _message_count(records) -> int:
@@ -512,8 +534,13 @@ class _McapScan:
         except ValueError as exc:
             return f"none of it kept: {exc}"
         records = _inner_records(data)[0]
-        self._pass_on(records)
-        return f"{_message_count(records)} messages of it kept"
+        plausible = _plausible(records, head)
+        self._pass_on(records[:plausible])
+        kept = f"{_message_count(records[:plausible])} messages of it kept"
+        if plausible == len(records):
+            return kept
+        return f"{kept}, the {len(records) - plausible} records after them implausible " \
+               f"(damaged: dropped)"
 
     def _pass_on(self, records) -> None:
         if self.copier is not None:
