@@ -510,3 +510,31 @@ def test_a_cut_chunk_keeps_its_records_up_to_the_first_implausible_one(tmp_path)
     assert "records after them implausible (damaged: dropped)" in item.damage
     found = assert_readable(bag, 2500)
     assert sequence(found.readings["rosbags"].messages) == list(range(2500))
+
+
+@pytest.mark.parametrize("record", ["metadata", "message index"])
+def test_a_damaged_record_outside_the_chunks_is_not_called_intact(tmp_path, record):
+    """Our files store no data section CRC: a record outside the chunks that a reader fails
+    on (rosbag2's metadata record no longer UTF-8: mcap's stream reader) or would seek
+    wrong by (a message index pointing beyond its chunk: readers that read by index, not
+    those of the tests) is found by parsing and checking it; nothing is lost, the file is
+    rewritten."""
+    bag = tmp_path / "bag"
+    write_chunks(bag, 2, 300)
+    path = bag / "bag_0.mcap"
+    data = bytearray(path.read_bytes())
+    if record == "metadata":
+        at = data.index(b"serialized_metadata") + len("serialized_metadata") + 8
+        data[at] = 0xff  # into its value
+        words = "unreadable METADATA record at byte"
+    else:
+        first = chunk_indexes(path)[0]
+        at = first.chunk_start_offset + first.chunk_length + 9 + 2 + 4 + 8
+        data[at:at + 4] = b"\xff\xff\xff\x7f"  # the offset of the first entry
+        words = "does not fit its chunk"
+    path.write_bytes(bytes(data))
+    assert bool(survey(bag).errors()) == (record == "metadata")
+    (item,) = recover(bag).files
+    assert words in item.damage and item.message_count == 600
+    found = assert_readable(bag, 600)
+    assert sequence(found.readings["mcap-stream"].messages) == list(range(600))

@@ -23,12 +23,15 @@ from pathlib import Path
 from typing import Callable, Mapping
 
 import lz4.frame
+import numpy as np
 import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
-from mcap.records import Channel, DataEnd, Footer, Message, MessageIndex, Schema, Statistics
+from mcap.records import (Attachment, AttachmentIndex, Channel, ChunkIndex, DataEnd, Footer,
+                          Header, Message, Metadata, MetadataIndex, Schema,
+                          Statistics, SummaryOffset)
 
 from ..model.parameters import ParameterError
 from .bag_files import (LOST_KEY, MCAP_MAGIC, MCAP_RECORD_PREFIX,
@@ -61,6 +64,20 @@ MCAP_CHUNK_OPCODES = frozenset((Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE))
 #: time, publish time), and the offset of its log time.
 MCAP_MESSAGE_HEAD = 2 + 4 + 8 + 8
 MCAP_MESSAGE_LOG_TIME_AT = 2 + 4
+#: The ``mcap.records`` class of each top-level record but the chunk (read by its head) and
+#: the message index (read as an array).
+MCAP_RECORD_CLASSES = {Opcode.HEADER: Header, Opcode.FOOTER: Footer, Opcode.SCHEMA: Schema,
+                       Opcode.CHANNEL: Channel, Opcode.MESSAGE: Message,
+                       Opcode.CHUNK_INDEX: ChunkIndex,
+                       Opcode.ATTACHMENT: Attachment,
+                       Opcode.ATTACHMENT_INDEX: AttachmentIndex,
+                       Opcode.STATISTICS: Statistics, Opcode.METADATA: Metadata,
+                       Opcode.METADATA_INDEX: MetadataIndex,
+                       Opcode.SUMMARY_OFFSET: SummaryOffset, Opcode.DATA_END: DataEnd}
+#: Offset of a message index record's entries (after the channel id and their length) and
+#: bytes of one entry (log time, offset).
+MCAP_INDEX_ENTRIES_AT = 2 + 4
+MCAP_INDEX_ENTRY = 16
 #: Bytes searched at a time for the next intact chunk after damage in an MCAP data section.
 RESYNC_BLOCK = 1024 * 1024
 #: Messages that :func:`recover` copies between two commits of a rewritten file.
@@ -401,6 +418,7 @@ class _McapScan:
         self.channels: dict[int, Channel] = {}
         self.statistics: Statistics | None = None
         self._lost_chunk: _LostChunk | None = None
+        self._last_chunk: _ChunkHead | None = None  # the head of the last intact chunk
         self._summary_start = 0  # byte after the data end record (0: not reached)
         self._crc = 0  # CRC-32 of the data section read so far, then of the summary section
 
@@ -425,6 +443,7 @@ class _McapScan:
 
     def _flush(self) -> None:
         """Report the chunk that failed its check, now that its indexes were read."""
+        self._last_chunk = None
         if self._lost_chunk is not None:
             self._note(self._lost_chunk.text(), lost=True)
             self._lost_chunk = None
@@ -486,25 +505,43 @@ class _McapScan:
         self._summary_start, self._crc = end, 0
 
     def _record(self, pos: int, opcode: int, body: bytes) -> None:
-        """Check and pass on one complete top-level record (not the footer)."""
-        if self._summary_start:
-            if opcode == Opcode.SCHEMA:
-                schema = _parse(Schema, body)
-                self.schemas[schema.id] = schema
-            elif opcode == Opcode.CHANNEL:
-                channel = _parse(Channel, body)
-                self.channels[channel.id] = channel
-            elif opcode == Opcode.STATISTICS:
-                self.statistics = _parse(Statistics, body)
-        elif opcode == Opcode.CHUNK:
+        """Check and pass on one complete top-level record (not the footer, not the data
+        end); every record is parsed, so that one a reader would fail on is found."""
+        if opcode == Opcode.CHUNK and not self._summary_start:
             self._flush()
             self._chunk(pos, body)
+            return
+        record = _parse(MCAP_RECORD_CLASSES[opcode], body) if opcode in MCAP_RECORD_CLASSES \
+            else None
+        if self._summary_start:
+            if isinstance(record, Schema):
+                self.schemas[record.id] = record
+            elif isinstance(record, Channel):
+                self.channels[record.id] = record
+            elif isinstance(record, Statistics):
+                self.statistics = record
         elif opcode == Opcode.MESSAGE_INDEX:
-            if self._lost_chunk is not None:
-                entries = len(_parse(MessageIndex, body).records)
-                self._lost_chunk.indexed = (self._lost_chunk.indexed or 0) + entries
+            self._message_index(pos, body)
         elif self.copier is not None:
             self.copier.record(opcode, body)
+
+    def _message_index(self, pos: int, body: bytes) -> None:
+        """Count the messages of the lost chunk before message index ``body``, or check that
+        it fits the intact chunk before it (a reader seeks by it).  Its entries (log time,
+        offset: two little-endian uint64) are read as one array: 300,000 of them in ~10 ms,
+        against ~0.2 s as ``mcap.records.MessageIndex``."""
+        (length,) = struct.unpack_from("<I", body, MCAP_INDEX_ENTRIES_AT - 4)
+        if MCAP_INDEX_ENTRIES_AT + length != len(body) or length % MCAP_INDEX_ENTRY:
+            raise ValueError(f"{length} bytes of entries in a record of {len(body)}")
+        entries = np.frombuffer(body, "<u8", offset=MCAP_INDEX_ENTRIES_AT).reshape(-1, 2)
+        if self._lost_chunk is not None:
+            self._lost_chunk.indexed = (self._lost_chunk.indexed or 0) + len(entries)
+        elif self._last_chunk is not None and len(entries) and not (
+                self._last_chunk.start_ns <= entries[:, 0].min()
+                and entries[:, 0].max() <= self._last_chunk.end_ns
+                and entries[:, 1].max() + MCAP_RECORD_PREFIX <= self._last_chunk.size):
+            self._note(f"message index at byte {pos} does not fit its chunk (rewritten)",
+                       lost=False)
 
     def _chunk(self, pos: int, body: bytes) -> None:
         """Check a complete chunk (decompresses, size, CRC) and pass on its records."""
@@ -523,6 +560,7 @@ class _McapScan:
             records, whole = _inner_records(data)
             self._lost_chunk = _LostChunk(pos, head, str(exc), _message_count(records), whole)
             return
+        self._last_chunk = head
         if self.copier is not None:  # (a check alone needs no records)
             self._pass_on(_inner_records(data)[0])
 
