@@ -977,8 +977,9 @@ def recover(path: str | Path, keep_damaged: bool = True) -> RecoveryReport:
     over the original: every chunk that checks is kept; one that fails is lost alone (its
     messages counted by the message indexes after it); after an invalid record, reading
     resumes at the next intact chunk; of a chunk cut at the end of the file every complete
-    record is kept (of a compressed one, as far as its stream decompresses).  A channel
-    whose record was in a lost chunk is taken from the summary.
+    record up to the first implausible one is kept (of a compressed one, as far as its
+    stream decompresses).  Every other record is parsed, each message index checked against
+    its chunk.  A channel whose record was in a lost chunk is taken from the summary.
 
     Per sqlite3 file: opened read-write, so that sqlite applies a left-over WAL or rolls back
     an interrupted transaction from its hot journal, then checked (``quick_check``) and
