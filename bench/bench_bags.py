@@ -1,6 +1,6 @@
 """Benchmark of the bag writer: the cost of the crash-tolerance, against its libraries alone.
 
-What :class:`viscobeam_ros.io.bags.BagWriter` adds (commits every ``flush_interval``, a
+What :class:`viscobeam_ros.io.rosbag2.writer.BagWriter` adds (commits every ``flush_interval``, a
 provisional MCAP end, ``metadata.yaml`` rewritten per commit, the lock and bookkeeping) is
 measured against the same messages written by the ``mcap`` package's ``Writer`` alone (one
 chunk per 768 KiB, no flush) and by stdlib ``sqlite3`` alone (one ``executemany`` per batch,
@@ -29,7 +29,7 @@ from ruamel.yaml import YAML
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import common  # noqa: E402
 
-from viscobeam_ros.io import bag_files, bags  # noqa: E402
+from viscobeam_ros.io.rosbag2 import storage as bag_files, writer as bags  # noqa: E402
 from viscobeam_ros.io.config import render_yaml  # noqa: E402
 
 #: Messages per run (full / --quick): ticks of the simulator's four 1 kHz-ish streams.

@@ -32,7 +32,7 @@ from rosbags.typesys import Stores, get_typestore
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import common  # noqa: E402
 
-from viscobeam_ros.io.bags import BagWriter, qos  # noqa: E402
+from viscobeam_ros.io.rosbag2.writer import BagWriter, qos  # noqa: E402
 from viscobeam_ros.ros.domains import reserve_domain  # noqa: E402
 
 #: Messages of the bag (full / --quick): the demo's 8 s of joint_states at 1 kHz.
@@ -144,7 +144,7 @@ def _play_before(bag: str) -> int:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    from viscobeam_ros.io.playback import Playback
+    from viscobeam_ros.io.rosbag2.playback import Playback
     from viscobeam_ros.ros.player import BagPlayer
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("viscobeam_player")

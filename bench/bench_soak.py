@@ -43,8 +43,8 @@ from bench_node import _cpu_seconds, _environment
 from common import fmt, table
 from viscobeam_ros.ros.composition import (LOSSLESS_DEPTH, SIMULATOR_STREAMS,
                                            lossless_publishers)
-from viscobeam_ros.io.bag_files import LOST_KEY
-from viscobeam_ros.io.bag_recovery import recorded_losses
+from viscobeam_ros.io.rosbag2.storage import LOST_KEY
+from viscobeam_ros.io.rosbag2.recovery import recorded_losses
 
 #: Goals of issue 10.
 TARGET_RSS_GROWTH = 5 * 2 ** 20      # B, over the run, each process

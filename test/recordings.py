@@ -2,8 +2,8 @@
 every reader makes of a bag, and a small full disk.
 
 Messages are serialised with ``rosbags``' own CDR serialiser (no rclpy needed) and written by
-:class:`~viscobeam_ros.io.bags.BagWriter`.  :func:`survey` opens a bag directory (or a lone
-``.mcap``/``.db3``) with each reader a user of the recorder has -- ``rosbags``'
+:class:`~viscobeam_ros.io.rosbag2.writer.BagWriter`.  :func:`survey` opens a bag directory (or a
+lone ``.mcap``/``.db3``) with each reader a user of the recorder has -- ``rosbags``'
 :class:`~rosbags.highlevel.AnyReader` (what ``viscobeam plot``/``export`` use), ``mcap``'s
 seeking reader (summary and chunk indexes) and its non-seeking reader (file order),
 ``mcap_ros2``'s decoder, and sqlite (read-only, and ``immutable`` as ``rosbags`` opens it) --
@@ -28,7 +28,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 from ruamel.yaml import YAML
 
-from viscobeam_ros.io.bags import BagWriter, qos
+from viscobeam_ros.io.rosbag2.writer import BagWriter, qos
 from viscobeam_ros.io.runs import DEFAULT_TOPICS
 from viscobeam_ros.io.topics import RECORDED_TYPES
 

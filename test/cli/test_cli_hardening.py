@@ -22,7 +22,7 @@ from viscobeam_ros.cli import base, main as cli, options
 from viscobeam_ros.cli import simulate as simulate_command
 from viscobeam_ros.cli import statespace as statespace_command
 from viscobeam_ros.io import files
-from viscobeam_ros.io.bags import BagWriter, qos
+from viscobeam_ros.io.rosbag2.writer import BagWriter, qos
 from viscobeam_ros.io.runs import DEFAULT_TOPICS
 from viscobeam_ros.io.topics import RECORDED_TYPES
 from viscobeam_ros.model.parameters import ParameterError

@@ -2,12 +2,12 @@
 cli_runs`).
 
 ``plot`` and ``export`` run in-process on a bag written with
-:class:`~viscobeam_ros.io.bags.BagWriter` and on a CSV of ``viscobeam simulate``.  ``demo`` runs
-in-process too (its launcher node gets a private rclpy context), starting the simulator, the
-LQG controller and the recorder as subprocesses in the ``ros_domain`` fixture's domain; its
-summary numbers are checked against the offline closed loop of the same controller computed
-in the test (no ROS, no pacing: 1 rad on the soft arm settles in 1.28 s with 3.7 % overshoot
-and a 61 mm peak): the timing-independent figures (rest at start, the final angle, the
+:class:`~viscobeam_ros.io.rosbag2.writer.BagWriter` and on a CSV of ``viscobeam simulate``.
+``demo`` runs in-process too (its launcher node gets a private rclpy context), starting the
+simulator, the LQG controller and the recorder as subprocesses in the ``ros_domain`` fixture's
+domain; its summary numbers are checked against the offline closed loop of the same controller
+computed in the test (no ROS, no pacing: 1 rad on the soft arm settles in 1.28 s with 3.7 %
+overshoot and a 61 mm peak): the timing-independent figures (rest at start, the final angle, the
 saturated start) closely, the transient (which depends on the wall-clock controller's missed
 periods) as a labelled regression snapshot; the recording by its stamps (every tick, none
 missing).  Rates and real-time factors per wall-clock second are measured in bench/.
@@ -26,7 +26,7 @@ from viscobeam_ros.cli import main as cli
 from viscobeam_ros.control.closed_loop import closed_loop, manoeuvre_metrics
 from viscobeam_ros.control.controllers import make_controller
 from viscobeam_ros.io.config import load_config
-from viscobeam_ros.io.bags import BagWriter
+from viscobeam_ros.io.rosbag2.writer import BagWriter
 from viscobeam_ros.io.runs import DEFAULT_TOPICS, read_run
 from viscobeam_ros.io.topics import RECORDED_TYPES
 from viscobeam_ros.model.system import ArmSystem

@@ -21,7 +21,7 @@ import time
 import numpy as np
 from rosbags.highlevel import AnyReader
 
-from viscobeam_ros.io.bag_recovery import recorded_losses
+from viscobeam_ros.io.rosbag2.recovery import recorded_losses
 from viscobeam_ros.io.config import load_config, model_params_yaml
 from viscobeam_ros.io.runs import read_run
 from viscobeam_ros.ros.composition import LOSSLESS_DEPTH, SIMULATOR_RATE_HZ

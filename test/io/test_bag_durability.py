@@ -1,4 +1,5 @@
-"""What :class:`~viscobeam_ros.io.bags.BagWriter` keeps readable: commits, splits, full disks.
+"""What :class:`~viscobeam_ros.io.rosbag2.writer.BagWriter` keeps readable: commits, splits, full
+disks.
 
 Every check opens the bag with every reader of :mod:`recordings` (rosbags, mcap's seeking
 and stream readers, mcap_ros2, sqlite normal and immutable) and compares the messages with
@@ -18,8 +19,8 @@ import pytest
 from mcap.reader import make_reader
 
 from recordings import NS, TS, float_cdr, assert_readable, metadata, small_disk, survey
-from viscobeam_ros.io import bag_files, bags
-from viscobeam_ros.io.bags import BagWriteError, BagWriter, qos
+from viscobeam_ros.io.rosbag2 import storage as bag_files, writer as bags
+from viscobeam_ros.io.rosbag2.writer import BagWriteError, BagWriter, qos
 
 STORAGES = tuple(bags.STORAGES)
 #: Size of the full-disk tmpfs, bytes (the reserve takes 256 KiB of it).

@@ -1,4 +1,4 @@
-"""Tests of :func:`viscobeam_ros.io.bag_recovery.recover` and ``viscobeam bag-recover``.
+"""Tests of :func:`viscobeam_ros.io.rosbag2.recovery.recover` and ``viscobeam bag-recover``.
 
 Damage is made by hand (a cut, garbage, an interrupted sqlite transaction, a WAL never
 checkpointed, a bag without metadata); what is kept is checked against what was written by
@@ -22,11 +22,11 @@ from mcap.writer import CompressionType, Writer
 
 from recordings import NS, float_cdr, assert_readable, metadata, survey, write_run
 from cli_helpers import assert_usage_error, run
-from viscobeam_ros.io import bag_files, bags
-from viscobeam_ros.io.bag_recovery import DAMAGED_SUFFIX, RECOVERING_SUFFIX, RecoveryError, \
+from viscobeam_ros.io.rosbag2 import storage as bag_files, writer as bags
+from viscobeam_ros.io.rosbag2.recovery import DAMAGED_SUFFIX, RECOVERING_SUFFIX, RecoveryError, \
     recover
-from viscobeam_ros.io.bags import BagWriter
-from viscobeam_ros.io.playback import Playback
+from viscobeam_ros.io.rosbag2.writer import BagWriter
+from viscobeam_ros.io.rosbag2.playback import Playback
 from viscobeam_ros.io.runs import read_run
 from viscobeam_ros.io.tables import RunLogError
 

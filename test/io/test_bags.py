@@ -1,8 +1,8 @@
-"""Tests of :mod:`viscobeam_ros.io.bags` and :mod:`viscobeam_ros.io.runs` without a ROS graph:
-bags written by :class:`~viscobeam_ros.io.bags.BagWriter` read back by ``rosbags`` and,
-independently, by the ``mcap`` package with its ROS 2 decoder; the metadata rosbag2 needs;
-splitting; the reader of bags and CSV files into one table.  What survives crashes and full
-disks: test_bag_durability.py; repairs: test_bag_recovery.py.
+"""Tests of :mod:`viscobeam_ros.io.rosbag2.writer` and :mod:`viscobeam_ros.io.runs` without a ROS
+graph: bags written by :class:`~viscobeam_ros.io.rosbag2.writer.BagWriter` read back by
+``rosbags`` and, independently, by the ``mcap`` package with its ROS 2 decoder; the metadata
+rosbag2 needs; splitting; the reader of bags and CSV files into one table.  What survives crashes
+and full disks: test_bag_durability.py; repairs: test_bag_recovery.py.
 
 Messages are serialised with ``rosbags``' own CDR serialiser here (no rclpy needed);
 ``test_recorder.py`` records what rclpy publishers send.
@@ -20,8 +20,8 @@ from rosbags.highlevel import AnyReader
 from ruamel.yaml import YAML
 
 from recordings import NS, TS, float_cdr, joint_cdr, write_run
-from viscobeam_ros.io import bags
-from viscobeam_ros.io.bags import BagExistsError, BagWriter, UnknownTypeError, qos
+from viscobeam_ros.io.rosbag2 import writer as bags
+from viscobeam_ros.io.rosbag2.writer import BagExistsError, BagWriter, UnknownTypeError, qos
 from viscobeam_ros.io.runs import _deserialize, _float64_value, read_run
 from viscobeam_ros.io.tables import COLUMNS, RunLogError, write_table
 from viscobeam_ros.model.parameters import ArmParameters
@@ -383,3 +383,18 @@ def test_a_burst_commits_every_max_commit_messages(tmp_path):
             NS, (bags.MAX_COMMIT_MESSAGES + 1) * NS, (2 * bags.MAX_COMMIT_MESSAGES + 1) * NS]
         assert [m.log_time for _, _, m in reader.iter_messages()] == [
             (k + 1) * NS for k in range(total)]
+
+
+def test_the_mcap_writer_still_has_the_private_chunk_index_list(tmp_path):
+    """The one private mcap API the bag code uses (docs/recording.md, "Memory"): McapFile
+    packs the writer's chunk-index list after each commit.  If an mcap release renames or
+    drops it, recordings still work but their index memory grows 4x: fail here, loudly."""
+    from viscobeam_ros.io.rosbag2.storage import McapFile, PackedChunkIndexes
+    mcap_file = McapFile(tmp_path / "probe.mcap", sync=False)
+    try:
+        indexes = getattr(mcap_file._writer, "_Writer__chunk_indices", None)
+        assert isinstance(indexes, list), \
+            "mcap's Writer has no list _Writer__chunk_indices any more: update McapFile"
+        assert mcap_file._indexes is indexes and isinstance(indexes[0], PackedChunkIndexes)
+    finally:
+        mcap_file.rollback()

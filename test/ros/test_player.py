@@ -1,8 +1,9 @@
-"""Bag replay: :mod:`viscobeam_ros.io.playback` (ROS-free) and :mod:`viscobeam_ros.ros.player`
-with real rclpy (private context, reserved domain), and ``viscobeam play`` as a process.
+"""Bag replay: :mod:`viscobeam_ros.io.rosbag2.playback` (ROS-free) and
+:mod:`viscobeam_ros.ros.player` with real rclpy (private context, reserved domain), and
+``viscobeam play`` as a process.
 
-Bags are written with :class:`~viscobeam_ros.io.bags.BagWriter` (the recorder's writer) with
-the offered QoS a recording of the simulator holds.  The schedule is checked on the release
+Bags are written with :class:`~viscobeam_ros.io.rosbag2.writer.BagWriter` (the recorder's writer)
+with the offered QoS a recording of the simulator holds.  The schedule is checked on the release
 times the player computes (recorded by replacing its wait), never on wall-clock durations.
 """
 
@@ -27,8 +28,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
-from viscobeam_ros.io.bags import BagWriter, qos
-from viscobeam_ros.io.playback import Playback, playback_qos, release_offset_ns
+from viscobeam_ros.io.rosbag2.writer import BagWriter, qos
+from viscobeam_ros.io.rosbag2.playback import Playback, playback_qos, release_offset_ns
 from viscobeam_ros.io.tables import RunLogError
 from viscobeam_ros.ros.player import BagPlayer, PlayerError, PlayStats, load_qos_overrides
 

@@ -32,8 +32,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from recordings import NS, TS, assert_readable, metadata, small_disk, storage_files, survey
-from viscobeam_ros.io import bags
-from viscobeam_ros.io.bag_recovery import recorded_losses, recover
+from viscobeam_ros.io.rosbag2 import writer as bags
+from viscobeam_ros.io.rosbag2.recovery import recorded_losses, recover
 from viscobeam_ros.ros import recorder_node
 from viscobeam_ros.ros.dds_memory import DYNAMIC_HISTORY, PROFILES_ENV
 from viscobeam_ros.ros.recorder_node import RecorderNode

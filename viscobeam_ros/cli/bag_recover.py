@@ -1,6 +1,6 @@
 """``viscobeam bag-recover BAG``: make a bag readable again after a crash, a kill or a full disk.
 
-The role of ``ros2 bag reindex``: :func:`viscobeam_ros.io.bag_recovery.recover` rebuilds
+The role of ``ros2 bag reindex``: :func:`viscobeam_ros.io.rosbag2.recovery.recover` rebuilds
 ``metadata.yaml`` and the MCAP summaries from whatever the files hold and reports, per file,
 the messages kept, their time range, the damage found and what was done.  docs/recording.md.
 """
@@ -11,7 +11,7 @@ import argparse
 import sqlite3
 from pathlib import Path
 
-from ..io.bag_recovery import DAMAGED_SUFFIX, RecoveryError, recover
+from ..io.rosbag2.recovery import DAMAGED_SUFFIX, RecoveryError, recover
 from .base import CliError, Command, EXIT_FAILURE, EXIT_OK
 
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..control.closed_loop import manoeuvre_metrics
 from ..io import topics
-from ..io.bag_recovery import recorded_losses
+from ..io.rosbag2.recovery import recorded_losses
 from ..io.config import find_config, load_config, model_params_yaml
 from ..io.files import write_text_atomic
 from ..io.runs import read_run

@@ -2,8 +2,8 @@
 
 ROS-free (bags are written with ``mcap`` and ``sqlite3``, read with ``rosbags``).  Public API:
 :mod:`.config` (``load_config``, ``render_yaml``), :mod:`.tables` (``write_table``,
-``read_table``, ``RunTable``), :mod:`.bags` (``BagWriter``; the file format in
-:mod:`.bag_files`), :mod:`.bag_recovery` (``recover``), :mod:`.runs` (``read_run``),
+``read_table``, ``RunTable``), :mod:`.rosbag2` (``writer.BagWriter``, the file format in
+``storage``, ``recovery.recover``, ``playback``), :mod:`.runs` (``read_run``),
 :mod:`.modelfiles` (``save``, ``load``), :mod:`.topics` (the ROS interface's names).
 Formats: docs/recording.md.
 """

@@ -18,7 +18,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from ..model.parameters import ParameterError
 from . import topics as tp
-from .bag_files import STORAGES
+from .rosbag2.storage import STORAGES
 from .config import read_yaml_text
 from .files import (MAX_BAG_BYTES, MAX_METADATA_BYTES, InputFileError, check_input, error_text,
                     read_input_text)

@@ -1,8 +1,8 @@
 """Replaying a bag onto the ROS graph (``viscobeam play``): original timing, QoS and ``/clock``.
 
 :class:`BagPlayer` publishes the serialized messages of a
-:class:`~viscobeam_ros.io.playback.Playback` from one node, each topic with the QoS
-:func:`~viscobeam_ros.io.playback.playback_qos` adapts from the recording (as ``ros2 bag
+:class:`~viscobeam_ros.io.rosbag2.playback.Playback` from one node, each topic with the QoS
+:func:`~viscobeam_ros.io.rosbag2.playback.playback_qos` adapts from the recording (as ``ros2 bag
 play`` does) or the one an overrides file gives it (:func:`load_qos_overrides`, the schema of
 ``ros2 bag play --qos-profile-overrides-path``), at its bag time scaled by ``rate``; with
 ``clock`` it publishes ``/clock`` with the bag time of each message just before it.
@@ -34,7 +34,7 @@ from rosgraph_msgs.msg import Clock
 from ..io import topics
 from ..io.config import read_yaml_text
 from ..io.files import error_text
-from ..io.playback import DEFAULT_DEPTH, Playback, PlaybackQos, release_offset_ns
+from ..io.rosbag2.playback import DEFAULT_DEPTH, Playback, PlaybackQos, release_offset_ns
 from ..io.tables import RunLogError
 from ..model.parameters import ParameterError
 from .messages import message_class
@@ -68,7 +68,7 @@ class PlayerError(ValueError):
 
 
 def qos_profile(qos: PlaybackQos) -> QoSProfile:
-    """The rclpy profile of a :class:`~viscobeam_ros.io.playback.PlaybackQos`."""
+    """The rclpy profile of a :class:`~viscobeam_ros.io.rosbag2.playback.PlaybackQos`."""
     profile = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=qos.depth,
                          reliability=ReliabilityPolicy[qos.reliability.upper()],
                          durability=DurabilityPolicy[qos.durability.upper()])
@@ -90,7 +90,7 @@ def load_qos_overrides(path: str | Path) -> dict[str, QoSProfile]:
     takes them), ``deadline``, ``lifespan``, ``liveliness_lease_duration`` (``{sec, nsec}``)
     and ``avoid_ros_namespace_conventions``.  As in rosbag2 a topic's entry replaces its
     recorded profile; a policy it does not give is rosbag2's default (keep last
-    :data:`~viscobeam_ros.io.playback.DEFAULT_DEPTH`, reliable, volatile, no deadline,
+    :data:`~viscobeam_ros.io.rosbag2.playback.DEFAULT_DEPTH`, reliable, volatile, no deadline,
     lifespan or lease).
 
     Raises

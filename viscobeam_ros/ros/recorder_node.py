@@ -2,9 +2,9 @@
 
 ``ros2 run viscobeam_ros recorder [-o BAG] [TOPIC ...]`` records the topics of
 :data:`~viscobeam_ros.io.topics.RECORDED` (or those given) with their types, type hashes and
-offered QoS into a bag written by :class:`~viscobeam_ros.io.bags.BagWriter` (a kill loses at
-most ``flush_interval``; a full disk stops it with exit 1 and a readable bag), adapting its QoS
-as ``ros2 bag record`` does.  Messages that never reached it (a writer's or its own history
+offered QoS into a bag written by :class:`~viscobeam_ros.io.rosbag2.writer.BagWriter` (a kill
+loses at most ``flush_interval``; a full disk stops it with exit 1 and a readable bag), adapting
+its QoS as ``ros2 bag record`` does.  Messages that never reached it (a writer's or its own history
 overwritten) are counted from the publishers' sequence numbers and the DDS message-lost
 status, and reported.  Behaviour, stamps, loss, lossless settings, splitting and parameters:
 docs/recording.md.
@@ -32,8 +32,9 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from rosbags.typesys import Stores, get_typestore
 
-from ..io import bags, topics
-from ..io.bag_files import LOST_KEY
+from ..io import topics
+from ..io.rosbag2 import writer as bags
+from ..io.rosbag2.storage import LOST_KEY
 from ..model.parameters import ParameterError, ParameterSpec
 from . import parameters as rp
 from .composition import RECORDER_NODE
@@ -234,9 +235,9 @@ class RecorderNode(Node):
 
     Attributes
     ----------
-    bag : viscobeam_ros.io.bags.BagWriter
+    bag : viscobeam_ros.io.rosbag2.writer.BagWriter
         The bag being written (closed by :meth:`close_bag` and :meth:`destroy_node`).
-    failure : viscobeam_ros.io.bags.BagWriteError or None
+    failure : viscobeam_ros.io.rosbag2.writer.BagWriteError or None
         Why the recording stopped early (a full disk, an I/O error); ``None`` while it runs.
     """
 
@@ -603,7 +604,7 @@ class RecorderNode(Node):
 
         Returns
         -------
-        viscobeam_ros.io.bags.BagSummary
+        viscobeam_ros.io.rosbag2.writer.BagSummary
         """
         self.check_bag()
         lost = self.lost

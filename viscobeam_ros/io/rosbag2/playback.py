@@ -10,14 +10,13 @@ is :mod:`viscobeam_ros.ros.player`; docs/recording.md, "Replaying a bag".
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator, Sequence
 
 from rosbags.typesys import Stores, get_typestore
 
-from .tables import RunLogError
+from ..tables import RunLogError
 
 #: History depth offered when the recording does not know it (a discovered publisher: 0),
 #: rclcpp's default depth, as rosbag2's default profile has.
@@ -187,10 +186,3 @@ class Playback:
 
     def __exit__(self, *exc) -> None:
         self.close()
-
-
-def check_rate(rate: float) -> float:
-    """``rate`` if it is a positive finite playback rate, else ValueError."""
-    if not (math.isfinite(rate) and rate > 0.0):
-        raise ValueError(f"rate must be a number > 0, got {rate!r}")
-    return rate

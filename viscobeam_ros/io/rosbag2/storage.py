@@ -1,7 +1,7 @@
 """The storage files of a rosbag2 bag (ROS 2 Jazzy layout) and its ``metadata.yaml``.
 
-What :class:`~viscobeam_ros.io.bags.BagWriter` writes and
-:func:`~viscobeam_ros.io.bag_recovery.recover` rewrites: the format constants, topics
+What :class:`~viscobeam_ros.io.rosbag2.writer.BagWriter` writes and
+:func:`~viscobeam_ros.io.rosbag2.recovery.recover` rewrites: the format constants, topics
 (:class:`TopicInfo`, message definition, RIHS01 hash, offered QoS), the metadata mapping
 (:func:`bag_metadata`), and one class per storage file -- :class:`McapFile` (the ``mcap``
 package's public ``Writer`` on a :class:`SealedMcapStream`, a complete MCAP file after every
@@ -17,7 +17,7 @@ import sqlite3
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Mapping, Sequence
+from typing import Iterable, Mapping, Protocol, Sequence
 
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
@@ -25,11 +25,11 @@ from mcap.writer import CompressionType, IndexType, Writer as McapWriter
 from mcap.writer import __version__ as MCAP_VERSION
 from rosbags.interfaces import Qos, QosTime
 
-from .config import render_yaml
-from .files import TEMP_PREFIX, write_text_atomic
+from ..config import render_yaml
+from ..files import TEMP_PREFIX, write_text_atomic
 
 if not hasattr(McapWriter, "flush"):  # pragma: no cover - setup.py pins mcap >= 1.5
-    raise ImportError(f"viscobeam_ros.io.bag_files needs mcap >= 1.5 (Writer.flush); mcap "
+    raise ImportError(f"viscobeam_ros.io.rosbag2.storage needs mcap >= 1.5 (Writer.flush); mcap "
                       f"{MCAP_VERSION} is installed")
 
 # -- format ---------------------------------------------------------------------------------
@@ -427,8 +427,9 @@ class McapFile:
                                   use_summary_offsets=True, enable_crcs=True)
         self._schemas: dict[str, int] = {}
         self._channels: dict[int, int] = {}
-        # the writer's own list of chunk indexes (mcap 1.x; if another version has none,
-        # the indexes simply stay objects): packed after every commit
+        # the writer's own list of chunk indexes, packed after every commit: the one private
+        # mcap API the bag code uses (docs/recording.md, "Memory"; mcap 1.x; if another
+        # version has none, the indexes simply stay objects, and test_bags.py fails loudly)
         self._indexes = getattr(self._writer, "_Writer__chunk_indices", None)
         self._packed = PackedChunkIndexes()
         if isinstance(self._indexes, list):
@@ -579,8 +580,43 @@ class Sqlite3File:
             conn.close()
 
 
+class StorageFile(Protocol):
+    """What the bag writer needs of a storage file (rosbags' ``StorageWriter`` is the model):
+    every storage plugin's class provides it (:data:`STORAGE_FILES`).
+
+    Attributes
+    ----------
+    path : Path
+        The file.
+    size : int
+        Bytes committed so far (what a split by size counts).
+    """
+
+    path: Path
+
+    @property
+    def size(self) -> int: ...
+
+    def add_topic(self, topic_id: int, topic: TopicInfo) -> None:
+        """Register ``topic`` under ``topic_id`` (before its first message)."""
+
+    def write(self, topic_id: int, stamp_ns: int, data: bytes, publish_ns: int) -> None:
+        """Add one serialised message (receive time ``stamp_ns``, publish time
+        ``publish_ns``, ns); durable only after the next :meth:`commit`."""
+
+    def commit(self) -> None:
+        """Make everything written so far durable: after it, a kill leaves a readable file
+        holding it."""
+
+    def finish(self, metadata: str) -> None:
+        """Commit, store the bag's ``metadata`` (YAML text), make the file complete, close."""
+
+    def rollback(self) -> None:
+        """Drop what was written since the last commit and close (after a write failure)."""
+
+
 #: Storage file class of each storage plugin.
-STORAGE_FILES = {"mcap": McapFile, "sqlite3": Sqlite3File}
+STORAGE_FILES: dict[str, type[StorageFile]] = {"mcap": McapFile, "sqlite3": Sqlite3File}
 
 
 def is_write_error(exc: BaseException) -> bool:

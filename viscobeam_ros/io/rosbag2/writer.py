@@ -1,14 +1,16 @@
 """rosbag2 bags (ROS 2 Jazzy layout) that a crash, a kill or a full disk leaves readable.
 
 :class:`BagWriter` writes a bag directory -- ``metadata.yaml`` version 9 and MCAP (default) or
-sqlite3 files ``<name>_0.<ext>``, ``<name>_1.<ext>``, ... -- through public APIs only: MCAP with
+sqlite3 files ``<name>_0.<ext>``, ``<name>_1.<ext>``, ... -- through public APIs (one
+documented exception: :class:`~viscobeam_ros.io.rosbag2.storage.McapFile` packs the ``mcap``
+writer's private chunk-index list, docs/recording.md, "Memory"): MCAP with
 the ``mcap`` package's :class:`~mcap.writer.Writer` (``Writer.flush``, mcap >= 1.5), sqlite3
 with the standard library, message definitions and RIHS01 type hashes with ``rosbags``'
 ``Typestore``.  Messages are committed every ``flush_interval`` seconds (the loss bound
 ``max_loss`` after SIGKILL), and ``metadata.yaml`` is rewritten with each commit, so the
 directory is a readable bag whose metadata counts what its files hold at every moment.  The
 guarantee, its bound, full disks and split limits: docs/recording.md; repairing a bag:
-:mod:`viscobeam_ros.io.bag_recovery`.
+:mod:`viscobeam_ros.io.rosbag2.recovery`.
 """
 
 from __future__ import annotations
@@ -26,10 +28,10 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, \
     QosReliability, QosTime
 from rosbags.typesys import Stores, get_typestore
 
-from .bag_files import (BAG_VERSION, INFINITE_TIME, METADATA_NAME, STORAGE_FILES, STORAGES,
-                        BagFileInfo, McapFile, MessageSpan, Sqlite3File, TopicInfo,
-                        UnknownTypeError, bag_metadata, errno_of, is_write_error,
-                        metadata_text, pwrite_all, temporary_metadata, write_metadata)
+from .storage import (BAG_VERSION, INFINITE_TIME, METADATA_NAME, STORAGE_FILES, STORAGES,
+                      BagFileInfo, MessageSpan, StorageFile, TopicInfo,
+                      UnknownTypeError, bag_metadata, errno_of, is_write_error, metadata_text,
+                      pwrite_all, temporary_metadata, write_metadata)
 
 __all__ = ["BAG_VERSION", "STORAGES", "BagExistsError", "BagFileInfo", "BagSummary",
            "BagWriteError", "BagWriter", "UnknownTypeError", "check_flush_interval",
@@ -303,7 +305,7 @@ class BagWriter:
         self._topics: list[TopicInfo] = []
         self._written = 0
         self._done: list[tuple[Path, MessageSpan]] = []  # completed files, their content
-        self._file: McapFile | Sqlite3File | None = None
+        self._file: StorageFile | None = None
         self._file_path: Path | None = None
         self._committed = MessageSpan()  # content of the open file
         self._pending = MessageSpan()    # written to the open file, not yet committed
