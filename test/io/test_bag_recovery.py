@@ -28,7 +28,7 @@ from viscobeam_ros.io.rosbag2.recovery import DAMAGED_SUFFIX, RECOVERING_SUFFIX,
 from viscobeam_ros.io.rosbag2.writer import BagWriter
 from viscobeam_ros.io.rosbag2.playback import Playback
 from viscobeam_ros.io.runs import read_run
-from viscobeam_ros.io.tables import RunLogError
+from viscobeam_ros.errors import BagError
 
 
 def sequence(messages) -> list[int]:
@@ -415,9 +415,9 @@ def test_readers_refuse_a_corrupted_chunk_with_a_hint_that_works(tmp_path, capsy
     chunks = chunk_indexes(path)
     assert len(chunks) >= 3
     corrupt(path, chunks[1].chunk_start_offset + chunks[1].chunk_length // 2)
-    with pytest.raises(RunLogError, match="bag-recover"):
+    with pytest.raises(BagError, match="bag-recover"):
         read_run(bag)
-    with pytest.raises(RunLogError, match="bag-recover"):
+    with pytest.raises(BagError, match="bag-recover"):
         with Playback(bag) as playback:
             for _ in playback.messages():
                 pass

@@ -22,6 +22,7 @@ from ruamel.yaml import YAML
 from recordings import NS, TS, float_cdr, joint_cdr, write_run
 from viscobeam_ros.io.rosbag2 import writer as bags
 from viscobeam_ros.io.rosbag2.writer import BagExistsError, BagWriter, UnknownTypeError, qos
+from viscobeam_ros.errors import BagError
 from viscobeam_ros.io.runs import _deserialize, _float64_value, read_run
 from viscobeam_ros.io.tables import COLUMNS, RunLogError, write_table
 from viscobeam_ros.model.parameters import ArmParameters
@@ -329,17 +330,17 @@ def test_unreadable_inputs_are_named(tmp_path):
     with pytest.raises(RunLogError, match="does not exist"):
         read_run(tmp_path / "none")
     (tmp_path / "dir").mkdir()
-    with pytest.raises(RunLogError, match="without metadata.yaml"):
+    with pytest.raises(BagError, match="without metadata.yaml"):
         read_run(tmp_path / "dir")
     (tmp_path / "x.txt").write_text("")
     with pytest.raises(RunLogError, match="unknown kind"):
         read_run(tmp_path / "x.txt")
     (tmp_path / "broken.mcap").write_bytes(b"not an mcap file")
-    with pytest.raises(RunLogError, match="broken.mcap.*bag-recover"):
+    with pytest.raises(BagError, match="broken.mcap.*bag-recover"):
         read_run(tmp_path / "broken.mcap")
     write_run(tmp_path / "run", n=3)
     (tmp_path / "run" / "metadata.yaml").unlink()
-    with pytest.raises(RunLogError, match="without metadata.yaml.*bag-recover"):
+    with pytest.raises(BagError, match="without metadata.yaml.*bag-recover"):
         read_run(tmp_path / "run")
 
 

@@ -14,6 +14,7 @@ import threading
 import numpy as np
 import pytest
 
+from viscobeam_ros.errors import ConfigError
 from viscobeam_ros.io import config, files, modelfiles, tables
 from viscobeam_ros.io.files import (InputFileError, atomic_output, check_input, read_input_text,
                                     write_text_atomic)
@@ -61,16 +62,16 @@ def fifo(tmp_path):
 def test_a_fifo_is_refused_without_blocking(fifo):
     with pytest.raises(InputFileError, match="FIFO"):
         no_block(read_input_text, fifo, "config file", 100)
-    for reader, error in ((config.load_config, ParameterError), (read_run, RunLogError),
+    for reader, error in ((config.load_config, ConfigError), (read_run, RunLogError),
                           (tables.read_voltage_table, InputError)):
         with pytest.raises(error, match=f"{fifo}.*FIFO"):
             no_block(reader, fifo)
 
 
 def test_a_device_and_a_directory_are_refused(tmp_path):
-    with pytest.raises(ParameterError, match="/dev/zero: it is a character device"):
+    with pytest.raises(ConfigError, match="/dev/zero: it is a character device"):
         no_block(config.load_config, "/dev/zero")
-    with pytest.raises(ParameterError, match="it is a directory"):
+    with pytest.raises(ConfigError, match="it is a directory"):
         config.load_config(tmp_path)
     with pytest.raises(InputFileError, match="character device"):
         check_input("/dev/null", "bag storage file", 10)
@@ -80,8 +81,8 @@ def test_size_limit_names_the_file_and_the_limit(tmp_path, monkeypatch):
     path = tmp_path / "big.yaml"
     path.write_text("beam:\n  length: 1.0\n" + "# padding\n" * 100)
     monkeypatch.setattr(config, "MAX_CONFIG_BYTES", 100)
-    with pytest.raises(ParameterError, match=r"big.yaml is 1020 bytes, more than the 100 bytes "
-                                             r"limit of a config file"):
+    with pytest.raises(ConfigError, match=r"big.yaml is 1020 bytes, more than the 100 bytes "
+                                          r"limit of a config file"):
         config.load_config(path)
 
 
@@ -93,8 +94,8 @@ def test_the_config_limit_allows_the_shipped_files_with_room():
 def test_non_utf8_is_named_with_the_byte_and_offset(tmp_path):
     path = tmp_path / "latin1.yaml"
     path.write_bytes(b"beam:\n  length: \xff\xfe\n")
-    with pytest.raises(ParameterError, match=r"latin1.yaml is not UTF-8 text: byte 0xff at "
-                                             r"offset 16"):
+    with pytest.raises(ConfigError, match=r"latin1.yaml is not UTF-8 text: byte 0xff at "
+                                          r"offset 16"):
         config.load_config(path)
     table = tmp_path / "t.csv"
     table.write_bytes(b"t,voltage\n0,1\n1,\xe9\n")
@@ -114,7 +115,7 @@ def test_non_utf8_is_named_with_the_byte_and_offset(tmp_path):
 def test_yaml_shapes_that_would_recurse_or_explode_are_refused(tmp_path, text, needle):
     path = tmp_path / "shape.yaml"
     path.write_text(text)
-    with pytest.raises(ParameterError, match=needle):
+    with pytest.raises(ConfigError, match=needle):
         config.load_config(path)
 
 
@@ -246,3 +247,21 @@ def test_non_finite_matrices_are_never_written(tmp_path):
         with pytest.raises(ValueError, match="not finite"):
             modelfiles.save(bad, tmp_path / f"m{suffix}")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_one_error_tree_per_concern(tmp_path):
+    """Every error of the package is a ViscobeamError of its concern: a YAML syntax error is
+    a ConfigError (not a ParameterError), a bag's a BagError (not the CSV's RunLogError)."""
+    from viscobeam_ros import errors
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("beam: [1, 2\n")
+    with pytest.raises(errors.ConfigError) as err:
+        config.load_config(bad)
+    assert not isinstance(err.value, ParameterError)
+    with pytest.raises(errors.BagError) as err:
+        read_run(tmp_path)                     # a directory without metadata.yaml
+    assert not isinstance(err.value, RunLogError)
+    for name in dir(errors):
+        value = getattr(errors, name)
+        if isinstance(value, type) and issubclass(value, Exception):
+            assert issubclass(value, errors.ViscobeamError), name

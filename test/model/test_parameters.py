@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from viscobeam_ros.errors import ConfigError
 from viscobeam_ros.io.config import load_config, parse_overrides, render_config_yaml
 from viscobeam_ros.model.parameters import (MIN_SEGMENTS, ArmParameters, ParameterError,
                                             parameter_specs)
@@ -135,14 +136,14 @@ def test_override_without_equals():
 
 
 def test_missing_file_is_named(tmp_path):
-    with pytest.raises(ParameterError, match="cannot read config file .*nope.yaml"):
+    with pytest.raises(ConfigError, match="cannot read config file .*nope.yaml"):
         load_config(tmp_path / "nope.yaml")
 
 
 def test_bad_yaml_is_named(tmp_path):
     cfg = tmp_path / "bad.yaml"
     cfg.write_text("beam: [1, 2\n")
-    with pytest.raises(ParameterError, match="bad.yaml is not valid YAML"):
+    with pytest.raises(ConfigError, match="bad.yaml is not valid YAML"):
         load_config(cfg)
 
 

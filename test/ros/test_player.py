@@ -30,7 +30,7 @@ from std_msgs.msg import Float64
 
 from viscobeam_ros.io.rosbag2.writer import BagWriter, qos
 from viscobeam_ros.io.rosbag2.playback import Playback, playback_qos, release_offset_ns
-from viscobeam_ros.io.tables import RunLogError
+from viscobeam_ros.errors import BagError
 from viscobeam_ros.ros.player import BagPlayer, PlayerError, PlayStats, load_qos_overrides
 
 TS = get_typestore(Stores.ROS2_JAZZY)
@@ -114,9 +114,9 @@ def test_playback_reads_topics_types_counts_and_order(bag):
         assert [d for _, _, d in single.messages()][1] == float_cdr(10e-4)
     with Playback(bag, exclude=["/clock"]) as pb:
         assert "/clock" not in pb.topics
-    with pytest.raises(RunLogError, match="no topic /nope .*it has /clock, /joint_states"):
+    with pytest.raises(BagError, match="no topic /nope .*it has /clock, /joint_states"):
         Playback(bag, ["nope"])
-    with pytest.raises(RunLogError, match="does not exist"):
+    with pytest.raises(BagError, match="does not exist"):
         Playback(bag.parent / "missing")
 
 

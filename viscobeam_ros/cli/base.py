@@ -13,6 +13,8 @@ import re
 from dataclasses import dataclass
 from typing import Callable
 
+from ..errors import ViscobeamError
+
 #: Name of the console script (``setup.py``: ``viscobeam = viscobeam_ros.cli.main:main``).
 PROG = "viscobeam"
 #: Exit status of a successful run.
@@ -30,7 +32,7 @@ DEBUG_VARIABLE = "VISCOBEAM_DEBUG"
 NEGATIVE_NUMBER = re.compile(r"^-\.?\d")
 
 
-class CliError(Exception):
+class CliError(ViscobeamError):
     """A problem to report as one line on stderr; ends the command with ``status``.
 
     Parameters

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import BagError, ConfigError
 from ..control.closed_loop import manoeuvre_metrics
 from ..io import topics
 from ..io.rosbag2.recovery import recorded_losses
@@ -106,7 +107,7 @@ def _checked_inputs(args: argparse.Namespace) -> tuple[Path, ArmParameters]:
     config = demo_config_path(args.config)
     try:
         params = load_config(config, args.overrides)
-    except ParameterError as exc:
+    except (ParameterError, ConfigError) as exc:
         raise CliError(f"argument --config: {exc}") from None
     if args.target == 0.0:
         raise CliError("argument --target: must differ from the initial hub angle 0 rad")
@@ -245,7 +246,7 @@ def _report(args, outdir: Path, bag: Path, config: Path, domain: int) -> int:
     try:
         run = read_run(bag)
         m = demo_metrics(run, args.target) | {"lost": recorded_losses(bag)}
-    except (RunLogError, ValueError) as exc:
+    except (RunLogError, BagError, ValueError) as exc:
         raise CliError(f"demo failed: {exc} (bag {bag}, logs in {outdir / 'logs'})",
                        status=EXIT_FAILURE) from None
     step = m["step_time"]

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from importlib import import_module
 from typing import Sequence
 
+from ..errors import InvalidInputError
 from ..io.files import error_text
 from .base import (DEBUG_VARIABLE, EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, PROG,
                    CliError, Command, Parser)
@@ -92,22 +93,6 @@ def load_command(entry: CommandEntry) -> Command:
     if entry.module is None:
         return globals()[entry.attribute]
     return getattr(import_module(f".{entry.module}", __package__), entry.attribute)
-
-
-#: Errors of the package that always mean bad input (the message names it), as (module,
-#: class): exit status 2 even where a subcommand did not translate them into a CliError.
-INPUT_ERRORS = (("viscobeam_ros.model.parameters", "ParameterError"),
-                ("viscobeam_ros.sim.signals", "InputError"),
-                ("viscobeam_ros.io.files", "InputFileError"),
-                ("viscobeam_ros.io.tables", "RunLogError"))
-
-
-def input_errors() -> tuple[type[Exception], ...]:
-    """The classes of :data:`INPUT_ERRORS` whose modules are loaded: an error of a module
-    the command never imported cannot have been raised, and reporting one must not import
-    numba or scipy."""
-    loaded = ((sys.modules.get(module), name) for module, name in INPUT_ERRORS)
-    return tuple(getattr(module, name) for module, name in loaded if module is not None)
 
 
 def _version() -> str:
@@ -194,7 +179,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         _silence_stdout()
         return EXIT_FAILURE
     except Exception as exc:  # noqa: BLE001 - the entry-point guard: nobody sees a traceback
-        if isinstance(exc, input_errors()):
+        if isinstance(exc, InvalidInputError):  # the package's bad-input errors (errors.py)
             print(f"{prog}: error: {error_text(exc)}", file=sys.stderr)
             return EXIT_USAGE
         return unexpected_error(prog, exc)

@@ -10,6 +10,7 @@ import math
 from pathlib import Path
 from typing import Callable
 
+from ..errors import ConfigError
 from ..control.closed_loop import DEFAULT_SETTLING_BAND
 from ..io.config import load_config, parse_overrides
 from ..model.limits import MAX_ANGLE, MAX_RATE, MAX_SUBSTEPS
@@ -63,7 +64,7 @@ def model_parameters(args: argparse.Namespace) -> ArmParameters:
     """
     try:
         params = load_config(args.config)
-    except ParameterError as exc:
+    except (ParameterError, ConfigError) as exc:
         message = str(exc)
         if str(args.config) not in message:
             message = f"config file {args.config}: {message}"

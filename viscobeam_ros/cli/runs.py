@@ -10,6 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from ..errors import BagError
 from ..io.runs import read_run
 from ..io.tables import RunLogError, RunTable
 from ..viz.runs import default_plot_path, plot_run, run_caption, undrawn_notes
@@ -46,7 +47,7 @@ def read_input(path: Path) -> RunTable:
     """The run at ``path``; an unreadable one is a one-line :class:`CliError`."""
     try:
         return read_run(path)
-    except RunLogError as exc:
+    except (RunLogError, BagError) as exc:
         raise CliError(f"argument PATH: {exc}") from None
 
 

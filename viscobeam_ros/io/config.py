@@ -19,6 +19,7 @@ from typing import Any, Iterable, Mapping, Sequence
 from ruamel.yaml import YAML
 from ruamel.yaml.error import YAMLError
 
+from ..errors import ConfigError
 from ..model.parameters import ArmParameters, ParameterError, parameter_specs
 from .files import MAX_CONFIG_BYTES, InputFileError, read_input_text
 
@@ -308,7 +309,7 @@ def _yaml() -> YAML:
 
 
 def read_yaml_text(text: str, source: str) -> Any:
-    """Parse YAML ``text``; errors become :class:`ParameterError` naming ``source``.
+    """Parse YAML ``text``; errors become :class:`ConfigError` naming ``source``.
 
     Documents nested deeper than :data:`MAX_YAML_DEPTH` (or too deep for the parser's
     recursion), with more than :data:`MAX_YAML_NODES` nodes, or referring to themselves
@@ -318,13 +319,13 @@ def read_yaml_text(text: str, source: str) -> Any:
         data = _yaml().load(text)
     except YAMLError as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ParameterError(f"{source} is not valid YAML: {first}") from None
+        raise ConfigError(f"{source} is not valid YAML: {first}") from None
     except RecursionError:
-        raise ParameterError(f"{source}: YAML nested deeper than {MAX_YAML_DEPTH} levels") \
+        raise ConfigError(f"{source}: YAML nested deeper than {MAX_YAML_DEPTH} levels") \
             from None
     except (ValueError, TypeError, OverflowError) as exc:  # a scalar the constructor refuses
-        raise ParameterError(f"{source} is not valid YAML: {type(exc).__name__}: "
-                             f"{' '.join(str(exc).split())}") from None
+        raise ConfigError(f"{source} is not valid YAML: {type(exc).__name__}: "
+                          f"{' '.join(str(exc).split())}") from None
     _check_shape(data, source)
     return data
 
@@ -338,8 +339,8 @@ def _check_shape(data: Any, source: str) -> None:
         node, depth, parents = stack.pop()
         visited += 1
         if visited > MAX_YAML_NODES:
-            raise ParameterError(f"{source}: YAML document with more than {MAX_YAML_NODES} "
-                                 f"nodes (counting every use of an alias)")
+            raise ConfigError(f"{source}: YAML document with more than {MAX_YAML_NODES} "
+                              f"nodes (counting every use of an alias)")
         if isinstance(node, dict):
             children = list(node.keys()) + list(node.values())
         elif isinstance(node, (list, tuple)):
@@ -347,9 +348,9 @@ def _check_shape(data: Any, source: str) -> None:
         else:
             continue
         if depth > MAX_YAML_DEPTH:
-            raise ParameterError(f"{source}: YAML nested deeper than {MAX_YAML_DEPTH} levels")
+            raise ConfigError(f"{source}: YAML nested deeper than {MAX_YAML_DEPTH} levels")
         if id(node) in parents:
-            raise ParameterError(f"{source}: YAML alias that refers to itself")
+            raise ConfigError(f"{source}: YAML alias that refers to itself")
         inner = parents + (id(node),)
         stack.extend((child, depth + 1, inner) for child in children)
 
@@ -368,10 +369,12 @@ def load_config(path: str | Path | None = None,
 
     Raises
     ------
-    ParameterError
+    ConfigError
         For a missing, unreadable, non-regular or too large file (:data:`~viscobeam_ros.io.
         files.MAX_CONFIG_BYTES`), a file that is not UTF-8 or not valid YAML (or nested too
-        deeply), an unknown key or an invalid value.
+        deeply).
+    ParameterError
+        For an unknown key or an invalid value.
     """
     params = ArmParameters()
     if path is not None:
@@ -379,7 +382,7 @@ def load_config(path: str | Path | None = None,
         try:
             text = read_input_text(path, "config file", MAX_CONFIG_BYTES)
         except InputFileError as exc:
-            raise ParameterError(str(exc)) from None
+            raise ConfigError(str(exc)) from None
         data = read_yaml_text(text, f"config file {path}")
         params = ArmParameters.from_mapping(data if data is not None else {}, str(path))
     return params.with_values(parse_overrides(overrides))
@@ -403,7 +406,7 @@ def parse_overrides(items: Iterable[str]) -> dict[str, Any]:
         if text.strip():
             try:
                 value = read_yaml_text(text, f"override '{item}'")
-            except ParameterError:
+            except ConfigError:
                 value = text
         if isinstance(value, (dict, list)) or value is None:
             value = text  # not a scalar: keep the text, the spec check names the key
@@ -423,14 +426,14 @@ def params_file_values(path: str | Path, node: str) -> dict[str, Any]:
 
     Raises
     ------
-    ParameterError
+    ConfigError
         For a file that cannot be read or parsed (the message names it).
     """
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
-        raise ParameterError(f"cannot read params file {path}: {exc.strerror}") from None
+        raise ConfigError(f"cannot read params file {path}: {exc.strerror}") from None
     data = read_yaml_text(text, f"params file {path}") or {}
     values: dict[str, Any] = {}
     target = [t for t in node.split("/") if t]

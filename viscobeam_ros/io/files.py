@@ -18,6 +18,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Iterator
 
+from ..errors import InputFileError as InputFileError  # noqa: F401 - re-exported
+
 _MIB = 1024 ** 2
 _GIB = 1024 ** 3
 #: Largest model config or ROS params file read, bytes.  The package's own are 5-14 kB
@@ -48,11 +50,6 @@ TEMP_PREFIX = ".viscobeam-tmp-"
 _KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
           (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
           (stat.S_ISSOCK, "a socket"))
-
-
-class InputFileError(ValueError):
-    """A file cannot be read as an input: missing, not a regular file, too large, not UTF-8
-    text, unreadable.  The message is one line naming the file (and what it is for)."""
 
 
 def error_text(exc: BaseException, limit: int = 300) -> str:

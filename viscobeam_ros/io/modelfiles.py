@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import scipy.io
 
+from ..errors import ModelFileError as ModelFileError  # noqa: F401 - re-exported
 from ..model.statespace import StateSpaceModel
 from .files import (MAX_MODEL_FILE_BYTES, InputFileError, atomic_output, error_text,
                     read_input_bytes)
@@ -25,10 +26,6 @@ JSON_FORMAT = "viscobeam_ros.statespace/1"
 _MATRICES = ("A", "B", "C", "D")
 _NAMES = ("state_names", "input_names", "output_names")
 _POINT = ("x_eq", "u_eq")
-
-
-class ModelFileError(ValueError):
-    """A state-space file cannot be read (the message names the file)."""
 
 
 def _suffix(path: str | Path) -> str:

@@ -16,12 +16,12 @@ from typing import Iterable, Mapping
 import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
-from ..model.parameters import ParameterError
 from . import topics as tp
 from .rosbag2.storage import STORAGES
 from .config import read_yaml_text
 from .files import (MAX_BAG_BYTES, MAX_METADATA_BYTES, InputFileError, check_input, error_text,
                     read_input_text)
+from ..errors import BagError
 from .tables import COLUMNS, RunLogError, RunTable, finite_columns, table_from_csv
 
 #: Topics a bag is searched for, and the keys of ``read_run``'s ``topics`` argument.
@@ -54,6 +54,8 @@ def read_run(path: str | Path, topics: Mapping[str, str] | None = None) -> RunTa
     RunLogError
         If the path does not exist, is of an unknown kind, cannot be parsed or holds no
         usable data; the message names the file.
+    BagError
+        For a bag that cannot be read (damaged: the message names the repair).
     """
     path = Path(path)
     if not path.exists():
@@ -66,7 +68,9 @@ def read_run(path: str | Path, topics: Mapping[str, str] | None = None) -> RunTa
             return table_from_bag(path, topics)
         if suffix == ".csv":
             return table_from_csv(path)
-    except InputFileError as exc:
+    except (RunLogError, BagError):
+        raise
+    except InputFileError as exc:  # the file itself (missing, too large, not text)
         raise RunLogError(str(exc)) from None
     raise RunLogError(f"{path}: unknown kind of file {suffix or '(no suffix)'!r}; expected a "
                       f"bag directory, a .mcap or .db3 file, or a .csv file")
@@ -90,19 +94,19 @@ def bag_files(path: Path) -> list[Path]:
         meta = path / "metadata.yaml"
         if not meta.exists():
             stored = any(p.suffix in STORAGE_SUFFIXES for p in path.iterdir())
-            raise RunLogError(f"{path} is a directory without metadata.yaml, not a rosbag2 bag"
-                              + ("; it holds storage files: 'viscobeam bag-recover' rebuilds "
-                                 "the metadata" if stored else ""))
+            raise BagError(f"{path} is a directory without metadata.yaml, not a rosbag2 bag"
+                           + ("; it holds storage files: 'viscobeam bag-recover' rebuilds "
+                              "the metadata" if stored else ""))
         try:
             info = read_yaml_text(read_input_text(meta, "bag metadata file",
                                                   MAX_METADATA_BYTES), f"bag metadata {meta}")
-        except (InputFileError, ParameterError) as exc:
-            raise RunLogError(str(exc)) from None
+        except InputFileError as exc:  # ConfigError too: the YAML's
+            raise BagError(str(exc)) from None
         names = info.get("rosbag2_bagfile_information") if isinstance(info, dict) else None
         names = names.get("relative_file_paths") if isinstance(names, dict) else None
         if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
-            raise RunLogError(f"bag metadata {meta}: no list of file names "
-                              f"(rosbag2_bagfile_information.relative_file_paths)")
+            raise BagError(f"bag metadata {meta}: no list of file names "
+                           f"(rosbag2_bagfile_information.relative_file_paths)")
         files = [path / PurePath(name).name for name in names]  # as rosbags resolves them
     else:
         files = [path]
@@ -110,8 +114,8 @@ def bag_files(path: Path) -> list[Path]:
     for file in files:
         total += check_input(file, "bag storage file", MAX_BAG_BYTES).st_size
     if total > MAX_BAG_BYTES:
-        raise RunLogError(f"bag {path}: its files hold {total / 1024 ** 3:.3g} GiB, more "
-                          f"than the {MAX_BAG_BYTES / 1024 ** 3:.3g} GiB limit of a recording")
+        raise BagError(f"bag {path}: its files hold {total / 1024 ** 3:.3g} GiB, more "
+                       f"than the {MAX_BAG_BYTES / 1024 ** 3:.3g} GiB limit of a recording")
     return files
 
 
@@ -189,18 +193,18 @@ def table_from_bag(path: str | Path, topics: Mapping[str, str] | None = None) ->
             if ref is not None and ref not in found.values():
                 found[tp.REFERENCE_NAME] = ref
             series, decode_notes = _read_series(reader, by_topic, found, path)
-    except RunLogError:
+    except BagError:
         raise
     except (AnyReaderError, ReaderError) as exc:
-        raise RunLogError(f"cannot read bag {path}: {error_text(exc)} (if a crash cut it "
-                          f"short, 'viscobeam bag-recover' repairs it)") from None
+        raise BagError(f"cannot read bag {path}: {error_text(exc)} (if a crash cut it "
+                       f"short, 'viscobeam bag-recover' repairs it)") from None
     except Exception as exc:  # noqa: BLE001 - any failure of the readers on corrupt data
         # rosbags' and mcap's readers meet corrupt bytes with whatever the decoding step
         # raises (IndexError, TypeError, OverflowError, MemoryError, sqlite3 errors, ...):
         # every one is a damaged recording, reported as such
-        raise RunLogError(f"cannot read bag {path}: damaged or not a rosbag2 recording "
-                          f"({type(exc).__name__}: {error_text(exc)}; 'viscobeam "
-                          f"bag-recover' keeps what is intact)") from None
+        raise BagError(f"cannot read bag {path}: damaged or not a rosbag2 recording "
+                       f"({type(exc).__name__}: {error_text(exc)}; 'viscobeam "
+                       f"bag-recover' keeps what is intact)") from None
     return _align(series, found, listing, path, kind, decode_notes)
 
 
@@ -217,8 +221,8 @@ def _read_series(reader, by_topic, found,
     for name, key in wanted.items():
         msgtype = by_topic[name][0].msgtype
         if msgtype not in (tp.FLOAT64, tp.JOINT_STATE):
-            raise RunLogError(f"bag {path}: topic {name} has type {msgtype}, "
-                              f"expected {tp.RECORDED_TYPES.get(key, tp.FLOAT64)}")
+            raise BagError(f"bag {path}: topic {name} has type {msgtype}, "
+                           f"expected {tp.RECORDED_TYPES.get(key, tp.FLOAT64)}")
     undecodable: dict[str, int] = {}
     for conn, timestamp, data in reader.messages(connections=conns):
         out = raw[wanted[conn.topic]]
@@ -303,9 +307,9 @@ def _align(series, found, listing, path: Path, kind: str, decode_notes=()) -> Ru
     else:
         others = [s for s in series.values() if s["recv"].size]
         if not others:
-            raise RunLogError(f"bag {path} holds no message of the topics "
-                              f"{', '.join(DEFAULT_TOPICS)} (it has: "
-                              f"{', '.join(listing) or 'no topics'})")
+            raise BagError(f"bag {path} holds no message of the topics "
+                           f"{', '.join(DEFAULT_TOPICS)} (it has: "
+                           f"{', '.join(listing) or 'no topics'})")
         base_recv = max(others, key=lambda s: s["recv"].size)["recv"]
         t0_ns = int(base_recv[0])
         t = (base_recv - t0_ns) / _NS

@@ -22,6 +22,7 @@ from typing import IO, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 
+from ..errors import RunLogError as RunLogError  # noqa: F401 - re-exported
 from ..sim.signals import InputError, VoltageTable
 from . import float_text, topics
 from .files import (MAX_TABLE_BYTES, MAX_VOLTAGE_TABLE_BYTES, InputFileError, atomic_output,
@@ -38,10 +39,6 @@ COMMENT = "#"
 #: two cores: 1,024 rows of 15 columns take 0.76 ms in one thread and 0.52 ms in two, 4,096
 #: rows 3.2 and 2.1 ms; below ~300 rows handing half over costs more than it saves.
 SPLIT_ROWS = 1024
-
-
-class RunLogError(ValueError):
-    """A run log cannot be read or holds no usable data (the message names the file)."""
 
 
 def write_table(path: str | Path,

@@ -21,6 +21,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
+from ..errors import ConfigError
 from ..model.parameters import ArmParameters, ParameterError
 
 #: Name of the robot in the URDF.
@@ -216,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         params = load_config(args.config) if args.config else None
-    except ParameterError as exc:
+    except (ParameterError, ConfigError) as exc:
         print(f"urdf: error: {exc}", file=sys.stderr)
         return 2
     sys.stdout.write(robot_description(params))

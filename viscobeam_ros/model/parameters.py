@@ -19,6 +19,8 @@ from typing import Any, ClassVar, Iterable, Mapping, TypeAlias, TypeVar
 
 import numpy as np
 
+from ..errors import ParameterError as ParameterError  # noqa: F401 - re-exported
+
 
 #: Allowed values of ``model.stencil``.
 STENCILS = ("central", "paper")
@@ -41,10 +43,6 @@ MAX_SEED = 2 ** 32 - 1
 #: The value of a parameter: its spec's ``kind``.
 ParameterValue: TypeAlias = bool | int | float | str
 _Value = TypeVar("_Value", bool, int, float, str)
-
-
-class ParameterError(ValueError):
-    """A parameter key, type or value is not acceptable; the message names the key."""
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
     ParameterType
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 
+from ..errors import ConfigError
 from ..io import urdf
 from ..io.config import find_config, load_config, ros_params_file, yaml_scalar
 from ..model.limits import MAX_ANGLE, MAX_SUBSTEPS, MAX_TORQUE, MAX_VOLTAGE, MIN_VOLTAGE_LIMIT
@@ -299,7 +300,7 @@ def config_values(path: str) -> dict[str, Any]:
     """
     try:
         params = load_config(find_config(path)) if path else load_config()
-    except ParameterError as exc:
+    except (ParameterError, ConfigError) as exc:
         raise ParameterError(f"parameter {CONFIG_FILE}: {exc}") from None
     return params.to_flat()
 

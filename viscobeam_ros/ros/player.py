@@ -31,12 +31,11 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSCom
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
+from ..errors import BagError, ConfigError
 from ..io import topics
 from ..io.config import read_yaml_text
 from ..io.files import error_text
 from ..io.rosbag2.playback import DEFAULT_DEPTH, Playback, PlaybackQos, release_offset_ns
-from ..io.tables import RunLogError
-from ..model.parameters import ParameterError
 from .messages import message_class
 
 NODE_NAME = "viscobeam_player"
@@ -104,7 +103,7 @@ def load_qos_overrides(path: str | Path) -> dict[str, QoSProfile]:
         data = read_yaml_text(path.read_text(encoding="utf-8"), str(path))
     except OSError as exc:
         raise PlayerError(f"cannot read QoS overrides {path}: {error_text(exc)}") from None
-    except ParameterError as exc:
+    except ConfigError as exc:
         raise PlayerError(str(exc)) from None
     if not isinstance(data, Mapping):
         raise PlayerError(f"QoS overrides {path}: expected a mapping of topic names to "
@@ -368,7 +367,7 @@ def play(path, rate: float = 1.0, clock: bool = False, loop: bool = False,
     exclude = [topics.CLOCK] if clock else []
     try:
         playback = Playback(path, topic_names, exclude)
-    except RunLogError as exc:
+    except BagError as exc:
         raise PlayerError(str(exc)) from None
     with playback:
         if start_offset > playback.duration:

@@ -13,9 +13,10 @@ from typing import Callable
 
 import numpy as np
 
+from ..errors import SignalError
 
-class InputError(ValueError):
-    """An input signal definition or file is not acceptable."""
+#: An input signal definition or file is not acceptable (the package's :class:`SignalError`).
+InputError = SignalError
 
 
 # -- input signals (functions of time returning the input vector) ---------------------------

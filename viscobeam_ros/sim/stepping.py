@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import IntegrationError as IntegrationError  # noqa: F401 - re-exported
 from ..model.limits import MAX_SUBSTEPS  # noqa: F401 - the steppers' bound, re-exported
 from ..model.system import ArmSystem
 
@@ -45,10 +46,6 @@ DIVERGED_HINT = ("; the iteration on the rotational forces diverged (w^T S w app
                  "or a deflection too large for the model?)")
 #: Friction modes of a step (:meth:`_IteratedStepper._friction_step`); sliding is +1 or -1.
 _STICK, _STOP = 0, 2
-
-
-class IntegrationError(RuntimeError):
-    """The state became non-finite; the step was not taken."""
 
 
 @dataclass

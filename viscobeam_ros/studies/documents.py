@@ -15,6 +15,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
 
+from ..errors import DocumentError as DocumentError  # noqa: F401 - re-exported
+
 #: The source checkout this package runs from (an editable install), whose files are written.
 SOURCE_ROOT = Path(__file__).resolve().parents[2]
 
@@ -59,10 +61,6 @@ class Document:
             raise DocumentError(f"{self.path}: no {begin.strip()} ... {end.strip()} markers")
         head, rest = content.split(begin, 1)
         target.write_text(head + begin + text + end + rest.split(end, 1)[1], encoding="utf-8")
-
-
-class DocumentError(RuntimeError):
-    """A document cannot be written (its markers are missing)."""
 
 
 def _markers(name: str) -> tuple[str, str]:

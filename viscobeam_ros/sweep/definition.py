@@ -18,6 +18,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from ..errors import DefinitionError as DefinitionError  # noqa: F401 - re-exported
 from ..control.closed_loop import DEFAULT_SETTLING_BAND
 from ..control.design import CONTROLLERS, design_class
 from ..model.parameters import ArmParameters, ParameterError, ParameterSpec, parameter_specs
@@ -38,10 +39,6 @@ SIGNALS = {cls.__name__: cls for cls in (TorquePulse, VoltageSquare, VoltageTabl
 DESIGN_MODELS = ("nominal", "run")
 #: Kinds of parameter a sweep can vary.
 VARIABLE_KINDS = (float, int, bool)
-
-
-class DefinitionError(ValueError):
-    """A sweep that cannot be run as defined; the message names the option or key."""
 
 
 @dataclass(frozen=True)

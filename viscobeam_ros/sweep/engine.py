@@ -17,6 +17,7 @@ import os
 from dataclasses import dataclass
 from typing import Any, Callable, Iterator, Sequence
 
+from ..errors import ExecutionError as ExecutionError  # noqa: F401 - re-exported
 from .. import __version__
 from .runner import Point
 
@@ -83,11 +84,6 @@ def local_worker_limit() -> WorkerLimit:
     by_cores, by_memory = WORKERS_PER_CORE * cores, available // WORKER_MEMORY
     return WorkerLimit(max(1, min(by_cores, by_memory)), cores, by_cores, available,
                        by_memory)
-
-
-class ExecutionError(RuntimeError):
-    """The execution cannot start or went wrong (scheduler unreachable, version mismatch, a
-    worker lost); the message is one line."""
 
 
 def batches(points: Sequence[Point], size: int) -> list[list[Point]]:

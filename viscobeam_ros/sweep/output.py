@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
+from ..errors import OutputError as OutputError  # noqa: F401 - re-exported
 from .. import __version__
 from ..io.files import atomic_output
 from ..io.tables import RunLogError, read_records, write_table
@@ -41,11 +42,6 @@ META_SPECS = "viscobeam_ros.specs"
 PASSED = "passed"
 #: ``METRIC<=VALUE`` (or ``<``, ``>=``, ``>``) of a ``--spec``.
 _SPEC_LINE = re.compile(r"^\s*([A-Za-z_][\w.]*)\s*(<=|>=|<|>)\s*(\S+)\s*$")
-
-
-class OutputError(ValueError):
-    """The output cannot be used (exists without ``--resume``, another sweep's file, not
-    readable); the message is one line naming the file."""
 
 
 @dataclass(frozen=True)

@@ -18,6 +18,8 @@ import numpy as np
 from scipy.special import ndtri
 from scipy.stats import qmc
 
+from ..errors import SpecError as SpecError  # noqa: F401 - re-exported
+
 #: Most values one grid axis may have (a longer range is refused, not allocated).
 MAX_AXIS_VALUES = 1_000_000
 #: Distributions of a SPEC and the names of their two parameters.
@@ -31,10 +33,6 @@ _CALL = re.compile(r"^\s*([A-Za-z_]+)\s*\((.*)\)\s*$", re.S)
 _BOOLEANS = {"true": True, "false": False}
 #: Smallest probability handed to an inverse CDF (a uniform draw of exactly 0 maps to -inf).
 _TINY = float(np.nextafter(0.0, 1.0))
-
-
-class SpecError(ValueError):
-    """A SPEC that is not one of the forms of :func:`parse_spec`; the message names it."""
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ...model.parameters import ParameterError
+from ...errors import ConfigError
 from ..config import read_yaml_text
 from .storage import BagFileInfo, MessageSpan, TopicInfo
 
@@ -78,6 +78,6 @@ def parse_qos_text(text: str) -> list:
     """Offered QoS profiles from a channel's or a database's YAML string (``[]`` if bad)."""
     try:
         value = read_yaml_text(text, "offered_qos_profiles") if text else []
-    except ParameterError:
+    except ConfigError:
         return []
     return value if isinstance(value, list) else []

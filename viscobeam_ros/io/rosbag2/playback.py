@@ -16,7 +16,7 @@ from typing import Iterator, Sequence
 
 from rosbags.typesys import Stores, get_typestore
 
-from ..tables import RunLogError
+from ...errors import BagError
 
 #: History depth offered when the recording does not know it (a discovered publisher: 0),
 #: rclcpp's default depth, as rosbag2's default profile has.
@@ -107,7 +107,7 @@ class Playback:
 
     Raises
     ------
-    RunLogError
+    BagError
         If the path is not a readable bag or a named topic is not in it (the message lists
         the bag's topics).
     """
@@ -119,7 +119,7 @@ class Playback:
         from rosbags.rosbag2.errors import ReaderError
         self.path = Path(path)
         if not self.path.exists():
-            raise RunLogError(f"{self.path} does not exist")
+            raise BagError(f"{self.path} does not exist")
         self._errors = (AnyReaderError, ReaderError, OSError, KeyError, ValueError)
         try:
             self._reader = AnyReader([self.path],
@@ -134,8 +134,8 @@ class Playback:
         missing = sorted(wanted - set(by_topic))
         if missing:
             self.close()
-            raise RunLogError(f"bag {self.path} has no topic {', '.join(missing)} (it has "
-                              f"{', '.join(sorted(by_topic)) or 'none'})")
+            raise BagError(f"bag {self.path} has no topic {', '.join(missing)} (it has "
+                           f"{', '.join(sorted(by_topic)) or 'none'})")
         excluded = {("/" + t.lstrip("/")) for t in exclude}
         chosen = [name for name in by_topic if (not wanted or name in wanted)
                   and name not in excluded]
@@ -160,7 +160,7 @@ class Playback:
 
         Raises
         ------
-        RunLogError
+        BagError
             If the bag cannot be read further (a chunk fails its CRC, a file is cut): the
             message names ``viscobeam bag-recover``, which keeps every other chunk.
         """
@@ -171,12 +171,12 @@ class Playback:
         except self._errors as exc:
             raise self._read_error(exc) from None
 
-    def _read_error(self, exc: Exception) -> RunLogError:
+    def _read_error(self, exc: Exception) -> BagError:
         """The error of a bag that cannot be read, with the repair that keeps what is
         intact."""
-        return RunLogError(f"cannot read bag {self.path}: {exc} ('viscobeam bag-recover "
-                           f"{self.path}' keeps every intact message of a cut or corrupted "
-                           f"bag)")
+        return BagError(f"cannot read bag {self.path}: {exc} ('viscobeam bag-recover "
+                        f"{self.path}' keeps every intact message of a cut or corrupted "
+                        f"bag)")
 
     def close(self) -> None:
         self._reader.close()

@@ -18,7 +18,8 @@ import sqlite3
 from dataclasses import dataclass
 from pathlib import Path
 
-from ...model.parameters import ParameterError
+from ...errors import RecoveryError as RecoveryError  # noqa: F401 - re-exported
+from ...errors import ConfigError
 from ..config import read_yaml_text
 from ..files import MAX_METADATA_BYTES, read_input_text
 from .found import NS, FileRecovery, Found, parse_qos_text
@@ -44,10 +45,6 @@ SQLITE_MAX_PAGE_SIZE = 65536
 #: Fewest bytes a message row takes in a database (bounds the ids of a damaged one).
 SQLITE_MIN_ROW_SIZE = 16
 #: Errors of a damaged MCAP record while it is parsed.
-
-
-class RecoveryError(ValueError):
-    """A path cannot be recovered as a bag (the message says why)."""
 
 
 @dataclass(frozen=True)
@@ -361,7 +358,7 @@ def _old_metadata(directory: Path) -> tuple[dict, str]:
         info = read_yaml_text(read_input_text(meta, "bag metadata file", MAX_METADATA_BYTES),
                               str(meta))
         return dict(info[METADATA_KEY]), ""
-    except (OSError, UnicodeDecodeError, ParameterError, TypeError, KeyError,
+    except (OSError, UnicodeDecodeError, ConfigError, TypeError, KeyError,
             ValueError) as exc:
         return {}, f"old {METADATA_NAME} unreadable ({type(exc).__name__}): rebuilt"
 

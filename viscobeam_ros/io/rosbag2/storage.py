@@ -25,6 +25,7 @@ from mcap.writer import CompressionType, IndexType, Writer as McapWriter
 from mcap.writer import __version__ as MCAP_VERSION
 from rosbags.interfaces import Qos, QosTime
 
+from ...errors import UnknownTypeError as UnknownTypeError  # noqa: F401 - re-exported
 from ..config import render_yaml
 from ..files import TEMP_PREFIX, write_text_atomic
 
@@ -94,10 +95,6 @@ CREATE INDEX timestamp_idx ON messages (timestamp ASC);
 """
 #: rmw's infinite duration (``RMW_DURATION_INFINITE``) as (sec, nsec).
 INFINITE_TIME = QosTime(9223372036, 854775807)
-
-
-class UnknownTypeError(ValueError):
-    """A message type has no definition in the ``rosbags`` type store used."""
 
 
 @dataclass(frozen=True)
