@@ -35,8 +35,8 @@ from ..sim.sensors import SensorModel
 from ..sim.simulator import Simulator
 from . import parameters as rp
 from .diagnostics import QOS_OVERRIDE_PREFIX, QOS_OVERRIDES, Diagnostics
-from .lockstep import LockstepGate
-from .loop_stats import LoopStats
+from ..rig.lockstep import LockstepGate
+from ..rig.loop_stats import LoopStats
 from .process import EXIT_BAD_PARAMETER, StartupError, guarded, plain_arguments, run_node
 from .sim_outputs import OutputSettings, SimulatorOutputs
 from .sim_loop import IDLE_POLL, SimulationLoop

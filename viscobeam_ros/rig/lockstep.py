@@ -30,7 +30,7 @@ class LockstepGate:
     Parameters
     ----------
     lock : threading.RLock
-        The node's command lock (the command callbacks hold it when they call
+        The core's command lock (the command latch holds it when it calls
         :meth:`command_arrived`).
     period : int
         Ticks between command instants (``lockstep_period``).

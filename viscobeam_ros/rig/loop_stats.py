@@ -7,6 +7,7 @@ What the numbers mean (periods, lateness, overruns, slips) and how they are publ
 from __future__ import annotations
 
 import time
+from typing import NamedTuple
 
 import numpy as np
 
@@ -29,8 +30,19 @@ class LoopWindow:
         self.busy = float(busy.mean()) / _NS if busy.size else 0.0
 
 
+class LoopCounters(NamedTuple):
+    """The counters of :class:`LoopStats` at one moment (lateness and slips in ns)."""
+
+    overruns: int
+    slips: int
+    slipped_ns: int
+    max_late_ns: int
+    rejected: int
+    clipped: int
+
+
 class LoopStats:
-    """Counters of the loop thread (written by it; read under the node lock)."""
+    """Counters of the loop thread (written by it; read under the core's lock)."""
 
     def __init__(self) -> None:
         self.overruns = 0
@@ -45,12 +57,17 @@ class LoopStats:
         self._last_ticks = 0
         self._last_overruns = 0
 
+    def snapshot(self) -> LoopCounters:
+        """The counters now (call with the core's lock held)."""
+        return LoopCounters(self.overruns, self.slips, self.slipped_ns, self.max_late_ns,
+                            self.rejected, self.clipped)
+
     def record(self, start_ns: int, busy_ns: int) -> None:
         self._starts.append(start_ns)
         self._busy.append(busy_ns)
 
     def take(self, now_ns: int, ticks: int, dt: float) -> LoopWindow:
-        """Statistics since the previous call (call with the node lock held)."""
+        """Statistics since the previous call (call with the core's lock held)."""
         starts, busy = self._starts, self._busy
         self._starts, self._busy = [], []
         window = LoopWindow(np.array(starts, dtype=np.int64), np.array(busy, dtype=np.int64),
