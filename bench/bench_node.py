@@ -372,6 +372,7 @@ def _loop_variant(variant: str, seconds: float) -> dict:
     from std_msgs.msg import Float64
 
     import viscobeam_ros.ros.simulator_node as sn
+    from viscobeam_ros.rig.loop_stats import LoopStats
     from viscobeam_ros.model.parameters import ArmParameters
     from viscobeam_ros.sim.simulator import Simulator
     from viscobeam_ros.model.system import ArmSystem
@@ -413,13 +414,13 @@ def _loop_variant(variant: str, seconds: float) -> dict:
             node.create_timer(1.0 / RATE_HZ, tick)
             node.create_subscription(Float64, "motor/voltage", lambda msg: None, 10)
         else:  # the node itself: dedicated thread, absolute deadlines
-            original = sn.LoopStats.record
+            original = LoopStats.record
 
             def record(self, start, busy):
                 starts.append(start)
                 original(self, start, busy)
 
-            sn.LoopStats.record = record
+            LoopStats.record = record
             node = sn.SimulatorNode(context=ctx, parameter_overrides=[
                 Parameter("command_timeout", value=0.0)])
         executor.add_node(node)

@@ -3,10 +3,10 @@
 The layers, lowest first (a module imports only from layers below its own): ``model``
 (parameters, matrices, ``f(t, x, u)``, state space), ``sim`` (signals, integrators,
 simulator), ``control`` (PD, LQG, closed loop), ``io`` (YAML, CSV, bags, model files),
-``viz`` (figures), ``paper`` (the paper's figures and checks), ``cli`` (``viscobeam``); ``ros``
-(the nodes, the only layer importing rclpy) and ``sweep`` (parameter studies on Dask) sit
-beside ``viz``.  Guide:
-README.md and docs/.
+``rig`` (the simulator core without ROS, which the nodes compose), ``viz`` (figures),
+``paper`` (the paper's figures and checks), ``cli`` (``viscobeam``); ``ros`` (the nodes, the
+only layer importing rclpy) and ``sweep`` (parameter studies on Dask) sit beside ``viz``.
+Guide: README.md and docs/.
 
 The names a Python user needs are importable from here (loaded on first use)::
 

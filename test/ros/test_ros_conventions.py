@@ -111,7 +111,7 @@ def test_robot_model_follows_the_bent_link(ctx):
                        and abs(by_stamp[stamp(m)].position[-1]) > 0.01) >= 5
         assert graph.spin_until(bent), "the link never bent by 1 cm"
         by_stamp = {stamp(p): p for p in profiles}
-        beam = sim._model.beam
+        beam = sim.core.model.beam
         checked = 0
         for msg in robot_joints:
             profile = by_stamp.get(stamp(msg))

@@ -1,19 +1,20 @@
 """Property-based tests (hypothesis) of the simulator node's command and parameter callbacks.
 
 Two nodes (voltage mode and current mode, ``beam.segments`` 4, the implicit midpoint rule,
-paused so that only the test ticks) live for the module; each example calls the callbacks
-in-process, exactly as the executor would: a command callback with any float (NaN, ±inf,
-huge, subnormal, signed zeros included), or ``set_parameters`` with a random value of a
-random declared parameter (in range, out of range, non-finite, of the wrong type), then one
-``~/step``.  The property, for every example: a clear refusal naming the input (a rejected
-command is counted and its value latched nowhere; a refused parameter's reason names it, or
-is rclpy's own type or read-only refusal), or a finite, energy-consistent result (the tick
-succeeds, every latched and applied input is within its limit, the new state is finite and
-an energy-tracking simulator started from the node's state with the node's applied input
-reaches the same state with its energy balance ``E - E_0 - W_in + D`` within the package's
-bound); never an exception escaping or a hang (every call runs under a watchdog).  A model
-that is valid but which the integrator cannot step (non-finite state) must stop integration
-with a reason, which is the refusal of that tick.  Examples are CI-sized (:data:`PROPERTY`).
+paused so that only the test ticks) live for the module; each example calls in-process,
+through the node's public API, the core's command latch (what the command subscriptions
+call) with any float (NaN, ±inf, huge, subnormal, signed zeros included), or
+``set_parameters`` with a random value of a random declared parameter (in range, out of
+range, non-finite, of the wrong type), then one step (what ``~/step`` calls). The property,
+for every example: a clear refusal naming the input (a rejected command is counted and its
+value latched nowhere; a refused parameter's reason names it, or is rclpy's own type or
+read-only refusal), or a finite, energy-consistent result (the tick succeeds, every latched
+and applied input is within its limit, the new state is finite and an energy-tracking
+simulator started from the node's state with the node's applied input reaches the same state
+with its energy balance ``E - E_0 - W_in + D`` within the package's bound); never an
+exception escaping or a hang (every call runs under a watchdog). A model that is valid but
+which the integrator cannot step (non-finite state) must stop integration with a reason,
+which is the refusal of that tick. Examples are CI-sized (:data:`PROPERTY`).
 """
 
 from __future__ import annotations
@@ -28,7 +29,6 @@ from conftest import reserved_domain
 from hypothesis import HealthCheck, given, settings, strategies as st
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64
-from std_srvs.srv import Trigger
 
 from viscobeam_ros.ros import parameters as rp
 from viscobeam_ros.ros.simulator_node import SimulatorNode
@@ -84,18 +84,19 @@ def nodes():
 
 
 def reset(node) -> None:
-    response = watched(node._on_reset, Trigger.Request(), Trigger.Response())
-    assert response.success, response.message
+    answer = watched(node.core.reset)
+    assert answer.success, answer.message
 
 
 def step_and_check(node) -> None:
     """One ~/step; the property of a result: finite and energy-consistent, or a tick refused
     with a reason (integration stopped) that ~/reset recovers from."""
-    sim = node._sim
-    x0 = sim.x.copy()
-    tracker = Simulator(sim.system, node.dt, node._values["integrator"],
-                        node._values["substeps"], x0, track_energy=True)
-    response = watched(node._on_step, Trigger.Request(), Trigger.Response())
+    core = node.core
+    system = core.simulator.system
+    x0 = core.state
+    tracker = Simulator(system, node.dt, node.get_parameter("integrator").value,
+                        node.get_parameter("substeps").value, x0, track_energy=True)
+    response = watched(node.loop.step)
     if not response.success:
         assert "integration stopped" in response.message and node.failure, response.message
         assert np.all(np.isfinite(node.state))  # the last finite state is kept
@@ -103,12 +104,12 @@ def step_and_check(node) -> None:
         return
     x1 = node.state
     assert np.all(np.isfinite(x1)), x1
-    voltage, disturbance = node._applied
+    voltage, disturbance = core.applied
     assert math.isfinite(voltage) and math.isfinite(disturbance)
-    assert abs(disturbance) <= node._disturbance_limit
+    assert abs(disturbance) <= node.get_parameter("disturbance_limit").value
     np.testing.assert_array_equal(tracker.step(np.array([voltage, disturbance])), x1)
     ledger = tracker.ledger
-    energy = sim.system.energy(x1)
+    energy = system.energy(x1)
     scale = max(abs(ledger.initial), abs(energy), abs(ledger.input_work),
                 abs(ledger.dissipated), 1e-12)
     assert abs(ledger.residual(energy)) <= ENERGY_RESIDUAL_BOUND * scale, ledger
@@ -124,21 +125,22 @@ def test_any_command_is_refused_or_latched_clipped_and_stepped(nodes, channel, v
     node = nodes[mode]
     reset(node)
     disturbance = channel.startswith("disturbance")
-    callback = node._on_disturbance if disturbance else (
-        node._on_current_command if mode == "current" else node._on_voltage)
-    limit = node._disturbance_limit if disturbance else (
-        node._model.actuator.current_limit if mode == "current" else node._voltage_limit)
+    core = node.core
+    latch = core.disturbance if disturbance else core.command
+    limit = node.get_parameter("disturbance_limit").value if disturbance else (
+        core.model.actuator.current_limit if mode == "current"
+        else node.get_parameter("voltage_limit").value)
     before = node.latched_input
-    rejected, clipped = node._stats.rejected, node._stats.clipped
-    watched(callback, Float64(data=value))
+    rejected, clipped = core.stats.rejected, core.stats.clipped
+    watched(latch, Float64(data=value).data)  # the value as the middleware delivers it
     latched = node.latched_input[1 if disturbance else 0]
     if not math.isfinite(value):  # refused: counted, nothing latched
-        assert node._stats.rejected == rejected + 1
+        assert core.stats.rejected == rejected + 1
         assert node.latched_input == before
     else:
         expected = math.copysign(limit, value) if abs(value) > limit else value
         assert latched == expected
-        assert node._stats.clipped == clipped + (abs(value) > limit)
+        assert core.stats.clipped == clipped + (abs(value) > limit)
     step_and_check(node)
 
 

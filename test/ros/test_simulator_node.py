@@ -33,6 +33,8 @@ from viscobeam_ros.model.parameters import ArmParameters, ParameterError, parame
 from viscobeam_ros.model.system import ArmSystem
 from viscobeam_ros.sim.signals import VoltageTable
 from viscobeam_ros.sim.simulator import Simulator, simulate
+from viscobeam_ros.rig.loop import LoopRunner
+from viscobeam_ros.ros.sim_outputs import SimulatorOutputs
 from viscobeam_ros.ros.simulator_node import NODE_NAME, SimulatorNode
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -422,7 +424,7 @@ def test_non_finite_commands_are_rejected_and_huge_ones_clipped(make_sim, capfd)
         for bad in (math.nan, math.inf, -math.inf):
             probe.voltage.publish(Float64(data=bad))
             probe.disturbance.publish(Float64(data=bad))
-        if probe.spin_until(lambda: node._stats.rejected >= 6, 0.2):
+        if probe.spin_until(lambda: node.core.stats.rejected >= 6, 0.2):
             break
     else:
         raise AssertionError("the non-finite commands never arrived")
@@ -522,7 +524,7 @@ def test_diagnostics_report_the_ticks_state_and_commands(make_sim):
     probe.warm_up(["joint_states"])
     probe.send(probe.voltage, 3.0, lambda: node.latched_input[0] == 3.0)
     probe.voltage.publish(Float64(data=math.nan))
-    assert probe.spin_until(lambda: node._stats.rejected == 1)
+    assert probe.spin_until(lambda: node.core.stats.rejected == 1)
     for _ in range(7):
         assert probe.call("step").success
     ticks, x = node.ticks, node.state
@@ -543,15 +545,16 @@ def test_a_late_tick_is_an_overrun_and_diagnostics_warn(make_sim):
     holding it is WARN."""
     node, probe = make_sim()
     assert probe.spin_until(lambda: node.ticks > 20)
-    step, slow = node._sim.step, []
+    sim = node.core.simulator
+    step, slow = sim.step, []
 
     def late_step(u):
         if not slow:
             slow.append(node.ticks)
             time.sleep(5 * node.dt)
         return step(u)
-    with node._exclusive_state():
-        node._sim.step = late_step
+    with node.core.exclusive():
+        sim.step = late_step
     assert probe.spin_until(lambda: slow and node.ticks > slow[0] + 2)
     status, values = _diagnostics(probe, lambda s, v: int(v["overruns_total"]) >= 1)
     assert int(values["overruns_in_window"]) >= 1
@@ -746,25 +749,25 @@ def _error_lines(err: str) -> list[str]:
     return [line for line in err.splitlines() if line.startswith("[ERROR]")]
 
 
-def test_an_exception_in_a_tick_stops_integration_loudly_and_reset_recovers(make_sim,
-                                                                            capfd):
+def test_an_exception_in_a_tick_stops_integration_loudly_and_reset_recovers(make_sim, capfd,
+                                                                            monkeypatch):
     node, probe = make_sim(real_time_factor=0.0)
     assert probe.spin_until(lambda: node.ticks > 10)
     capfd.readouterr()
-    publish, injected = node._out.publish, []
+    publish, injected = SimulatorOutputs.publish, []
 
-    def broken(*args):
+    def broken(self, *args):
         if not injected:
             injected.append(node.ticks)
             raise RuntimeError("injected publication fault")
-        return publish(*args)
-    node._out.publish = broken
+        return publish(self, *args)
+    monkeypatch.setattr(SimulatorOutputs, "publish", broken)
     assert probe.spin_until(lambda: node.failure is not None)
     assert "RuntimeError: injected publication fault" in node.failure
     ticks = node.ticks
     status, values = _diagnostics(probe, lambda s, v: s.level == DiagnosticStatus.ERROR)
     assert "injected publication fault" in status.message
-    assert values["integration_ok"] == "false" and node._thread.is_alive()
+    assert values["integration_ok"] == "false" and node.loop.alive
     assert node.ticks == ticks  # stopped where it failed, node up
     errors = _error_lines(capfd.readouterr().err)
     assert len(errors) == 1 and "tick failed" in errors[0] and "~/reset" in errors[0], errors
@@ -784,11 +787,9 @@ def test_a_dead_loop_thread_is_reported_and_fatal(make_sim, capfd):
 
     def broken(start, busy):
         raise ValueError("injected bookkeeping fault")
-    node._stats.record = broken
+    node.core.stats.record = broken
     assert probe.spin_until(lambda: node.fatal_error is not None)
-    thread = node._thread
-    thread.join(TIMEOUT)
-    assert not thread.is_alive()
+    assert node.loop.join(TIMEOUT)
     assert "loop thread failed: ValueError: injected bookkeeping fault" in node.fatal_error
     status, _ = _diagnostics(probe, lambda s, v: s.level == DiagnosticStatus.ERROR)
     assert "loop thread failed" in status.message
@@ -798,23 +799,25 @@ def test_a_dead_loop_thread_is_reported_and_fatal(make_sim, capfd):
     assert not response.success and "restart the node" in response.message
 
 
-def test_a_rebuild_is_built_outside_the_state_lock_and_swapped_between_ticks(make_sim):
+def test_a_rebuild_is_built_outside_the_state_lock_and_swapped_between_ticks(
+        make_sim, monkeypatch):
     node, probe = make_sim(real_time_factor=0.0)
     assert probe.spin_until(lambda: node.ticks > 10)
-    make, during = node._make_simulator, []
+    warm_up, during = Simulator.warm_up, []
 
-    def slow_make(*args, **kwargs):  # the loop must tick on while the new model builds
+    def slow_warm_up(self):  # the loop must tick on while the new model builds
         start = node.ticks
         end = time.monotonic() + TIMEOUT
         while node.ticks < start + 20 and time.monotonic() < end:
             time.sleep(0.001)
         during.append(node.ticks - start)
-        return make(*args, **kwargs)
-    node._make_simulator = slow_make
-    old = node._sim
+        return warm_up(self)
+    monkeypatch.setattr(Simulator, "warm_up", slow_warm_up)
+    old = node.core.simulator
     assert node.set_parameters([Parameter("beam.viscosity", value=2.0e7)])[0].successful
     assert during and during[0] >= 20, during
-    assert node._sim is not old and node._sim.system.params.beam.viscosity == 2.0e7
+    sim = node.core.simulator
+    assert sim is not old and sim.system.params.beam.viscosity == 2.0e7
     before = node.ticks
     assert probe.spin_until(lambda: node.ticks > before + 10)
     assert np.all(np.isfinite(node.state))
@@ -827,9 +830,9 @@ def test_the_post_set_callback_never_raises(make_sim, capfd):
     assert probe.spin_until(lambda: node.ticks > 10)
     capfd.readouterr()
 
-    def broken(prepared):
+    def broken(prepared, also=None):
         raise RuntimeError("injected swap fault")
-    node._swap = broken
+    node.core.swap = broken
     result = node.set_parameters([Parameter("command_timeout", value=0.5)])[0]
     assert result.successful
     assert node.failure is not None and "injected swap fault" in node.failure
@@ -847,33 +850,30 @@ def test_destroy_under_load_joins_the_loop_before_the_interface_goes(make_sim, c
         probe.voltage.publish(Float64(data=0.1 * k))
         probe.disturbance.publish(Float64(data=0.01))
         probe.executor.spin_once(timeout_sec=0.001)
-    thread = node._thread
+    loop = node.loop
     seen = []
     for name in ("destroy_publisher", "destroy_subscription", "destroy_service",
                  "destroy_timer"):
         original = getattr(node, name)
 
         def spy(handle, _original=original):
-            seen.append(thread.is_alive())
+            seen.append(loop.alive)
             return _original(handle)
         setattr(node, name, spy)
     ticks = node.ticks
-    assert ticks > 50 and thread.is_alive()
+    assert ticks > 50 and loop.alive
     node.destroy_node()
-    assert seen and not any(seen) and not thread.is_alive()
+    assert seen and not any(seen) and not loop.alive
     err = capfd.readouterr().err
     assert not _error_lines(err) and "Traceback" not in err, err
 
 
 def test_a_signal_at_the_end_of_the_build_leaves_no_error(ctx, monkeypatch):
-    """SIGINT (KeyboardInterrupt from run_node's handler) after the loop thread object exists
-    but before it started: the interrupt propagates as such (main() exits 0), nothing else
-    is raised while cleaning up."""
-    import threading
-
+    """SIGINT (KeyboardInterrupt from run_node's handler) after the loop runner exists but
+    before its thread started: the interrupt propagates as such (main() exits 0), nothing
+    else is raised while cleaning up."""
     def interrupted(self):
-        self._thread = threading.Thread(target=self._run)
         raise KeyboardInterrupt
-    monkeypatch.setattr(SimulatorNode, "_start_loop", interrupted)
+    monkeypatch.setattr(LoopRunner, "start", interrupted)
     with pytest.raises(KeyboardInterrupt):
         SimulatorNode(context=ctx, parameter_overrides=[Parameter("beam.segments", value=4)])

@@ -10,7 +10,6 @@ from __future__ import annotations
 import array
 import math
 
-import numpy as np
 from geometry_msgs.msg import Point
 from visualization_msgs.msg import Marker
 
@@ -25,16 +24,6 @@ PAYLOAD_MIN_DIAMETER = 0.02
 PAYLOAD_MARKER_ID = 1
 
 
-def sensor_extra(system: ArmSystem, x: np.ndarray) -> tuple[float, float, float] | None:
-    """What ``joint_states`` carries besides the measured channels, taken with the sample
-    (and delayed with it): a flexible joint's motor-side angle and rate and the joint
-    torque on the hub (ideal: no second encoder is modelled); ``None`` for a rigid joint."""
-    lay = system.layout
-    if not lay.flexible_joint:
-        return None
-    return (float(x[lay.motor_angle]), float(x[lay.motor_rate]), system.joint_torque(x))
-
-
 def measured_joint_arrays(system: ArmSystem, sample: SensorSample, joint_name: str,
                           motor_joint_name: str) -> tuple[list[str], array.array, array.array,
                                                           array.array]:
@@ -42,7 +31,8 @@ def measured_joint_arrays(system: ArmSystem, sample: SensorSample, joint_name: s
 
     The hub joint has the measured angle and rate; the actuator torque is ``N K_m i`` of
     the measured current (the hub joint's effort with a rigid joint, the motor-side joint's
-    with a flexible one, whose other values come from :func:`sensor_extra`).
+    with a flexible one, whose other values come from
+    :func:`~viscobeam_ros.rig.core.sensor_extra`).
     """
     torque = system.params.motor.torque_gain * sample.current
     if sample.extra is None:

@@ -6,8 +6,8 @@
 the interface and the loop thread (publishing the robot description), **activate** starts the
 loop, **deactivate** pauses it, **cleanup** frees the model and the interface, **shutdown**
 ends it.  Everything else is :class:`~viscobeam_ros.ros.simulator_node.SimulatorNode`'s
-(:class:`~viscobeam_ros.ros.simulator_node.SimulationMixin`).  docs/simulator.md, "Managed
-simulator".
+(:class:`~viscobeam_ros.ros.simulator_node.SimulationNode`, which composes the ROS-free core
+and its loop).  docs/simulator.md, "Managed simulator".
 """
 
 from __future__ import annotations
@@ -18,13 +18,13 @@ from typing import Any
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
 from ..model.parameters import ParameterError
-from .simulator_node import NODE_NAME, SimulationMixin, run_simulator
+from .simulator_node import NODE_NAME, SimulationNode, run_simulator
 
 #: Executable name (``ros2 run viscobeam_ros lifecycle_simulator``).
 EXECUTABLE = "lifecycle_simulator"
 
 
-class LifecycleSimulatorNode(SimulationMixin, LifecycleNode):
+class LifecycleSimulatorNode(SimulationNode, LifecycleNode):
     """The simulator as a lifecycle node (see the module docstring).
 
     Parameters
@@ -50,9 +50,11 @@ class LifecycleSimulatorNode(SimulationMixin, LifecycleNode):
     again from tick 0.
     """
 
+    #: Configure builds an inactive core; activate lets it tick.
+    _starts_active = False
+
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-        self._active = False
         self._setup()
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -65,16 +67,12 @@ class LifecycleSimulatorNode(SimulationMixin, LifecycleNode):
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         result = super().on_activate(state)  # enables the lifecycle publishers
-        with self._lock:
-            self._active = True
-            self._reanchor = True
-        self._wake.set()
+        self.core.set_active(True)
         self.get_logger().info("active: the loop runs" + (" (paused)" if self.paused else ""))
         return result
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        with self._exclusive_state(), self._lock:  # a tick in progress ends first
-            self._active = False
+        self.core.set_active(False)  # a tick in progress ends first
         self.get_logger().info(f"inactive at t = {self.ticks * self.dt:.6f} s")
         return super().on_deactivate(state)
 
@@ -83,8 +81,8 @@ class LifecycleSimulatorNode(SimulationMixin, LifecycleNode):
         return super().on_cleanup(state)
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
-        with self._lock:
-            self._active = False
+        if self.built:
+            self.core.set_active(False)
         self._teardown()
         return super().on_shutdown(state)
 

@@ -1,19 +1,20 @@
 """ROS 2 hardware-in-the-loop simulator node of the viscoelastic flexible arm.
 
-``ros2 run viscobeam_ros simulator`` starts :class:`SimulatorNode`: the model core
-(:class:`~viscobeam_ros.sim.simulator.Simulator`, motor drive) stepped at a fixed rate by a
-loop thread on absolute deadlines, the motor voltage taken from ``motor/voltage`` and the
-sensors published every tick.  Topics, services, parameters, threads and timing:
-docs/simulator.md.
+``ros2 run viscobeam_ros simulator`` starts :class:`SimulatorNode`: the ROS-free core
+(:class:`~viscobeam_ros.rig.core.SimulatorCore`) stepped at a fixed rate by its loop
+(:class:`~viscobeam_ros.rig.loop.LoopRunner`, a thread on absolute deadlines), the motor
+voltage taken from ``motor/voltage`` and the sensors published every tick; this module
+translates messages, parameters and services to the core's API.  Topics, services,
+parameters, threads and timing: docs/simulator.md.
 """
 
 from __future__ import annotations
 
 import difflib
-import math
+import os
 import sys
-import threading
-from contextlib import contextmanager
+import time
+import traceback
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
@@ -28,19 +29,15 @@ from std_srvs.srv import SetBool, Trigger
 
 from ..io import topics
 from ..model.parameters import ArmParameters, ParameterError
-from ..model.system import ArmSystem
-from ..sim.actuators import ActuatorModel
-from ..sim.integrators import make_stepper
-from ..sim.sensors import SensorModel
-from ..sim.simulator import Simulator
+from ..rig.core import (NS as _NS, Answer, Prepared, Publication, RigSettings, SimulatorCore,
+                        Stall, check_model)
+from ..rig.loop import IDLE_POLL, LoopRunner
 from . import parameters as rp
 from .diagnostics import QOS_OVERRIDE_PREFIX, QOS_OVERRIDES, Diagnostics
-from ..rig.lockstep import LockstepGate
-from ..rig.loop_stats import LoopStats
-from .process import EXIT_BAD_PARAMETER, StartupError, guarded, plain_arguments, run_node
+from .process import (DEBUG_VARIABLE, EXIT_BAD_PARAMETER, StartupError, guarded,
+                      plain_arguments, run_node)
 from .sim_outputs import OutputSettings, SimulatorOutputs
-from .sim_loop import IDLE_POLL, SimulationLoop
-from .sim_status import WARN_THROTTLE, SimulatorStatus
+from .sim_status import WARN_THROTTLE, diagnostics_status
 
 NODE_NAME = rp.NODE_NAME
 
@@ -57,8 +54,6 @@ QUEUE_DEPTH = 10
 DIAGNOSTICS_PERIOD = 1.0
 #: Task name of the diagnostics status (``<node>: simulation loop``).
 DIAGNOSTICS_TASK = "simulation loop"
-#: Answer of ~/pause (resume) and ~/step while a lifecycle simulator is inactive.
-INACTIVE_TEXT = "inactive: activate the node first (lifecycle transition activate)"
 #: Python thread switch interval set by main(): lets the loop thread take the GIL from the
 #: executor thread within this time (the default, 5 ms, would be 5 ticks of jitter).
 SWITCH_INTERVAL = 2.5e-4
@@ -66,7 +61,6 @@ SWITCH_INTERVAL = 2.5e-4
 #: (QoS overrides of entities this node does not have may be meant for another node).
 _FOREIGN_PARAMETERS = ("use_sim_time", "start_type_description_service")
 _FOREIGN_PREFIXES = (QOS_OVERRIDE_PREFIX,)
-_NS = 1_000_000_000
 
 
 @dataclass
@@ -74,45 +68,99 @@ class _Prepared:
     """A parameter change built by the on-set callback, applied by the post-set one."""
 
     changes: dict[str, Any]
-    model: ArmParameters
     rebuild: list[str]
-    simulator: Simulator | None = None
-    actuator: ActuatorModel | None = None
+    core: Prepared | None = None
 
 
-class SimulationMixin(SimulationLoop, SimulatorStatus):
-    """The simulator's behaviour on any rclpy node class (plain or lifecycle).
+class _NodeEvents:
+    """The core's and the loop's events as the node's log lines (each kind at a call site
+    of its own, so that each is throttled on its own)."""
 
-    :meth:`_setup` declares the parameters; :meth:`_build` makes the model, the interface and
-    the loop thread; :meth:`_teardown` undoes :meth:`_build`.  The loop ticks only while
-    :attr:`_active` (always for :class:`SimulatorNode`; between activate and deactivate for
-    the lifecycle node).
+    def __init__(self, node: SimulationNode) -> None:
+        self._node = node
+        self._log = node.get_logger()
+
+    def building(self, model: ArmParameters, settings: RigSettings) -> None:
+        self._log.info(f"building the model: n = {model.beam.segments} segments, "
+                       f"{settings.integrator} integrator (the step kernel compiles unless "
+                       f"numba's cache has it)")
+
+    def command_rejected(self, what: str, value: float, count: int) -> None:
+        self._log.warn(f"rejected non-finite {what} command {value!r} ({count} so far)",
+                       throttle_duration_sec=WARN_THROTTLE)
+
+    def command_clipped(self, what: str, value: float, clipped: float, unit: str,
+                        count: int) -> None:
+        self._log.warn(f"{what} command {value:g} {unit} clipped to {clipped:g} {unit} "
+                       f"({count} so far)", throttle_duration_sec=WARN_THROTTLE)
+
+    def watchdog_tripped(self, timeout: float) -> None:
+        topic = topics.CURRENT_COMMAND if self._node.core.current_mode else topics.VOLTAGE
+        self._log.warn(f"watchdog: no valid {topic} command for {timeout:g} s of simulation "
+                       f"time; command 0")
+
+    def commands_resumed(self) -> None:
+        self._log.info("commands resumed")
+
+    def integration_stopped(self, failure: str) -> None:
+        self._log.error(f"integration stopped: {failure}; the last finite state is kept, "
+                        f"call ~/reset to recover")
+
+    def tick_failed(self, failure: str, exc: BaseException) -> None:
+        self._log.error(f"{failure}; integration stopped, call ~/reset to recover (run with "
+                        f"VISCOBEAM_DEBUG=1 for details)")
+        if os.environ.get(DEBUG_VARIABLE, "") not in ("", "0"):
+            self._log.error("".join(traceback.format_exception(exc)).rstrip())
+
+    def loop_failed(self, failure: str) -> None:
+        self._log.error(f"{failure}; the simulation has stopped, the process ends with "
+                        f"status 1")
+        try:
+            self._node._on_diagnostics()  # the ERROR status now, not at the next period
+        except Exception as late:  # noqa: BLE001 - the node is going away
+            self._log.debug(f"diagnostics after the failure: {late!r}")
+
+    def lockstep_missed(self, timeout: float, missed: int) -> None:
+        self._log.warn(f"lock-step: no command within lockstep_timeout {timeout:g} s; the "
+                       f"held one acts ({missed} missed)", throttle_duration_sec=WARN_THROTTLE)
+
+    def lockstep_stalled(self, stall: Stall) -> None:
+        self._log.warn(self._node.stall_text(stall), throttle_duration_sec=WARN_THROTTLE)
+
+    def still_stopping(self) -> None:
+        self._log.warn("stopping: waiting for the loop thread to finish its tick")
+
+
+class SimulationNode:
+    """The simulator on any rclpy node class (plain or lifecycle): a
+    :class:`~viscobeam_ros.rig.core.SimulatorCore` ticked by a
+    :class:`~viscobeam_ros.rig.loop.LoopRunner`, translated to and from ROS here.
+
+    :meth:`_setup` declares the parameters; :meth:`_build` makes the core, the interface and
+    the loop; :meth:`_teardown` undoes :meth:`_build`.  The core ticks only while active
+    (always for :class:`SimulatorNode`; between activate and deactivate for the lifecycle
+    node).
     """
 
-    #: Whether the loop may tick (the lifecycle node clears it while inactive).
-    _active = True
+    #: Whether the core starts active (the lifecycle node's starts inactive).
+    _starts_active = True
 
     # -- phases -----------------------------------------------------------------------------
     def _setup(self) -> None:
-        """Locks and events, then every parameter declared with its descriptor."""
+        """Every parameter declared with its descriptor (no core yet)."""
         self._params = rp.ros_parameters()
-        # _state_lock: the simulation (Simulator object, tick count, publication order); held
-        # for a whole tick by whoever ticks (loop thread, ~/step) and by reset and rebuilds.
-        # _lock: commands, flags and counters; only ever held briefly.
-        self._state_lock = threading.Lock()
-        self._state_wanted = threading.Event()
-        self._lock = threading.RLock()
-        self._stop = threading.Event()
-        self._wake = threading.Event()
-        self._sim: Simulator | None = None
-        self._thread: threading.Thread | None = None
+        self._core: SimulatorCore | None = None
+        self._loop: LoopRunner | None = None
+        self._entities: list[tuple[str, Any]] = []
+        self._out: SimulatorOutputs | None = None
+        self._diag: Diagnostics | None = None
         self._values = self._declare_parameters()
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
 
     def _build(self, create_publisher: Callable | None = None,
                destroy_publisher: Callable | None = None) -> None:
-        """Model, simulator, interface, first publication, loop thread (from the parameters).
+        """Core, interface, first publication, loop thread (from the parameters).
 
         Raises
         ------
@@ -124,47 +172,27 @@ class SimulationMixin(SimulationLoop, SimulatorStatus):
             raise ParameterError("lockstep = true requires publish_clock = true: a lock-step "
                                  "run is on simulation time (stamps from 0, /clock), which "
                                  "the controller follows; set publish_clock:=true")
-        self._model = ArmParameters().with_values(
-            {k: v for k, v in values.items() if self._params[k].model})
-        system = ArmSystem(self._model, drive="motor")  # ParameterError names the key
-        self._rate = values["rate_hz"]
-        self._dt = 1.0 / self._rate
-        self._current_mode = self._model.actuator.mode == "current"
-        self._actuator = ActuatorModel(self._model, self._dt, values["voltage_limit"])
-        self._amplifier = self._actuator.new_state()
-        self._sensors = SensorModel(self._model.sensors, self._dt)
-        self._sensed = self._sensors.new_state()
-        self._gate = LockstepGate(self._lock, values["lockstep_period"],
-                                  values["lockstep_timeout"]) if values["lockstep"] else None
-        self._last_publication = None
-        #: Lock-step: the awaited topics' readers and the command's writers at the last send.
-        self._paths: tuple[int, ...] | None = None
-        self.get_logger().info(f"building the model: n = {self._model.beam.segments} "
-                               f"segments, {values['integrator']} integrator (the step "
-                               f"kernel compiles unless numba's cache has it)")
-        self._sim = self._make_simulator(system, system.rest_state(values["initial_angle"]))
-        self._ticks = 0
+        events = _NodeEvents(self)
+        self._core = core = SimulatorCore(self._model_of(values), RigSettings.of(values),
+                                          events, active=self._starts_active)
+        self._rate = core.rate
         self._origin_ns = 0 if values["publish_clock"] else self.get_clock().now().nanoseconds
-        self._paused = values["start_paused"]
-        self._failure: str | None = None
-        self.fatal_error = None
-        self._reanchor = True
-        self._stats = LoopStats()
         self._out = SimulatorOutputs(self, values["publish_clock"], create_publisher,
                                      destroy_publisher)
-        self._apply_live_values()
-        self._clear_commands()
+        self._configure_outputs()
         self._make_interface()
-        self._out.publish_description(self._model)
-        self._publish(self._sim.x, np.zeros(2), 0)
-        self._start_loop()
+        self._out.publish_description(core.model)
+        self._loop = LoopRunner(core, self._send, self._paths_now, events)
+        with core.state_lock:
+            self._loop.send(core.publication(core.simulator.x, np.zeros(2), 0))
+        self._loop.start()
         self.get_logger().info(
-            f"simulating n = {self._model.beam.segments} segments at {self._rate} Hz "
-            f"(dt = {self._dt:g} s, {self._sim.stepper.name} integrator, "
+            f"simulating n = {core.model.beam.segments} segments at {core.rate} Hz "
+            f"(dt = {core.dt:g} s, {core.simulator.stepper.name} integrator, "
             f"substeps {values['substeps']}), "
             f"real_time_factor {values['real_time_factor']:g}"
-            f"{', paused' if self._paused else ''}, {self._model.actuator.mode} mode"
-            + (f", lock-step every {self._gate.period} ticks" if self._gate else ""))
+            f"{', paused' if core.paused else ''}, {core.model.actuator.mode} mode"
+            + (f", lock-step every {core.gate.period} ticks" if core.gate else ""))
         if values["real_time_factor"] != 1.0 and not values["publish_clock"]:
             self.get_logger().warn("real_time_factor != 1 without publish_clock: nodes on "
                                    "the wall clock will see stamps drift from their time")
@@ -173,63 +201,88 @@ class SimulationMixin(SimulationLoop, SimulatorStatus):
         """Stop and join the loop thread, then destroy the interface (the parameters
         stay)."""
         self._stop_loop()
-        if self._sim is None:
+        if self._core is None:
             return
-        for kind, handle in getattr(self, "_entities", ()):
+        for kind, handle in self._entities:
             getattr(self, f"destroy_{kind}")(handle)
         self._entities = []
-        for part in ("_out", "_diag"):
-            if getattr(self, part, None) is not None:
-                getattr(self, part).destroy()
-                setattr(self, part, None)
-        with self._state_lock, self._lock:
-            self._sim = None
+        for part in (self._out, self._diag):
+            if part is not None:
+                part.destroy()
+        self._out = self._diag = None
+        with self._core.state_lock, self._core.lock:
+            self._core = None
+
+    def _stop_loop(self) -> None:
+        if self._loop is not None:
+            self._loop.stop()
+            self._loop = None
+
+    def _model_of(self, values: dict[str, Any]) -> ArmParameters:
+        """The model the model keys among ``values`` describe."""
+        return ArmParameters().with_values(
+            {k: v for k, v in values.items() if self._params[k].model})
+
+    # -- public helpers ---------------------------------------------------------------------
+    @property
+    def core(self) -> SimulatorCore:
+        """The simulator core (configured lifecycle node; always for the plain node)."""
+        if self._core is None:
+            raise RuntimeError("the simulator is not configured")
+        return self._core
+
+    @property
+    def loop(self) -> LoopRunner | None:
+        """The loop runner while the loop exists, else ``None``."""
+        return self._loop
 
     @property
     def built(self) -> bool:
         """``True`` once the model and the interface exist (a lifecycle node: configured)."""
-        return self._sim is not None
+        return self._core is not None
 
-    # -- public helpers ---------------------------------------------------------------------
+    @property
+    def fatal_error(self) -> str | None:
+        """Why the loop thread ended (it failed outside a tick), or ``None``; the process
+        exits with status 1 when it is set (:func:`~viscobeam_ros.ros.process.run_node`)."""
+        core = self._core
+        return None if core is None else core.fatal_error
+
     @property
     def dt(self) -> float:
         """Simulation time step, s."""
-        return self._dt
+        return self.core.dt
 
     @property
     def ticks(self) -> int:
         """Ticks integrated since start (simulation time is ``ticks * dt``)."""
-        with self._lock:
-            return self._ticks
+        return self.core.ticks
 
     @property
     def state(self) -> np.ndarray:
         """Copy of the current state vector ``[i, theta, w, theta_dot, w_dot]``."""
-        with self._exclusive_state():
-            return self._sim.x.copy()
+        return self.core.state
 
     @property
     def layout(self):
         """:class:`~viscobeam_ros.model.system.StateLayout` of :attr:`state`."""
-        return self._sim.system.layout
+        return self.core.layout
 
     @property
     def latched_input(self) -> tuple[float, float]:
         """Latched (validated, clipped) commands ``(voltage V, disturbance N m)``; in
         current mode ``(current command A, disturbance N m)``."""
-        with self._lock:
-            return self._voltage, self._disturbance
+        return self.core.latched_input
 
     @property
     def paused(self) -> bool:
-        with self._lock:
-            return self._paused
+        """Whether the loop is paused."""
+        return self.core.paused
 
     @property
     def failure(self) -> str | None:
         """Why integration stopped (non-finite state), or ``None`` while it runs."""
-        with self._lock:
-            return self._failure
+        return self.core.failure
 
     def stamp_ns(self, ticks: int) -> int:
         """Stamp (ns) of the messages of tick ``ticks``: ``origin + round(ticks * 1e9 / rate)``.
@@ -244,9 +297,23 @@ class SimulationMixin(SimulationLoop, SimulatorStatus):
         """The URDF last published on ``robot_description``."""
         return self._out.description_text
 
+    def stall_text(self, stall: Stall | None = None) -> str | None:
+        """What a stalled lock-step wait waits for (one line), or ``None`` (no stall:
+        :meth:`~viscobeam_ros.rig.core.SimulatorCore.stall`)."""
+        stall = self.core.stall() if stall is None else stall
+        if stall is None:
+            return None
+        writers = self._command_sub.get_publisher_count()
+        until = "for ever (lockstep_timeout 0)" if not stall.timeout else \
+            f"until lockstep_timeout {stall.timeout:g} s"
+        return (f"lock-step: waiting {stall.waited:.1f} s at the command instant t = "
+                f"{stall.instant * self.core.dt:.6f} s (tick {stall.instant}) for a command "
+                f"on {self._command_sub.topic_name} from a controller running with "
+                f"lockstep:=true ({writers} publisher(s) of it matched); waiting {until}")
+
     def destroy_node(self) -> None:
         """Stop the loop thread, then destroy the node."""
-        if hasattr(self, "_stop"):
+        if hasattr(self, "_loop"):
             self._teardown()
         super().destroy_node()
 
@@ -298,27 +365,18 @@ class SimulationMixin(SimulationLoop, SimulatorStatus):
 
     def _prepare(self, changes: dict[str, Any]) -> _Prepared:
         """What applying ``changes`` takes, built now (raises ParameterError/ValueError)."""
-        values = {**self._values, **changes}
+        settings = RigSettings.of({**self._values, **changes})
         model_changes = {k: v for k, v in changes.items() if self._params[k].model}
         rebuild = [k for k in changes if self._params[k].policy == rp.REBUILD]
-        base = self._model if self.built else ArmParameters().with_values(
-            {k: v for k, v in self._values.items() if self._params[k].model})
+        core = self._core
+        base = core.model if core is not None else self._model_of(self._values)
         model = base.with_values(model_changes) if model_changes else base
-        prepared = _Prepared(changes, model, rebuild)
-        if self.built and (model_changes or values["voltage_limit"] != self._voltage_limit):
-            prepared.actuator = ActuatorModel(model, self._dt, values["voltage_limit"])
-        if not (model_changes or rebuild):
-            return prepared
-        system = ArmSystem(model, drive="motor") if model_changes or not self.built \
-            else self._sim.system
-        if not self.built:  # the new step too: central-difference has no Coulomb step
-            if rebuild:
-                make_stepper(system, 1.0 / values["rate_hz"], values["integrator"],
-                             values["substeps"])
-            return prepared
-        if rebuild:  # at rest for now; swapped in at the state of the tick it follows
-            prepared.simulator = self._make_simulator(system, system.rest_state(), values)
-        return prepared
+        if core is None:  # checked now, used when a lifecycle node is configured
+            if model_changes or rebuild:
+                check_model(model, settings, bool(rebuild))
+            return _Prepared(changes, rebuild)
+        return _Prepared(changes, rebuild, core.prepare(model, settings, bool(model_changes),
+                                                        bool(rebuild)))
 
     def _apply_parameters(self, parameters: Sequence[Parameter]) -> None:
         """post-set callback: swap in what :meth:`_validate_parameters` prepared, between two
@@ -335,9 +393,8 @@ class SimulationMixin(SimulationLoop, SimulatorStatus):
             self._swap(prepared)
         except Exception as exc:  # noqa: BLE001 - reported, never into the executor
             text = f"applying {', '.join(sorted(names))} failed: {type(exc).__name__}: {exc}"
-            if self.built:
-                with self._lock:
-                    self._failure = text
+            if self._core is not None:
+                self._core.fail(text)
             self.get_logger().error(f"{text}; integration stopped, call ~/reset")
             return
         for key, value in prepared.changes.items():
@@ -346,74 +403,39 @@ class SimulationMixin(SimulationLoop, SimulatorStatus):
             self.get_logger().info(f"parameter {key} = {value!r} ({what})")
 
     def _swap(self, prepared: _Prepared) -> None:
-        """Apply prepared values (at a tick boundary: the state lock is taken)."""
-        if not self.built:  # a lifecycle node before configure: used when it is configured
+        """Apply prepared values (at a tick boundary: the core takes the state lock)."""
+        if prepared.core is None:  # a lifecycle node before configure: used at configure
             self._values.update(prepared.changes)
             return
-        with self._exclusive_state(), self._lock:
+
+        def outputs() -> None:
             self._values.update(prepared.changes)
-            self._model = prepared.model
-            if prepared.simulator is not None:
-                prepared.simulator.reset(self._sim.x)
-                self._sim = prepared.simulator
-            if prepared.actuator is not None:
-                self._actuator = prepared.actuator
-            self._apply_live_values()
-            self._out.publish_description(self._model)
+            self._configure_outputs()
+            self._out.publish_description(prepared.core.model)
+        self.core.swap(prepared.core, outputs)
 
-    @contextmanager
-    def _exclusive_state(self):
-        """Take the state lock from the executor side.
-
-        An unpaced loop thread re-takes the lock right after releasing it, so a plain
-        ``acquire`` could wait for a long time; :attr:`_state_wanted` makes the loop step aside.
-        """
-        self._state_wanted.set()
-        with self._state_lock:
-            self._state_wanted.clear()
-            yield
-
-    def _make_simulator(self, system: ArmSystem, x0: np.ndarray,
-                        values: dict[str, Any] | None = None) -> Simulator:
-        """The simulator, its step kernel compiled (or loaded from the disk cache) here,
-        not in the loop thread's first tick."""
-        values = self._values if values is None else values
-        sim = Simulator(system, self._dt, values["integrator"], values["substeps"], x0)
-        sim.warm_up()
-        return sim
-
-    def _apply_live_values(self) -> None:
-        """Copy the live parameters into plain attributes (lock held or in __init__)."""
+    def _configure_outputs(self) -> None:
+        """The live parameters of the publications (state lock held, or at build)."""
         v = self._values
-        if getattr(self, "_rtf", None) != v["real_time_factor"]:
-            self._reanchor = True
-            self._wake.set()
-        self._rtf = v["real_time_factor"]
-        timeout = v["command_timeout"]
-        self._timeout_ticks = math.ceil(timeout * self._rate - 1e-9) if timeout > 0 else 0
-        self._voltage_limit = v["voltage_limit"]
-        if self._gate is not None:
-            self._gate.timeout = v["lockstep_timeout"]
-        self._disturbance_limit = v["disturbance_limit"]
         marker_rate = v["marker_rate_hz"]
         self._out.configure(OutputSettings(
             v["joint_name"], v["frame_id"],
             max(1, round(self._rate / marker_rate)) if marker_rate > 0 else 0,
             v["marker_deflection_scale"], v["motor_joint_name"], v["hub_frame_id"]),
-            self._model.beam.segments)
+            self.core.model.beam.segments)
 
     # -- interface --------------------------------------------------------------------------
     def _make_interface(self) -> None:
         """Subscriptions, services and the diagnostics (publications: :attr:`_out`)."""
+        core = self.core
         # Best effort accepts reliable and best-effort publishers alike; in lock-step a
         # command must never be lost (docs/simulator.md, "Lock-step"): reliable.
         cmd_qos = QoSProfile(depth=QUEUE_DEPTH, reliability=(
-            ReliabilityPolicy.RELIABLE if self._gate is not None
+            ReliabilityPolicy.RELIABLE if core.gate is not None
             else ReliabilityPolicy.BEST_EFFORT))
         self._command_sub = self.create_subscription(  # the mode's command (one of two)
-            Float64, topics.CURRENT_COMMAND if self._current_mode else topics.VOLTAGE,
-            self._on_current_command if self._current_mode else self._on_voltage,
-            cmd_qos, qos_overriding_options=QOS_OVERRIDES)
+            Float64, topics.CURRENT_COMMAND if core.current_mode else topics.VOLTAGE,
+            self._on_command, cmd_qos, qos_overriding_options=QOS_OVERRIDES)
         self._entities = [
             ("subscription", self._command_sub),
             ("subscription", self.create_subscription(
@@ -428,122 +450,51 @@ class SimulationMixin(SimulationLoop, SimulatorStatus):
         ]
         self._diag = Diagnostics(self, DIAGNOSTICS_TASK, "viscobeam_ros simulator")
 
-    def _clear_commands(self) -> None:
-        """Latched inputs back to zero (lock held or in __init__)."""
-        self._voltage = 0.0
-        self._disturbance = 0.0
-        self._voltage_tick = self._ticks
-        self._watchdog_tripped = False
-        self._applied = (0.0, 0.0)
+    def _paths_now(self) -> tuple[int, ...]:
+        """Matched readers of the awaited topics and matched writers of the command."""
+        return self._out.readers() + (self._command_sub.get_publisher_count(),)
 
-    def _command(self, value: float, limit: float, what: str, unit: str) -> float | None:
-        """Validate one command: reject non-finite, clip to ``limit``; warn throttled."""
-        if not math.isfinite(value):
-            self._stats.rejected += 1
-            self.get_logger().warn(f"rejected non-finite {what} command {value!r} "
-                                   f"({self._stats.rejected} so far)",
-                                   throttle_duration_sec=WARN_THROTTLE)
-            return None
-        if abs(value) > limit:
-            self._stats.clipped += 1
-            clipped = math.copysign(limit, value)
-            self.get_logger().warn(f"{what} command {value:g} {unit} clipped to {clipped:g} "
-                                   f"{unit} ({self._stats.clipped} so far)",
-                                   throttle_duration_sec=WARN_THROTTLE)
-            return clipped
-        return value
+    def _send(self, publication: Publication) -> None:
+        """Publish one tick's outputs with its stamps (state lock held)."""
+        sample = publication.sample
+        sample_stamp = divmod(self.stamp_ns(sample.tick), _NS) if sample is not None else (0, 0)
+        self._out.publish(self._core.simulator.system, publication.x, publication.u,
+                          publication.tick, *divmod(self.stamp_ns(publication.tick), _NS),
+                          sample, sample_stamp, publication.sensors)
 
-    def _on_voltage(self, msg: Float64) -> None:
-        self._latch(self._command(msg.data, self._voltage_limit, "voltage", "V"))
-
-    def _on_current_command(self, msg: Float64) -> None:
-        self._latch(self._command(msg.data, self._model.actuator.current_limit, "current",
-                                  "A"))
-
-    def _latch(self, value: float | None) -> None:
-        """Latch a valid command of the mode (``_voltage``: V, or A in current mode)."""
-        if value is None:
-            return
-        with self._lock:
-            self._voltage = value
-            self._voltage_tick = self._ticks
-            if self._gate is not None:
-                self._gate.command_arrived()
-            if self._watchdog_tripped:
-                self._watchdog_tripped = False
-                self.get_logger().info("commands resumed")
+    def _on_command(self, msg: Float64) -> None:
+        self.core.command(msg.data)
 
     def _on_disturbance(self, msg: Float64) -> None:
-        value = self._command(msg.data, self._disturbance_limit, "disturbance torque", "N m")
-        if value is not None:
-            with self._lock:
-                self._disturbance = value
+        self.core.disturbance(msg.data)
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response):
-        if self.fatal_error is not None:
-            response.success = False
-            response.message = f"{self.fatal_error}: restart the node"
-            return response
-        with self._exclusive_state(), self._lock:
-            theta = self._values["initial_angle"]
-            self._sim = self._make_simulator(self._sim.system,
-                                             self._sim.system.rest_state(theta))
-            recovered = self._failure is not None
-            self._failure = None
-            self._clear_commands()
-            self._amplifier = self._actuator.new_state()  # commands in its delay line too
-            if self._gate is not None:
-                self._gate.disarm()
-            self._reanchor = True
-            t = self._ticks * self._dt
-        self._wake.set()
-        response.success = True
-        response.message = (f"reset to rest at theta = {theta:g} rad, t = {t:.6f} s"
-                            + (" (integration resumed)" if recovered else ""))
-        self.get_logger().info(response.message)
-        return response
+        return self._answer(self.core.reset(), response, log=True)
 
     def _on_pause(self, request: SetBool.Request, response: SetBool.Response):
-        if not request.data and not self._active:
-            response.success = False
-            response.message = INACTIVE_TEXT
-            return response
-        # The state lock: a tick in progress finishes first, none starts after the answer.
-        with self._exclusive_state(), self._lock:
-            self._paused = bool(request.data)
-            self._reanchor = True
-            t = self._ticks * self._dt
-            failure = self._failure
-        self._wake.set()
-        if self._gate is not None:
-            self._gate.wake()
-        response.success = True
-        response.message = f"{'paused' if request.data else 'running'} at t = {t:.6f} s"
-        if failure:
-            response.message += f"; integration stopped ({failure}): call ~/reset"
-        return response
+        return self._answer(self.core.pause(bool(request.data)), response)
 
     def _on_step(self, request: Trigger.Request, response: Trigger.Response):
-        with self._exclusive_state():
-            with self._lock:
-                paused, failure = self._paused, self._failure
-            if not self._active:
-                response.success = False
-                response.message = INACTIVE_TEXT
-            elif not paused:
-                response.success = False
-                response.message = "not paused: call ~/pause with data: true first"
-            elif failure is not None:
-                response.success = False
-                response.message = f"integration stopped ({failure}): call ~/reset"
-            else:
-                response.success = self._tick(from_loop=False)
-                response.message = (f"t = {self._ticks * self._dt:.6f} s" if response.success
-                                    else f"integration stopped ({self._failure})")
+        return self._answer(self._loop.step(), response)
+
+    def _answer(self, answer: Answer, response, log: bool = False):
+        """Fill a service response from the core's answer (a success logged with ``log``)."""
+        response.success, response.message = answer
+        if log and answer.success:
+            self.get_logger().info(answer.message)
         return response
 
+    def _on_diagnostics(self) -> None:
+        """Publish the status on ``/diagnostics`` (:mod:`~viscobeam_ros.ros.sim_status`)."""
+        status = self.core.status(time.monotonic_ns())
+        level, message, values, overruns = diagnostics_status(status, self.core.dt,
+                                                              self._rate, self.stall_text())
+        if overruns is not None:
+            self.get_logger().warn(overruns, throttle_duration_sec=WARN_THROTTLE)
+        self._diag.publish(level, message, values)
 
-class SimulatorNode(SimulationMixin, Node):
+
+class SimulatorNode(SimulationNode, Node):
     """The simulator: the model core driven at a fixed rate on the ROS graph.
 
     Parameters
