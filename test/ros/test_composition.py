@@ -29,7 +29,8 @@ from viscobeam_ros.ros import composition
 from viscobeam_ros.ros.controller_nodes import ControllerNode
 from viscobeam_ros.ros.launcher import demo_processes
 from viscobeam_ros.ros.lifecycle_simulator import LifecycleSimulatorNode
-from viscobeam_ros.ros.recorder_node import RecorderNode, _overrides, _parser
+from viscobeam_ros.ros.recorder_main import make_parser, parameter_overrides
+from viscobeam_ros.ros.recorder_node import RecorderNode
 from viscobeam_ros.ros.simulator_node import SimulatorNode
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -190,8 +191,8 @@ def build(action, ctx):
     if exe.endswith("_controller"):
         return ControllerNode(exe.split("_")[0], kw["name"], **common)
     assert exe == "recorder"
-    options = _parser().parse_args(kw["arguments"])  # the recorder's own option parser
-    return RecorderNode(kw["name"], parameter_overrides=_overrides(options), **common)
+    options = make_parser().parse_args(kw["arguments"])  # the recorder's own option parser
+    return RecorderNode(kw["name"], parameter_overrides=parameter_overrides(options), **common)
 
 
 def declared_names(node) -> set[str]:

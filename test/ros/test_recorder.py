@@ -34,7 +34,7 @@ from std_msgs.msg import Float64
 from recordings import NS, TS, assert_readable, metadata, small_disk, storage_files, survey
 from viscobeam_ros.io import bags
 from viscobeam_ros.io.bag_recovery import recorded_losses, recover
-from viscobeam_ros.ros import recorder_node
+from viscobeam_ros.ros import recorder_main, recorder_node
 from viscobeam_ros.ros.dds_memory import DYNAMIC_HISTORY, PROFILES_ENV
 from viscobeam_ros.ros.recorder_node import RecorderNode
 
@@ -428,7 +428,7 @@ def test_a_full_disk_stops_with_exit_1_and_a_readable_truthful_bag(tmp_path, tal
 ])
 def test_bad_options_exit_2_with_one_line_naming_the_option(tmp_path, capsys, args, words):
     """Checked before rclpy starts (in this process: the parser is all that runs)."""
-    status = recorder_node.main(["recorder", "-o", str(tmp_path / "bag"), *args])
+    status = recorder_main.run(["recorder", "-o", str(tmp_path / "bag"), *args])
     out, err = capsys.readouterr()
     assert status == 2 and out == ""
     lines = err.strip().splitlines()
@@ -532,7 +532,7 @@ def test_a_failed_bag_is_an_error_status_and_exit_1(tmp_path, ros_domain):
                 k += 1
                 executor.spin_once(timeout_sec=0.001)
             assert "No space left on device" in str(rec.failure)
-            assert recorder_node._close(rec) == 1
+            assert recorder_main.finish(rec) == 1
             while not any(s.level == DiagnosticStatus.ERROR for s in statuses):
                 assert time.monotonic() < deadline, "no ERROR status"
                 executor.spin_once(timeout_sec=0.01)

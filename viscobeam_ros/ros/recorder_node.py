@@ -4,23 +4,20 @@
 :data:`~viscobeam_ros.io.topics.RECORDED` (or those given) with their types, type hashes and
 offered QoS into a bag written by :class:`~viscobeam_ros.io.bags.BagWriter` (a kill loses at
 most ``flush_interval``; a full disk stops it with exit 1 and a readable bag), adapting its QoS
-as ``ros2 bag record`` does.  Messages that never reached it (a writer's or its own history
-overwritten) are counted from the publishers' sequence numbers and the DDS message-lost
-status, and reported.  Behaviour, stamps, loss, lossless settings, splitting and parameters:
-docs/recording.md.
+as ``ros2 bag record`` does (its command line: :mod:`~viscobeam_ros.ros.recorder_main`).
+Messages that never reached it (a writer's or its own history overwritten) are counted from the
+publishers' sequence numbers and the DDS message-lost status, and reported. Behaviour, stamps,
+loss, lossless settings, splitting and parameters: docs/recording.md.
 """
 
 from __future__ import annotations
 
-import argparse
 import ctypes
 import ctypes.util
-import os
-import sys
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
@@ -37,11 +34,8 @@ from ..io.bag_files import LOST_KEY
 from ..model.parameters import ParameterError, ParameterSpec
 from . import parameters as rp
 from .composition import RECORDER_NODE
-from .dds_memory import ProfileChoice, dynamic_history_environment
 from .diagnostics import ERROR, OK, QOS_OVERRIDE_PREFIX, QOS_OVERRIDES, WARN, Diagnostics
 from .messages import message_class
-from .process import (EXIT_BAD_PARAMETER, EXIT_FAILURE, EXIT_OK, StartupError, guarded,
-                      plain_arguments, run_node)
 
 NODE_NAME = RECORDER_NODE
 #: Period of the graph poll that finds the types of topics given without one, s (steady).
@@ -59,9 +53,7 @@ KEEP_ALL = 0
 DEFAULT_QOS_DEPTH = KEEP_ALL
 #: Largest accepted ``qos_depth`` (1000 s of a 1 kHz topic; DDS allocates the history).
 MAX_QOS_DEPTH = 1_000_000
-#: Choices of ``--dds-history`` (the first is the default): docs/recording.md, "Memory".
-DDS_HISTORIES = ("dynamic", "preallocated")
-#: Pause of main()'s loop after a take with receive-time stamps, s: a 1 kHz topic then
+#: Pause of the spin loop after a take with receive-time stamps, s: a 1 kHz topic then
 #: gathers ~10 messages per wake-up of the executor (far below ``qos_depth``).
 BATCH_PERIOD = 0.01
 #: Most messages taken from one subscription in one drain (see ``_on_message``).
@@ -69,8 +61,6 @@ DRAIN_LIMIT = 1000
 #: Messages taken from one subscription before the drain moves on to the next: a flooded
 #: topic delays a 1 kHz one by at most this many writes (~0.5 ms) per round.
 DRAIN_ROUND = 100
-#: Poll period of main()'s spin loop: the latency of a signal, s.
-SPIN_POLL = 0.05
 #: Run-time rule of every recorder parameter (in the descriptors).
 READ_ONLY_TEXT = "read-only (set at start)"
 _NS = 1_000_000_000
@@ -459,7 +449,8 @@ class RecorderNode(Node):
         """Take and write every message waiting in the subscriptions; return how many.
 
         One executor wake-up then writes many messages (the executor's own cost per message
-        is several times that of taking it); main() also calls it once more after a signal,
+        is several times that of taking it); the executable
+        (:mod:`~viscobeam_ros.ros.recorder_main`) also calls it once more after a signal,
         before the bag is closed.  The subscriptions are taken in rounds, at most
         :data:`DRAIN_ROUND` messages of each per round and :data:`DRAIN_LIMIT` per drain, so
         a flooded topic never keeps the others waiting.  If taking fails (an rclpy without
@@ -529,7 +520,7 @@ class RecorderNode(Node):
             self.publish_status()
 
     def _stop_on(self, error: bags.BagWriteError) -> None:
-        """The bag failed (full disk, I/O error): log it once; main() then stops."""
+        """The bag failed (full disk, I/O error): log it once; the spin loop then stops."""
         if self.failure is None:
             self.failure = error
             self.get_logger().error(f"the bag failed, stopping: {error}")
@@ -544,7 +535,7 @@ class RecorderNode(Node):
 
     @property
     def batch_period(self) -> float:
-        """Seconds main() pauses after a take, so that one wake-up takes many messages.
+        """Seconds the spin loop pauses after a take, so that one wake-up takes many messages.
 
         :data:`BATCH_PERIOD` with receive-time stamps (DDS stamps each message on arrival, so
         the pause does not move them); 0 with ``use_sim_time`` (a message is stamped with the
@@ -685,179 +676,3 @@ def _message_class(msgtype: str):
         If the package or type is not installed.
     """
     return message_class(msgtype, RecorderError)
-
-
-# -- command line ---------------------------------------------------------------------------
-class _Parser(argparse.ArgumentParser):
-    """ArgumentParser whose errors are one line on stderr (status 2), naming the option."""
-
-    def error(self, message: str):
-        print(f"{self.prog}: error: {message} (see '{self.prog} --help')", file=sys.stderr)
-        raise SystemExit(EXIT_BAD_PARAMETER)
-
-
-def _option(name: str):
-    """argparse type of the option setting parameter ``name``: its spec and limits."""
-    spec = PARAMETER_SPECS[name]
-
-    def parse(text: str):
-        try:
-            value = spec.kind(text)
-        except ValueError:
-            kind = "an integer" if spec.kind is int else "a number"
-            raise argparse.ArgumentTypeError(f"{text!r} is not {kind}") from None
-        try:
-            return check_value(name, value)
-        except ParameterError as exc:
-            raise argparse.ArgumentTypeError(str(exc)) from None
-    parse.__name__ = spec.kind.__name__
-    return parse
-
-
-def _parser() -> argparse.ArgumentParser:
-    parser = _Parser(
-        prog=NODE_NAME, allow_abbrev=False,
-        description="Record topics into a rosbag2 bag (MCAP by default). Stop with Ctrl-C "
-                    "or SIGTERM: the bag is completed; a kill loses at most the last "
-                    "--flush-interval seconds. ROS arguments follow --ros-args.")
-    parser.add_argument("topics", nargs="*", metavar="TOPIC",
-                        help="topics to record (default: " + ", ".join(topics.RECORDED)
-                             + ")")
-    parser.add_argument("-o", "--output", metavar="BAG",
-                        help="bag directory to create; it must not exist (default "
-                             "viscobeam_<date>-<time>)")
-    parser.add_argument("-s", "--storage", choices=tuple(bags.STORAGES),
-                        help="storage plugin (default mcap)")
-    parser.add_argument("--type", metavar="TOPIC=TYPE", action="append", dest="types",
-                        help="record TOPIC as pkg/msg/Type from the start instead of waiting "
-                             "for the graph to show it (repeatable; the topic is added to "
-                             "the list)")
-    parser.add_argument("--max-bag-size", metavar="BYTES", type=_option("max_bag_size"),
-                        help=f"split: a new file before one exceeds BYTES of messages (0: no "
-                             f"limit, else >= {bags.MIN_SPLIT_SIZE})")
-    parser.add_argument("--max-bag-duration", metavar="SECONDS",
-                        type=_option("max_bag_duration"),
-                        help=f"split: a new file after SECONDS of messages (0: no limit, else "
-                             f">= {bags.MIN_SPLIT_DURATION:g})")
-    parser.add_argument("--qos-depth", metavar="N", type=_option("qos_depth"),
-                        help=f"history of the subscriptions: 0 keeps all messages until "
-                             f"they are written (the default: lossless), N the last N (at "
-                             f"most {MAX_QOS_DEPTH})")
-    parser.add_argument("--flush-interval", metavar="SECONDS", type=_option("flush_interval"),
-                        help=f"commit period of the bag, the most a kill loses (default "
-                             f"{bags.DEFAULT_FLUSH_INTERVAL:g}, {bags.MIN_FLUSH_INTERVAL:g} to "
-                             f"{bags.MAX_FLUSH_INTERVAL:g})")
-    parser.add_argument("--dds-history", choices=DDS_HISTORIES, default=DDS_HISTORIES[0],
-                        help="memory of the subscriptions' DDS histories: 'dynamic' (the "
-                             "default) frees a message's memory once it is taken, so a burst "
-                             "leaves no high-water mark; 'preallocated' keeps rmw_fastrtps's "
-                             "(Fast DDS only; docs/recording.md, Memory)")
-    return parser
-
-
-def _overrides(args: argparse.Namespace) -> list[Parameter]:
-    """Parameters set by the command-line options that were given."""
-    params = []
-    if args.topics:
-        params.append(Parameter("topics", Parameter.Type.STRING_ARRAY, list(args.topics)))
-    if args.types:
-        params.append(Parameter("types", Parameter.Type.STRING_ARRAY, list(args.types)))
-    for name, kind in (("output", Parameter.Type.STRING), ("storage", Parameter.Type.STRING),
-                       ("max_bag_size", Parameter.Type.INTEGER),
-                       ("max_bag_duration", Parameter.Type.DOUBLE),
-                       ("qos_depth", Parameter.Type.INTEGER),
-                       ("flush_interval", Parameter.Type.DOUBLE)):
-        value = getattr(args, name)
-        if value is not None:
-            params.append(Parameter(name, kind, value))
-    return params
-
-
-@guarded(NODE_NAME)
-def main(args: Sequence[str] | None = None,
-         on_start: Callable[[], None] | None = None, own_process: bool = False) -> int:
-    """Run the recorder (``ros2 run viscobeam_ros recorder``); returns the exit status.
-
-    0 after SIGINT/SIGTERM (bag complete), :data:`EXIT_BAD_PARAMETER` after one line on stderr
-    for a bad option, parameter or an existing output path, :data:`EXIT_FAILURE` if recording
-    failed (a full disk: the bag is left readable, its metadata counting what it holds);
-    anything unexpected is one line and :data:`EXIT_FAILURE` (run_node's and
-    :func:`~viscobeam_ros.ros.process.guarded`'s guards).
-
-    Parameters
-    ----------
-    args : sequence of str, optional
-        Command line (default ``sys.argv``).
-    on_start : callable, optional
-        Called once the stop signals are handled, before the node is built (the console
-        script's :func:`~viscobeam_ros.ros.recorder_main.main` releases the signals it held).
-    own_process : bool, optional
-        The process is the recorder's alone (the executable): ``--dds-history dynamic``
-        then sets the middleware's environment (:mod:`~viscobeam_ros.ros.dds_memory`) before
-        rclpy starts.  In a shared process the option has no effect.
-    """
-    argv = list(sys.argv if args is None else args)
-    try:
-        options = _parser().parse_args(plain_arguments(argv))
-    except StartupError as exc:  # e.g. a params file that does not parse
-        print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_PARAMETER
-    except SystemExit as exc:  # --help, or a bad option (the parser said which)
-        return EXIT_OK if exc.code in (0, None) else EXIT_BAD_PARAMETER
-
-    profile = None
-    if own_process and options.dds_history == "dynamic":
-        profile = dynamic_history_environment()
-        os.environ.update(profile.updates)
-
-    def build() -> RecorderNode:
-        if on_start is not None:
-            on_start()  # run_node's handlers are in place: a held signal stops us now
-        node = RecorderNode(parameter_overrides=_overrides(options))
-        if profile is not None:  # the participant exists: it has read the profile
-            _remove_profile(profile)
-            node.get_logger().info(profile.reason)
-        return node
-
-    def spin_step(executor, node, stop):
-        taken = node.message_count
-        executor.spin_once(timeout_sec=SPIN_POLL)
-        if node.check_bag():
-            stop.set()  # the bag failed: stop, _close reports it
-        elif node.batch_period and node.message_count != taken:
-            stop.wait(node.batch_period)  # let messages gather; the next take drains them
-
-    try:
-        return run_node(argv, NODE_NAME, build, errors=(RecorderError, ValueError),
-                        spin_step=spin_step, finish=_close, catch_failures=True)
-    finally:
-        if profile is not None:
-            _remove_profile(profile)
-
-
-def _remove_profile(profile: ProfileChoice) -> None:
-    """Remove the profile file :func:`dynamic_history_environment` wrote (if any)."""
-    if profile.path is not None:
-        profile.path.unlink(missing_ok=True)
-
-
-def _close(node: "RecorderNode") -> int:
-    """Take the last messages and close the bag, whatever happened before; exit status
-    (:data:`EXIT_FAILURE` whenever the bag failed)."""
-    status = EXIT_OK
-    for what, step in (("taking the last messages", node.drain),
-                       ("closing the bag", node.close_bag)):
-        try:
-            step()
-        except Exception as exc:  # noqa: BLE001 - the bag must still be closed
-            print(f"{NODE_NAME}: error: {what} failed: {type(exc).__name__}: {exc}",
-                  file=sys.stderr)
-            status = EXIT_FAILURE
-    if node.failure is not None:
-        print(f"{NODE_NAME}: error: {node.failure}", file=sys.stderr)
-        status = EXIT_FAILURE
-    return status
-
-
-if __name__ == "__main__":
-    sys.exit(main())
