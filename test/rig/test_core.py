@@ -165,17 +165,19 @@ def test_a_failed_tick_stops_integration_and_reset_recovers():
     assert core.failure is None and runner.step().success and core.ticks == 2
 
 
-def test_a_non_finite_state_stops_integration_with_the_last_finite_state_kept():
+def test_a_non_finite_state_stops_integration_and_reset_recovers():
     events = Recorder()
     core = make_core(events, integrator="midpoint")
     runner, _ = make_runner(core)
     assert runner.step().success
-    kept = core.state
     core.simulator.x[0] = math.nan  # the next step cannot produce a finite state
-    assert not runner.step().success
+    assert not runner.step().success and core.ticks == 1
     assert events.names() == ["building", "integration_stopped"]
     assert "t = 0.001000 s" in core.failure
-    assert core.reset().success and np.all(np.isfinite(core.state)) and kept.size
+    answer = runner.step()
+    assert not answer.success and "call ~/reset" in answer.message
+    assert core.reset().success and np.all(np.isfinite(core.state))
+    assert runner.step().success and core.ticks == 2
 
 
 def test_the_loop_ticks_in_sequence_and_stops():
