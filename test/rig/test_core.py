@@ -279,3 +279,21 @@ def test_the_status_numbers_are_read_in_one_go():
     assert status.ticks == 7 and status.paused and status.failure is None
     assert status.applied == (1.5, 0.0) and status.counters.rejected == 1
     assert status.theta == core.state[core.layout.theta] and status.lockstep is None
+
+
+def test_lockstep_counts_a_missed_command_and_the_held_one_acts():
+    """No answer at the command instants: each wait ends at ``lockstep_timeout`` as a miss
+    (reported), and the loop goes on with the held command."""
+    events = Recorder()
+    core = make_core(start_paused=False, real_time_factor=0.0, lockstep=True,
+                     lockstep_period=10, lockstep_timeout=0.01)
+    core.command(0.25)
+    runner, _ = make_runner(core, events=events)
+    runner.start()
+    try:
+        assert until(lambda: core.ticks >= 25)
+    finally:
+        runner.stop()
+    status = core.status(time.monotonic_ns())
+    assert status.lockstep.missed >= 2 and status.applied[0] == 0.25
+    assert ("lockstep_missed", (0.01, 1)) in events.seen
