@@ -13,7 +13,7 @@ import math
 import threading
 from contextlib import contextmanager
 from dataclasses import dataclass, fields
-from typing import Any, Iterator, Mapping, NamedTuple, Protocol
+from typing import Any, Callable, Iterator, Mapping, NamedTuple, Protocol
 
 import numpy as np
 
@@ -228,6 +228,14 @@ class SimulatorCore:
     ever held briefly; the order is always state lock, then :attr:`lock`.
     """
 
+    # The command latch (:meth:`_clear_commands` sets it): the mode's command (V or A), the
+    # disturbance (N m), the tick of the last valid command, the watchdog, the last input.
+    _voltage: float
+    _disturbance: float
+    _voltage_tick: int
+    _watchdog_tripped: bool
+    _applied: tuple[float, float]
+
     def __init__(self, model: ArmParameters, settings: RigSettings, events: RigEvents,
                  active: bool = True) -> None:
         system = ArmSystem(model, drive="motor")  # ParameterError names the key
@@ -278,7 +286,8 @@ class SimulatorCore:
     def state(self) -> FloatArray:
         """Copy of the state vector ``[i, theta, w, theta_dot, w_dot]`` (SI units)."""
         with self.exclusive():
-            return self.simulator.x.copy()
+            x: FloatArray = self.simulator.x.copy()
+        return x
 
     @property
     def layout(self) -> StateLayout:
@@ -583,7 +592,7 @@ class SimulatorCore:
             prepared.simulator = self._make_simulator(system, system.rest_state(), settings)
         return prepared
 
-    def swap(self, prepared: Prepared, also: Any = None) -> None:
+    def swap(self, prepared: Prepared, also: Callable[[], None] | None = None) -> None:
         """Swap in what :meth:`prepare` built, between two ticks; ``also()`` runs under the
         same locks (the node's outputs)."""
         with self.exclusive(), self.lock:
