@@ -70,28 +70,8 @@ def verdict(measured: float, target: float, higher_is_better: bool = True) -> st
 
 
 # -- Markdown -------------------------------------------------------------------------------
-def table(header: Sequence[str], rows: Iterable[Sequence[object]],
-          align: str | None = None) -> str:
-    """A GitHub Markdown table; ``align`` is one character per column, ``l`` or ``r``."""
-    header = [str(h) for h in header]
-    align = align or "l" + "r" * (len(header) - 1)
-    rule = ["---:" if a == "r" else ":---" for a in align]
-    lines = ["| " + " | ".join(header) + " |", "| " + " | ".join(rule) + " |"]
-    for row in rows:
-        lines.append("| " + " | ".join(str(c) for c in row) + " |")
-    return "\n".join(lines)
-
-
-def fmt(value: float, digits: int = 3) -> str:
-    """Compact number: ``1.23e-05``, ``0.0123``, ``123``; ``-`` for None/NaN."""
-    if value is None or (isinstance(value, float) and not math.isfinite(value)):
-        return "-"
-    if value == 0:
-        return "0"
-    mag = abs(value)
-    if 1e-3 <= mag < 1e5:
-        return f"{value:.{digits}g}"
-    return f"{value:.{max(digits - 1, 0)}e}"
+# the Markdown table and compact numbers are the generated documents' (io/markdown.py)
+from viscobeam_ros.io.markdown import fmt, table  # noqa: E402,F401 - bench modules use these
 
 
 # -- machine description --------------------------------------------------------------------
