@@ -200,7 +200,8 @@ import numpy as np
 from viscobeam_ros.model.parameters import ArmParameters
 from viscobeam_ros.model.system import ArmSystem
 from viscobeam_ros.sim.signals import TorquePulse
-from viscobeam_ros.sim.simulator import simulate, simulate_batch
+from viscobeam_ros.sim.batch import simulate_batch
+from viscobeam_ros.sim.simulator import simulate
 side, case, arms, seconds = sys.argv[1], sys.argv[2], int(sys.argv[3]), float(sys.argv[4])
 rng = np.random.default_rng(13)
 base = ArmParameters()
@@ -432,7 +433,7 @@ def structure(quick: bool) -> list[tuple]:
             if sim.stepper.solver != solver:
                 sim.stepper = type(sim.stepper)(system, 1e-3, solver=solver)
                 sim.stepper.enable_energy_ledger()
-            c = sim.stepper._compiled
+            c = sim.stepper.program
             best = math.inf
             for _ in range(3):
                 x = system.rest_state()

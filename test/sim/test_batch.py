@@ -12,9 +12,10 @@ import pytest
 from viscobeam_ros.model.parameters import ArmParameters
 from viscobeam_ros.model.system import ArmSystem
 from viscobeam_ros.sim import block
+from viscobeam_ros.sim.batch import simulate_batch
 from viscobeam_ros.sim.integrators import IntegrationError
 from viscobeam_ros.sim.signals import SpinUpProfile, TorquePulse, VoltageSquare
-from viscobeam_ros.sim.simulator import simulate, simulate_batch
+from viscobeam_ros.sim.simulator import simulate
 
 PAYLOAD = {"payload.mass": 0.4, "payload.inertia": 0.02}
 JOINT = {"joint.flexible": True, "joint.stiffness": 300.0, "joint.damping": 0.3,

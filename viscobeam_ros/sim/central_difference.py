@@ -44,6 +44,8 @@ class ExplicitCentralDifference(_Rollback):
     name = "central-difference"
     order = 1
     engine = "numpy"
+    #: No compiled program: the scheme steps in Python (the ``Stepper`` protocol).
+    program = None
 
     def __init__(self, system: ArmSystem, dt: float, substeps: int = 1) -> None:
         dt, substeps = _check_step(dt, substeps)
@@ -62,6 +64,10 @@ class ExplicitCentralDifference(_Rollback):
         """Start accumulating :class:`EnergyFlows` (average-state approximation)."""
         self.flows = EnergyFlows()
         return self.flows
+
+    def fresh(self) -> "ExplicitCentralDifference":
+        """The same scheme with zeroed counters and no ledger (it keeps no other memory)."""
+        return ExplicitCentralDifference(self.system, self.dt, self.substeps)
 
     def advance(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Return the state ``dt`` after ``x`` (see class notes)."""

@@ -14,17 +14,33 @@ import numpy as np
 from .stepping import IntegrationError, _extended, _TabulatedEvaluator, failure_message
 
 
-class _CompiledState:
+class CompiledProgram:
     """A stepper on the compiled engine: its step program and mutable memory (force,
     previous force, energy flows; step counters), mirrored into the stepper's
-    :class:`StepStatistics` and :class:`EnergyFlows` after every call."""
+    :class:`StepStatistics` and :class:`EnergyFlows` after every call.
+
+    The public ``program`` of a :class:`~viscobeam_ros.sim.stepper.Stepper` on that engine.
+
+    Attributes
+    ----------
+    ints, floats : ndarray
+        The step program (``step_program``): slots of sim/program.py and the arrays and
+        scalars they point to.  Shared, read-only, by every :meth:`fresh` copy.
+    flags : tuple
+        The compile-time switches of the kernels (``program.program_flags``).
+    mem : ndarray
+        The force, the previous force and the energy flows (J), this stepper's own.
+    counts : ndarray of int64
+        Steps, iterations and unconverged steps, this stepper's own.
+    buf : ndarray
+        The kernels' scratch (``program.scratch_size`` floats).
+    """
 
     def __init__(self, stepper) -> None:
         from . import kernels
         self.kernels = kernels
         self.stepper = stepper
         self.ints, self.floats = step_program(stepper)
-        #: The compile-time switches of the kernels (``kernels.program_flags``).
         self.flags = kernels.program_flags(self.ints)
         nf = stepper._map.nf
         self.mem = np.zeros(2 * nf + kernels.N_FLOWS)
@@ -33,7 +49,7 @@ class _CompiledState:
         self.buf = np.empty(kernels.scratch_size(self.ints))
         self._shapes = (stepper._map.nx, stepper._map.nu)
 
-    def fresh(self, stepper) -> "_CompiledState":
+    def fresh(self, stepper) -> "CompiledProgram":
         """The same program for ``stepper`` with zeroed memory and counters."""
         other = copy.copy(self)
         other.stepper = stepper
@@ -61,6 +77,28 @@ class _CompiledState:
         if status != self.kernels.OK:
             raise IntegrationError(failure_message(status == self.kernels.DIVERGED))
         return out
+
+    def record(self, x: np.ndarray, inputs: np.ndarray, steps: int, first: int,
+               data: np.ndarray, states: np.ndarray) -> tuple[int, IntegrationError | None]:
+        """The recorded loop (``kernels.run``): rows of ``data`` (and ``states``, if it
+        has rows) from step ``first`` on, stepping ``x`` in place after each row, up to
+        ``steps`` steps; the stepper's counters and flows follow.
+
+        Returns
+        -------
+        taken : int
+            Steps taken.
+        failure : IntegrationError or None
+            The error of a failed step (``x`` and the memory are those before it).
+        """
+        kernels = self.kernels
+        status, taken = kernels.run(self.ints, self.floats, self.mem, self.counts, x,
+                                    np.ascontiguousarray(inputs), steps, first, data, states,
+                                    self.buf, *self.flags)
+        self.sync()
+        if status != kernels.OK:
+            return int(taken), IntegrationError(failure_message(status == kernels.DIVERGED))
+        return int(taken), None
 
     def warm_up(self, x: np.ndarray) -> None:
         """One step from ``x`` at zero input on copies of the memory: compiles (or loads)

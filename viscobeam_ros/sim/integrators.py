@@ -22,10 +22,11 @@ from .stepping import (DEFAULT_ENGINE, DEFAULT_MAX_ITERATIONS, DEFAULT_TOLERANCE
                        DENSE_SOLVER_MAX_SEGMENTS, DIVERGED_HINT, ENGINES, MAX_SUBSTEPS,
                        EnergyFlows, IntegrationError, StepStatistics, _check_step,
                        failure_message)
+from .stepper import Stepper
 
 __all__ = ["INTEGRATORS", "DEFAULT_ENGINE", "DEFAULT_MAX_ITERATIONS", "DEFAULT_TOLERANCE",
            "DENSE_SOLVER_MAX_SEGMENTS", "DIVERGED_HINT", "ENGINES", "EXPONENTIAL_MAX_ROUNDING",
-           "MAX_SUBSTEPS", "EnergyFlows", "ExplicitCentralDifference",
+           "MAX_SUBSTEPS", "EnergyFlows", "Stepper", "ExplicitCentralDifference",
            "ExponentialIntegrator", "ImplicitMidpoint", "IntegrationError", "StepStatistics",
            "explicit_stability_limit", "exponential_rounding", "failure_message",
            "make_stepper", "resolve_integrator", "step_program"]
@@ -53,7 +54,7 @@ _STEPPERS = {"exponential": lambda: ExponentialIntegrator,
 
 
 def make_stepper(system: ArmSystem, dt: float, integrator: str = "auto",
-                 substeps: int = 1, engine: str = DEFAULT_ENGINE):
+                 substeps: int = 1, engine: str = DEFAULT_ENGINE) -> Stepper:
     """Build a stepper by name (see :data:`INTEGRATORS` and :func:`resolve_integrator`).
 
     ``engine`` (:data:`ENGINES`) selects the compiled step or the numpy reference of the

@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from ..model.system import ArmSystem
-from .compiled import _CompiledState
+from .compiled import CompiledProgram
 from .stepping import (_STICK, _STOP, DEFAULT_ENGINE, DEFAULT_MAX_ITERATIONS,
                        DEFAULT_TOLERANCE, ENGINES, EnergyFlows, IntegrationError,
                        StepStatistics, _banded_velocity_gain, _check_step, _Rollback,
@@ -71,15 +71,17 @@ class _IteratedStepper(_Rollback):
         self._z = np.empty(step_map.nx + step_map.nu)
         self._omega = system.layout.omega
         self.flows: EnergyFlows | None = None
-        self._compiled: _CompiledState | None = None
+        #: The compiled step program (``None`` on the numpy engine; the
+        #: :class:`~viscobeam_ros.sim.stepper.Stepper` protocol).
+        self.program: CompiledProgram | None = None
         if engine == "compiled":
-            self._compiled = _CompiledState(self)
+            self.program = CompiledProgram(self)
 
     def enable_energy_ledger(self) -> EnergyFlows:
         """Start accumulating :class:`EnergyFlows` (in :attr:`flows`) at every substep."""
         self.flows = EnergyFlows()
-        if self._compiled is not None:
-            self._compiled.flows[:] = 0.0
+        if self.program is not None:
+            self.program.flows[:] = 0.0
         return self.flows
 
     def fresh(self) -> "_IteratedStepper":
@@ -91,8 +93,8 @@ class _IteratedStepper(_Rollback):
         other._force = np.zeros(self.system.layout.coordinates)
         other._force_old = other._force
         other._z = np.empty_like(self._z)
-        if self._compiled is not None:
-            other._compiled = self._compiled.fresh(other)
+        if self.program is not None:
+            other.program = self.program.fresh(other)
         return other
 
     def _build(self, system: ArmSystem, h: float, solver: str) -> tuple[_StepMap, str]:
@@ -113,8 +115,8 @@ class _IteratedStepper(_Rollback):
         IntegrationError
             If the new state is not finite.
         """
-        if self._compiled is not None:
-            return self._compiled.advance(x, u)
+        if self.program is not None:
+            return self.program.advance(x, u)
         z = self._z
         nx = x.shape[0]
         saved = self._save()

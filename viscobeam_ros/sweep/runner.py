@@ -21,8 +21,9 @@ from ..control.controllers import make_controller
 from ..io.tables import write_table
 from ..model.parameters import ArmParameters
 from ..model.system import ArmSystem
+from ..sim.batch import simulate_batch
 from ..sim.integrators import IntegrationError
-from ..sim.simulator import SimulationResult, simulate_batch
+from ..sim.simulator import SimulationResult
 
 #: Metric columns of a row: name -> (unit, definition).  Order of the result file.
 METRICS = {
@@ -153,7 +154,7 @@ def _build(point: Point, plan: RunPlan):
 def _simulate_all(systems: Sequence[ArmSystem],
                   plan: RunPlan) -> list[SimulationResult | Exception]:
     """The open-loop runs of one batch, each result or the exception that ended it: one
-    :func:`~viscobeam_ros.sim.simulator.simulate_batch` call (it groups the arms by state
+    :func:`~viscobeam_ros.sim.batch.simulate_batch` call (it groups the arms by state
     layout, runs each group in one compiled call and gives every arm the result of its own
     :func:`~viscobeam_ros.sim.simulator.simulate`, bit for bit; a diverged arm is its
     :class:`IntegrationError`)."""
