@@ -11,6 +11,8 @@ import copy
 
 import numpy as np
 
+from .program import (BANDED, I_SCRATCH, MOTOR, N_INTS, N_SCALARS, N_SCRATCH, PRESCRIBED,
+                      TABULATED, TORQUE, ProgramView, scratch_layout)
 from .stepping import IntegrationError, _extended, _TabulatedEvaluator, failure_message
 
 
@@ -120,96 +122,95 @@ class CompiledProgram:
 
 def step_program(stepper) -> tuple[np.ndarray, np.ndarray]:
     """The compiled kernels' description of ``stepper``'s step: ``(ints, floats)``, the
-    sizes, flags and array offsets (slots ``I_*``, ``O_*`` of sim/kernels.py) and the
+    sizes, flags and array offsets (slots ``I_*``, ``O_*`` of sim/program.py) and the
     scalars (``F_*``) and arrays they point to -- the same matrices the numpy reference
     evaluates."""
-    from . import kernels as k
     system, m, ev = stepper.system, stepper._map, stepper._eval
     lay, beam = system.layout, system.beam
     motor = system.params.motor
-    ints = np.zeros(k.N_INTS, dtype=np.int64)
-    scalars = np.zeros(k.N_SCALARS)
+    ints = np.zeros(N_INTS, dtype=np.int64)
+    scalars = np.zeros(N_SCALARS)
+    p = ProgramView(ints, scalars)
     arrays: list[np.ndarray] = []
-    offset = [k.N_SCALARS]
+    offset = [N_SCALARS]
 
-    def put(slot: int, array: np.ndarray) -> None:
-        ints[slot] = offset[0]
+    def put(name: str, array: np.ndarray) -> None:
+        setattr(p, name, offset[0])
         flat = np.ascontiguousarray(array, dtype=float).reshape(-1)
         arrays.append(flat)
         offset[0] += flat.size
 
     tabulated = isinstance(ev, _TabulatedEvaluator)
     exponential = m.exponential
-    ints[k.I_KIND] = k.TABULATED if tabulated else k.BANDED
-    ints[k.I_FLOWS] = 1 if exponential else 0
-    ints[k.I_NX], ints[k.I_NU], ints[k.I_NF], ints[k.I_N] = m.nx, m.nu, m.nf, m.n
-    ints[k.I_SIZE], ints[k.I_HUB] = m.size, m.hub
-    ints[k.I_SUBSTEPS], ints[k.I_MAXIT] = stepper.substeps, stepper.max_iterations
-    ints[k.I_FRICTION] = stepper._friction
-    ints[k.I_EXTENDED] = _extended(system)
-    ints[k.I_DRIVE] = {"motor": k.MOTOR, "torque": k.TORQUE,
-                       "prescribed": k.PRESCRIBED}[system.drive]
-    ints[k.I_CURRENT], ints[k.I_FLEXIBLE] = lay.has_current, system.flexible
-    ints[k.I_THETA], ints[k.I_OMEGA], ints[k.I_TIP] = lay.theta, lay.omega, lay.tip
-    ints[k.I_W], ints[k.I_WDOT] = lay.w.start, lay.wdot.start
-    ints[k.I_OUT_RATE], ints[k.I_OUT_ANGLE] = lay.output_rate, lay.output_angle
-    ints[k.I_MOTOR_ANGLE] = lay.motor_angle if system.flexible else 0
-    ints[k.I_MOTOR_RATE] = lay.motor_rate if system.flexible else 0
-    ints[k.I_SET_VALUED] = system.set_valued_friction
-    scalars[k.F_H], scalars[k.F_DT] = m.h, stepper.dt
-    scalars[k.F_TOL], scalars[k.F_GAIN] = stepper.tol, stepper._gain
-    scalars[k.F_MOBILITY] = stepper._mobility
-    scalars[k.F_BREAKAWAY], scalars[k.F_COULOMB] = system.breakaway, system.coulomb
-    scalars[k.F_VISCOUS] = system.viscous_friction
-    scalars[k.F_JOINT_K], scalars[k.F_JOINT_C] = system.joint_stiffness, system.joint_damping
-    scalars[k.F_MOTOR_J], scalars[k.F_HUB_J] = system.motor_inertia, system.hub_inertia
-    scalars[k.F_ETA], scalars[k.F_TIP_J] = beam.damping_factor, beam.tip_inertia
-    scalars[k.F_RESISTANCE], scalars[k.F_INDUCTANCE] = motor.resistance, motor.inductance
-    scalars[k.F_TORQUE_GAIN] = motor.torque_gain
-    scalars[k.F_SM_DEN] = beam._sm_denominator
-    for slot, matrix in ((k.O_SPIN, beam.spin), (k.O_STIFF, beam.stiffness)):
-        put(slot, matrix.upper_ab())
-    ints[k.I_SPIN_BW] = len(beam.spin.diagonals) - 1
-    ints[k.I_STIFF_BW] = len(beam.stiffness.diagonals) - 1
-    for slot, vector in ((k.O_MASS, beam.mass), (k.O_COUPLING, beam.coupling),
-                         (k.O_NODES, beam.x), (k.O_SLOPE, beam.tip_slope),
-                         (k.O_DINVC, beam._d_inv_c)):
-        put(slot, vector)
+    p.i_kind = TABULATED if tabulated else BANDED
+    p.i_flows = 1 if exponential else 0
+    p.i_nx, p.i_nu, p.i_nf, p.i_n = m.nx, m.nu, m.nf, m.n
+    p.i_size, p.i_hub = m.size, m.hub
+    p.i_substeps, p.i_maxit = stepper.substeps, stepper.max_iterations
+    p.i_friction = stepper._friction
+    p.i_extended = _extended(system)
+    p.i_drive = {"motor": MOTOR, "torque": TORQUE, "prescribed": PRESCRIBED}[system.drive]
+    p.i_current, p.i_flexible = lay.has_current, system.flexible
+    p.i_theta, p.i_omega, p.i_tip = lay.theta, lay.omega, lay.tip
+    p.i_w, p.i_wdot = lay.w.start, lay.wdot.start
+    p.i_out_rate, p.i_out_angle = lay.output_rate, lay.output_angle
+    p.i_motor_angle = lay.motor_angle if system.flexible else 0
+    p.i_motor_rate = lay.motor_rate if system.flexible else 0
+    p.i_set_valued = system.set_valued_friction
+    p.f_h, p.f_dt = m.h, stepper.dt
+    p.f_tol, p.f_gain = stepper.tol, stepper._gain
+    p.f_mobility = stepper._mobility
+    p.f_breakaway, p.f_coulomb = system.breakaway, system.coulomb
+    p.f_viscous = system.viscous_friction
+    p.f_joint_k, p.f_joint_c = system.joint_stiffness, system.joint_damping
+    p.f_motor_j, p.f_hub_j = system.motor_inertia, system.hub_inertia
+    p.f_eta, p.f_tip_j = beam.damping_factor, beam.tip_inertia
+    p.f_resistance, p.f_inductance = motor.resistance, motor.inductance
+    p.f_torque_gain = motor.torque_gain
+    p.f_sm_den = beam._sm_denominator
+    for name, matrix in (("o_spin", beam.spin), ("o_stiff", beam.stiffness)):
+        put(name, matrix.upper_ab())
+    p.i_spin_bw = len(beam.spin.diagonals) - 1
+    p.i_stiff_bw = len(beam.stiffness.diagonals) - 1
+    for name, vector in (("o_mass", beam.mass), ("o_coupling", beam.coupling),
+                         ("o_nodes", beam.x), ("o_slope", beam.tip_slope),
+                         ("o_dinvc", beam._d_inv_c)):
+        put(name, vector)
     if stepper._friction:
-        put(k.O_FRICTION, ev.friction)
+        put("o_friction", ev.friction)
     if tabulated:
         # the new state's rows (the kernel derives the rest of Z)
         new = m.x_new
-        put(k.O_L, ev._lin[new])
-        put(k.O_H, ev._resp[new])
+        put("o_l", ev._lin[new])
+        put("o_h", ev._resp[new])
         if stepper._friction:
-            put(k.O_LH, ev._lin_held[new])
-            put(k.O_HH, ev._resp_held[new])
-            put(k.O_RZ, ev._react_z)
-            put(k.O_RF, ev._react_f)
+            put("o_lh", ev._lin_held[new])
+            put("o_hh", ev._resp_held[new])
+            put("o_rz", ev._react_z)
+            put("o_rf", ev._react_f)
     else:
         factor = m._factor.copy()
         factor[-1] = 1.0 / factor[-1]      # the kernel multiplies by the reciprocals
-        put(k.O_CHOL, factor)
-        ints[k.I_CHOL_BW] = m._factor.shape[0] - 1
-        put(k.O_ZB, m._z)
-        scalars[k.F_GV], scalars[k.F_GI], scalars[k.F_KAPPA] = m.gv, m.gi, m.kappa
+        put("o_chol", factor)
+        p.i_chol_bw = m._factor.shape[0] - 1
+        put("o_zb", m._z)
+        p.f_gv, p.f_gi, p.f_kappa = m.gv, m.gi, m.kappa
         if system.flexible:
-            scalars[k.F_BETA], scalars[k.F_DET] = m._beta, m._det
-            scalars[k.F_S_MOTOR], scalars[k.F_S_HUB] = m._s_motor, m._s_hub
+            p.f_beta, p.f_det = m._beta, m._det
+            p.f_s_motor, p.f_s_hub = m._s_motor, m._s_hub
         else:
-            scalars[k.F_SCHUR] = m._schur
+            p.f_schur = m._schur
     if exponential:
         forms = m.flow_forms(locked=False)
-        ints[k.I_NFORMS] = len(forms)
-        put(k.O_FORMS, _symmetric(forms))
+        p.i_nforms = len(forms)
+        put("o_forms", _symmetric(forms))
         if lay.has_current:
-            put(k.O_CHARGE, m.charge_row(locked=False))
+            put("o_charge", m.charge_row(locked=False))
         if stepper._friction:
-            put(k.O_FORMS_HELD, _symmetric(m.flow_forms(locked=True)))
+            put("o_forms_held", _symmetric(m.flow_forms(locked=True)))
             if lay.has_current:
-                put(k.O_CHARGE_HELD, m.charge_row(locked=True))
-    ints[k.I_SCRATCH:k.I_SCRATCH + 9] = k.scratch_layout(ints)
+                put("o_charge_held", m.charge_row(locked=True))
+    ints[I_SCRATCH:I_SCRATCH + N_SCRATCH] = scratch_layout(ints)
     floats = np.concatenate([scalars] + arrays)
     return ints, floats
 

@@ -1,101 +1,169 @@
 """The layout of a step program: the integer slots, array offsets and float scalars by which
 the compiled kernels (:mod:`.kernels`) read a stepper's matrices, and its scratch.
 
+The layout is declared once, :data:`FIELDS`; the slot constants (``I_*``, ``O_*``,
+``F_*``) are numbered from it and :class:`ProgramView` reads a program by name.
+
 Pure numpy (no numba): ``sim/compiled.py`` builds programs with it before any kernel is
 compiled.  Docs: docs/model.md, "Compiled core".
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-# -- integer slots of a step program --------------------------------------------------------
-#: How the map is evaluated: tabulated ``Z = L z + H F`` or the banded midpoint solve.
-I_KIND = 0
-I_FLOWS = 1            # energy flows: 0 midpoint (average state), 1 exponential (forms)
-I_NX = 2               # state size
-I_NU = 3               # inputs
-I_NF = 4               # generalised forces (= coordinates)
-I_N = 5                # beam unknowns
-I_SIZE = 6             # length of Z
-I_HUB = 7              # position of theta in q
-I_SUBSTEPS = 8
-I_MAXIT = 9
-I_FRICTION = 10        # set-valued friction resolved per step
-I_EXTENDED = 11        # joint damper or friction book their own dissipation
-I_DRIVE = 12           # 0 motor, 1 torque, 2 prescribed
-I_CURRENT = 13         # armature current is state 0
-I_FLEXIBLE = 14
-I_THETA = 15
-I_OMEGA = 16
-I_TIP = 17
-I_W = 18               # first deflection
-I_WDOT = 19            # first deflection rate
-I_OUT_RATE = 20
-I_OUT_ANGLE = 21
-I_MOTOR_ANGLE = 22
-I_MOTOR_RATE = 23
-I_NFORMS = 24          # dissipation forms of the exponential flows (1 or 3)
-I_SPIN_BW = 25         # half-bandwidths of S and K
-I_STIFF_BW = 26
-I_CHOL_BW = 27         # of the banded Cholesky factor of P
-I_SET_VALUED = 28      # Coulomb friction or stiction (sliding friction in the accelerations)
-# offsets of arrays in the float buffer
-O_L = 30
-O_H = 31
-O_LH = 32
-O_HH = 33
-O_RZ = 34
-O_RF = 35
-O_FRICTION = 36
-O_FORMS = 37
-O_FORMS_HELD = 38
-O_SPIN = 39
-O_STIFF = 40
-O_MASS = 41
-O_COUPLING = 42
-O_NODES = 43
-O_SLOPE = 44
-O_DINVC = 45
-O_CHOL = 46
-O_ZB = 47
-O_CHARGE = 48         # exponential: e_i^T int_0^h e^{sB} ds (the step's charge per y)
-O_CHARGE_HELD = 49
-#: First of the nine scratch offsets (:func:`scratch_layout`), stored in the program so the
-#: kernels read them as run-time integers (a literal offset would compile a variant).
-I_SCRATCH = 50
-#: Length of the integer part of a program.
-N_INTS = 60
+# -- the layout, declared once -----------------------------------------------------------
+#: Kinds of slot: an integer of the program (``I_*``), the offset of an array in its float
+#: buffer (``O_*``, also in the integer part), the scratch offsets (``I_SCRATCH``, in the
+#: integer part), an unused integer slot, a float scalar (``F_*``, before the arrays).
+INT, OFFSET, SCRATCH, SPARE, FLOAT = "int", "offset", "scratch", "spare", "float"
+#: Prefix of each kind's constants.
+PREFIXES = {INT: "I_", OFFSET: "O_", SCRATCH: "I_", FLOAT: "F_"}
+#: Scratch vectors of :func:`scratch_layout` (their offsets fill that many integer slots).
+N_SCRATCH = 9
 
-# -- float scalar slots ---------------------------------------------------------------------
-F_H = 0                # substep, s
-F_TOL = 1
-F_GAIN = 2             # velocity change per unit force change (iteration bound)
-F_MOBILITY = 3         # output end rate per unit friction torque
-F_BREAKAWAY = 4
-F_COULOMB = 5
-F_VISCOUS = 6
-F_JOINT_K = 7
-F_JOINT_C = 8
-F_MOTOR_J = 9          # N^2 J_m (flexible joint)
-F_HUB_J = 10           # J_0
-F_ETA = 11             # eta / E, s
-F_TIP_J = 12           # payload rotary inertia
-F_RESISTANCE = 13
-F_INDUCTANCE = 14
-F_TORQUE_GAIN = 15     # N K_m
-F_SM_DEN = 16          # Sherman-Morrison denominator of M_w^-1
-F_GV = 17              # banded midpoint map: current elimination
-F_GI = 18
-F_KAPPA = 19
-F_SCHUR = 20           # hub-row Schur complement (rigid joint)
-F_BETA = 21            # joint: h k / 2 + c
-F_S_MOTOR = 22
-F_S_HUB = 23
-F_DET = 24
-F_DT = 25              # step of one advance, s
-#: Number of float scalars before the arrays.
-N_SCALARS = 26
+
+@dataclass(frozen=True)
+class Field:
+    """One slot (or run of slots) of a step program.
+
+    Attributes
+    ----------
+    name : str
+        Its constant's name without the kind's prefix (``"NX"``: :data:`I_NX`).
+    kind : str
+        :data:`INT`, :data:`OFFSET`, :data:`SCRATCH`, :data:`SPARE` or :data:`FLOAT`.
+    meaning : str
+        What it holds, with its unit.
+    width : int
+        Slots it takes.
+    """
+
+    name: str
+    kind: str
+    meaning: str
+    width: int = 1
+
+    @property
+    def constant(self) -> str:
+        """The module constant holding its (first) slot."""
+        return PREFIXES[self.kind] + self.name
+
+
+#: The step program, in slot order: integers, offsets and scratch fill the integer part
+#: one after another, the float scalars the start of the float buffer.  The numbers come
+#: out as the kernels were written against (a test pins them): numba freezes a module's
+#: globals into the machine code it caches and its cache checks only the stamp of the
+#: kernel's own file, so a renumbering here alone would leave the cached kernels on the
+#: old slots -- clear ``NUMBA_CACHE_DIR`` (or the ``__pycache__`` of sim/) after one.
+FIELDS: tuple[Field, ...] = (
+    Field("KIND", INT, "how the map is evaluated: TABULATED Z = L z + H F, or BANDED solve"),
+    Field("FLOWS", INT, "energy flows: 0 midpoint (average state), 1 exponential (forms)"),
+    Field("NX", INT, "state size"),
+    Field("NU", INT, "inputs"),
+    Field("NF", INT, "generalised forces (= coordinates)"),
+    Field("N", INT, "beam unknowns"),
+    Field("SIZE", INT, "length of Z"),
+    Field("HUB", INT, "position of theta in q"),
+    Field("SUBSTEPS", INT, "substeps per advance"),
+    Field("MAXIT", INT, "iterations after which a substep counts as unconverged"),
+    Field("FRICTION", INT, "set-valued friction resolved per step"),
+    Field("EXTENDED", INT, "joint damper or friction book their own dissipation"),
+    Field("DRIVE", INT, "MOTOR, TORQUE or PRESCRIBED"),
+    Field("CURRENT", INT, "armature current is state 0"),
+    Field("FLEXIBLE", INT, "flexible joint"),
+    Field("THETA", INT, "state index of the hub angle"),
+    Field("OMEGA", INT, "state index of the hub rate"),
+    Field("TIP", INT, "state index of the tip deflection"),
+    Field("W", INT, "state index of the first deflection"),
+    Field("WDOT", INT, "state index of the first deflection rate"),
+    Field("OUT_RATE", INT, "state index of the gearbox output rate"),
+    Field("OUT_ANGLE", INT, "state index of the gearbox output angle"),
+    Field("MOTOR_ANGLE", INT, "state index of the motor-side angle (flexible joint, else 0)"),
+    Field("MOTOR_RATE", INT, "state index of the motor-side rate (flexible joint, else 0)"),
+    Field("NFORMS", INT, "dissipation forms of the exponential flows (1 or 3)"),
+    Field("SPIN_BW", INT, "half-bandwidth of S"),
+    Field("STIFF_BW", INT, "half-bandwidth of K"),
+    Field("CHOL_BW", INT, "half-bandwidth of the banded Cholesky factor of P"),
+    Field("SET_VALUED", INT, "Coulomb friction or stiction (sliding friction in the "
+                             "accelerations)"),
+    Field("", SPARE, "unused"),
+    Field("L", OFFSET, "tabulated map: new-state rows of L (z -> Z)"),
+    Field("H", OFFSET, "tabulated map: new-state rows of H (F -> Z)"),
+    Field("LH", OFFSET, "tabulated map with the output held: rows of L"),
+    Field("HH", OFFSET, "tabulated map with the output held: rows of H"),
+    Field("RZ", OFFSET, "held map: reaction torque per z, N m"),
+    Field("RF", OFFSET, "held map: reaction torque per F"),
+    Field("FRICTION", OFFSET, "Z per unit friction torque on the gearbox output"),
+    Field("FORMS", OFFSET, "exponential: the dissipation forms"),
+    Field("FORMS_HELD", OFFSET, "exponential: the dissipation forms with the output held"),
+    Field("SPIN", OFFSET, "S in LAPACK upper band storage"),
+    Field("STIFF", OFFSET, "K in LAPACK upper band storage"),
+    Field("MASS", OFFSET, "diagonal beam mass"),
+    Field("COUPLING", OFFSET, "hub-beam coupling b"),
+    Field("NODES", OFFSET, "node positions, m"),
+    Field("SLOPE", OFFSET, "tip slope per deflection"),
+    Field("DINVC", OFFSET, "D^-1 c of the payload's Sherman-Morrison update"),
+    Field("CHOL", OFFSET, "banded Cholesky factor of P (reciprocal diagonal)"),
+    Field("ZB", OFFSET, "banded map: its constant columns"),
+    Field("CHARGE", OFFSET, "exponential: e_i^T int_0^h e^{sB} ds (the step's charge per y)"),
+    Field("CHARGE_HELD", OFFSET, "exponential: the same with the output held"),
+    Field("SCRATCH", SCRATCH, "offsets in buf of the scratch vectors (scratch_layout), stored "
+                              "so the kernels read run-time integers (a literal offset "
+                              "would compile a variant)", N_SCRATCH),
+    Field("", SPARE, "unused"),
+    Field("H", FLOAT, "substep, s"),
+    Field("TOL", FLOAT, "relative tolerance of the iteration"),
+    Field("GAIN", FLOAT, "velocity change per unit force change (iteration bound)"),
+    Field("MOBILITY", FLOAT, "output end rate per unit friction torque, rad/s per N m"),
+    Field("BREAKAWAY", FLOAT, "breakaway torque, N m"),
+    Field("COULOMB", FLOAT, "Coulomb torque, N m"),
+    Field("VISCOUS", FLOAT, "viscous friction, N m s"),
+    Field("JOINT_K", FLOAT, "joint stiffness, N m/rad"),
+    Field("JOINT_C", FLOAT, "joint damping, N m s"),
+    Field("MOTOR_J", FLOAT, "N^2 J_m (flexible joint), kg m^2"),
+    Field("HUB_J", FLOAT, "J_0, kg m^2"),
+    Field("ETA", FLOAT, "eta / E, s"),
+    Field("TIP_J", FLOAT, "payload rotary inertia, kg m^2"),
+    Field("RESISTANCE", FLOAT, "armature resistance, ohm"),
+    Field("INDUCTANCE", FLOAT, "armature inductance, H"),
+    Field("TORQUE_GAIN", FLOAT, "N K_m, N m/A"),
+    Field("SM_DEN", FLOAT, "Sherman-Morrison denominator of M_w^-1"),
+    Field("GV", FLOAT, "banded midpoint map: current elimination"),
+    Field("GI", FLOAT, "banded midpoint map: current elimination"),
+    Field("KAPPA", FLOAT, "banded midpoint map: current elimination"),
+    Field("SCHUR", FLOAT, "hub-row Schur complement (rigid joint)"),
+    Field("BETA", FLOAT, "joint: h k / 2 + c"),
+    Field("S_MOTOR", FLOAT, "flexible joint's elimination: motor row"),
+    Field("S_HUB", FLOAT, "flexible joint's elimination: hub row"),
+    Field("DET", FLOAT, "flexible joint's elimination: determinant"),
+    Field("DT", FLOAT, "step of one advance, s"),
+)
+
+
+def _numbered(fields: tuple[Field, ...]) -> tuple[dict[str, int], int, int]:
+    """Each field's first slot by constant name, and the lengths of the integer and the
+    scalar part: the fields in order, each kind in its part."""
+    slots: dict[str, int] = {}
+    ints = scalars = 0
+    for field in fields:
+        if field.kind == FLOAT:
+            slot, scalars = scalars, scalars + field.width
+        else:
+            slot, ints = ints, ints + field.width
+        if field.kind != SPARE:
+            if field.constant in slots:
+                raise ValueError(f"step program field {field.constant} declared twice")
+            slots[field.constant] = slot
+    return slots, ints, scalars
+
+
+#: Every slot by constant name (``SLOTS["I_NX"]``), and the part lengths.
+SLOTS, N_INTS, N_SCALARS = _numbered(FIELDS)
+# the I_*, O_*, F_* constants the kernels read (numba: compile-time globals)
+globals().update(SLOTS)
 
 #: Kinds of map evaluation (:data:`I_KIND`).
 TABULATED, BANDED = 0, 1
@@ -122,11 +190,64 @@ N_RESULT_COLUMNS = 11
 # whose reference counting costs more than the arithmetic of a small arm's step.
 
 
+# -- named access (the Python side) ---------------------------------------------------------
+#: Where each slot lives, by accessor name (the constant's name in lower case): the part
+#: (``"ints"`` or ``"floats"``) and the slot.
+_ACCESSORS = {field.constant.lower(): ("floats" if field.kind == FLOAT else "ints",
+                                       SLOTS[field.constant])
+              for field in FIELDS if field.kind != SPARE}
+
+
+class ProgramView:
+    """A step program's slots by name: ``view.i_nx`` (:data:`I_NX`), ``view.o_mass``
+    (:data:`O_MASS`, an offset in ``floats``), ``view.f_h`` (:data:`F_H`, s); read and
+    written in place.  For the Python side only (the kernels index by the constants).
+
+    Parameters
+    ----------
+    ints : ndarray of int64, shape (N_INTS,)
+        The integer part.
+    floats : ndarray, optional
+        The float buffer (at least its :data:`N_SCALARS` scalars), for the ``f_*`` names.
+    """
+
+    __slots__ = ("ints", "floats")
+
+    def __init__(self, ints: np.ndarray, floats: np.ndarray | None = None) -> None:
+        object.__setattr__(self, "ints", ints)
+        object.__setattr__(self, "floats", floats)
+
+    def _where(self, name: str) -> tuple[np.ndarray, int]:
+        try:
+            part, slot = _ACCESSORS[name]
+        except KeyError:
+            raise AttributeError(f"a step program has no slot {name!r} (sim/program.py "
+                                 f"FIELDS)") from None
+        array = getattr(self, part)
+        if array is None:
+            raise AttributeError(f"slot {name!r} is a float scalar: this view has no floats")
+        return array, slot
+
+    def __getattr__(self, name: str) -> int | float:
+        array, slot = self._where(name)
+        return array[slot].item()
+
+    def __setattr__(self, name: str, value: int | float) -> None:
+        array, slot = self._where(name)
+        array[slot] = value
+
+    def describe(self) -> dict[str, int | float]:
+        """Every slot this view can read, by constant name (``{"I_KIND": 0, ...}``)."""
+        return {name.upper(): getattr(self, name) for name, (part, _) in _ACCESSORS.items()
+                if getattr(self, part) is not None}
+
+
 # -- scratch layout --------------------------------------------------------------------------
 def scratch_layout(ints: np.ndarray) -> tuple[int, ...]:
     """Offsets in ``buf`` of: z = [x_k, u_k], the saved memory, the new state, ``L_x z``,
     ``Z``, the held map's part (``size + 2``), the force iterate, the new force, work."""
-    nx, nu, nf, size = (int(ints[k]) for k in (I_NX, I_NU, I_NF, I_SIZE))
+    p = ProgramView(ints)
+    nx, nu, nf, size = p.i_nx, p.i_nu, p.i_nf, p.i_size
     z = 0
     saved = z + nx + nu
     x_new = saved + 2 * nf + N_FLOWS
@@ -147,15 +268,17 @@ def program_flags(ints: np.ndarray) -> tuple:
     numba compiles one variant per pattern of ``None`` and prunes every ``if flag is not
     None`` of a ``None`` flag before typing (it cannot prune on an integer's value, hence a
     switch per path), so a step compiles, and runs, only the code of its own kind."""
-    banded = ints[I_KIND] == BANDED
-    exponential = ints[I_FLOWS] == 1
+    p = ProgramView(ints)
+    banded = p.i_kind == BANDED
+    exponential = p.i_flows == 1
     return tuple(1 if on else None for on in (
-        ints[I_FRICTION], not banded, banded, exponential, not exponential,
-        ints[I_DRIVE] == PRESCRIBED))
+        p.i_friction, not banded, banded, exponential, not exponential,
+        p.i_drive == PRESCRIBED))
 
 
 def scratch_size(ints: np.ndarray) -> int:
     """Scratch floats :func:`advance`, :func:`run` and :func:`run_batch` need (per arm)."""
-    size, nx, nu, nf, n = (int(ints[k]) for k in (I_SIZE, I_NX, I_NU, I_NF, I_N))
+    p = ProgramView(ints)
+    size, nx, nu, nf, n = p.i_size, p.i_nx, p.i_nu, p.i_nf, p.i_n
     work = max(2 * (nx + nu + nf), nx + 3 * n)
     return (nx + nu) + (2 * nf + N_FLOWS) + nx + 2 * size + (size + 2) + 2 * nf + work
