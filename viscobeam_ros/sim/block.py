@@ -22,7 +22,8 @@ import numpy as np
 from numba import njit
 
 from . import kernels as k
-from .kernels import _at, _inner, _midpoint_flows
+from .kernel_algebra import _at, _inner
+from .kernels import _midpoint_flows
 
 #: Recorded rows (and inputs) staged per arm before they are copied to the arms' results
 #: (from the arms' inputs), each arm's rows in one contiguous run: one row per arm and step
@@ -392,7 +393,14 @@ def _run_tile(ints, fl, mem, counts, x, inputs, steps, rows, data, states, statu
     its arguments (offsets, no views: a view per arm and step costs more than its sums).
     The state, inputs, forces, energy flows and step counters of the tile live in blocks
     for the whole run; an arm whose step fails gets its blocks' lanes back as they were
-    before that step and keeps them (its lanes go on being computed, unused)."""
+    before that step and keeps them (its lanes go on being computed, unused).
+
+    One function of some 160 lines, over the package's 100, on purpose: the tile's blocks
+    are allocated here once per run and every stage of a step (predictor, iteration, map,
+    flows, recording) works on them in place; split into kernels of their own, each would
+    take the twenty-odd blocks as arguments (an ``inline="always"`` kernel is copied and
+    typed again in numba's IR, the costlier part of a first compile; an ``_inner`` one is
+    a call per arm and stage), the cost that one function avoids."""
     nx, nu, nf, size = ints[k.I_NX], ints[k.I_NU], ints[k.I_NF], ints[k.I_SIZE]
     nz, maxit, substeps = nx + nu, ints[k.I_MAXIT], ints[k.I_SUBSTEPS]
     m = nz + nf
