@@ -1,0 +1,162 @@
+"""The compiled core behind its typed interface (issue 23): first compile and cost per step,
+this branch against its base.
+
+The base is ``git merge-base HEAD main``, its package tree unpacked by ``git archive`` and
+run with ``PYTHONPATH`` on it in the same venv (as ``bench_startup.py``); the two trees
+alternate, each measurement in a fresh process, CPU seconds (the machine is shared: CPU is
+steadier than wall time, and both are kept):
+
+* *first compile*: an empty ``NUMBA_CACHE_DIR``, the kernels of one ``Simulator.step`` and
+  one recorded run, for the exponential step (n = 8, tabulated) and the midpoint step
+  (n = 80, banded), motor drive;
+* *per step*: with that cache warm, ``Simulator.step`` (one compiled ``advance`` a call,
+  the node's tick) and ``simulate`` (the recorded loop) of 20 s at 1 ms, median of five in
+  the process.
+
+The verdict: the branch within 5 % of its base (the issue's bound) on the median of the
+processes.  Docs: docs/benchmarks.md; the core: docs/model.md, "Compiled core".
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import common
+from bench_startup import trees
+
+#: Processes per tree and measurement (full, quick).
+REPEATS = (3, 1)
+#: The bound of the issue: the branch at most 5 % above its base.
+TOLERANCE = 1.05
+#: Steps per timed repeat of the per-step measurement (full, quick).
+STEPS = (20000, 2000)
+
+#: The measuring side, in a process on one tree: ``compile`` or ``step STEPS``.
+_PROBE = r"""
+import json, statistics, sys, time
+import numpy as np
+from viscobeam_ros.model.parameters import ArmParameters
+from viscobeam_ros.model.system import ArmSystem
+from viscobeam_ros.sim.signals import VoltageSquare
+from viscobeam_ros.sim.simulator import Simulator, simulate
+
+def case(integrator, n):
+    system = ArmSystem(ArmParameters().with_values({"beam.segments": n}), "motor")
+    return system, Simulator(system, 1e-3, integrator, track_energy=True)
+
+def first_runs(system, sim, integrator):
+    sim.warm_up()
+    simulate(system, VoltageSquare(4.0, 0.1), 0.01, 1e-3, integrator)
+
+out = {}
+for integrator, n in (("exponential", 8), ("midpoint", 80)):
+    system, sim = case(integrator, n)
+    if sys.argv[1] == "compile":
+        cpu = time.process_time()
+        first_runs(system, sim, integrator)
+        out[integrator] = time.process_time() - cpu
+        out["total"] = out.get("total", 0.0) + out[integrator]
+        continue
+    first_runs(system, sim, integrator)
+    steps, stepped, recorded = int(sys.argv[2]), [], []
+    u = np.array([4.0, 0.0])
+    for _ in range(5):
+        sim.reset()
+        cpu = time.process_time()
+        for _ in range(steps):
+            sim.step(u)
+        stepped.append((time.process_time() - cpu) / steps * 1e6)
+        cpu = time.process_time()
+        simulate(system, VoltageSquare(4.0, 0.1), steps * 1e-3, 1e-3, integrator)
+        recorded.append((time.process_time() - cpu) / steps * 1e6)
+    out[integrator] = [statistics.median(stepped), statistics.median(recorded)]
+print(json.dumps(out))
+"""
+
+#: Rows of the report: (label, measurement, case, index in the probe's value or None, unit).
+#: (The exponential case compiles first, with it the kernels both cases share; the total
+#: of a process is the comparison that does not depend on that order.)
+ROWS = (("first compile, exponential n = 8", "compile", "exponential", None, "s"),
+        ("first compile, midpoint n = 80", "compile", "midpoint", None, "s"),
+        ("first compile, both (total)", "compile", "total", None, "s"),
+        ("`Simulator.step`, exponential n = 8", "step", "exponential", 0, "us"),
+        ("recorded run, exponential n = 8", "step", "exponential", 1, "us"),
+        ("`Simulator.step`, midpoint n = 80", "step", "midpoint", 0, "us"),
+        ("recorded run, midpoint n = 80", "step", "midpoint", 1, "us"))
+
+
+def probe(tree: Path, cache: Path, args: list[str]) -> dict:
+    """The probe's numbers in a fresh process on ``tree`` with numba's cache ``cache``."""
+    env = dict(os.environ, PYTHONPATH=str(tree), NUMBA_CACHE_DIR=str(cache))
+    with tempfile.TemporaryDirectory() as tmp:
+        out = subprocess.run([sys.executable, "-c", _PROBE, *args], env=env, cwd=tmp,
+                             capture_output=True, text=True, timeout=1800)
+    if out.returncode != 0:
+        raise RuntimeError(f"probe {' '.join(args)} failed: {out.stderr.strip()[-400:]}")
+    return json.loads(out.stdout)
+
+
+def measure(paths: dict[str, Path], repeats: int, steps: int) -> dict:
+    """``{side: {"compile": [probe], "step": [probe]}}``, the sides alternating."""
+    results: dict[str, dict[str, list]] = {side: {"compile": [], "step": []} for side in paths}
+    with tempfile.TemporaryDirectory() as caches:
+        warm = {side: Path(caches, f"{side}-warm") for side in paths}
+        for k in range(repeats):
+            for side, tree in paths.items():
+                cold = Path(caches, f"{side}-{k}")
+                results[side]["compile"].append(probe(tree, cold, ["compile"]))
+                if k == 0:
+                    cold.rename(warm[side])
+        for _ in range(repeats):
+            for side, tree in paths.items():
+                results[side]["step"].append(probe(tree, warm[side], ["step", str(steps)]))
+    return results
+
+
+def report(results: dict, commit: str, repeats: int, load: list[float]) -> str:
+    rows = []
+    for label, kind, case, index, unit in ROWS:
+        values = {}
+        for side in ("main", "branch"):
+            samples = [p[case] if index is None else p[case][index]
+                       for p in results[side][kind]]
+            values[side] = common.median(samples)
+        ratio = values["branch"] / values["main"]
+        rows.append((label, f"{values['main']:.3g} {unit}", f"{values['branch']:.3g} {unit}",
+                     f"{ratio:.3f}", common.verdict(ratio, TOLERANCE, higher_is_better=False)))
+    return "\n".join([
+        "## The compiled core behind its typed interface (`bench/bench_program.py`)", "",
+        f"This branch against its base `{commit}`, CPU time, median of {repeats} fresh "
+        f"processes per tree (alternating); load average {load[0]:.2f} -> {load[1]:.2f}. "
+        "First compile: an empty numba cache, one `Simulator.step` and one recorded run; "
+        "per step: a warm cache, median of five repeats in the process. Target: the "
+        "branch at most 5 % above its base.", "",
+        common.table(("measure", "base", "branch", "branch / base", "verdict"), rows,
+                     "lrrrl"), ""])
+
+
+def run(quick: bool = False) -> str:
+    q = int(quick)
+    load = [os.getloadavg()[0]]
+    with trees() as (paths, commit):
+        results = measure(paths, REPEATS[q], STEPS[q])
+    load.append(os.getloadavg()[0])
+    return report(results, commit, REPEATS[q], load)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="smoke run (not representative)")
+    args = parser.parse_args(argv)
+    sys.stdout.write(run(args.quick))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
