@@ -14,7 +14,8 @@ steadier than wall time, and both are kept):
   the process.
 
 The verdict: the branch within 5 % of its base (the issue's bound) on the median of the
-processes.  Docs: docs/benchmarks.md; the core: docs/model.md, "Compiled core".
+processes; the ranges beside show how far one tree's processes spread.  Docs:
+docs/benchmarks.md; the core: docs/model.md, "Compiled core".
 """
 
 from __future__ import annotations
@@ -30,7 +31,10 @@ from pathlib import Path
 import common
 from bench_startup import trees
 
-#: Processes per tree and measurement (full, quick).
+#: Processes per tree for the first compile and for the cost per step (full, quick): one
+#: tree's first compile varies by +-25 % between processes on this shared machine (the
+#: same code measured 12.9 to 18.7 CPU s), hence more of them.
+COMPILE_REPEATS = (7, 1)
 REPEATS = (3, 1)
 #: The bound of the issue: the branch at most 5 % above its base.
 TOLERANCE = 1.05
@@ -102,38 +106,48 @@ def probe(tree: Path, cache: Path, args: list[str]) -> dict:
     return json.loads(out.stdout)
 
 
-def measure(paths: dict[str, Path], repeats: int, steps: int) -> dict:
+def _rounds(paths: dict[str, Path], repeats: int):
+    """``repeats`` rounds of ``(round, side, tree)``, the sides' order reversed every other
+    round (neither always runs first)."""
+    sides = list(paths.items())
+    for k in range(repeats):
+        for side, tree in (sides if k % 2 == 0 else sides[::-1]):
+            yield k, side, tree
+
+
+def measure(paths: dict[str, Path], compile_repeats: int, repeats: int, steps: int) -> dict:
     """``{side: {"compile": [probe], "step": [probe]}}``, the sides alternating."""
     results: dict[str, dict[str, list]] = {side: {"compile": [], "step": []} for side in paths}
     with tempfile.TemporaryDirectory() as caches:
         warm = {side: Path(caches, f"{side}-warm") for side in paths}
-        for k in range(repeats):
-            for side, tree in paths.items():
-                cold = Path(caches, f"{side}-{k}")
-                results[side]["compile"].append(probe(tree, cold, ["compile"]))
-                if k == 0:
-                    cold.rename(warm[side])
-        for _ in range(repeats):
-            for side, tree in paths.items():
-                results[side]["step"].append(probe(tree, warm[side], ["step", str(steps)]))
+        for k, side, tree in _rounds(paths, compile_repeats):
+            cold = Path(caches, f"{side}-{k}")
+            results[side]["compile"].append(probe(tree, cold, ["compile"]))
+            if k == 0:
+                cold.rename(warm[side])
+        for _, side, tree in _rounds(paths, repeats):
+            results[side]["step"].append(probe(tree, warm[side], ["step", str(steps)]))
     return results
 
 
-def report(results: dict, commit: str, repeats: int, load: list[float]) -> str:
+def report(results: dict, commit: str, repeats: tuple[int, int], load: list[float]) -> str:
     rows = []
     for label, kind, case, index, unit in ROWS:
         values = {}
         for side in ("main", "branch"):
             samples = [p[case] if index is None else p[case][index]
                        for p in results[side][kind]]
-            values[side] = common.median(samples)
-        ratio = values["branch"] / values["main"]
-        rows.append((label, f"{values['main']:.3g} {unit}", f"{values['branch']:.3g} {unit}",
+            values[side] = (common.median(samples), min(samples), max(samples))
+        ratio = values["branch"][0] / values["main"][0]
+        rows.append((label, *(f"{mid:.3g} {unit} ({low:.3g}-{high:.3g})"
+                              for mid, low, high in (values["main"], values["branch"])),
                      f"{ratio:.3f}", common.verdict(ratio, TOLERANCE, higher_is_better=False)))
     return "\n".join([
         "## The compiled core behind its typed interface (`bench/bench_program.py`)", "",
-        f"This branch against its base `{commit}`, CPU time, median of {repeats} fresh "
-        f"processes per tree (alternating); load average {load[0]:.2f} -> {load[1]:.2f}. "
+        f"This branch against its base `{commit}`, CPU time, median (and range) of "
+        f"{repeats[0]} fresh processes per tree for the first compile and {repeats[1]} for "
+        f"the cost per step (the trees alternating, in turn first); load average "
+        f"{load[0]:.2f} -> {load[1]:.2f}. "
         "First compile: an empty numba cache, one `Simulator.step` and one recorded run; "
         "per step: a warm cache, median of five repeats in the process. Target: the "
         "branch at most 5 % above its base.", "",
@@ -145,9 +159,9 @@ def run(quick: bool = False) -> str:
     q = int(quick)
     load = [os.getloadavg()[0]]
     with trees() as (paths, commit):
-        results = measure(paths, REPEATS[q], STEPS[q])
+        results = measure(paths, COMPILE_REPEATS[q], REPEATS[q], STEPS[q])
     load.append(os.getloadavg()[0])
-    return report(results, commit, REPEATS[q], load)
+    return report(results, commit, (COMPILE_REPEATS[q], REPEATS[q]), load)
 
 
 def main(argv: list[str] | None = None) -> int:
