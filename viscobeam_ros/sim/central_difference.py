@@ -6,11 +6,13 @@ docs/model.md, "Integrators"; docs/paper-notes.md, item 7.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.linalg import eigh
 
 from ..model.parameters import ParameterError
 from ..model.statespace import second_order_matrices
 from ..model.system import ArmSystem
+from .compiled import CompiledProgram
 from .stepping import (DENSE_SOLVER_MAX_SEGMENTS, EnergyFlows, IntegrationError,
                        StepStatistics, _check_step, _midpoint_flows, _Rollback)
 
@@ -45,7 +47,7 @@ class ExplicitCentralDifference(_Rollback):
     order = 1
     engine = "numpy"
     #: No compiled program: the scheme steps in Python (the ``Stepper`` protocol).
-    program = None
+    program: CompiledProgram | None = None
 
     def __init__(self, system: ArmSystem, dt: float, substeps: int = 1) -> None:
         dt, substeps = _check_step(dt, substeps)
@@ -69,7 +71,7 @@ class ExplicitCentralDifference(_Rollback):
         """The same scheme with zeroed counters and no ledger (it keeps no other memory)."""
         return ExplicitCentralDifference(self.system, self.dt, self.substeps)
 
-    def advance(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    def advance(self, x: np.ndarray, u: ArrayLike) -> np.ndarray:
         """Return the state ``dt`` after ``x`` (see class notes)."""
         u = np.asarray(u, dtype=float)
         lay, h, sys = self.system.layout, self._h, self.system

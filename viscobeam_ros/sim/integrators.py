@@ -9,6 +9,8 @@ book-keeping: docs/model.md, section "Integrators".
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from ..model.parameters import NUMERIC_ERRORS, ParameterError, build_error
@@ -48,9 +50,11 @@ def resolve_integrator(system: ArmSystem, integrator: str = "auto",
     return "midpoint"
 
 
-_STEPPERS = {"exponential": lambda: ExponentialIntegrator,
-             "midpoint": lambda: ImplicitMidpoint,
-             "central-difference": lambda: ExplicitCentralDifference}
+#: Each integrator's class, looked up when a stepper is made (constructor keywords vary).
+_STEPPERS: dict[str, Callable[[], Callable[..., Stepper]]] = {
+    "exponential": lambda: ExponentialIntegrator,
+    "midpoint": lambda: ImplicitMidpoint,
+    "central-difference": lambda: ExplicitCentralDifference}
 
 
 def make_stepper(system: ArmSystem, dt: float, integrator: str = "auto",

@@ -9,15 +9,22 @@ from __future__ import annotations
 
 import copy
 import math
+from typing import TypeAlias
 
 import numpy as np
+from numpy.typing import ArrayLike
 
+from ..model.arrays import FloatArray
 from ..model.system import ArmSystem
 from .compiled import CompiledProgram
 from .stepping import (_STICK, _STOP, DEFAULT_ENGINE, DEFAULT_MAX_ITERATIONS,
                        DEFAULT_TOLERANCE, ENGINES, EnergyFlows, IntegrationError,
                        StepStatistics, _banded_velocity_gain, _check_step, _Rollback,
                        _StepMap, _StructuredEvaluator, _TabulatedEvaluator, failure_message)
+
+#: What :meth:`_IteratedStepper._save_step` keeps: the force and the previous force, then
+#: the counters and the flows (:meth:`_Rollback._save`).
+_StepSaved: TypeAlias = "tuple[FloatArray, FloatArray, StepStatistics, EnergyFlows | None]"
 
 
 class _IteratedStepper(_Rollback):
@@ -51,6 +58,7 @@ class _IteratedStepper(_Rollback):
         #: Set-valued friction: each step resolves stick, stop or slip (docs/model.md).
         self._friction = system.set_valued_friction and system.drive != "prescribed"
         step_map, solver = self._build(system, dt / substeps, solver)
+        self._eval: _TabulatedEvaluator | _StructuredEvaluator
         if solver == "dense":
             self._eval = _TabulatedEvaluator(step_map, self._friction)
         elif solver == "banded":
@@ -60,12 +68,14 @@ class _IteratedStepper(_Rollback):
         self.solver = solver
         self._map = step_map
         # velocity change per unit force change: bounds the iteration error from |dF|
-        self._gain = (self._eval.velocity_gain() if solver == "dense"
+        self._gain = (self._eval.velocity_gain() if isinstance(self._eval, _TabulatedEvaluator)
                       else _banded_velocity_gain(step_map))
         self._mobility = 1.0
         if self._friction:
             # end rate of the gearbox output per unit friction torque (> 0)
-            self._mobility = float(self._eval.friction[step_map.out_rate])
+            friction = self._eval.friction
+            assert friction is not None      # evaluator built with it (self._friction)
+            self._mobility = float(friction[step_map.out_rate])
         self._force = np.zeros(system.layout.coordinates)
         self._force_old = self._force
         self._z = np.empty(step_map.nx + step_map.nu)
@@ -100,7 +110,7 @@ class _IteratedStepper(_Rollback):
     def _build(self, system: ArmSystem, h: float, solver: str) -> tuple[_StepMap, str]:
         raise NotImplementedError
 
-    def advance(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    def advance(self, x: np.ndarray, u: ArrayLike) -> np.ndarray:
         """Return the state ``dt`` after ``x`` with input ``u`` held (zero-order hold).
 
         Parameters
@@ -119,7 +129,7 @@ class _IteratedStepper(_Rollback):
             return self.program.advance(x, u)
         z = self._z
         nx = x.shape[0]
-        saved = self._save()
+        saved = self._save_step()
         with np.errstate(over="ignore", invalid="ignore"):
             z[nx:] = u
             for _ in range(self.substeps):
@@ -129,16 +139,17 @@ class _IteratedStepper(_Rollback):
         if not finite:
             diverged = self.stats.unconverged > saved[2].unconverged and \
                 math.isfinite(float(z @ z))
-            self._restore(saved)  # the stepper stays usable: the failed step never happened
+            self._restore_step(saved)  # the stepper stays usable: the failed step never happened
             raise IntegrationError(failure_message(diverged))
         return x
 
-    def _save(self) -> tuple:
-        return (self._force, self._force_old) + super()._save()
+    def _save_step(self) -> _StepSaved:
+        """The force history and what :meth:`_Rollback._save` keeps."""
+        return (self._force, self._force_old) + self._save()
 
-    def _restore(self, saved: tuple) -> None:
-        self._force, self._force_old = saved[:2]
-        super()._restore(saved[2:])
+    def _restore_step(self, saved: _StepSaved) -> None:
+        self._force, self._force_old = saved[0], saved[1]
+        self._restore(saved[2:])
 
     def _substep(self, z: np.ndarray, omega: float) -> np.ndarray:
         """One step ``h``: the linear map iterated on the rotational force ``F`` (see the
@@ -222,15 +233,16 @@ class _IteratedStepper(_Rollback):
     def _apply(self, free: np.ndarray, z: np.ndarray,
                mode: int) -> tuple[np.ndarray, float, int]:
         """Add the friction torque of a stopping or sliding step to the free map ``Z``."""
-        m = self._map
+        m, column = self._map, self._eval.friction
+        assert column is not None            # only steps with friction come here
         if mode == _STOP:
             torque = -free[m.out_rate] / self._mobility
-            big = free + torque * self._eval.friction
+            big = free + torque * column
             big[m.out_rate] = 0.0                   # exact rest (the rest is rounding)
             big[m.out_rate_m] = 0.5 * z[m.out_rate]
             return big, float(torque), mode
         torque = -self.system.coulomb * mode
-        return (free + torque * self._eval.friction if torque else free), torque, mode
+        return (free + torque * column if torque else free), torque, mode
 
     def _hold(self, big: np.ndarray, z: np.ndarray) -> np.ndarray:
         """Make the held output exactly still (its angle, end and midpoint rate)."""

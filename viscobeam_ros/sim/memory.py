@@ -15,6 +15,7 @@ import math
 import mmap
 
 import numpy as np
+from numpy.typing import DTypeLike
 
 #: Arrays from this size on are populated maps (bytes): glibc's largest mmap threshold
 #: (32 MiB on 64-bit), above which malloc maps fresh pages for every array anyway.
@@ -24,7 +25,8 @@ _FLAGS = (mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS | mmap.MAP_POPULATE
           if hasattr(mmap, "MAP_POPULATE") else None)
 
 
-def populated_empty(shape: tuple[int, ...], dtype=np.float64) -> np.ndarray:
+def populated_empty(shape: tuple[int, ...],
+                    dtype: DTypeLike = np.float64) -> np.ndarray:
     """``np.empty(shape, dtype)`` whose pages are already mapped (zeros) if it is large.
 
     Parameters

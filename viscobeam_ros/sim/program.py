@@ -230,7 +230,8 @@ class ProgramView:
 
     def __getattr__(self, name: str) -> int | float:
         array, slot = self._where(name)
-        return array[slot].item()
+        value: int | float = array[slot].item()
+        return value
 
     def __setattr__(self, name: str, value: int | float) -> None:
         array, slot = self._where(name)
@@ -247,7 +248,7 @@ def scratch_layout(ints: np.ndarray) -> tuple[int, ...]:
     """Offsets in ``buf`` of: z = [x_k, u_k], the saved memory, the new state, ``L_x z``,
     ``Z``, the held map's part (``size + 2``), the force iterate, the new force, work."""
     p = ProgramView(ints)
-    nx, nu, nf, size = p.i_nx, p.i_nu, p.i_nf, p.i_size
+    nx, nu, nf, size = int(p.i_nx), int(p.i_nu), int(p.i_nf), int(p.i_size)
     z = 0
     saved = z + nx + nu
     x_new = saved + 2 * nf + N_FLOWS
@@ -260,7 +261,7 @@ def scratch_layout(ints: np.ndarray) -> tuple[int, ...]:
     return z, saved, x_new, z0, big, held, trial, new, work
 
 
-def program_flags(ints: np.ndarray) -> tuple:
+def program_flags(ints: np.ndarray) -> tuple[int | None, ...]:
     """The compile-time switches of a program's kernels, ``(fr, tb, bd, ex, mf, pr)``:
     set-valued friction, tabulated map, banded map, exponential flows, midpoint flows,
     prescribed drive -- ``1`` where the program has that path, ``None`` where it has not.
@@ -279,6 +280,6 @@ def program_flags(ints: np.ndarray) -> tuple:
 def scratch_size(ints: np.ndarray) -> int:
     """Scratch floats :func:`advance`, :func:`run` and :func:`run_batch` need (per arm)."""
     p = ProgramView(ints)
-    size, nx, nu, nf, n = p.i_size, p.i_nx, p.i_nu, p.i_nf, p.i_n
+    size, nx, nu, nf, n = (int(v) for v in (p.i_size, p.i_nx, p.i_nu, p.i_nf, p.i_n))
     work = max(2 * (nx + nu + nf), nx + 3 * n)
     return (nx + nu) + (2 * nf + N_FLOWS) + nx + 2 * size + (size + 2) + 2 * nf + work

@@ -10,6 +10,7 @@ from __future__ import annotations
 from typing import Protocol, runtime_checkable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .compiled import CompiledProgram
 from .stepping import EnergyFlows, StepStatistics
@@ -60,7 +61,7 @@ class Stepper(Protocol):
     flows: EnergyFlows | None
     program: CompiledProgram | None
 
-    def advance(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    def advance(self, x: np.ndarray, u: ArrayLike) -> np.ndarray:
         """Return the state ``dt`` after ``x`` with input ``u`` held.
 
         Parameters

@@ -10,11 +10,14 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import TypeAlias
 
 import numpy as np
 
 from ..errors import IntegrationError as IntegrationError  # noqa: F401 - re-exported
-from ..model.limits import MAX_SUBSTEPS  # noqa: F401 - the steppers' bound, re-exported
+# the steppers' bound, re-exported
+from ..model.limits import MAX_SUBSTEPS as MAX_SUBSTEPS  # noqa: F401
+from ..model.arrays import FloatArray
 from ..model.system import ArmSystem
 
 #: Relative tolerance of the iteration on the midpoint velocities.  The error left after
@@ -177,7 +180,7 @@ class _StructuredEvaluator:
 
     def __init__(self, step_map: _StepMap, locked: bool = False) -> None:
         self._map = step_map
-        self.friction = step_map.friction_column() if locked else None
+        self.friction: FloatArray | None = step_map.friction_column() if locked else None
 
     def begin(self, z: np.ndarray) -> None:
         self._zk = z
@@ -196,10 +199,12 @@ class _TabulatedEvaluator:
     def __init__(self, step_map: _StepMap, locked: bool = False) -> None:
         zero_f = np.zeros(step_map.nf)
         zero_z = np.zeros(step_map.nx + step_map.nu)
-        self._lin = np.column_stack([step_map(e, zero_f) for e in np.eye(zero_z.size)])
-        self._resp = np.column_stack([step_map(zero_z, e) for e in np.eye(zero_f.size)])
+        self._lin: FloatArray = np.column_stack([step_map(e, zero_f)
+                                                 for e in np.eye(zero_z.size)])
+        self._resp: FloatArray = np.column_stack([step_map(zero_z, e)
+                                                  for e in np.eye(zero_f.size)])
         self._v_m = step_map.v_m
-        self.friction = self._resp[:, 0].copy() if locked else None
+        self.friction: FloatArray | None = self._resp[:, 0].copy() if locked else None
         if locked:
             held = [step_map.locked(e, zero_f) for e in np.eye(zero_z.size)]
             held_f = [step_map.locked(zero_z, e) for e in np.eye(zero_f.size)]
@@ -214,13 +219,13 @@ class _TabulatedEvaluator:
 
     def begin(self, z: np.ndarray) -> None:
         self._zk = z
-        self._z0 = self._lin @ z
-        self._z0_held = None              # the held map's part, when a step needs it
+        self._z0: FloatArray = self._lin @ z
+        self._z0_held: FloatArray | None = None  # the held map's part, when a step needs it
 
-    def evaluate(self, force: np.ndarray) -> np.ndarray:
+    def evaluate(self, force: FloatArray) -> FloatArray:
         return self._z0 + self._resp @ force
 
-    def evaluate_locked(self, force: np.ndarray) -> tuple[np.ndarray, float]:
+    def evaluate_locked(self, force: FloatArray) -> tuple[FloatArray, float]:
         if self._z0_held is None:
             self._z0_held = self._lin_held @ self._zk
             self._r0_held = float(self._react_z @ self._zk)
@@ -250,6 +255,10 @@ def failure_message(diverged: bool) -> str:
     return "state became non-finite" + (DIVERGED_HINT if diverged else "")
 
 
+#: What :meth:`_Rollback._save` keeps: copies of the counters and of the flows (if any).
+_Saved: TypeAlias = "tuple[StepStatistics, EnergyFlows | None]"
+
+
 class _Rollback:
     """A failed step leaves a stepper as it was: counters and energy flows are restored (in
     place: owners hold references to them), so the next valid step gives what it would have."""
@@ -257,12 +266,12 @@ class _Rollback:
     stats: StepStatistics
     flows: EnergyFlows | None
 
-    def _save(self) -> tuple:
+    def _save(self) -> _Saved:
         flows = self.flows
         return (dataclasses.replace(self.stats),
                 None if flows is None else dataclasses.replace(flows))
 
-    def _restore(self, saved: tuple) -> None:
+    def _restore(self, saved: _Saved) -> None:
         stats, flows = saved
         self.stats.__dict__.update(stats.__dict__)
         if flows is not None:
