@@ -16,9 +16,11 @@ import math
 from collections import deque
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import overload
 
 import numpy as np
 
+from ..model.arrays import FloatArray
 from ..model.parameters import ArmParameters, ParameterError
 
 #: Default supply limit of the amplifier, V: the simulator node's ``voltage_limit`` default
@@ -68,7 +70,7 @@ def current_drive_voltage(i_cmd: float, current: float, rate: float, command_dec
 class ActuatorState:
     """Mutable state of the amplifier: commands latched but not yet acting (oldest first)."""
 
-    pending: deque = field(default_factory=deque)
+    pending: deque[float] = field(default_factory=deque)
 
 
 @dataclass(frozen=True)
@@ -125,7 +127,13 @@ class ActuatorModel:
         """Fresh state: nothing latched yet."""
         return ActuatorState()
 
-    def quantise(self, voltage):
+    @overload
+    def quantise(self, voltage: float) -> np.float64: ...
+
+    @overload
+    def quantise(self, voltage: FloatArray) -> FloatArray: ...
+
+    def quantise(self, voltage: float | FloatArray) -> np.float64 | FloatArray:
         """``voltage`` (float or ndarray, V) clipped to the supply and, with a DAC, rounded
         to a whole number of steps within the supply."""
         limit = self.voltage_limit
@@ -135,7 +143,8 @@ class ActuatorModel:
             return clipped
         steps = np.rint(clipped / q)
         steps = np.where(np.abs(steps * q) > limit, steps - np.sign(steps), steps)
-        return steps * q
+        quantised: np.float64 | FloatArray = steps * q
+        return quantised
 
     def delayed(self, state: ActuatorState, command: float) -> float:
         """The command latched :attr:`delay` ticks ago (0 before), after latching
@@ -162,7 +171,7 @@ class ActuatorModel:
         state : ActuatorState, optional
             Continued and updated (its delay line holds the last :attr:`delay` commands).
         """
-        values = np.asarray(commands, dtype=float)
+        values: FloatArray = np.asarray(commands, dtype=float)
         if self.mode == "voltage":
             values = self.quantise(values)
         d = self.delay
@@ -170,11 +179,12 @@ class ActuatorModel:
             return np.array(values, dtype=float)
         pending = state.pending if state is not None else ()
         # what acts next: the latched commands, behind zeros for the ticks before the first
-        line = np.concatenate((np.zeros(d - len(pending)), np.fromiter(pending, float),
-                               values))
+        line: FloatArray = np.concatenate((np.zeros(d - len(pending)), np.fromiter(pending, float),
+                                           values))
         if state is not None:
             state.pending = deque(line[values.size:].tolist())
-        return line[:values.size].copy()
+        acting: FloatArray = line[:values.size].copy()    # (numpy types copy() as Any)
+        return acting
 
     # -- current mode ----------------------------------------------------------------------
     @cached_property

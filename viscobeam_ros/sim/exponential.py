@@ -129,14 +129,16 @@ class _ExponentialMap(_StepMap):
     def charge_row(self, locked: bool = False) -> np.ndarray:
         """``c`` with ``c . y = int_0^h i ds`` (the armature charge of a step) along the
         free (or held) flow of ``y = [x_k, u_k, F]``, shape (len(y),); made on first use."""
-        if self._charge[locked] is None:
+        charge = self._charge[locked]
+        if charge is None:
             block = self._locked_block if locked else self._block
             size = block.shape[0]
             vl = np.zeros((2 * size, 2 * size))
             vl[:size, :size] = block * self.h
             vl[:size, size:] = np.eye(size) * self.h
-            self._charge[locked] = expm(vl)[0, size:].copy()   # e_0^T int e^{s block} ds
-        return self._charge[locked]
+            charge = expm(vl)[0, size:].copy()   # e_0^T int e^{s block} ds
+            self._charge[locked] = charge
+        return charge
 
     def _quadratic_integrals(self, block: np.ndarray) -> list[np.ndarray]:
         """``int_0^h e^{s Ab^T} Q e^{s Ab} ds`` for the dissipation forms ``Q`` of the
@@ -153,6 +155,7 @@ class _ExponentialMap(_StepMap):
         if _extended(system):
             q_joint = np.zeros((size, size))
             if system.flexible:
+                assert lay.motor_rate is not None, "a flexible joint has a motor rate"
                 rates = [lay.motor_rate, lay.omega]
                 q_joint[np.ix_(rates, rates)] = system.joint_damping * np.array(
                     [[1.0, -1.0], [-1.0, 1.0]])

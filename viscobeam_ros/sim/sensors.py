@@ -53,7 +53,7 @@ class SensorState:
     #: Output of the tip channel's anti-alias filter, ``None`` before the first sample.
     filtered_tip: float | None = None
     #: Samples taken but not yet published (oldest first).
-    pending: deque = field(default_factory=deque)
+    pending: deque[SensorSample] = field(default_factory=deque)
     #: Ticks measured so far.
     ticks: int = 0
     #: The sample taken at the last tick (before the delay).
@@ -207,7 +207,7 @@ class SensorModel:
         c = self.filter_pole
         if c:
             first = 1 if state.filtered_tip is None else 0
-            previous = tip[0] if first else state.filtered_tip
+            previous = tip[0] if state.filtered_tip is None else state.filtered_tip
             if n > first:
                 # imported here: scipy.signal takes 0.5 s to import (it loads scipy.stats),
                 # a third of the simulator node's start, which never calls this

@@ -14,7 +14,7 @@ import contextvars
 import math
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
+from typing import Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -22,6 +22,7 @@ from ..model.system import ArmSystem
 from .actuators import SUPPLY_VOLTAGE_LIMIT, ActuatorModel
 from .integrators import DEFAULT_ENGINE, make_stepper
 from .sensors import MEASURED_COLUMNS, SensorModel
+from .stepping import StepStatistics
 from .signals import InputSignal, sample_inputs
 
 #: A run whose power balance ``E - E_0 - W_in + D`` misses by more than this fraction of its
@@ -301,11 +302,11 @@ class SimulationResult:
     system: ArmSystem
     dt: float
     integrator: str
-    extras: dict = field(default_factory=dict)
+    extras: dict[str, StepStatistics] = field(default_factory=dict)
     #: The sensors' samples taken at each row's time (:data:`~viscobeam_ros.sim.sensors.
     #: MEASURED_COLUMNS`, shape (N + 1,) each; the true values with the models off), and
     #: in current mode the current command.
-    measured: dict = field(default_factory=dict)
+    measured: dict[str, np.ndarray] = field(default_factory=dict)
 
     def column(self, name: str) -> np.ndarray:
         """Column ``name`` of :data:`RESULT_COLUMNS`, shape (N + 1,)."""
@@ -395,7 +396,7 @@ def _recorded_width(system: ArmSystem) -> int:
     return len(RESULT_COLUMNS) + (len(MOTOR_SIDE_COLUMNS) if system.flexible else 0)
 
 
-def _chunk_rows(total: int, progress: Callable | None, limit: int) -> int:
+def _chunk_rows(total: int, progress: Callable[[int, int], None] | None, limit: int) -> int:
     """Rows per call of the recording loop: at most ``limit``, and small enough for
     :data:`PROGRESS_REPORTS` reports if someone watches."""
     if progress is None:
@@ -476,7 +477,7 @@ class StreamedRun:
         extra = MOTOR_SIDE_COLUMNS if self.simulator.system.flexible else ()
         return RESULT_COLUMNS + extra + self._inputs.names
 
-    def chunks(self, ahead: bool = False):
+    def chunks(self, ahead: bool = False) -> Iterator[dict[str, np.ndarray]]:
         """Yield the run's rows as ``{column name: values}``.
 
         Parameters
