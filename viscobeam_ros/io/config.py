@@ -104,7 +104,7 @@ def yaml_key(key: str) -> str:
     return yaml_scalar(key)
 
 
-def render_yaml(entries: Sequence[YamlEntry] | Mapping[str, Any] | list,
+def render_yaml(entries: Sequence[YamlEntry] | Mapping[str, Any] | list[Any],
                 header: Sequence[str] = ()) -> str:
     """The one YAML writer of the package: block mappings and sequences, with comments.
 
@@ -136,7 +136,7 @@ def render_yaml(entries: Sequence[YamlEntry] | Mapping[str, Any] | list,
     return "\n".join(lines) + "\n"
 
 
-def _emit_items(items: list, pad: str, lines: list[str]) -> None:
+def _emit_items(items: list[Any], pad: str, lines: list[str]) -> None:
     """Append the items of a block sequence, each ``- `` at ``pad``."""
     if not items:
         lines.append(f"{pad}[]")
@@ -153,12 +153,17 @@ def _is_mapping(value: Any) -> bool:
         isinstance(value, tuple) and isinstance(value[0], YamlEntry)))
 
 
-def _emit_mapping(entries, first: str, pad: str, lines: list[str]) -> None:
+def _emit_mapping(entries: Sequence[YamlEntry] | Mapping[str, Any], first: str, pad: str,
+                  lines: list[str]) -> None:
     """Append the block mapping ``entries``; its first line starts with ``first`` (a list
     item's ``- ``), the others with ``pad``."""
-    plain = isinstance(entries, (dict, Mapping))
-    items = entries.items() if plain else ((e.key, e.value) for e in entries)
-    comments = {} if plain else {i: e.comments for i, e in enumerate(entries) if e.comments}
+    items: Iterable[tuple[str, Any]]
+    comments: dict[int, tuple[str, ...]]
+    if isinstance(entries, Mapping):
+        items, comments = entries.items(), {}
+    else:
+        items = ((e.key, e.value) for e in entries)
+        comments = {i: e.comments for i, e in enumerate(entries) if e.comments}
     lead = first
     for index, (key, value) in enumerate(items):
         for line in comments.get(index, ()):
@@ -203,7 +208,7 @@ def dotted_entries(values: Mapping[str, Any],
             node = node.setdefault(head, {})
         node[leaf] = (key, value)
 
-    def build(node: dict) -> tuple[YamlEntry, ...]:
+    def build(node: dict[str, Any]) -> tuple[YamlEntry, ...]:
         out = []
         for name, child in node.items():
             if isinstance(child, dict):
@@ -333,7 +338,7 @@ def read_yaml_text(text: str, source: str) -> Any:
 def _check_shape(data: Any, source: str) -> None:
     """Refuse a parsed document nested too deeply, too large, or cyclic (see
     :func:`read_yaml_text`).  Iterative: nothing here can exhaust the stack."""
-    stack = [(data, 1, ())]
+    stack: list[tuple[Any, int, tuple[int, ...]]] = [(data, 1, ())]
     visited = 0
     while stack:
         node, depth, parents = stack.pop()
@@ -438,7 +443,7 @@ def params_file_values(path: str | Path, node: str) -> dict[str, Any]:
     values: dict[str, Any] = {}
     target = [t for t in node.split("/") if t]
 
-    def flatten(tree: Mapping, prefix: str = "") -> None:
+    def flatten(tree: Mapping[str, Any], prefix: str = "") -> None:
         for key, value in tree.items():
             if isinstance(value, Mapping):
                 flatten(value, f"{prefix}{key}.")

@@ -16,7 +16,7 @@ import os
 import stat
 from contextlib import contextmanager
 from pathlib import Path
-from typing import IO, Iterator
+from typing import IO, Any, Iterator
 
 from ..errors import InputFileError as InputFileError  # noqa: F401 - re-exported
 
@@ -115,7 +115,7 @@ def check_input(path: str | Path, what: str, limit: int) -> os.stat_result:
 
 @contextmanager
 def open_input(path: str | Path, what: str, limit: int, text: bool = True,
-               newline: str | None = None) -> Iterator[IO]:
+               newline: str | None = None) -> Iterator[IO[Any]]:
     """Open a regular file of at most ``limit`` bytes for reading.
 
     The file is opened without blocking (``O_NONBLOCK``: a FIFO without a writer does not
@@ -196,7 +196,7 @@ def read_input_bytes(path: str | Path, what: str, limit: int) -> bytes:
         return _read(fh, path, what)
 
 
-def _read(fh, path, what: str) -> bytes:
+def _read(fh: IO[bytes], path: str | Path, what: str) -> bytes:
     try:
         return fh.read()
     except OSError as exc:
@@ -205,7 +205,7 @@ def _read(fh, path, what: str) -> bytes:
 
 @contextmanager
 def atomic_output(path: str | Path, binary: bool = False,
-                  newline: str | None = None, sync: bool = True) -> Iterator[IO]:
+                  newline: str | None = None, sync: bool = True) -> Iterator[IO[Any]]:
     """A file object whose content replaces ``path`` only if the block completes.
 
     The data go to a temporary file beside ``path`` (:data:`TEMP_PREFIX`, same directory,

@@ -18,15 +18,19 @@ from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Iterable, Iterator, Mapping, Sequence
+from typing import IO, TYPE_CHECKING, Iterable, Iterator, Mapping, Sequence, TypeVar
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from ..errors import RunLogError as RunLogError  # noqa: F401 - re-exported
 from ..sim.signals import InputError, VoltageTable
 from . import float_text, topics
 from .files import (MAX_TABLE_BYTES, MAX_VOLTAGE_TABLE_BYTES, InputFileError, atomic_output,
                     decode_error, open_input)
+
+if TYPE_CHECKING:
+    from _csv import Reader  # the type of csv.reader(), named only in typeshed
 
 #: Columns of a :class:`RunTable` (and of ``viscobeam export``), in order.
 COLUMNS = ("t", "theta", "omega", "tip_deflection", "voltage", "current")
@@ -40,9 +44,11 @@ COMMENT = "#"
 #: rows 3.2 and 2.1 ms; below ~300 rows handing half over costs more than it saves.
 SPLIT_ROWS = 1024
 
+_Scalar = TypeVar("_Scalar", bound=np.generic)
+
 
 def write_table(path: str | Path,
-                columns: Mapping[str, Sequence | np.ndarray] | Iterable[Mapping],
+                columns: Mapping[str, ArrayLike] | Iterable[Mapping[str, ArrayLike]],
                 comments: Sequence[str] = ()) -> None:
     """Write equal-length columns as CSV: comment lines, a header line, one row per sample.
 
@@ -89,7 +95,7 @@ def write_table(path: str | Path,
         head = "".join(f"{COMMENT}{' ' if line else ''}{line}\n" for line in comments)
         fh.write((head + ",".join(names) + "\n").encode())
         formatter = _NumericRows(helper)
-        chunk = first
+        chunk: Mapping[str, ArrayLike] | None = first
         while chunk is not None:
             if list(chunk) != names:
                 raise ValueError(f"a chunk's columns {list(chunk)} differ from the "
@@ -98,7 +104,7 @@ def write_table(path: str | Path,
             chunk = next(chunks, None)
 
 
-def _write_rows(fh: IO[bytes], names: list[str], columns: Mapping,
+def _write_rows(fh: IO[bytes], names: list[str], columns: Mapping[str, ArrayLike],
                 formatter: "_NumericRows") -> None:
     """Append the rows of one chunk of ``columns`` to the binary file ``fh``."""
     arrays = [np.asarray(columns[name]) for name in names]
@@ -156,17 +162,18 @@ class _NumericRows:
         out = self._buffer("_out", (rows * row_bytes,), np.uint8)
         bits = floats.view(np.uint64)
         if self._helper is None or rows < SPLIT_ROWS:
-            return [memoryview(out[:float_text.format_rows(bits, ints, kinds, index, out)])]
+            return [out[:float_text.format_rows(bits, ints, kinds, index, out)].data]
         half = rows // 2
         second = out[half * row_bytes:]
         later = self._helper.submit(float_text.format_rows, bits[half:], ints[half:], kinds,
                                     index, second)
         first = float_text.format_rows(bits[:half], ints[:half], kinds, index, out)
-        return [memoryview(out[:first]), memoryview(second[:later.result()])]
+        return [out[:first].data, second[:later.result()].data]
 
-    def _buffer(self, name: str, shape: tuple[int, ...], dtype) -> np.ndarray:
+    def _buffer(self, name: str, shape: tuple[int, ...],
+                dtype: type[_Scalar]) -> NDArray[_Scalar]:
         """A C-contiguous ``shape`` view of the kept buffer ``name``, grown if needed."""
-        kept = getattr(self, name)
+        kept: NDArray[_Scalar] = getattr(self, name)
         size = math.prod(shape)
         if kept.size < size:
             kept = np.empty(size, dtype=dtype)
@@ -174,7 +181,7 @@ class _NumericRows:
         return kept.reshape(-1)[:size].reshape(shape)
 
 
-def _column_cells(name: str, values: Sequence | np.ndarray) -> list[str]:
+def _column_cells(name: str, values: ArrayLike) -> list[str]:
     """The CSV cells of one column (see :func:`write_table`)."""
     array = np.asarray(values)
     if array.dtype.kind in "US" or array.dtype == object and any(
@@ -218,7 +225,7 @@ def _csv_file(path: Path, what: str, limit: int) -> Iterator[tuple[list[str], li
         raise RunLogError(f"{what} {path} is not readable CSV text: {exc}") from None
 
 
-def _rows(reader, header: list[str], path: Path, what: str) -> Iterator[list[str]]:
+def _rows(reader: Reader, header: list[str], path: Path, what: str) -> Iterator[list[str]]:
     """The non-empty rows of ``reader``, each checked to be as long as the header."""
     for row in reader:
         if not row:
@@ -270,8 +277,8 @@ def read_records(path: str | Path, what: str = "CSV file",
         data rows, or a row's length differs from the header's; the message names the file.
     """
     path = Path(path)
-    with _csv_file(path, what, limit) as (comments, header, rows):
-        rows = list(rows)
+    with _csv_file(path, what, limit) as (comments, header, lines):
+        rows = list(lines)
     if not rows:
         raise RunLogError(f"{what} {path}: no data rows")
     return comments, header, rows
