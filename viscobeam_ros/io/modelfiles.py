@@ -10,11 +10,13 @@ from __future__ import annotations
 import io
 import json
 from pathlib import Path
+from typing import Any, Mapping
 
 import numpy as np
 import scipy.io
 
 from ..errors import ModelFileError as ModelFileError  # noqa: F401 - re-exported
+from ..model.arrays import FloatArray
 from ..model.statespace import StateSpaceModel
 from .files import (MAX_MODEL_FILE_BYTES, InputFileError, atomic_output, error_text,
                     read_input_bytes)
@@ -67,7 +69,8 @@ def save(model: StateSpaceModel, path: str | Path) -> None:
     _write(model, {}, path)
 
 
-def _write(model: StateSpaceModel, extra: dict, path: str | Path) -> None:
+def _write(model: StateSpaceModel, extra: Mapping[str, FloatArray | float],
+           path: str | Path) -> None:
     """Write ``model`` and the ``extra`` variables in one pass, atomically (a temporary
     file renamed when complete: a failure leaves no partial file)."""
     suffix = _suffix(path)
@@ -79,7 +82,9 @@ def _write(model: StateSpaceModel, extra: dict, path: str | Path) -> None:
     dt = 0.0 if model.dt is None else model.dt
     with atomic_output(path, binary=True) as fh:
         if suffix == ".npz":
-            np.savez(fh, dt=np.float64(dt), **arrays,
+            # allow_pickle given (its default) so that the type checker does not match the
+            # ** entries against it
+            np.savez(fh, allow_pickle=True, dt=np.float64(dt), **arrays,
                      **{k: np.array(v, dtype=str) for k, v in names.items()}, **extra)
         elif suffix == ".mat":
             cells = {k: np.array(v, dtype=object) for k, v in names.items()}
@@ -132,18 +137,24 @@ def _model(data: bytes, suffix: str, path: Path) -> StateSpaceModel:
     raw, names, dt = _parse(data, suffix, path)
     n, m, p = (len(names[k]) for k in _NAMES)
     shapes = {"A": (n, n), "B": (n, m), "C": (p, n), "D": (p, m), "x_eq": (n,), "u_eq": (m,)}
-    arrays = {}
+    arrays: dict[str, FloatArray] = {}
     for key, shape in shapes.items():
         array = np.asarray(_required(raw, key, path), dtype=float)
         if len(shape) == 1 or array.size == 0:
             # .mat stores vectors as columns; empty lists lose their shape in JSON
             array = array.reshape(-1) if len(shape) == 1 else array.reshape(shape)
         arrays[key] = array
-    return StateSpaceModel(**arrays, **{k: tuple(v) for k, v in names.items()},
+    # each field by name: a ** of the arrays would be matched against every parameter
+    return StateSpaceModel(A=arrays["A"], B=arrays["B"], C=arrays["C"], D=arrays["D"],
+                           state_names=tuple(names["state_names"]),
+                           input_names=tuple(names["input_names"]),
+                           output_names=tuple(names["output_names"]),
+                           x_eq=arrays["x_eq"], u_eq=arrays["u_eq"],
                            dt=None if dt == 0.0 else dt)
 
 
-def _parse(data: bytes, suffix: str, path: Path) -> tuple[dict, dict, float]:
+def _parse(data: bytes, suffix: str,
+           path: Path) -> tuple[dict[str, Any], dict[str, list[str]], float]:
     """The entries, the names and ``dt`` of a state-space file's bytes."""
     if suffix == ".npz":
         with np.load(io.BytesIO(data), allow_pickle=False) as npz:
@@ -165,7 +176,7 @@ def _parse(data: bytes, suffix: str, path: Path) -> tuple[dict, dict, float]:
     return raw, names, dt
 
 
-def _required(data: dict, key: str, path: Path):
+def _required(data: Mapping[str, Any], key: str, path: Path) -> Any:
     if key not in data:
         raise ModelFileError(f"{path}: missing entry {key!r}")
     return data[key]
@@ -205,11 +216,15 @@ def save_models(model: StateSpaceModel, discrete: StateSpaceModel | None,
     ValueError
         For an unknown suffix, or a matrix with a value that is not finite (nothing is
         written).
+    TypeError
+        If ``discrete`` has no sample time (``dt`` is ``None``), as ``float(None)`` did.
     OSError
         If the file cannot be written (``path`` is then unchanged, no partial file left).
     """
-    extra = {}
+    extra: dict[str, FloatArray | float] = {}
     if discrete is not None:
+        if discrete.dt is None:
+            raise TypeError(f"the discrete model to write to {path} has no sample time")
         extra = {"Ad": np.asarray(discrete.A), "Bd": np.asarray(discrete.B),
                  "sample_time": float(discrete.dt)}
     _write(model, extra, path)

@@ -11,9 +11,10 @@ import math
 import struct
 from array import array
 from pathlib import Path, PurePath
-from typing import Iterable, Mapping
+from typing import TYPE_CHECKING, Any, Iterable, Mapping, Sequence, cast
 
 import numpy as np
+from numpy.typing import NDArray
 from rosbags.typesys import Stores, get_typestore
 
 from . import topics as tp
@@ -23,6 +24,12 @@ from .files import (MAX_BAG_BYTES, MAX_METADATA_BYTES, InputFileError, check_inp
                     read_input_text)
 from ..errors import BagError
 from .tables import COLUMNS, RunLogError, RunTable, finite_columns, table_from_csv
+
+if TYPE_CHECKING:
+    from rosbags.highlevel import AnyReader
+    from rosbags.interfaces import Connection
+    from rosbags.typesys.store import Typestore
+    from rosbags.typesys.stores.ros2_jazzy import sensor_msgs__msg__JointState as JointState
 
 #: Topics a bag is searched for, and the keys of ``read_run``'s ``topics`` argument.
 DEFAULT_TOPICS = tp.RECORDED
@@ -140,7 +147,8 @@ def _float64_value(data: bytes) -> float:
         raise ValueError(f"a std_msgs/msg/Float64 message of {len(data)} bytes (expected "
                          f"{FLOAT64_BYTES}: a CDR header and one float64)")
     endian = "<" if data[1] & 1 else ">"
-    return struct.unpack_from(endian + "d", data, 4)[0]  # after the 4-byte header
+    value: float = struct.unpack_from(endian + "d", data, 4)[0]  # after the 4-byte header
+    return value
 
 
 def table_from_bag(path: str | Path, topics: Mapping[str, str] | None = None) -> RunTable:
@@ -178,7 +186,7 @@ def table_from_bag(path: str | Path, topics: Mapping[str, str] | None = None) ->
     bag_files(path)
     try:
         with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
-            by_topic: dict[str, list] = {}
+            by_topic: dict[str, list[Connection]] = {}
             for conn in reader.connections:
                 by_topic.setdefault(conn.topic, []).append(conn)
             listing = {name: (conns[0].msgtype, sum(c.msgcount for c in conns))
@@ -208,14 +216,16 @@ def table_from_bag(path: str | Path, topics: Mapping[str, str] | None = None) ->
     return _align(series, found, listing, path, kind, decode_notes)
 
 
-def _read_series(reader, by_topic, found,
-                 path) -> tuple[dict[str, dict[str, np.ndarray]], list[str]]:
+def _read_series(reader: AnyReader, by_topic: Mapping[str, Sequence[Connection]],
+                 found: Mapping[str, str],
+                 path: Path) -> tuple[dict[str, dict[str, NDArray[Any]]], list[str]]:
     """Per wanted topic: bag times (ns) and values, in bag-time order; notes on messages
     that could not be decoded (left out)."""
     wanted = {name: key for key, name in found.items()}
     conns = [c for name in wanted for c in by_topic[name]]
-    # compact arrays, not lists of Python numbers: 8 bytes per value
-    raw: dict[str, dict[str, array]] = {
+    # compact arrays, not lists of Python numbers: 8 bytes per value (int64 or float64 by
+    # key, which the type of a dict cannot tell apart)
+    raw: dict[str, dict[str, array[Any]]] = {
         key: {"recv": array("q"), "stamp": array("q"), "a": array("d"), "b": array("d")}
         for key in found}
     for name, key in wanted.items():
@@ -227,10 +237,12 @@ def _read_series(reader, by_topic, found,
     for conn, timestamp, data in reader.messages(connections=conns):
         out = raw[wanted[conn.topic]]
         try:
+            values: tuple[float, ...]
             if conn.msgtype == tp.FLOAT64:
                 values = (_float64_value(data),)
             else:
-                msg = _deserialize(reader.typestore, data, conn.msgtype)
+                # a JointState: its type checked above (rosbags types its messages object)
+                msg = cast("JointState", _deserialize(reader.typestore, data, conn.msgtype))
                 stamp = msg.header.stamp.sec * _NS + msg.header.stamp.nanosec
                 values = (float(msg.position[0]) if len(msg.position) else math.nan,
                           float(msg.velocity[0]) if len(msg.velocity) else math.nan)
@@ -248,7 +260,7 @@ def _read_series(reader, by_topic, found,
     return series, notes
 
 
-def _deserialize(typestore, data: bytes, msgtype: str):
+def _deserialize(typestore: Typestore, data: bytes, msgtype: str) -> object:
     """``typestore.deserialize_cdr``, tolerant of trailing alignment padding.
 
     Fast CDR 2 (Jazzy) aligns an empty sequence of 8-byte elements, so a ``JointState``
@@ -269,7 +281,8 @@ def _deserialize(typestore, data: bytes, msgtype: str):
         return message
 
 
-def _sample(recv: np.ndarray, values: np.ndarray, at: np.ndarray, nearest: bool) -> np.ndarray:
+def _sample(recv: NDArray[np.int64], values: NDArray[np.float64], at: NDArray[np.int64],
+            nearest: bool) -> NDArray[np.float64]:
     """``values`` (received at ``recv``, increasing) at the times ``at``."""
     if recv.size == 0:
         return np.full(at.size, math.nan)
@@ -277,14 +290,17 @@ def _sample(recv: np.ndarray, values: np.ndarray, at: np.ndarray, nearest: bool)
     if nearest:
         hi = np.clip(right, 0, recv.size - 1)
         lo = np.clip(right - 1, 0, recv.size - 1)
-        pick = np.where(np.abs(recv[hi] - at) < np.abs(at - recv[lo]), hi, lo)
-        return values[pick]
-    out = values[np.clip(right - 1, 0, recv.size - 1)].copy()
+        pick: NDArray[np.intp] = np.where(np.abs(recv[hi] - at) < np.abs(at - recv[lo]), hi, lo)
+        picked: NDArray[np.float64] = values[pick]
+        return picked
+    out: NDArray[np.float64] = values[np.clip(right - 1, 0, recv.size - 1)].copy()
     out[right == 0] = math.nan
     return out
 
 
-def _align(series, found, listing, path: Path, kind: str, decode_notes=()) -> RunTable:
+def _align(series: Mapping[str, Mapping[str, NDArray[Any]]], found: Mapping[str, str],
+           listing: dict[str, tuple[str, int]], path: Path, kind: str,
+           decode_notes: Sequence[str] = ()) -> RunTable:
     notes = [f"no topic {key} in the bag" for key in DEFAULT_TOPICS if key not in found]
     notes += decode_notes
     received = {key: (int(s["recv"].size), int(s["recv"][0]), int(s["recv"][-1]))
