@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from ...errors import ConfigError
 from ..config import read_yaml_text
@@ -74,7 +75,7 @@ class Found:
                             counts, damage, action, kept_as)
 
 
-def parse_qos_text(text: str) -> list:
+def parse_qos_text(text: str) -> list[Any]:
     """Offered QoS profiles from a channel's or a database's YAML string (``[]`` if bad)."""
     try:
         value = read_yaml_text(text, "offered_qos_profiles") if text else []

@@ -11,12 +11,16 @@ is :mod:`viscobeam_ros.ros.player`; docs/recording.md, "Replaying a bag".
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import Enum
 from pathlib import Path
-from typing import Iterator, Sequence
+from typing import TYPE_CHECKING, Iterator, Sequence
 
 from rosbags.typesys import Stores, get_typestore
 
 from ...errors import BagError
+
+if TYPE_CHECKING:
+    from rosbags.interfaces import Connection, Qos, QosTime
 
 #: History depth offered when the recording does not know it (a discovered publisher: 0),
 #: rclcpp's default depth, as rosbag2's default profile has.
@@ -52,16 +56,16 @@ class PlaybackTopic:
     qos: PlaybackQos
 
 
-def _duration(t) -> int | None:
+def _duration(t: QosTime) -> int | None:
     ns = int(t.sec) * _NS + int(t.nsec)
     return None if ns in (0, INFINITE_NS) or ns >= INFINITE_NS else ns
 
 
-def _name(policy) -> str:
+def _name(policy: Enum) -> str:
     return policy.name.lower()
 
 
-def playback_qos(offered: Sequence) -> PlaybackQos:
+def playback_qos(offered: Sequence[Qos]) -> PlaybackQos:
     """The QoS to replay a topic with, from its recorded offers (``rosbags`` ``Qos`` values).
 
     As rosbag2's ``Rosbag2QoS::adapt_offer_to_recorded_offers``: if every recorded publisher
@@ -127,7 +131,7 @@ class Playback:
             self._reader.open()
         except self._errors as exc:
             raise self._read_error(exc) from None
-        by_topic: dict[str, list] = {}
+        by_topic: dict[str, list[Connection]] = {}
         for conn in self._reader.connections:
             by_topic.setdefault(conn.topic, []).append(conn)
         wanted = {("/" + t.lstrip("/")) for t in topics}
@@ -184,5 +188,5 @@ class Playback:
     def __enter__(self) -> "Playback":
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()

@@ -17,6 +17,7 @@ import shutil
 import sqlite3
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Iterable, Iterator
 
 from ...errors import RecoveryError as RecoveryError  # noqa: F401 - re-exported
 from ...errors import ConfigError
@@ -233,12 +234,13 @@ def _salvage_db3(path: Path, damage: str,
             found.topic_id(topic)
             out.add_topic(tid - 1, topic)
         lost = 0
-        for tid, stamp, data in _salvage_rows(conn, path.stat().st_size):
-            if tid is None:
+        for row in _salvage_rows(conn, path.stat().st_size):
+            if row[0] is None:
                 lost += 1
-            elif tid in topics:
-                out.write(tid - 1, stamp, data, stamp)
-                found.span.add(found.names.index(topics[tid].name), stamp)
+            elif row[0] in topics:
+                row_topic, stamp, data = row
+                out.write(row_topic - 1, stamp, data, stamp)
+                found.span.add(found.names.index(topics[row_topic].name), stamp)
                 if found.span.count % RECOVER_COMMIT_MESSAGES == 0:
                     out.commit()
         if lost:
@@ -275,7 +277,8 @@ def _padded_copy(path: Path) -> Path | None:
     return copy
 
 
-def _salvage_rows(conn: sqlite3.Connection, file_size: int):
+def _salvage_rows(conn: sqlite3.Connection,
+                  file_size: int) -> Iterator[tuple[int, int, bytes] | tuple[None, int, None]]:
     """``(topic_id, timestamp, data)`` of every readable row; ``(None, id, None)`` for an
     id whose row could not be read (ids up to ``max(id)``, or a bound from the file size)."""
     try:
@@ -332,7 +335,7 @@ def _not_rosbag2_database(path: Path) -> str:
     return ""
 
 
-def _check_storage_files(paths) -> None:
+def _check_storage_files(paths: Iterable[Path]) -> None:
     """Raise :class:`RecoveryError` for the first of ``paths`` that is no storage file
     (before anything is changed)."""
     for path in paths:
@@ -349,7 +352,7 @@ def _split_index(path: Path) -> tuple[str, int, str]:
     return (match[1], int(match[2]), path.name) if match else (path.stem, -1, path.name)
 
 
-def _old_metadata(directory: Path) -> tuple[dict, str]:
+def _old_metadata(directory: Path) -> tuple[dict[str, Any], str]:
     """The bag's old ``rosbag2_bagfile_information`` (``{}`` if none) and a note."""
     meta = directory / METADATA_NAME
     if not meta.exists():
