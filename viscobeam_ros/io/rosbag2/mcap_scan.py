@@ -11,9 +11,9 @@ import struct
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Mapping
+from typing import BinaryIO, Callable, Iterable, Mapping, Sequence, TypeVar
 
-import lz4.frame
+import lz4.frame  # type: ignore[import-untyped]  # lz4 ships neither stubs nor py.typed
 import numpy as np
 import zstandard
 from mcap.data_stream import ReadDataStream
@@ -22,7 +22,7 @@ from mcap.opcode import Opcode
 from mcap.reader import make_reader
 from mcap.records import (Attachment, AttachmentIndex, Channel, ChunkIndex, DataEnd, Footer,
                           Header, Message, Metadata, MetadataIndex, Schema,
-                          Statistics, SummaryOffset)
+                          McapRecord, Statistics, SummaryOffset)
 
 from .found import Found, parse_qos_text
 from .storage import MCAP_MAGIC, MCAP_RECORD_PREFIX, TopicInfo
@@ -46,14 +46,13 @@ MCAP_MESSAGE_HEAD = 2 + 4 + 8 + 8
 MCAP_MESSAGE_LOG_TIME_AT = 2 + 4
 #: The ``mcap.records`` class of each top-level record but the chunk (read by its head) and
 #: the message index (read as an array).
-MCAP_RECORD_CLASSES = {Opcode.HEADER: Header, Opcode.FOOTER: Footer, Opcode.SCHEMA: Schema,
-                       Opcode.CHANNEL: Channel, Opcode.MESSAGE: Message,
-                       Opcode.CHUNK_INDEX: ChunkIndex,
-                       Opcode.ATTACHMENT: Attachment,
-                       Opcode.ATTACHMENT_INDEX: AttachmentIndex,
-                       Opcode.STATISTICS: Statistics, Opcode.METADATA: Metadata,
-                       Opcode.METADATA_INDEX: MetadataIndex,
-                       Opcode.SUMMARY_OFFSET: SummaryOffset, Opcode.DATA_END: DataEnd}
+MCAP_RECORD_CLASSES: dict[int, type[McapRecord]] = {
+    Opcode.HEADER: Header, Opcode.FOOTER: Footer, Opcode.SCHEMA: Schema,
+    Opcode.CHANNEL: Channel, Opcode.MESSAGE: Message, Opcode.CHUNK_INDEX: ChunkIndex,
+    Opcode.ATTACHMENT: Attachment, Opcode.ATTACHMENT_INDEX: AttachmentIndex,
+    Opcode.STATISTICS: Statistics, Opcode.METADATA: Metadata,
+    Opcode.METADATA_INDEX: MetadataIndex, Opcode.SUMMARY_OFFSET: SummaryOffset,
+    Opcode.DATA_END: DataEnd}
 #: Offset of a message index record's entries (after the channel id and their length) and
 #: bytes of one entry (log time, offset).
 MCAP_INDEX_ENTRIES_AT = 2 + 4
@@ -65,6 +64,7 @@ NS = 1_000_000_000
 
 #: ``on_message(topic_id, log_time_ns, data, publish_time_ns)`` of a file being read.
 OnMessage = Callable[[int, int, bytes, int], None]
+_Record = TypeVar("_Record", bound=McapRecord)
 
 
 # -- MCAP -----------------------------------------------------------------------------------
@@ -97,7 +97,7 @@ def _chunk_head(body: bytes, length: int) -> _ChunkHead | None:
     return _ChunkHead(start, end, size, crc, compression, records_at)
 
 
-def _decompressed(head: _ChunkHead, data: bytes) -> bytes:
+def _decompressed(head: _ChunkHead, data: bytes | memoryview) -> bytes:
     """The records of a chunk from its compressed bytes, or from the first of them as far as
     the stream decompresses (zstd and lz4 frames decode block by block).
 
@@ -111,7 +111,8 @@ def _decompressed(head: _ChunkHead, data: bytes) -> bytes:
     try:
         if head.compression == "zstd":
             return zstandard.ZstdDecompressor().decompressobj().decompress(data)
-        return lz4.frame.LZ4FrameDecompressor().decompress(data)
+        records: bytes = lz4.frame.LZ4FrameDecompressor().decompress(data)
+        return records
     except (zstandard.ZstdError, RuntimeError) as exc:  # lz4 raises RuntimeError
         raise ValueError(f"{head.compression} data that do not decompress ({exc})") from None
 
@@ -130,7 +131,7 @@ def _inner_records(data: bytes) -> tuple[list[tuple[int, memoryview]], bool]:
     return records, pos == len(data)
 
 
-def _plausible(records, head: _ChunkHead) -> int:
+def _plausible(records: Sequence[tuple[int, memoryview]], head: _ChunkHead) -> int:
     """How many of the first ``records`` of a chunk whose CRC cannot be checked (it is cut)
     are plausible: schema, channel and message records only, each message stamped within
     the chunk's time range.  Damage in the chunk breaks this within a record or two."""
@@ -146,18 +147,18 @@ def _plausible(records, head: _ChunkHead) -> int:
     return len(records)
 
 
-def _message_count(records) -> int:
+def _message_count(records: Iterable[tuple[int, memoryview]]) -> int:
     return sum(opcode == Opcode.MESSAGE for opcode, _ in records)
 
 
-def _parse(record_class, body: bytes):
+def _parse(record_class: type[_Record], body: bytes | memoryview) -> _Record:
     """An ``mcap.records`` record read from its body."""
     stream = ReadDataStream(io.BytesIO(body))
     return record_class.read(stream, len(body)) if record_class is Message \
         else record_class.read(stream)
 
 
-def _channel_topic(channel, schemas: Mapping[int, object]) -> TopicInfo:
+def _channel_topic(channel: Channel, schemas: Mapping[int, Schema]) -> TopicInfo:
     """The topic of an MCAP channel record (rosbag2's channel metadata)."""
     schema = schemas.get(channel.schema_id)
     return TopicInfo(channel.topic, schema.name if schema else "",
@@ -180,7 +181,7 @@ class Copier:
     skipped: int = 0  # messages of channels declared nowhere
     unreadable: int = 0  # records that do not parse
 
-    def record(self, opcode: int, body: bytes) -> None:
+    def record(self, opcode: int, body: bytes | memoryview) -> None:
         """Read one schema, channel or message record (any other is ignored; one that does
         not parse is counted in :attr:`unreadable`)."""
         try:
@@ -188,7 +189,7 @@ class Copier:
         except MCAP_READ_ERRORS:
             self.unreadable += 1
 
-    def _record(self, opcode: int, body: bytes) -> None:
+    def _record(self, opcode: int, body: bytes | memoryview) -> None:
         if opcode == Opcode.SCHEMA:
             schema = _parse(Schema, body)
             self.schemas[schema.id] = schema
@@ -285,7 +286,7 @@ class McapScan:
                 self._note("empty file" if not size else "cut in its magic", lost=bool(size))
                 return self
             self._crc = zlib.crc32(magic)
-            pos = len(MCAP_MAGIC)
+            pos: int | None = len(MCAP_MAGIC)
             while pos is not None:
                 pos = self._step(stream, pos, size)
         self._flush()
@@ -302,7 +303,7 @@ class McapScan:
             self._note(self._lost_chunk.text(), lost=True)
             self._lost_chunk = None
 
-    def _step(self, stream, pos: int, size: int) -> int | None:
+    def _step(self, stream: BinaryIO, pos: int, size: int) -> int | None:
         """Read the record at ``pos``; the position of the next (``None``: the end)."""
         stream.seek(pos)
         prefix = stream.read(MCAP_RECORD_PREFIX)
@@ -313,8 +314,10 @@ class McapScan:
                        else f"record at byte {pos} cut at the end of the file",
                        lost=bool(prefix) and not in_summary)
             return None
+        opcode: int
+        length: int
         opcode, length = struct.unpack("<BQ", prefix)
-        end = pos + MCAP_RECORD_PREFIX + length
+        end: int = pos + MCAP_RECORD_PREFIX + length
         if opcode in MCAP_OPCODES and end <= size:
             body = stream.read(length)
             if opcode == Opcode.FOOTER:
@@ -434,12 +437,12 @@ class McapScan:
         return f"{kept}, the {len(records) - plausible} records after them implausible " \
                f"(damaged: dropped)"
 
-    def _pass_on(self, records) -> None:
+    def _pass_on(self, records: Iterable[tuple[int, memoryview]]) -> None:
         if self.copier is not None:
             for opcode, body in records:
                 self.copier.record(opcode, body)
 
-    def _footer(self, stream, pos: int, prefix: bytes, body: bytes) -> None:
+    def _footer(self, stream: BinaryIO, pos: int, prefix: bytes, body: bytes) -> None:
         """Check the footer (summary CRC, the magic after it): is the file complete?"""
         self._flush()
         footer = _parse(Footer, body)
@@ -457,7 +460,7 @@ class McapScan:
         self.complete = not self.damage
 
 
-def _next_chunk(stream, start: int, size: int) -> int | None:
+def _next_chunk(stream: BinaryIO, start: int, size: int) -> int | None:
     """Byte offset of the first chunk record at or after ``start`` (``None``: none) whose
     head fits its length and whose records pass their CRC: where reading resumes after
     damage in the data section."""
@@ -474,14 +477,14 @@ def _next_chunk(stream, start: int, size: int) -> int | None:
     return None
 
 
-def _is_chunk(stream, pos: int, size: int) -> bool:
+def _is_chunk(stream: BinaryIO, pos: int, size: int) -> bool:
     """Whether a complete chunk record that passes its checks starts at byte ``pos``."""
     stream.seek(pos)
     start = stream.read(MCAP_RECORD_PREFIX + MCAP_CHUNK_HEAD + max(map(len, MCAP_COMPRESSIONS))
                         + MCAP_CHUNK_RECORDS_LENGTH)
     if len(start) < MCAP_RECORD_PREFIX:
         return False
-    length = struct.unpack_from("<Q", start, 1)[0]
+    length: int = struct.unpack_from("<Q", start, 1)[0]
     head = _chunk_head(start[MCAP_RECORD_PREFIX:], length)
     if head is None or pos + MCAP_RECORD_PREFIX + length > size:
         return False
