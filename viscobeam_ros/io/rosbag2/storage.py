@@ -17,10 +17,11 @@ import sqlite3
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Mapping, Protocol, Sequence
+from typing import TYPE_CHECKING, Any, Iterable, Mapping, Protocol, Sequence
 
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
+from mcap.records import ChunkIndex
 from mcap.writer import CompressionType, IndexType, Writer as McapWriter
 from mcap.writer import __version__ as MCAP_VERSION
 from rosbags.interfaces import Qos, QosTime
@@ -28,6 +29,9 @@ from rosbags.interfaces import Qos, QosTime
 from ...errors import UnknownTypeError as UnknownTypeError  # noqa: F401 - re-exported
 from ..config import render_yaml
 from ..files import TEMP_PREFIX, write_text_atomic
+
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Typestore
 
 if not hasattr(McapWriter, "flush"):  # pragma: no cover - setup.py pins mcap >= 1.5
     raise ImportError(f"viscobeam_ros.io.rosbag2.storage needs mcap >= 1.5 (Writer.flush); mcap "
@@ -117,7 +121,7 @@ class BagFileInfo:
     duration_ns: int
 
 
-def qos_dicts(profiles: Iterable[Qos]) -> list[dict]:
+def qos_dicts(profiles: Iterable[Qos]) -> list[dict[str, Any]]:
     """Offered QoS profiles in rosbag2's version-9 form (policy names in lower case).
 
     Parameters
@@ -130,7 +134,7 @@ def qos_dicts(profiles: Iterable[Qos]) -> list[dict]:
         As ``offered_qos_profiles`` of a topic in ``metadata.yaml``; durations as
         ``{sec, nsec}`` (rosbag2_storage's ``qos.cpp``).
     """
-    def duration(value) -> dict:
+    def duration(value: QosTime) -> dict[str, int]:
         return {"sec": int(value.sec), "nsec": int(value.nsec)}
 
     return [{"history": q.history.name.lower(), "depth": int(q.depth),
@@ -163,10 +167,10 @@ class TopicInfo:
     msgtype: str
     msgdef: str
     type_hash: str
-    qos: list = field(default_factory=list)
+    qos: list[Any] = field(default_factory=list)
 
     @classmethod
-    def from_typestore(cls, name: str, msgtype: str, typestore,
+    def from_typestore(cls, name: str, msgtype: str, typestore: Typestore,
                        offered_qos: Sequence[Qos] = ()) -> "TopicInfo":
         """The topic with definition and hash computed by a ``rosbags`` type store.
 
@@ -188,7 +192,7 @@ class TopicInfo:
         """Offered QoS profiles as the YAML string of MCAP channels and sqlite3 ``topics``."""
         return render_yaml(self.qos).rstrip("\n")
 
-    def metadata(self) -> dict:
+    def metadata(self) -> dict[str, Any]:
         """``topic_metadata`` of this topic in ``metadata.yaml``."""
         return {"name": self.name, "type": self.msgtype,
                 "serialization_format": SERIALIZATION_FORMAT,
@@ -234,7 +238,8 @@ class MessageSpan:
 
 # -- metadata -------------------------------------------------------------------------------
 def bag_metadata(storage: str, files: Sequence[BagFileInfo], topics: Sequence[TopicInfo],
-                 topic_counts: Sequence[int], custom_data: Mapping[str, str] | None) -> dict:
+                 topic_counts: Sequence[int],
+                 custom_data: Mapping[str, str] | None) -> dict[str, Any]:
     """The ``rosbag2_bagfile_information`` mapping of ``metadata.yaml`` (version 9).
 
     Parameters
@@ -271,12 +276,12 @@ def bag_metadata(storage: str, files: Sequence[BagFileInfo], topics: Sequence[To
     }
 
 
-def metadata_text(info: dict) -> str:
+def metadata_text(info: Mapping[str, Any]) -> str:
     """``metadata.yaml`` of ``info`` (:func:`bag_metadata`)."""
     return render_yaml({METADATA_KEY: info})
 
 
-def write_metadata(directory: Path, info: dict, sync: bool) -> None:
+def write_metadata(directory: Path, info: Mapping[str, Any], sync: bool) -> None:
     """Write ``metadata.yaml`` of ``info`` (:func:`bag_metadata`) atomically into a bag.
 
     ``sync``: fsync the file before its rename and the directory after it (at the start,
@@ -302,7 +307,7 @@ def fsync_path(path: Path) -> None:
         os.close(fd)
 
 
-def pwrite_all(fd: int, data: bytes | memoryview, offset: int) -> None:
+def pwrite_all(fd: int, data: bytes | bytearray | memoryview, offset: int) -> None:
     """``os.pwrite`` all of ``data`` at ``offset`` (short writes continued)."""
     view = memoryview(data)
     while view:
@@ -384,7 +389,7 @@ class PackedChunkIndexes:
     def __init__(self) -> None:
         self.records = bytearray()
 
-    def add(self, indexes: list) -> None:
+    def add(self, indexes: Sequence[ChunkIndex]) -> None:
         """Serialise ``indexes`` (``ChunkIndex`` records) onto the buffer."""
         builder = RecordBuilder()
         for index in indexes:
@@ -501,8 +506,8 @@ class Sqlite3File:
             path, isolation_level=None, check_same_thread=False)
         self._types: set[str] = set()
         self._rows: list[tuple[int, int, bytes]] = []
-        self._topics: list[tuple] = []
-        self._definitions: list[tuple] = []
+        self._topics: list[tuple[int, str, str, str, str, str]] = []
+        self._definitions: list[tuple[str, str, str, str]] = []
         self.size = 0
         try:
             self._conn.execute(f"PRAGMA journal_mode={SQLITE_JOURNAL_MODE}")
@@ -515,9 +520,16 @@ class Sqlite3File:
             path.unlink(missing_ok=True)
             raise
 
+    @property
+    def _db(self) -> sqlite3.Connection:
+        """The open connection; ``AttributeError`` once closed (as ``None.execute`` was)."""
+        if self._conn is None:
+            raise AttributeError(f"{self.path}: the database is closed")
+        return self._conn
+
     def _update_size(self) -> None:
-        pages = self._conn.execute("PRAGMA page_count").fetchone()[0]
-        self.size = pages * self._conn.execute("PRAGMA page_size").fetchone()[0]
+        pages = self._db.execute("PRAGMA page_count").fetchone()[0]
+        self.size = pages * self._db.execute("PRAGMA page_size").fetchone()[0]
 
     def add_topic(self, topic_id: int, topic: TopicInfo) -> None:
         """Register ``topic`` (its definition once per type) as topic ``topic_id + 1``."""
@@ -537,18 +549,18 @@ class Sqlite3File:
         if not (self._rows or self._topics):
             return
         try:
-            self._conn.execute("BEGIN")
-            self._conn.executemany("INSERT INTO message_definitions (topic_type, encoding, "
-                                   "encoded_message_definition, type_description_hash) "
-                                   "VALUES (?, ?, ?, ?)", self._definitions)
-            self._conn.executemany("INSERT INTO topics VALUES (?, ?, ?, ?, ?, ?)",
-                                   self._topics)
-            self._conn.executemany("INSERT INTO messages (topic_id, timestamp, data) "
-                                   "VALUES (?, ?, ?)", self._rows)
-            self._conn.execute("COMMIT")
+            self._db.execute("BEGIN")
+            self._db.executemany("INSERT INTO message_definitions (topic_type, encoding, "
+                                 "encoded_message_definition, type_description_hash) "
+                                 "VALUES (?, ?, ?, ?)", self._definitions)
+            self._db.executemany("INSERT INTO topics VALUES (?, ?, ?, ?, ?, ?)",
+                                 self._topics)
+            self._db.executemany("INSERT INTO messages (topic_id, timestamp, data) "
+                                 "VALUES (?, ?, ?)", self._rows)
+            self._db.execute("COMMIT")
         except BaseException:
-            if self._conn.in_transaction:
-                self._conn.rollback()
+            if self._db.in_transaction:
+                self._db.rollback()
             raise
         self._definitions.clear()
         self._topics.clear()
@@ -558,9 +570,9 @@ class Sqlite3File:
     def finish(self, metadata: str) -> None:
         """Commit, store the bag metadata (rosbag2's ``metadata`` table), fsync, close."""
         self.commit()
-        self._conn.execute("INSERT INTO metadata (metadata_version, metadata) VALUES (?, ?)",
-                           (BAG_VERSION, metadata))
-        self._conn.close()
+        self._db.execute("INSERT INTO metadata (metadata_version, metadata) VALUES (?, ?)",
+                         (BAG_VERSION, metadata))
+        self._db.close()
         self._conn = None
         fsync_path(self.path)
 
