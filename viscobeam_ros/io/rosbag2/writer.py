@@ -22,7 +22,8 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Mapping, Sequence
+from enum import Enum
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence, TypeVar
 
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, \
     QosReliability, QosTime
@@ -32,6 +33,12 @@ from .storage import (BAG_VERSION, INFINITE_TIME, METADATA_NAME, STORAGE_FILES, 
                       BagFileInfo, MessageSpan, StorageFile, TopicInfo,
                       UnknownTypeError, bag_metadata, errno_of, is_write_error, metadata_text,
                       pwrite_all, temporary_metadata, write_metadata)
+
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Typestore
+
+#: A QoS policy enum of ``rosbags.interfaces`` (history, reliability, ...).
+_Policy = TypeVar("_Policy", bound=Enum)
 
 __all__ = ["BAG_VERSION", "STORAGES", "BagExistsError", "BagFileInfo", "BagSummary",
            "BagWriteError", "BagWriter", "UnknownTypeError", "check_flush_interval",
@@ -183,11 +190,11 @@ def qos(reliability: str = "reliable", durability: str = "volatile", history: st
     -------
     rosbags.interfaces.Qos
     """
-    def _enum(kind, name: str):
+    def _enum(kind: type[_Policy], name: str) -> _Policy:
         try:
             return kind[name.upper()]
         except KeyError:
-            return kind.UNKNOWN if hasattr(kind, "UNKNOWN") else kind.SYSTEM_DEFAULT
+            return kind["UNKNOWN" if "UNKNOWN" in kind.__members__ else "SYSTEM_DEFAULT"]
 
     def _time(ns: int | None) -> QosTime:
         if ns is None or ns >= INFINITE_TIME.sec * _NS + INFINITE_TIME.nsec:
@@ -273,7 +280,7 @@ class BagWriter:
     """
 
     def __init__(self, path: str | Path, storage: str = "mcap", max_file_size: int = 0,
-                 max_file_duration: float = 0.0, typestore=None,
+                 max_file_duration: float = 0.0, typestore: Typestore | None = None,
                  custom_data: Mapping[str, str] | None = None, *,
                  flush_interval: float = DEFAULT_FLUSH_INTERVAL, sync: bool = False) -> None:
         path = Path(path)
@@ -479,7 +486,7 @@ class BagWriter:
     def __enter__(self) -> "BagWriter":
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     # -- internals (called with the lock held) ----------------------------------------------
@@ -554,7 +561,7 @@ class BagWriter:
         self._open_file()
         self._write_metadata(sync=True)
 
-    def _metadata(self) -> dict:
+    def _metadata(self) -> dict[str, Any]:
         summary = self._summary()
         return bag_metadata(self.storage, summary.files, self._topics,
                             [summary.topic_counts[t.name] for t in self._topics],
@@ -563,7 +570,7 @@ class BagWriter:
     def _write_metadata(self, sync: bool) -> None:
         write_metadata(self.path, self._metadata(), sync)
 
-    def _guarded(self, step, doing: str) -> None:
+    def _guarded(self, step: Callable[[], object], doing: str) -> None:
         """Run ``step``; a write error stops the recording (see :meth:`_fail`)."""
         try:
             step()
