@@ -599,9 +599,15 @@ class StorageFile(Protocol):
         The file.
     size : int
         Bytes committed so far (what a split by size counts).
+    overhead : int
+        Bytes a message takes in the file besides its data.
     """
 
     path: Path
+    overhead: int
+
+    def __init__(self, path: Path, sync: bool) -> None:
+        """Create the file ``path``; ``sync``: fsync at each commit."""
 
     @property
     def size(self) -> int: ...

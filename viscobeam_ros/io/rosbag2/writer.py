@@ -101,7 +101,7 @@ class BagWriteError(OSError):
         self.summary = summary
 
     def __str__(self) -> str:
-        return self.strerror
+        return str(self.strerror)  # the message: set by __init__
 
 
 @dataclass(frozen=True)
