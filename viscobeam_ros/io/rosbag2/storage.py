@@ -231,7 +231,7 @@ class MessageSpan:
 
     def info(self, path: Path) -> BagFileInfo:
         """The span as the description of file ``path``."""
-        if self.start_ns is None:
+        if self.start_ns is None or self.end_ns is None:  # (always set together)
             return BagFileInfo(path, 0, 0, 0)
         return BagFileInfo(path, self.count, self.start_ns, self.end_ns - self.start_ns)
 
