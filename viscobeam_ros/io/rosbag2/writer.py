@@ -375,7 +375,7 @@ class BagWriter:
                 raise ValueError(f"topic {name} is registered already")
             self._topics.append(topic)
             topic_id = len(self._topics) - 1
-            self._file.add_topic(topic_id, topic)
+            self._current.add_topic(topic_id, topic)
             self._dirty = True
             return topic_id
 
@@ -409,10 +409,10 @@ class BagWriter:
             if not 0 <= topic_id < len(self._topics):
                 raise ValueError(f"unknown topic id {topic_id}")
             data = bytes(data)
-            size = len(data) + self._file.overhead
+            size = len(data) + self._current.overhead
             if self._split_due(timestamp_ns, size):
                 self._guarded(self._split, "splitting")
-            self._file.write(topic_id, timestamp_ns, data, publish_ns)
+            self._current.write(topic_id, timestamp_ns, data, publish_ns)
             self._pending.add(topic_id, timestamp_ns)
             self._pending_bytes += size
             self._written += 1
@@ -516,9 +516,16 @@ class BagWriter:
         if not starts or time.monotonic() - self._opened < MIN_SPLIT_INTERVAL:
             return False  # a file holds at least one message and lives a little
         return bool((self.max_file_size
-                     and self._file.size + self._pending_bytes + size > self.max_file_size)
+                     and self._current.size + self._pending_bytes + size > self.max_file_size)
                     or (self.max_file_duration_ns
                         and stamp_ns - min(starts) >= self.max_file_duration_ns))
+
+    @property
+    def _current(self) -> StorageFile:
+        """The open storage file; ``AttributeError`` if none is (as ``None.write`` was)."""
+        if self._file is None:
+            raise AttributeError(f"bag {self.path}: no storage file is open")
+        return self._file
 
     def _open_file(self) -> None:
         path = self.path / f"{self.path.name}_{len(self._done)}{STORAGES[self.storage]}"
@@ -532,7 +539,7 @@ class BagWriter:
         self._due = time.monotonic() + self.flush_interval
 
     def _commit_file(self) -> None:
-        self._file.commit()
+        self._current.commit()
         self._committed.merge(self._pending)
         self._pending, self._pending_bytes, self._dirty = MessageSpan(), 0, False
         self._pending_count = 0
@@ -547,12 +554,12 @@ class BagWriter:
 
     def _finish_file(self) -> None:
         self._commit_file()
-        self._file.finish(metadata_text(self._metadata()))
+        self._current.finish(metadata_text(self._metadata()))
         self._close_file()
 
     def _close_file(self) -> None:
         """The open file (completed or rolled back) becomes a completed file of the bag."""
-        self._done.append((self._file_path, self._committed))
+        self._done.append((self._current.path, self._committed))
         self._file, self._file_path, self._committed = None, None, MessageSpan()
         self._pending, self._pending_bytes, self._pending_count = MessageSpan(), 0, 0
 
