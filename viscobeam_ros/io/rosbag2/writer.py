@@ -22,7 +22,8 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Mapping, Sequence
+from enum import Enum
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence, TypeVar
 
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, \
     QosReliability, QosTime
@@ -32,6 +33,12 @@ from .storage import (BAG_VERSION, INFINITE_TIME, METADATA_NAME, STORAGE_FILES, 
                       BagFileInfo, MessageSpan, StorageFile, TopicInfo,
                       UnknownTypeError, bag_metadata, errno_of, is_write_error, metadata_text,
                       pwrite_all, temporary_metadata, write_metadata)
+
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Typestore
+
+#: A QoS policy enum of ``rosbags.interfaces`` (history, reliability, ...).
+_Policy = TypeVar("_Policy", bound=Enum)
 
 __all__ = ["BAG_VERSION", "STORAGES", "BagExistsError", "BagFileInfo", "BagSummary",
            "BagWriteError", "BagWriter", "UnknownTypeError", "check_flush_interval",
@@ -94,7 +101,7 @@ class BagWriteError(OSError):
         self.summary = summary
 
     def __str__(self) -> str:
-        return self.strerror
+        return str(self.strerror)  # the message: set by __init__
 
 
 @dataclass(frozen=True)
@@ -183,11 +190,11 @@ def qos(reliability: str = "reliable", durability: str = "volatile", history: st
     -------
     rosbags.interfaces.Qos
     """
-    def _enum(kind, name: str):
+    def _enum(kind: type[_Policy], name: str) -> _Policy:
         try:
             return kind[name.upper()]
         except KeyError:
-            return kind.UNKNOWN if hasattr(kind, "UNKNOWN") else kind.SYSTEM_DEFAULT
+            return kind["UNKNOWN" if "UNKNOWN" in kind.__members__ else "SYSTEM_DEFAULT"]
 
     def _time(ns: int | None) -> QosTime:
         if ns is None or ns >= INFINITE_TIME.sec * _NS + INFINITE_TIME.nsec:
@@ -273,7 +280,7 @@ class BagWriter:
     """
 
     def __init__(self, path: str | Path, storage: str = "mcap", max_file_size: int = 0,
-                 max_file_duration: float = 0.0, typestore=None,
+                 max_file_duration: float = 0.0, typestore: Typestore | None = None,
                  custom_data: Mapping[str, str] | None = None, *,
                  flush_interval: float = DEFAULT_FLUSH_INTERVAL, sync: bool = False) -> None:
         path = Path(path)
@@ -368,7 +375,7 @@ class BagWriter:
                 raise ValueError(f"topic {name} is registered already")
             self._topics.append(topic)
             topic_id = len(self._topics) - 1
-            self._file.add_topic(topic_id, topic)
+            self._current.add_topic(topic_id, topic)
             self._dirty = True
             return topic_id
 
@@ -402,10 +409,10 @@ class BagWriter:
             if not 0 <= topic_id < len(self._topics):
                 raise ValueError(f"unknown topic id {topic_id}")
             data = bytes(data)
-            size = len(data) + self._file.overhead
+            size = len(data) + self._current.overhead
             if self._split_due(timestamp_ns, size):
                 self._guarded(self._split, "splitting")
-            self._file.write(topic_id, timestamp_ns, data, publish_ns)
+            self._current.write(topic_id, timestamp_ns, data, publish_ns)
             self._pending.add(topic_id, timestamp_ns)
             self._pending_bytes += size
             self._written += 1
@@ -479,7 +486,7 @@ class BagWriter:
     def __enter__(self) -> "BagWriter":
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     # -- internals (called with the lock held) ----------------------------------------------
@@ -509,9 +516,16 @@ class BagWriter:
         if not starts or time.monotonic() - self._opened < MIN_SPLIT_INTERVAL:
             return False  # a file holds at least one message and lives a little
         return bool((self.max_file_size
-                     and self._file.size + self._pending_bytes + size > self.max_file_size)
+                     and self._current.size + self._pending_bytes + size > self.max_file_size)
                     or (self.max_file_duration_ns
                         and stamp_ns - min(starts) >= self.max_file_duration_ns))
+
+    @property
+    def _current(self) -> StorageFile:
+        """The open storage file; ``AttributeError`` if none is (as ``None.write`` was)."""
+        if self._file is None:
+            raise AttributeError(f"bag {self.path}: no storage file is open")
+        return self._file
 
     def _open_file(self) -> None:
         path = self.path / f"{self.path.name}_{len(self._done)}{STORAGES[self.storage]}"
@@ -525,7 +539,7 @@ class BagWriter:
         self._due = time.monotonic() + self.flush_interval
 
     def _commit_file(self) -> None:
-        self._file.commit()
+        self._current.commit()
         self._committed.merge(self._pending)
         self._pending, self._pending_bytes, self._dirty = MessageSpan(), 0, False
         self._pending_count = 0
@@ -540,12 +554,12 @@ class BagWriter:
 
     def _finish_file(self) -> None:
         self._commit_file()
-        self._file.finish(metadata_text(self._metadata()))
+        self._current.finish(metadata_text(self._metadata()))
         self._close_file()
 
     def _close_file(self) -> None:
         """The open file (completed or rolled back) becomes a completed file of the bag."""
-        self._done.append((self._file_path, self._committed))
+        self._done.append((self._current.path, self._committed))
         self._file, self._file_path, self._committed = None, None, MessageSpan()
         self._pending, self._pending_bytes, self._pending_count = MessageSpan(), 0, 0
 
@@ -554,7 +568,7 @@ class BagWriter:
         self._open_file()
         self._write_metadata(sync=True)
 
-    def _metadata(self) -> dict:
+    def _metadata(self) -> dict[str, Any]:
         summary = self._summary()
         return bag_metadata(self.storage, summary.files, self._topics,
                             [summary.topic_counts[t.name] for t in self._topics],
@@ -563,7 +577,7 @@ class BagWriter:
     def _write_metadata(self, sync: bool) -> None:
         write_metadata(self.path, self._metadata(), sync)
 
-    def _guarded(self, step, doing: str) -> None:
+    def _guarded(self, step: Callable[[], object], doing: str) -> None:
         """Run ``step``; a write error stops the recording (see :meth:`_fail`)."""
         try:
             step()
