@@ -88,7 +88,9 @@ def _write(model: StateSpaceModel, extra: Mapping[str, FloatArray | float],
                      **{k: np.array(v, dtype=str) for k, v in names.items()}, **extra)
         elif suffix == ".mat":
             cells = {k: np.array(v, dtype=object) for k, v in names.items()}
-            scipy.io.savemat(fh, {**arrays, **cells, "dt": dt, **extra}, oned_as="column")
+            # (a file object, as scipy documents; the stubs name only paths: arg-type)
+            scipy.io.savemat(fh, {**arrays, **cells, "dt": dt, **extra},  # type: ignore[arg-type]
+                             oned_as="column")
         else:
             data = {"format": JSON_FORMAT, "dt": model.dt,
                     **{k: v.tolist() for k, v in arrays.items()}, **names,
@@ -162,7 +164,8 @@ def _parse(data: bytes, suffix: str,
         names = {k: [str(s) for s in _required(raw, k, path).ravel()] for k in _NAMES}
         dt = float(_required(raw, "dt", path))
     elif suffix == ".mat":
-        raw = scipy.io.loadmat(io.BytesIO(data))
+        # (a file object, as scipy documents; the stubs name only paths: arg-type)
+        raw = scipy.io.loadmat(io.BytesIO(data))  # type: ignore[arg-type]
         names = {k: _mat_strings(_required(raw, k, path)) for k in _NAMES}
         dt = float(np.asarray(_required(raw, "dt", path)).ravel()[0])
     else:

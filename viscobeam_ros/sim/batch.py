@@ -8,20 +8,29 @@ Measurements: docs/benchmarks.md; the compiled core: docs/model.md, "Compiled co
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Sequence, Union
 
 import numpy as np
 
 from ..model.parameters import ArmParameters
 from ..model.system import ArmSystem
+from .compiled import CompiledProgram
 from .integrators import IntegrationError, failure_message
 from .memory import populated_empty
-from .signals import InputSignal
+from .signals import DrivenSignal
 from .simulator import (RunInputs, SimulationResult, Simulator, _check_duration,
                         _recorded_width, _result)
 
 
-def simulate_batch(systems_or_parameter_sets: Sequence, signals, duration: float, dt: float,
+#: An arm of a batch: a built system, or parameters built with its signal's drive.
+Arm = Union[ArmSystem, ArmParameters]
+#: Arms grouped by what one compiled call needs them to share (``simulate_batch``).
+_GroupKey = tuple[object, ...]
+_GroupArm = tuple[int, Simulator, RunInputs]
+
+
+def simulate_batch(systems_or_parameter_sets: Sequence[Arm],
+                   signals: DrivenSignal | Sequence[DrivenSignal], duration: float, dt: float,
                    integrator: str = "auto", substeps: int = 1,
                    keep_states: bool = False) -> list[SimulationResult | Exception]:
     """Many independent runs in one compiled call per state layout: for sweeps and Monte
@@ -56,17 +65,19 @@ def simulate_batch(systems_or_parameter_sets: Sequence, signals, duration: float
     """
     _check_duration(duration)
     items = list(systems_or_parameter_sets)
+    per_arm: list[DrivenSignal]
     if isinstance(signals, (list, tuple)):
-        signals = list(signals)
-        if len(signals) != len(items):
+        per_arm = list(signals)
+        if len(per_arm) != len(items):
             raise ValueError(f"simulate_batch needs one signal or one per arm: {len(items)} "
-                             f"arms, {len(signals)} signals")
+                             f"arms, {len(per_arm)} signals")
     else:
-        signals = [signals] * len(items)
+        assert not isinstance(signals, Sequence)
+        per_arm = [signals] * len(items)
     results: list[SimulationResult | Exception | None] = [None] * len(items)
-    groups: dict[tuple, list[tuple[int, Simulator, RunInputs]]] = {}
-    shared: dict[tuple, Simulator] = {}
-    for k, (item, signal) in enumerate(zip(items, signals)):
+    groups: dict[_GroupKey, list[_GroupArm]] = {}
+    shared: dict[_GroupKey, Simulator] = {}
+    for k, (item, signal) in enumerate(zip(items, per_arm)):
         try:
             sim = _batch_arm(item, signal, dt, integrator, substeps, shared)
             run_inputs = RunInputs(sim.system, signal, sim.dt)
@@ -83,19 +94,19 @@ def simulate_batch(systems_or_parameter_sets: Sequence, signals, duration: float
         for k, result in zip((k for k, _, _ in arms),
                              _run_group(arms, duration, keep_states, integrator)):
             results[k] = result
-    return results
+    return [result for result in results if result is not None]   # (every arm has one)
 
 
-def _shared_blocks(groups: dict[tuple, list]) -> list[list]:
+def _shared_blocks(groups: dict[_GroupKey, list[_GroupArm]]) -> list[list[_GroupArm]]:
     """The groups of :func:`simulate_batch` with the arms that share one step program (a
     tabulated map without set-valued friction: ``block.block_eligible``) split off into
     groups of their own, which :func:`_run_group` steps as a block."""
     from .block import block_eligible
     result = []
     for arms in groups.values():
-        shared: dict[int | None, list] = {}
+        shared: dict[int | None, list[_GroupArm]] = {}
         for arm in arms:
-            compiled = arm[1].stepper.program
+            compiled = _program(arm[1])
             key = id(compiled.floats) if block_eligible(compiled.flags) else None
             shared.setdefault(key, []).append(arm)
         rest = shared.pop(None, [])
@@ -109,12 +120,19 @@ def _shared_blocks(groups: dict[tuple, list]) -> list[list]:
     return result
 
 
-def _batch_arm(item, signal: InputSignal, dt: float, integrator: str, substeps: int,
-               shared: dict) -> Simulator:
+def _program(sim: Simulator) -> CompiledProgram:
+    """The compiled program of an arm grouped by :func:`simulate_batch` (it has one)."""
+    program = sim.stepper.program
+    assert program is not None
+    return program
+
+
+def _batch_arm(item: Arm, signal: DrivenSignal, dt: float, integrator: str, substeps: int,
+               shared: dict[_GroupKey, Simulator]) -> Simulator:
     """An arm's simulator; arms of equal parameters and drive share the step program (and
     the system: an equal parameter set is not built again)."""
     system = item if isinstance(item, ArmSystem) else None
-    key = None
+    key: _GroupKey | None = None
     if system is None:
         key = (item, signal.drive)
     elif isinstance(system.params, ArmParameters):
@@ -125,6 +143,7 @@ def _batch_arm(item, signal: InputSignal, dt: float, integrator: str, substeps: 
         key, prototype = None, None
     if prototype is None:
         if system is None:
+            assert isinstance(item, ArmParameters)
             system = ArmSystem(item, signal.drive)
         sim = Simulator(system, dt, integrator, substeps, track_energy=True)
         if key is not None:
@@ -156,7 +175,7 @@ def _run_group(arms: list[tuple[int, Simulator, RunInputs]], duration: float,
     first = sims[0]
     dt, nx = first.dt, first.system.layout.size
     n_steps = int(round(duration / dt))
-    programs = [sim.stepper.program for sim in sims]
+    programs = [_program(sim) for sim in sims]
     first_program = programs[0]
     width = _recorded_width(first.system)
     count = len(sims)

@@ -8,7 +8,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy.linalg import eigh
+from scipy.sparse import csc_array
 
+from ..model.beam import SymmetricBanded
 from ..model.parameters import ParameterError
 from ..model.statespace import second_order_matrices
 from ..model.system import ArmSystem
@@ -111,33 +113,39 @@ def explicit_stability_limit(system: ArmSystem) -> float:
         # the bound falls with the frequency, so the highest mode sets it: one Lanczos
         # eigenvalue of the sparse (O(n)) pencil instead of the dense spectrum
         from scipy.sparse.linalg import eigsh
-        mass, stiff = _sparse_mass_stiffness(system)
-        lam = eigsh(stiff, k=1, M=mass, which="LA", tol=STABILITY_LIMIT_TOLERANCE,
-                    v0=np.ones(mass.shape[0]), return_eigenvectors=False)
+        sparse_mass, sparse_stiff = _sparse_mass_stiffness(system)
+        lam = eigsh(sparse_stiff, k=1, M=sparse_mass, which="LA",
+                    tol=STABILITY_LIMIT_TOLERANCE, v0=np.ones(sparse_mass.shape[0]),
+                    return_eigenvectors=False)
         omega = np.sqrt(lam)
     zeta = 0.5 * beam.damping_factor * omega
     return float(np.min(2.0 / omega * (np.sqrt(1.0 + zeta ** 2) - zeta)))
 
 
-def _sparse_mass_stiffness(system: ArmSystem):
+def _sparse_mass_stiffness(system: ArmSystem) -> tuple[csc_array, csc_array]:
     """``M`` and ``K`` of :func:`~viscobeam_ros.model.statespace.second_order_matrices` at
     rest as sparse matrices (arrow mass matrix, banded stiffness): O(n) entries."""
     from scipy import sparse
     beam, n = system.beam, system.beam.n
 
-    def banded(matrix) -> sparse.spmatrix:
-        upper = sparse.diags(list(matrix.diagonals), list(range(len(matrix.diagonals))),
-                             shape=(n, n))
-        return upper + sparse.triu(upper, 1).T
+    def banded(matrix: SymmetricBanded) -> csc_array:
+        # (lists: the stubs take sequences, not arrays)
+        upper = sparse.diags_array([d.tolist() for d in matrix.diagonals],
+                                   offsets=list(range(len(matrix.diagonals))), shape=(n, n))
+        return sparse.csc_array(upper + sparse.triu(upper, 1).T)
 
-    b = sparse.csr_matrix(beam.coupling[None, :])
-    mass = sparse.bmat([[sparse.csr_matrix([[system.hub_inertia]]), b],
-                        [b.T, banded(beam.beam_mass)]])
-    stiff = sparse.block_diag((sparse.csr_matrix((1, 1)), banded(beam.stiffness)))
+    def one(value: float) -> csc_array:
+        return sparse.csc_array(np.array([[value]]))
+
+    b = sparse.csc_array(beam.coupling[None, :])
+    mass = sparse.csc_array(sparse.block_array([[one(system.hub_inertia), b],
+                                                [sparse.csc_array(b.T), banded(beam.beam_mass)]]))
+    stiff = sparse.csc_array(sparse.block_diag((one(0.0), banded(beam.stiffness))))
     if system.flexible:
         k = system.joint_stiffness
-        mass = sparse.block_diag((sparse.csr_matrix([[system.motor_inertia]]), mass))
-        joint = sparse.csr_matrix(([k, -k, -k, k], ([0, 0, 1, 1], [0, 1, 0, 1])),
-                                  shape=(n + 2, n + 2))
-        stiff = sparse.block_diag((sparse.csr_matrix((1, 1)), stiff)) + joint
-    return sparse.csc_matrix(mass), sparse.csc_matrix(stiff)
+        mass = sparse.csc_array(sparse.block_diag((one(system.motor_inertia), mass)))
+        joint = sparse.csc_array((np.array([k, -k, -k, k]),
+                                  (np.array([0, 0, 1, 1]), np.array([0, 1, 0, 1]))),
+                                 shape=(n + 2, n + 2))
+        stiff = sparse.csc_array(sparse.block_diag((one(0.0), stiff)) + joint)
+    return mass, stiff

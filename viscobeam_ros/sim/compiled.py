@@ -8,12 +8,38 @@ core".
 from __future__ import annotations
 
 import copy
+from typing import Any, Protocol
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from .program import (BANDED, I_SCRATCH, MOTOR, N_INTS, N_SCALARS, N_SCRATCH, PRESCRIBED,
+from .program import (BANDED, MOTOR, N_INTS, N_SCALARS, N_SCRATCH, PRESCRIBED, SLOTS,
                       TABULATED, TORQUE, ProgramView, scratch_layout)
-from .stepping import IntegrationError, _extended, _TabulatedEvaluator, failure_message
+from ..model.system import ArmSystem
+from .stepping import (EnergyFlows, IntegrationError, StepStatistics, _extended,
+                       _TabulatedEvaluator, failure_message)
+
+
+class CompilableStepper(Protocol):
+    """What a program reads of its stepper (sim/iterated.py's steppers have it).
+
+    The map and its evaluator are the midpoint map's (sim/midpoint.py) or the tabulated
+    one's; their private matrices are read by name, so they are ``Any`` here (importing
+    their classes would close a cycle: iterated.py builds :class:`CompiledProgram`).
+    """
+
+    system: ArmSystem
+    dt: float
+    substeps: int
+    tol: float
+    max_iterations: int
+    stats: StepStatistics
+    flows: EnergyFlows | None
+    _map: Any
+    _eval: Any
+    _friction: bool
+    _gain: float
+    _mobility: float
 
 
 class CompiledProgram:
@@ -38,7 +64,7 @@ class CompiledProgram:
         The kernels' scratch (``program.scratch_size`` floats).
     """
 
-    def __init__(self, stepper) -> None:
+    def __init__(self, stepper: CompilableStepper) -> None:
         from . import kernels
         self.kernels = kernels
         self.stepper = stepper
@@ -51,7 +77,7 @@ class CompiledProgram:
         self.buf = np.empty(kernels.scratch_size(self.ints))
         self._shapes = (stepper._map.nx, stepper._map.nu)
 
-    def fresh(self, stepper) -> "CompiledProgram":
+    def fresh(self, stepper: CompilableStepper) -> CompiledProgram:
         """The same program for ``stepper`` with zeroed memory and counters."""
         other = copy.copy(self)
         other.stepper = stepper
@@ -61,7 +87,7 @@ class CompiledProgram:
         other.buf = np.empty_like(self.buf)
         return other
 
-    def check(self, x: np.ndarray, u) -> tuple[np.ndarray, np.ndarray]:
+    def check(self, x: np.ndarray, u: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """``x`` and ``u`` as contiguous float arrays of the stepper's sizes."""
         x = np.ascontiguousarray(x, dtype=float)
         u = np.ascontiguousarray(u, dtype=float).reshape(-1)
@@ -70,7 +96,7 @@ class CompiledProgram:
                              f"({self._shapes[1]},), got {x.shape} and {u.shape}")
         return x, u
 
-    def advance(self, x: np.ndarray, u) -> np.ndarray:
+    def advance(self, x: np.ndarray, u: ArrayLike) -> np.ndarray:
         x, u = self.check(x, u)
         out = np.empty_like(x)
         status = self.kernels.advance(self.ints, self.floats, self.mem, self.counts, x, u, 0,
@@ -120,7 +146,7 @@ class CompiledProgram:
             flows.joint, flows.friction = float(values[2]), float(values[3])
 
 
-def step_program(stepper) -> tuple[np.ndarray, np.ndarray]:
+def step_program(stepper: CompilableStepper) -> tuple[np.ndarray, np.ndarray]:
     """The compiled kernels' description of ``stepper``'s step: ``(ints, floats)``, the
     sizes, flags and array offsets (slots ``I_*``, ``O_*`` of sim/program.py) and the
     scalars (``F_*``) and arrays they point to -- the same matrices the numpy reference
@@ -154,8 +180,9 @@ def step_program(stepper) -> tuple[np.ndarray, np.ndarray]:
     p.i_theta, p.i_omega, p.i_tip = lay.theta, lay.omega, lay.tip
     p.i_w, p.i_wdot = lay.w.start, lay.wdot.start
     p.i_out_rate, p.i_out_angle = lay.output_rate, lay.output_angle
-    p.i_motor_angle = lay.motor_angle if system.flexible else 0
-    p.i_motor_rate = lay.motor_rate if system.flexible else 0
+    # (no motor side with a rigid joint: slot 0, never read)
+    p.i_motor_angle = 0 if lay.motor_angle is None else lay.motor_angle
+    p.i_motor_rate = 0 if lay.motor_rate is None else lay.motor_rate
     p.i_set_valued = system.set_valued_friction
     p.f_h, p.f_dt = m.h, stepper.dt
     p.f_tol, p.f_gain = stepper.tol, stepper._gain
@@ -210,7 +237,8 @@ def step_program(stepper) -> tuple[np.ndarray, np.ndarray]:
             put("o_forms_held", _symmetric(m.flow_forms(locked=True)))
             if lay.has_current:
                 put("o_charge_held", m.charge_row(locked=True))
-    ints[I_SCRATCH:I_SCRATCH + N_SCRATCH] = scratch_layout(ints)
+    first = SLOTS["I_SCRATCH"]
+    ints[first:first + N_SCRATCH] = scratch_layout(ints)
     floats = np.concatenate([scalars] + arrays)
     return ints, floats
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Protocol
 
 import numpy as np
 
@@ -141,6 +141,18 @@ class SpinUpProfile:
 
 #: A signal: ``signal(t) -> u`` (shape (n_inputs,)), optionally with ``held_value(t, dt)``.
 InputSignal = Callable[[float], np.ndarray]
+
+
+class DrivenSignal(Protocol):
+    """A signal that names the actuator it feeds (every signal class of this module):
+    what builds an arm from parameters needs it (``ArmSystem(params, signal.drive)``)."""
+
+    @property
+    def drive(self) -> str:
+        """``"motor"``, ``"torque"`` or ``"prescribed"``."""
+
+    def __call__(self, t: float) -> np.ndarray:
+        """The input vector at ``t`` (s)."""
 
 
 def held_input(signal: InputSignal, t: float, dt: float) -> np.ndarray:

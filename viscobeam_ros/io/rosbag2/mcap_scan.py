@@ -154,8 +154,9 @@ def _message_count(records: Iterable[tuple[int, memoryview]]) -> int:
 def _parse(record_class: type[_Record], body: bytes | memoryview) -> _Record:
     """An ``mcap.records`` record read from its body."""
     stream = ReadDataStream(io.BytesIO(body))
-    return record_class.read(stream, len(body)) if record_class is Message \
-        else record_class.read(stream)
+    # (each record class has its own ``read``; their base declares none)
+    read: Callable[..., _Record] = getattr(record_class, "read")
+    return read(stream, len(body)) if record_class is Message else read(stream)
 
 
 def _channel_topic(channel: Channel, schemas: Mapping[int, Schema]) -> TopicInfo:

@@ -17,7 +17,7 @@ import sqlite3
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Iterable, Mapping, Protocol, Sequence
+from typing import IO, TYPE_CHECKING, Any, Iterable, Mapping, Protocol, Sequence, cast
 
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
@@ -422,7 +422,8 @@ class McapFile:
     def __init__(self, path: Path, sync: bool) -> None:
         self.path = path
         self._out = SealedMcapStream(path, sync)
-        self._writer = McapWriter(self._out, chunk_size=MCAP_CHUNK_SIZE,
+        # (the writer calls only write, tell and flush of its stream: SealedMcapStream's)
+        self._writer = McapWriter(cast(IO[Any], self._out), chunk_size=MCAP_CHUNK_SIZE,
                                   compression=CompressionType.NONE,
                                   index_types=IndexType.ALL, repeat_channels=True,
                                   repeat_schemas=True, use_chunking=True, use_statistics=True,

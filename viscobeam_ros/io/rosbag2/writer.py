@@ -286,10 +286,11 @@ class BagWriter:
         path = Path(path)
         if storage not in STORAGES:
             raise ValueError(f"storage must be one of {', '.join(STORAGES)}, got {storage!r}")
-        for name, check, value in (("max_file_size", check_split_size, max_file_size),
-                                   ("max_file_duration", check_split_duration,
-                                    max_file_duration),
-                                   ("flush_interval", check_flush_interval, flush_interval)):
+        checks: tuple[tuple[str, Callable[[Any], object], object], ...] = (
+            ("max_file_size", check_split_size, max_file_size),
+            ("max_file_duration", check_split_duration, max_file_duration),
+            ("flush_interval", check_flush_interval, flush_interval))
+        for name, check, value in checks:
             try:
                 check(value)
             except (TypeError, ValueError) as exc:
@@ -590,6 +591,7 @@ class BagWriter:
         """Roll back to the last commit, free the reserve, rewrite the metadata, raise."""
         file_path, notes = self._file_path, []
         if self._file is not None:
+            assert file_path is not None        # (set with the file)
             try:
                 self._file.rollback()
             except Exception as again:  # noqa: BLE001 - reported in the message
