@@ -15,6 +15,7 @@ from ..control.closed_loop import (ClosedLoopResult, closed_loop, controller_ste
                                    manoeuvre_metrics)
 from ..control.controllers import make_controller
 from ..control.design import CONTROLLERS
+from ..control.shaping import DEFAULT_MODES, DEFAULT_TOLERANCE, NONE, SHAPER_TYPES
 from ..control.trajectory import MinimumJerk, parse_profile
 from ..io.tables import write_table
 from ..model.parameters import ParameterError
@@ -25,7 +26,8 @@ from ..viz.spec import MM_PER_M
 from .base import CliError, Command, EXIT_FAILURE, EXIT_OK
 from .options import (DEFAULT_DT, MAX_DURATION, add_design_option, add_model_options,
                       add_target_option, add_window_options, design_values, duration_type,
-                      model_parameters, residual_window, run_steps, step_type)
+                      model_parameters, model_shaper, residual_window, run_steps, step_type,
+                      tolerance_type)
 from .outputs import finite_result, output_path, print_rows, progress, write_error
 
 
@@ -34,7 +36,17 @@ def _control_arguments(parser: argparse.ArgumentParser) -> None:
                         help="pd: hub-angle PD (PID with --design ki=...); lqg: LQR on the "
                              "full state with a Kalman filter, designed from the model")
     add_model_options(parser)
-    add_design_option(parser.add_argument_group("controller"))
+    control = parser.add_argument_group("controller")
+    add_design_option(control)
+    control.add_argument("--shaper", choices=SHAPER_TYPES, default=NONE,
+                         help="input shaper of the reference, designed on the model's modes "
+                              "(docs/control.md, \"Input shaping\"; default %(default)s)")
+    control.add_argument("--shaper-modes", metavar="N[,N...]", default=DEFAULT_MODES,
+                         help="flexible modes the shaper cancels, 1-based (default "
+                              "%(default)s: the first)")
+    control.add_argument("--shaper-tolerance", metavar="V", type=tolerance_type,
+                         default=DEFAULT_TOLERANCE,
+                         help="vibration tolerance of the EI shapers (default %(default)g)")
     run = parser.add_argument_group("manoeuvre")
     add_target_option(run, required=True)
     run.add_argument("--duration", metavar="T", type=duration_type, required=True,
@@ -90,6 +102,8 @@ def run_control(args: argparse.Namespace) -> int:
         raise CliError(f"{args.controller} design: {exc}") from None
     except ValueError as exc:
         raise CliError(str(exc)) from None
+    controller.set_shaper(model_shaper(params, args.shaper, args.shaper_modes,
+                                       args.shaper_tolerance, "--shaper-modes"))
     residual_from = residual_window(args)
     # the recorded run: the states and the table's columns, float64
     run_steps(args, 8 * (system.layout.size + len(ClosedLoopResult.COLUMNS)))
@@ -133,8 +147,13 @@ def _print_summary(args, controller, metrics, result, wall, output, plot) -> Non
                 else f"{m.settling_time:.3f} s")
     design = ", ".join(f"{k} = {v:g}" if isinstance(v, float) else f"{k} = {v}"
                        for k, v in controller.design.to_flat().items())
+    shaper = controller.shaper
     rows = [
         ("controller", f"{args.controller} ({design})"),
+        ("shaper", "none" if shaper is None else
+         f"{shaper.kind} on {len(shaper.modes)} mode(s) ("
+         + ", ".join(f"{m.frequency_hz:.4g} Hz" for m in shaper.modes)
+         + f"), {shaper.times.size} impulses over {shaper.duration:.4g} s"),
         ("manoeuvre", f"0 -> {m.target:g} rad ({args.profile}) in {args.duration:g} s, "
                       f"simulator step {args.dt:g} s, controller every {controller.period:g} s"),
         ("final angle", f"{m.final_theta:.6f} rad (error {100 * m.final_error:.3g} % of the "

@@ -72,6 +72,8 @@ COMMANDS: tuple[CommandEntry, ...] = (
                  "bag, plot and summary", "demo"),
     CommandEntry("warm-up", "compile the kernels of the commands' runs into numba's cache "
                  "(once per install)", None, "WARM_UP_COMMAND"),
+    CommandEntry("shaper", "input shaper (ZV, ZVD, EI, 2-hump EI) of the model's modes: "
+                 "impulses, insensitivity, sensitivity plot", "shaper"),
 )
 
 #: The short runs of ``viscobeam warm-up``: between them every kernel a default

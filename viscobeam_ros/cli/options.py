@@ -12,6 +12,7 @@ from typing import Callable
 
 from ..errors import ConfigError
 from ..control.closed_loop import DEFAULT_SETTLING_BAND
+from ..control.shaping import MAX_TOLERANCE, shaper_for_model
 from ..io.config import load_config, parse_overrides
 from ..model.limits import MAX_ANGLE, MAX_RATE, MAX_SUBSTEPS
 from ..model.parameters import ArmParameters, ParameterError
@@ -270,3 +271,24 @@ def residual_window(args: argparse.Namespace) -> float:
         raise CliError(f"argument --residual-from: {residual_from:g} s is not within the run "
                        f"[0, {args.duration:g}) s")
     return residual_from
+
+
+def tolerance_type(text: str) -> float:
+    """argparse type of ``--tolerance``/``--shaper-tolerance``: a vibration tolerance."""
+    return parse_number(text, "tolerance", 0.0, MAX_TOLERANCE, low_open=True)
+
+
+def model_shaper(params: ArmParameters, kind: str, modes: str, tolerance: float,
+                 option: str):
+    """The input shaper ``kind`` on the model's modes ``modes`` (``"1,2"``), or ``None``.
+
+    Raises
+    ------
+    CliError
+        For a mode the model lacks or a design outside a formula's range (one line naming
+        ``option``).
+    """
+    try:
+        return shaper_for_model(params, kind, modes, tolerance)
+    except ParameterError as exc:
+        raise CliError(f"argument {option}: {exc}") from None

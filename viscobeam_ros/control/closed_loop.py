@@ -50,6 +50,9 @@ class ClosedLoopResult:
         MEASURED_COLUMNS`; the true values with the models off), in :meth:`columns` after
         :attr:`COLUMNS`.  ``voltage`` is the voltage acting on the arm (after the DAC and
         the delay of the amplifier).
+    shaped_reference : ndarray, shape (N + 1,), or None
+        With an input shaper on the controller: the shaped reference it tracked at ``t``
+        (rad, held between samples), in :meth:`columns` after ``reference``.
     """
 
     COLUMNS: ClassVar[tuple[str, ...]] = ("t", "reference", "theta", "theta_dot",
@@ -65,15 +68,21 @@ class ClosedLoopResult:
     voltage: np.ndarray
     dissipated_energy: np.ndarray | None = None
     measured: dict | None = None
+    shaped_reference: np.ndarray | None = None
 
     def table(self) -> np.ndarray:
         """The columns :attr:`COLUMNS` side by side, shape (N + 1, 7)."""
         return np.column_stack([getattr(self, name) for name in self.COLUMNS])
 
     def columns(self) -> dict[str, np.ndarray]:
-        """Every column of :attr:`COLUMNS` by name (for a run table), then the measured
-        ones."""
-        return {**{name: getattr(self, name) for name in self.COLUMNS}, **(self.measured or {})}
+        """Every column of :attr:`COLUMNS` by name (for a run table; ``shaped_reference``
+        after ``reference`` with a shaper), then the measured ones."""
+        columns = {}
+        for name in self.COLUMNS:
+            columns[name] = getattr(self, name)
+            if name == "reference" and self.shaped_reference is not None:
+                columns["shaped_reference"] = self.shaped_reference
+        return {**columns, **(self.measured or {})}
 
 
 def controller_steps(controller_period: float, dt: float) -> int:
@@ -167,6 +176,7 @@ def closed_loop(system: ArmSystem, controller: Controller, target: float | Traje
     started = False
     report = max(1, n_steps // 200)
     dissipated = np.empty(n_steps + 1) if track_energy else None
+    shaped = np.empty(n_steps + 1) if controller.shaper is not None else None
     for k in range(n_steps + 1):
         x = sim.x
         published = sensors.measure(sensed, x[lay.theta], x[lay.omega], x[lay.tip], x[0])
@@ -183,6 +193,8 @@ def closed_loop(system: ArmSystem, controller: Controller, target: float | Traje
                    x[0], voltage)
         if dissipated is not None:
             dissipated[k] = sim.ledger.dissipated
+        if shaped is not None:
+            shaped[k] = controller.shaped_reference
         if k < n_steps:
             sim.step((voltage, 0.0))
         if progress is not None and (k % report == 0 or k == n_steps):
@@ -190,7 +202,8 @@ def closed_loop(system: ArmSystem, controller: Controller, target: float | Traje
     if not started:  # the run ended before the first sample was published
         controller.reset(Measurement.from_state(system, sim.x))
     return ClosedLoopResult(*rows.T, dissipated_energy=dissipated,
-                            measured=dict(zip(MEASURED_COLUMNS, taken.T)))
+                            measured=dict(zip(MEASURED_COLUMNS, taken.T)),
+                            shaped_reference=shaped)
 
 
 def _check_loop(system: ArmSystem, duration: float) -> None:

@@ -19,6 +19,7 @@ from ..model import statespace
 from ..model.parameters import NUMERIC_ERRORS, ArmParameters, ParameterError, build_error
 from ..model.system import ArmSystem
 from .design import LQGDesign, Measurement, PDDesign, design_class
+from .shaping import ShapedReference, Shaper
 from .trajectory import Feedforward, ReferenceSample, Trajectory
 
 #: Most sample periods the LQG estimate is propagated over when updates were skipped; a
@@ -49,6 +50,10 @@ class Controller(abc.ABC):
         self._trajectory: Trajectory | None = None
         #: Voltage before saturation at the last :meth:`update`, V.
         self.unsaturated_voltage = 0.0
+        self._shaper: Shaper | None = None
+        self._shaped: ShapedReference | None = None
+        self._pending: float | Trajectory | None = None
+        self._tracked = 0.0
         self.reset()
 
     @property
@@ -84,17 +89,66 @@ class Controller(abc.ABC):
             raise ValueError(f"reference must be a finite hub angle in rad, got {theta_ref!r}")
         self._reference = value
         self._trajectory = None
+        self._pending = value
 
     def set_trajectory(self, trajectory: Trajectory) -> None:
         """Track ``trajectory`` (``sample(t)`` at each update's ``t``) from now on."""
         self._trajectory = trajectory
+        self._pending = trajectory
 
-    def reference_sample(self, t: float) -> ReferenceSample:
-        """The reference at ``t``: the trajectory's sample, or the constant reference."""
+    # -- input shaping -----------------------------------------------------------------------
+    @property
+    def shaper(self) -> Shaper | None:
+        """The input shaper of the reference, or ``None`` (docs/control.md, "Input shaping")."""
+        return self._shaper
+
+    def set_shaper(self, shaper: Shaper | None) -> None:
+        """Shape the reference with ``shaper`` from the next :meth:`reset` on (``None``: off).
+
+        With a shaper, the control law tracks ``sum_i A_i r(t - t_i)``
+        (:class:`~viscobeam_ros.control.shaping.ShapedReference`) of the commanded reference
+        ``r``: each new reference or trajectory takes effect at the next :meth:`update`, and
+        a reset restarts the history at the measured hub angle (the arm at rest there).
+        """
+        self._shaper = shaper
+        self._shaped = None
+
+    @property
+    def shaped_reference(self) -> float:
+        """Hub angle the control law tracked at the last update, rad (the reference itself
+        without a shaper)."""
+        return self._tracked
+
+    def _restart_shaping(self, measurement: Measurement | None) -> None:
+        """Reset: the shaped history starts over at the measured hub angle (0 without one);
+        the commanded reference takes effect at the next update."""
+        if self._shaper is None:
+            return
+        theta = 0.0 if measurement is None else float(measurement.theta)
+        self._shaped = ShapedReference(self._shaper, theta if math.isfinite(theta) else 0.0)
+        self._pending = self._trajectory if self._trajectory is not None else self._reference
+
+    def raw_reference_sample(self, t: float) -> ReferenceSample:
+        """The commanded reference at ``t`` (unshaped): the trajectory's sample, or the
+        constant reference."""
         if self._trajectory is None:
             return ReferenceSample(self._reference)
         ref = self._trajectory.sample(t)
         self._reference = ref.theta
+        return ref
+
+    def reference_sample(self, t: float) -> ReferenceSample:
+        """The reference the control law tracks at ``t``: :meth:`raw_reference_sample`, or
+        through the shaper (a reference set since the last call taking effect at ``t``)."""
+        raw = self.raw_reference_sample(t)
+        if self._shaped is None:
+            self._tracked = raw.theta
+            return raw
+        if self._pending is not None:
+            self._shaped.switch(t, self._pending)
+            self._pending = None
+        ref = self._shaped.sample(t)
+        self._tracked = ref.theta
         return ref
 
     def saturate(self, voltage: float) -> float:
@@ -135,7 +189,8 @@ class PDController(Controller):
         super().__init__(design or PDDesign())
 
     def reset(self, measurement: Measurement | None = None) -> None:
-        """Clear the integral and the rate-estimate history."""
+        """Clear the integral and the rate-estimate history (and restart the shaping)."""
+        self._restart_shaping(measurement)
         #: Integral term (already multiplied by ``ki``), V.
         self.integral = 0.0
         self._previous: tuple[float, float] | None = None
@@ -256,7 +311,9 @@ class LQGController(Controller):
 
     # -- interface ---------------------------------------------------------------------------
     def reset(self, measurement: Measurement | None = None) -> None:
-        """Estimate: at rest, at the measured hub angle (0 without a measurement)."""
+        """Estimate: at rest, at the measured hub angle (0 without a measurement); the
+        shaping restarts there."""
+        self._restart_shaping(measurement)
         theta = 0.0 if measurement is None else float(measurement.theta)
         self._x_prior = self.system.rest_state(theta if math.isfinite(theta) else 0.0)
         self._last: tuple[float, float] | None = None  # (t, voltage) of the last update

@@ -40,6 +40,11 @@ REFERENCE = "~/reference"
 TRAJECTORY = "~/trajectory"
 #: Last name component of a controller's reference topic in a bag.
 REFERENCE_NAME = "reference"
+#: A controller's shaped hub-angle reference (what its control law tracks with an input
+#: shaper on), ``std_msgs/msg/Float64``, rad (private name, next to ``~/reference``).
+SHAPED_REFERENCE = "~/shaped_reference"
+#: Last name component of a controller's shaped reference topic in a bag.
+SHAPED_REFERENCE_NAME = "shaped_reference"
 
 #: ``std_msgs/msg/Float64``.
 FLOAT64 = "std_msgs/msg/Float64"

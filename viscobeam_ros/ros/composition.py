@@ -289,7 +289,8 @@ def control_system(controller: str = "lqg", namespace: str = "", config: str = "
     ``use_sim_time`` the simulator publishes ``/clock`` and the controller follows it; with
     ``lockstep`` both run in lock-step (the simulator's ``lockstep_period`` is its default
     rate over the controllers' default rate: 10).  The recorder records
-    :data:`~viscobeam_ros.io.topics.RECORDED` and the controller's reference, each
+    :data:`~viscobeam_ros.io.topics.RECORDED` and the controller's reference (and shaped
+    reference), each
     subscribed at once with its type, plus ``recorder_topics``; with it, the recorded
     publishers of simulator and controller keep :data:`LOSSLESS_DEPTH` samples
     (:func:`lossless_publishers`, before the plant's sources: a params file's
@@ -332,9 +333,12 @@ def lockstep_ticks() -> int:
 
 def recorder_node(namespace: str, bag: str, controller: NodeSpec,
                   extra_topics: Sequence[str] = ()) -> NodeSpec:
-    """The recorder of a controlled run: the measured topics, the command, the reference."""
+    """The recorder of a controlled run: the measured topics, the command, the reference
+    and the shaped reference (published with an input shaper on)."""
     recorded = {**topics.RECORDED_TYPES,
-                f"{controller.fully_qualified_name}/{topics.REFERENCE_NAME}": topics.FLOAT64}
+                f"{controller.fully_qualified_name}/{topics.REFERENCE_NAME}": topics.FLOAT64,
+                f"{controller.fully_qualified_name}/{topics.SHAPED_REFERENCE_NAME}":
+                    topics.FLOAT64}
     arguments = ["-o", bag] if bag else []
     for topic, msgtype in recorded.items():
         arguments += ["--type", f"{topic}={msgtype}"]

@@ -28,6 +28,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ..control.controllers import make_controller
 from ..control.design import CONTROLLERS, Measurement, design_class
+from ..control.shaping import NONE, SHAPER_SPECS, shaper_for_model
 from ..control.trajectory import PointTrajectory, ReferenceSample
 from ..io import topics
 from ..io.urdf import HUB_JOINT, MOTOR_JOINT
@@ -42,6 +43,9 @@ from .sync import ExactTimeSync
 # -- named constants -------------------------------------------------------------------------
 #: History depth of the voltage publication and the reference subscription.
 QUEUE_DEPTH = 10
+#: History depth of the shaped-reference publication: 5 s of 100 Hz samples, so that a
+#: recorder starved for a while loses none (as the lossless recording's depths).
+SHAPED_DEPTH = 500
 #: History depth of the measurement subscriptions.  A controller wants the newest sample,
 #: and rclpy's executor takes one message per subscription per wait, so a deep queue hands
 #: it old samples after a burst; with depth 1, though, a burst can overwrite one topic's
@@ -154,10 +158,14 @@ class ControllerNode(Node):
         design = {name: self._declare(spec)
                   for name, spec in design_class(kind).specs().items()}
         node_values = {spec.key: self._declare(spec) for spec in NODE_SPECS}
-        params = self._declare_model() if kind == "lqg" else None
+        shaping = {spec.key: self._declare(spec) for spec in SHAPER_SPECS}
+        # the PD node reads the plant model only to design a shaper on its modes
+        shaped = shaping["shaper"] != NONE
+        params = self._declare_model() if kind == "lqg" or shaped else None
         self._declared.add(REFERENCE_PARAMETER)  # declared below, once the controller exists
         self._warn_unknown()
         self.controller = make_controller(kind, params, design)  # ParameterError: named
+        self.controller.set_shaper(self._design_shaper(params, shaping))
         self.model_parameters = params
         self._timeout = node_values["stale_timeout"]
         self._joint_name = node_values["joint_name"]
@@ -208,6 +216,24 @@ class ControllerNode(Node):
         descriptor.additional_constraints = (f"allowed: {rp.allowed_text(spec)}; at run "
                                              f"time: {READ_ONLY_TEXT}")
         return rp.declare(self, param, default, descriptor)
+
+    def _design_shaper(self, params: ArmParameters | None, values: dict[str, Any]):
+        """The input shaper of parameters ``shaper*`` on the model's modes (or ``None``).
+
+        Raises
+        ------
+        ParameterError
+            For a mode the model lacks or a design outside a formula's range, naming the
+            parameter.
+        """
+        if values["shaper"] == NONE:
+            return None
+        try:
+            return shaper_for_model(params, values["shaper"], values["shaper_modes"],
+                                    values["shaper_tolerance"])
+        except ParameterError as exc:
+            raise ParameterError(f"parameter shaper = {values['shaper']!r} with "
+                                 f"shaper_modes = {values['shaper_modes']!r}: {exc}") from None
 
     def _declare_reference(self) -> float | None:
         """The optional ``reference`` parameter (read-only double, unset by default)."""
@@ -269,6 +295,10 @@ class ControllerNode(Node):
         self._pub = self.create_publisher(Float64, topics.VOLTAGE, qos,
                                           qos_overriding_options=QOS_OVERRIDES,
                                           event_callbacks=events)
+        # with a shaper: what the control law tracks, once per sample (docs/control.md)
+        self._shaped_pub = None if self.controller.shaper is None else self.create_publisher(
+            Float64, topics.SHAPED_REFERENCE, QoSProfile(depth=SHAPED_DEPTH),
+            qos_overriding_options=QOS_OVERRIDES)
         subscriptions = [(JointState, topics.JOINT_STATES, self._on_joint_states, sensor_qos),
                          (PointStamped, topics.TIP_POSITION, self._on_tip, sensor_qos),
                          (Float64, topics.REFERENCE, self._on_reference, qos),
@@ -451,6 +481,8 @@ class ControllerNode(Node):
         self._used_stamp = stamp_ns
         self._command = voltage
         self._send(voltage)
+        if self._shaped_pub is not None:
+            self._shaped_pub.publish(Float64(data=self.controller.shaped_reference))
         self._reference = self.controller.reference  # moves along a trajectory
         self.samples += 1
         return True
@@ -475,7 +507,7 @@ class ControllerNode(Node):
                                    throttle_duration_sec=WARN_THROTTLE)
             return
         self.controller.set_trajectory(trajectory)
-        self._reference = self.controller.reference_sample(now / NS_PER_S).theta
+        self._reference = self.controller.raw_reference_sample(now / NS_PER_S).theta
         self.get_logger().info(
             f"trajectory of {len(msg.points)} points to {trajectory.sample(math.inf).theta:g} "
             f"rad, {trajectory.end_time - now / NS_PER_S:.3g} s from now")
@@ -505,7 +537,7 @@ class ControllerNode(Node):
         stamp = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
         t0 = (stamp or now_ns) / NS_PER_S
         if self._reference is not None:
-            start = self.controller.reference_sample(now_ns / NS_PER_S)
+            start = self.controller.raw_reference_sample(now_ns / NS_PER_S)
         elif self._latest_theta is not None:
             start = ReferenceSample(self._latest_theta)
         else:
@@ -615,7 +647,7 @@ def main_lqg(args: Sequence[str] | None = None) -> int:
 
 def _node_specs(kind: str) -> list[ParameterSpec]:
     """Specs of every parameter node ``kind`` declares except the model keys."""
-    return (list(design_class(kind).specs().values()) + list(NODE_SPECS)
+    return (list(design_class(kind).specs().values()) + list(NODE_SPECS) + list(SHAPER_SPECS)
             + ([_CONFIG_SPEC] if kind == "lqg" else []))
 
 
