@@ -81,7 +81,7 @@ def run_shaper(args: argparse.Namespace) -> int:
         For a mode the model lacks, a non-positive frequency, a damping ratio outside
         [0, 1), a design outside a formula's range or a bad output path (status 2).
     """
-    plot = output_path(args.plot, (".png",))
+    plot = output_path(args.plot, (".png",), "--plot")
     modes = _modes(args)
     try:
         shaper = design(args.kind, modes, args.tolerance)
