@@ -27,6 +27,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
 
 from viscobeam_ros.control.closed_loop import controller_steps
 from viscobeam_ros.control.design import design_class
@@ -69,13 +70,17 @@ def stop(proc: subprocess.Popen, sig: int = signal.SIGINT) -> int | None:
 
 
 class Recorder(Node):
-    """Records joint_states and the tip of beam/deflection by stamp (ns)."""
+    """Records joint_states and the tip of beam/deflection by stamp (ns), and the values of
+    ``shaped`` (a controller's shaped-reference topic, unstamped) in order."""
 
-    def __init__(self, **kwargs) -> None:
+    def __init__(self, shaped: str | None = None, **kwargs) -> None:
         super().__init__("lockstep_test_recorder", **kwargs)
         qos = QoSProfile(depth=RECORD_DEPTH)
         self.joint: dict[int, tuple[float, float, float]] = {}
         self.tip: dict[int, float] = {}
+        self.shaped: list[float] = []
+        if shaped is not None:
+            self.create_subscription(Float64, shaped, lambda m: self.shaped.append(m.data), qos)
         #: Wall time (monotonic s) at which each joint_states stamp first arrived.
         self.arrival: dict[int, float] = {}
         self.create_subscription(JointState, "joint_states", self._on_joint, qos)
@@ -111,7 +116,8 @@ def _spin_until(executor, condition, timeout: float, what: str, procs=()) -> Non
 
 def lockstep_run(kind: str, domain: int, tmp: Path, duration: float, model_args: list[str],
                  target: float = 1.0, stop_signal: int = signal.SIGINT,
-                 paced: bool = False, sensor_delay: int = 0) -> dict:
+                 paced: bool = False, sensor_delay: int = 0,
+                 controller_args: tuple[str, ...] = ()) -> dict:
     """One lock-step closed loop through ROS; the recorded arrays by tick and exit codes.
 
     Parameters
@@ -123,6 +129,9 @@ def lockstep_run(kind: str, domain: int, tmp: Path, duration: float, model_args:
         sample of tick 0), so the true profile of ticks 0 .. d - 1 (published before the
         recorder may have been matched, at rest: no command acts before tick d) is not
         required (``nan`` in ``tip`` where it was not heard).
+    controller_args : tuple of str
+        More ``-p key:=value`` arguments of the controller alone (e.g. ``shaper:=zvd``; its
+        ``~/shaped_reference`` is then recorded, in order, as ``shaped``).
     paced : bool
         Instead, the simulator paced in real time (``real_time_factor`` 1) and the
         controller on its timer (the benchmark's baseline): only ``speed`` and the arrays
@@ -133,7 +142,9 @@ def lockstep_run(kind: str, domain: int, tmp: Path, duration: float, model_args:
     dict
         ``t``, ``theta``, ``theta_dot``, ``effort``, ``tip`` (ticks ``0 .. duration / dt``;
         paced: from the first tick after the controller started), ``speed`` (simulated s
-        per wall s between the first and the last of them, by arrival), ``wall``, ``exit``.
+        per wall s between the first and the last of them, by arrival), ``wall``, ``exit``,
+        ``shaped`` (the shaped references heard: the first may go out before the recorder
+        matched the topic).
     """
     ticks = int(round(duration / DT))
     period = controller_steps(design_class(kind)().period, DT)
@@ -148,10 +159,12 @@ def lockstep_run(kind: str, domain: int, tmp: Path, duration: float, model_args:
                 "-p", "command_timeout:=0.0", *[a for p in depth for a in ("-p", p)]]
     ctl_args = ["viscobeam_ros.ros.controller_nodes", kind, "--ros-args", *model_args,
                 "-p", f"lockstep:={str(not paced).lower()}",
-                "-p", f"reference:={float(target)!r}", "-p", "use_sim_time:=true"]
+                "-p", f"reference:={float(target)!r}", "-p", "use_sim_time:=true",
+                *controller_args]
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
-    recorder = Recorder(context=ctx)
+    shaped = f"{kind}_controller/shaped_reference" if controller_args else None
+    recorder = Recorder(shaped, context=ctx)
     executor = SingleThreadedExecutor(context=ctx)
     executor.add_node(recorder)
     out: dict = {"logs": tmp, "exit": {}}
@@ -188,7 +201,8 @@ def lockstep_run(kind: str, domain: int, tmp: Path, duration: float, model_args:
     joint = np.array([recorder.joint[k * DT_NS] for k in rows])
     out.update(t=np.array(rows) * DT, theta=joint[:, 0], theta_dot=joint[:, 1],
                effort=joint[:, 2],
-               tip=np.array([recorder.tip.get(k * DT_NS, np.nan) for k in rows]))
+               tip=np.array([recorder.tip.get(k * DT_NS, np.nan) for k in rows]),
+               shaped=np.array(recorder.shaped))
     return out
 
 

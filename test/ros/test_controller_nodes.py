@@ -38,6 +38,7 @@ from std_msgs.msg import Float64
 from viscobeam_ros.control.closed_loop import closed_loop
 from viscobeam_ros.control.controllers import LQGController, make_controller
 from viscobeam_ros.control.design import CONTROLLERS
+from viscobeam_ros.control.shaping import shaper_for_model
 from viscobeam_ros.io.config import load_config
 from viscobeam_ros.model.parameters import ParameterError
 from viscobeam_ros.model.system import ArmSystem
@@ -471,3 +472,38 @@ def test_docs_parameter_table_is_generated(kind):
     begin, end = f"<!-- {kind}-parameters -->\n", f"<!-- /{kind}-parameters -->"
     assert text.split(begin)[1].split(end)[0] == markdown_table(kind), \
         f"regenerate with: ./dev docs {kind}-parameters"
+
+
+#: The shaped lock-step run (issue 26): PD + ZVD on the first two modes, 1 s (past the
+#: shaper's 0.40 s and the move's steepest part).
+SHAPED_DURATION = 1.0
+SHAPER_ARGS = ("-p", "shaper:=zvd", "-p", "shaper_modes:=1,2")
+
+
+def test_ros_lockstep_with_a_shaper_equals_the_offline_loop(tmp_path):
+    """With ``shaper`` on, the ROS loop in lock-step still equals the offline loop sample
+    for sample, and ``~/shaped_reference`` carries the offline shaped reference in order."""
+    with reserved_domain() as domain:
+        run = lockstep_run("pd", domain, tmp_path, SHAPED_DURATION,
+                           ["-p", f"config_file:={SOFT_ARM}"], TARGET,
+                           controller_args=SHAPER_ARGS)
+    params = load_config(SOFT_ARM)
+    controller = make_controller("pd", params)
+    controller.set_shaper(shaper_for_model(params, "zvd", "1,2"))
+    offline = closed_loop(ArmSystem(params), controller, TARGET, SHAPED_DURATION, DT)
+    assert np.max(np.abs(run["theta"] - offline.theta)) <= AGREEMENT
+    assert np.max(np.abs(run["tip"] - offline.tip_deflection)) <= AGREEMENT
+    np.testing.assert_allclose(run["theta_dot"], offline.theta_dot, rtol=0, atol=AGREEMENT)
+    # one shaped reference per sample (held for 10 simulator steps offline); the first ones
+    # may go out before the test's recorder matched the topic (discovery), the last ones
+    # arrive after the recording stopped: the values heard are a run of the offline
+    # samples, in order, none repeated or missing between
+    samples = offline.shaped_reference[::round(controller.period / DT)]
+    heard = run["shaped"]
+    offsets = [i for i in range(samples.size - heard.size + 1)
+               if np.array_equal(heard, samples[i:i + heard.size])]
+    print(f"heard {heard.size} of {samples.size} shaped references, from sample {offsets}")
+    assert heard.size > 0 and offsets
+    # the 9 impulses (3 x 3) fall on 9 different samples: a staircase of 9 levels
+    assert np.unique(samples).size == controller.shaper.times.size == 9
+    assert run["exit"] == {"pd": 0, "simulator": 0}
