@@ -7,13 +7,15 @@ and test/e2e/test_lockstep_determinism.py.
 
 from __future__ import annotations
 
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import reserved_domain  # noqa: F401  (the ros_context fixture's domain)
 from geometry_msgs.msg import PointStamped
-from lockstep_runs import START_TIMEOUT
+from lockstep_runs import REPO, START_TIMEOUT, env
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -62,7 +64,6 @@ class ShapedProbe(Node):
 
 
 def _spin_until(executor, condition, what: str) -> None:
-    import time
     deadline = time.monotonic() + START_TIMEOUT  # a failure guard, not a measurement
     while not condition():
         if time.monotonic() > deadline:
@@ -134,3 +135,16 @@ def test_bad_shaper_parameter_is_refused_naming_it(ros_context, kind, overrides,
     assert "\n" not in message
     for needle in needles:
         assert needle in message, message
+
+
+def test_bad_shaper_mode_exits_2_with_one_line(ros_domain):
+    """The process: a mode the model lacks is one line on stderr and exit status 2."""
+    proc = subprocess.run([sys.executable, "-m", "viscobeam_ros.ros.controller_nodes", "pd",
+                           "--ros-args", "-p", "shaper:=zvd", "-p", "shaper_modes:='40'",
+                           "-p", f"config_file:={SOFT_ARM}"],
+                          env=env(ros_domain), capture_output=True, text=True,
+                          timeout=START_TIMEOUT, cwd=REPO)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("pd_controller: error:"), proc.stderr
+    assert "no mode 40" in lines[0] and "Traceback" not in proc.stderr

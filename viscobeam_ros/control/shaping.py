@@ -58,7 +58,8 @@ SHAPER_SPECS = (
                   choices=SHAPER_TYPES),
     ParameterSpec("shaper_modes", DEFAULT_MODES, str, "",
                   "flexible modes of the model the shaper cancels, 1-based, comma-separated "
-                  "(e.g. 1,2): one shaper per mode, convolved"),
+                  "(e.g. 1,2): one shaper per mode, convolved; a string (one mode on the "
+                  "command line: -p shaper_modes:=\"'2'\")"),
     ParameterSpec("shaper_tolerance", DEFAULT_TOLERANCE, float, "",
                   "vibration tolerance V of the EI shapers (fraction of the unshaped "
                   "residual vibration)", low=0.0, low_open=True, high=MAX_TOLERANCE),
