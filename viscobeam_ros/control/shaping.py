@@ -276,7 +276,8 @@ def ei_impulses(mode: ShaperMode, tolerance: float) -> tuple[list[float], list[f
 #: Singhose's damped 2-hump EI fit (V = 5 %): per impulse, the coefficients of the
 #: amplitude and of ``t_i f`` (f the undamped frequency in Hz) as cubics in ``zeta``
 #: (Singhose, Porter, Tuttle and Singer 1997, "Vibration reduction using multi-hump input
-#: shapers", ASME J. Dyn. Syst. Meas. Control 119, Table 2).
+#: shapers", ASME J. Dyn. Syst. Meas. Control 119; the coefficients as Klipper's
+#: ``shaper_defs.py`` uses them).
 _EI2_FIT_AMPLITUDES = ((0.16054, 0.76699, 2.26560, -1.22750),
                        (0.33911, 0.45081, -2.58080, 1.73650),
                        (0.34089, -0.61533, -0.68765, 0.42261),
