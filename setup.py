@@ -68,10 +68,19 @@ setup(
                  "urdfdom-py",
                  # the type check of .ci/run (setup.cfg [mypy]; the checked minor: a new one
                  # may add checks) and SciPy's own stubs (pip picks the newest for the Python)
-                 "mypy>=2.5,<2.6", "scipy-stubs"],
+                 "mypy>=2.5,<2.6", "scipy-stubs",
+                 # the Gymnasium environments (viscobeam_ros/gym), tested with the suite
+                 "gymnasium>=1.0,<2"],
         # the optional MuJoCo baseline of bench/bench_speed.py (bench/mujoco_peer.py; the
         # measured version, MuJoCo 4 renamed parts of its API)
         "bench": ["mujoco>=4.0.1,<5"],
+        # viscobeam_ros.gym: the Gymnasium environment viscobeam/FlexibleArm-v0 (docs/gym.md);
+        # 1.x: the autoreset modes and VectorEnv API it implements
+        "gym": ["gymnasium>=1.0,<2"],
+        # the training example of docs/gym.md (python -m viscobeam_ros.gym.train), never a
+        # test dependency; torch pinned: 2.13.0 is the CPU build this machine has on disk
+        # (a range admitting a newer release pulls a CUDA build of several GB)
+        "train": ["gymnasium>=1.0,<2", "stable-baselines3>=2.3,<3", "torch==2.13.0"],
     },
     zip_safe=True,
     maintainer="viscobeam_ros maintainers",
@@ -84,5 +93,8 @@ setup(
             "viscobeam = viscobeam_ros.cli.main:main",
             *(f"viscobeam-{name.replace('_', '-')} = {target}" for name, target in NODES.items()),
         ],
+        # the environment's registration (viscobeam_ros/gym/__init__.py); Gymnasium 1.x
+        # loads no plugins itself: importing viscobeam_ros.gym registers it too
+        "gymnasium.envs": ["viscobeam = viscobeam_ros.gym:register_envs"],
     },
 )
