@@ -14,6 +14,7 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 import viscobeam_ros.gym as vgym
 from viscobeam_ros.gym.baselines import policy_returns
+from viscobeam_ros.gym.core import BLOCK_MIN_ARMS
 from viscobeam_ros.gym.env import FlexibleArmEnv
 from viscobeam_ros.gym.vector import FlexibleArmVectorEnv
 from viscobeam_ros.io.config import find_config
@@ -198,10 +199,11 @@ def test_vector_env_equals_sync_vector_env_across_autoresets():
     s + i, NEXT_STEP autoreset): the same observations, rewards and flags bit for bit, over
     two truncations; with per-environment randomised parameters (kernels.run_batch) and
     without (block.run_block)."""
-    count, steps = 4, 2 * 7 + 3
+    count, steps = BLOCK_MIN_ARMS, 2 * 7 + 3
     for randomize in (None, {"beam.youngs_modulus": "uniform(5.6e10,8.4e10)"}):
         kwargs = dict(horizon=7, randomize=randomize, overrides=SENSORS)
         native = FlexibleArmVectorEnv(count, **kwargs)
+        assert native.batch.shared == (randomize is None)
         assert native.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
         sync = SyncVectorEnv([lambda: FlexibleArmEnv(**kwargs) for _ in range(count)])
         actions = np.random.default_rng(4).uniform(-1, 1, (steps, count, 1))

@@ -337,7 +337,8 @@ class ArmBatch:
         self.noisy = self.nominal.sensors.noisy or any(
             key.startswith(NOISE_KEYS) for key in randomization.specs)
         #: Whether every arm runs the nominal step program (``block.run_block``).
-        self.shared = not randomization and block.block_eligible(self.flags)
+        self.shared = not randomization and block.block_eligible(self.flags) and \
+            count >= BLOCK_MIN_ARMS
         self.block_buf = np.empty_like(first.buf)
         self.rngs: list[np.random.Generator | None] = [None] * count
         self.noise_blocks = [np.zeros((0, NOISE_CHANNELS))] * count
@@ -450,6 +451,10 @@ class ArmBatch:
         return reward, terminated
 
 
+#: Fewest arms stepped as a block (``block.run_block``): below, ``kernels.run_batch`` is
+#: quicker (measured at n = 8, 10 substeps: 1 arm 13 us vs 39 us, about equal at 4, the
+#: block 1.7x quicker at 16 and 3.5x at 64).
+BLOCK_MIN_ARMS = 8
 #: Most randomised arms kept for reuse (a list or range SPEC repeats its values).
 MAX_CACHED_ARMS = 256
 
