@@ -1,0 +1,119 @@
+"""The Gymnasium environment's throughput (issue 27): ``viscobeam/FlexibleArm-v0`` against
+Gymnasium's ``Pendulum-v1``, and its native vector environment against ``SyncVectorEnv``.
+
+All in this process, interleaved, best of the repeats (the machine is shared: the best
+repeat is the least disturbed one; compare the ratios, measured in the same run):
+
+* *single env*: ``env.step`` of ``gym.make``'s environment (with Gymnasium's default
+  wrappers, as for Pendulum-v1) at the default 10 ms period / 10 substeps, pre-drawn
+  random actions, ``reset`` at episode ends; target >= 20,000 steps/s;
+* *vector env*: environment steps per second of the native vector environment
+  (``vectorization_mode="vector_entry_point"``) and of ``SyncVectorEnv`` over the single
+  environment (``vectorization_mode="sync"``), 1 to 1,024 environments; target: native
+  >= 10x sync at 64.
+
+Docs: docs/benchmarks.md, docs/gym.md.
+"""
+
+from __future__ import annotations
+
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import common
+import viscobeam_ros.gym as vgym
+
+#: Targets of the issue.
+SINGLE_TARGET = 20_000.0
+VECTOR_RATIO_TARGET = 10.0
+TARGET_ENVS = 64
+#: Environment steps per timed repeat (full, quick) and repeats.
+SINGLE_STEPS = (20_000, 2_000)
+VECTOR_ENV_STEPS = (65_536, 4_096)
+REPEATS = (3, 1)
+#: Sub-environment counts of the curve (full, quick); SyncVectorEnv only up to SYNC_MAX.
+COUNTS = ((1, 4, 16, 64, 256, 1024), (1, 64))
+SYNC_MAX = (256, 64)
+
+
+def _single_rate(env: gym.Env, steps: int, seed: int) -> float:
+    actions = np.random.default_rng(seed).uniform(-1, 1, (steps,) + env.action_space.shape)
+    actions = actions.astype(env.action_space.dtype)
+    env.reset(seed=seed)
+    step, reset = env.step, env.reset
+    begin = time.perf_counter()
+    for a in actions:
+        _, _, terminated, truncated, _ = step(a)
+        if terminated or truncated:
+            reset()
+    return steps / (time.perf_counter() - begin)
+
+
+def _vector_rate(env, env_steps: int, seed: int) -> float:
+    calls = max(4, env_steps // env.num_envs)
+    actions = np.random.default_rng(seed).uniform(-1, 1, (calls, env.num_envs, 1))
+    env.reset(seed=seed)
+    env.step(actions[0])          # first call: any compile or allocation outside the timing
+    begin = time.perf_counter()
+    for a in actions:
+        env.step(a)
+    return calls * env.num_envs / (time.perf_counter() - begin)
+
+
+def _best(measure, repeats: int) -> float:
+    return max(measure() for _ in range(repeats))
+
+
+def run(quick: bool) -> str:
+    """The Markdown section."""
+    q = 1 if quick else 0
+    repeats = REPEATS[q]
+    pendulum = gym.make("Pendulum-v1")
+    arm = gym.make(vgym.ENV_ID)
+    single: dict[str, list[float]] = {"Pendulum-v1": [], vgym.ENV_ID: [],
+                                      f"{vgym.ENV_ID} (unwrapped)": []}
+    for k in range(repeats):
+        single["Pendulum-v1"].append(_single_rate(pendulum, SINGLE_STEPS[q], k))
+        single[vgym.ENV_ID].append(_single_rate(arm, SINGLE_STEPS[q], k))
+        single[f"{vgym.ENV_ID} (unwrapped)"].append(_single_rate(arm.unwrapped,
+                                                                 SINGLE_STEPS[q], k))
+    rates = {name: max(values) for name, values in single.items()}
+    curve = []
+    for count in COUNTS[q]:
+        native = gym.make_vec(vgym.ENV_ID, num_envs=count,
+                              vectorization_mode="vector_entry_point")
+        sync = gym.make_vec(vgym.ENV_ID, num_envs=count, vectorization_mode="sync") \
+            if count <= SYNC_MAX[q] else None
+        n = _best(lambda: _vector_rate(native, VECTOR_ENV_STEPS[q], 0), repeats)
+        s = _best(lambda: _vector_rate(sync, VECTOR_ENV_STEPS[q], 0), repeats) \
+            if sync is not None else float("nan")
+        curve.append((count, n, s))
+        native.close()
+        if sync is not None:
+            sync.close()
+    at_target = next((n / s for c, n, s in curve if c == TARGET_ENVS), float("nan"))
+    arm_rate = rates[vgym.ENV_ID]
+    lines = [
+        "## Gymnasium environment (issue 27)", "",
+        "`viscobeam/FlexibleArm-v0` at its default 10 ms control period with 10 substeps of "
+        "1 ms (the soft arm, n = 8, motor drive: 19 states), random actions, `reset` at "
+        "episode ends; Gymnasium's `Pendulum-v1` measured in the same run as the reference "
+        f"point; best of {repeats} interleaved repeats of {SINGLE_STEPS[q]} steps.", "",
+        common.table(("environment", "steps/s", "vs Pendulum-v1"),
+                     [(name, f"{rate:,.0f}", f"{rate / rates['Pendulum-v1']:.2f}x")
+                      for name, rate in rates.items()]), "",
+        f"Single environment (through `gym.make`): {arm_rate:,.0f} steps/s, target >= "
+        f"{SINGLE_TARGET:,.0f}: {common.verdict(arm_rate, SINGLE_TARGET)}.", "",
+        f"Vector environments, environment steps/s (about {VECTOR_ENV_STEPS[q]} per repeat; "
+        "native: one `block.run_block` call a step for all sub-environments, which share "
+        "the step program; sync: Gymnasium's `SyncVectorEnv` over the single environment):",
+        "",
+        common.table(("envs", "native, steps/s", "SyncVectorEnv, steps/s", "ratio"),
+                     [(c, f"{n:,.0f}", "n/a" if np.isnan(s) else f"{s:,.0f}",
+                       "n/a" if np.isnan(s) else f"{n / s:.1f}x") for c, n, s in curve]), "",
+        f"At {TARGET_ENVS} environments: {at_target:.1f}x SyncVectorEnv, target >= "
+        f"{VECTOR_RATIO_TARGET:g}x: {common.verdict(at_target, VECTOR_RATIO_TARGET)}.",
+    ]
+    return "\n".join(lines)
