@@ -236,3 +236,23 @@ def test_pd_and_lqg_policies_beat_doing_nothing():
     return over 3 episodes is better than the zero voltage's (which never moves)."""
     returns = {name: policy_returns(name, 3).mean() for name in ("zero", "pd", "lqg")}
     assert returns["pd"] > returns["zero"] and returns["lqg"] > returns["zero"]
+
+
+def test_constant_voltage_reaches_the_no_load_speed():
+    """Closed form: with no load and no friction (the soft arm), a constant voltage V drives
+    the hub to the no-load speed V / (N K_m) with zero current.  The approach is slower than
+    the rigid time constant J R / (N K_m)^2 = 0.6 s, through the lightly damped first mode
+    (measured: the speed's error 3e-3 at 12 s, 2e-4 at 20 s, an e-fold in about 3 s), so
+    after 40 s it is below 1e-6 of the speed; 1e-5 bounds it with room, far above the step's
+    rounding (1e-15 a step)."""
+    steps, fraction = 4000, 0.1
+    env = FlexibleArmEnv(angle_limit=1000.0, horizon=steps)
+    env.reset(seed=0)
+    motor = env.arm.params.motor
+    assert env.arm.params.friction.coulomb == 0.0 and env.arm.params.friction.viscous == 0.0
+    for _ in range(steps):
+        env.step(np.array([fraction]))
+    speed = fraction * env.task.voltage_limit / motor.torque_gain
+    lay = env.arm.system.layout
+    assert env.state[lay.omega] == pytest.approx(speed, rel=1e-5)
+    assert abs(env.state[0]) < 1e-5 * fraction * env.task.voltage_limit / motor.resistance
