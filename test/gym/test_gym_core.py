@@ -41,6 +41,28 @@ def test_reward_is_the_documented_weighted_cost():
                                                               rel=1e-15)
 
 
+def test_sense_kernel_reward_is_the_task_reward():
+    """The compiled reward against ``Task.reward`` (the documented formula) on random
+    states, references and voltages, some beyond the angle limit: the same operations, so
+    equal to the last bit but for the order of the sum's three terms (rel 1e-15)."""
+    task = core.Task(tracking_weight=1.5, vibration_weight=70.0, effort_weight=2e-3,
+                     termination_penalty=9.0, angle_limit=1.0)
+    rng = np.random.default_rng(8)
+    count = 64
+    x = rng.normal(size=(count, 4)) * [1.0, 1.0, 0.02, 1.0]
+    reference, voltage = rng.uniform(-1, 1, count), rng.uniform(-24, 24, count)
+    reward, ended = np.zeros(count), np.zeros(count, dtype=bool)
+    sense(np.zeros((count, 9)), np.full((count, N_MEMORY), np.nan),
+          np.zeros((count, 1, N_CHANNELS)), np.zeros(count, dtype=np.int64), x,
+          np.arange(4, dtype=np.int64), np.zeros((count, 4)), np.full(5, -1e9),
+          np.full(5, 1e9), reference, np.zeros((count, 4)), np.zeros((count, 5)), voltage,
+          task.reward_settings(), reward, ended)
+    expected_end = np.abs(x[:, 0]) > 1.0
+    assert np.array_equal(ended, expected_end) and 0 < expected_end.sum() < count
+    expected = task.reward(x[:, 0] - reference, x[:, 2], voltage, expected_end)
+    assert np.allclose(reward, expected, rtol=1e-15, atol=0.0)
+
+
 def test_model_parameters_name_the_bad_key():
     with pytest.raises(ValueError, match="beam.bogus"):
         core.model_parameters(overrides=["beam.bogus=1"])
@@ -104,9 +126,11 @@ def test_sense_kernel_equals_the_sensor_model():
     where = np.array([0, 1, 2, 3], dtype=np.int64)
     low, high = np.full(5, -1e9), np.full(5, 1e9)
     raw, obs = np.zeros((1, 4)), np.zeros((1, 5))
+    reward, ended = np.zeros(1), np.zeros(1, dtype=bool)
+    settings = core.Task().reward_settings()
     for k, row in enumerate(truth):
         sense(consts, memory, ring, ticks, row[None, :], where, noise[k:k + 1], low, high,
-              np.zeros(1), raw, obs)
+              np.zeros(1), raw, obs, np.zeros(1), settings, reward, ended)
         sample = published[k]
         if sample is None:       # before the delay line fills: the first sample is held
             sample = published[ALL_ON["delay_ticks"]]

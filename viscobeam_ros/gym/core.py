@@ -112,6 +112,12 @@ class Task:
             raise ValueError(f"reference_range ({self.reference_range:g} rad) must not exceed "
                              f"angle_limit ({self.angle_limit:g} rad)")
 
+    def reward_settings(self) -> np.ndarray:
+        """The weights, penalty and angle limit as the sensor stage reads them
+        (gym/kernels.py ``W_*``)."""
+        return np.array([self.tracking_weight, self.vibration_weight, self.effort_weight,
+                         self.termination_penalty, self.angle_limit])
+
     @classmethod
     def names(cls) -> tuple[str, ...]:
         """The settings' names (keyword arguments)."""
@@ -332,6 +338,9 @@ class ArmBatch:
         self.obs = np.zeros((count, sense_kernels.N_CHANNELS + 1))
         self.reference = np.zeros(count)
         self.voltage = np.zeros(count)
+        self.settings = task.reward_settings()
+        self.reward = np.zeros(count)
+        self.terminated = np.zeros(count, dtype=bool)
         #: Commands latched but not yet acting (the actuator's delay line), per arm, V.
         self.pending = np.zeros((count, self.nominal.actuator.delay))
         self.noisy = self.nominal.sensors.noisy or any(
@@ -373,10 +382,12 @@ class ArmBatch:
         self.noise_blocks[b] = np.zeros((0, NOISE_CHANNELS))
         self.noise_next[b] = 0
         self._draw_noise(b)
-        sense_kernels.sense(self.consts[b:b + 1], self.memory[b:b + 1], self.ring[b:b + 1],
-                            self.ticks[b:b + 1], self.x[b:b + 1], self.where,
-                            self.noise[b:b + 1], self.low, self.high,
-                            self.reference[b:b + 1], self.raw[b:b + 1], self.obs[b:b + 1])
+        one = slice(b, b + 1)
+        sense_kernels.sense(self.consts[one], self.memory[one], self.ring[one],
+                            self.ticks[one], self.x[one], self.where, self.noise[one],
+                            self.low, self.high, self.reference[one], self.raw[one],
+                            self.obs[one], self.voltage[one], self.settings,
+                            self.reward[one], self.terminated[one])
 
     def _arm(self, values: dict[str, Any]) -> Arm:
         if not values:
@@ -432,23 +443,21 @@ class ArmBatch:
             kernels.run_batch(self.ints, self.floats, self.mem, self.counts, self.x, self.u,
                               1, self.data, self.states, self.buf, self.status, self.taken,
                               *self.flags)
-        failed = np.flatnonzero(self.status != kernels.OK)
-        if failed.size:
+        if self.status.any():                      # kernels.OK is 0
+            failed = np.flatnonzero(self.status != kernels.OK).tolist()
             raise FloatingPointError(f"the arm's state became non-finite in environment(s) "
-                                     f"{failed.tolist()} (the step is refused; reset them)")
+                                     f"{failed} (the step is refused; reset them)")
         if self.noisy:
             for b in range(len(self.arms)):
                 self._draw_noise(b)
-        sense_kernels.sense(self.consts, self.memory, self.ring, self.ticks, self.x, self.where,
-                            self.noise, self.low, self.high, self.reference, self.raw, self.obs)
+        self.sense()
 
-    def rewards(self) -> tuple[np.ndarray, np.ndarray]:
-        """Rewards and terminations of the current states (after :meth:`step_all`)."""
-        theta = self.x[:, self.where[0]]
-        terminated = np.abs(theta) > self.task.angle_limit
-        reward = self.task.reward(theta - self.reference, self.x[:, self.where[2]],
-                                  self.voltage, terminated)
-        return reward, terminated
+    def sense(self) -> None:
+        """Every arm's observation, reward and termination of its current state (one
+        compiled call)."""
+        sense_kernels.sense(self.consts, self.memory, self.ring, self.ticks, self.x, self.where,
+                            self.noise, self.low, self.high, self.reference, self.raw, self.obs,
+                            self.voltage, self.settings, self.reward, self.terminated)
 
 
 #: Fewest arms stepped as a block (``block.run_block``): below, ``kernels.run_batch`` is

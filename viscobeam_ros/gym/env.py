@@ -17,7 +17,6 @@ from ..sim import kernels
 from .core import (DEFAULT_CONFIG, ArmBatch, Randomization, Task, draw_episode,
                    model_parameters, with_task)
 from .frames import FRAME_SIZE, draw_arm
-from .kernels import sense
 
 #: Modes of :meth:`FlexibleArmEnv.render`.
 RENDER_MODES = ("rgb_array",)
@@ -43,10 +42,16 @@ def check_actions(actions: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
     ValueError
         Naming the first bad entry (NaN, out of the space) or the shape.
     """
-    values = np.asarray(actions, dtype=np.float64)
+    try:
+        values = np.asarray(actions, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"action must be numbers (the voltage as a fraction of "
+                         f"voltage_limit), got {actions!r}") from None
     if values.shape != shape:
         raise ValueError(f"action must have shape {shape} (the voltage as a fraction of "
                          f"voltage_limit), got shape {values.shape}")
+    if values.size and np.abs(values).max() <= 1.0:       # (NaN fails the comparison)
+        return values
     bad = ~((values >= -1.0) & (values <= 1.0))
     if bad.any():
         index = tuple(int(i) for i in np.argwhere(bad)[0])
@@ -153,13 +158,10 @@ class FlexibleArmEnv(gymnasium.Env):
         self._x[:] = out
         if b.rngs[0] is not None:
             b._draw_noise(0)
-        sense(b.consts, b.memory, b.ring, b.ticks, b.x, b.where, b.noise, b.low, b.high,
-              b.reference, b.raw, b.obs)
+        b.sense()
         self._steps += 1
-        theta = out[self._theta]
-        terminated = bool(abs(theta) > task.angle_limit)
-        reward = float(task.reward(theta - b.reference[0], out[self._tip], voltage,
-                                   terminated))
+        terminated = bool(b.terminated[0])
+        reward = float(b.reward[0])
         truncated = self._steps >= task.horizon
         return b.obs[0].copy(), reward, terminated, truncated, self._info(voltage)
 

@@ -22,11 +22,16 @@ M_ANGLE, M_TIP = 0, 1
 N_MEMORY = 2
 #: Measured channels (angle, rate, tip, current), the first columns of an observation.
 N_CHANNELS = 4
+#: Entries of the reward's settings :func:`sense` reads (``Task.reward_settings``): the
+#: weights of the tracking error (1/rad^2), tip deflection (1/m^2) and voltage (1/V^2), the
+#: termination penalty and the angle limit (rad).
+W_TRACKING, W_VIBRATION, W_EFFORT, W_PENALTY, W_LIMIT = 0, 1, 2, 3, 4
 
 
 @njit(cache=True)
-def sense(consts, memory, ring, ticks, x, where, noise, low, high, reference, raw, obs):
-    """One tick of every arm's sensors.
+def sense(consts, memory, ring, ticks, x, where, noise, low, high, reference, raw, obs,
+          voltage, settings, reward, terminated):
+    """One tick of every arm's sensors, and its reward (``Task.reward``).
 
     Parameters
     ----------
@@ -53,6 +58,14 @@ def sense(consts, memory, ring, ticks, x, where, noise, low, high, reference, ra
         Out: the published samples before saturation.
     obs : ndarray, shape (B, N_CHANNELS + 1)
         Out: the observations.
+    voltage : ndarray, shape (B,)
+        The voltage that acted over the period, V.
+    settings : ndarray, shape (5,)
+        The reward's weights, penalty and the angle limit (``W_*``).
+    reward : ndarray, shape (B,)
+        Out: the rewards.
+    terminated : ndarray of bool, shape (B,)
+        Out: whether the true hub angle is beyond the angle limit.
     """
     depth = ring.shape[1]
     for b in range(x.shape[0]):
@@ -90,3 +103,10 @@ def sense(consts, memory, ring, ticks, x, where, noise, low, high, reference, ra
             raw[b, k] = value
             obs[b, k] = min(max(value, low[k]), high[k])
         obs[b, N_CHANNELS] = reference[b]
+        theta = x[b, where[0]]
+        error, v = theta - reference[b], voltage[b]
+        ended = abs(theta) > settings[W_LIMIT]
+        terminated[b] = ended
+        reward[b] = -(settings[W_TRACKING] * error * error
+                      + settings[W_VIBRATION] * tip * tip
+                      + settings[W_EFFORT] * v * v) - (settings[W_PENALTY] if ended else 0.0)

@@ -106,14 +106,15 @@ class FlexibleArmVectorEnv(VectorEnv):
         b.act(values[:, 0] * self.task.voltage_limit)
         b.step_all()
         self._steps += 1
-        reward, terminated = b.rewards()
+        reward, terminated = b.reward.copy(), b.terminated.copy()
         truncated = self._steps >= self.task.horizon
-        again = np.flatnonzero(self._autoreset)
-        for i in again:
-            self._start(i, None)
-        reward[again] = 0.0
-        terminated[again] = False
-        truncated[again] = False
+        if self._autoreset.any():
+            again = np.flatnonzero(self._autoreset)
+            for i in again:
+                self._start(i, None)
+            reward[again] = 0.0
+            terminated[again] = False
+            truncated[again] = False
         self._autoreset = terminated | truncated
         info = {"theta": b.x[:, b.where[0]].copy(), "tip_deflection": b.x[:, b.where[2]].copy(),
                 "voltage": b.voltage.copy()}
