@@ -1,8 +1,8 @@
 """Frames of the bent link for videos, drawn with numpy into an RGB array (docs/gym.md).
 
 Top view: the hub at the centre, the link along its angle with its transverse deflection
-at the finite-difference nodes (magnified :data:`DEFLECTION_SCALE` times, so that a few
-millimetres show), the reference as a thin line.  numpy only (no matplotlib: a frame costs
+at the finite-difference nodes (magnified :data:`DEFLECTION_SCALE` times, so that the
+bending shows), the reference as a thin line.  numpy only (no matplotlib: a frame costs
 about a millisecond).
 """
 
@@ -15,9 +15,10 @@ from ..model.system import ArmSystem
 #: Side of a frame, pixels.
 FRAME_SIZE = 256
 #: The link's length fills this fraction of the frame's half width.
-REACH = 0.9
-#: Magnification of the transverse deflection in the picture.
-DEFLECTION_SCALE = 5.0
+REACH = 0.75
+#: Magnification of the transverse deflection in the picture (a 10 cm tip deflection of the
+#: soft arm at full voltage then still fits the frame).
+DEFLECTION_SCALE = 2.0
 #: Points drawn per pixel of a segment's length (no gaps).
 POINTS_PER_PIXEL = 2
 BACKGROUND, LINK, HUB, REFERENCE = (255, 255, 255), (20, 60, 160), (40, 40, 40), (200, 60, 40)
