@@ -20,6 +20,7 @@ Docs: docs/benchmarks.md, docs/gym.md.
 
 from __future__ import annotations
 
+import os
 import time
 
 import gymnasium as gym
@@ -84,6 +85,7 @@ def run(quick: bool) -> str:
     """The Markdown section."""
     q = 1 if quick else 0
     repeats = REPEATS[q]
+    load = os.getloadavg()
     pendulum = gym.make("Pendulum-v1")
     arm = gym.make(vgym.ENV_ID)
     single: dict[str, list[tuple[float, float]]] = {"Pendulum-v1": [], vgym.ENV_ID: [],
@@ -115,7 +117,9 @@ def run(quick: bool) -> str:
         "`viscobeam/FlexibleArm-v0` at its default 10 ms control period with 10 substeps of "
         "1 ms (the soft arm, n = 8, motor drive: 19 states), random actions, `reset` at "
         "episode ends; Gymnasium's `Pendulum-v1` measured in the same run as the reference "
-        f"point; best of {repeats} interleaved repeats of {SINGLE_STEPS[q]} steps.", "",
+        f"point; best of {repeats} interleaved repeats of {SINGLE_STEPS[q]} steps; load "
+        f"average at the start {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} (1/5/15 min) "
+        "on the 2 cores.", "",
         common.table(("environment", "steps per CPU s", "vs Pendulum-v1", "steps per wall s"),
                      [(name, f"{rate:,.0f}", f"{rate / rates['Pendulum-v1']:.2f}x",
                        f"{walls[name]:,.0f}") for name, rate in rates.items()]), "",
