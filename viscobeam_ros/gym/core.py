@@ -124,7 +124,8 @@ class Task:
         return tuple(f.name for f in fields(cls))
 
     def reward(self, error: Any, tip: Any, voltage: Any, terminated: Any) -> Any:
-        """``-(w_t e^2 + w_v w_tip^2 + w_e V^2) - penalty * terminated`` (floats or arrays)."""
+        """``-(w_t e^2 + w_v w_tip^2 + w_e V^2) - penalty * terminated`` (floats or arrays):
+        the documented formula, the reference of the compiled one (gym/kernels.py)."""
         return -(self.tracking_weight * error * error + self.vibration_weight * tip * tip
                  + self.effort_weight * voltage * voltage) \
             - self.termination_penalty * terminated
