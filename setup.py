@@ -14,6 +14,7 @@ NODES = {
     "lifecycle_simulator": "viscobeam_ros.ros.lifecycle_simulator:main",
     "pd_controller": "viscobeam_ros.ros.controller_nodes:main_pd",
     "lqg_controller": "viscobeam_ros.ros.controller_nodes:main_lqg",
+    "mpc_controller": "viscobeam_ros.ros.controller_nodes:main_mpc",
     "recorder": "viscobeam_ros.ros.recorder_main:main",
 }
 
@@ -60,6 +61,9 @@ setup(
         "ros-jazzy-lifecycle-msgs",
         "ros-jazzy-rcl-lifecycle",
         "ros-jazzy-trajectory-msgs",
+        # the constrained MPC's sparse QP (viscobeam_ros/control/mpc.py): a well-kept
+        # warm-startable ADMM solver with a per-solve time limit; 1.x is the tested API
+        "osqp>=1.0,<2",
     ],
     extras_require={
         "test": ["pytest>=7", "flake8>=6", "import-linter>=2.1", "colcon-common-extensions",

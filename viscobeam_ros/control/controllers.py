@@ -1,6 +1,7 @@
-"""The hub-angle controllers, PD (PID) and LQG, behind one interface, ROS-free.
+"""The hub-angle controllers, PD (PID), LQG and constrained MPC, behind one interface,
+ROS-free.
 
-Both drive the motor voltage from what the hardware measures; :class:`Controller` is used
+All drive the motor voltage from what the hardware measures; :class:`Controller` is used
 alike by the offline closed loop (:mod:`viscobeam_ros.control.closed_loop`) and the ROS nodes
 (:mod:`viscobeam_ros.ros.controller_nodes`).  The control laws, the estimator and the choice
 of measured outputs: docs/control.md.
@@ -18,7 +19,8 @@ from scipy.linalg import solve_discrete_are
 from ..model import statespace
 from ..model.parameters import NUMERIC_ERRORS, ArmParameters, ParameterError, build_error
 from ..model.system import ArmSystem
-from .design import LQGDesign, Measurement, PDDesign, design_class
+from .design import LQGDesign, Measurement, MPCDesign, PDDesign, design_class
+from .mpc import ConstrainedMPC, MPCBounds
 from .trajectory import Feedforward, ReferenceSample, Trajectory
 
 #: Most sample periods the LQG estimate is propagated over when updates were skipped; a
@@ -102,6 +104,10 @@ class Controller(abc.ABC):
         self.unsaturated_voltage = float(voltage)
         limit = self.design.voltage_limit
         return min(max(float(voltage), -limit), limit)
+
+    def diagnostics(self) -> dict[str, str]:
+        """Controller-specific status values for the nodes' ``/diagnostics`` (none here)."""
+        return {}
 
     @abc.abstractmethod
     def reset(self, measurement: Measurement | None = None) -> None:
@@ -230,8 +236,8 @@ class LQGController(Controller):
             raise build_error(params, "the LQG design model", exc) from None
         a, b, c = (np.asarray(m) for m in (self.model.A, self.model.B, self.model.C))
         self._a, self._bv, self._c = a, b[:, 0], c
-        self.gain = _lqr_gain(a, b[:, :1], _state_weights(self.system, design),
-                              design.voltage_weight)
+        self.state_weights = _state_weights(self.system, design)
+        self.gain, self.riccati = _lqr(a, b[:, :1], self.state_weights, design.voltage_weight)
         process = b @ np.diag([design.voltage_noise ** 2, design.torque_noise ** 2]) @ b.T
         self.estimator_gain = _kalman_gain(a, c, process,
                                            np.diag(design.measurement_noise ** 2))
@@ -273,13 +279,107 @@ class LQGController(Controller):
                 self._x_prior = self._a @ self._x_prior + self._bv * self._last[1]
             self.missed_periods += max(missed, 0)
         x_post = self._x_prior + self.estimator_gain @ (y - self._c @ self._x_prior)
-        ref = self.reference_sample(t)
-        x_ref = self.feedforward.state(ref)
-        v_ff = self.feedforward.voltage(ref) if self.trajectory is not None else 0.0
-        voltage = self.saturate(v_ff - float(self.gain @ (x_post - x_ref)))
+        voltage = self.saturate(self._control_law(t, x_post))
         self._x_prior = self._a @ x_post + self._bv * voltage
         self._last = (float(t), voltage)
         return voltage
+
+    def _references(self, t: float) -> tuple[np.ndarray, float]:
+        """``(x_ref, V_ff)`` at ``t`` (the reference sample's state and feed-forward)."""
+        ref = self.reference_sample(t)
+        v_ff = self.feedforward.voltage(ref) if self.trajectory is not None else 0.0
+        return self.feedforward.state(ref), v_ff
+
+    def lqr_command(self, x_post: np.ndarray, x_ref: np.ndarray, v_ff: float) -> float:
+        """The LQR's voltage ``V_ff - K (x_post - x_ref)`` before saturation, V."""
+        return v_ff - float(self.gain @ (x_post - x_ref))
+
+    def _control_law(self, t: float, x_post: np.ndarray) -> float:
+        """The voltage (before saturation) at ``t`` from the estimate ``x_post``."""
+        x_ref, v_ff = self._references(t)
+        return self.lqr_command(x_post, x_ref, v_ff)
+
+
+class MPCController(LQGController):
+    """Constrained linear MPC on the LQG's model, with its Kalman filter.
+
+    Parameters
+    ----------
+    params : ArmParameters
+        The plant model (the same config as the simulator).
+    design : MPCDesign, optional
+        The LQG's weights and noise levels, the horizon, the constraint set and the solver
+        budget (default: :class:`MPCDesign` defaults).
+
+    Raises
+    ------
+    ParameterError
+        For a failed design (see :class:`LQGController`).
+
+    Attributes
+    ----------
+    mpc : viscobeam_ros.control.mpc.ConstrainedMPC
+        The QP: stage cost the LQR's ``Q`` and ``voltage_weight``, terminal cost the LQR's
+        Riccati solution (unconstrained, the MPC is the LQR), tip deflection the soft bound.
+
+    Notes
+    -----
+    Per sample: the filter's measurement update; the references over the horizon (a
+    trajectory sampled at ``t + k period``, its feed-forward state and voltage; a constant
+    reference: rest there, 0 V); the QP's first voltage (or the fallback of
+    :class:`~viscobeam_ros.control.mpc.ConstrainedMPC`, the LQR's command when no plan is
+    left); the filter's time update with it.  Offline and in lock-step the solve has a fixed
+    iteration budget and no time limit, so a run is the same on any machine;
+    :meth:`set_real_time` (the timer-driven node) adds ``time_limit``.
+    """
+
+    name: ClassVar[str] = "mpc"
+
+    def __init__(self, params: ArmParameters, design: MPCDesign | None = None) -> None:
+        design = design or MPCDesign()
+        super().__init__(params, design)
+        bounds = MPCBounds(voltage=design.voltage_limit, slew=design.slew_limit * self.period,
+                           tip=design.tip_limit, tip_penalty=design.tip_penalty)
+        tip_row = np.zeros(self.system.layout.size)
+        tip_row[self.system.layout.tip] = 1.0
+        self.mpc = ConstrainedMPC(self._a, self._bv, self.state_weights,
+                                  design.voltage_weight, self.riccati, tip_row, design.horizon,
+                                  bounds, design.max_iterations, design.tolerance)
+        self._horizon_steps = np.arange(design.horizon + 1) * self.period
+
+    def set_real_time(self, enabled: bool) -> None:
+        """Limit each solve to the design's ``time_limit`` (``enabled``) or not."""
+        self.mpc.set_time_limit(self.design.time_limit if enabled else 0.0)
+
+    def reset(self, measurement: Measurement | None = None) -> None:
+        """The LQG's reset, and a new plan (no warm start, 0 V held before the first)."""
+        super().reset(measurement)
+        if hasattr(self, "mpc"):
+            self.mpc.reset()
+
+    def _control_law(self, t: float, x_post: np.ndarray) -> float:
+        x_ref, v_ff = self._references(t)
+        if self.trajectory is None:
+            state_refs = np.broadcast_to(x_ref, (self._horizon_steps.size, x_ref.size))
+            voltage_refs = np.zeros(self.design.horizon)
+        else:
+            samples = [self.trajectory.sample(t + h) for h in self._horizon_steps]
+            state_refs = np.array([self.feedforward.state(s) for s in samples])
+            voltage_refs = np.array([self.feedforward.voltage(s) for s in samples[:-1]])
+        previous = 0.0 if self._last is None else self._last[1]
+        return self.mpc.command(x_post, previous, state_refs, voltage_refs,
+                                self.lqr_command(x_post, x_ref, v_ff))
+
+    def diagnostics(self) -> dict[str, str]:
+        """The LQG's values and the MPC's solves, failures, fallbacks and solve times."""
+        stats = self.mpc.statistics()
+        return {**super().diagnostics(),
+                **{k: str(stats[k]) for k in ("solves", "failures", "plan_fallbacks",
+                                              "lqr_fallbacks", "time_limited")},
+                "p99_solve_ms": f"{1e3 * stats['p99_solve_s']:.3g}",
+                "max_solve_ms": f"{1e3 * stats['max_solve_s']:.3g}",
+                "time_limit_s": f"{self.mpc.time_limit:g}",
+                "last_status": self.mpc.last_status}
 
 
 def _state_weights(system: ArmSystem, design: LQGDesign) -> np.ndarray:
@@ -304,11 +404,13 @@ def _solve_are(what: str, solve: Callable[[], np.ndarray]) -> np.ndarray:
     return solution
 
 
-def _lqr_gain(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: float) -> np.ndarray:
-    """Discrete LQR gain ``K = (r + B^T P B)^-1 B^T P A``, shape (n,)."""
+def _lqr(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: float
+         ) -> tuple[np.ndarray, np.ndarray]:
+    """Discrete LQR gain ``K = (r + B^T P B)^-1 B^T P A``, shape (n,), and the Riccati
+    solution ``P``, shape (n, n)."""
     rr = np.array([[r]])
     p = _solve_are("LQR", lambda: solve_discrete_are(a, b, q, rr))
-    return np.linalg.solve(rr + b.T @ p @ b, b.T @ p @ a)[0]
+    return np.linalg.solve(rr + b.T @ p @ b, b.T @ p @ a)[0], p
 
 
 def _kalman_gain(a: np.ndarray, c: np.ndarray, w: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -327,10 +429,10 @@ def make_controller(name: str, params: ArmParameters | None = None,
 
     Parameters
     ----------
-    name : {"pd", "lqg"}
+    name : {"pd", "lqg", "mpc"}
         Controller.
     params : ArmParameters, optional
-        Plant model of the LQG design (default: the paper's arm); unused by PD.
+        Plant model of the LQG and MPC designs (default: the paper's arm); unused by PD.
     values : mapping, optional
         Design parameters to change.
 
@@ -342,4 +444,6 @@ def make_controller(name: str, params: ArmParameters | None = None,
     design = design_class(name)().with_values(values or {})
     if name == "pd":
         return PDController(design)
+    if name == "mpc":
+        return MPCController(params or ArmParameters(), design)
     return LQGController(params or ArmParameters(), design)

@@ -20,7 +20,7 @@ from ..model.parameters import ParameterError, ParameterSpec
 from ..model.system import ArmSystem
 
 #: Controller names accepted by :func:`make_controller` (and ``viscobeam control``).
-CONTROLLERS = ("pd", "lqg")
+CONTROLLERS = ("pd", "lqg", "mpc")
 #: Default controller rate, Hz: 34 samples per period of the soft arm's first mode (2.96 Hz)
 #: and 10 simulator steps (1 ms) per sample.
 DEFAULT_RATE_HZ = 100.0
@@ -244,7 +244,72 @@ class LQGDesign(_Design):
         return np.array([std[name] for name in self.measured_outputs])
 
 
-_DESIGNS = {"pd": PDDesign, "lqg": LQGDesign}
+#: MPC horizons accepted, samples: from one sample to 5 s at the default rate (the QP grows
+#: linearly with it; 500 samples of the 19-state soft arm are a 10^4-variable QP).
+MPC_HORIZON_RANGE = dict(low=1, high=500)
+#: OSQP's iteration budget per sample: at least a couple of ADMM steps, at most 10^5.
+MPC_ITERATION_RANGE = dict(low=2, high=100_000)
+#: OSQP tolerances accepted (``eps_abs = eps_rel``): 10^-10 (near double rounding of the
+#: QP's O(1) data) to 10^-1.
+MPC_TOLERANCE_RANGE = dict(low=1e-10, high=0.1)
+
+
+@dataclass(frozen=True)
+class MPCDesign(LQGDesign):
+    """Design parameters of :class:`~viscobeam_ros.control.controllers.MPCController`.
+
+    The LQG's fields give the stage cost (``Q``, ``voltage_weight``) and the Kalman filter;
+    the constraints are ``|V_k| <= voltage_limit``, ``|V_k - V_{k-1}| <= slew_limit *
+    period`` and ``|w_tip| <= tip_limit + s_k`` with a slack ``s_k >= 0`` charged
+    ``tip_penalty * s_k`` (an exact penalty: above the constraint's multiplier the slack is 0
+    whenever the bound can be met).  Solver: OSQP, at most ``max_iterations`` per sample,
+    and in real time (the timer-driven node) at most ``time_limit`` s.  docs/control.md,
+    "Constrained MPC".
+    """
+
+    CONTROLLER: ClassVar[str] = "mpc"
+    # the LQG's weights but for more damping (rate weight 6 s^2/rad^2 against 1, angle
+    # 150 1/rad^2 against 100): 0.2 % overshoot on the soft arm's 1 rad step, where the
+    # LQG's defaults give 3.7 % (docs/control.md, "Constrained MPC")
+    theta_weight: float = _design_field(150.0, "1/rad^2", "cost weight of the hub-angle "
+                                        "error", **_POSITIVE)
+    rate_weight: float = _design_field(6.0, "s^2/rad^2", "cost weight of the hub rate",
+                                       **_NONNEGATIVE)
+    horizon: int = _design_field(20, "samples", "prediction horizon (terminal cost: the LQR's "
+                                 "Riccati solution)", **MPC_HORIZON_RANGE)
+    slew_limit: float = _design_field(500.0, "V/s", "bound on the voltage slew |dV/dt| "
+                                      "(per sample: slew_limit / rate_hz)", **_POSITIVE)
+    tip_limit: float = _design_field(0.05, "m", "soft bound on the tip deflection |w_tip|",
+                                     **_POSITIVE)
+    tip_penalty: float = _design_field(1.0e4, "1/m", "exact-penalty weight of the tip "
+                                       "bound's slack (cost per metre beyond tip_limit)",
+                                       **_POSITIVE)
+    max_iterations: int = _design_field(100, "", "OSQP iteration budget per sample (a fixed "
+                                        "budget: the same command on any machine)",
+                                        **MPC_ITERATION_RANGE)
+    tolerance: float = _design_field(1.0e-3, "", "OSQP absolute and relative tolerance "
+                                     "(eps_abs = eps_rel)", **MPC_TOLERANCE_RANGE)
+    time_limit: float = _design_field(0.003, "s", "OSQP time limit per sample in real time "
+                                      "(timer-driven node; 0: none); lock-step and offline "
+                                      "runs use the iteration budget only",
+                                      low=0.0, high=1.0 / MIN_RATE_HZ)
+
+    def _check_combination(self) -> None:
+        super()._check_combination()
+        horizon_time = self.horizon * self.period
+        if self.slew_limit * horizon_time < self.voltage_limit:
+            raise ParameterError(
+                f"slew_limit = {self.slew_limit:g} V/s cannot reach voltage_limit = "
+                f"{self.voltage_limit:g} V within the horizon ({self.horizon} samples = "
+                f"{horizon_time:g} s): an infeasible constraint set (allowed: slew_limit >= "
+                f"{self.voltage_limit / horizon_time:g} V/s, or a longer horizon)")
+        if self.time_limit >= self.period:
+            raise ParameterError(f"time_limit = {self.time_limit:g} s is not below the sample "
+                                 f"period {self.period:g} s (allowed: 0 <= time_limit < "
+                                 f"1 / rate_hz)")
+
+
+_DESIGNS = {"pd": PDDesign, "lqg": LQGDesign, "mpc": MPCDesign}
 
 
 def design_class(name: str) -> type:
