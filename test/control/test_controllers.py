@@ -123,8 +123,8 @@ def test_designs_are_frozen_and_specs_document_every_field():
 
 
 def test_make_controller_rejects_unknown_kind():
-    with pytest.raises(ValueError, match="pd, lqg"):
-        make_controller("mpc")
+    with pytest.raises(ValueError, match="pd, lqg, mpc"):
+        make_controller("hinf")
 
 
 # -- LQG design ----------------------------------------------------------------------------

@@ -1,4 +1,4 @@
-"""``viscobeam control``: a PD or LQG controller closed around the model offline.
+"""``viscobeam control``: a PD, LQG or MPC controller closed around the model offline.
 
 The same controller objects as the ROS nodes, at their own rate around the simulator, the
 voltage held between samples; metrics and design parameters: docs/control.md.
@@ -32,7 +32,9 @@ from .outputs import finite_result, output_path, print_rows, progress, write_err
 def _control_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--controller", choices=CONTROLLERS, required=True,
                         help="pd: hub-angle PD (PID with --design ki=...); lqg: LQR on the "
-                             "full state with a Kalman filter, designed from the model")
+                             "full state with a Kalman filter, designed from the model; mpc: "
+                             "constrained MPC (voltage, slew, soft tip bound) on the LQG's "
+                             "model and filter")
     add_model_options(parser)
     add_design_option(parser.add_argument_group("controller"))
     run = parser.add_argument_group("manoeuvre")
@@ -151,6 +153,9 @@ def _print_summary(args, controller, metrics, result, wall, output, plot) -> Non
     ]
     if plot is not None:
         rows.append(("plot", str(plot)))
+    status = controller.diagnostics()
+    if status:
+        rows.insert(-2, ("controller status", ", ".join(f"{k} {v}" for k, v in status.items())))
     print_rows(rows)
 
 
@@ -158,7 +163,7 @@ COMMAND = Command(
     "control",
     add_arguments=_control_arguments,
     description="Run a rest-to-rest hub manoeuvre offline: the controller of the ROS "
-                "nodes (pd or lqg) at its own rate around the model stepping at --dt, "
+                "nodes (pd, lqg or mpc) at its own rate around the model stepping at --dt, "
                 "voltage held between samples.  Prints settling time, overshoot, final "
                 "error, peak and residual tip deflection and peak voltage; optionally "
                 "writes a CSV (--output) and a plot (--plot).",

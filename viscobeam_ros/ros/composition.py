@@ -25,7 +25,7 @@ PACKAGE = "viscobeam_ros"
 #: Node names (also the keys of their params-file sections).
 SIMULATOR_NODE = "viscobeam_simulator"
 RECORDER_NODE = "recorder"
-CONTROLLERS = ("pd", "lqg")
+CONTROLLERS = ("pd", "lqg", "mpc")
 #: The simulator's default tick rate, Hz (its ``rate_hz``; declared from here).
 SIMULATOR_RATE_HZ = 1000
 #: The recorded topics of the simulator (per tick) and of a controller (per sample): reliable
@@ -72,6 +72,8 @@ EXECUTABLES = {exe.name: exe for exe in (
                "viscobeam_ros.ros.controller_nodes:main_pd"),
     Executable("lqg_controller", "viscobeam-lqg-controller",
                "viscobeam_ros.ros.controller_nodes:main_lqg"),
+    Executable("mpc_controller", "viscobeam-mpc-controller",
+               "viscobeam_ros.ros.controller_nodes:main_mpc"),
     Executable("recorder", "viscobeam-recorder", "viscobeam_ros.ros.recorder_main:main"),
 )}
 #: The offline command line (console script, entry point).
@@ -177,7 +179,7 @@ SIM_ARGUMENTS = (
 )
 #: Arguments of ``control.launch.py``.
 CONTROL_ARGUMENTS = tuple(a for a in SIM_ARGUMENTS if a.name != "publish_clock") + (
-    LaunchArgument("controller", "lqg", "pd or lqg", CONTROLLERS),
+    LaunchArgument("controller", "lqg", "pd, lqg or mpc", CONTROLLERS),
     LaunchArgument("use_sim_time", "true", "the simulator publishes /clock and the controller "
                    "follows it (false: both on the system clock)", _BOOL),
     LaunchArgument("lockstep", "false", "lock-step: the simulator waits for the controller's "

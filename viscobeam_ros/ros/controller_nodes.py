@@ -1,4 +1,4 @@
-"""ROS 2 nodes ``pd_controller`` and ``lqg_controller``: the controllers of
+"""ROS 2 nodes ``pd_controller``, ``lqg_controller`` and ``mpc_controller``: the controllers of
 :mod:`viscobeam_ros.control` on the ROS graph, driving the arm only through topics.
 
 :class:`ControllerNode` pairs ``joint_states`` and ``tip/position`` by exact stamp
@@ -26,7 +26,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from trajectory_msgs.msg import JointTrajectory
 
-from ..control.controllers import make_controller
+from ..control.controllers import MPCController, make_controller
 from ..control.design import CONTROLLERS, Measurement, design_class
 from ..control.trajectory import PointTrajectory, ReferenceSample
 from ..io import topics
@@ -86,12 +86,15 @@ _CONFIG_SPEC = rp.CONFIG_SPEC
 REFERENCE_PARAMETER = "reference"
 REFERENCE_DESCRIPTION = ("hub-angle reference from the first sample on (rad); unset: hold "
                          "the first measured angle (~/reference and ~/trajectory change it)")
+#: Controllers designed on a plant model (they declare ``config_file`` and the model keys).
+MODEL_BASED = ("lqg", "mpc")
 #: Channels of a measurement set (exact-time pairing).
 _JOINT, _TIP = "joint", "tip"
 
 
 def default_node_name(kind: str) -> str:
-    """Default node name of controller ``kind``: ``pd_controller`` or ``lqg_controller``."""
+    """Default node name of controller ``kind``: ``pd_controller``, ``lqg_controller``,
+    ``mpc_controller``."""
     return controller_node(kind)
 
 
@@ -100,7 +103,7 @@ class ControllerNode(Node):
 
     Parameters
     ----------
-    kind : {"pd", "lqg"}
+    kind : {"pd", "lqg", "mpc"}
         Controller.
     node_name : str, optional
         Node name (default :func:`default_node_name` of ``kind``).
@@ -154,7 +157,7 @@ class ControllerNode(Node):
         design = {name: self._declare(spec)
                   for name, spec in design_class(kind).specs().items()}
         node_values = {spec.key: self._declare(spec) for spec in NODE_SPECS}
-        params = self._declare_model() if kind == "lqg" else None
+        params = self._declare_model() if kind in MODEL_BASED else None
         self._declared.add(REFERENCE_PARAMETER)  # declared below, once the controller exists
         self._warn_unknown()
         self.controller = make_controller(kind, params, design)  # ParameterError: named
@@ -163,6 +166,10 @@ class ControllerNode(Node):
         self._joint_name = node_values["joint_name"]
         self._motor_joint = node_values["motor_joint_name"]
         self.lockstep = node_values["lockstep"]
+        if isinstance(self.controller, MPCController):
+            # a time limit in real time; in lock-step the iteration budget only, so that the
+            # run equals the offline loop on any machine (docs/control.md)
+            self.controller.set_real_time(not self.lockstep)
         self._period_ns = self._grid_period_ns()
         self._reference: float | None = self._declare_reference()
         self._need_reset = True
@@ -185,7 +192,7 @@ class ControllerNode(Node):
         self._latest_theta: float | None = None
         self._received: dict[str, int] = {}
         self._required = [topics.JOINT_STATES, topics.TIP_POSITION]
-        self._uses_current = kind == "lqg" and self.controller.design.use_current
+        self._uses_current = getattr(self.controller.design, "use_current", False)
         self._torque_gain = params.motor.torque_gain if params is not None else 1.0
         self._make_interface()
         self._start_ns = self.get_clock().now().nanoseconds
@@ -302,7 +309,8 @@ class ControllerNode(Node):
             "late_matches": self.late_matches, "lockstep": str(self.lockstep).lower(),
             "reference_rad": "" if self._reference is None else f"{self._reference:.9g}",
             "rate_hz": f"{self.controller.design.rate_hz:g}",
-            "voltage_limit_v": f"{self.controller.voltage_limit:g}"})
+            "voltage_limit_v": f"{self.controller.voltage_limit:g}",
+            **self.controller.diagnostics()})
 
     def _stamp(self, topic: str) -> None:
         self._received[topic] = self.get_clock().now().nanoseconds
@@ -613,10 +621,15 @@ def main_lqg(args: Sequence[str] | None = None) -> int:
     return main("lqg", args)
 
 
+def main_mpc(args: Sequence[str] | None = None) -> int:
+    """Entry point of ``ros2 run viscobeam_ros mpc_controller``."""
+    return main("mpc", args)
+
+
 def _node_specs(kind: str) -> list[ParameterSpec]:
     """Specs of every parameter node ``kind`` declares except the model keys."""
     return (list(design_class(kind).specs().values()) + list(NODE_SPECS)
-            + ([_CONFIG_SPEC] if kind == "lqg" else []))
+            + ([_CONFIG_SPEC] if kind in MODEL_BASED else []))
 
 
 def _node_parameters(kind: str, model: bool = False) -> list[rp.RosParameter]:
@@ -634,7 +647,7 @@ def _usage(kind: str) -> str:
     return rp.usage_text(default_node_name(kind),
                          f"Node {default_node_name(kind)}: {kind.upper()} controller of the "
                          f"flexible arm (see docs/control.md).",
-                         _node_parameters(kind, model=kind == "lqg"))
+                         _node_parameters(kind, model=kind in MODEL_BASED))
 
 
 if __name__ == "__main__":
