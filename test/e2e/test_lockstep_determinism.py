@@ -1,7 +1,9 @@
 """Lock-step determinism end to end: simulator + ``lqg_controller`` as separate processes
 reproduce ``viscobeam control --controller lqg --config config/soft_arm.yaml --target 1``
 sample for sample over 3 s while two CPU-burning processes keep both cores busy; and again
-with the lab arm's sensors and amplifier and a noise seed on both sides.
+with the lab arm's sensors and amplifier and a noise seed on both sides; and the
+``mpc_controller`` on the lab arm (its OSQP solves on a fixed iteration budget, no time
+limit in lock-step: the same commands however loaded the cores are).
 
 The ROS run (:func:`lockstep_runs.lockstep_run`) is recorded by stamp; the offline run is the
 CLI as a process, read from its CSV (``repr`` floats: exact).  docs/simulator.md, "Lock-step".
@@ -44,8 +46,9 @@ def burners():
             proc.wait()
 
 
-@pytest.mark.parametrize("profile", ["ideal", "lab_arm"])
-def test_lockstep_lqg_reproduces_the_offline_run_under_load(burners, tmp_path, profile):
+@pytest.mark.parametrize("kind, profile", [("lqg", "ideal"), ("lqg", "lab_arm"),
+                                           ("mpc", "lab_arm")])
+def test_lockstep_reproduces_the_offline_run_under_load(burners, tmp_path, kind, profile):
     delay = 0
     if profile == "ideal":
         ros_model = ["-p", f"config_file:={SOFT_ARM}"]
@@ -55,10 +58,10 @@ def test_lockstep_lqg_reproduces_the_offline_run_under_load(burners, tmp_path, p
         ros_model = ["-p", f"config_file:={LAB_ARM}", "-p", f"sensors.seed:={SEED}"]
         cli_model = ["--config", str(LAB_ARM), "--set", f"sensors.seed={SEED}"]
     with reserved_domain() as domain:
-        ros = lockstep_run("lqg", domain, tmp_path, DURATION, ros_model, TARGET,
+        ros = lockstep_run(kind, domain, tmp_path, DURATION, ros_model, TARGET,
                            sensor_delay=delay)
     assert all(proc.poll() is None for proc in burners), "the CPU burners stopped"
-    offline = offline_run("lqg", tmp_path, DURATION, cli_model, TARGET)
+    offline = offline_run(kind, tmp_path, DURATION, cli_model, TARGET)
     assert offline["t"].size == ros["t"].size
     # joint_states carries the measured hub angle (stamped when taken), beam/deflection the
     # true deflection: compare each with its offline column
@@ -67,7 +70,7 @@ def test_lockstep_lqg_reproduces_the_offline_run_under_load(burners, tmp_path, p
     # have gone out before the recorder was matched: the arm is at rest then)
     d_tip = np.max(np.abs(ros["tip"][delay:] - offline["tip_deflection"][delay:]))
     assert np.all(offline["tip_deflection"][:delay] == 0.0)
-    print(f"{profile}: max |theta_ros - theta_offline| = {d_theta:.3g} rad, max |tip| "
+    print(f"{kind} {profile}: max |theta_ros - theta_offline| = {d_theta:.3g} rad, max |tip| "
           f"difference {d_tip:.3g} m, wall {ros['wall']:.1f} s under {BURNERS} burners")
     assert d_theta <= AGREEMENT and d_tip <= AGREEMENT
     np.testing.assert_allclose(ros["theta_dot"], offline["measured_omega"], rtol=0,
@@ -76,4 +79,4 @@ def test_lockstep_lqg_reproduces_the_offline_run_under_load(burners, tmp_path, p
         np.testing.assert_array_equal(offline["measured_theta"], offline["theta"])
     else:  # the sensors were on: the measured angle is the encoder's, not the true one
         assert np.max(np.abs(offline["measured_theta"] - offline["theta"])) > 1e-4
-    assert ros["exit"] == {"lqg": 0, "simulator": 0}
+    assert ros["exit"] == {kind: 0, "simulator": 0}

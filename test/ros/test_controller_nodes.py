@@ -32,6 +32,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray
 from rosgraph_msgs.msg import Clock as RosClock
 from std_msgs.msg import Float64
 
@@ -61,7 +62,7 @@ RESIDUAL_FACTOR = 10.0
 def ros_runs(tmp_path_factory):
     """Both manoeuvres through ROS in lock-step: {kind: recorded arrays}."""
     tmp = tmp_path_factory.mktemp("ros_closed_loop")
-    stop_signal = {"pd": signal.SIGTERM, "lqg": signal.SIGINT}
+    stop_signal = {"pd": signal.SIGTERM, "lqg": signal.SIGINT, "mpc": signal.SIGINT}
     runs = {}
     with reserved_domain() as domain:
         for kind in CONTROLLERS:
@@ -332,7 +333,7 @@ def test_stale_measurement_publishes_zero_volts(ros_context, kind):
     stale_timeout = 0.1
     overrides = [Parameter("stale_timeout", value=stale_timeout),
                  Parameter("use_sim_time", value=True)]
-    if kind == "lqg":
+    if kind != "pd":
         overrides.append(Parameter("config_file", value=str(SOFT_ARM)))
     node = ControllerNode(kind, context=ros_context, parameter_overrides=overrides)
     probe = Probe(kind, context=ros_context)
@@ -443,6 +444,12 @@ def test_reference_parameter_is_known_and_used(ros_context, kind, capfd):
     ("lqg", "tip_noise", 0.0, ("tip_noise", ">= 1e-12")),
     ("lqg", "beam.length", -0.5, ("beam.length",)),
     ("lqg", "config_file", "/nonexistent/arm.yaml", ("config_file", "/nonexistent/arm.yaml")),
+    ("mpc", "horizon", 0, ("horizon", "out of range")),
+    ("mpc", "horizon", 2.5, ("horizon",)),
+    ("mpc", "slew_limit", 1.0, ("slew_limit", "infeasible constraint set")),
+    ("mpc", "voltage_limit", 0.0, ("voltage_limit",)),
+    ("mpc", "tip_penalty", -1.0, ("tip_penalty",)),
+    ("mpc", "time_limit", 0.5, ("time_limit", "sample period")),
 ])
 def test_bad_parameter_raises_naming_it(ros_context, kind, name, value, needles):
     with pytest.raises(ParameterError) as info:
@@ -452,6 +459,46 @@ def test_bad_parameter_raises_naming_it(ros_context, kind, name, value, needles)
     assert "\n" not in message
     for needle in needles:
         assert needle in message, message
+
+
+@pytest.mark.parametrize("lockstep, time_limit", [(False, 0.003), (True, 0.0)])
+def test_mpc_node_time_limit_only_on_its_timer(ros_context, lockstep, time_limit):
+    """Timer-driven: OSQP's per-sample time limit; lock-step: the iteration budget only
+    (a run equal to the offline loop on any machine).  The MPC's counters are in the
+    status values of /diagnostics."""
+    node = ControllerNode("mpc", context=ros_context, parameter_overrides=[
+        Parameter("config_file", value=str(SOFT_ARM)), Parameter("lockstep", value=lockstep),
+        Parameter("horizon", value=10)])
+    try:
+        assert node.controller.mpc.time_limit == time_limit
+        assert node.controller.mpc.horizon == 10
+        assert node.get_parameter("horizon").value == 10
+        assert "read-only" in node.describe_parameter("slew_limit").additional_constraints
+        status = node.controller.diagnostics()
+        assert {"solves", "failures", "plan_fallbacks", "lqr_fallbacks", "p99_solve_ms",
+                "time_limit_s"} <= set(status)
+        assert status["time_limit_s"] == f"{time_limit:g}"
+        # and they go out on /diagnostics with the node's own counters
+        heard = []
+        listener = Node("mpc_diagnostics_listener", context=ros_context)
+        listener.create_subscription(DiagnosticArray, "/diagnostics", heard.append, 10)
+        executor = SingleThreadedExecutor(context=ros_context)
+        executor.add_node(node)
+        executor.add_node(listener)
+        try:
+            _spin_until(executor, lambda: listener.count_publishers("/diagnostics") > 0
+                        and node.count_subscribers("/diagnostics") > 0, START_TIMEOUT,
+                        "discovery of /diagnostics")
+            node.publish_status()
+            _spin_until(executor, lambda: heard, START_TIMEOUT, "the MPC node's status")
+        finally:
+            executor.shutdown()
+            listener.destroy_node()
+        values = {kv.key: kv.value for kv in heard[-1].status[0].values}
+        assert values["time_limit_s"] == f"{time_limit:g}" and "samples" in values
+        assert values["lqr_fallbacks"] == "0" and values["lockstep"] == str(lockstep).lower()
+    finally:
+        node.destroy_node()
 
 
 def test_bad_parameter_exits_nonzero_naming_it(ros_domain, tmp_path):

@@ -173,6 +173,8 @@ DOCUMENTS: tuple[Document, ...] = (
              "PD and LQG on ideal sensors and the lab arm's, table and figure"),
     Document("control-profiles", "docs/control.md", _profiles, _markers("profile-study"),
              "step against minimum-jerk move, table and figure"),
+    Document("mpc-parameters", "docs/control.md", _controller_parameters("mpc"),
+             _markers("mpc-parameters"), "the MPC controller's parameter table"),
     Document("mc-study", "docs/studies.md", _monte_carlo,
              ("<!-- mc-study:begin -->", "<!-- mc-study:end -->"),
              "the Monte Carlo example (1,000 sweep runs, minutes)", slow=True),
