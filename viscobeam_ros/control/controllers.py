@@ -21,6 +21,7 @@ from ..model.parameters import NUMERIC_ERRORS, ArmParameters, ParameterError, bu
 from ..model.system import ArmSystem
 from .design import LQGDesign, Measurement, MPCDesign, PDDesign, design_class
 from .mpc import ConstrainedMPC, MPCBounds
+from .shaping import ShapedReference, Shaper
 from .trajectory import Feedforward, ReferenceSample, Trajectory
 
 #: Most sample periods the LQG estimate is propagated over when updates were skipped; a
@@ -51,6 +52,10 @@ class Controller(abc.ABC):
         self._trajectory: Trajectory | None = None
         #: Voltage before saturation at the last :meth:`update`, V.
         self.unsaturated_voltage = 0.0
+        self._shaper: Shaper | None = None
+        self._shaped: ShapedReference | None = None
+        self._pending: float | Trajectory | None = None
+        self._tracked = 0.0
         self.reset()
 
     @property
@@ -86,17 +91,66 @@ class Controller(abc.ABC):
             raise ValueError(f"reference must be a finite hub angle in rad, got {theta_ref!r}")
         self._reference = value
         self._trajectory = None
+        self._pending = value
 
     def set_trajectory(self, trajectory: Trajectory) -> None:
         """Track ``trajectory`` (``sample(t)`` at each update's ``t``) from now on."""
         self._trajectory = trajectory
+        self._pending = trajectory
 
-    def reference_sample(self, t: float) -> ReferenceSample:
-        """The reference at ``t``: the trajectory's sample, or the constant reference."""
+    # -- input shaping -----------------------------------------------------------------------
+    @property
+    def shaper(self) -> Shaper | None:
+        """The input shaper of the reference, or ``None`` (docs/control.md, "Input shaping")."""
+        return self._shaper
+
+    def set_shaper(self, shaper: Shaper | None) -> None:
+        """Shape the reference with ``shaper`` from the next :meth:`reset` on (``None``: off).
+
+        With a shaper, the control law tracks ``sum_i A_i r(t - t_i)``
+        (:class:`~viscobeam_ros.control.shaping.ShapedReference`) of the commanded reference
+        ``r``: each new reference or trajectory takes effect at the next :meth:`update`, and
+        a reset restarts the history at the measured hub angle (the arm at rest there).
+        """
+        self._shaper = shaper
+        self._shaped = None
+
+    @property
+    def shaped_reference(self) -> float:
+        """Hub angle the control law tracked at the last update, rad (the reference itself
+        without a shaper)."""
+        return self._tracked
+
+    def _restart_shaping(self, measurement: Measurement | None) -> None:
+        """Reset: the shaped history starts over at the measured hub angle (0 without one);
+        the commanded reference takes effect at the next update."""
+        if self._shaper is None:
+            return
+        theta = 0.0 if measurement is None else float(measurement.theta)
+        self._shaped = ShapedReference(self._shaper, theta if math.isfinite(theta) else 0.0)
+        self._pending = self._trajectory if self._trajectory is not None else self._reference
+
+    def raw_reference_sample(self, t: float) -> ReferenceSample:
+        """The commanded reference at ``t`` (unshaped): the trajectory's sample, or the
+        constant reference."""
         if self._trajectory is None:
             return ReferenceSample(self._reference)
         ref = self._trajectory.sample(t)
         self._reference = ref.theta
+        return ref
+
+    def reference_sample(self, t: float) -> ReferenceSample:
+        """The reference the control law tracks at ``t``: :meth:`raw_reference_sample`, or
+        through the shaper (a reference set since the last call taking effect at ``t``)."""
+        raw = self.raw_reference_sample(t)
+        if self._shaped is None:
+            self._tracked = raw.theta
+            return raw
+        if self._pending is not None:
+            self._shaped.switch(t, self._pending)
+            self._pending = None
+        ref = self._shaped.sample(t)
+        self._tracked = ref.theta
         return ref
 
     def saturate(self, voltage: float) -> float:
@@ -141,7 +195,8 @@ class PDController(Controller):
         super().__init__(design or PDDesign())
 
     def reset(self, measurement: Measurement | None = None) -> None:
-        """Clear the integral and the rate-estimate history."""
+        """Clear the integral and the rate-estimate history (and restart the shaping)."""
+        self._restart_shaping(measurement)
         #: Integral term (already multiplied by ``ki``), V.
         self.integral = 0.0
         self._previous: tuple[float, float] | None = None
@@ -262,7 +317,9 @@ class LQGController(Controller):
 
     # -- interface ---------------------------------------------------------------------------
     def reset(self, measurement: Measurement | None = None) -> None:
-        """Estimate: at rest, at the measured hub angle (0 without a measurement)."""
+        """Estimate: at rest, at the measured hub angle (0 without a measurement); the
+        shaping restarts there."""
+        self._restart_shaping(measurement)
         theta = 0.0 if measurement is None else float(measurement.theta)
         self._x_prior = self.system.rest_state(theta if math.isfinite(theta) else 0.0)
         self._last: tuple[float, float] | None = None  # (t, voltage) of the last update
@@ -326,11 +383,11 @@ class MPCController(LQGController):
     -----
     Per sample: the filter's measurement update; the references over the horizon (a
     trajectory sampled at ``t + k period``, its feed-forward state and voltage; a constant
-    reference: rest there, 0 V); the QP's first voltage (or the fallback of
-    :class:`~viscobeam_ros.control.mpc.ConstrainedMPC`, the LQR's command when no plan is
-    left); the filter's time update with it.  Offline and in lock-step the solve has a fixed
-    iteration budget and no time limit, so a run is the same on any machine;
-    :meth:`set_real_time` (the timer-driven node) adds ``time_limit``.
+    reference: rest there, 0 V; a shaped reference: its sample now, held); the QP's first
+    voltage (or the fallback of :class:`~viscobeam_ros.control.mpc.ConstrainedMPC`, the
+    LQR's command when no plan is left); the filter's time update with it.  Offline and in
+    lock-step the solve has a fixed iteration budget and no time limit, so a run is the same
+    on any machine; :meth:`set_real_time` (the timer-driven node) adds ``time_limit``.
     """
 
     name: ClassVar[str] = "mpc"
@@ -359,9 +416,11 @@ class MPCController(LQGController):
 
     def _control_law(self, t: float, x_post: np.ndarray) -> float:
         x_ref, v_ff = self._references(t)
-        if self.trajectory is None:
+        if self.trajectory is None or self.shaper is not None:
+            # a constant reference, or a shaped one (its future depends on references not
+            # given yet): the sample now, held over the horizon
             state_refs = np.broadcast_to(x_ref, (self._horizon_steps.size, x_ref.size))
-            voltage_refs = np.zeros(self.design.horizon)
+            voltage_refs = np.full(self.design.horizon, v_ff)
         else:
             samples = [self.trajectory.sample(t + h) for h in self._horizon_steps]
             state_refs = np.array([self.feedforward.state(s) for s in samples])
