@@ -135,6 +135,25 @@ def _profiles(root: Path) -> str:
     return profile_table(runs)
 
 
+def _comparison(root: Path) -> str:
+    from ..io.config import find_config, load_config
+    from ..viz.comparison import plot_comparison, plot_robustness
+    from .comparison import (METHODS, comparison_study, comparison_table, robustness_study,
+                             robustness_table)
+    soft = load_config(find_config("soft_arm.yaml"))
+    methods = [m[0] for m in METHODS]
+    runs = comparison_study(soft, load_config(find_config("lab_arm.yaml")))
+    plot_comparison(runs, methods, root / "docs" / "figures" / "control_comparison.png",
+                    "1 rad: step and minimum-jerk move, soft arm and lab arm")
+    robust = robustness_study(soft)
+    plot_robustness(robust, methods, root / "docs" / "figures" / "control_robustness.png",
+                    "Residual vibration of the 1 rad step against a payload the design did "
+                    "not know")
+    return (comparison_table(runs) + "\n![side by side](figures/control_comparison.png)\n\n"
+            + robustness_table(robust)
+            + "\n![robustness](figures/control_robustness.png)\n")
+
+
 def _monte_carlo(root: Path) -> str:
     from .monte_carlo import measure
     section = measure(root / "docs" / "figures" / "mc_lqg.png", _revision(root))
@@ -175,6 +194,9 @@ DOCUMENTS: tuple[Document, ...] = (
              "step against minimum-jerk move, table and figure"),
     Document("mpc-parameters", "docs/control.md", _controller_parameters("mpc"),
              _markers("mpc-parameters"), "the MPC controller's parameter table"),
+    Document("control-comparison", "docs/control.md", _comparison,
+             _markers("control-comparison"),
+             "PD, shapers, LQG and MPC side by side, and their robustness (63 runs)"),
     Document("mc-study", "docs/studies.md", _monte_carlo,
              ("<!-- mc-study:begin -->", "<!-- mc-study:end -->"),
              "the Monte Carlo example (1,000 sweep runs, minutes)", slow=True),
