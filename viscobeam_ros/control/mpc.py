@@ -21,7 +21,8 @@ from scipy import sparse
 
 #: OSQP settings that make a solve a pure function of its data: a fixed step-size
 #: adaptation interval (OSQP's default 0 adapts by measured set-up time, so by machine
-#: load), no polishing (its extra factorisation is not needed at these tolerances).
+#: load); termination checked every 5 iterations (a warm-started sample converges in 5-15);
+#: no polishing (its extra factorisation is not needed at these tolerances).
 DETERMINISTIC_SETTINGS = dict(adaptive_rho_interval=25, check_termination=5, polishing=False,
                               verbose=False)
 #: OSQP's "no time limit" (its default, 10^10 s: it refuses 0).
@@ -100,6 +101,10 @@ class ConstrainedMPC:
         Failures at the time limit (real-time mode).
     last_status : str
         OSQP's status text of the last solve.
+    last_iterations : int
+        OSQP's iterations in the last solve.
+    last_solution : ndarray or None
+        ``z`` of the last successful solve (slacks in :data:`SLACK_UNIT`).
     """
 
     def __init__(self, a: np.ndarray, b: np.ndarray, q: np.ndarray, r: float,
