@@ -217,7 +217,8 @@ def add_design_option(group) -> None:
                        default=[],
                        help="design parameter of the controller, e.g. kp=5 or "
                             "tip_weight=1e5 or rate_hz=200 (repeatable; names and defaults: "
-                            "viscobeam_ros.control.design.PDDesign / LQGDesign, docs/control.md)")
+                            "viscobeam_ros.control.design.PDDesign / LQGDesign / "
+                            "MPCDesign, docs/control.md)")
 
 
 def design_values(args: argparse.Namespace) -> dict:
