@@ -2,7 +2,7 @@
 reproduce ``viscobeam control --controller lqg --config config/soft_arm.yaml --target 1``
 sample for sample over 3 s while two CPU-burning processes keep both cores busy; and again
 with the lab arm's sensors and amplifier and a noise seed on both sides; and the
-``mpc_controller`` on the lab arm (its OSQP solves on a fixed iteration budget, no time
+``mpc_controller`` on the lab arm over 1.5 s (its OSQP solves on a fixed iteration budget, no time
 limit in lock-step: the same commands however loaded the cores are).
 
 The ROS run (:func:`lockstep_runs.lockstep_run`) is recorded by stamp; the offline run is the
@@ -24,6 +24,8 @@ from viscobeam_ros.io.config import load_config
 LAB_ARM = REPO / "config" / "lab_arm.yaml"
 #: The manoeuvre: 1 rad reference from t = 0, 3 s.
 TARGET, DURATION = 1.0, 3.0
+#: The MPC's run, s.
+MPC_DURATION = 1.5
 #: The issue's bound, rad (and m for the tip): both sides run the same float operations on
 #: the same samples and commands, so anything but a timing fault gives exactly 0.
 AGREEMENT = 1e-9
@@ -46,9 +48,13 @@ def burners():
             proc.wait()
 
 
-@pytest.mark.parametrize("kind, profile", [("lqg", "ideal"), ("lqg", "lab_arm"),
-                                           ("mpc", "lab_arm")])
-def test_lockstep_reproduces_the_offline_run_under_load(burners, tmp_path, kind, profile):
+@pytest.mark.parametrize("kind, profile, duration", [
+    ("lqg", "ideal", DURATION), ("lqg", "lab_arm", DURATION),
+    # the MPC's run through its saturated transient and the settling (0.9 s), kept short:
+    # the suite's time budget
+    ("mpc", "lab_arm", MPC_DURATION)])
+def test_lockstep_reproduces_the_offline_run_under_load(burners, tmp_path, kind, profile,
+                                                        duration):
     delay = 0
     if profile == "ideal":
         ros_model = ["-p", f"config_file:={SOFT_ARM}"]
@@ -58,10 +64,10 @@ def test_lockstep_reproduces_the_offline_run_under_load(burners, tmp_path, kind,
         ros_model = ["-p", f"config_file:={LAB_ARM}", "-p", f"sensors.seed:={SEED}"]
         cli_model = ["--config", str(LAB_ARM), "--set", f"sensors.seed={SEED}"]
     with reserved_domain() as domain:
-        ros = lockstep_run(kind, domain, tmp_path, DURATION, ros_model, TARGET,
+        ros = lockstep_run(kind, domain, tmp_path, duration, ros_model, TARGET,
                            sensor_delay=delay)
     assert all(proc.poll() is None for proc in burners), "the CPU burners stopped"
-    offline = offline_run(kind, tmp_path, DURATION, cli_model, TARGET)
+    offline = offline_run(kind, tmp_path, duration, cli_model, TARGET)
     assert offline["t"].size == ros["t"].size
     # joint_states carries the measured hub angle (stamped when taken), beam/deflection the
     # true deflection: compare each with its offline column
