@@ -1,6 +1,6 @@
 """Offline tests of the constrained MPC (:mod:`viscobeam_ros.control.mpc`,
-:class:`~viscobeam_ros.control.controllers.MPCController`) and of ``viscobeam control`` /
-``viscobeam sweep --controller mpc``.  No ROS.  docs/control.md, "Constrained MPC"."""
+:class:`~viscobeam_ros.control.controllers.MPCController`); its command line in
+test/cli/test_cli_mpc.py.  No ROS.  docs/control.md, "Constrained MPC"."""
 
 from __future__ import annotations
 
@@ -11,7 +11,6 @@ from types import SimpleNamespace
 import numpy as np
 import osqp
 import pytest
-from cli_helpers import assert_usage_error, read_columns, run
 
 from viscobeam_ros.control.closed_loop import closed_loop
 from viscobeam_ros.control.controllers import LQGController, MPCController, make_controller
@@ -20,7 +19,6 @@ from viscobeam_ros.control.mpc import SLACK_UNIT, ConstrainedMPC, MPCBounds
 from viscobeam_ros.io.config import load_config
 from viscobeam_ros.model.parameters import ParameterError
 from viscobeam_ros.model.system import ArmSystem
-from viscobeam_ros.sweep.output import read_results
 
 REPO = Path(__file__).resolve().parents[2]
 SOFT_ARM = REPO / "config" / "soft_arm.yaml"
@@ -29,6 +27,9 @@ LOOSE = MPCBounds(voltage=1e6, slew=1e6, tip=1e3, tip_penalty=1e4)
 #: A QP solved to double-ish accuracy: OSQP with this tolerance and polishing (an exact
 #: solve of the active set's KKT system, here no active constraints).
 EXACT = dict(max_iterations=100_000, tolerance=1e-7)
+#: The constrained run: a 6 V bound, 1 V per sample of slew (design values), and its length, s.
+TIGHT = {"voltage_limit": 6.0, "slew_limit": 100.0}
+TIGHT_RUN = 1.0
 #: A bent link for the slack test: this voltage (V) held for this many samples from rest.
 BENDING_VOLTAGE, BENDING_SAMPLES = 10.0, 10
 #: Samples the optimal plan needs to bring that tip within a third of its deflection
@@ -102,9 +103,10 @@ def test_terminal_riccati_cost_makes_a_short_horizon_exact(lqr):
 # -- constraints -----------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def tight_run(soft):
-    """1 rad on the soft arm with a 6 V bound and 1 V per sample of slew, 1.5 s."""
-    ctl = make_controller("mpc", soft, {"voltage_limit": 6.0, "slew_limit": 100.0})
-    return ctl, closed_loop(ArmSystem(soft), ctl, 1.0, 1.5)
+    """1 rad on the soft arm with a 6 V bound and 1 V per sample of slew, 1 s (through the
+    saturated transient)."""
+    ctl = make_controller("mpc", soft, TIGHT)
+    return ctl, closed_loop(ArmSystem(soft), ctl, 1.0, TIGHT_RUN)
 
 
 def test_voltage_and_slew_bounds_hold_at_every_sample(tight_run):
@@ -200,8 +202,7 @@ def test_a_starved_solver_fails_and_the_run_stays_bounded(soft):
 def test_offline_runs_are_repeatable_and_use_no_time_limit(soft, tight_run):
     ctl, result = tight_run
     assert ctl.mpc.time_limit == 0.0
-    again = closed_loop(ArmSystem(soft), make_controller(
-        "mpc", soft, {"voltage_limit": 6.0, "slew_limit": 100.0}), 1.0, 1.5)
+    again = closed_loop(ArmSystem(soft), make_controller("mpc", soft, TIGHT), 1.0, TIGHT_RUN)
     np.testing.assert_array_equal(again.voltage, result.voltage)
     ctl2 = make_controller("mpc", soft)
     ctl2.set_real_time(True)
@@ -237,41 +238,3 @@ def test_a_missing_measurement_is_refused_not_commanded(soft):
     ctl.reset()
     with pytest.raises(ValueError, match="tip_deflection"):
         ctl.update(0.0, Measurement(theta=0.0, tip_deflection=math.nan, theta_dot=0.0))
-
-
-# -- command line ------------------------------------------------------------------------------
-def test_cli_control_mpc_prints_its_solver_status(capsys, tmp_path):
-    status, out, err = run(capsys, "control", "--controller", "mpc", "--config", SOFT_ARM,
-                           "--target", "1", "--duration", "0.5", "--profile",
-                           "minimum-jerk:0.4", "--output", tmp_path / "m.csv")
-    assert status == 0, err
-    assert "controller status:" in out and "lqr_fallbacks" in out and "p99_solve_ms" in out
-    c = read_columns(tmp_path / "m.csv")
-    assert np.all(np.isfinite(c["voltage"])) and np.max(np.abs(c["voltage"])) <= 10.0
-
-
-@pytest.mark.parametrize("design, needle", [
-    ("horizon=0", "horizon = 0"),
-    ("slew_limit=1", "infeasible constraint set"),
-    ("voltage_limit=-2", "voltage_limit"),
-    ("tip_weight=-1", "tip_weight"),
-])
-def test_cli_control_mpc_bad_design_is_one_line(capsys, design, needle):
-    status, out, err = run(capsys, "control", "--controller", "mpc", "--target", "1",
-                           "--duration", "0.1", "--design", design)
-    assert_usage_error(status, out, err, needle)
-
-
-def test_sweep_runs_the_mpc(capsys, tmp_path):
-    status, _, err = run(capsys, "sweep", "--controller", "mpc", "--config", SOFT_ARM,
-                         "--target", "0.3", "--duration", "0.3", "--vary",
-                         "design.horizon=5,10", "--workers", "0", "--output",
-                         tmp_path / "s.csv")
-    assert status == 0, err
-    _, rows = read_results(tmp_path / "s.csv")
-    assert [r["design.horizon"] for r in rows] == [5, 10]
-    assert all(not r["error"] and math.isfinite(r["peak_voltage"]) for r in rows)
-    status, out, err = run(capsys, "sweep", "--controller", "mpc", "--target", "0.3",
-                           "--duration", "0.3", "--vary", "design.horizon=0,10",
-                           "--workers", "0", "--output", tmp_path / "bad.csv")
-    assert_usage_error(status, out, err, "design.horizon")
