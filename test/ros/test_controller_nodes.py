@@ -54,6 +54,10 @@ RESIDUAL_FROM = 2.0
 #: Agreement with the offline loop (rad, m): the same float operations on both sides, so
 #: only a different sample or command could differ (by 1e-6 and more: one tick late).
 AGREEMENT = 1e-9
+#: Controllers run through ROS in lock-step here; the MPC's lock-step run is the end-to-end
+#: test's (test/e2e/test_lockstep_determinism.py: the lab arm, under two CPU burners), to
+#: keep the suite's time budget.
+LOCKSTEP_KINDS = ("pd", "lqg")
 #: LQG must cut the residual tip RMS of PD by at least this factor (measured ~50 over
 #: t >= 2 s of a 3 s run, docs/control.md).
 RESIDUAL_FACTOR = 10.0
@@ -63,10 +67,10 @@ RESIDUAL_FACTOR = 10.0
 def ros_runs(tmp_path_factory):
     """Both manoeuvres through ROS in lock-step: {kind: recorded arrays}."""
     tmp = tmp_path_factory.mktemp("ros_closed_loop")
-    stop_signal = {"pd": signal.SIGTERM, "lqg": signal.SIGINT, "mpc": signal.SIGINT}
+    stop_signal = {"pd": signal.SIGTERM, "lqg": signal.SIGINT}
     runs = {}
     with reserved_domain() as domain:
-        for kind in CONTROLLERS:
+        for kind in LOCKSTEP_KINDS:
             runs[kind] = lockstep_run(kind, domain, tmp, DURATION,
                                       ["-p", f"config_file:={SOFT_ARM}"], TARGET,
                                       stop_signal[kind])
@@ -78,7 +82,7 @@ def _offline(kind: str):
     return closed_loop(ArmSystem(params), make_controller(kind, params), TARGET, DURATION, DT)
 
 
-@pytest.mark.parametrize("kind", CONTROLLERS)
+@pytest.mark.parametrize("kind", LOCKSTEP_KINDS)
 def test_ros_lockstep_manoeuvre_equals_the_offline_loop(ros_runs, kind):
     run = ros_runs[kind]
     offline = _offline(kind)
@@ -96,7 +100,7 @@ def test_ros_lockstep_manoeuvre_equals_the_offline_loop(ros_runs, kind):
 
 def test_ros_lqg_cuts_residual_vibration(ros_runs):
     rms = {}
-    for kind in CONTROLLERS:
+    for kind in LOCKSTEP_KINDS:
         run = ros_runs[kind]
         window = run["t"] >= RESIDUAL_FROM
         rms[kind] = float(np.sqrt(np.mean(run["tip"][window] ** 2)))
@@ -108,8 +112,8 @@ def test_ros_lqg_cuts_residual_vibration(ros_runs):
 
 def test_ros_processes_exit_cleanly_on_signals(ros_runs):
     # pd_controller got SIGTERM, lqg_controller SIGINT, the simulators SIGINT
-    assert {kind: ros_runs[kind]["exit"] for kind in CONTROLLERS} == {
-        kind: {kind: 0, "simulator": 0} for kind in CONTROLLERS}
+    assert {kind: ros_runs[kind]["exit"] for kind in LOCKSTEP_KINDS} == {
+        kind: {kind: 0, "simulator": 0} for kind in LOCKSTEP_KINDS}
 
 
 # -- in-process node tests ------------------------------------------------------------------
