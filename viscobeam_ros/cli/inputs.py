@@ -1,5 +1,7 @@
 """The open-loop inputs of ``viscobeam simulate`` and ``sweep``: a torque pulse, a voltage
-square wave, a voltage table, a prescribed hub-angle profile (the options and their parsing).
+square wave, a voltage table, a prescribed hub-angle profile, and the excitation signals
+(chirp, PRBS, multisine on the voltage or the torque; docs/identification.md) (the options and
+their parsing).
 """
 
 from __future__ import annotations
@@ -12,7 +14,8 @@ import numpy as np
 
 from ..io.tables import read_voltage_table
 from ..model.limits import MAX_RATE, MAX_TORQUE, MAX_VOLTAGE
-from ..sim.signals import InputError, SpinUpProfile, TorquePulse, VoltageSquare
+from ..sim.signals import (EXCITATIONS, InputError, SpinUpProfile, TorquePulse,
+                           VoltageSquare)
 from .base import CliError
 from .options import MAX_DURATION, parse_number
 from .outputs import fmt
@@ -46,6 +49,76 @@ def number_pair(first: str, second: str, example: str, bound: float,
     return parse
 
 
+#: Highest frequency an excitation option accepts, Hz (the step's Nyquist frequency bounds
+#: it further).
+MAX_FREQUENCY = 1e6
+#: The excitation options: signal name -> (metavar after AMP, help).
+EXCITATION_FORMS = {
+    "chirp": ("F0,F1[,log]", "a swept sine of amplitude AMP from F0 to F1 (Hz) over "
+                             "--duration, linear, or logarithmic with ',log'"),
+    "prbs": ("BIT_PERIOD[,SEED]", "a PRBS of +/-AMP, one bit per BIT_PERIOD (s), from a "
+                                  "maximal-length shift register seeded by SEED (default 0)"),
+    "multisine": ("F0,F1[,SEED]", "a Schroeder-phased multisine of peak AMP with equal lines "
+                                  "at the harmonics of 1/--duration within F0..F1 (Hz); SEED "
+                                  "(default 0) shifts it in time"),
+}
+#: Drives an excitation option feeds: option prefix -> (drive, amplitude bound, unit).
+EXCITATION_DRIVES = {"voltage": ("motor", MAX_VOLTAGE, "V"),
+                     "torque": ("torque", MAX_TORQUE, "N m")}
+
+
+def excitation_type(kind: str, bound: float, unit: str) -> Callable[[str], tuple]:
+    """argparse type of ``--voltage-KIND`` / ``--torque-KIND``: the numbers after AMP.
+
+    Returns a function giving ``(amplitude, f_start, f_end, log)`` (chirp),
+    ``(amplitude, bit_period, seed)`` (prbs) or ``(amplitude, f_start, f_end, seed)``
+    (multisine); :func:`input_signal` builds the signal with the run's duration.
+    """
+    form = f"AMP,{EXCITATION_FORMS[kind][0]}"
+
+    def parse(text: str) -> tuple:
+        parts = [part.strip() for part in text.split(",")]
+        fixed = 2 if kind == "prbs" else 3
+        if not fixed <= len(parts) <= fixed + 1 or not all(parts):
+            raise argparse.ArgumentTypeError(f"expected {form}, got {text!r}")
+        amplitude = parse_number(parts[0], "AMP", -bound, bound, unit)
+        if kind == "prbs":
+            period = parse_number(parts[1], "BIT_PERIOD", 0.0, MAX_DURATION, "s",
+                                  low_open=True)
+            return amplitude, period, _seed(parts[2:])
+        band = tuple(parse_number(parts[i], name, 0.0, MAX_FREQUENCY, "Hz")
+                     for i, name in ((1, "F0"), (2, "F1")))
+        if kind == "chirp":
+            if len(parts) == 4 and parts[3].lower() != "log":
+                raise argparse.ArgumentTypeError(f"expected {form}: the fourth field can "
+                                                 f"only be 'log', got {parts[3]!r}")
+            return (amplitude, *band, len(parts) == 4)
+        if band[0] > band[1]:
+            raise argparse.ArgumentTypeError(f"F0 must be <= F1, got {text!r}")
+        return (amplitude, *band, _seed(parts[3:]))
+    parse.__name__ = form
+    return parse
+
+
+def _seed(parts: list[str]) -> int:
+    """The optional SEED field: an integer >= 0 (default 0)."""
+    if not parts:
+        return 0
+    try:
+        seed = int(parts[0])
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"SEED {parts[0]!r} is not an integer") from None
+    if seed < 0:
+        raise argparse.ArgumentTypeError(f"SEED must be an integer >= 0, got {parts[0]!r}")
+    return seed
+
+
+def excitation_options() -> list[tuple[str, str, str]]:
+    """The excitation options: ``(option, signal name, drive prefix)`` for each."""
+    return [(f"--{prefix}-{kind}", kind, prefix)
+            for prefix in EXCITATION_DRIVES for kind in EXCITATION_FORMS]
+
+
 #: Prescribed hub-motion profiles of ``--hub-angle-profile NAME:ARGS``.
 HUB_PROFILES = ("spinup",)
 
@@ -63,6 +136,15 @@ def add_input_options(parser: argparse.ArgumentParser) -> None:
         "so the hub rate is exact at every step).")
     inputs = group.add_mutually_exclusive_group(required=True)
     add_open_loop_inputs(inputs)
+    group.add_argument("--input-offset", metavar="VALUE", type=parse_offset, default=0.0,
+                       help="constant added to a chirp, PRBS or multisine input (V on the "
+                            "voltage, N m on the torque; default 0)")
+
+
+def parse_offset(text: str) -> float:
+    """argparse type of ``--input-offset``: a finite number (checked against the drive's
+    bound with the amplitude by :func:`excitation_signal`)."""
+    return parse_number(text, "VALUE", -MAX_TORQUE, MAX_TORQUE)
 
 
 def add_open_loop_inputs(inputs) -> None:
@@ -85,6 +167,13 @@ def add_open_loop_inputs(inputs) -> None:
                              "(OMEGA/T)[t^2/2 + (T/2pi)^2 (cos(2pi t/T) - 1)] for t <= T, "
                              "then OMEGA (t - T/2): rate OMEGA (rad/s) reached smoothly in "
                              "T (s), e.g. spinup:6,15")
+    for option, kind, prefix in excitation_options():
+        drive, bound, unit = EXCITATION_DRIVES[prefix]
+        metavar, text = EXCITATION_FORMS[kind]
+        where = "armature voltage" if drive == "motor" else "hub torque (drive 'torque')"
+        inputs.add_argument(option, metavar=f"AMP,{metavar}",
+                            type=excitation_type(kind, bound, unit),
+                            help=f"{where}: {text}; AMP in {unit}")
 
 
 def hub_profile(text: str) -> SpinUpProfile:
@@ -124,6 +213,13 @@ def input_signal(args: argparse.Namespace):
     """
     if args.hub_angle_profile is not None:
         return args.hub_angle_profile
+    for option, kind, prefix in excitation_options():
+        values = getattr(args, option[2:].replace("-", "_"))
+        if values is not None:
+            return excitation_signal(args, option, kind, EXCITATION_DRIVES[prefix], values)
+    if getattr(args, "input_offset", 0.0):
+        raise CliError("argument --input-offset: applies only to a chirp, PRBS or multisine "
+                       "input")
     if args.torque_pulse is not None:
         return TorquePulse(*args.torque_pulse)
     if args.voltage_square is not None:
@@ -145,3 +241,41 @@ def input_signal(args: argparse.Namespace):
         raise CliError(f"argument --voltage-csv: voltage file {args.voltage_csv}: times must "
                        f"be within [-{MAX_DURATION:g}, {MAX_DURATION:g}] s")
     return table
+
+
+def excitation_signal(args: argparse.Namespace, option: str, kind: str,
+                      drive: tuple[str, float, str], values: tuple):
+    """The excitation of ``option`` over ``--duration``, checked against ``--dt``.
+
+    Raises
+    ------
+    CliError
+        If a frequency reaches the step's Nyquist frequency ``1 / (2 dt)``, a bit period is
+        shorter than the step, AMP plus the offset exceeds the drive's bound, or the signal
+        refuses its arguments.
+    """
+    name, bound, unit = drive
+    offset = getattr(args, "input_offset", 0.0)
+    nyquist = 0.5 / args.dt
+    if abs(values[0]) + abs(offset) > bound:
+        raise CliError(f"argument {option}: AMP + --input-offset = "
+                       f"{fmt(abs(values[0]) + abs(offset))} {unit}; at most {fmt(bound)} "
+                       f"{unit} in magnitude")
+    if kind == "prbs" and values[1] < args.dt:
+        raise CliError(f"argument {option}: BIT_PERIOD {fmt(values[1])} s is shorter than "
+                       f"the step --dt {fmt(args.dt)} s")
+    if kind != "prbs" and max(values[1], values[2]) >= nyquist:
+        raise CliError(f"argument {option}: F1 {fmt(max(values[1], values[2]))} Hz reaches "
+                       f"the Nyquist frequency 1/(2 dt) = {fmt(nyquist)} Hz of --dt "
+                       f"{fmt(args.dt)} s")
+    try:
+        if kind == "chirp":
+            return EXCITATIONS[kind](values[0], values[1], values[2], args.duration,
+                                     log=values[3], offset=offset, drive=name)
+        if kind == "prbs":
+            return EXCITATIONS[kind](values[0], values[1], args.duration, seed=values[2],
+                                     offset=offset, drive=name)
+        return EXCITATIONS[kind](values[0], values[1], values[2], args.duration,
+                                 seed=values[3], offset=offset, drive=name)
+    except InputError as exc:
+        raise CliError(f"argument {option}: {exc}") from None

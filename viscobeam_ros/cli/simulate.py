@@ -16,7 +16,8 @@ from ..io.tables import write_table
 from ..model.parameters import ParameterError
 from ..model.system import ArmSystem
 from ..sim.integrators import INTEGRATORS, IntegrationError, explicit_stability_limit
-from ..sim.signals import SpinUpProfile, TorquePulse, VoltageSquare, off_grid_switches
+from ..sim.signals import (Chirp, Multisine, Prbs, SpinUpProfile, TorquePulse, VoltageSquare,
+                           off_grid_switches)
 from ..sim.sensors import MEASURED_COLUMNS
 from ..sim.simulator import (CURRENT_COMMAND_COLUMN, MOTOR_SIDE_COLUMNS, RESULT_COLUMNS,
                              StreamedRun, power_balance_warning, simulate_stream)
@@ -63,7 +64,26 @@ def _describe_signal(signal) -> str:
     if isinstance(signal, SpinUpProfile):
         return (f"prescribed spin-up to {fmt(signal.omega)} rad/s in {fmt(signal.period)} s "
                 f"(Kane, Ryan & Banerjee)")
+    if isinstance(signal, (Chirp, Prbs, Multisine)):
+        return _describe_excitation(signal)
     return f"voltage table ({len(signal.times)} breakpoints)"
+
+
+def _describe_excitation(signal) -> str:
+    unit = "V" if signal.drive == "motor" else "N m"
+    offset = f" on {fmt(signal.offset)} {unit}" if signal.offset else ""
+    if isinstance(signal, Chirp):
+        sweep = "logarithmic" if signal.log else "linear"
+        what = (f"{sweep} chirp {fmt(signal.amplitude)} {unit}, {fmt(signal.f_start)} to "
+                f"{fmt(signal.f_end)} Hz")
+    elif isinstance(signal, Prbs):
+        what = (f"PRBS +/-{fmt(signal.amplitude)} {unit}, bit {fmt(signal.bit_period)} s, "
+                f"period 2^{signal.register_order}-1 bits, seed {signal.seed}")
+    else:
+        what = (f"multisine peak {fmt(signal.amplitude)} {unit}, {signal.harmonics.size} "
+                f"lines {fmt(signal.frequencies[0])} to {fmt(signal.frequencies[-1])} Hz, "
+                f"seed {signal.seed}")
+    return what + offset
 
 
 def run_simulate(args: argparse.Namespace) -> int:

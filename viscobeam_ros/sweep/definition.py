@@ -23,6 +23,7 @@ from ..control.closed_loop import DEFAULT_SETTLING_BAND
 from ..control.design import CONTROLLERS, design_class
 from ..model.parameters import ArmParameters, ParameterError, ParameterSpec, parameter_specs
 from ..sim.signals import SpinUpProfile, TorquePulse, VoltageSquare, VoltageTable
+from ..sim.signals import EXCITATIONS
 from .runner import Point, RunPlan
 from .spec import GridAxis, Spec, SpecError, grid_values, parse_spec, sample_values
 
@@ -34,7 +35,7 @@ MAX_RUNS = 10_000_000
 FORMAT = 1
 #: Input signal classes by the name stored in the definition.
 SIGNALS = {cls.__name__: cls for cls in (TorquePulse, VoltageSquare, VoltageTable,
-                                         SpinUpProfile)}
+                                         SpinUpProfile, *EXCITATIONS.values())}
 #: Models a controller can be designed on (``--design-on``).
 DESIGN_MODELS = ("nominal", "run")
 #: Kinds of parameter a sweep can vary.
