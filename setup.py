@@ -15,6 +15,7 @@ NODES = {
     "pd_controller": "viscobeam_ros.ros.controller_nodes:main_pd",
     "lqg_controller": "viscobeam_ros.ros.controller_nodes:main_lqg",
     "recorder": "viscobeam_ros.ros.recorder_main:main",
+    "exciter": "viscobeam_ros.ros.exciter_node:main",
 }
 
 setup(

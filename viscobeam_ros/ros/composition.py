@@ -73,6 +73,7 @@ EXECUTABLES = {exe.name: exe for exe in (
     Executable("lqg_controller", "viscobeam-lqg-controller",
                "viscobeam_ros.ros.controller_nodes:main_lqg"),
     Executable("recorder", "viscobeam-recorder", "viscobeam_ros.ros.recorder_main:main"),
+    Executable("exciter", "viscobeam-exciter", "viscobeam_ros.ros.exciter_node:main"),
 )}
 #: The offline command line (console script, entry point).
 CLI = ("viscobeam", "viscobeam_ros.cli.main:main")
