@@ -59,8 +59,10 @@ def float_cdr(value: float) -> bytes:
 def write_run(path, n=50, dt_ns=1_000_000, t0=5 * NS, **kwargs):
     """A bag like the simulator's: joint_states + tip + current per tick, voltage at 1/10."""
     with BagWriter(path, **kwargs) as bag:
+        # the unstamped topics only (tip/position, recorded too since issue 24, is not
+        # written here: test/io/test_tip_position.py covers it)
         ids = {name: bag.add_topic(f"/{name}", RECORDED_TYPES[name], [qos()])
-               for name in DEFAULT_TOPICS}
+               for name in DEFAULT_TOPICS if name != "tip/position"}
         for k in range(n):
             recv = t0 + k * dt_ns + 100_000
             bag.write(ids["joint_states"], recv, joint_cdr(k, k * dt_ns))

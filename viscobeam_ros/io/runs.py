@@ -230,9 +230,11 @@ def _read_series(reader: AnyReader, by_topic: Mapping[str, Sequence[Connection]]
         for key in found}
     for name, key in wanted.items():
         msgtype = by_topic[name][0].msgtype
-        if msgtype not in (tp.FLOAT64, tp.JOINT_STATE):
-            raise BagError(f"bag {path}: topic {name} has type {msgtype}, "
-                           f"expected {tp.RECORDED_TYPES.get(key, tp.FLOAT64)}")
+        expected = tp.RECORDED_TYPES.get(key, tp.FLOAT64)
+        allowed = (tp.POINT_STAMPED,) if expected == tp.POINT_STAMPED else (tp.FLOAT64,
+                                                                            tp.JOINT_STATE)
+        if msgtype not in allowed:
+            raise BagError(f"bag {path}: topic {name} has type {msgtype}, expected {expected}")
     undecodable: dict[str, int] = {}
     for conn, timestamp, data in reader.messages(connections=conns):
         out = raw[wanted[conn.topic]]
@@ -240,6 +242,11 @@ def _read_series(reader: AnyReader, by_topic: Mapping[str, Sequence[Connection]]
             values: tuple[float, ...]
             if conn.msgtype == tp.FLOAT64:
                 values = (_float64_value(data),)
+            elif conn.msgtype == tp.POINT_STAMPED:  # tip/position: the deflection is y
+                point = _deserialize(reader.typestore, data, conn.msgtype)
+                header = point.header  # type: ignore[attr-defined]
+                values = (float(point.point.y),)  # type: ignore[attr-defined]
+                out["stamp"].append(header.stamp.sec * _NS + header.stamp.nanosec)
             else:
                 # a JointState: its type checked above (rosbags types its messages object)
                 msg = cast("JointState", _deserialize(reader.typestore, data, conn.msgtype))
@@ -301,7 +308,10 @@ def _sample(recv: NDArray[np.int64], values: NDArray[np.float64], at: NDArray[np
 def _align(series: Mapping[str, Mapping[str, NDArray[Any]]], found: Mapping[str, str],
            listing: dict[str, tuple[str, int]], path: Path, kind: str,
            decode_notes: Sequence[str] = ()) -> RunTable:
-    notes = [f"no topic {key} in the bag" for key in DEFAULT_TOPICS if key not in found]
+    # either tip topic gives the tip column: only both missing is worth a note
+    tips = (tp.TIP, tp.TIP_POSITION)
+    notes = [f"no topic {key} in the bag" for key in DEFAULT_TOPICS if key not in found
+             and not (key in tips and any(k in found for k in tips))]
     notes += decode_notes
     received = {key: (int(s["recv"].size), int(s["recv"][0]), int(s["recv"][-1]))
                 for key, s in series.items() if s["recv"].size}
@@ -341,6 +351,13 @@ def _align(series: Mapping[str, Mapping[str, NDArray[Any]]], found: Mapping[str,
                 columns[column] = np.full(t.size, math.nan)
             continue
         columns[column] = _sample(s["recv"], s["a"], base_recv, nearest)
+    stamped = series.get(tp.TIP_POSITION)
+    if stamped is not None and stamped["stamp"].size and joint is not None \
+            and joint["recv"].size:
+        # the stamped tip, paired with joint_states by stamp (exact when they share them)
+        order = np.argsort(stamped["stamp"], kind="stable")
+        columns["tip_deflection"] = _sample(stamped["stamp"][order], stamped["a"][order],
+                                            joint["stamp"], True)
     columns = {name: columns[name] for name in COLUMNS + (tp.REFERENCE_NAME,) if name in columns}
     columns, more = finite_columns(columns, path)
     return RunTable(columns, path, kind, t0_ns / _NS, listing, received, gaps,

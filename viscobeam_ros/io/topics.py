@@ -46,7 +46,12 @@ FLOAT64 = "std_msgs/msg/Float64"
 #: ``sensor_msgs/msg/JointState``.
 JOINT_STATE = "sensor_msgs/msg/JointState"
 
-#: The topics the recorder records by default.
-RECORDED = (JOINT_STATES, TIP, VOLTAGE, CURRENT)
+#: ``geometry_msgs/msg/PointStamped``.
+POINT_STAMPED = "geometry_msgs/msg/PointStamped"
+
+#: The topics the recorder records by default: the stamped measurements (``joint_states``
+#: and ``tip/position``, which identification pairs by stamp), the command and the current.
+RECORDED = (JOINT_STATES, TIP, VOLTAGE, CURRENT, TIP_POSITION)
 #: Message type of each recorded topic.
-RECORDED_TYPES = {JOINT_STATES: JOINT_STATE, TIP: FLOAT64, VOLTAGE: FLOAT64, CURRENT: FLOAT64}
+RECORDED_TYPES = {JOINT_STATES: JOINT_STATE, TIP: FLOAT64, VOLTAGE: FLOAT64, CURRENT: FLOAT64,
+                  TIP_POSITION: POINT_STAMPED}
