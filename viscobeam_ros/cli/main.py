@@ -70,6 +70,8 @@ COMMANDS: tuple[CommandEntry, ...] = (
                  "(reindex)", "bag_recover"),
     CommandEntry("demo", "simulator + LQG controller + recorder on ROS: a hub manoeuvre, its "
                  "bag, plot and summary", "demo"),
+    CommandEntry("frf", "frequency response of a recorded run (H1, coherence) and its modes",
+                 "frf"),
     CommandEntry("warm-up", "compile the kernels of the commands' runs into numba's cache "
                  "(once per install)", None, "WARM_UP_COMMAND"),
 )
