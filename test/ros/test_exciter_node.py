@@ -3,6 +3,8 @@ process (a private context each): in lock-step with the simulator node its run i
 ``simulate`` of the same signal, exactly; the safety limits and the end of the duration; its
 parameters are refused with a reason."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from rclpy.executors import SingleThreadedExecutor
@@ -15,7 +17,7 @@ from viscobeam_ros.control.excitation import ExcitationController, ExciterDesign
 from viscobeam_ros.model.parameters import ArmParameters, ParameterError
 from viscobeam_ros.model.system import ArmSystem
 from viscobeam_ros.ros.composition import EXECUTABLES
-from viscobeam_ros.ros.exciter_node import ExciterNode
+from viscobeam_ros.ros.exciter_node import ExciterNode, markdown_table
 from viscobeam_ros.ros.simulator_node import SimulatorNode
 from viscobeam_ros.sim.signals import Multisine
 from viscobeam_ros.sim.simulator import simulate
@@ -145,3 +147,8 @@ def test_exciter_is_a_registered_executable():
     exe = EXECUTABLES["exciter"]
     assert exe.script == "viscobeam-exciter"
     assert exe.entry_point == "viscobeam_ros.ros.exciter_node:main"
+
+
+def test_the_parameter_table_in_the_docs_is_current():
+    docs = Path(__file__).resolve().parents[2] / "docs" / "identification.md"
+    assert markdown_table().strip() in docs.read_text(encoding="utf-8")

@@ -15,7 +15,6 @@ from functools import cached_property
 from typing import Callable
 
 import numpy as np
-import scipy.signal
 
 from ..errors import SignalError
 
@@ -227,6 +226,7 @@ class Chirp(_Excitation):
                              f"{self.f_start!r}, {self.f_end!r}")
 
     def waveform(self, times: np.ndarray) -> np.ndarray:
+        import scipy.signal  # here: it loads scipy.stats, which a run of another input skips
         method = "logarithmic" if self.log else "linear"
         if self.log and self.f_start == self.f_end:  # scipy's log sweep needs f0 != f1
             method = "linear"
@@ -291,6 +291,7 @@ class Prbs(_Excitation):
     @cached_property
     def bits(self) -> np.ndarray:
         """One period of the sequence, 0 or 1 (``2^order - 1`` values)."""
+        import scipy.signal  # here: see Chirp.waveform
         order = self.register_order
         state = np.random.default_rng(self.seed).integers(0, 2, order)
         if not state.any():
