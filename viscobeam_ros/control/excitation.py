@@ -206,6 +206,6 @@ class ExcitationController(Controller):
             rate = float(measurement.theta_dot)
             if d.hold_kd and not math.isfinite(rate):
                 raise ValueError("the hold's hold_kd needs a measured hub rate")
-            hold = d.hold_kp * (self.reference - theta) - (d.hold_kd * rate if d.hold_kd
-                                                           else 0.0)
+            target = self.reference_sample(t).theta  # a trajectory's sample, or the constant
+            hold = d.hold_kp * (target - theta) - (d.hold_kd * rate if d.hold_kd else 0.0)
         return self.saturate(self.signal_value(self.excitation_time(t)) + hold)

@@ -165,6 +165,21 @@ class ControllerNode(Node):
         self.lockstep = node_values["lockstep"]
         self._period_ns = self._grid_period_ns()
         self._reference: float | None = self._declare_reference()
+        self._init_sampling()
+        self._uses_current = kind == "lqg" and self.controller.design.use_current
+        self._torque_gain = params.motor.torque_gain if params is not None else 1.0
+        self._make_interface()
+        self._start_ns = self.get_clock().now().nanoseconds
+        self.get_logger().info(
+            f"{kind.upper()} controller at {self.controller.design.rate_hz:g} Hz, voltage "
+            f"limit {self.controller.voltage_limit:g} V, stale after {self._timeout:g} s"
+            + (f", plant n = {params.beam.segments} segments" if params is not None else "")
+            + (", lock-step" if self.lockstep else "")
+            + (f", reference {self._reference:g} rad" if self._reference is not None else ""))
+
+    def _init_sampling(self) -> None:
+        """The counters, the pairing and the lock-step command path, before any sample
+        (``self.lockstep`` set; shared with the exciter node)."""
         self._need_reset = True
         self.samples = self.stale_samples = self.missed_periods = self.old_measurements = 0
         self.skipped_samples = self.repeated_samples = self.late_matches = 0
@@ -185,16 +200,6 @@ class ControllerNode(Node):
         self._latest_theta: float | None = None
         self._received: dict[str, int] = {}
         self._required = [topics.JOINT_STATES, topics.TIP_POSITION]
-        self._uses_current = kind == "lqg" and self.controller.design.use_current
-        self._torque_gain = params.motor.torque_gain if params is not None else 1.0
-        self._make_interface()
-        self._start_ns = self.get_clock().now().nanoseconds
-        self.get_logger().info(
-            f"{kind.upper()} controller at {self.controller.design.rate_hz:g} Hz, voltage "
-            f"limit {self.controller.voltage_limit:g} V, stale after {self._timeout:g} s"
-            + (f", plant n = {params.beam.segments} segments" if params is not None else "")
-            + (", lock-step" if self.lockstep else "")
-            + (f", reference {self._reference:g} rad" if self._reference is not None else ""))
 
     # -- parameters --------------------------------------------------------------------------
     def _declare(self, spec: ParameterSpec, default: Any = None) -> Any:

@@ -18,15 +18,13 @@ from rclpy.node import Node
 
 from ..control.design import Measurement
 from ..control.excitation import ExcitationController, ExciterDesign
-from ..io import topics
 from ..model.parameters import ParameterError
 from . import parameters as rp
-from .controller_nodes import (_FOREIGN_PARAMETERS, _FOREIGN_PREFIXES, _JOINT, _TIP, NODE_SPECS,
-                               SPIN_POLL, ControllerNode)
+from .controller_nodes import (_FOREIGN_PARAMETERS, _FOREIGN_PREFIXES, NODE_SPECS, SPIN_POLL,
+                               ControllerNode)
 from .diagnostics import ERROR, OK
 from .process import (EXIT_BAD_PARAMETER, EXIT_FAILURE, EXIT_OK, StartupError, guarded,
                       plain_arguments, run_node)
-from .sync import ExactTimeSync
 
 #: Node (and executable) name.
 NODE_NAME = "exciter"
@@ -75,23 +73,7 @@ class ExciterNode(ControllerNode):
         self.lockstep = node_values["lockstep"]
         self._period_ns = self._grid_period_ns()
         self._reference: float | None = None  # the start angle, at the first sample
-        self._need_reset = True
-        self.samples = self.stale_samples = self.missed_periods = self.old_measurements = 0
-        self.skipped_samples = self.repeated_samples = self.late_matches = 0
-        self.held_commands = 0
-        self._unheard: float | None = None
-        self._held: float | None = None
-        self._held_since = 0.0
-        self._hold_timer = None
-        self._path_ready = not self.lockstep
-        self._last_sample_ns: int | None = None
-        self._used_stamp: int | None = None
-        self._command = 0.0
-        self.sync = ExactTimeSync((_JOINT, _TIP))
-        self._newest: tuple[int, Measurement] | None = None
-        self._latest_theta: float | None = None
-        self._received: dict[str, int] = {}
-        self._required = [topics.JOINT_STATES, topics.TIP_POSITION]
+        self._init_sampling()
         self._uses_current = False
         self._torque_gain = 1.0
         self.exit_status: int | None = None

@@ -198,10 +198,6 @@ class _Excitation(ABC):
     def __call__(self, t: float) -> np.ndarray:
         return self.samples(np.array([float(t)]), 0.0)[0]
 
-    def value(self, t: float) -> float:
-        """The signal at ``t`` (s): V on the motor, N m on the torque drive."""
-        return float(self(t)[0])
-
 
 @dataclass(frozen=True)
 class Chirp(_Excitation):
