@@ -3,12 +3,14 @@ against closed forms: the chirp's instantaneous frequency, the PRBS's period and
 autocorrelation, the Schroeder multisine's crest factor and its lines (docs/identification.md).
 """
 
+import json
 import math
 
 import numpy as np
 import pytest
 
-from viscobeam_ros.sim.signals import (Chirp, InputError, Multisine, Prbs, sample_inputs)
+from viscobeam_ros.sim.signals import Chirp, InputError, Multisine, Prbs, sample_inputs
+from viscobeam_ros.sweep.definition import signal_from_dict, signal_to_dict
 
 DT = 1e-3
 
@@ -163,3 +165,15 @@ def test_multisine_seed_is_a_time_shift_and_long_runs_repeat_periods():
 def test_bad_excitation_arguments_are_refused_with_a_reason(make, needle):
     with pytest.raises(InputError, match=needle):
         make()
+
+
+@pytest.mark.parametrize("signal", [
+    Chirp(3.0, 0.2, 40.0, 2.0, log=True, offset=-0.5, drive="torque"),
+    Prbs(1.0, 0.004, 2.0, seed=7, order=9),
+    Multisine(2.0, 1.0, 60.0, 2.0, seed=3),
+])
+def test_a_sweep_definition_stores_and_restores_the_signal(signal):
+    restored = signal_from_dict(json.loads(json.dumps(signal_to_dict(signal))))
+    assert restored == signal
+    times = np.arange(500) * DT
+    np.testing.assert_array_equal(restored.samples(times, DT), signal.samples(times, DT))
