@@ -12,7 +12,7 @@ import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Callable
+from typing import Callable, Literal, Protocol
 
 import numpy as np
 
@@ -196,7 +196,7 @@ class _Excitation(ABC):
         return out
 
     def __call__(self, t: float) -> np.ndarray:
-        return self.samples(np.array([float(t)]), 0.0)[0]
+        return np.asarray(self.samples(np.array([float(t)]), 0.0)[0], dtype=float)
 
 
 @dataclass(frozen=True)
@@ -223,18 +223,19 @@ class Chirp(_Excitation):
 
     def waveform(self, times: np.ndarray) -> np.ndarray:
         import scipy.signal  # here: it loads scipy.stats, which a run of another input skips
-        method = "logarithmic" if self.log else "linear"
-        if self.log and self.f_start == self.f_end:  # scipy's log sweep needs f0 != f1
-            method = "linear"
+        # scipy's log sweep needs f0 != f1
+        method: Literal["linear", "logarithmic"] = (
+            "logarithmic" if self.log and self.f_start != self.f_end else "linear")
         # phi = -90 degrees: sin, so the sweep starts at zero without a jump
-        return self.amplitude * scipy.signal.chirp(times, self.f_start, self.duration,
-                                                   self.f_end, method=method, phi=-90.0)
+        sweep = scipy.signal.chirp(np.asarray(times, dtype=np.float64), self.f_start,
+                                   self.duration, self.f_end, method=method, phi=-90.0)
+        return np.asarray(self.amplitude * sweep, dtype=float)
 
     def frequency(self, t: float) -> float:
         """Instantaneous frequency at ``t`` (s), Hz (the closed form of the sweep)."""
         f0, f1, T = self.f_start, self.f_end, self.duration
         if self.log:
-            return f0 * (f1 / f0) ** (t / T)
+            return float(f0 * (f1 / f0) ** (t / T))
         return f0 + (f1 - f0) * t / T
 
     @property
@@ -297,7 +298,7 @@ class Prbs(_Excitation):
 
     def waveform(self, times: np.ndarray) -> np.ndarray:
         index = np.floor(times / self.bit_period + 1e-9).astype(np.int64) % self.bits.size
-        return self.amplitude * (2.0 * self.bits[index] - 1.0)
+        return np.asarray(self.amplitude * (2.0 * self.bits[index] - 1.0), dtype=float)
 
     @property
     def switch_times(self) -> tuple[float, ...]:
@@ -355,7 +356,7 @@ class Multisine(_Excitation):
     @property
     def frequencies(self) -> np.ndarray:
         """Frequencies of the lines, Hz."""
-        return self.harmonics / self.period
+        return np.asarray(self.harmonics / self.period, dtype=float)
 
     @cached_property
     def phases(self) -> np.ndarray:
@@ -363,8 +364,8 @@ class Multisine(_Excitation):
         count = self.harmonics.size
         index = np.arange(1, count + 1)
         shift = np.random.default_rng(self.seed).uniform(0.0, 1.0)  # fraction of a period
-        return np.mod(-np.pi * index * (index - 1) / count
-                      + 2 * np.pi * self.harmonics * shift, 2 * np.pi)
+        return np.asarray(np.mod(-np.pi * index * (index - 1) / count
+                                 + 2 * np.pi * self.harmonics * shift, 2 * np.pi), dtype=float)
 
     @cached_property
     def line_amplitude(self) -> float:
@@ -378,7 +379,8 @@ class Multisine(_Excitation):
 
     def waveform(self, times: np.ndarray) -> np.ndarray:
         cycles = np.mod(np.multiply.outer(times / self.period, self.harmonics), 1.0)
-        return self.line_amplitude * np.sum(np.cos(2 * np.pi * cycles + self.phases), axis=1)
+        lines = np.cos(2 * np.pi * cycles + self.phases)
+        return np.asarray(self.line_amplitude * np.sum(lines, axis=1), dtype=float)
 
     @property
     def switch_times(self) -> tuple[float, ...]:
@@ -398,6 +400,18 @@ EXCITATIONS = {"chirp": Chirp, "prbs": Prbs, "multisine": Multisine}
 
 #: A signal: ``signal(t) -> u`` (shape (n_inputs,)), optionally with ``held_value(t, dt)``.
 InputSignal = Callable[[float], np.ndarray]
+
+
+class DrivenSignal(Protocol):
+    """A signal that names the actuator it feeds (every signal class of this module):
+    what builds an arm from parameters needs it (``ArmSystem(params, signal.drive)``)."""
+
+    @property
+    def drive(self) -> str:
+        """``"motor"``, ``"torque"`` or ``"prescribed"``."""
+
+    def __call__(self, t: float) -> np.ndarray:
+        """The input vector at ``t`` (s)."""
 
 
 def held_input(signal: InputSignal, t: float, dt: float) -> np.ndarray:
