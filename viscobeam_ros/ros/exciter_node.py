@@ -28,8 +28,10 @@ from .process import (EXIT_BAD_PARAMETER, EXIT_FAILURE, EXIT_OK, StartupError, g
 
 #: Node (and executable) name.
 NODE_NAME = "exciter"
-#: Longest wall time the last (0 V) command waits to be acknowledged before the exit, s.
-FINAL_ACK_TIMEOUT = 2.0
+#: Longest wall time the last (0 V) command waits to be acknowledged before the exit, s: a
+#: reliable reader acknowledges within milliseconds; a best-effort one (the simulator's
+#: command subscription) never does, so the wait ends here.
+FINAL_ACK_TIMEOUT = 0.5
 
 
 class ExciterNode(ControllerNode):
