@@ -16,6 +16,7 @@ NODES = {
     "lqg_controller": "viscobeam_ros.ros.controller_nodes:main_lqg",
     "mpc_controller": "viscobeam_ros.ros.controller_nodes:main_mpc",
     "recorder": "viscobeam_ros.ros.recorder_main:main",
+    "exciter": "viscobeam_ros.ros.exciter_node:main",
 }
 
 setup(

@@ -75,6 +75,7 @@ EXECUTABLES = {exe.name: exe for exe in (
     Executable("mpc_controller", "viscobeam-mpc-controller",
                "viscobeam_ros.ros.controller_nodes:main_mpc"),
     Executable("recorder", "viscobeam-recorder", "viscobeam_ros.ros.recorder_main:main"),
+    Executable("exciter", "viscobeam-exciter", "viscobeam_ros.ros.exciter_node:main"),
 )}
 #: The offline command line (console script, entry point).
 CLI = ("viscobeam", "viscobeam_ros.cli.main:main")
