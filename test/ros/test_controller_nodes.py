@@ -365,7 +365,10 @@ def test_stale_measurement_publishes_zero_volts(ros_context, kind):
         samples = node.samples
         release(ns + period)
         assert node.samples == samples + 1 and not node.stale
-        assert node._command > 1.0  # 0.5 rad short of the reference: positive
+        # 0.5 rad short of the reference: positive (PD, LQG: above 1 V).  The MPC on its
+        # timer has a wall-clock time limit, and a solve it cuts short falls back to the
+        # shifted plan or the LQR: only the sign does not depend on the machine's load.
+        assert node._command > (0.0 if kind == "mpc" else 1.0)
         heard(node._command)
 
     def heard(volts: float) -> None:  # the newest voltage on motor/voltage (one stream)
