@@ -60,6 +60,10 @@ setup(
         "ros-jazzy-lifecycle-msgs",
         "ros-jazzy-rcl-lifecycle",
         "ros-jazzy-trajectory-msgs",
+        # viscobeam view: the live page in a browser (a three.js scene, GUI controls and
+        # uPlot plots, its built web client inside the 3.6 MB wheel, served offline; chosen
+        # over foxglove-sdk, hosted app, and rerun-sdk, a 187 MB wheel: docs/view.md)
+        "viser>=1.1,<2",
     ],
     extras_require={
         "test": ["pytest>=7", "flake8>=6", "import-linter>=2.1", "colcon-common-extensions",
@@ -68,7 +72,10 @@ setup(
                  "urdfdom-py",
                  # the type check of .ci/run (setup.cfg [mypy]; the checked minor: a new one
                  # may add checks) and SciPy's own stubs (pip picks the newest for the Python)
-                 "mypy>=2.5,<2.6", "scipy-stubs"],
+                 "mypy>=2.5,<2.6", "scipy-stubs",
+                 # the browser tests of viscobeam view drive Debian's chromium and
+                 # chromedriver (test/e2e/test_view_browser.py; no browser download)
+                 "selenium>=4.20"],
         # the optional MuJoCo baseline of bench/bench_speed.py (bench/mujoco_peer.py; the
         # measured version, MuJoCo 4 renamed parts of its API)
         "bench": ["mujoco>=4.0.1,<5"],

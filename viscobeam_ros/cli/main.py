@@ -70,6 +70,8 @@ COMMANDS: tuple[CommandEntry, ...] = (
                  "(reindex)", "bag_recover"),
     CommandEntry("demo", "simulator + LQG controller + recorder on ROS: a hub manoeuvre, its "
                  "bag, plot and summary", "demo"),
+    CommandEntry("view", "the arm live in a browser (ROS graph), or a recording played back",
+                 "view"),
     CommandEntry("warm-up", "compile the kernels of the commands' runs into numba's cache "
                  "(once per install)", None, "WARM_UP_COMMAND"),
 )
