@@ -21,7 +21,7 @@ FIRST_MODE_BETA = 1.8751040687119611
 PLOT_WINDOW = 10.0
 MAX_PLOT_WINDOW = 120.0
 #: Points per plotted series (the plots are decimated to this many, whatever the rate).
-PLOT_POINTS = 400
+PLOT_POINTS = 200
 #: Samples kept per plot window and series: twice the plotted points (a sample is kept
 #: only if it is at least ``window / KEPT_PER_WINDOW`` s after the last one kept).
 KEPT_PER_WINDOW = 2 * PLOT_POINTS

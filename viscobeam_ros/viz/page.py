@@ -20,10 +20,12 @@ from typing import Callable
 import numpy as np
 
 from ..view.live import (MM_PER_M, SERIES, Frame, FrameSource, LiveActions, PlaybackActions,
-                         link_points, segments_of)
+                         PlotData, link_points, segments_of)
 
-#: Most redraws per second (each sends the link and, when new samples came, the plots).
+#: Most redraws per second (each sends the link), and most plot updates per second (when
+#: new samples came): a browser without a GPU draws five plots far more slowly than a line.
 REDRAW_HZ = 30.0
+PLOT_HZ = 10.0
 #: Colours (RGB 0-255): the link, the measured tip, the hub.  Distinct hues, so the browser
 #: tests find each by its pixels.
 LINK_RGB = (20, 90, 230)
@@ -55,6 +57,11 @@ SERIES_COLOURS = {"theta": "#1f5ae6", "reference": "#888888", "omega": "#1f5ae6"
                   "tip_measured": "#e6281e", "tip_true": "#1f5ae6", "voltage": "#2a9d3a",
                   "current": "#9b3ac2"}
 _LABELS = {key: label for key, label, _ in SERIES}
+
+
+def _unit(key: str) -> float:
+    """Plotted unit over SI unit of series ``key`` (the tip in mm)."""
+    return MM_PER_M if key.startswith("tip") else 1.0
 
 
 class PortInUseError(OSError):
@@ -110,7 +117,7 @@ class ViewPage:
             raise PortInUseError(f"port {port} was taken meanwhile")
         self.host, self.port = host, self.server.get_port()
         self.draws = 0
-        self._last_stamp: float | None = None
+        self._pending: PlotData | None = None  # plots not sent yet
         self._shortcuts = _Shortcuts()
         self._scale = deflection_scale
         self._link_length = link_length
@@ -308,14 +315,15 @@ class ViewPage:
             source = ("beam/deflection" if frame.from_profile else
                       "tip deflection × first mode shape (no beam/deflection)")
             self.draws += 1
-            self._drawn.content = (f"link from {source} · joint_states stamp "
-                                   f"<span id='vb-stamp'>{frame.stamp:.6f}</span> s · "
-                                   f"θ = {frame.theta:.4f} rad · draw {self.draws}")
+            self._drawn.content = (f"<span id='vb-drawn'>link from {source} · joint_states "
+                                   f"stamp {frame.stamp:.6f} s · θ = {frame.theta:.4f} rad · "
+                                   f"draw {self.draws}</span>")
             if frame.plots is not None:
+                self._pending = frame.plots
+            if self._pending is not None and self.draws % round(REDRAW_HZ / PLOT_HZ) == 0:
+                plots, self._pending = self._pending, None
                 for handle, (_, keys) in zip(self._plots, PLOTS):
-                    handle.data = (frame.plots.t,
-                                   *(frame.plots.values[k] * (MM_PER_M if k.startswith("tip")
-                                                              else 1.0) for k in keys))
+                    handle.data = (plots.t, *(plots.values[k] * _unit(k) for k in keys))
 
     def _sync_playback(self) -> None:
         """Move the time slider and the play button with the playback."""
