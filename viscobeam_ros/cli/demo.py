@@ -53,6 +53,8 @@ DEMO_RTF_RANGE = (0.01, 1000.0)
 #: Longest wall-clock time of the processes' run ((lead + duration) / real-time factor), s.
 MAX_DEMO_WALL = 3600.0
 _NS = 1e9
+#: Port of the page of ``--view``.
+VIEW_PORT = 8080
 
 
 def _demo_arguments(parser: argparse.ArgumentParser) -> None:
@@ -79,6 +81,11 @@ def _demo_arguments(parser: argparse.ArgumentParser) -> None:
                              "/clock)")
     parser.add_argument("--domain-id", metavar="ID", type=integer(0, MAX_DOMAIN_ID),
                         help="ROS_DOMAIN_ID of the demo's processes (default: a free one)")
+    parser.add_argument("--view", action="store_true",
+                        help="also start the live view in the browser (viscobeam view) for "
+                             "the demo's run, on --view-port (docs/view.md)")
+    parser.add_argument("--view-port", metavar="P", type=integer(1, 65535),
+                        default=VIEW_PORT, help="port of --view's page (default %(default)d)")
 
 
 def demo_config_path(path: Path | None) -> Path:
@@ -150,6 +157,13 @@ def run_demo(args: argparse.Namespace) -> int:
         For a bad option, config or output directory (status 2).
     """
     config, params = _checked_inputs(args)
+    if args.view:
+        from ..viz.page import PortInUseError, check_port
+        try:
+            check_port("127.0.0.1", args.view_port)
+        except PortInUseError as exc:
+            raise CliError(f"argument --view-port: port {args.view_port} is in use ({exc}); "
+                           f"choose another with --view-port P") from None
     outdir = _demo_outdir(args.outdir)
     with _domain(args) as reservation:
         return _run(args, config, params, outdir, reservation.domain)
@@ -158,7 +172,7 @@ def run_demo(args: argparse.Namespace) -> int:
 def _run(args, config: Path, params: ArmParameters, outdir: Path, domain: int) -> int:
     """Write the params file, run the processes in ``domain``, report."""
     # rclpy is imported only when the demo runs, not by every viscobeam command
-    from ..ros.launcher import demo_processes, run_manoeuvre
+    from ..ros.launcher import Child, demo_processes, run_manoeuvre
     prog = args._parser.prog
     logs = outdir / "logs"
     params_file = outdir / "params.yaml"
@@ -171,6 +185,12 @@ def _run(args, config: Path, params: ArmParameters, outdir: Path, domain: int) -
                        f"{exc.strerror or exc}") from None
     bag = outdir / "bag"
     children = demo_processes(params_file, bag, logs, args.real_time_factor)
+    if args.view:  # started last, stopped last: it shows the whole run
+        children.append(Child("view", [sys.executable, "-m", "viscobeam_ros.cli.main", "view",
+                                       "--port", str(args.view_port), "--config",
+                                       str(config)], logs / "view.log"))
+        print(f"{prog}: live view at http://127.0.0.1:{args.view_port}/ (log "
+              f"{logs / 'view.log'})", file=sys.stderr)
     print(f"{prog}: ROS domain {domain} (localhost only); starting recorder, simulator and "
           f"LQG controller ({config.name}); files in {outdir}", file=sys.stderr)
     try:
