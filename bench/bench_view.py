@@ -1,0 +1,213 @@
+"""Benchmark of ``viscobeam view``: what the view costs the simulator, and how the page keeps up.
+
+The simulator (1 kHz) runs as its own process, alone or with the view process and a headless
+Chromium on its page, in the order alone, with, with, alone (both orders, one run); this
+process only listens to the simulator's ``/diagnostics`` (its p99 tick period over each 1 s
+window, and the overrun count).  In the runs with the page, a script in the browser notes, at
+every animation frame, the drawn ``joint_states`` stamp the page shows: frames per second,
+redraws per second, and the delay from a stamp (the simulator's stamps track the wall clock
+at ``real_time_factor`` 1 without ``/clock``) to the frame that shows it.
+
+``python bench/bench_view.py [--quick]`` prints a Markdown section; :func:`run` returns it
+(``bench/run_all.py`` collects it into docs/benchmarks.md).  docs/view.md, "Performance".
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "test"))
+import browser  # noqa: E402 - test/browser.py: the headless Chromium of the tests
+
+#: Seconds of each run (full, quick) after the first diagnostics, and runs in order.
+SECONDS = (20.0, 8.0)
+ORDER = (False, True, True, False)
+#: Allowed change of p99 and overruns with the view (the issue's 5 %).
+ALLOWED = 0.05
+#: The simulator's status on /diagnostics.
+STATUS = "/viscobeam_simulator: simulation loop"
+#: The script that records (performance time ms, Date.now() ms, drawn stamp text) per frame.
+RECORDER = """
+window.vbFrames = [];
+function vbTick() {
+  var e = document.getElementById('vb-drawn');
+  var m = e && /stamp (-?[\\d.]+) s/.exec(e.textContent);
+  window.vbFrames.push([performance.now(), Date.now(), m ? parseFloat(m[1]) : null]);
+  requestAnimationFrame(vbTick);
+}
+requestAnimationFrame(vbTick);
+"""
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class _Diagnostics:
+    """This process's listener to the simulator's status."""
+
+    def __init__(self, domain: int) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+        self.context = rclpy.context.Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = rclpy.create_node("bench_view_probe", context=self.context)
+        self.windows: list[dict[str, str]] = []
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on, 10)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except Exception:  # noqa: BLE001 - the context shut down under it
+            pass
+
+    def _on(self, msg) -> None:
+        for status in msg.status:
+            if status.name == STATUS:
+                self.windows.append({kv.key: kv.value for kv in status.values})
+
+    def close(self) -> None:
+        import rclpy
+        self.executor.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown(context=self.context)
+
+
+def _one_run(env: dict, domain: int, seconds: float, with_view: bool) -> dict:
+    """One simulator run, alone or with the view and a browser on its page."""
+    bin_dir = Path(sys.executable).parent
+    procs = [subprocess.Popen([str(bin_dir / "viscobeam-simulator")], env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    driver, frames = None, []
+    probe = _Diagnostics(domain)
+    try:
+        if with_view:
+            port = _free_port()
+            procs.append(subprocess.Popen([str(bin_dir / "viscobeam"), "view", "--port",
+                                           str(port)], env=env, stdout=subprocess.DEVNULL,
+                                          stderr=subprocess.DEVNULL))
+            with socket.socket() as s:
+                while s.connect_ex(("127.0.0.1", port)) != 0:
+                    time.sleep(0.2)
+            driver = browser.chromium()
+            driver.get(f"http://127.0.0.1:{port}/")
+            browser.wait_for(lambda: browser.drawn(driver))
+            driver.execute_script(RECORDER)
+        while not probe.windows:
+            time.sleep(0.1)
+        start = len(probe.windows)
+        time.sleep(seconds)
+        windows = probe.windows[start:]
+        if driver is not None:
+            frames = driver.execute_script("return window.vbFrames;")
+    finally:
+        if driver is not None:
+            browser.quit_browser(driver)
+        for proc in reversed(procs):
+            proc.send_signal(2)
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+        probe.close()
+    p99 = [float(w["period_p99_ms"]) for w in windows]
+    overruns = [int(w["overruns_in_window"]) for w in windows]
+    out = {"p99_ms": float(np.median(p99)) if p99 else float("nan"),
+           "overruns": int(sum(overruns)), "windows": len(windows)}
+    if frames:
+        out.update(_page(frames))
+    return out
+
+
+def _page(frames: list) -> dict:
+    """Frames per second, redraws per second and stamp-to-draw delays of the page."""
+    perf = np.array([f[0] for f in frames]) / 1e3
+    wall = np.array([f[1] for f in frames]) / 1e3
+    stamps = [f[2] for f in frames]
+    span = perf[-1] - perf[0]
+    changes = [k for k in range(1, len(stamps))
+               if stamps[k] is not None and stamps[k] != stamps[k - 1]]
+    delay = np.array([wall[k] - stamps[k] for k in changes]) * 1e3
+    return {"fps": (len(frames) - 1) / span if span > 0 else float("nan"),
+            "redraws": len(changes) / span if span > 0 else float("nan"),
+            "delay_p50_ms": float(np.median(delay)) if delay.size else float("nan"),
+            "delay_p95_ms": float(np.percentile(delay, 95)) if delay.size else float("nan")}
+
+
+def run(quick: bool = False) -> str:
+    """Run the benchmark; return a Markdown section."""
+    from viscobeam_ros.ros.domains import reserve_domain
+    missing = browser.browser_missing()
+    if missing:
+        return f"## The live view (`bench/bench_view.py`)\n\nnot measured: {missing}\n"
+    seconds = SECONDS[1 if quick else 0]
+    load = [os.getloadavg()[0]]
+    with reserve_domain() as reservation:
+        env = dict(os.environ, ROS_DOMAIN_ID=str(reservation.domain),
+                   ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+                   FASTRTPS_DEFAULT_PROFILES_FILE=str(ROOT / "config" /
+                                                      "fastdds_loopback.xml"))
+        os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE",
+                                               "FASTRTPS_DEFAULT_PROFILES_FILE")})
+        runs = [(view, _one_run(env, reservation.domain, seconds, view)) for view in ORDER]
+    load.append(os.getloadavg()[0])
+    return _report(runs, seconds, load)
+
+
+def _report(runs: list, seconds: float, load: list[float]) -> str:
+    alone = [r for view, r in runs if not view]
+    viewed = [r for view, r in runs if view]
+    p99_alone = float(np.mean([r["p99_ms"] for r in alone]))
+    p99_view = float(np.mean([r["p99_ms"] for r in viewed]))
+    over_alone = float(np.mean([r["overruns"] for r in alone]))
+    over_view = float(np.mean([r["overruns"] for r in viewed]))
+    ratio = p99_view / p99_alone if p99_alone > 0 else float("nan")
+    rows = ["| run | view + browser | p99 tick period | overruns | page fps | redraws/s | "
+            "stamp → draw p50 / p95 |", "|---|---|---|---|---|---|---|"]
+    for k, (view, r) in enumerate(runs, 1):
+        page = (f"{r['fps']:.1f} | {r['redraws']:.1f} | {r['delay_p50_ms']:.0f} / "
+                f"{r['delay_p95_ms']:.0f} ms" if "fps" in r else "- | - | -")
+        rows.append(f"| {k} | {'yes' if view else 'no'} | {r['p99_ms']:.3f} ms | "
+                    f"{r['overruns']} | {page} |")
+    verdict = ("within" if abs(ratio - 1) <= ALLOWED and over_view <= over_alone * (1 + ALLOWED)
+               else "NOT within")
+    how = (f"The simulator at 1 kHz (its own process), {seconds:g} s per run after its first "
+           f"status, alone and with `viscobeam view` plus a headless Chromium on the page, in "
+           f"the order alone, with, with, alone (one run of this script: both orders). p99: "
+           f"median over the runs' 1 s diagnostics windows of `period_p99_ms`; overruns: "
+           f"`overruns_in_window` summed. Page: animation frames per second in the browser, "
+           f"redraws per second (the drawn stamp changed), and the delay from a "
+           f"`joint_states` stamp to the first frame showing it. Load average "
+           f"{load[0]:.1f} before, {load[1]:.1f} after (2 cores, shared).")
+    summary = (f"With the view, p99 tick period {p99_view:.3f} ms vs {p99_alone:.3f} ms alone "
+               f"(ratio {ratio:.3f}), overruns {over_view:.0f} vs {over_alone:.0f} per run: "
+               f"{verdict} the 5 % of issue 25.")
+    return "\n".join(["## The live view (`bench/bench_view.py`)", "", how, "", *rows, "",
+                      summary, ""])
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="shorter runs")
+    print(run(parser.parse_args().quick))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
