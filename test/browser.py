@@ -21,7 +21,7 @@ import numpy as np
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMEDRIVER = Path("/usr/bin/chromedriver")
 #: Window of the headless browser, px.
-WINDOW = (1400, 900)
+WINDOW = (1200, 800)
 #: Flags: headless, and no connection of Chromium's own (this machine's network is closed);
 #: WebGL through SwiftShader (no GPU).
 FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",

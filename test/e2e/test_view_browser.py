@@ -149,12 +149,13 @@ def live(tmp_path_factory):
 
 
 def press(driver, *keys: str) -> None:
-    """Type ``keys`` into the page (its body: no input field has the focus)."""
-    from selenium.webdriver.common.action_chains import ActionChains
-    body = driver.find_element("tag name", "body")
-    driver.execute_script("document.activeElement && document.activeElement.blur()")
+    """Press ``keys`` on the page: ``keydown`` events at the document, where the page's
+    shortcut handler listens (as a key pressed while no input field has the focus; a
+    WebDriver key action costs seconds of a loaded browser's time per key)."""
     for key in keys:
-        ActionChains(driver).send_keys_to_element(body, key).perform()
+        driver.execute_script(
+            "document.dispatchEvent(new KeyboardEvent('keydown', "
+            "{key: arguments[0], bubbles: true}));", key)
 
 
 def wait_draws(driver, draws: int):
