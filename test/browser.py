@@ -97,10 +97,15 @@ def drawn(driver) -> tuple[float, int, float] | None:
 
 def wait_for(predicate, timeout: float = 90.0, poll: float = 0.2):
     """Poll ``predicate()`` until it returns a true value, which is returned; ``None`` after
-    ``timeout`` s (a bound on a hung run, not a speed requirement)."""
+    ``timeout`` s (a bound on a hung run, not a speed requirement).  A script timeout of
+    the browser (its renderer starved by a loaded machine) counts as not yet."""
+    from selenium.common.exceptions import TimeoutException
     end = time.monotonic() + timeout
     while time.monotonic() < end:
-        value = predicate()
+        try:
+            value = predicate()
+        except TimeoutException:  # a script the starved renderer did not run in time
+            continue
         if value:
             return value
         time.sleep(poll)
