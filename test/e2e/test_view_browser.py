@@ -93,11 +93,17 @@ def link_mask(pixels: np.ndarray) -> np.ndarray:
     return (blue >= HUE_MARGIN) & (b - g >= HUE_MARGIN // 2) & (4 * blue >= 255 - r)
 
 
+def canvas_pixels(driver) -> np.ndarray:
+    """The three.js canvas's part of a screenshot (the panel's blue buttons left out)."""
+    left, top, width, height = browser.canvas_box(driver)
+    return browser.page_pixels(driver)[top:top + height, left:left + width]
+
+
 def link_geometry(driver) -> tuple[np.ndarray, np.ndarray, float]:
     """The offsets (x right, y up) of the canvas's link pixels from its centre (the hub
     axis), px, and the radius at which the tip is expected, px."""
-    left, top, width, height = browser.canvas_box(driver)
-    pixels = browser.page_pixels(driver)[top:top + height, left:left + width]
+    pixels = canvas_pixels(driver)
+    height, width = pixels.shape[:2]
     ys, xs = np.nonzero(link_mask(pixels))
     return xs - width / 2.0, height / 2.0 - ys, LINK_FILL * height / 2.0
 
@@ -185,7 +191,7 @@ def test_link_drawn_along_the_hub_angle(live):
 def test_manual_voltage_turns_the_hub_and_the_picture(live):
     driver = live["driver"]
     theta0 = browser.drawn(driver)[0]
-    before = browser.page_pixels(driver)
+    before = canvas_pixels(driver)
     press(driver, "v", "=", "=", "=", "=")  # on, then 4 x 0.5 V (keyboard shortcuts)
     moved = browser.wait_for(lambda: abs(browser.drawn(driver)[0] - theta0) > MOVE)
     assert moved, browser.page_text(driver)
@@ -193,7 +199,7 @@ def test_manual_voltage_turns_the_hub_and_the_picture(live):
     assert browser.wait_for(lambda: "manual voltage off" in browser.page_text(driver))
     theta = browser.drawn(driver)[0]
     assert browser.wait_for(lambda: link_drawn_at(driver, browser.drawn(driver)[0]))
-    after = browser.page_pixels(driver)
+    after = canvas_pixels(driver)
     # where the link was at theta0 the picture changed: its old pixels lost the colour
     old = link_mask(before) & ~link_mask(after)
     assert old.sum() > 0.5 * link_mask(before).sum()
