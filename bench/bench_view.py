@@ -1,7 +1,7 @@
 """Benchmark of ``viscobeam view``: what the view costs the simulator, and how the page keeps up.
 
-The simulator (1 kHz) runs as its own process, alone or with the view process and a headless
-Chromium on its page, in the order alone, with, with, alone (both orders, one run); this
+The simulator (1 kHz) runs as its own process, alone, with the view process, and with the
+view and a headless Chromium on its page, in that order and back (both orders); this
 process only listens to the simulator's ``/diagnostics`` (its p99 tick period over each 1 s
 window, and the overrun count).  In the runs with the page, a script in the browser notes, at
 every animation frame, the drawn ``joint_states`` stamp the page shows: frames per second,
@@ -29,9 +29,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "test"))
 import browser  # noqa: E402 - test/browser.py: the headless Chromium of the tests
 
-#: Seconds of each run (full, quick) after the first diagnostics, and runs in order.
+#: Seconds of each run (full, quick) after the first diagnostics, and the runs in order:
+#: alone, the view process only, the view with a browser on its page (and back).
 SECONDS = (20.0, 8.0)
-ORDER = (False, True, True, False)
+ALONE, VIEW, PAGE = "alone", "view process", "view + browser"
+ORDER = (ALONE, VIEW, PAGE, PAGE, VIEW, ALONE)
 #: Allowed change of p99 and overruns with the view (the issue's 5 %).
 ALLOWED = 0.05
 #: The simulator's status on /diagnostics.
@@ -89,15 +91,15 @@ class _Diagnostics:
         rclpy.try_shutdown(context=self.context)
 
 
-def _one_run(env: dict, domain: int, seconds: float, with_view: bool) -> dict:
-    """One simulator run, alone or with the view and a browser on its page."""
+def _one_run(env: dict, domain: int, seconds: float, mode: str) -> dict:
+    """One simulator run, alone, with the view, or with the view and a browser on it."""
     bin_dir = Path(sys.executable).parent
     procs = [subprocess.Popen([str(bin_dir / "viscobeam-simulator")], env=env,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
     driver, frames = None, []
     probe = _Diagnostics(domain)
     try:
-        if with_view:
+        if mode != ALONE:
             port = _free_port()
             procs.append(subprocess.Popen([str(bin_dir / "viscobeam"), "view", "--port",
                                            str(port)], env=env, stdout=subprocess.DEVNULL,
@@ -105,6 +107,7 @@ def _one_run(env: dict, domain: int, seconds: float, with_view: bool) -> dict:
             with socket.socket() as s:
                 while s.connect_ex(("127.0.0.1", port)) != 0:
                     time.sleep(0.2)
+        if mode == PAGE:
             driver = browser.chromium()
             driver.get(f"http://127.0.0.1:{port}/")
             browser.wait_for(lambda: browser.drawn(driver))
@@ -165,39 +168,39 @@ def run(quick: bool = False) -> str:
                                                       "fastdds_loopback.xml"))
         os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE",
                                                "FASTRTPS_DEFAULT_PROFILES_FILE")})
-        runs = [(view, _one_run(env, reservation.domain, seconds, view)) for view in ORDER]
+        runs = [(mode, _one_run(env, reservation.domain, seconds, mode)) for mode in ORDER]
     load.append(os.getloadavg()[0])
     return _report(runs, seconds, load)
 
 
 def _report(runs: list, seconds: float, load: list[float]) -> str:
-    alone = [r for view, r in runs if not view]
-    viewed = [r for view, r in runs if view]
-    p99_alone = float(np.mean([r["p99_ms"] for r in alone]))
-    p99_view = float(np.mean([r["p99_ms"] for r in viewed]))
-    over_alone = float(np.mean([r["overruns"] for r in alone]))
-    over_view = float(np.mean([r["overruns"] for r in viewed]))
-    ratio = p99_view / p99_alone if p99_alone > 0 else float("nan")
-    rows = ["| run | view + browser | p99 tick period | overruns | page fps | redraws/s | "
+    def mean(mode: str, key: str) -> float:
+        return float(np.mean([r[key] for m, r in runs if m == mode]))
+    p99_alone, over_alone = mean(ALONE, "p99_ms"), mean(ALONE, "overruns")
+    rows = ["| run | with | p99 tick period | overruns | page fps | redraws/s | "
             "stamp → draw p50 / p95 |", "|---|---|---|---|---|---|---|"]
-    for k, (view, r) in enumerate(runs, 1):
+    for k, (mode, r) in enumerate(runs, 1):
         page = (f"{r['fps']:.1f} | {r['redraws']:.1f} | {r['delay_p50_ms']:.0f} / "
                 f"{r['delay_p95_ms']:.0f} ms" if "fps" in r else "- | - | -")
-        rows.append(f"| {k} | {'yes' if view else 'no'} | {r['p99_ms']:.3f} ms | "
-                    f"{r['overruns']} | {page} |")
-    verdict = ("within" if abs(ratio - 1) <= ALLOWED and over_view <= over_alone * (1 + ALLOWED)
-               else "NOT within")
+        rows.append(f"| {k} | {mode} | {r['p99_ms']:.3f} ms | {r['overruns']} | {page} |")
+    verdicts = []
+    for mode in (VIEW, PAGE):
+        p99, over = mean(mode, "p99_ms"), mean(mode, "overruns")
+        ratio = p99 / p99_alone if p99_alone > 0 else float("nan")
+        ok = abs(ratio - 1) <= ALLOWED and over <= over_alone * (1 + ALLOWED)
+        verdicts.append(f"{mode}: p99 {p99:.3f} ms vs {p99_alone:.3f} ms alone (ratio "
+                        f"{ratio:.3f}), overruns {over:.0f} vs {over_alone:.0f} per run, "
+                        f"{'within' if ok else 'NOT within'} the 5 % of issue 25.")
     how = (f"The simulator at 1 kHz (its own process), {seconds:g} s per run after its first "
-           f"status, alone and with `viscobeam view` plus a headless Chromium on the page, in "
-           f"the order alone, with, with, alone (one run of this script: both orders). p99: "
+           f"status: alone, with the `viscobeam view` process, and with the view plus a headless "
+           f"Chromium (software WebGL: no GPU) on its page, in the order {', '.join(ORDER)} "
+           f"(one run of this script: both orders). p99: "
            f"median over the runs' 1 s diagnostics windows of `period_p99_ms`; overruns: "
            f"`overruns_in_window` summed. Page: animation frames per second in the browser, "
            f"redraws per second (the drawn stamp changed), and the delay from a "
            f"`joint_states` stamp to the first frame showing it. Load average "
            f"{load[0]:.1f} before, {load[1]:.1f} after (2 cores, shared).")
-    summary = (f"With the view, p99 tick period {p99_view:.3f} ms vs {p99_alone:.3f} ms alone "
-               f"(ratio {ratio:.3f}), overruns {over_view:.0f} vs {over_alone:.0f} per run: "
-               f"{verdict} the 5 % of issue 25.")
+    summary = " ".join(verdicts)
     return "\n".join(["## The live view (`bench/bench_view.py`)", "", how, "", *rows, "",
                       summary, ""])
 
