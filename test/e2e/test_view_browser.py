@@ -140,14 +140,16 @@ def live(tmp_path_factory):
         sim = start([str(BIN / "viscobeam-simulator")], tmp / "simulator.log")
         view = start([str(BIN / "viscobeam"), "view", "--port", str(port)], tmp / "view.log")
         driver = browser.chromium()
+        live_state = {"sim": sim}
         try:
             open_page(driver, port, tmp / "view.log")
-            yield {"driver": driver, "port": port, "tmp": tmp, "view": view, "sim": sim,
-                   "domain": domain}
+            live_state = {"driver": driver, "port": port, "tmp": tmp, "view": view, "sim": sim,
+                          "domain": domain}
+            yield live_state
         finally:
             browser.quit_browser(driver)
             stop(view)
-            stop(sim)
+            stop(live_state["sim"])
             if saved is None:
                 os.environ.pop("ROS_DOMAIN_ID", None)
             else:
@@ -291,6 +293,18 @@ def test_port_in_use_is_one_line_and_status_2(tmp_path):
     assert done.returncode == 2
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and f"port {port}" in lines[0] and "--port" in lines[0], done.stderr
+
+
+def test_a_restarted_simulator_is_picked_up(live):
+    driver = live["driver"]
+    _, _, stamp = browser.wait_for(lambda: browser.drawn(driver))
+    assert stop(live["sim"]) == 0
+    assert browser.wait_for(lambda: "no publisher of /joint_states" in
+                            browser.page_text(driver))
+    live["sim"] = start([str(BIN / "viscobeam-simulator")], live["tmp"] / "simulator2.log")
+    # the new simulator's stamps (its node clock at start) come after the old one's
+    assert browser.wait_for(lambda: browser.drawn(driver)[2] > stamp
+                            and "Waiting" not in browser.page_text(driver))
 
 
 def test_sigint_ends_the_view_with_status_0(live):
