@@ -65,6 +65,10 @@ setup(
         # the constrained MPC's sparse QP (viscobeam_ros/control/mpc.py): a well-kept
         # warm-startable ADMM solver with a per-solve time limit; 1.x is the tested API
         "osqp>=1.0,<2",
+        # viscobeam view: the live page in a browser (a three.js scene, GUI controls and
+        # uPlot plots, its built web client inside the 3.6 MB wheel, served offline; chosen
+        # over foxglove-sdk, hosted app, and rerun-sdk, a 187 MB wheel: docs/view.md)
+        "viser>=1.1,<2",
     ],
     extras_require={
         "test": ["pytest>=7", "flake8>=6", "import-linter>=2.1", "colcon-common-extensions",
@@ -75,7 +79,10 @@ setup(
                  # may add checks) and SciPy's own stubs (pip picks the newest for the Python)
                  "mypy>=2.5,<2.6", "scipy-stubs",
                  # the Gymnasium environments (viscobeam_ros/gym), tested with the suite
-                 "gymnasium>=1.0,<2"],
+                 "gymnasium>=1.0,<2",
+                 # the browser tests of viscobeam view drive Debian's chromium and
+                 # chromedriver (test/e2e/test_view_browser.py; no browser download)
+                 "selenium>=4.20"],
         # the optional MuJoCo baseline of bench/bench_speed.py (bench/mujoco_peer.py; the
         # measured version, MuJoCo 4 renamed parts of its API)
         "bench": ["mujoco>=4.0.1,<5"],

@@ -72,6 +72,8 @@ COMMANDS: tuple[CommandEntry, ...] = (
                  "bag, plot and summary", "demo"),
     CommandEntry("frf", "frequency response of a recorded run (H1, coherence) and its modes",
                  "frf"),
+    CommandEntry("view", "the arm live in a browser (ROS graph), or a recording played back",
+                 "view"),
     CommandEntry("warm-up", "compile the kernels of the commands' runs into numba's cache "
                  "(once per install)", None, "WARM_UP_COMMAND"),
     CommandEntry("shaper", "input shaper (ZV, ZVD, EI, 2-hump EI) of the model's modes: "
