@@ -239,12 +239,13 @@ def portable_cache(repeats: int) -> dict:
 
 
 @contextlib.contextmanager
-def trees():
-    """This branch's tree and its base's: ``{"branch": path, "main": path}`` and the base's
-    short hash."""
+def trees(base: str | None = None):
+    """This branch's tree and its base's (``base``, default ``git merge-base HEAD main``):
+    ``{"branch": path, "main": path}`` and the base's short hash."""
     import bench_speed
-    base = subprocess.run(["git", "merge-base", "HEAD", "main"], cwd=common.REPO_ROOT,
-                          capture_output=True, text=True, check=True).stdout.strip()
+    base = base or subprocess.run(["git", "merge-base", "HEAD", "main"],
+                                  cwd=common.REPO_ROOT, capture_output=True, text=True,
+                                  check=True).stdout.strip()
     with bench_speed.base_tree(base) as (main_tree, commit):
         yield {"branch": common.REPO_ROOT, "main": main_tree}, commit
 
