@@ -1,0 +1,194 @@
+"""The data of an identification: one recorded run on a uniform grid, checked.
+
+:func:`fit_data` turns a :class:`~viscobeam_ros.io.tables.RunTable` (a bag, an ``.mcap`` or a
+CSV read by :func:`~viscobeam_ros.io.runs.read_run`) into a :class:`FitData`: the voltage
+command held on each tick and the measured channels, refusing what cannot be fitted (no
+command, no measured channel, stamps out of order or with gaps) with one line naming it.
+Which columns mean what for each kind of run: docs/identification.md, "Data".
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InvalidInputError
+from ..io.tables import RunLogError, RunTable, read_table
+from ..sim.sensors import MEASURED_COLUMNS
+
+#: The channels an identification compares, in this order (hub angle, hub rate, tip
+#: deflection, armature current).
+CHANNELS = ("theta", "omega", "tip", "current")
+#: Unit of each channel.
+CHANNEL_UNITS = {"theta": "rad", "omega": "rad/s", "tip": "m", "current": "A"}
+#: Column of each channel in a run table (the published measurements of a bag).
+TABLE_COLUMNS = {"theta": "theta", "omega": "omega", "tip": "tip_deflection",
+                 "current": "current"}
+#: Column of each channel in a ``viscobeam simulate`` CSV (the sensors' samples).
+SENSED_COLUMNS = dict(zip(CHANNELS, MEASURED_COLUMNS))
+#: A step between two stamps longer than this many ticks is a gap (samples missing).
+GAP_TICKS = 1.5
+#: Largest relative spread of the steps between stamps that is still one uniform tick
+#: (stamps in ns of a 1 kHz run are exact; a CSV's printed times round at 1e-16 s).
+TICK_TOLERANCE = 1e-6
+#: Fewest samples of a run that can be fitted.
+MIN_SAMPLES = 10
+
+
+class DataError(InvalidInputError):
+    """A run that cannot be identified from (one line naming why)."""
+
+
+@dataclass(frozen=True)
+class FitData:
+    """One run on the grid ``t_k = k dt``.
+
+    Attributes
+    ----------
+    dt : float
+        Tick, s.
+    command : ndarray, shape (N,)
+        Voltage command held on ``[t_k, t_k + dt)``, V.
+    applied : bool
+        ``True`` if ``command`` already went through the amplifier (a ``viscobeam simulate``
+        CSV: its ``voltage`` column is the voltage acting); ``False`` for a command as sent
+        (a bag), which the fit passes through ``actuator.*`` (DAC, delay).
+    channels : dict of str to ndarray
+        Measured channels (keys of :data:`CHANNELS`), SI units, each shape (N,): sensor
+        outputs (a bag's published measurements, the ``measured_*`` columns of a CSV), which
+        the fit models through ``sensors.*``.
+    source : str
+        The run, for messages.
+    """
+
+    dt: float
+    command: np.ndarray
+    applied: bool
+    channels: dict[str, np.ndarray]
+    source: str
+
+    @property
+    def samples(self) -> int:
+        """Rows of the run."""
+        return int(self.command.size)
+
+    @property
+    def duration(self) -> float:
+        """``(N - 1) dt``, s."""
+        return (self.samples - 1) * self.dt
+
+    @property
+    def t(self) -> np.ndarray:
+        """The grid, s."""
+        return np.arange(self.samples) * self.dt
+
+
+def _sensed_csv_columns(path: Path) -> dict[str, np.ndarray] | None:
+    """The ``measured_*`` columns of a ``viscobeam simulate`` CSV, or ``None`` if it has
+    none."""
+    header, data = read_table(path, "run file")
+    if not all(name in header for name in SENSED_COLUMNS.values()):
+        return None
+    return {channel: data[:, header.index(name)] for channel, name in SENSED_COLUMNS.items()}
+
+
+def tick_of(t: np.ndarray, source: str) -> float:
+    """The uniform tick of the stamps ``t`` (s).
+
+    Raises
+    ------
+    DataError
+        For stamps out of order, repeated, or with gaps (a step longer than
+        :data:`GAP_TICKS` ticks), naming the first place.
+    """
+    steps = np.diff(t)
+    bad = np.flatnonzero(steps <= 0)
+    if bad.size:
+        k = int(bad[0])
+        raise DataError(f"{source}: stamps out of order at sample {k + 1} (t = {t[k]:.9g} s "
+                        f"then {t[k + 1]:.9g} s); identification needs increasing stamps")
+    dt = float(np.median(steps))
+    gaps = np.flatnonzero(steps > GAP_TICKS * dt)
+    if gaps.size:
+        k = int(gaps[0])
+        missing = int(np.sum(np.round(steps[gaps] / dt) - 1))
+        raise DataError(f"{source}: {missing} samples missing in the stamps (the first gap "
+                        f"after t = {t[k]:.9g} s); identification needs every tick: record "
+                        f"without loss, or cut the run before the gap")
+    if float(np.max(np.abs(steps - dt))) > TICK_TOLERANCE * dt:
+        k = int(np.argmax(np.abs(steps - dt)))
+        raise DataError(f"{source}: the stamps are not on one uniform tick (step "
+                        f"{steps[k]:.9g} s at t = {t[k]:.9g} s, typical {dt:.9g} s)")
+    return dt
+
+
+def fit_data(run: RunTable) -> FitData:
+    """The :class:`FitData` of ``run``.
+
+    A bag's ``voltage`` is the command as sent (``applied`` false), before the first one
+    was received 0 V (nothing acts before); a CSV with the ``measured_*`` columns of
+    ``viscobeam simulate`` gives its voltage as applied and those columns as the
+    measurements; any other CSV (``viscobeam export``) is read as a bag.
+
+    Raises
+    ------
+    DataError
+        For a run without a voltage command or without a measured channel, fewer than
+        :data:`MIN_SAMPLES` rows, stamps out of order or with gaps, a command missing after
+        the first, or a measured channel with missing values.
+    """
+    source = str(run.source)
+    if len(run) < MIN_SAMPLES:
+        raise DataError(f"{source}: {len(run)} samples; identification needs at least "
+                        f"{MIN_SAMPLES}")
+    if not run.has("voltage"):
+        raise DataError(f"{source}: no voltage command (topic motor/voltage or column "
+                        f"voltage); identification re-simulates the commands as applied")
+    t = np.asarray(run.t, dtype=float)
+    dt = tick_of(t, source)
+    sensed_csv = None
+    if run.kind == "csv":
+        try:
+            sensed_csv = _sensed_csv_columns(Path(run.source))
+        except RunLogError as exc:
+            raise DataError(str(exc)) from None
+    command = np.asarray(run["voltage"], dtype=float).copy()
+    first = int(np.flatnonzero(np.isfinite(command))[0])
+    command[:first] = 0.0
+    missing = np.flatnonzero(~np.isfinite(command))
+    if missing.size:
+        raise DataError(f"{source}: the voltage command is missing at t = "
+                        f"{t[missing[0]]:.9g} s ({missing.size} samples) after the first "
+                        f"one; identification needs the command of every tick")
+    if sensed_csv is not None:
+        raw = sensed_csv
+    else:
+        raw = {channel: np.asarray(run[column], dtype=float)
+               for channel, column in TABLE_COLUMNS.items() if column in run.columns}
+    channels = {}
+    for channel in CHANNELS:
+        values = raw.get(channel)
+        if values is None or not np.any(np.isfinite(values)):
+            continue
+        bad = np.flatnonzero(~np.isfinite(values))
+        if bad.size:
+            raise DataError(f"{source}: the measured {channel} is missing at t = "
+                            f"{t[bad[0]]:.9g} s ({bad.size} samples); identification needs "
+                            f"every sample of a channel it fits")
+        channels[channel] = np.array(values, dtype=float)
+    if not channels:
+        raise DataError(f"{source}: no measured channel (hub angle, hub rate, tip "
+                        f"deflection or current); identification compares them with the "
+                        f"twin")
+    return FitData(dt, command, sensed_csv is not None, channels, source)
+
+
+def slowest_time(duration: float, periods: float, what: str, source: str) -> None:
+    """Refuse a run of ``duration`` s shorter than ``periods`` s of the slowest fitted
+    dynamics (``what`` names them)."""
+    if not math.isfinite(periods) or duration < periods:
+        raise DataError(f"{source}: {duration:.6g} s of data, too short for the slowest "
+                        f"fitted dynamics ({what}): record at least {periods:.3g} s")
