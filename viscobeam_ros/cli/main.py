@@ -72,6 +72,8 @@ COMMANDS: tuple[CommandEntry, ...] = (
                  "bag, plot and summary", "demo"),
     CommandEntry("warm-up", "compile the kernels of the commands' runs into numba's cache "
                  "(once per install)", None, "WARM_UP_COMMAND"),
+    CommandEntry("identify", "fit model keys to a recorded run (grey-box output error); the "
+                 "fitted config and report", "identify"),
 )
 
 #: The short runs of ``viscobeam warm-up``: between them every kernel a default
