@@ -178,7 +178,7 @@ COMMAND = Command(
                 "are chosen by bounded least squares in log coordinates so that the twin's "
                 "channels match the measured ones, each weighted by its noise level; the "
                 "hub's initial angle is estimated too.  Prints the estimates (initial, "
-                "fitted, standard error, 95 %% interval, change), the correlation matrix, "
+                "fitted, standard error, 95 % interval, change), the correlation matrix, "
                 "the fit per channel ((1 - NRMSE) x 100, on --validate too) and warnings "
                 "for what the data cannot identify; writes the fitted config (loads with "
                 "--config and as the simulator's config_file), the report and the figure.  "

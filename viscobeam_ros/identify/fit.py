@@ -75,9 +75,9 @@ HINTS = {
     "payload": "a chirp or multisine through the first flexible modes ({modes}) with the "
                "tip deflection recorded",
     "hub": "a larger low-frequency drive (a PRBS with bits of about the mechanical time "
-           "constant, {tau}, or a square wave) with the hub angle recorded",
-    "motor": "a drive of several amplitudes below and above the mechanical time constant "
-             "({tau}) with the armature current recorded",
+           "constant{tau}, or a square wave) with the hub angle recorded",
+    "motor": "a drive of several amplitudes, slower and faster than the mechanical time "
+             "constant{tau}, with the armature current recorded",
     "friction": "slow motions with many reversals at several amplitudes",
     "joint": "a chirp up past the joint's mode with the hub angle recorded",
     "actuator": "a command of varying amplitude",
@@ -196,7 +196,8 @@ class Estimate:
     stderr : float
         Standard error (delta method through the coordinate).
     low, high : float
-        The 95 % confidence interval (mapped from the coordinate: asymmetric for log keys).
+        The 95 % confidence interval (mapped from the coordinate: asymmetric for log keys),
+        cut at the search bounds of a model key.
     """
 
     name: str
@@ -321,11 +322,11 @@ def _mode_text(params: ArmParameters) -> tuple[str, str]:
     try:
         modes = modal_summary(linearize(ArmSystem(params, "motor")))
     except (ArithmeticError, ValueError, np.linalg.LinAlgError):
-        return "the first modes", "the mechanical time constant"
+        return "the first modes", ""
     waves = [f"{m.frequency_hz:.3g} Hz" for m in modes if m.oscillatory][:2]
     real = [1.0 / m.frequency for m in modes if not m.oscillatory and m.frequency > 0]
     return (" and ".join(waves) or "the first modes",
-            f"{max(real):.3g} s" if real else "the mechanical time constant")
+            f" ({max(real):.3g} s)" if real else "")
 
 
 class _Problem:
@@ -516,18 +517,22 @@ def _statistics(problem: _Problem, z: np.ndarray) -> Statistics:
     for i, key in enumerate(problem.keys):
         x = float(z[i])
         fitted = key.value(x)
-        low, high = key.value(x - quantile * se[i]) if math.isfinite(se[i]) else -math.inf, \
-            key.value(x + quantile * se[i]) if math.isfinite(se[i]) else math.inf
+        # the interval within the search bounds (reaching one is a warning)
+        bottom, top = key.bounds
+        half = quantile * se[i]
+        low = key.value(max(x - half, bottom)) if math.isfinite(half) else key.low
+        high = key.value(min(x + half, top)) if math.isfinite(half) else key.high
         stderr = fitted * se[i] if key.log else key.scale * se[i]
         estimates.append(Estimate(key.key, parameter_specs()[key.key].unit, key.start,
-                                  fitted, stderr, low, high))
+                                  fitted, float(stderr), low, high))
     start = problem.initial_offsets(np.zeros(len(problem.keys)))
     for j, channel in enumerate(problem.offsets):
         i = len(problem.keys) + j
         value = float(z[i])
         estimates.append(Estimate(f"offset.{channel}", CHANNEL_UNITS[channel],
                                   float(start[j]), value, float(se[i]),
-                                  value - quantile * se[i], value + quantile * se[i]))
+                                  float(value - quantile * se[i]),
+                                  float(value + quantile * se[i])))
     return estimates, correlation, scale, notes
 
 
