@@ -34,6 +34,8 @@ GAP_TICKS = 1.5
 #: Largest relative spread of the steps between stamps that is still one uniform tick
 #: (stamps in ns of a 1 kHz run are exact; a CSV's printed times round at 1e-16 s).
 TICK_TOLERANCE = 1e-6
+#: The command topic (relative name; a namespace may stand in front).
+VOLTAGE_TOPIC = "motor/voltage"
 #: Fewest samples of a run that can be fitted.
 MIN_SAMPLES = 10
 
@@ -51,7 +53,11 @@ class FitData:
     dt : float
         Tick, s.
     command : ndarray, shape (N,)
-        Voltage command held on ``[t_k, t_k + dt)``, V.
+        Voltage command of each row, V: for a CSV the one held on ``[t_k, t_k + dt)``; for
+        a bag with one command per ``period`` rows (a lock-step run, :attr:`period` set)
+        the command that answered the set stamped ``t_k`` (in the order received), held
+        over the ``period`` rows from there; for any other bag the last command received
+        before the row's ``joint_states`` (``fit.acting_commands`` places both).
     applied : bool
         ``True`` if ``command`` already went through the amplifier (a ``viscobeam simulate``
         CSV: its ``voltage`` column is the voltage acting); ``False`` for a command as sent
@@ -62,6 +68,8 @@ class FitData:
         the fit models through ``sensors.*``.
     source : str
         The run, for messages.
+    period : int or None
+        Rows per command of a lock-step bag (``None``: commands placed by receive time).
     """
 
     dt: float
@@ -69,6 +77,7 @@ class FitData:
     applied: bool
     channels: dict[str, np.ndarray]
     source: str
+    period: int | None = None
 
     @property
     def samples(self) -> int:
@@ -125,6 +134,57 @@ def tick_of(t: np.ndarray, source: str) -> float:
     return dt
 
 
+def _without_resent_sets(run: RunTable) -> RunTable:
+    """``run`` without the rows that repeat the previous row's stamp and measurements: a
+    lock-step simulator re-sends the set it waits with to a reader that joins (docs/
+    simulator.md, "Lock-step"), and a recorder may hear both."""
+    t = np.asarray(run.t, dtype=float)
+    same = np.zeros(t.size, dtype=bool)
+    same[1:] = t[1:] == t[:-1]
+    for column in TABLE_COLUMNS.values():
+        if column in run.columns:
+            values = np.asarray(run[column], dtype=float)
+            equal = (values[1:] == values[:-1]) | (np.isnan(values[1:])
+                                                   & np.isnan(values[:-1]))
+            same[1:] &= equal
+    if not same.any():
+        return run
+    keep = ~same
+    return RunTable({name: values[keep] for name, values in run.columns.items()},
+                    run.source, run.kind, run.t0, run.topics, run.received, run.gaps,
+                    run.notes + (f"{int(same.sum())} re-sent measurement sets left out",))
+
+
+def _lockstep_commands(run: RunTable, rows: int) -> tuple[int, np.ndarray] | None:
+    """The voltage commands of a lock-step bag in the order received, and the rows per
+    command, or ``None`` for a bag that is not one (their count is no whole fraction of the
+    rows, give or take the last).
+
+    In lock-step each command answers one measurement set, in order (docs/simulator.md,
+    "Lock-step"), so their order places them exactly where receive times, which another
+    process's load reorders across topics, may not."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    names = [n for n in run.topics if n.lstrip("/") == VOLTAGE_TOPIC
+             or n.endswith("/" + VOLTAGE_TOPIC)]
+    if not names:
+        return None
+    count = run.topics[min(names, key=lambda n: n.count("/"))][1]
+    if count < 2:
+        return None
+    period = max(1, round(rows / count))
+    if abs(count * period - rows) > period:
+        return None
+    values = []
+    with AnyReader([Path(run.source)], default_typestore=get_typestore(Stores.ROS2_JAZZY)) \
+            as reader:
+        conns = [c for c in reader.connections if c.topic == min(names, key=len)]
+        for conn, _, data in reader.messages(connections=conns):
+            values.append(float(reader.deserialize(data, conn.msgtype).data))
+    return period, np.array(values)
+
+
 def fit_data(run: RunTable) -> FitData:
     """The :class:`FitData` of ``run``.
 
@@ -147,6 +207,7 @@ def fit_data(run: RunTable) -> FitData:
     if not run.has("voltage"):
         raise DataError(f"{source}: no voltage command (topic motor/voltage or column "
                         f"voltage); identification re-simulates the commands as applied")
+    run = _without_resent_sets(run)
     t = np.asarray(run.t, dtype=float)
     dt = tick_of(t, source)
     sensed_csv = None
@@ -163,6 +224,16 @@ def fit_data(run: RunTable) -> FitData:
         raise DataError(f"{source}: the voltage command is missing at t = "
                         f"{t[missing[0]]:.9g} s ({missing.size} samples) after the first "
                         f"one; identification needs the command of every tick")
+    period = None
+    if run.kind != "csv":
+        ordered = _lockstep_commands(run, len(t))
+        if ordered is not None:
+            period, values = ordered
+            answers = -(-len(t) // period)
+            # the last rows' command may act after the run (not answered yet): held
+            values = np.concatenate([values[:answers],
+                                     np.full(max(answers - values.size, 0), values[-1])])
+            command = np.repeat(values, period)[:len(t)]
     if sensed_csv is not None:
         raw = sensed_csv
     else:
@@ -183,7 +254,7 @@ def fit_data(run: RunTable) -> FitData:
         raise DataError(f"{source}: no measured channel (hub angle, hub rate, tip "
                         f"deflection or current); identification compares them with the "
                         f"twin")
-    return FitData(dt, command, sensed_csv is not None, channels, source)
+    return FitData(dt, command, sensed_csv is not None, channels, source, period)
 
 
 def slowest_time(duration: float, periods: float, what: str, source: str) -> None:

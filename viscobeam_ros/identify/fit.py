@@ -56,6 +56,9 @@ TOLERANCE = 1e-10
 MIN_TIME_CONSTANTS = 3.0
 #: ... and this many periods of its first flexible mode.
 MIN_MODE_CYCLES = 5.0
+#: Ticks between the set a lock-step command answers and the row of the bag it is
+#: recorded in (:func:`acting_commands`).
+LOCKSTEP_LAG = 1
 #: ``--estimate-delay`` searches ``actuator.delay_ticks`` from 0 to this.
 MAX_DELAY_SEARCH = 5
 #: Keys that act on the noise only, which the fit leaves out of its noise-free prediction.
@@ -329,6 +332,26 @@ def _mode_text(params: ArmParameters) -> tuple[str, str]:
             f" ({max(real):.3g} s)" if real else "")
 
 
+def acting_commands(params: ArmParameters, data: FitData) -> np.ndarray:
+    """The command latched on each tick of ``data`` (before the amplifier).
+
+    In lock-step the command answering the set stamped ``t_j`` is latched when that set was
+    published, ``d`` ticks after it was taken (``d`` the ``sensors.delay_ticks``;
+    docs/simulator.md, "Lock-step"): a lock-step bag's commands (``data.period``) act ``d``
+    ticks after their row.  A bag placed by receive time holds on row ``j`` the last
+    command received before that row's set, which answered the set published one tick
+    earlier: it acts ``d -`` :data:`LOCKSTEP_LAG` ticks after its row.  A simulate CSV's
+    commands are the acting ones."""
+    if data.applied:
+        return data.command
+    shift = params.sensors.delay_ticks - (0 if data.period else LOCKSTEP_LAG)
+    if shift > 0:
+        return np.concatenate([np.zeros(shift), data.command[:-shift]])
+    if shift < 0:
+        return np.concatenate([data.command[-shift:], np.full(-shift, data.command[-1])])
+    return data.command
+
+
 class _Problem:
     """The residuals of one run and their Jacobian (one batched simulation per call)."""
 
@@ -344,7 +367,7 @@ class _Problem:
         self.weights = np.concatenate([np.full(data.samples, 1.0 / self.sigma[c])
                                        for c in self.channels])
         self.target = np.concatenate([self.measured[c] for c in self.channels])
-        self.signal = VoltageTable(data.t, data.command)
+        self.signal = VoltageTable(data.t, acting_commands(params, data))
         self.evaluations = 0
         self.jacobians = 0
         self._cache: dict[bytes, np.ndarray] = {}
