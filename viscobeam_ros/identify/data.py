@@ -207,7 +207,8 @@ def fit_data(run: RunTable) -> FitData:
     if not run.has("voltage"):
         raise DataError(f"{source}: no voltage command (topic motor/voltage or column "
                         f"voltage); identification re-simulates the commands as applied")
-    run = _without_resent_sets(run)
+    if run.kind != "csv":
+        run = _without_resent_sets(run)
     t = np.asarray(run.t, dtype=float)
     dt = tick_of(t, source)
     sensed_csv = None
