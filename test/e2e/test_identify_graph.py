@@ -2,8 +2,8 @@
 from its bag with ``viscobeam identify`` from config/lab_arm.yaml, and the fitted config
 loaded by the simulator node as its ``config_file``.
 
-The simulator (lock-step, the rig's config) and the recorder run as processes; a lock-step
-publisher in the test answers each measurement set with a PRBS (test/excitation_runs.py).
+The simulator (lock-step, the rig's config), the recorder and the exciter (a PRBS) run as
+processes (test/excitation_runs.py).
 The checks are on the identified values against the rig's, which the fit never sees, and on
 the parameters the simulator node declares from the fitted file.  docs/identification.md.
 """
@@ -13,10 +13,9 @@ import pytest
 from rclpy.parameter import Parameter
 
 from cli_helpers import run
-from excitation_runs import record_excitation
+from excitation_runs import record_excitation, signal_parameters
 from viscobeam_ros.io.config import find_config, load_config, render_config_yaml
 from viscobeam_ros.ros.simulator_node import SimulatorNode
-from viscobeam_ros.sim.signals import Prbs
 
 LAB = find_config("lab_arm.yaml")
 #: The hidden rig: the five keys of the issue's target changed 12-20 % from the lab arm.
@@ -34,9 +33,9 @@ def test_a_graph_recording_identifies_the_rig(tmp_path, ros_domain, capsys):
     rig = tmp_path / "rig.yaml"
     rig.write_text(render_config_yaml(load_config(LAB).with_values(RIG)))
     bag = tmp_path / "bag"
-    out = record_excitation(ros_domain, tmp_path, rig, Prbs(3.0, 0.05, DURATION, seed=1),
-                            DURATION, bag)
-    assert out["exit"] == {"simulator": 0, "recorder": 0}
+    signal = signal_parameters("prbs", amplitude=3.0, bit_period=0.05, seed=1)
+    out = record_excitation(ros_domain, tmp_path, rig, signal, DURATION, bag)
+    assert out["exit"] == {"exciter": 0, "simulator": 0, "recorder": 0}
     fitted = tmp_path / "fitted.yaml"
     status, stdout, err = run(capsys, "identify", bag, "--config", LAB, "--fit",
                               ",".join(TOLERANCE), "--output", fitted)

@@ -141,6 +141,14 @@ def _monte_carlo(root: Path) -> str:
     return f"\n{section}\n"
 
 
+def _identification(root: Path) -> str:
+    from ..io.config import find_config, load_config
+    from .identification import example_markdown, plot_example, worked_example
+    example = worked_example(load_config(find_config("lab_arm.yaml")))
+    plot_example(example, root / "docs" / "figures" / "identification_example.png")
+    return example_markdown(example, "figures/identification_example.png")
+
+
 def _revision(root: Path) -> str:
     try:
         out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root,
@@ -176,6 +184,9 @@ DOCUMENTS: tuple[Document, ...] = (
     Document("mc-study", "docs/studies.md", _monte_carlo,
              ("<!-- mc-study:begin -->", "<!-- mc-study:end -->"),
              "the Monte Carlo example (1,000 sweep runs, minutes)", slow=True),
+    Document("identification-example", "docs/identification.md", _identification,
+             _markers("identification-example"),
+             "the worked example: identify a hidden rig, LQG on the fitted and nominal twins"),
 )
 
 
