@@ -147,6 +147,11 @@ def plot_example(example: WorkedExample, path: Path) -> Path:
                    for k, m in enumerate(example.manoeuvres))
     panels.append(Panel("tip deflection [mm]", curves, title="1 rad on the rig",
                         vlines=((STUDY_RESIDUAL_FROM, "residual window"),)))
+    late = [m.result.t >= STUDY_RESIDUAL_FROM for m in example.manoeuvres]
+    panels.append(Panel("tip deflection [mm]", tuple(
+        Curve(m.result.t[k], m.result.tip_deflection[k] * 1e3, c.label, c.color, c.line)
+        for m, k, c in zip(example.manoeuvres, late, curves)),
+        title=f"residual vibration on the rig (t >= {STUDY_RESIDUAL_FROM:g} s)"))
     columns = {"t_validation": t}
     for m in example.manoeuvres:
         columns[f"tip_{m.twin}"] = m.result.tip_deflection
