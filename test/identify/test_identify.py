@@ -268,3 +268,28 @@ def test_noise_levels_are_the_sensors(lab):
     assert sigma["theta"] == pytest.approx(count / math.sqrt(12), rel=1e-12)
     assert sigma["omega"] == pytest.approx(count / math.sqrt(6) / DT, rel=1e-12)
     assert sigma["tip"] == 2e-5 and sigma["current"] == 0.01
+
+
+def test_a_set_the_simulator_re_sent_is_dropped_and_a_changed_one_is_refused():
+    theta = np.arange(100) * 1e-3
+    t = np.r_[T[:5], T[4], T[5:]][:100]
+    again = np.r_[theta[:5], theta[4], theta[5:]][:100]
+    data = fit_data(table(t=t, voltage=np.ones(100), theta=again))
+    assert data.samples == 99 and np.array_equal(data.channels["theta"], theta[:99])
+    changed = again.copy()
+    changed[5] += 1e-3
+    with pytest.raises(DataError, match="stamps out of order at sample 5"):
+        fit_data(table(t=t, voltage=np.ones(100), theta=changed))
+
+
+@pytest.mark.parametrize("period, applied, shift", [(1, False, 2), (None, False, 1),
+                                                    (None, True, 0)])
+def test_commands_act_when_the_simulator_latched_them(lab, period, applied, shift):
+    """Sensor delay d = 2: a lock-step command (by order) answers the set stamped t_j and
+    acts from tick j + d; one placed by receive time is the answer to the set published a
+    tick earlier, from j + d - 1; a simulate CSV's voltage is the acting one."""
+    params = lab.with_values({"sensors.delay_ticks": 2})
+    command = np.arange(1.0, 11.0)
+    data = FitData(DT, command, applied, {"theta": np.zeros(10)}, "run", period)
+    acting = fitmod.acting_commands(params, data)
+    assert acting.tolist() == [0.0] * shift + command[:10 - shift].tolist()
