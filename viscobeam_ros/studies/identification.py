@@ -22,6 +22,7 @@ import numpy as np
 
 from ..control.closed_loop import ClosedLoopResult, ManoeuvreMetrics, measured_manoeuvre
 from ..control.controllers import make_controller
+from ..control.frf import full_record_response, h1_estimate, model_modes, modes_from_peaks
 from ..identify.data import CHANNELS, FitData
 from ..identify.fit import FitResult, identify
 from ..identify.report import estimate_rows, fit_rows
@@ -40,6 +41,9 @@ ESTIMATION_SEED, VALIDATION_SEED = 11, 12
 #: Estimation: a PRBS of 3 V with 50 ms bits; validation: a chirp of 2 V, 0.5 to 20 Hz.
 PRBS_AMPLITUDE, PRBS_BIT, ESTIMATION_DURATION = 3.0, 0.05, 10.0
 CHIRP_AMPLITUDE, CHIRP_START, CHIRP_END, VALIDATION_DURATION = 2.0, 0.5, 20.0, 5.0
+#: The frequency response: a chirp of 3 V, 0.5 to 30 Hz (the second mode, 15-17 Hz, well
+#: inside the band), 20 s, its noise seed; two modes.
+FRF_AMPLITUDE, FRF_END, FRF_DURATION, FRF_SEED, FRF_MODES = 3.0, 30.0, 20.0, 13, 2
 #: Duration of the manoeuvre, s (docs/control.md's 1 rad step, 4 s: the residual window
 #: from 2 s).
 MANOEUVRE_DURATION = 4.0
@@ -74,6 +78,9 @@ class WorkedExample:
     fit: FitResult
     nominal: ArmParameters
     manoeuvres: tuple[Manoeuvre, ...]
+    #: Modes (Hz, damping ratio) of the rig's chirp recording, of the nominal twin and of
+    #: the fitted one.
+    modes: dict[str, list[tuple[float, float]]]
 
 
 def worked_example(nominal: ArmParameters) -> WorkedExample:
@@ -84,6 +91,16 @@ def worked_example(nominal: ArmParameters) -> WorkedExample:
                           Chirp(CHIRP_AMPLITUDE, CHIRP_START, CHIRP_END,
                                 VALIDATION_DURATION), VALIDATION_DURATION, "chirp run")
     fit = identify(nominal, estimation, tuple(RIG), validation)
+    sweep = recorded(rig(nominal, FRF_SEED), Chirp(FRF_AMPLITUDE, CHIRP_START, FRF_END,
+                                                   FRF_DURATION), FRF_DURATION, "chirp")
+    outputs = {"theta": sweep.channels["theta"], "tip_deflection": sweep.channels["tip"],
+               "current": sweep.channels["current"]}
+    found = modes_from_peaks(h1_estimate(sweep.command, outputs, sweep.dt),
+                             full_record_response(sweep.command, outputs, sweep.dt), FRF_MODES)
+    modes = {"rig recording (frf)": [(m.frequency_hz, m.damping_ratio) for m in found]}
+    for twin, params in (("nominal twin", nominal), ("fitted twin", fit.params)):
+        modes[twin] = [(m.frequency_hz, m.damping_ratio)
+                       for m in model_modes(ArmSystem(params))[:FRF_MODES]]
     plant = ArmSystem(rig(nominal), drive="motor")
     manoeuvres = []
     for twin, params in (("nominal", nominal), ("fitted", fit.params), ("rig", rig(nominal))):
@@ -92,7 +109,7 @@ def worked_example(nominal: ArmParameters) -> WorkedExample:
                                              MANOEUVRE_DURATION, STUDY_RESIDUAL_FROM,
                                              STUDY_DT)
         manoeuvres.append(Manoeuvre(twin, result, metrics))
-    return WorkedExample(fit, nominal, tuple(manoeuvres))
+    return WorkedExample(fit, nominal, tuple(manoeuvres), modes)
 
 
 def example_markdown(example: WorkedExample, figure: str) -> str:
@@ -117,7 +134,14 @@ def example_markdown(example: WorkedExample, figure: str) -> str:
                  f"residual tip RMS (t >= {STUDY_RESIDUAL_FROM:g} s)", "residual tip peak"),
                 rows)
     warnings = "".join(f"- {w}\n" for w in fit.warnings) or "None.\n"
-    return (f"\nIdentified from a {ESTIMATION_DURATION:g} s PRBS ({PRBS_AMPLITUDE:g} V, "
+    mode_rows = [(source,) + tuple(f"{f:.4g} Hz, {z:.4g}" for f, z in values)
+                 + ("-",) * (FRF_MODES - len(values)) for source, values in example.modes.items()]
+    frf = table(("", *(f"mode {k + 1}: frequency, damping ratio" for k in range(FRF_MODES))),
+                mode_rows)
+    return (f"\nFirst `viscobeam frf` of a {FRF_DURATION:g} s chirp ({FRF_AMPLITUDE:g} V, "
+            f"{CHIRP_START:g} to {FRF_END:g} Hz) of the rig: its modes against the nominal "
+            f"twin's say the twin is off (and, after the fit, the fitted twin's):\n\n{frf}\n\n"
+            f"Identified from a {ESTIMATION_DURATION:g} s PRBS ({PRBS_AMPLITUDE:g} V, "
             f"{PRBS_BIT * 1e3:g} ms bits) of the rig through the lab arm's sensors; "
             f"{fit.evaluations} simulations and {fit.jacobians} batched Jacobians; reduced "
             f"chi-square {fit.scale:.3g}:\n\n"
