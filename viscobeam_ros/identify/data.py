@@ -94,6 +94,14 @@ class FitData:
         """The grid, s."""
         return np.arange(self.samples) * self.dt
 
+    def head(self, samples: int) -> "FitData":
+        """The first ``samples`` rows."""
+        if samples >= self.samples:
+            return self
+        return FitData(self.dt, self.command[:samples], self.applied,
+                       {c: v[:samples] for c, v in self.channels.items()}, self.source,
+                       self.period)
+
 
 def _sensed_csv_columns(path: Path) -> dict[str, np.ndarray] | None:
     """The ``measured_*`` columns of a ``viscobeam simulate`` CSV, or ``None`` if it has

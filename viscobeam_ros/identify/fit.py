@@ -59,6 +59,8 @@ MIN_MODE_CYCLES = 5.0
 #: Ticks between the set a lock-step command answers and the row of the bag it is
 #: recorded in (:func:`acting_commands`).
 LOCKSTEP_LAG = 1
+#: The first prefix of a run fitted, s (at least the run's minimum; :func:`stages`).
+FIRST_STAGE = 2.5
 #: ``--estimate-delay`` searches ``actuator.delay_ticks`` from 0 to this.
 MAX_DELAY_SEARCH = 5
 #: Keys that act on the noise only, which the fit leaves out of its noise-free prediction.
@@ -485,9 +487,11 @@ def _best_delay(problem: _Problem, x: np.ndarray, z: np.ndarray) -> int | None:
     return None if best == fitted.actuator.delay_ticks else best
 
 
-def _solve(problem: _Problem, max_evaluations: int) -> tuple[np.ndarray, object]:
-    x0 = np.zeros(len(problem.keys))
-    z0 = np.concatenate([x0, problem.initial_offsets(x0)])
+def _solve(problem: _Problem, max_evaluations: int,
+           z0: np.ndarray | None = None) -> tuple[np.ndarray, object]:
+    if z0 is None:
+        x0 = np.zeros(len(problem.keys))
+        z0 = np.concatenate([x0, problem.initial_offsets(x0)])
     bounds = [k.bounds for k in problem.keys] + [(-math.inf, math.inf)] * len(problem.offsets)
     lower, upper = np.array([b[0] for b in bounds]), np.array([b[1] for b in bounds])
     if not problem.keys:    # the offsets only: a linear problem, one step
@@ -505,6 +509,37 @@ def _solve(problem: _Problem, max_evaluations: int) -> tuple[np.ndarray, object]
     if not solution.success:
         raise FitError(f"the fit failed: {solution.message}")
     return solution.x, solution
+
+
+def stages(samples: int, first: int) -> list[int]:
+    """The lengths (samples) of the growing prefixes fitted one after another: ``first``,
+    doubled until the whole run (the last)."""
+    lengths = []
+    n = min(first, samples)
+    while n < samples:
+        lengths.append(n)
+        n *= 2
+    return lengths + [samples]
+
+
+def _solve_growing(params: ArmParameters, data: FitData, keys: list[FitKey],
+                   biases: Sequence[str], integrator: str, max_evaluations: int,
+                   first: int) -> tuple[_Problem, np.ndarray, object]:
+    """Fit the prefixes of :func:`stages`, each from the last one's result, and return the
+    whole run's problem and solution.  A free hub integrates its errors: over a long run a
+    start 15 % off leaves the twin's angle radians from the data, where the cost has other
+    valleys; a prefix of a few seconds does not, and each longer one starts near its own
+    minimum."""
+    z = None
+    evaluations = jacobians = 0
+    for length in stages(data.samples, first):
+        problem = _Problem(params, data.head(length), keys, biases, integrator)
+        _check_keys_against_data(problem)
+        z, solution = _solve(problem, max_evaluations, z)
+        evaluations += problem.evaluations
+        jacobians += problem.jacobians
+    problem.evaluations, problem.jacobians = evaluations, jacobians
+    return problem, z, solution
 
 
 #: What :func:`_statistics` returns: estimates, correlation, chi-square scale, notes.
@@ -635,9 +670,9 @@ def identify(params: ArmParameters, data: FitData, keys: Sequence[str],
         raise DataError(f"{validation.source}: tick {validation.dt:g} s, the estimation "
                         f"run's is {data.dt:g} s; validate on a run of the same rate")
     biases = tuple(BIASES) if estimate_bias else ()
-    problem = _Problem(params, data, fitted_keys, biases, integrator)
-    _check_keys_against_data(problem)
-    z, solution = _solve(problem, max_evaluations)
+    first = int(math.ceil(max(needed, FIRST_STAGE) / data.dt)) + 1
+    problem, z, solution = _solve_growing(params, data, fitted_keys, biases, integrator,
+                                          max_evaluations, first)
     notes = []
     if estimate_delay:
         best = _best_delay(problem, z[:len(fitted_keys)], z)
@@ -647,7 +682,7 @@ def identify(params: ArmParameters, data: FitData, keys: Sequence[str],
             evaluations, jacobians = problem.evaluations, problem.jacobians
             problem = _Problem(params.with_values({"actuator.delay_ticks": best}), data,
                                fitted_keys, biases, integrator)
-            z, solution = _solve(problem, max_evaluations)
+            z, solution = _solve(problem, max_evaluations, z)
             problem.evaluations += evaluations
             problem.jacobians += jacobians
     estimates, correlation, scale, singular = _statistics(problem, z)
