@@ -293,3 +293,9 @@ def test_commands_act_when_the_simulator_latched_them(lab, period, applied, shif
     data = FitData(DT, command, applied, {"theta": np.zeros(10)}, "run", period)
     acting = fitmod.acting_commands(params, data)
     assert acting.tolist() == [0.0] * shift + command[:10 - shift].tolist()
+
+
+def test_a_run_is_fitted_in_doubling_prefixes_ending_with_the_whole():
+    assert fitmod.stages(20001, 2501) == [2501, 5002, 10004, 20001]
+    assert fitmod.stages(2000, 2501) == [2000]
+    assert fitmod.stages(5002, 2501) == [2501, 5002]

@@ -65,7 +65,7 @@ def _arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--estimate-delay", action="store_true",
                        help="estimate actuator.delay_ticks (0..5 ticks) from the commands")
     group.add_argument("--max-evaluations", metavar="N", type=integer(2, 10000), default=None,
-                       help="most simulations of the fit (default 60)")
+                       help="most simulations of each stage of the fit (default 60)")
 
 
 def _read(path: Path, option: str):
