@@ -22,6 +22,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile
 
 from lockstep_runs import DT, RECORD_DEPTH, START_TIMEOUT, env, start, stop
+from viscobeam_ros.identify.data import MAX_LOST_COMMANDS
 from viscobeam_ros.io import topics
 
 #: Wall-time guard of a run, s (a failure, not a measurement).
@@ -85,6 +86,8 @@ def record_excitation(domain: int, tmp: Path, config: Path, signal: list[str],
     exciter_args = ["viscobeam_ros.ros.exciter_node", "--ros-args", "-p", "lockstep:=true",
                     "-p", "use_sim_time:=true", "-p", f"duration:={duration!r}",
                     "-p", f"angle_limit:={ANGLE_LIMIT!r}", "-p", f"rate_limit:={RATE_LIMIT!r}",
+                    # a history the loaded recorder's repairs can reach (lossless recording)
+                    "-p", f"qos_overrides./{topics.VOLTAGE}.publisher.depth:={RECORD_DEPTH}",
                     *[a for p in signal for a in ("-p", p)]]
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
@@ -121,7 +124,11 @@ def record_excitation(domain: int, tmp: Path, config: Path, signal: list[str],
             out["exit"]["exciter"] = exciter.wait(timeout=RUN_TIMEOUT)
         except subprocess.TimeoutExpired:
             raise AssertionError(f"the exciter did not finish; logs in {tmp}") from None
-        spin_until(lambda: all(watcher.recorded.get(t, 0) >= ticks + 1 for t in COUNTED),
+        # every set up to the end; every command but the first ones, which may reach the
+        # simulator before the recorder has matched the exciter (identify places them)
+        spin_until(lambda: all(watcher.recorded.get(t, 0) >= ticks + 1 for t in COUNTED
+                               if t != COUNTED[2])
+                   and watcher.recorded.get(COUNTED[2], 0) >= ticks - MAX_LOST_COMMANDS,
                    RUN_TIMEOUT, f"{duration:g} s of excitation recorded", (recorder, sim))
         out["wall"] = time.monotonic() - wall
         out["recorded"] = dict(watcher.recorded)

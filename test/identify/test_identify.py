@@ -299,3 +299,14 @@ def test_a_run_is_fitted_in_doubling_prefixes_ending_with_the_whole():
     assert fitmod.stages(20001, 2501) == [2501, 5002, 10004, 20001]
     assert fitmod.stages(2000, 2501) == [2000]
     assert fitmod.stages(5002, 2501) == [2501, 5002]
+
+
+@pytest.mark.parametrize("lost", [0, 1, 2])
+def test_commands_the_recorder_missed_at_the_start_are_found(lost):
+    """The row after each set holds (mostly: here 1 row in 7 disturbed) the answer to that
+    set; the recorded commands lack the first ``lost``."""
+    from viscobeam_ros.identify.data import _commands_lost
+    answers = np.repeat(np.random.default_rng(0).choice([-3.0, 3.0], 40), 25)
+    placed = np.r_[np.nan, answers[:-1]]
+    placed[::7] = 0.0
+    assert _commands_lost(answers[lost:], placed, 1) == lost

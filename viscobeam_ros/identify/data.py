@@ -36,6 +36,15 @@ GAP_TICKS = 1.5
 TICK_TOLERANCE = 1e-6
 #: The command topic (relative name; a namespace may stand in front).
 VOLTAGE_TOPIC = "motor/voltage"
+#: Least share of command instants whose row after holds the command placed by order
+#: (receive times misplace about 1 in 10 at load average 15): below, the bag lost commands
+#: within the run and is placed by receive time.
+MIN_ORDER_AGREEMENT = 0.7
+#: Most commands missing at the start of a lock-step bag (its first 0.1 s at 1 kHz: those
+#: sent before the recorder matched the exciter's writer, 24 measured at load average 12).
+MAX_LOST_COMMANDS = 100
+#: The counts of missing commands :func:`_commands_lost` considers (-1: one more).
+LOST_SEARCH = tuple(range(0, MAX_LOST_COMMANDS + 1)) + (-1,)
 #: Fewest samples of a run that can be fitted.
 MIN_SAMPLES = 10
 
@@ -182,7 +191,7 @@ def _lockstep_commands(run: RunTable, rows: int) -> tuple[int, np.ndarray] | Non
     if count < 2:
         return None
     period = max(1, round(rows / count))
-    if abs(count * period - rows) > period:
+    if not -1 <= -(-rows // period) - count <= MAX_LOST_COMMANDS + 1:
         return None
     values = []
     with AnyReader([Path(run.source)], default_typestore=get_typestore(Stores.ROS2_JAZZY)) \
@@ -191,6 +200,26 @@ def _lockstep_commands(run: RunTable, rows: int) -> tuple[int, np.ndarray] | Non
         for conn, _, data in reader.messages(connections=conns):
             values.append(float(reader.deserialize(data, conn.msgtype).data))
     return period, np.array(values)
+
+
+def _commands_lost(values: np.ndarray, placed: np.ndarray, period: int) -> int | None:
+    """How many commands of the start the recording lacks (-1: one more than the sets), of
+    :data:`LOST_SEARCH`: the count that best matches the placement by receive time, where
+    the row after a command instant holds (mostly) the answer to that instant's set.
+
+    The exciter's or a controller's first command may reach the simulator before the
+    recorder has matched its writer; the order of the rest is intact."""
+    instants = np.arange(0, placed.size - 1, period)
+    best, score = 0, -1
+    for lost in LOST_SEARCH:
+        index = instants // period - lost
+        ok = (index >= 0) & (index < values.size)
+        hits = int(np.sum(values[index[ok]] == placed[instants[ok] + 1]))
+        if hits > score:
+            best, score = lost, hits
+    if score < MIN_ORDER_AGREEMENT * instants.size:
+        return None         # commands lost within the run too: their order places nothing
+    return best
 
 
 def fit_data(run: RunTable) -> FitData:
@@ -236,12 +265,15 @@ def fit_data(run: RunTable) -> FitData:
     period = None
     if run.kind != "csv":
         ordered = _lockstep_commands(run, len(t))
-        if ordered is not None:
+        lost = None if ordered is None else _commands_lost(ordered[1], command, ordered[0])
+        if ordered is not None and lost is not None:
             period, values = ordered
             answers = -(-len(t) // period)
-            # the last rows' command may act after the run (not answered yet): held
-            values = np.concatenate([values[:answers],
-                                     np.full(max(answers - values.size, 0), values[-1])])
+            # commands the recorder did not hear before its match: 0 V (one tick each);
+            # the last rows' may act after the run (not answered yet): held
+            values = np.concatenate([np.zeros(lost), values[max(-lost, 0):answers - lost]])
+            values = np.concatenate([values, np.full(max(answers - values.size, 0),
+                                                     values[-1])])
             command = np.repeat(values, period)[:len(t)]
     if sensed_csv is not None:
         raw = sensed_csv
