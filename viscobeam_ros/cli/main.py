@@ -78,6 +78,8 @@ COMMANDS: tuple[CommandEntry, ...] = (
                  "(once per install)", None, "WARM_UP_COMMAND"),
     CommandEntry("shaper", "input shaper (ZV, ZVD, EI, 2-hump EI) of the model's modes: "
                  "impulses, insensitivity, sensitivity plot", "shaper"),
+    CommandEntry("identify", "fit model keys to a recorded run (grey-box output error); the "
+                 "fitted config and report", "identify"),
 )
 
 #: The short runs of ``viscobeam warm-up``: between them every kernel a default
