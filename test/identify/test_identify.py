@@ -11,8 +11,9 @@ from scipy import stats
 
 from viscobeam_ros.identify import fit as fitmod
 from viscobeam_ros.identify.data import DataError, FitData, fit_data
-from viscobeam_ros.identify.fit import (CONFIDENCE, FitError, FitKey, _statistics, identify,
+from viscobeam_ros.identify.fit import (CONFIDENCE, FitError, _statistics, identify,
                                         noise_levels)
+from viscobeam_ros.identify.keys import FitKey
 from viscobeam_ros.io.config import find_config, load_config
 from viscobeam_ros.io.tables import RunTable
 from viscobeam_ros.model.parameters import ParameterError

@@ -103,8 +103,7 @@ def controller_steps(controller_period: float, dt: float) -> int:
 
 
 def closed_loop(system: ArmSystem, controller: Controller, target: float | Trajectory,
-                duration: float,
-                dt: float = 1e-3, x0: np.ndarray | None = None,
+                duration: float, dt: float = 1e-3, x0: np.ndarray | None = None,
                 measurement_delay: int | Sequence[int] = 0,
                 progress: Callable[[int, int], None] | None = None,
                 track_energy: bool = False,
@@ -172,9 +171,7 @@ def closed_loop(system: ArmSystem, controller: Controller, target: float | Traje
     taken = np.empty((n_steps + 1, len(MEASURED_COLUMNS)))
     lay = system.layout
     gain = system.params.motor.torque_gain
-    command = 0.0
-    started = False
-    report = max(1, n_steps // 200)
+    command, started, report = 0.0, False, max(1, n_steps // 200)
     dissipated = np.empty(n_steps + 1) if track_energy else None
     shaped = np.empty(n_steps + 1) if controller.shaper is not None else None
     for k in range(n_steps + 1):

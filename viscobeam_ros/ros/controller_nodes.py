@@ -2,10 +2,9 @@
 :mod:`viscobeam_ros.control` on the ROS graph, driving the arm only through topics.
 
 :class:`ControllerNode` pairs ``joint_states`` and ``tip/position`` by exact stamp
-(:class:`~viscobeam_ros.ros.sync.ExactTimeSync`), samples them on its clock's grid (or, in
-lock-step, at every set stamped on its grid), takes the reference as the ``reference``
-parameter or on ``~/reference`` and publishes ``motor/voltage``; a stale measurement gives
-0 V.  Interface, timing and parameters: docs/control.md.
+(:class:`~viscobeam_ros.ros.sync.ExactTimeSync`), samples them on its clock's grid (in
+lock-step: every set stamped on it), takes the reference (``reference``, ``~/reference``) and
+publishes ``motor/voltage``; a stale measurement gives 0 V.  Details: docs/control.md.
 """
 
 from __future__ import annotations
