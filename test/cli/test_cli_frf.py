@@ -2,6 +2,7 @@
 simulate`` through the lab arm's sensors gives the model's first mode; the table (CSV,
 Parquet) and figure; bad input is one line, exit 2."""
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -64,3 +65,28 @@ def test_bad_frf_input_is_one_line_exit_2(capsys, chirp_csv, tmp_path):
     cases.append(([pulse], "constant"))
     for args, needle in cases:
         assert_usage_error(*run(capsys, "frf", *args), needle)
+
+
+def test_shaper_from_a_recorded_run_designs_on_the_estimated_mode(capsys, chirp_csv):
+    """``viscobeam shaper --frf RUN``: the shaper of the mode ``frf`` estimates from the
+    run, which is the model's within the estimate's accuracy."""
+    from viscobeam_ros.control.shaping import ShaperMode, design
+    status, out, err = run(capsys, "shaper", "--frf", chirp_csv, "--type", "zv")
+    assert status == 0, err
+    reference = model_modes(ArmSystem(load_config(LAB_ARM), "motor"))[0]
+    times = [float(t) for t in re.findall(r"^\s+\d+:\s+([\d.]+): ", out, flags=re.M)]
+    expected = design("zv", [ShaperMode(reference.frequency_hz, reference.damping_ratio)])
+    # ZV's second impulse at half the damped period: as close to the model's as the
+    # estimated frequency (0.2 % for this 12 s chirp, the test above), plus the printout's
+    # half unit of 1e-6 s
+    assert times[1] == pytest.approx(expected.times[1], rel=2e-3, abs=5e-7)
+    assert "frf" not in err
+
+
+@pytest.mark.parametrize("argv, named", [
+    (["--modes", "3"], "argument --modes"),           # the 12 s chirp shows one mode
+    (["--config", str(LAB_ARM)], "argument --frf"),  # modes from a run or from a model
+])
+def test_shaper_from_a_run_bad_input_is_one_line(capsys, chirp_csv, argv, named):
+    assert_usage_error(*run(capsys, "shaper", "--frf", chirp_csv, "--type", "zv", *argv),
+                       named)

@@ -16,24 +16,17 @@ import numpy as np
 from ..control.frf import (CHANNELS, DEFAULT_SEGMENTS, MODE_CHANNEL, FrequencyResponse,
                            FrfError, full_record_response, h1_estimate, model_modes,
                            model_response, modes_from_peaks)
-from ..errors import BagError
 from ..io.files import atomic_output
-from ..io.runs import read_run
-from ..io.tables import RunLogError, read_table, write_table
+from ..io.tables import write_table
 from ..model.parameters import ParameterError
 from ..model.system import ArmSystem
 from .base import CliError, Command, EXIT_OK
+from .inputs import read_excitation_run
 from .options import add_model_options, model_parameters, number, positive_int
 from .outputs import fmt, output_path, print_rows, write_error
 
 #: Output table formats by suffix.
 TABLE_SUFFIXES = (".csv", ".parquet")
-#: Sensor columns of a ``viscobeam simulate`` CSV, used instead of the true ones when
-#: present (what the rig's sensors give): channel -> column.
-MEASURED = {"theta": "measured_theta", "omega": "measured_omega",
-            "tip_deflection": "measured_tip", "current": "measured_current"}
-#: Largest relative spread of the sample intervals of a run, and of its mean from the median.
-STEP_TOLERANCE = 1e-6
 #: Default number of modes reported.
 DEFAULT_MODES = 2
 #: Degrees per radian.
@@ -79,7 +72,7 @@ def run_frf(args: argparse.Namespace) -> int:
             system = ArmSystem(model_parameters(args), "motor")
         except ParameterError as exc:
             raise CliError(str(exc)) from None
-    voltage, channels, dt = _read(args.run)
+    voltage, channels, dt = read_excitation_run(args.run)
     try:
         estimate = h1_estimate(voltage, channels, dt, args.segment)
         fine = full_record_response(voltage, channels, dt)
@@ -98,44 +91,6 @@ def run_frf(args: argparse.Namespace) -> int:
     if plot is not None:
         _plot(plot, estimate, model, args.run)
     return EXIT_OK
-
-
-def _read(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray], float]:
-    """The voltage command, the measured channels and the sample interval of the run."""
-    try:
-        table = read_run(path)
-    except (RunLogError, BagError) as exc:
-        raise CliError(f"argument RUN: {exc}") from None
-    names = ("t", "voltage", *CHANNELS)
-    columns = {name: np.asarray(table[name], dtype=float) for name in names}
-    if table.kind == "csv":
-        header, data = read_table(path)
-        for channel, name in MEASURED.items():
-            if name in header:
-                columns[channel] = data[:, header.index(name)]
-    t = columns["t"]
-    if t.size < 3:
-        raise CliError(f"argument RUN: {path}: {t.size} samples; a response needs many")
-    steps = np.diff(t)
-    dt = float(np.median(steps))
-    uneven = np.max(np.abs(steps - dt)) > max(STEP_TOLERANCE * dt, 1e-12)
-    if not dt > 0 or (uneven and table.kind == "csv"):
-        raise CliError(f"argument RUN: {path}: the samples are not evenly spaced (steps "
-                       f"{fmt(float(np.min(steps)))} to {fmt(float(np.max(steps)))} s)")
-    if table.gaps:
-        raise CliError(f"argument RUN: {path}: {table.gaps} samples missing in the "
-                       f"joint_states stamps; a response needs an unbroken record")
-    voltage = columns["voltage"]
-    if not np.any(np.isfinite(voltage)):
-        raise CliError(f"argument RUN: {path}: no voltage command recorded (motor/voltage)")
-    # a bag's command is held from its first receipt: the rows before it carry none
-    first = int(np.argmax(np.isfinite(voltage)))
-    channels = {name: columns[name][first:] for name in CHANNELS
-                if np.all(np.isfinite(columns[name][first:]))}
-    if not channels:
-        raise CliError(f"argument RUN: {path}: no measured channel without gaps (of "
-                       f"{', '.join(CHANNELS)})")
-    return voltage[first:], channels, dt
 
 
 def _print_summary(args, estimate: FrequencyResponse, modes, reference, dt: float) -> None:

@@ -279,3 +279,68 @@ def excitation_signal(args: argparse.Namespace, option: str, kind: str,
                                  seed=values[3], offset=offset, drive=name)
     except InputError as exc:
         raise CliError(f"argument {option}: {exc}") from None
+
+
+#: Sensor columns of a ``viscobeam simulate`` CSV, used instead of the true ones when
+#: present (what the rig's sensors give): channel -> column.
+MEASURED = {"theta": "measured_theta", "omega": "measured_omega",
+            "tip_deflection": "measured_tip", "current": "measured_current"}
+#: Largest relative spread of the sample intervals of a run, and of its mean from the median.
+STEP_TOLERANCE = 1e-6
+
+
+def read_excitation_run(path: Path, argument: str = "RUN"
+                        ) -> tuple[np.ndarray, dict[str, np.ndarray], float]:
+    """The voltage command (V), the measured channels (:data:`~viscobeam_ros.control.frf.
+    CHANNELS`, from the first command on; a simulate CSV's sensor columns where it has them)
+    and the sample interval (s) of a recorded run: a bag, an .mcap or a CSV (``viscobeam
+    frf``, ``viscobeam shaper --frf``).
+
+    Raises
+    ------
+    CliError
+        Naming ``argument``: for an unreadable run, too few or uneven samples, gaps, no
+        command or no channel.
+    """
+    # (here, not at the top: every command imports this module, few read runs)
+    from ..control.frf import CHANNELS
+    from ..errors import BagError
+    from ..io.runs import read_run
+    from ..io.tables import RunLogError, read_table
+    try:
+        table = read_run(path)
+    except (RunLogError, BagError) as exc:
+        raise CliError(f"argument {argument}: {exc}") from None
+    names = ("t", "voltage", *CHANNELS)
+    columns = {name: np.asarray(table[name], dtype=float) for name in names}
+    if table.kind == "csv":
+        header, data = read_table(path)
+        for channel, name in MEASURED.items():
+            if name in header:
+                columns[channel] = data[:, header.index(name)]
+    t = columns["t"]
+    if t.size < 3:
+        raise CliError(f"argument {argument}: {path}: {t.size} samples; a response needs "
+                       f"many")
+    steps = np.diff(t)
+    dt = float(np.median(steps))
+    uneven = np.max(np.abs(steps - dt)) > max(STEP_TOLERANCE * dt, 1e-12)
+    if not dt > 0 or (uneven and table.kind == "csv"):
+        raise CliError(f"argument {argument}: {path}: the samples are not evenly spaced "
+                       f"(steps {fmt(float(np.min(steps)))} to "
+                       f"{fmt(float(np.max(steps)))} s)")
+    if table.gaps:
+        raise CliError(f"argument {argument}: {path}: {table.gaps} samples missing in the "
+                       f"joint_states stamps; a response needs an unbroken record")
+    voltage = columns["voltage"]
+    if not np.any(np.isfinite(voltage)):
+        raise CliError(f"argument {argument}: {path}: no voltage command recorded "
+                       f"(motor/voltage)")
+    # a bag's command is held from its first receipt: the rows before it carry none
+    first = int(np.argmax(np.isfinite(voltage)))
+    channels = {name: columns[name][first:] for name in CHANNELS
+                if np.all(np.isfinite(columns[name][first:]))}
+    if not channels:
+        raise CliError(f"argument {argument}: {path}: no measured channel without gaps (of "
+                       f"{', '.join(CHANNELS)})")
+    return voltage[first:], channels, dt

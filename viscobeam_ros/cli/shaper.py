@@ -15,6 +15,7 @@ from ..control.shaping import (DEFAULT_MODES, DEFAULT_TOLERANCE, SHAPER_TYPES,
                                select_modes)
 from ..model.parameters import ParameterError
 from .base import CliError, Command, EXIT_OK
+from .inputs import read_excitation_run
 from .options import add_model_options, model_parameters, parse_number, tolerance_type
 from .outputs import output_path, print_rows
 
@@ -41,6 +42,10 @@ def _shaper_arguments(parser: argparse.ArgumentParser) -> None:
     modes.add_argument("--modes", metavar="N[,N...]",
                        help=f"the model's flexible modes to cancel, 1-based (default "
                             f"{DEFAULT_MODES}: the first); one shaper per mode, convolved")
+    modes.add_argument("--frf", metavar="RUN", type=Path,
+                       help="the modes estimated from a recorded excitation run (a bag, an "
+                            ".mcap or a simulate CSV), as viscobeam frf prints them; "
+                            "--modes picks among them")
     modes.add_argument("--mode", metavar="F_HZ,ZETA", dest="hand_modes", action="append",
                        default=[], type=mode_type,
                        help="a mode given by hand: frequency (Hz) and damping ratio "
@@ -57,19 +62,41 @@ def _shaper_arguments(parser: argparse.ArgumentParser) -> None:
 def _modes(args: argparse.Namespace) -> list[ShaperMode]:
     """The design modes: ``--mode`` by hand, else ``--modes`` of the model."""
     if args.hand_modes:
-        if args.modes is not None or args.config is not None or args.overrides:
-            raise CliError("argument --mode: modes given by hand take no --modes, --config "
-                           "or --set")
+        if args.modes is not None or args.config is not None or args.overrides or args.frf:
+            raise CliError("argument --mode: modes given by hand take no --modes, --frf, "
+                           "--config or --set")
         try:
             return [ShaperMode(f, z) for f, z in args.hand_modes]
         except ParameterError as exc:
             raise CliError(f"argument --mode: {exc}") from None
-    params = model_parameters(args)
     try:
         numbers = parse_mode_numbers(DEFAULT_MODES if args.modes is None else args.modes)
-        return select_modes(model_modes(params), numbers)
     except ParameterError as exc:
         raise CliError(f"argument --modes: {exc}") from None
+    if args.frf is not None:
+        if args.config is not None or args.overrides:
+            raise CliError("argument --frf: modes estimated from a run take no --config or "
+                           "--set")
+        available = _estimated_modes(args.frf, max(numbers))
+    else:
+        available = model_modes(model_parameters(args))
+    try:
+        return select_modes(available, numbers)
+    except ParameterError as exc:
+        raise CliError(f"argument --modes: {exc}".replace("the model has",
+                       "the run shows" if args.frf is not None else "the model has")) from None
+
+
+def _estimated_modes(run: Path, count: int) -> list[ShaperMode]:
+    """The first ``count`` modes ``viscobeam frf`` estimates from ``run`` (fewer if the
+    tip deflection's response shows fewer peaks)."""
+    from ..control.frf import FrfError, estimated_modes
+    voltage, channels, dt = read_excitation_run(run, "--frf")
+    try:
+        modes = estimated_modes(voltage, channels, dt, count)
+        return [ShaperMode(m.frequency_hz, m.damping_ratio) for m in modes]
+    except (FrfError, ParameterError) as exc:
+        raise CliError(f"argument --frf: {run}: {exc}") from None
 
 
 def run_shaper(args: argparse.Namespace) -> int:

@@ -232,6 +232,34 @@ def modes_from_peaks(estimate: FrequencyResponse, fine: FrequencyResponse, count
     return modes
 
 
+def estimated_modes(voltage: np.ndarray, outputs: Mapping[str, np.ndarray], dt: float,
+                    count: int, segment: float | None = None) -> list[ModalEstimate]:
+    """The first ``count`` modes of a recorded run as ``viscobeam frf`` estimates them: the
+    H1 estimate (:func:`h1_estimate`), the full-record response and
+    :func:`modes_from_peaks` of the tip deflection.
+
+    Parameters
+    ----------
+    voltage : ndarray, shape (n,)
+        The voltage command, V.
+    outputs : mapping of str to ndarray, shape (n,)
+        The measured channels (:data:`CHANNELS`); the tip deflection is needed.
+    dt : float
+        Sample interval, s.
+    count : int
+        Modes wanted (fewer are returned if the response shows fewer peaks).
+    segment : float, optional
+        Welch segment, s (default: :func:`h1_estimate`'s).
+
+    Raises
+    ------
+    FrfError
+        For a run without the tip deflection, or an estimate that cannot be made.
+    """
+    estimate = h1_estimate(voltage, outputs, dt, segment)
+    return modes_from_peaks(estimate, full_record_response(voltage, outputs, dt), count)
+
+
 def _fit_window(freq: np.ndarray, peak_hz: float) -> np.ndarray:
     """Indices of the points of ``freq`` within :data:`FIT_HALF_WIDTH` of ``peak_hz`` (at
     least the :data:`MIN_FIT_POINTS` nearest)."""
