@@ -14,6 +14,8 @@ steadier than wall time, and both are kept):
   the node's tick) and ``simulate`` (the recorded loop) of 20 s at 1 ms, median of five in
   the process.
 
+* *instructions of the first compile*: callgrind's count of a process on an empty cache
+  minus that of the same process on the cache it filled;
 * *instructions per step*: the same two loops counted by valgrind's callgrind (a count of
   executed instructions, which does not depend on the machine's load: the number two runs
   of the same code agree on), per step as the difference of a long and a short run over
@@ -128,6 +130,11 @@ COUNTED = (("instructions per `Simulator.step`, exponential n = 8", "exponential
            ("instructions per `Simulator.step`, midpoint n = 80", "midpoint", 80, "step"),
            ("instructions per recorded step, midpoint n = 80", "midpoint", 80, "run"))
 
+#: Rows of the compile counts: (label, integrator, n): a cold-cache process's instructions
+#: minus a warm-cache one's of the same short run (the compile; the rest cancels).
+COMPILED = (("instructions of the first compile, exponential n = 8", "exponential", 8),
+            ("instructions of the first compile, midpoint n = 80", "midpoint", 80))
+
 #: Rows of the report: (label, measurement, case, index in the probe's value or None, unit).
 #: (The exponential case compiles first, with it the kernels both cases share; the total
 #: of a process is the comparison that does not depend on that order.)
@@ -192,14 +199,22 @@ def instructions(tree: Path, cache: Path, args: list[str]) -> int:
 
 
 def count(paths: dict[str, Path], steps: tuple[int, int]) -> dict[str, list[float]] | None:
-    """``{side: [instructions per step, one per COUNTED row]}``, or ``None`` without
-    valgrind.  Each tree first fills its own generic-CPU cache (not counted)."""
+    """``{side: [instructions per step, one per COUNTED row, then the instructions of a
+    first compile, one per COMPILED row]}``, or ``None`` without valgrind.  Each tree fills
+    its own generic-CPU cache: counted for the COMPILED cases (cold minus warm), then for the
+    rest uncounted."""
     if shutil.which("valgrind") is None:
         return None
     short, long = steps
     out: dict[str, list[float]] = {side: [] for side in paths}
     with tempfile.TemporaryDirectory() as caches:
         for side, tree in paths.items():
+            compiles = []
+            for k, (_, integrator, n) in enumerate(COMPILED):
+                cold = Path(caches, f"{side}-compile-{k}")
+                args = [integrator, str(n), "run", "10"]
+                first = instructions(tree, cold, args)
+                compiles.append(first - instructions(tree, cold, args))
             cache = Path(caches, side)
             for _, integrator, n, kind in COUNTED:
                 subprocess.run([sys.executable, "-c", _COUNT_PROBE, integrator, str(n), kind,
@@ -211,6 +226,7 @@ def count(paths: dict[str, Path], steps: tuple[int, int]) -> dict[str, list[floa
                 a, b = (instructions(tree, cache, [integrator, str(n), kind, str(k)])
                         for k in (short, long))
                 out[side].append((b - a) / (long - short))
+            out[side].extend(compiles)
     return out
 
 
@@ -228,7 +244,7 @@ def report(results: dict, commit: str, repeats: tuple[int, int], load: list[floa
                               for mid, low, high in (values["main"], values["branch"])),
                      f"{ratio:.3f}", common.verdict(ratio, TOLERANCE, higher_is_better=False)))
     if counted is not None:
-        for k, (label, *_) in enumerate(COUNTED):
+        for k, (label, *_) in enumerate(COUNTED + COMPILED):
             base, branch = counted["main"][k], counted["branch"][k]
             rows.append((label, f"{base:,.0f}", f"{branch:,.0f}", f"{branch / base:.3f}",
                          common.verdict(branch / base, TOLERANCE, higher_is_better=False)))
@@ -242,7 +258,9 @@ def report(results: dict, commit: str, repeats: tuple[int, int], load: list[floa
         "per step: a warm cache, median of five repeats in the process. Target: the "
         "branch at most 5 % above its base. Instructions: callgrind's count per step "
         "(a long run minus a short one), one process per run, the kernels compiled for "
-        "`NUMBA_CPU_NAME=generic`; counts do not depend on the machine's load.", "",
+        "`NUMBA_CPU_NAME=generic`; counts do not depend on the machine's load. First "
+        "compile in instructions: a process on an empty cache minus one on the cache it "
+        "filled, the same 10-step run.", "",
         common.table(("measure", "base", "branch", "branch / base", "verdict"), rows,
                      "lrrrl"), ""])
 
