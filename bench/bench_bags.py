@@ -12,7 +12,6 @@ best of the repeats.
 
 from __future__ import annotations
 
-import argparse
 import io
 import sqlite3
 import statistics
@@ -179,11 +178,8 @@ def run(quick: bool = False) -> str:
     ])
 
 
-def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="fewer messages and repeats")
-    print(run(parser.parse_args().quick))
-    return 0
+def main(argv: list[str] | None = None) -> int:
+    return common.script_main(run, __doc__, "fewer messages and repeats", argv)
 
 
 if __name__ == "__main__":

@@ -16,7 +16,6 @@ or ``bench/run_all.py --only extensions`` (writes its section of docs/benchmarks
 
 from __future__ import annotations
 
-import argparse
 import gc
 import sys
 from dataclasses import dataclass, field
@@ -160,11 +159,7 @@ def run(quick: bool) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="smoke run (not representative)")
-    args = parser.parse_args(argv)
-    sys.stdout.write(run(args.quick))
-    return 0
+    return common.script_main(run, __doc__, argv=argv)
 
 
 if __name__ == "__main__":

@@ -16,7 +16,6 @@ or ``bench/run_all.py --only frf`` (writes its section of docs/benchmarks.md).
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import io
 import sys
@@ -32,7 +31,7 @@ import common  # noqa: E402  (bench/ helper, found through sys.path)
 from common import fmt, table  # noqa: E402
 
 from viscobeam_ros.cli import main as cli  # noqa: E402
-from viscobeam_ros.cli.frf import MEASURED  # noqa: E402
+from viscobeam_ros.cli.inputs import MEASURED  # noqa: E402
 from viscobeam_ros.control import frf  # noqa: E402
 from viscobeam_ros.io.config import load_config  # noqa: E402
 from viscobeam_ros.io.tables import read_table  # noqa: E402
@@ -129,11 +128,7 @@ def run(quick: bool) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="one seed only")
-    args = parser.parse_args(argv)
-    sys.stdout.write(run(args.quick))
-    return 0
+    return common.script_main(run, __doc__, "one seed only", argv)
 
 
 if __name__ == "__main__":

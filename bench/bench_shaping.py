@@ -22,7 +22,6 @@ or ``bench/run_all.py --only shaping`` (writes its section of docs/benchmarks.md
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 from pathlib import Path
@@ -216,11 +215,7 @@ def run(quick: bool) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="smoke run (not representative)")
-    args = parser.parse_args(argv)
-    sys.stdout.write(run(args.quick))
-    return 0
+    return common.script_main(run, __doc__, argv=argv)
 
 
 if __name__ == "__main__":

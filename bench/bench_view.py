@@ -14,7 +14,6 @@ at ``real_time_factor`` 1 without ``/clock``) to the frame that shows it.
 
 from __future__ import annotations
 
-import argparse
 import os
 import socket
 import subprocess
@@ -28,6 +27,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "test"))
 import browser  # noqa: E402 - test/browser.py: the headless Chromium of the tests
+import common  # noqa: E402 - bench/common.py (this script's folder is on sys.path)
 
 #: Seconds of each run (full, quick) after the first diagnostics, and the runs in order:
 #: alone, the view process only, the view with a browser on its page (and back).
@@ -205,11 +205,8 @@ def _report(runs: list, seconds: float, load: list[float]) -> str:
                       summary, ""])
 
 
-def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="shorter runs")
-    print(run(parser.parse_args().quick))
-    return 0
+def main(argv: list[str] | None = None) -> int:
+    return common.script_main(run, __doc__, "shorter runs", argv)
 
 
 if __name__ == "__main__":

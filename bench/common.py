@@ -28,6 +28,18 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 
 
 # -- timing ---------------------------------------------------------------------------------
+def script_main(run: Callable[[bool], str], doc: str | None,
+                quick_help: str = "smoke run (not representative)",
+                argv: Sequence[str] | None = None) -> int:
+    """The command line of a benchmark module run as a script: ``--quick`` (help
+    ``quick_help``) and its section on stdout; the description is ``doc``'s first line."""
+    import argparse
+    parser = argparse.ArgumentParser(description=(doc or "").splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help=quick_help)
+    print(run(parser.parse_args(argv).quick))
+    return 0
+
+
 def clock() -> float:
     """Monotonic wall clock with the best available resolution, s."""
     return time.perf_counter()
