@@ -87,5 +87,7 @@ def test_a_stalled_recorder_loses_nothing_of_the_simulator(tmp_path, ros_domain)
     tick = NS // SIMULATOR_RATE_HZ
     assert np.all(np.diff(np.sort(stamps)) == tick)  # every tick of the span, once
     assert stamps.size > AFTER
-    # the stall is in the recording: no message was received for at least STALL seconds
-    assert np.diff(received).max() >= STALL * NS
+    # the stall is in the recording: a gap in the receive times of about STALL seconds.
+    # SIGSTOP and SIGCONT reach the recorder asynchronously to its receive stamps, so the gap
+    # can be shorter than the test's sleep (999.46 ms against 1 s seen in CI): 90 % of it
+    assert np.diff(received).max() >= 0.9 * STALL * NS
