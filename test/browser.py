@@ -82,7 +82,8 @@ def canvas_box(driver) -> tuple[int, int, int, int]:
 
 def page_text(driver) -> str:
     """The text of the page (``textContent``: cheaper than Selenium's visible text)."""
-    return driver.execute_script("return document.body.textContent;")
+    # (no body yet while the page loads: empty, and a wait polls again)
+    return driver.execute_script("return document.body ? document.body.textContent : '';")
 
 
 def drawn(driver) -> tuple[float, int, float] | None:
