@@ -187,6 +187,20 @@ def test_a_failed_solve_falls_back_to_the_shifted_plan_then_the_lqr(soft):
         mpc._solver.solve = real_solve
 
 
+def test_a_solve_interrupted_by_osqp_gives_the_interrupt_back(soft):
+    """OSQP catches SIGINT while it solves (its status then: interrupted) and the process's
+    own handler never runs: the MPC raises the signal again, so Ctrl-C (or a node's stop
+    signal) still stops the program (Python's default handler: KeyboardInterrupt)."""
+    ctl = MPCController(soft, MPCDesign(horizon=5))
+    mpc = ctl.mpc
+    interrupted = SimpleNamespace(x=None, info=SimpleNamespace(
+        status="interrupted", iter=3, status_val=osqp.SolverStatus.OSQP_SIGINT))
+    mpc._solver.solve = lambda **_: interrupted
+    x = ctl.system.rest_state(-0.02)
+    with pytest.raises(KeyboardInterrupt):
+        mpc.command(x, 0.0, np.zeros((6, mpc.n)), np.zeros(5), 0.0)
+
+
 def test_a_starved_solver_fails_and_the_run_stays_bounded(soft):
     """OSQP itself failing: two iterations per sample cannot converge; every sample falls
     back, none publishes a NaN or leaves the bounds."""

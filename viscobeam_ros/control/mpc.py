@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import collections
 import math
+import signal
 import time
 from dataclasses import dataclass
 
@@ -242,6 +243,10 @@ class ConstrainedMPC:
         self._solve_times.append(time.perf_counter() - started)
         self._cpu_times.append(time.thread_time() - cpu)
         info = result.info
+        if info.status_val == osqp.SolverStatus.OSQP_SIGINT:
+            # OSQP's own SIGINT handler took a Ctrl-C (or a node's stop signal) during the
+            # solve: give it back to the process, whose handler would otherwise never see it
+            signal.raise_signal(signal.SIGINT)
         self.last_status = str(info.status)
         self.last_iterations = int(info.iter)
         z = np.asarray(result.x, dtype=float) if result.x is not None else None
