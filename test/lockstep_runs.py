@@ -44,6 +44,8 @@ RECORD_DEPTH = 10000
 START_TIMEOUT = 60.0
 RUN_TIMEOUT = 300.0
 EXIT_TIMEOUT = 10.0
+#: Characters of a killed process's log printed with the failure.
+LOG_TAIL = 3000
 
 
 def env(domain: int) -> dict:
@@ -53,12 +55,15 @@ def env(domain: int) -> dict:
 
 def start(args: list[str], environment: dict, log: Path) -> subprocess.Popen:
     with open(log, "w") as fh:
-        return subprocess.Popen([sys.executable, "-m", *args], env=environment, stdout=fh,
+        proc = subprocess.Popen([sys.executable, "-m", *args], env=environment, stdout=fh,
                                 stderr=subprocess.STDOUT, cwd=REPO)
+    proc.log = log  # type: ignore[attr-defined]  # printed by stop() when it has to kill
+    return proc
 
 
 def stop(proc: subprocess.Popen, sig: int = signal.SIGINT) -> int | None:
-    """Send ``sig``; the exit status (``None`` if it had to be killed)."""
+    """Send ``sig``; the exit status (``None`` if it had to be killed: then its log's tail
+    is printed, which pytest shows with the failure)."""
     if proc.poll() is None:
         proc.send_signal(sig)
     try:
@@ -66,6 +71,10 @@ def stop(proc: subprocess.Popen, sig: int = signal.SIGINT) -> int | None:
     except subprocess.TimeoutExpired:
         proc.kill()
         proc.wait()
+        log = getattr(proc, "log", None)
+        if log is not None:
+            tail = Path(log).read_text(errors="replace")[-LOG_TAIL:]
+            print(f"killed {proc.args[2]} after {EXIT_TIMEOUT:g} s; the end of {log}:\n{tail}")
         return None
 
 
