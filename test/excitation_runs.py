@@ -3,7 +3,8 @@
 :func:`record_excitation` starts the simulator (lock-step, one command per tick, unpaced,
 ``/clock``; its model from a config file given as ``config_file``) and the recorder (its
 default topics into an MCAP bag) as processes, waits until the recorder hears every topic,
-then runs the exciter (``viscobeam-exciter``, lock-step, a signal of
+then runs the exciter (``viscobeam-exciter``, lock-step, beginning once the simulator and the
+recorder are matched as readers of its command, a signal of
 :mod:`viscobeam_ros.sim.signals` by its parameters) until it exits at the end of its
 duration, and stops the others once the recorder's status counts every tick of the run on
 every recorded topic, so nothing of it is lost.  docs/identification.md, "Worked example".
@@ -21,15 +22,19 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile
 
-from lockstep_runs import DT, RECORD_DEPTH, START_TIMEOUT, env, start, stop
-from viscobeam_ros.identify.data import MAX_LOST_COMMANDS
+from lockstep_runs import DT, LOG_TAIL, RECORD_DEPTH, START_TIMEOUT, env, start, stop
 from viscobeam_ros.io import topics
 
 #: Wall-time guard of a run, s (a failure, not a measurement).
 RUN_TIMEOUT = 900.0
+#: Wall time the recorder's counts may stand still once the exciter has ended, s (a
+#: failure guard: the recorder publishes its counts every second while it drains).
+STALL_TIMEOUT = 60.0
 #: The recorded topics the run waits for, as the recorder's status names them.
 COUNTED = ("/" + topics.JOINT_STATES, "/" + topics.TIP, "/" + topics.VOLTAGE,
            "/" + topics.CURRENT)
+#: Readers of the command in these runs: the simulator and the recorder.
+COMMAND_READERS = 2
 #: Safety limits of the exciter in these runs: a simulated hub has no end stop, and a PRBS
 #: walks it about freely (the rig's limits are the checklist's business).
 ANGLE_LIMIT, RATE_LIMIT = 100.0, 100.0
@@ -86,6 +91,8 @@ def record_excitation(domain: int, tmp: Path, config: Path, signal: list[str],
     exciter_args = ["viscobeam_ros.ros.exciter_node", "--ros-args", "-p", "lockstep:=true",
                     "-p", "use_sim_time:=true", "-p", f"duration:={duration!r}",
                     "-p", f"angle_limit:={ANGLE_LIMIT!r}", "-p", f"rate_limit:={RATE_LIMIT!r}",
+                    # the excitation begins once the simulator and the recorder are matched
+                    "-p", f"wait_for_subscribers:={COMMAND_READERS}",
                     # a history the loaded recorder's repairs can reach (lossless recording)
                     "-p", f"qos_overrides./{topics.VOLTAGE}.publisher.depth:={RECORD_DEPTH}",
                     *[a for p in signal for a in ("-p", p)]]
@@ -124,12 +131,25 @@ def record_excitation(domain: int, tmp: Path, config: Path, signal: list[str],
             out["exit"]["exciter"] = exciter.wait(timeout=RUN_TIMEOUT)
         except subprocess.TimeoutExpired:
             raise AssertionError(f"the exciter did not finish; logs in {tmp}") from None
-        # every set up to the end; every command but the first ones, which may reach the
-        # simulator before the recorder has matched the exciter (identify places them)
-        spin_until(lambda: all(watcher.recorded.get(t, 0) >= ticks + 1 for t in COUNTED
-                               if t != COUNTED[2])
-                   and watcher.recorded.get(COUNTED[2], 0) >= ticks - MAX_LOST_COMMANDS,
-                   RUN_TIMEOUT, f"{duration:g} s of excitation recorded", (recorder, sim))
+        # every set and every command up to the end (the exciter began once the recorder
+        # was matched: nothing of it may be missing)
+        # (the exciter has ended: the recorder only drains now, so a count standing still
+        # for STALL_TIMEOUT fails at once, naming the counts)
+        progress = {"counts": None, "since": time.monotonic()}
+
+        def recorded() -> bool:
+            counts = dict(watcher.recorded)
+            if counts != progress["counts"]:
+                progress.update(counts=counts, since=time.monotonic())
+            elif time.monotonic() - progress["since"] > STALL_TIMEOUT:
+                tail = (tmp / "recorder.log").read_text(errors="replace")[-LOG_TAIL:]
+                raise AssertionError(f"the recorder's counts {counts} stood still for "
+                                     f"{STALL_TIMEOUT:g} s after the exciter's "
+                                     f"{ticks + 1} ticks; logs in {tmp}; recorder:\n{tail}")
+            return all(counts.get(t, 0) >= ticks + 1 for t in COUNTED)
+
+        spin_until(recorded, RUN_TIMEOUT, f"{duration:g} s of excitation recorded",
+                   (recorder, sim))
         out["wall"] = time.monotonic() - wall
         out["recorded"] = dict(watcher.recorded)
     finally:

@@ -7,8 +7,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
+from std_msgs.msg import Float64
 
 from conftest import spin_until
 from lockstep_runs import DT, DT_NS, RECORD_DEPTH, Recorder
@@ -85,6 +88,59 @@ def test_lockstep_exciter_run_is_the_offline_simulate(ros_context):
     np.testing.assert_array_equal(omega, ref.states[:, lay.omega])
     np.testing.assert_array_equal(tip, ref.states[:, lay.tip])
     assert np.ptp(theta) > 1e-3  # it moved: the check is not of a resting arm
+
+
+def test_the_excitation_begins_once_the_readers_are_matched(ros_context):
+    """``wait_for_subscribers`` 2: with the simulator as the only reader of motor/voltage the
+    exciter holds its first command (the simulator stays at tick 0); once a second reader
+    subscribes it gets every command of the run from the first, whose excitation time is 0,
+    and then 0 V."""
+    duration = TICKS * DT
+    values = dict(signal="multisine", amplitude=3.0, f_start=2.0, f_end=80.0, seed=5,
+                  offset=0.5, duration=duration)
+    sim = _sim(ros_context)
+    exciter = _exciter(ros_context, wait_for_subscribers=2, **values)
+    executor = SingleThreadedExecutor(context=ros_context)
+    for node in (sim, exciter):
+        executor.add_node(node)
+    reader = None
+    heard: list[float] = []
+    try:
+        # the first command computed and held; the simulator waits through 3 re-send periods
+        assert spin_until(executor, lambda: exciter.held_commands == 1
+                          and sim.core.gate.resent >= 3, GUARD)
+        assert exciter.samples == 1 and sim.ticks == 0
+        assert exciter._pub.get_subscription_count() == 1
+        assert "waiting for 2 readers" in exciter_state(exciter)
+        reader = rclpy.create_node("second_reader", context=ros_context)
+        reader.create_subscription(Float64, "motor/voltage", lambda m: heard.append(m.data),
+                                   QoSProfile(depth=RECORD_DEPTH))
+        executor.add_node(reader)
+        assert spin_until(executor, lambda: exciter.exit_status is not None
+                          and sim.ticks >= TICKS and len(heard) >= TICKS + 1, GUARD)
+    finally:
+        executor.shutdown()
+        for node in (reader, exciter, sim):
+            if node is not None:
+                node.destroy_node()
+    assert exciter.exit_status == 0 and exciter.samples == TICKS
+    signal = Multisine(3.0, 2.0, 80.0, duration, seed=5, offset=0.5)
+    # every command in order from the first (a set the simulator re-sent while it waited is
+    # answered again with the same value: consecutive repeats are one command), then 0 V
+    commands = [v for k, v in enumerate(heard) if k == 0 or v != heard[k - 1]]
+    assert commands == [float(signal(k * DT)[0]) for k in range(TICKS)] + [0.0]
+
+
+def exciter_state(exciter) -> str:
+    """The message of the exciter's next /diagnostics status."""
+    sent = []
+    real = exciter._diag.publish
+    exciter._diag.publish = lambda level, message, values: sent.append(message)
+    try:
+        exciter.publish_status()
+    finally:
+        exciter._diag.publish = real
+    return sent[0]
 
 
 def test_angle_limit_stops_with_zero_volts_and_status_1(ros_context):
