@@ -43,6 +43,8 @@ MOVE = 0.3
 PAUSED_DRAWS = 20
 #: |theta| after reset: the encoder's resolution (docs/simulator.md) is far below this.
 RESET_TOLERANCE = 1e-3
+#: ``--speed`` of the playback test: its 2 s recording plays in 20 s.
+PLAYBACK_SPEED = 0.1
 
 pytestmark = pytest.mark.skipif(bool(browser.browser_missing()) and not browser.in_ci(),
                                 reason=browser.browser_missing() or "browser present")
@@ -260,8 +262,11 @@ def test_a_bag_is_played_back(live, tmp_path):
     bag = tmp_path / "run"
     write_run(bag, n=2000)  # 2 s at 1 kHz, no beam/deflection
     port = free_port()
-    view = start([str(BIN / "viscobeam"), "view", str(bag), "--port", str(port)],
-                 tmp_path / "view.log")
+    # played at a tenth of real time (20 s): a browser slowed by load still sees it turn
+    # between two of its frames (at real speed it once played to the end between the check
+    # for "paused" and the first drawn frame, and then never turned)
+    view = start([str(BIN / "viscobeam"), "view", str(bag), "--port", str(port), "--speed",
+                  str(PLAYBACK_SPEED)], tmp_path / "view.log")
     driver = live["driver"]
     try:
         open_page(driver, port, tmp_path / "view.log")
