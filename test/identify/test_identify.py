@@ -277,6 +277,12 @@ def test_a_set_the_simulator_re_sent_is_dropped_and_a_changed_one_is_refused():
     again = np.r_[theta[:5], theta[4], theta[5:]][:100]
     data = fit_data(table(t=t, voltage=np.ones(100), theta=again))
     assert data.samples == 99 and np.array_equal(data.channels["theta"], theta[:99])
+    # the copies' current, placed by receive time, may differ (the first copy may hold the
+    # previous tick's): still the same set, dropped, the first copy kept
+    current = np.r_[theta[:5], theta[5], theta[5:]][:100]
+    data = fit_data(table(t=t, voltage=np.ones(100), theta=again, current=current))
+    assert data.samples == 99
+    assert np.array_equal(data.channels["current"], np.delete(current, 5))
     changed = again.copy()
     changed[5] += 1e-3
     with pytest.raises(DataError, match="stamps out of order at sample 5"):

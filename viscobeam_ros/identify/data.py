@@ -27,6 +27,9 @@ CHANNEL_UNITS = {"theta": "rad", "omega": "rad/s", "tip": "m", "current": "A"}
 #: Column of each channel in a run table (the published measurements of a bag).
 TABLE_COLUMNS = {"theta": "theta", "omega": "omega", "tip": "tip_deflection",
                  "current": "current"}
+#: The columns a bag takes from the stamped ``joint_states`` (the others are placed by
+#: receive time): what a re-sent measurement set repeats exactly.
+STAMPED_COLUMNS = ("theta", "omega")
 #: Column of each channel in a ``viscobeam simulate`` CSV (the sensors' samples).
 SENSED_COLUMNS = dict(zip(CHANNELS, MEASURED_COLUMNS))
 #: A step between two stamps longer than this many ticks is a gap (samples missing).
@@ -152,13 +155,16 @@ def tick_of(t: np.ndarray, source: str) -> float:
 
 
 def _without_resent_sets(run: RunTable) -> RunTable:
-    """``run`` without the rows that repeat the previous row's stamp and measurements: a
-    lock-step simulator re-sends the set it waits with to a reader that joins (docs/
-    simulator.md, "Lock-step"), and a recorder may hear both."""
+    """``run`` without the rows that repeat the previous row's stamp and its stamped
+    measurements (:data:`STAMPED_COLUMNS`, from ``joint_states``): a lock-step simulator
+    re-sends the set it waits with to a reader that joins (docs/simulator.md, "Lock-step"),
+    and a recorder may hear both.  The unstamped channels are not compared: a bag places
+    them by receive time, so the first copy of a set may hold the previous tick's current
+    where a later copy holds its own (io/runs.py, :func:`~viscobeam_ros.io.runs.read_run`)."""
     t = np.asarray(run.t, dtype=float)
     same = np.zeros(t.size, dtype=bool)
     same[1:] = t[1:] == t[:-1]
-    for column in TABLE_COLUMNS.values():
+    for column in STAMPED_COLUMNS:
         if column in run.columns:
             values = np.asarray(run[column], dtype=float)
             equal = (values[1:] == values[:-1]) | (np.isnan(values[1:])
