@@ -11,7 +11,8 @@ import pytest
 from urdf_parser_py.urdf import URDF
 
 from viscobeam_ros.io.config import load_config
-from viscobeam_ros.io.urdf import BEAM_JOINT, robot_description, virtual_joints
+from viscobeam_ros.io.urdf import (BEAM_JOINT, chord_deflections, robot_description,
+                                   virtual_joints)
 from viscobeam_ros.model.parameters import ArmParameters
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -67,6 +68,19 @@ def test_virtual_joints_of_a_tilted_straight_link():
     angles, rates = virtual_joints(w, np.zeros(n), h)
     assert angles == pytest.approx([np.arcsin(s)] + [0.0] * (n - 1), abs=1e-15)
     assert rates == pytest.approx(np.zeros(n))
+
+
+def test_chord_deflections_are_the_nodes_the_angles_came_from():
+    """The inverse: a tilted straight link from its one root angle (closed form w_i = s x_i),
+    and any profile back from its angles to the rounding of asin/sin and the sums (1e-15 m
+    on nodes of up to 0.1 m: a few ulps of each chord summed over 8 of them)."""
+    h, n, s = 0.1, 6, 0.2
+    tilted = chord_deflections(np.r_[np.arcsin(s), np.zeros(n - 1)], h)
+    assert tilted == pytest.approx(s * h * np.arange(n + 1), abs=1e-15)
+    w = np.array([0.002, 0.009, 0.02, 0.034, 0.05, 0.064, 0.081, 0.1])
+    angles, _ = virtual_joints(w, np.zeros(w.size), h)
+    back = chord_deflections(angles, h)
+    assert back[0] == 0.0 and back[1:] == pytest.approx(w, rel=0, abs=1e-15)
 
 
 def test_virtual_joint_rates_are_the_derivatives_of_the_angles():

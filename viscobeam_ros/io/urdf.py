@@ -209,6 +209,29 @@ def virtual_joints(w: np.ndarray, wdot: np.ndarray, h: float) -> tuple[np.ndarra
     return np.diff(absolute, prepend=0.0), np.diff(absolute_rate, prepend=0.0)
 
 
+def chord_deflections(angles: np.ndarray, h: float) -> np.ndarray:
+    """Nodal deflections (m) of the virtual joints' ``angles`` (rad): the inverse of
+    :func:`virtual_joints`, root included.
+
+    Link ``j``'s absolute angle is the sum of joints ``0 .. j``; node ``j + 1`` lies
+    ``h sin`` of it across from node ``j``, node 0 (the clamped root) at 0.
+
+    Parameters
+    ----------
+    angles : ndarray, shape (n,)
+        Joint angles ``beam_joint_0 .. beam_joint_{n-1}``, rad.
+    h : float
+        Node spacing ``L / n``, m.
+
+    Returns
+    -------
+    ndarray, shape (n + 1,)
+        Deflections of nodes ``0 .. n``, m (the first is 0).
+    """
+    absolute = np.cumsum(np.asarray(angles, dtype=float))
+    return np.concatenate(([0.0], np.cumsum(h * np.sin(absolute))))
+
+
 def main(argv: list[str] | None = None) -> int:
     """Print the URDF of the defaults, or of ``--config FILE``."""
     from .config import load_config
