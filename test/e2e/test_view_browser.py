@@ -188,7 +188,7 @@ def test_link_drawn_along_the_hub_angle(live):
     assert state is not None, browser.page_text(driver)
     assert browser.wait_for(lambda: link_drawn_at(driver, browser.drawn(driver)[0]))
     text = browser.page_text(driver)
-    assert "link from beam/deflection" in text
+    assert "link from beam/joint_states" in text
     assert "Keyboard shortcuts" in text and "pause / resume" in text
 
 

@@ -2,10 +2,13 @@
 node plays the simulator's and a controller's side (docs/view.md).
 
 Checked by messages and counts: the page waits for ``/joint_states`` naming the namespace,
-draws the newest joint state with the newest deflection profile (or the tip with the first
-mode shape), publishes no ``motor/voltage`` until the manual voltage is switched on (then the
-value, clipped to the supply), and sends the reference to the controller it found.
+draws the link from ``beam/joint_states`` (without it the measured angle with the tip along
+the first mode shape), reads the sensor topics only while another node does, publishes no
+``motor/voltage`` until the manual voltage is switched on (then the value, clipped to the
+supply), and sends the reference to the controller it found.
 """
+
+import struct
 
 import numpy as np
 import pytest
@@ -16,6 +19,7 @@ from std_msgs.msg import Float64
 
 from conftest import spin_until
 from viscobeam_ros.model.parameters import ArmParameters
+from viscobeam_ros.io.urdf import virtual_joints
 from viscobeam_ros.ros.view_node import ViewNode
 from viscobeam_ros.sim.actuators import SUPPLY_VOLTAGE_LIMIT
 from viscobeam_ros.view.live import History, first_mode_shape
@@ -52,48 +56,80 @@ def test_waits_for_joint_states_naming_the_namespace(graph):
     assert f"no publisher of `/joint_states` in namespace `{NS}`" in view.status()
 
 
-def test_draws_the_newest_joint_state_and_profile(graph):
+def link_joints(stamp_s: float, theta: float, omega: float, ws: np.ndarray) -> JointState:
+    """beam/joint_states as the simulator publishes it for nodal deflections ``ws`` (nodes
+    1..n) of the default arm."""
+    h = ArmParameters().beam.length / ws.size
+    angles, rates = virtual_joints(ws, np.zeros(ws.size), h)
+    msg = joint(stamp_s, theta, np.r_[theta, angles])
+    msg.velocity = [omega, *rates]
+    return msg
+
+
+def test_draws_the_link_from_beam_joint_states_and_reads_no_sensor_topic_alone(graph):
     view, peer, executor = graph
     qos = QoSProfile(depth=10)
+    links = peer.create_publisher(JointState, "beam/joint_states", qos)
     joints = peer.create_publisher(JointState, "joint_states", qos)
-    profile = peer.create_publisher(JointState, "beam/deflection", qos)
-    assert spin_until(executor, lambda: view.publishers_of_joint_states() == 1)
-    assert spin_until(executor, lambda: joints.get_subscription_count() == 1
-                      and profile.get_subscription_count() == 1)
-    joints.publish(joint(3.25, 0.4))
-    assert spin_until(executor, lambda: view.received["joint_states"] == 1)
+    assert spin_until(executor, lambda: view.publishers_of_joint_states() == 1
+                      and links.get_subscription_count() == 1)
+    ws = np.linspace(0.0002, 0.002, 10)
+    links.publish(link_joints(3.25, 0.4, 0.7, ws))
+    assert spin_until(executor, lambda: view.received["beam/joint_states"] == 1)
     frame = view.frame()
     assert frame.theta == 0.4 and frame.stamp == pytest.approx(3.25, abs=1e-9)  # ns rounding
-    assert not frame.from_profile and np.all(frame.ws == 0.0)  # no tip yet: a straight link
-    ws = np.linspace(0.0, 0.002, 11)
-    profile.publish(joint(3.25, 0.0, ws))
-    assert spin_until(executor, lambda: view.received["beam/deflection"] == 1)
-    frame = view.frame()
-    assert frame.from_profile and list(frame.ws) == list(ws)
-    assert frame.xs[0] == ArmParameters().beam.hub_radius
-    # the histories: the profile's tip, the hub angle, at their stamps
+    # the chords give the nodes back to rounding (asin, sin and the sums: 1e-15 m on 2 mm)
+    assert frame.from_profile and frame.ws[0] == 0.0
+    assert frame.ws[1:] == pytest.approx(ws, rel=0, abs=1e-15)
+    assert frame.xs[0] == ArmParameters().beam.hub_radius and frame.xs.size == 11
     plot = view.history.plot()
-    assert plot.values["theta"][-1] == 0.4 and plot.values["tip_true"][-1] == 0.002
+    assert plot.values["theta"][-1] == 0.4 and plot.values["omega"][-1] == 0.7
+    assert plot.values["tip_true"][-1] == pytest.approx(0.002, rel=0, abs=1e-15)
+    # nobody else reads the sensor topics: the view does not either (the simulator would
+    # publish them for it alone), over several graph checks
+    checks = view.graph_checks
+    assert spin_until(executor, lambda: view.graph_checks >= checks + 3)
+    assert view.shared == {} and joints.get_subscription_count() == 0
 
 
-def test_without_a_profile_the_tip_is_spread_by_the_first_mode_shape(graph):
+def test_the_sensor_topics_are_read_while_another_node_reads_them(graph):
     view, peer, executor = graph
     from geometry_msgs.msg import PointStamped
     qos = QoSProfile(depth=10)
     joints = peer.create_publisher(JointState, "joint_states", qos)
     tip = peer.create_publisher(PointStamped, "tip/position", qos)
-    assert spin_until(executor, lambda: joints.get_subscription_count() == 1
-                      and tip.get_subscription_count() == 1)
+    # a controller's subscriptions
+    readers = [peer.create_subscription(kind, topic, lambda m: None, qos) for kind, topic in
+               ((JointState, "joint_states"), (PointStamped, "tip/position"),
+                (Float64, "motor/current"))]
+    assert spin_until(executor, lambda: len(view.shared) == 3
+                      and joints.get_subscription_count() == 2
+                      and tip.get_subscription_count() == 2)
     joints.publish(joint(1.0, -0.2))
     point = PointStamped()
     point.header.stamp.sec, point.point.y = 1, 0.003
     tip.publish(point)
     assert spin_until(executor, lambda: view.received["tip/position"] == 1
                       and view.received["joint_states"] == 1)
+    # without beam/joint_states: the measured angle, the tip along the first mode shape
     frame = view.frame()
-    assert not frame.from_profile and frame.tip_measured == 0.003
+    assert not frame.from_profile and frame.theta == -0.2 and frame.tip_measured == 0.003
     assert frame.ws == pytest.approx(0.003 * first_mode_shape(np.linspace(0, 1, 11)),
                                      abs=1e-18)
+    for reader in readers:
+        peer.destroy_subscription(reader)
+    assert spin_until(executor, lambda: view.shared == {})
+
+
+def test_measured_always_reads_the_sensor_topics_at_once(ros_context):
+    view = ViewNode(History(), ArmParameters(), NS, context=ros_context,
+                    measured="always")
+    try:
+        assert set(view.shared) == {"joint_states", "tip/position", "motor/current"}
+    finally:
+        view.destroy_node()
+    with pytest.raises(ValueError, match="'sometimes' is not 'shared' or 'always'"):
+        ViewNode(History(), ArmParameters(), NS, context=ros_context, measured="sometimes")
 
 
 def test_manual_voltage_is_off_until_switched_on_and_clipped(graph):
@@ -122,3 +158,52 @@ def test_the_reference_goes_to_the_controller_found_on_the_graph(graph):
     # sent again until the new publisher has matched (a volatile topic keeps nothing)
     assert spin_until(executor, lambda: view.send_reference(0.3).startswith("reference 0.3")
                       and 0.3 in got)
+
+
+def test_the_drawn_profile_is_the_simulators_deflection_profile(ros_context):
+    """A real simulator node, driven by the view's manual voltage: at every stamp the view
+    drew, its profile (the chords of beam/joint_states' virtual joints) equals the
+    simulator's beam/deflection (its state's nodal deflections) to the rounding of asin, sin
+    and the sums, 1e-12 of the largest deflection."""
+    import rclpy
+    from rclpy.parameter import Parameter
+    from viscobeam_ros.ros.simulator_node import SimulatorNode
+    sim = SimulatorNode(context=ros_context, parameter_overrides=[
+        Parameter("real_time_factor", value=0.0), Parameter("command_timeout", value=0.0)])
+    view = ViewNode(History(), ArmParameters(), "", context=ros_context)
+    probe = rclpy.create_node("profile_probe", context=ros_context)
+    truth: dict[int, np.ndarray] = {}
+    drawn: dict[int, np.ndarray] = {}
+
+    def on_profile(msg):
+        truth[msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec] = np.array(msg.position)
+
+    probe.create_subscription(JointState, "beam/deflection", on_profile, QoSProfile(depth=1000))
+    real = view._on_link
+
+    def on_link(data):
+        real(data)
+        sec, nanosec = struct.unpack_from("<iI", data, 4)  # the CDR header stamp
+        drawn[sec * 10**9 + nanosec] = view._link[2]
+
+    view._on_link = on_link
+    view.destroy_subscription(next(s for s in view.subscriptions
+                                   if s.topic_name == "/beam/joint_states"))
+    view.create_subscription(JointState, "beam/joint_states", view._on_link,
+                             QoSProfile(depth=10), raw=True)
+    executor = SingleThreadedExecutor(context=ros_context)
+    for node in (sim, view, probe):
+        executor.add_node(node)
+    try:
+        assert view.manual_voltage(5.0).startswith("manual voltage 5 V")
+        assert spin_until(executor, lambda: len(set(drawn) & set(truth)) >= 20
+                          and max(np.max(np.abs(w)) for w in drawn.values()) > 1e-4, 60.0)
+    finally:
+        view.manual_voltage(None)
+        executor.shutdown()
+        for node in (probe, view, sim):
+            node.destroy_node()
+    common = sorted(set(drawn) & set(truth))
+    scale = max(np.max(np.abs(truth[k])) for k in common)
+    for k in common:
+        np.testing.assert_allclose(drawn[k], truth[k], rtol=0, atol=1e-12 * scale)

@@ -18,6 +18,7 @@ from ..errors import BagError, ConfigError
 from ..io.config import load_config
 from ..io.tables import RunLogError
 from ..model.parameters import ArmParameters, ParameterError
+from ..view.live import MEASURED_ALWAYS, MEASURED_SHARED
 from .base import CliError, Command, EXIT_OK
 from .options import integer, number
 
@@ -53,6 +54,12 @@ def _view_arguments(parser: argparse.ArgumentParser) -> None:
                         default=10.0, help="seconds of the scrolling plots (default 10)")
     parser.add_argument("--speed", metavar="X", type=number(*SPEED_RANGE), default=1.0,
                         help="playback speed of RUN, times real time (default 1)")
+    parser.add_argument("--measured", choices=(MEASURED_SHARED, MEASURED_ALWAYS),
+                        default=MEASURED_SHARED,
+                        help="read the per-tick sensor topics (joint_states, tip/position, "
+                             "motor/current) only while another node subscribes to them, "
+                             "so that the simulator publishes nothing for the view alone "
+                             "(default), or always")
 
 
 def _params(path: Path | None) -> ArmParameters:
@@ -115,7 +122,8 @@ def run_view(args: argparse.Namespace) -> int:
                             playback=source.actions(), deflection_scale=args.deflection_scale)
         else:
             from ..ros.view_node import ViewSpinner
-            spinner = ViewSpinner(History(args.window), params, namespace)
+            spinner = ViewSpinner(History(args.window), params, namespace,
+                                  measured=args.measured)
             closer, source = spinner, spinner.node
             page = ViewPage(args.host, args.port, length,
                             f"viscobeam view: live, namespace {namespace or '/'}",

@@ -1,10 +1,11 @@
 """The ROS side of ``viscobeam view``: a node that listens to a simulator and serves the page.
 
-:class:`ViewNode` subscribes with the default QoS (reliable, depth 10) to the simulator's
-``joint_states``, ``beam/deflection``, ``tip/position``, ``motor/current``, ``motor/voltage``,
-a controller's ``reference`` and ``/diagnostics``; the per-tick topics arrive as raw bytes and
-are decoded only when drawn or kept for a plot (a stamp read first), so 1 kHz costs the view
-little.  It calls the simulator's ``reset``/``pause``/``step`` services, sends the
+:class:`ViewNode` draws from the simulator's visualisation topic ``beam/joint_states`` (hub
+angle, rate and the link's virtual joints at ``marker_rate_hz``, 30 Hz by default) and reads
+``motor/voltage``, a controller's ``reference`` and ``/diagnostics``.  The per-tick sensor
+topics (``joint_states``, ``tip/position``, ``motor/current``) it reads only while another
+node subscribes to them, so that the simulator never publishes a per-tick topic for the view
+alone.  It calls the simulator's ``reset``/``pause``/``step`` services, sends the
 controller's reference and, switched on, a manual ``motor/voltage``.  docs/view.md.
 """
 
@@ -29,9 +30,11 @@ from std_msgs.msg import Float64
 from std_srvs.srv import SetBool, Trigger
 
 from ..io import topics
+from ..io.urdf import chord_deflections
 from ..model.parameters import ArmParameters
 from ..sim.actuators import SUPPLY_VOLTAGE_LIMIT
-from ..view.live import Frame, History, LiveActions, first_mode_shape, node_positions
+from ..view.live import (MEASURED_ALWAYS, MEASURED_SHARED, Frame, History, LiveActions,
+                         first_mode_shape, node_positions)
 from .composition import SIMULATOR_NODE
 from .simulator_node import SERVICE_PAUSE, SERVICE_RESET, SERVICE_STEP
 
@@ -48,6 +51,11 @@ MANUAL_VOLTAGE_HZ = 20.0
 GRAPH_PERIOD = 0.5
 #: The simulator's geometry parameters the view asks for.
 GEOMETRY_PARAMETERS = ("beam.hub_radius", "beam.length", "voltage_limit")
+#: The per-tick sensor topics, read only while another node subscribes to them (or always,
+#: ``measured="always"``): their message type and the view's callback name.
+SHARED_TOPICS = {topics.JOINT_STATES: (JointState, "_on_joint"),
+                 topics.TIP_POSITION: (PointStamped, "_on_tip"),
+                 topics.CURRENT: (Float64, "_on_current")}
 #: Bytes before a CDR message's header stamp (the encapsulation header).
 _CDR_HEADER = 4
 _NS = 1e9
@@ -80,32 +88,40 @@ class ViewNode(Node):
         Namespace of the simulator (and of the view).
     context : rclpy.context.Context, optional
         The context to run in.
+    measured : {"shared", "always"}
+        When to read the per-tick sensor topics (:data:`SHARED_TOPICS`): while another node
+        subscribes to them (the default: the view adds no per-tick publication), or always.
     """
 
     def __init__(self, history: History, params: ArmParameters, namespace: str = "",
-                 context=None) -> None:
+                 context=None, measured: str = MEASURED_SHARED) -> None:
         super().__init__(VIEW_NODE, namespace=namespace, context=context)
+        if measured not in (MEASURED_SHARED, MEASURED_ALWAYS):
+            raise ValueError(f"measured: {measured!r} is not {MEASURED_SHARED!r} or "
+                             f"{MEASURED_ALWAYS!r}")
         self.history = history
         self.hub_radius, self.length = params.beam.hub_radius, params.beam.length
         self.voltage_limit = SUPPLY_VOLTAGE_LIMIT
         self._lock = threading.Lock()
         self._joint: bytes | None = None
-        self._profile: bytes | None = None
+        #: The newest beam/joint_states as (stamp s, hub angle rad, deflections m).
+        self._link: tuple[float, float, np.ndarray] | None = None
         self._tip: float | None = None
         self._tip_stamp = -math.inf
         self._diag: dict[str, str] = {}
         self._diag_level = 0
         self._diag_message = ""
         self._drawn_newest = -math.inf
-        self.received = {"joint_states": 0, "beam/deflection": 0, "tip/position": 0}
-        qos = QoSProfile(depth=DEFAULT_DEPTH)
-        self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint, qos, raw=True)
-        self.create_subscription(JointState, topics.PROFILE, self._on_profile, qos, raw=True)
-        self.create_subscription(PointStamped, topics.TIP_POSITION, self._on_tip, qos,
-                                 raw=True)
-        self.create_subscription(Float64, topics.CURRENT, self._on_current, qos, raw=True)
-        self.create_subscription(Float64, topics.VOLTAGE, self._on_voltage, qos, raw=True)
-        self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics, qos)
+        self.received = {"joint_states": 0, "beam/joint_states": 0, "tip/position": 0}
+        self._qos = QoSProfile(depth=DEFAULT_DEPTH)
+        self._always = measured == MEASURED_ALWAYS
+        #: The shared sensor topics subscribed now, by relative name.
+        self.shared: dict[str, object] = {}
+        self.create_subscription(JointState, topics.ROBOT_JOINT_STATES, self._on_link,
+                                 self._qos, raw=True)
+        self.create_subscription(Float64, topics.VOLTAGE, self._on_voltage, self._qos, raw=True)
+        self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics,
+                                 self._qos)
         simulator = SIMULATOR_NODE
         self._reset = self.create_client(Trigger, f"{simulator}/{SERVICE_RESET[2:]}")
         self._pause = self.create_client(SetBool, f"{simulator}/{SERVICE_PAUSE[2:]}")
@@ -118,6 +134,9 @@ class ViewNode(Node):
         self._manual: float | None = None
         self._had_publisher = False
         self._geometry_pending = None
+        #: Graph checks made (every :data:`GRAPH_PERIOD` s).
+        self.graph_checks = 0
+        self._follow_shared()
         self.create_timer(GRAPH_PERIOD, self._check_graph)
         self.create_timer(1.0 / MANUAL_VOLTAGE_HZ, self._publish_manual)
 
@@ -125,6 +144,8 @@ class ViewNode(Node):
     def _on_joint(self, data: bytes) -> None:
         self.received["joint_states"] += 1
         self._joint = data
+        if self._link is not None:
+            return  # the drawn (true) angle and rate come from beam/joint_states
         stamp = cdr_stamp(data)
         if not self.history.channels["theta"].wants(stamp):
             return
@@ -134,15 +155,23 @@ class ViewNode(Node):
         if len(msg.velocity):
             self.history.append("omega", stamp, float(msg.velocity[0]))
 
-    def _on_profile(self, data: bytes) -> None:
-        self.received["beam/deflection"] += 1
-        self._profile = data
-        stamp = cdr_stamp(data)
-        if not self.history.channels["tip_true"].wants(stamp):
-            return
+    def _on_link(self, data: bytes) -> None:
+        """beam/joint_states: the hub angle and rate and the virtual joints of the link,
+        whose chords give the deflection profile exactly (docs/view.md)."""
+        self.received["beam/joint_states"] += 1
         msg = deserialize_message(data, JointState)
-        if len(msg.position):
-            self.history.append("tip_true", stamp, float(msg.position[-1]))
+        position = np.asarray(msg.position, dtype=float)
+        if position.size < 2 or not np.all(np.isfinite(position)):
+            return
+        stamp = cdr_stamp(data)
+        angles = position[1:]
+        ws = chord_deflections(angles, self.length / angles.size)
+        with self._lock:
+            self._link = (stamp, float(position[0]), ws)
+        self.history.append("theta", stamp, float(position[0]))
+        if len(msg.velocity):
+            self.history.append("omega", stamp, float(msg.velocity[0]))
+        self.history.append("tip_true", stamp, float(ws[-1]))
 
     def _on_tip(self, data: bytes) -> None:
         self.received["tip/position"] += 1
@@ -178,10 +207,12 @@ class ViewNode(Node):
     def _check_graph(self) -> None:
         """Follow controllers appearing (their reference topics) and a (re)started simulator
         (its geometry)."""
+        self.graph_checks += 1
         has = self.publishers_of_joint_states() > 0
         if has and not self._had_publisher:
             self._ask_geometry()
         self._had_publisher = has
+        self._follow_shared()
         ns = self.get_namespace().rstrip("/")
         for name, types in self.get_topic_names_and_types():
             if (name.startswith(ns + "/") and name.endswith("/" + topics.REFERENCE_NAME)
@@ -189,6 +220,21 @@ class ViewNode(Node):
                     and name not in self._reference_subs):
                 self._reference_subs[name] = self.create_subscription(
                     Float64, name, self._on_reference, QoSProfile(depth=DEFAULT_DEPTH))
+
+    def _follow_shared(self) -> None:
+        """Subscribe to a shared sensor topic while another node subscribes to it (the
+        simulator publishes it then anyway), or always; leave it when the others have."""
+        me = (self.get_name(), self.get_namespace())
+        for topic, (kind, callback) in SHARED_TOPICS.items():
+            name = self.resolve_topic_name(topic)
+            others = self._always or any(
+                (i.node_name, i.node_namespace) != me
+                for i in self.get_subscriptions_info_by_topic(name))
+            if others and topic not in self.shared:
+                self.shared[topic] = self.create_subscription(
+                    kind, topic, getattr(self, callback), self._qos, raw=True)
+            elif not others and topic in self.shared:
+                self.destroy_subscription(self.shared.pop(topic))
 
     def _ask_geometry(self) -> None:
         if not self._parameters.service_is_ready():
@@ -210,30 +256,30 @@ class ViewNode(Node):
 
     # -- what the page shows --------------------------------------------------------------
     def frame(self) -> Frame | None:
-        """The newest joint state with the newest profile (or the tip with the mode shape)."""
-        joint, profile = self._joint, self._profile
-        if joint is None:
-            return None
-        msg = deserialize_message(joint, JointState)
-        if not len(msg.position) or not math.isfinite(msg.position[0]):
-            return None
-        stamp = cdr_stamp(joint)
+        """The newest beam/joint_states (the true angle and profile); without it the newest
+        joint state with the measured tip along the first mode shape."""
         with self._lock:
-            tip = self._tip
-        ws = None
-        if profile is not None:
-            ws = np.asarray(deserialize_message(profile, JointState).position, dtype=float)
-            if ws.size < 2 or not np.all(np.isfinite(ws)):
-                ws = None
-        from_profile = ws is not None
-        if ws is None:
+            link, tip = self._link, self._tip
+        if link is not None:
+            stamp, theta, ws = link
+            from_profile = True
+        else:
+            joint = self._joint
+            if joint is None:
+                return None
+            msg = deserialize_message(joint, JointState)
+            if not len(msg.position) or not math.isfinite(msg.position[0]):
+                return None
+            stamp, theta = cdr_stamp(joint), float(msg.position[0])
             ws = (tip if tip is not None and math.isfinite(tip) else 0.0) * \
                 first_mode_shape(np.linspace(0.0, 1.0, 11))
+            from_profile = False
         xs = node_positions(self.hub_radius, self.length, ws.size - 1)
         newest = self.history.newest
         plots = self.history.plot() if newest != self._drawn_newest else None
         self._drawn_newest = newest
-        return Frame(stamp, float(msg.position[0]), xs, ws, from_profile, tip, plots)
+        return Frame(stamp, theta, xs, ws, from_profile, tip, plots,
+                     topics.ROBOT_JOINT_STATES if from_profile else topics.JOINT_STATES)
 
     def status(self) -> str:
         """The status lines of the page (markdown)."""
@@ -242,8 +288,10 @@ class ViewNode(Node):
             return (f"**Waiting for a simulator**: no publisher of `/joint_states` in "
                     f"namespace `{ns}` yet (start one: `viscobeam-simulator`, "
                     f"`viscobeam demo`; or `--namespace`)")
-        if self._joint is None:
-            return f"**Waiting** for the first `/joint_states` message in namespace `{ns}`"
+        if self._link is None and self._joint is None:
+            return (f"**Waiting** for the first `beam/joint_states` message in namespace "
+                    f"`{ns}` (the simulator's visualisation topic; its `marker_rate_hz` 0 "
+                    f"turns it off)")
         with self._lock:
             d, message = dict(self._diag), self._diag_message
         if not d:
@@ -332,18 +380,19 @@ class ViewSpinner:
 
     Parameters
     ----------
-    history, params, namespace :
+    history, params, namespace, measured :
         As :class:`ViewNode`.
     domain : int, optional
         ROS domain (default: ``ROS_DOMAIN_ID``).
     """
 
     def __init__(self, history: History, params: ArmParameters, namespace: str = "",
-                 domain: int | None = None) -> None:
+                 domain: int | None = None, measured: str = MEASURED_SHARED) -> None:
         self.context = rclpy.context.Context()
         kwargs = {} if domain is None else {"domain_id": domain}
         rclpy.init(context=self.context, **kwargs)
-        self.node = ViewNode(history, params, namespace, context=self.context)
+        self.node = ViewNode(history, params, namespace, context=self.context,
+                             measured=measured)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, name="view-ros", daemon=True)

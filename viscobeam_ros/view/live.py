@@ -35,6 +35,9 @@ SERIES = (("theta", "hub angle", "rad"), ("reference", "reference", "rad"),
           ("current", "motor current", "A"))
 #: Millimetres per metre (the tip plots are in mm).
 MM_PER_M = 1000.0
+#: When the live view reads the simulator's per-tick sensor topics (``--measured``): while
+#: another node subscribes to them (the simulator publishes them then anyway), or always.
+MEASURED_SHARED, MEASURED_ALWAYS = "shared", "always"
 
 
 def first_mode_shape(xi: np.ndarray) -> np.ndarray:
@@ -227,18 +230,20 @@ class Frame:
     Attributes
     ----------
     stamp : float
-        Stamp of the drawn hub angle (``joint_states``), s.
+        Stamp of the drawn hub angle (``beam/joint_states`` or ``joint_states``), s.
     theta : float
         Hub angle, rad.
     xs, ws : ndarray
         Node distances from the hub axis and deflections, m.
     from_profile : bool
-        ``ws`` is ``beam/deflection`` (else the tip deflection spread by the first mode
+        ``ws`` is a deflection profile (else the tip deflection spread by the first mode
         shape).
     tip_measured : float or None
         Measured tip deflection, m.
     plots : PlotData or None
         The plots (``None``: unchanged since the last frame).
+    source : str
+        The topic of the drawn stamp and profile, for the page's label.
     """
 
     stamp: float
@@ -248,6 +253,7 @@ class Frame:
     from_profile: bool
     tip_measured: float | None
     plots: PlotData | None
+    source: str
 
 
 class FrameSource(Protocol):

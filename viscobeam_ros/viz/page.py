@@ -312,12 +312,13 @@ class ViewPage:
                                   self._scale)
                 self._tip.points = tip.astype(np.float32)
                 self._tip.visible = True
-            source = ("beam/deflection" if frame.from_profile else
-                      "tip deflection × first mode shape (no beam/deflection)")
+            source = (frame.source if frame.from_profile else
+                      f"tip deflection × first mode shape (no deflection profile; angle of "
+                      f"{frame.source})")
             self.draws += 1
-            self._drawn.content = (f"<span id='vb-drawn'>link from {source} · joint_states "
-                                   f"stamp {frame.stamp:.6f} s · θ = {frame.theta:.4f} rad · "
-                                   f"draw {self.draws}</span>")
+            self._drawn.content = (f"<span id='vb-drawn'>link from {source} · "
+                                   f"{frame.source} stamp {frame.stamp:.6f} s · θ = "
+                                   f"{frame.theta:.4f} rad · draw {self.draws}</span>")
             if frame.plots is not None:
                 self._pending = frame.plots
             if self._pending is not None and self.draws % round(REDRAW_HZ / PLOT_HZ) == 0:

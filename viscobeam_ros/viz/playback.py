@@ -211,7 +211,8 @@ class Playback:
                                     for key, v in self._columns.items()})
             self._last_position = at
         return Frame(float(self._t[k]), theta, xs, ws, from_profile,
-                     tip if math.isfinite(tip) else None, plots)
+                     tip if math.isfinite(tip) else None, plots,
+                     topics.PROFILE if from_profile else topics.JOINT_STATES)
 
     def status(self) -> str:
         """The status line: the recording, the time, the speed, the link's source."""
