@@ -340,11 +340,14 @@ class ViewPage:
 
     def run(self, source: FrameSource, stop: threading.Event,
             rate: float = REDRAW_HZ) -> None:
-        """Redraw from ``source`` at most ``rate`` times a second until ``stop`` is set."""
+        """Redraw from ``source`` at most ``rate`` times a second until ``stop`` is set;
+        while no page is connected nothing is drawn (a page that connects gets the scene,
+        then the next redraw)."""
         period = 1.0 / rate
         next_at = time.monotonic()
         while not stop.is_set():
-            self.draw(source.frame(), source.status())
+            if self.server.get_clients():
+                self.draw(source.frame(), source.status())
             next_at = max(next_at + period, time.monotonic())
             stop.wait(max(0.0, next_at - time.monotonic()))
 
