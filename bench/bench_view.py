@@ -4,8 +4,8 @@ The simulator (1 kHz) runs as its own process, alone, with the view process, and
 view and a headless Chromium on its page, in that order and back (both orders); this
 process only listens to the simulator's ``/diagnostics`` (its p99 tick period over each 1 s
 window, and the overrun count).  In the runs with the page, a script in the browser notes, at
-every animation frame, the drawn ``joint_states`` stamp the page shows: frames per second,
-redraws per second, and the delay from a stamp (the simulator's stamps track the wall clock
+every animation frame, the drawn stamp the page shows (``beam/joint_states``): frames per
+second, redraws per second, and the delay from a stamp (the simulator's stamps track the wall clock
 at ``real_time_factor`` 1 without ``/clock``) to the frame that shows it.
 
 ``python bench/bench_view.py [--quick]`` prints a Markdown section; :func:`run` returns it
@@ -34,6 +34,9 @@ import common  # noqa: E402 - bench/common.py (this script's folder is on sys.pa
 SECONDS = (20.0, 8.0)
 ALONE, VIEW, PAGE = "alone", "view process", "view + browser"
 ORDER = (ALONE, VIEW, PAGE, PAGE, VIEW, ALONE)
+#: Wall seconds every run waits after its processes have started (the view's port open,
+#: the page drawn) before its window: start-up is not the steady state measured.
+SETTLE = 3.0
 #: Allowed change of p99 and overruns with the view (the issue's 5 %).
 ALLOWED = 0.05
 #: The simulator's status on /diagnostics.
@@ -112,6 +115,9 @@ def _one_run(env: dict, domain: int, seconds: float, mode: str) -> dict:
             driver.get(f"http://127.0.0.1:{port}/")
             browser.wait_for(lambda: browser.drawn(driver))
             driver.execute_script(RECORDER)
+        # the steady state: past the start-up of every process (the view's discovery, its
+        # geometry request to the simulator), in every mode alike
+        time.sleep(SETTLE)
         while not probe.windows:
             time.sleep(0.1)
         start = len(probe.windows)
@@ -191,15 +197,16 @@ def _report(runs: list, seconds: float, load: list[float]) -> str:
         verdicts.append(f"{mode}: p99 {p99:.3f} ms vs {p99_alone:.3f} ms alone (ratio "
                         f"{ratio:.3f}), overruns {over:.0f} vs {over_alone:.0f} per run, "
                         f"{'within' if ok else 'NOT within'} the 5 % of issue 25.")
-    how = (f"The simulator at 1 kHz (its own process), {seconds:g} s per run after its first "
-           f"status: alone, with the `viscobeam view` process, and with the view plus a headless "
+    how = (f"The simulator at 1 kHz (its own process), {seconds:g} s per run, beginning "
+           f"{SETTLE:g} s after every process of the run has started (its steady state): "
+           f"alone, with the `viscobeam view` process, and with the view plus a headless "
            f"Chromium (software WebGL: no GPU) on its page, in the order {', '.join(ORDER)} "
            f"(one run of this script: both orders). p99: "
            f"median over the runs' 1 s diagnostics windows of `period_p99_ms`; overruns: "
            f"`overruns_in_window` summed. Page: animation frames per second in the browser, "
            f"redraws per second (the drawn stamp changed), and the delay from a "
-           f"`joint_states` stamp to the first frame showing it. Load average "
-           f"{load[0]:.1f} before, {load[1]:.1f} after (2 cores, shared).")
+           f"`beam/joint_states` stamp (the drawn one) to the first frame showing it. Load "
+           f"average {load[0]:.1f} before, {load[1]:.1f} after (2 cores, shared).")
     summary = " ".join(verdicts)
     return "\n".join(["## The live view (`bench/bench_view.py`)", "", how, "", *rows, "",
                       summary, ""])
