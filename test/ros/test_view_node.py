@@ -116,9 +116,14 @@ def test_the_sensor_topics_are_read_while_another_node_reads_them(graph):
     assert not frame.from_profile and frame.theta == -0.2 and frame.tip_measured == 0.003
     assert frame.ws == pytest.approx(0.003 * first_mode_shape(np.linspace(0, 1, 11)),
                                      abs=1e-18)
+    view._diag = {"rate_hz": "1000"}  # a simulator's status arrived
+    assert "measured tip and current" not in view.status()
     for reader in readers:
         peer.destroy_subscription(reader)
     assert spin_until(executor, lambda: view.shared == {})
+    # the page says why the measured values stopped
+    assert ("measured tip and current: read while another node reads joint_states, "
+            "tip/position, motor/current") in view.status()
 
 
 def test_measured_always_reads_the_sensor_topics_at_once(ros_context):

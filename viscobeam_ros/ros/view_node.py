@@ -298,11 +298,15 @@ class ViewNode(Node):
             return "simulator publishing; waiting for its `/diagnostics` status"
         lockstep = ("waiting" if d.get("lockstep_waiting") == "true" else "on") \
             if "lockstep_waiting" in d else "off"
+        sensors = "" if len(self.shared) == len(SHARED_TOPICS) else (
+            f" · measured tip and current: read while another node reads "
+            f"{', '.join(t for t in SHARED_TOPICS if t not in self.shared)} (a controller; "
+            f"or `--measured always`)")
         return (f"**{message}** · rate {d.get('rate_hz', '?')} Hz · real-time factor "
                 f"{d.get('real_time_factor_achieved', '?')} · overruns "
                 f"{d.get('overruns_total', '?')} ({d.get('overruns_in_window', '?')} in the "
                 f"last window) · lock-step {lockstep} · paused "
-                f"<span id='vb-paused'>{d.get('paused', '?')}</span>")
+                f"<span id='vb-paused'>{d.get('paused', '?')}</span>{sensors}")
 
     # -- controls -------------------------------------------------------------------------
     def _call(self, client, request, what: str) -> str:
