@@ -44,6 +44,8 @@ RECORD_DEPTH = 10000
 START_TIMEOUT = 60.0
 RUN_TIMEOUT = 300.0
 EXIT_TIMEOUT = 10.0
+#: Readers of motor/voltage a controller with a shaper waits for: the simulator, the recorder.
+SHAPED_READERS = 2
 #: Characters of a killed process's log printed with the failure.
 LOG_TAIL = 3000
 
@@ -88,12 +90,19 @@ class Recorder(Node):
         self.joint: dict[int, tuple[float, float, float]] = {}
         self.tip: dict[int, float] = {}
         self.shaped: list[float] = []
-        if shaped is not None:
-            self.create_subscription(Float64, shaped, lambda m: self.shaped.append(m.data), qos)
+        self.commands: list[float] = []
+        self.shaped_sub = None if shaped is None else self.create_subscription(
+            Float64, shaped, lambda m: self.shaped.append(m.data), qos)
         #: Wall time (monotonic s) at which each joint_states stamp first arrived.
         self.arrival: dict[int, float] = {}
         self.create_subscription(JointState, "joint_states", self._on_joint, qos)
         self.create_subscription(JointState, "beam/deflection", self._on_profile, qos)
+
+    def listen_to_commands(self) -> None:
+        """Subscribe ``motor/voltage`` (a reader the controller may be told to wait for)."""
+        self.create_subscription(Float64, "motor/voltage",
+                                 lambda m: self.commands.append(m.data),
+                                 QoSProfile(depth=RECORD_DEPTH))
 
     def _on_joint(self, msg: JointState) -> None:
         ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
@@ -140,7 +149,10 @@ def lockstep_run(kind: str, domain: int, tmp: Path, duration: float, model_args:
         required (``nan`` in ``tip`` where it was not heard).
     controller_args : tuple of str
         More ``-p key:=value`` arguments of the controller alone (e.g. ``shaper:=zvd``; its
-        ``~/shaped_reference`` is then recorded, in order, as ``shaped``).
+        ``~/shaped_reference`` is then recorded, in order, as ``shaped``: the controller
+        waits for two readers of ``motor/voltage``, the simulator and the recorder, whose
+        subscription is made only once its ``~/shaped_reference`` subscription is matched,
+        so that every reference after the first sample's is heard).
     paced : bool
         Instead, the simulator paced in real time (``real_time_factor`` 1) and the
         controller on its timer (the benchmark's baseline): only ``speed`` and the arrays
@@ -152,8 +164,9 @@ def lockstep_run(kind: str, domain: int, tmp: Path, duration: float, model_args:
         ``t``, ``theta``, ``theta_dot``, ``effort``, ``tip`` (ticks ``0 .. duration / dt``;
         paced: from the first tick after the controller started), ``speed`` (simulated s
         per wall s between the first and the last of them, by arrival), ``wall``, ``exit``,
-        ``shaped`` (the shaped references heard: the first may go out before the recorder
-        matched the topic).
+        ``shaped`` (the shaped references heard: the first sample's, written while the
+        first command is held, may go out before the controller's writer matched the
+        recorder).
     """
     ticks = int(round(duration / DT))
     period = controller_steps(design_class(kind)().period, DT)
@@ -169,7 +182,8 @@ def lockstep_run(kind: str, domain: int, tmp: Path, duration: float, model_args:
     ctl_args = ["viscobeam_ros.ros.controller_nodes", kind, "--ros-args", *model_args,
                 "-p", f"lockstep:={str(not paced).lower()}",
                 "-p", f"reference:={float(target)!r}", "-p", "use_sim_time:=true",
-                *controller_args]
+                *controller_args,
+                *(["-p", f"wait_for_subscribers:={SHAPED_READERS}"] if controller_args else [])]
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
     shaped = f"{kind}_controller/shaped_reference" if controller_args else None
@@ -189,6 +203,10 @@ def lockstep_run(kind: str, domain: int, tmp: Path, duration: float, model_args:
                     (sim,))
         wall = time.monotonic()
         controller = start(ctl_args, environment, tmp / f"{kind}.log")
+        if recorder.shaped_sub is not None:  # matched, then the reader the controller awaits
+            _spin_until(executor, lambda: recorder.shaped_sub.get_publisher_count() > 0,
+                        START_TIMEOUT, "the controller's shaped reference", (sim, controller))
+            recorder.listen_to_commands()
         first = 0
         if paced:  # from the first tick after the controller started
             _spin_until(executor, lambda: max(recorder.arrival.values()) > wall + 1.0,

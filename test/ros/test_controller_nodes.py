@@ -411,6 +411,44 @@ def test_stale_measurement_publishes_zero_volts(ros_context, kind):
         node.destroy_node()
 
 
+def test_timer_controller_sends_nothing_until_its_readers_are_matched(ros_context):
+    """``wait_for_subscribers`` 2 on the timer (on /clock time): with the probe as the only
+    reader of motor/voltage, timer periods pass and nothing is sent (not even the 0 V of
+    the start-up); once a second reader subscribes, the next period publishes."""
+    node = ControllerNode("pd", context=ros_context, parameter_overrides=[
+        Parameter("use_sim_time", value=True), Parameter("wait_for_subscribers", value=2)])
+    probe = Probe("pd", context=ros_context)
+    probe.clock = probe.create_publisher(RosClock, "/clock", 10)
+    executor = SingleThreadedExecutor(context=ros_context)
+    for n in (node, probe):
+        executor.add_node(n)
+    reader = None
+    period = round(node.controller.period * 1e9)
+    try:
+        _spin_until(executor, lambda: node._pub.get_subscription_count() == 1, START_TIMEOUT,
+                    "the probe's subscription")
+        for k in range(1, 4):
+            _set_clock(executor, probe, node, k * period)
+            _spin_until(executor, lambda: node.waiting_periods >= k, START_TIMEOUT,
+                        f"waiting period {k}")
+        assert node.stale_samples == node.samples == 0 and probe.voltages == []
+        reader = rclpy.create_node("second_reader", context=ros_context)
+        reader.create_subscription(Float64, "motor/voltage", lambda m: None, 10)
+        executor.add_node(reader)
+        _spin_until(executor, lambda: node._pub.get_subscription_count() == 2, START_TIMEOUT,
+                    "the second reader")
+        waited = node.waiting_periods
+        _set_clock(executor, probe, node, 4 * period)
+        _spin_until(executor, lambda: probe.voltages, START_TIMEOUT, "a command")
+        assert node.waiting_periods == waited and node.stale_samples == 1  # start-up 0 V
+        assert probe.voltages[-1][1] == 0.0
+    finally:
+        executor.shutdown()
+        for n in (reader, probe, node):
+            if n is not None:
+                n.destroy_node()
+
+
 def test_lqg_node_uses_the_configured_plant(ros_context):
     params = load_config(SOFT_ARM)
     node = ControllerNode("lqg", context=ros_context, parameter_overrides=[
@@ -548,16 +586,18 @@ def test_ros_lockstep_with_a_shaper_equals_the_offline_loop(tmp_path):
     assert np.max(np.abs(run["theta"] - offline.theta)) <= AGREEMENT
     assert np.max(np.abs(run["tip"] - offline.tip_deflection)) <= AGREEMENT
     np.testing.assert_allclose(run["theta_dot"], offline.theta_dot, rtol=0, atol=AGREEMENT)
-    # one shaped reference per sample (held for 10 simulator steps offline); the first ones
-    # may go out before the test's recorder matched the topic (discovery), the last ones
-    # arrive after the recording stopped: the values heard are a run of the offline
-    # samples, in order, none repeated or missing between
+    # one shaped reference per sample (held for 10 simulator steps offline).  The controller
+    # waited for the recorder (wait_for_subscribers), so every one from sample 1 on was
+    # written to it; sample 0's went out while the first command was held, perhaps before
+    # the controller's writer had matched the recorder.  The last ones may arrive after the
+    # recording stopped.  So: a run of the offline samples from sample 0 or 1, in order,
+    # none repeated or missing between
     samples = offline.shaped_reference[::round(controller.period / DT)]
     heard = run["shaped"]
     offsets = [i for i in range(samples.size - heard.size + 1)
                if np.array_equal(heard, samples[i:i + heard.size])]
     print(f"heard {heard.size} of {samples.size} shaped references, from sample {offsets}")
-    assert heard.size > 0 and offsets
+    assert heard.size > 0 and offsets and offsets[0] <= 1
     # the 9 impulses (3 x 3) fall on 9 different samples: a staircase of 9 levels
     assert np.unique(samples).size == controller.shaper.times.size == 9
     assert run["exit"] == {"pd": 0, "simulator": 0}

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 import sys
-import time
 from typing import Any, Sequence
 
 from geometry_msgs.msg import PointStamped
@@ -20,7 +19,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSCompatibility, QoSProfile, ReliabilityPolicy, qos_check_compatible
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from trajectory_msgs.msg import JointTrajectory
@@ -33,6 +32,7 @@ from ..io import topics
 from ..io.urdf import HUB_JOINT, MOTOR_JOINT
 from ..model.parameters import ArmParameters, ParameterError, ParameterSpec, parameter_specs
 from . import parameters as rp
+from .command_path import WAIT_SPEC, CommandPath
 from .composition import controller_node
 from .diagnostics import OK, QOS_OVERRIDE_PREFIX, QOS_OVERRIDES, WARN, Diagnostics
 from .process import EXIT_BAD_PARAMETER, StartupError, guarded, plain_arguments, run_node
@@ -53,10 +53,6 @@ SHAPED_DEPTH = 500
 SENSOR_DEPTH = 5
 #: Minimum interval between two warnings of the same kind, s (steady clock).
 WARN_THROTTLE = 2.0
-#: Lock-step: poll period while the first command is held for the command path, and the
-#: longest hold before it is written anyway (with a warning), s (steady clock).
-HOLD_POLL = 0.01
-HOLD_LIMIT = 5.0
 #: Poll period of main()'s spin loop (the latency of a signal), s.
 SPIN_POLL = 0.05
 NS_PER_S = 1_000_000_000
@@ -83,6 +79,7 @@ NODE_SPECS = (
     ParameterSpec("lockstep", False, bool, "",
                   "one command per measurement set stamped on the sample grid (t = k / "
                   "rate_hz), no timer: for a simulator in lock-step (docs/simulator.md)"),
+    WAIT_SPEC,
 )
 _CONFIG_SPEC = rp.CONFIG_SPEC
 #: The hub-angle reference parameter (rad): unset holds the first measured angle.
@@ -101,7 +98,7 @@ def default_node_name(kind: str) -> str:
     return controller_node(kind)
 
 
-class ControllerNode(Node):
+class ControllerNode(CommandPath, Node):
     """A controller of :mod:`viscobeam_ros.controllers` on the ROS graph.
 
     Parameters
@@ -139,13 +136,10 @@ class ControllerNode(Node):
     repeated_samples : int
         Lock-step: sets of a stamp already answered (the simulator re-sent them while it
         waited), answered with the same command again.
-    held_commands : int
-        Lock-step: first commands held until the command path was complete (see
-        :meth:`_command_path_ready`).
-    late_matches : int
-        Lock-step: answers published while no reader was matched on the command topic yet,
-        published again when the first one matched (so a simulator whose subscription the
-        controller's writer matched late still gets its command, and only once).
+    waiting_periods : int
+        Timer: periods before ``wait_for_subscribers`` readers were matched (nothing sent).
+    held_commands, late_matches : int
+        Lock-step: see :class:`~viscobeam_ros.ros.command_path.CommandPath`.
     sync : ExactTimeSync
         The pairing; ``sync.dropped`` counts incomplete sets.
     """
@@ -179,7 +173,7 @@ class ControllerNode(Node):
             self.controller.set_real_time(not self.lockstep)
         self._period_ns = self._grid_period_ns()
         self._reference: float | None = self._declare_reference()
-        self._init_sampling()
+        self._init_sampling(node_values[WAIT_SPEC.key])
         self._uses_current = getattr(self.controller.design, "use_current", False)
         self._torque_gain = params.motor.torque_gain if params is not None else 1.0
         self._make_interface()
@@ -188,24 +182,16 @@ class ControllerNode(Node):
             f"{kind.upper()} controller at {self.controller.design.rate_hz:g} Hz, voltage "
             f"limit {self.controller.voltage_limit:g} V, stale after {self._timeout:g} s"
             + (f", plant n = {params.beam.segments} segments" if params is not None else "")
-            + (", lock-step" if self.lockstep else "")
+            + (", lock-step" if self.lockstep else "") + self._wait_text()
             + (f", reference {self._reference:g} rad" if self._reference is not None else ""))
 
-    def _init_sampling(self) -> None:
-        """The counters, the pairing and the lock-step command path, before any sample
-        (``self.lockstep`` set; shared with the exciter node)."""
+    def _init_sampling(self, wait_for: int) -> None:
+        """The counters, the pairing and the command path (``wait_for`` readers), before any
+        sample (``self.lockstep`` set; shared with the exciter node)."""
         self._need_reset = True
         self.samples = self.stale_samples = self.missed_periods = self.old_measurements = 0
-        self.skipped_samples = self.repeated_samples = self.late_matches = 0
-        self.held_commands = 0
-        #: Lock-step: the last command, while it reached no reader (see ``late_matches``).
-        self._unheard: float | None = None
-        #: Lock-step: the command held for the command path, when its hold began (monotonic
-        #: s), the poll timer, and whether the path was found complete once (then never again).
-        self._held: float | None = None
-        self._held_since = 0.0
-        self._hold_timer = None
-        self._path_ready = not self.lockstep
+        self.skipped_samples = self.repeated_samples = self.waiting_periods = 0
+        self._init_command_path(wait_for)
         self._last_sample_ns: int | None = None
         self._used_stamp: int | None = None  # stamp of the last set given to the controller
         self._command = 0.0
@@ -403,79 +389,6 @@ class ControllerNode(Node):
             self.skipped_samples += max((stamp_ns - last) // self._period_ns - 1, 0)
         self._control(stamp_ns, stamp_ns, measurement)
 
-    def _send(self, volts: float) -> None:
-        """Publish the command ``volts``.  In lock-step the first one waits until the
-        command path is complete (:meth:`_command_path_ready`), and a command that reached
-        no reader (none matched when it was written: the count is read after the write, so a
-        reader matched in between is counted) is kept for :meth:`_on_command_matched`."""
-        if not self._path_ready:
-            if not self._command_path_ready():
-                if self._held is None:
-                    self.held_commands += 1
-                    self._held_since = time.monotonic()
-                    self._hold_timer = self.create_timer(
-                        HOLD_POLL, self._on_hold_timer,
-                        clock=Clock(clock_type=ClockType.STEADY_TIME))
-                self._held = volts
-                return
-            self._release_path()
-        self._pub.publish(Float64(data=volts))
-        if self.lockstep:
-            self._unheard = volts if self._pub.get_subscription_count() == 0 else None
-
-    def _command_path_ready(self) -> bool:
-        """Lock-step: whether this writer has matched the command subscription of the node
-        that sends the measurements (the simulator), and every compatible reader of the
-        command topic that the graph shows.  The simulator may see this writer before the
-        writer sees the simulator's subscription; a command written then would reach the
-        other readers (a recorder) but not the simulator, which would wait for ever."""
-        me = (self.get_namespace(), self.get_name())
-        offered = [i.qos_profile for i in self.get_publishers_info_by_topic(self._pub.topic_name)
-                   if (i.node_namespace, i.node_name) == me]
-        if not offered:  # the graph does not show this writer yet (its QoS as DDS has it)
-            return False
-        senders = {(i.node_namespace, i.node_name)
-                   for i in self.get_publishers_info_by_topic(self._measurement_topic)}
-        readers = [i for i in self.get_subscriptions_info_by_topic(self._pub.topic_name)
-                   if qos_check_compatible(offered[0], i.qos_profile)[0]
-                   != QoSCompatibility.ERROR]
-        return (any((i.node_namespace, i.node_name) in senders for i in readers)
-                and self._pub.get_subscription_count() >= len(readers))
-
-    def _on_hold_timer(self) -> None:
-        """Lock-step: write the held command once the path is complete, or after
-        :data:`HOLD_LIMIT` s (a sender without a command subscription of its own)."""
-        if not self._command_path_ready():
-            if time.monotonic() - self._held_since < HOLD_LIMIT:
-                return
-            self.get_logger().warn(
-                f"lock-step: no node that publishes {self._measurement_topic} subscribes "
-                f"{self._pub.topic_name} after {HOLD_LIMIT:g} s; writing the command anyway")
-        volts = self._held
-        self._release_path()
-        self._send(volts)
-
-    def _release_path(self) -> None:
-        """The command path is complete: no more holding (a held command is dropped: the
-        caller writes it or a newer one; the poll timer goes)."""
-        self._path_ready = True
-        self._held = None
-        if self._hold_timer is not None:
-            self._hold_timer.cancel()
-            self.destroy_timer(self._hold_timer)
-            self._hold_timer = None
-
-    def _on_command_matched(self, info) -> None:
-        """Lock-step: the command publisher's matched readers changed.  Discovery is not
-        symmetric: the simulator may see this writer (and send no more measurements, since
-        the path looks complete) before the writer sees its subscription, and a command
-        written then reached nobody.  Once a reader is matched it is written again, so the
-        simulator gets it, and no reader gets it twice (docs/simulator.md, "Lock-step")."""
-        if self._unheard is not None and info.current_count > 0:
-            volts, self._unheard = self._unheard, None
-            self.late_matches += 1
-            self._pub.publish(Float64(data=volts))
-
     def _control(self, t_ns: int, stamp_ns: int, measurement: Measurement) -> bool:
         """Run the controller at ``t_ns`` on ``measurement`` (stamped ``stamp_ns``) and
         publish; ``False`` (0 V published) if the measurement is unusable."""
@@ -578,7 +491,15 @@ class ControllerNode(Node):
                 return topic
         return None
 
+    def _wait_text(self) -> str:
+        """The start-up log's words on ``wait_for_subscribers`` (empty for 0)."""
+        return (f", beginning once {self._wait_for} readers of {self._pub.topic_name} are "
+                f"matched" if self._wait_for else "")
+
     def _on_timer(self) -> None:
+        if self._readers_missing():  # not begun: nothing is sent (lock-step holds instead)
+            self.waiting_periods += 1
+            return
         now = self.get_clock().now().nanoseconds
         if self._last_sample_ns is not None:
             periods = round((now - self._last_sample_ns) / (self.controller.period * NS_PER_S))

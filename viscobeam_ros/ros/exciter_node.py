@@ -18,8 +18,9 @@ from rclpy.node import Node
 
 from ..control.design import Measurement
 from ..control.excitation import ExcitationController, ExciterDesign
-from ..model.parameters import ParameterError, ParameterSpec
+from ..model.parameters import ParameterError
 from . import parameters as rp
+from .command_path import WAIT_SPEC
 from .controller_nodes import (_FOREIGN_PARAMETERS, _FOREIGN_PREFIXES, NODE_SPECS, SPIN_POLL,
                                ControllerNode)
 from .diagnostics import ERROR, OK
@@ -32,17 +33,6 @@ NODE_NAME = "exciter"
 #: reliable reader acknowledges within milliseconds; a best-effort one (the simulator's
 #: command subscription) never does, so the wait ends here.
 FINAL_ACK_TIMEOUT = 0.5
-#: Period of the "waiting for readers" log line, s.
-WAIT_LOG_THROTTLE = 1.0
-#: Most readers ``wait_for_subscribers`` may ask for.
-MAX_WAIT_SUBSCRIBERS = 100
-#: The exciter's own parameter besides the controller nodes' :data:`NODE_SPECS`.
-WAIT_SPEC = ParameterSpec(
-    "wait_for_subscribers", 0, int, "",
-    "the excitation begins only once motor/voltage has this many matched readers (e.g. 2: "
-    "the simulator and a recorder, so that a recording misses no command); until then no "
-    "command is sent (lock-step: the first is held, the simulator waits), 0: at once",
-    low=0, high=MAX_WAIT_SUBSCRIBERS)
 
 
 class ExciterNode(ControllerNode):
@@ -76,7 +66,7 @@ class ExciterNode(ControllerNode):
         self._overrides = dict(getattr(self, "_parameter_overrides", {}))
         self._declared: set[str] = set()
         values = {name: self._declare(spec) for name, spec in ExciterDesign.specs().items()}
-        node_values = {spec.key: self._declare(spec) for spec in (*NODE_SPECS, WAIT_SPEC)}
+        node_values = {spec.key: self._declare(spec) for spec in NODE_SPECS}
         self._warn_unknown()
         self.controller = ExcitationController(ExciterDesign().with_values(values))
         self.model_parameters = None
@@ -84,10 +74,9 @@ class ExciterNode(ControllerNode):
         self._joint_name = node_values["joint_name"]
         self._motor_joint = node_values["motor_joint_name"]
         self.lockstep = node_values["lockstep"]
-        self._wait_for = node_values[WAIT_SPEC.key]
         self._period_ns = self._grid_period_ns()
         self._reference: float | None = None  # the start angle, at the first sample
-        self._init_sampling()
+        self._init_sampling(node_values[WAIT_SPEC.key])
         self._uses_current = False
         self._torque_gain = 1.0
         self.exit_status: int | None = None
@@ -99,9 +88,7 @@ class ExciterNode(ControllerNode):
             f"exciter: {d.signal} of {d.amplitude:g} V on {d.offset:g} V for {d.duration:g} s "
             f"at {d.rate:g} Hz, limits {d.angle_limit:g} rad / {d.rate_limit:g} rad/s"
             + (f", hold kp {d.hold_kp:g} kd {d.hold_kd:g}" if d.hold_kp or d.hold_kd else "")
-            + (", lock-step" if self.lockstep else "")
-            + (f", beginning once {self._wait_for} readers of {self._pub.topic_name} are "
-               f"matched" if self._wait_for else ""))
+            + (", lock-step" if self.lockstep else "") + self._wait_text())
 
     def _warn_unknown(self) -> None:
         for key in self._overrides:
@@ -133,8 +120,6 @@ class ExciterNode(ControllerNode):
             self._used_stamp = stamp_ns
             self._send(0.0)
             return False
-        if not self.lockstep and self.controller.t_first is None and self._readers_missing():
-            return False  # not begun; lock-step holds its first command instead (_send)
         t = t_ns / 1e9
         reason = self.controller.limit_violation(measurement)
         if reason is not None:
@@ -144,30 +129,6 @@ class ExciterNode(ControllerNode):
             self._finish(stamp_ns, EXIT_OK, None)
             return False
         return super()._control(t_ns, stamp_ns, measurement)
-
-    def _readers_missing(self) -> bool:
-        """Whether fewer than ``wait_for_subscribers`` readers of the command are matched
-        (then said, throttled)."""
-        readers = self._pub.get_subscription_count()
-        if readers >= self._wait_for:
-            return False
-        self.get_logger().info(f"exciter: waiting for {self._wait_for} matched readers of "
-                               f"{self._pub.topic_name} ({readers} now)",
-                               throttle_duration_sec=WAIT_LOG_THROTTLE)
-        return True
-
-    def _command_path_ready(self) -> bool:
-        """Lock-step: the simulator's path (the controller nodes' check) and the
-        ``wait_for_subscribers`` readers matched; until then the first command is held.  A
-        writer delivers every command written after a reader matched it (reliable, a history
-        of the run), so a recorder matched then misses none."""
-        return not self._readers_missing() and super()._command_path_ready()
-
-    def _on_hold_timer(self) -> None:
-        """Hold the first command for as long as readers are missing (no time limit: they
-        were asked for); then the controller nodes' hold."""
-        if not self._readers_missing():
-            super()._on_hold_timer()
 
     def _finish(self, stamp_ns: int, status: int, reason: str | None) -> None:
         """Command 0 V, say why and set the exit status."""
@@ -218,7 +179,7 @@ def _main(args: Sequence[str] | None) -> int:
 
 
 def _node_parameters() -> list[rp.RosParameter]:
-    specs = list(ExciterDesign.specs().values()) + list(NODE_SPECS) + [WAIT_SPEC]
+    specs = list(ExciterDesign.specs().values()) + list(NODE_SPECS)
     return [rp.RosParameter(spec, rp.READ_ONLY) for spec in specs]
 
 
