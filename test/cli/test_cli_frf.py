@@ -51,6 +51,16 @@ def test_frf_of_a_chirp_gives_the_models_first_mode(capsys, chirp_csv, tmp_path)
         name for name in col if not name.startswith("model_")]
 
 
+def test_frf_in_the_band_given(capsys, chirp_csv):
+    """``--band 1,8`` (the chirp's): the estimate's frequencies run from 1 to 8 Hz (4 s
+    segments: 0.25 Hz apart, so both ends are frequencies of it)."""
+    status, out, err = run(capsys, "frf", chirp_csv, "--band", "1,8", "--modes", "1")
+    assert status == 0, err
+    assert re.search(r"frequencies 1 to 8 Hz", out), out
+    status, out, err = run(capsys, "frf", chirp_csv, "--modes", "1")
+    assert status == 0 and not re.search(r"frequencies 1 to 8 Hz", out), out
+
+
 def test_bad_frf_input_is_one_line_exit_2(capsys, chirp_csv, tmp_path):
     cases = [
         ([tmp_path / "missing.csv"], "does not exist"),
@@ -58,6 +68,10 @@ def test_bad_frf_input_is_one_line_exit_2(capsys, chirp_csv, tmp_path):
         ([chirp_csv, "--segment", "100"], "segment"),
         ([chirp_csv, "--segment", "-1"], "--segment"),
         ([chirp_csv, "--config", tmp_path / "none.yaml"], "none.yaml"),
+        ([chirp_csv, "--band", "8,1"], "--band"),
+        ([chirp_csv, "--band", "1"], "--band"),
+        ([chirp_csv, "--band", "1,x"], "--band"),
+        ([chirp_csv, "--band", "1,600"], "Nyquist"),
     ]
     pulse = tmp_path / "pulse.csv"
     assert run(capsys, "simulate", "--torque-pulse", "0.5,0.1", "--duration", "0.5",

@@ -71,6 +71,41 @@ def test_h1_estimate_and_coherence_of_a_noise_free_system(chirp_run):
         est.coherence["tip_deflection"])
 
 
+def test_a_given_band_keeps_the_sweeps_ends(chirp_run):
+    """By default the band is where the Welch input spectrum is above BAND_FLOOR of its
+    peak, which leaves out a sweep's first and last seconds (under the tapered ends of the
+    first and last segments); the excitation's band given keeps all of it, in both
+    estimates, and the response there is still the system's."""
+    u, y, (ad, bd, cd) = chirp_run
+    outputs = {"tip_deflection": y}
+    default = frf.h1_estimate(u, outputs, DT)
+    est = frf.h1_estimate(u, outputs, DT, band=(0.5, 20.0))
+    fine = frf.full_record_response(u, outputs, DT, band=(0.5, 20.0))
+    step = 1.0 / est.segment
+    assert default.frequency[0] > 1.0 and default.frequency[-1] < 19.5
+    for response in (est, fine):
+        f = response.frequency
+        assert f[0] >= 0.5 and f[0] < 0.5 + 1.0 / response.segment
+        assert f[-1] <= 20.0 and f[-1] > 20.0 - 1.0 / response.segment
+    assert est.frequency.size == pytest.approx(19.5 / step, abs=1)
+    # at the ends the input is weak in the Welch estimate but the ratio is still the exact
+    # response: within 10 % over 0.5-1 Hz (the median error over the band is 1.4 %)
+    z = np.exp(2j * np.pi * est.frequency * DT)
+    exact = np.array([(cd @ np.linalg.solve(zk * np.eye(ad.shape[0]) - ad, bd))[0, 0]
+                      for zk in z])
+    low = est.frequency <= 1.0
+    error = np.abs(est.response["tip_deflection"] - exact) / np.abs(exact)
+    assert np.max(error[low]) < 0.1
+
+
+@pytest.mark.parametrize("band, needle", [((0.5, 600.0), "Nyquist"),
+                                          ((1.0, 1.001), "no frequency")])
+def test_a_band_that_does_not_fit_the_run_is_refused(chirp_run, band, needle):
+    u, y, _ = chirp_run
+    with pytest.raises(frf.BandError, match=needle):
+        frf.h1_estimate(u, {"tip_deflection": y}, DT, band=band)
+
+
 def test_model_response_is_the_eigen_decomposition():
     system = ArmSystem(load_config("config/lab_arm.yaml"), "motor")
     freq = np.array([0.5, 2.9, 7.0, 15.0, 40.0])

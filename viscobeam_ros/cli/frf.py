@@ -13,16 +13,16 @@ from pathlib import Path
 
 import numpy as np
 
-from ..control.frf import (CHANNELS, DEFAULT_SEGMENTS, MODE_CHANNEL, FrequencyResponse,
-                           FrfError, full_record_response, h1_estimate, model_modes,
-                           model_response, modes_from_peaks)
+from ..control.frf import (BAND_FLOOR, CHANNELS, BandError, DEFAULT_SEGMENTS, MODE_CHANNEL,
+                           FrequencyResponse, FrfError, full_record_response, h1_estimate,
+                           model_modes, model_response, modes_from_peaks)
 from ..io.files import atomic_output
 from ..io.tables import write_table
 from ..model.parameters import ParameterError
 from ..model.system import ArmSystem
 from .base import CliError, Command, EXIT_OK
 from .inputs import read_excitation_run
-from .options import add_model_options, model_parameters, number, positive_int
+from .options import add_model_options, model_parameters, number, parse_number, positive_int
 from .outputs import fmt, output_path, print_rows, write_error
 
 #: Output table formats by suffix.
@@ -43,6 +43,11 @@ def _frf_arguments(parser: argparse.ArgumentParser) -> None:
                                                                  low_open=True),
                      help=f"Welch segment length (default: the run / {DEFAULT_SEGMENTS}; "
                           f"50 %% overlap, Hann window)")
+    est.add_argument("--band", metavar="F0,F1", type=band_type,
+                     help="the excitation's band, Hz: the estimate is given there (default: "
+                          "where the command's spectrum is above "
+                          f"{100 * BAND_FLOOR:g} %% of its peak, which leaves out a sweep's "
+                          "first and last seconds)")
     est.add_argument("--modes", metavar="K", type=positive_int, default=DEFAULT_MODES,
                      help="modes to report from the peaks of the tip deflection's response "
                           "(default %(default)s)")
@@ -53,6 +58,18 @@ def _frf_arguments(parser: argparse.ArgumentParser) -> None:
                           "--config)")
     out.add_argument("--plot", metavar="FILE.png", type=Path,
                      help="Bode magnitude per channel (the model's dashed) and coherence")
+
+
+def band_type(text: str) -> tuple[float, float]:
+    """argparse type of ``--band``: ``F0,F1``, two frequencies (Hz), 0 < F0 < F1."""
+    parts = text.split(",")
+    if len(parts) != 2:
+        raise argparse.ArgumentTypeError(f"expected F0,F1 (two frequencies in Hz), got {text!r}")
+    low, high = (parse_number(part, "frequency", 0.0, 1e9, "Hz", low_open=True)
+                 for part in parts)
+    if low >= high:
+        raise argparse.ArgumentTypeError(f"F0 must be below F1, got {text!r}")
+    return low, high
 
 
 def run_frf(args: argparse.Namespace) -> int:
@@ -74,10 +91,12 @@ def run_frf(args: argparse.Namespace) -> int:
             raise CliError(str(exc)) from None
     voltage, channels, dt = read_excitation_run(args.run)
     try:
-        estimate = h1_estimate(voltage, channels, dt, args.segment)
-        fine = full_record_response(voltage, channels, dt)
+        estimate = h1_estimate(voltage, channels, dt, args.segment, args.band)
+        fine = full_record_response(voltage, channels, dt, args.band)
         modes = (modes_from_peaks(estimate, fine, args.modes)
                  if MODE_CHANNEL in estimate.response else [])
+    except BandError as exc:
+        raise CliError(f"argument --band: {exc} for {args.run}") from None
     except FrfError as exc:
         raise CliError(f"argument RUN: {args.run}: {exc}") from None
     if not estimate.response:

@@ -30,8 +30,15 @@ MIN_SEGMENT_SAMPLES = 64
 #: 20 s of a 60 s chirp, long against the ringing of the lab arm's first mode (1 / (zeta
 #: omega) = 3.4 s), five averages for the coherence (docs/benchmarks.md, FRF).
 DEFAULT_SEGMENTS = 3
-#: The band is where the input's spectrum is above this fraction of its peak (-13 dB).
+#: Without a band given, the band is where the input's spectrum is above this fraction of
+#: its peak (-13 dB).  A sweep's first and last seconds lie under the tapered ends of the
+#: first and last Welch segments, so their frequencies fall below it though excited: give
+#: the excitation's band instead (docs/identification.md, "Excitation and frequency
+#: response").
 BAND_FLOOR = 0.05
+#: A given band's ends are matched to the estimate's frequencies within this fraction of
+#: the resolution.
+BAND_SLACK = 1e-6
 #: A peak must stand this many times above its surroundings on the magnitude (prominence
 #: of ``log10 |H|``: a factor of 10 ** 0.1 = 1.26; the lab arm's second mode stands 1.5
 #: above the tip's response below it, its antiresonance close above).
@@ -51,6 +58,11 @@ FIT_ITERATIONS = 5
 
 class FrfError(InvalidInputError):
     """A run cannot give a frequency response (no command, too short, constant input)."""
+
+
+class BandError(FrfError):
+    """The band asked for does not fit the run (beyond its Nyquist frequency, or narrower
+    than its resolution)."""
 
 
 @dataclass(frozen=True)
@@ -101,7 +113,8 @@ class ModalEstimate:
 
 
 def h1_estimate(voltage: np.ndarray, outputs: Mapping[str, np.ndarray], dt: float,
-                segment: float | None = None) -> FrequencyResponse:
+                segment: float | None = None,
+                band: tuple[float, float] | None = None) -> FrequencyResponse:
     """The H1 estimate ``H = P_uy / P_uu`` (Welch, Hann window, 50 % overlap, linear
     detrend per segment: ``scipy.signal.csd`` and ``welch``) and the coherence
     ``|P_uy|^2 / (P_uu P_yy)`` from ``voltage`` (V) to each output.
@@ -117,12 +130,17 @@ def h1_estimate(voltage: np.ndarray, outputs: Mapping[str, np.ndarray], dt: floa
         Sample interval, s.
     segment : float, optional
         Segment length, s (default: the run over :data:`DEFAULT_SEGMENTS`).
+    band : (float, float), optional
+        The excitation's band, Hz: the estimate is given at the frequencies in
+        ``[band[0], band[1]]`` (default: where the input's spectrum is above
+        :data:`BAND_FLOOR` of its peak).
 
     Raises
     ------
     FrfError
         For a command that is not finite or constant, a run too short for one segment of
-        :data:`MIN_SEGMENT_SAMPLES`, or a segment longer than the run.
+        :data:`MIN_SEGMENT_SAMPLES`, or a segment longer than the run; :class:`BandError`
+        for a band not within ``(0, 1 / (2 dt)]`` or without a frequency of the estimate.
     """
     u = np.asarray(voltage, dtype=float)
     if u.size < MIN_SEGMENT_SAMPLES or not np.all(np.isfinite(u)):
@@ -150,18 +168,19 @@ def h1_estimate(voltage: np.ndarray, outputs: Mapping[str, np.ndarray], dt: floa
             response[name] = puy / puu
             coherence[name] = np.where(pyy > 0, np.abs(puy) ** 2 / (puu * pyy), 0.0)
     averages = 1 + (n - per) // (per - per // 2)
-    keep = puu > BAND_FLOOR * np.max(puu)
-    keep[0] = False  # the mean was removed: no estimate at 0 Hz
+    keep = _band_mask(freq, puu, band, fs / 2)
     return FrequencyResponse(freq[keep], {k: v[keep] for k, v in response.items()},
                              {k: v[keep] for k, v in coherence.items()}, per * dt, averages)
 
 
 def full_record_response(voltage: np.ndarray, outputs: Mapping[str, np.ndarray],
-                         dt: float) -> FrequencyResponse:
+                         dt: float, band: tuple[float, float] | None = None
+                         ) -> FrequencyResponse:
     """The ratio of the whole run's cross- and auto-spectra (one segment, rectangular window,
     linear detrend): the finest resolution, ``1 / T``, and no window smoothing, which biases
     the damping of a light mode in a Welch estimate whose segments are not much longer
-    than its ringing (docs/identification.md); no averages, so no coherence."""
+    than its ringing (docs/identification.md); no averages, so no coherence.  ``band`` as
+    in :func:`h1_estimate`."""
     u = np.asarray(voltage, dtype=float)
     kw = dict(fs=1.0 / dt, window="boxcar", nperseg=u.size, detrend="linear")
     freq, puu = scipy.signal.welch(u, **kw)
@@ -171,10 +190,33 @@ def full_record_response(voltage: np.ndarray, outputs: Mapping[str, np.ndarray],
         if y.shape == u.shape and np.all(np.isfinite(y)):
             with np.errstate(divide="ignore", invalid="ignore"):
                 response[name] = scipy.signal.csd(u, y, **kw)[1] / puu
-    keep = puu > BAND_FLOOR * np.max(puu)
-    keep[0] = False
+    keep = _band_mask(freq, puu, band, 0.5 / dt)
     return FrequencyResponse(freq[keep], {k: v[keep] for k, v in response.items()}, {},
                              u.size * dt, 1)
+
+
+def _band_mask(freq: np.ndarray, puu: np.ndarray, band: tuple[float, float] | None,
+               nyquist: float) -> np.ndarray:
+    """The frequencies of the estimate: in ``band`` (Hz), or where ``puu`` is above
+    :data:`BAND_FLOOR` of its peak; never 0 Hz (each segment's trend was removed)."""
+    if band is None:
+        keep = puu > BAND_FLOOR * np.max(puu)
+    else:
+        low, high = band
+        if not (0.0 < low < high <= nyquist):
+            raise BandError(f"the band {low:g} to {high:g} Hz must have 0 < low < high <= "
+                            f"{nyquist:g} Hz (the Nyquist frequency)")
+        # a dt read from stamps or a CSV's times is off by rounding: a band end that is a
+        # frequency of the estimate stays in
+        slack = BAND_SLACK * float(freq[1])
+        keep = (freq >= low - slack) & (freq <= high + slack)
+    keep[0] = False
+    if not np.any(keep):
+        where = "" if band is None else f" {band[0]:g} to {band[1]:g} Hz"
+        error = FrfError if band is None else BandError
+        raise error(f"no frequency of the estimate in the band{where} (resolution "
+                    f"{float(freq[1]):g} Hz)")
+    return keep
 
 
 def model_response(system: ArmSystem, frequency: np.ndarray) -> FrequencyResponse:
@@ -233,7 +275,8 @@ def modes_from_peaks(estimate: FrequencyResponse, fine: FrequencyResponse, count
 
 
 def estimated_modes(voltage: np.ndarray, outputs: Mapping[str, np.ndarray], dt: float,
-                    count: int, segment: float | None = None) -> list[ModalEstimate]:
+                    count: int, segment: float | None = None,
+                    band: tuple[float, float] | None = None) -> list[ModalEstimate]:
     """The first ``count`` modes of a recorded run as ``viscobeam frf`` estimates them: the
     H1 estimate (:func:`h1_estimate`), the full-record response and
     :func:`modes_from_peaks` of the tip deflection.
@@ -250,14 +293,16 @@ def estimated_modes(voltage: np.ndarray, outputs: Mapping[str, np.ndarray], dt: 
         Modes wanted (fewer are returned if the response shows fewer peaks).
     segment : float, optional
         Welch segment, s (default: :func:`h1_estimate`'s).
+    band : (float, float), optional
+        The excitation's band, Hz (default: :func:`h1_estimate`'s).
 
     Raises
     ------
     FrfError
         For a run without the tip deflection, or an estimate that cannot be made.
     """
-    estimate = h1_estimate(voltage, outputs, dt, segment)
-    return modes_from_peaks(estimate, full_record_response(voltage, outputs, dt), count)
+    estimate = h1_estimate(voltage, outputs, dt, segment, band)
+    return modes_from_peaks(estimate, full_record_response(voltage, outputs, dt, band), count)
 
 
 def _fit_window(freq: np.ndarray, peak_hz: float) -> np.ndarray:
