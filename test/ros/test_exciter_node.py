@@ -28,6 +28,8 @@ from viscobeam_ros.sim.simulator import simulate
 #: A small arm (fast) and a short run: 150 lock-step ticks.
 SEGMENTS = 4
 TICKS = 150
+#: The ``rest`` of the run with one, ticks.
+REST_TICKS = 50
 #: Wall-time guard of a spin, s (a failure, not a measurement).
 GUARD = 60.0
 
@@ -48,10 +50,14 @@ def _exciter(ctx, **values):
     return ExciterNode(context=ctx, parameter_overrides=overrides)
 
 
-def test_lockstep_exciter_run_is_the_offline_simulate(ros_context):
+@pytest.mark.parametrize("rest_ticks", [0, REST_TICKS])
+def test_lockstep_exciter_run_is_the_offline_simulate(ros_context, rest_ticks):
+    """Bit for bit the offline run of the same signal; with ``rest``, the signal's run
+    goes on at 0 V (the signal is zero past its duration) for that long before the exit."""
     duration = TICKS * DT
     values = dict(signal="multisine", amplitude=3.0, f_start=2.0, f_end=80.0, seed=5,
-                  offset=0.5, duration=duration)
+                  offset=0.5, duration=duration, rest=rest_ticks * DT)
+    ticks = TICKS + rest_ticks
     sim = _sim(ros_context)
     recorder = Recorder(context=ros_context)
     executor = SingleThreadedExecutor(context=ros_context)
@@ -65,8 +71,8 @@ def test_lockstep_exciter_run_is_the_offline_simulate(ros_context):
         exciter = _exciter(ros_context, **values)
         executor.add_node(exciter)
         assert spin_until(executor, lambda: exciter.exit_status is not None
-                          and all(k * DT_NS in recorder.joint for k in range(TICKS + 1))
-                          and all(k * DT_NS in recorder.tip for k in range(TICKS + 1)),
+                          and all(k * DT_NS in recorder.joint for k in range(ticks + 1))
+                          and all(k * DT_NS in recorder.tip for k in range(ticks + 1)),
                           GUARD)
         lay = sim.layout
     finally:
@@ -75,19 +81,21 @@ def test_lockstep_exciter_run_is_the_offline_simulate(ros_context):
             if node is not None:
                 node.destroy_node()
     assert exciter.exit_status == 0 and exciter.fatal_error is None
-    assert exciter.samples == TICKS  # one command per tick before the end, then 0 V
+    assert exciter.samples == ticks  # one command per tick before the end, then 0 V
     signal = Multisine(3.0, 2.0, 80.0, duration, seed=5, offset=0.5)
     ref = simulate(ArmSystem(ArmParameters().with_values({"beam.segments": SEGMENTS})),
-                   signal, duration, DT)
-    theta = np.array([recorder.joint[k * DT_NS][0] for k in range(TICKS + 1)])
-    omega = np.array([recorder.joint[k * DT_NS][1] for k in range(TICKS + 1)])
-    tip = np.array([recorder.tip[k * DT_NS] for k in range(TICKS + 1)])
+                   signal, ticks * DT, DT)
+    theta = np.array([recorder.joint[k * DT_NS][0] for k in range(ticks + 1)])
+    omega = np.array([recorder.joint[k * DT_NS][1] for k in range(ticks + 1)])
+    tip = np.array([recorder.tip[k * DT_NS] for k in range(ticks + 1)])
     # the same inputs at the same steps through the same stepper: bit for bit (the signal
     # is evaluated at k * (1 / rate) on the graph and at k * dt offline, the same numbers)
     np.testing.assert_array_equal(theta, ref.states[:, lay.theta])
     np.testing.assert_array_equal(omega, ref.states[:, lay.omega])
     np.testing.assert_array_equal(tip, ref.states[:, lay.tip])
     assert np.ptp(theta) > 1e-3  # it moved: the check is not of a resting arm
+    # the rest: the arm rings on with no command (the simulator's input latched at 0 V)
+    assert not rest_ticks or np.ptp(tip[TICKS:]) > 0
 
 
 def test_the_excitation_begins_once_the_readers_are_matched(ros_context):
@@ -184,6 +192,12 @@ def test_controller_hold_limits_and_grid_time():
     assert "rate_limit" in c.limit_violation(Measurement(0.1, 0.0, theta_dot=-5.5))
     assert not c.finished(7.99) and c.finished(8.0)
     assert c.signal_value(1.0) == 0.0  # nothing past the duration
+    # with a rest: the hold alone after the duration, the end after duration + rest
+    c = ExcitationController(d.with_values({"rest": 0.5}))
+    c.set_reference(0.1)
+    c.update(7.0, at_rest)
+    assert c.update(8.2, moved) == pytest.approx(2.0 * (0.1 - 0.2) - 0.5 * 1.0, abs=1e-15)
+    assert not c.finished(8.49) and c.finished(8.5)
 
 
 @pytest.mark.parametrize("values, needle", [
@@ -193,6 +207,7 @@ def test_controller_hold_limits_and_grid_time():
     (dict(signal="multisine", f_start=0.01, f_end=0.02, duration=1.0), "no harmonic"),
     (dict(signal="sine"), "signal"),
     (dict(duration=-1.0), "duration"),
+    (dict(rest=-1.0), "rest"),
 ])
 def test_bad_parameters_are_refused_with_a_reason(ros_context, values, needle):
     with pytest.raises(ParameterError, match=needle):

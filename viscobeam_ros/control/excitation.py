@@ -38,9 +38,10 @@ class ExciterDesign(_Design):
 
     The signal is ``signal`` (chirp, PRBS, multisine of :mod:`viscobeam_ros.sim.signals`, or
     the square wave of ``viscobeam simulate --voltage-square`` at ``f_start``) on ``offset``
-    for ``duration`` s from the first sample; with ``hold_kp`` or ``hold_kd`` set, the PD
-    term ``hold_kp (theta_0 - theta) - hold_kd theta_dot`` around the start angle
-    ``theta_0`` is added; the sum is clipped to ``+-voltage_limit``.
+    for ``duration`` s from the first sample, then nothing for ``rest`` s; with ``hold_kp``
+    or ``hold_kd`` set, the PD term ``hold_kp (theta_0 - theta) - hold_kd theta_dot`` around
+    the start angle ``theta_0`` is added throughout; the sum is clipped to
+    ``+-voltage_limit``.
     """
 
     CONTROLLER: ClassVar[str] = "exciter"
@@ -61,8 +62,14 @@ class ExciterDesign(_Design):
                                   low=-MAX_EXCITER_VOLTAGE, high=MAX_EXCITER_VOLTAGE)
     seed: int = _design_field(0, "", "PRBS register state, multisine time shift", low=0,
                               high=MAX_SEED)
-    duration: float = _design_field(10.0, "s", "length of the excitation; then 0 V and exit 0",
-                                    low=0.0, low_open=True, high=MAX_EXCITER_DURATION)
+    duration: float = _design_field(10.0, "s", "length of the excitation; then the rest, 0 V "
+                                    "and exit 0", low=0.0, low_open=True,
+                                    high=MAX_EXCITER_DURATION)
+    rest: float = _design_field(0.0, "s", "after the excitation, samples of no signal (the "
+                                "hold goes on) for this long before the exit, so that a "
+                                "recording keeps the ring-down and a sweep's end "
+                                "(docs/identification.md)", low=0.0,
+                                high=MAX_EXCITER_DURATION)
     voltage_limit: float = _design_field(10.0, "V", "the command is clipped to "
                                          "+-voltage_limit", low=0.0, low_open=True,
                                          high=MAX_EXCITER_VOLTAGE)
@@ -167,8 +174,9 @@ class ExcitationController(Controller):
         return value + d.offset if d.signal == "square" else value
 
     def finished(self, t: float) -> bool:
-        """Whether the sample at ``t`` (s) is at or past the end of ``duration``."""
-        return self.t_first is not None and self.excitation_time(t) >= self.design.duration
+        """Whether the sample at ``t`` (s) is at or past the end of ``duration + rest``."""
+        d = self.design
+        return self.t_first is not None and self.excitation_time(t) >= d.duration + d.rest
 
     def limit_violation(self, measurement: Measurement) -> str | None:
         """Why ``measurement`` is past a safety limit (one line), or ``None``."""

@@ -86,7 +86,8 @@ class ExciterNode(ControllerNode):
         d = self.controller.design
         self.get_logger().info(
             f"exciter: {d.signal} of {d.amplitude:g} V on {d.offset:g} V for {d.duration:g} s "
-            f"at {d.rate:g} Hz, limits {d.angle_limit:g} rad / {d.rate_limit:g} rad/s"
+            + (f"then {d.rest:g} s of rest " if d.rest else "")
+            + f"at {d.rate:g} Hz, limits {d.angle_limit:g} rad / {d.rate_limit:g} rad/s"
             + (f", hold kp {d.hold_kp:g} kd {d.hold_kd:g}" if d.hold_kp or d.hold_kd else "")
             + (", lock-step" if self.lockstep else "") + self._wait_text())
 
@@ -112,7 +113,7 @@ class ExciterNode(ControllerNode):
             "samples": self.samples, "stale_samples": self.stale_samples,
             "skipped_samples": self.skipped_samples, "repeated_samples": self.repeated_samples,
             "lockstep": str(self.lockstep).lower(), "signal": d.signal,
-            "rate_hz": f"{d.rate:g}", "duration_s": f"{d.duration:g}"})
+            "rate_hz": f"{d.rate:g}", "duration_s": f"{d.duration:g}", "rest_s": f"{d.rest:g}"})
 
     def _control(self, t_ns: int, stamp_ns: int, measurement: Measurement) -> bool:
         """The safety limits and the end of the duration, then the excitation."""
@@ -136,8 +137,9 @@ class ExciterNode(ControllerNode):
         self._command = 0.0
         self._send(0.0)
         if reason is None:
-            self.get_logger().info(f"exciter: {self.controller.design.duration:g} s of "
-                                   f"excitation done after {self.samples} samples: 0 V")
+            d = self.controller.design
+            self.get_logger().info(f"exciter: {d.duration:g} s of excitation and {d.rest:g} s "
+                                   f"of rest done after {self.samples} samples: 0 V")
         else:
             self.get_logger().error(f"exciter: {reason}: 0 V, stopping")
             self.fatal_error = f"stopped: {reason} (0 V commanded)"
