@@ -122,6 +122,25 @@ def test_model_response_is_the_eigen_decomposition():
     assert modes[0].frequency_hz == pytest.approx(2.9587, rel=1e-4)  # regression snapshot
 
 
+def test_modal_fit_of_the_models_exact_response_is_its_eigenvalues():
+    """The fit of :func:`frf.modes_from_peaks` on the lab arm's exact linear response (its
+    state space, 70 s resolution, no noise) against the eigenvalues of the same state space
+    (:func:`frf.model_modes`, another method).  The second mode sits on the slope of an
+    antiresonance: a fit whose background is a line read its damping 8.4 % high; with the
+    cubic background 0.08 % (frequency 0.03 %).  Bounds 0.1 % and 1 % leave room for the
+    peak's grid position."""
+    system = ArmSystem(load_config("config/lab_arm.yaml"), "motor")
+    freq = np.arange(1, 1401) / 70.0  # 1 / 70 Hz to 20 Hz
+    exact = frf.model_response(system, freq)
+    estimate = frf.FrequencyResponse(exact.frequency, exact.response, {}, 70.0, 1)
+    reference = frf.model_modes(system)[:2]
+    modes = frf.modes_from_peaks(estimate, estimate, 2)
+    assert len(modes) == 2
+    for mode, ref in zip(modes, reference):
+        assert mode.frequency_hz == pytest.approx(ref.frequency_hz, rel=1e-3)
+        assert mode.damping_ratio == pytest.approx(ref.damping_ratio, rel=0.01)
+
+
 @pytest.mark.parametrize("u, segment, needle", [
     (np.ones(1000), None, "constant"),
     (np.arange(10.0), None, "at least"),

@@ -51,6 +51,12 @@ EDGE_MARGIN = 0.1
 #: least :data:`MIN_FIT_POINTS`.
 FIT_HALF_WIDTH = 0.05
 MIN_FIT_POINTS = 7
+#: Degree of the modal fit's numerator: the mode and a cubic in ``s`` for the neighbours'
+#: share, which curves across the window (the lab arm's second mode sits on the slope of an
+#: antiresonance just above it).  With degree 3 (the mode and a line) the fit of the
+#: model's exact response read that mode's damping 8.4 % high; with 5, 0.08 %
+#: (test/control/test_frf.py).
+NUMERATOR_DEGREE = 5
 #: Sanathanan-Koerner iterations of the rational fit (each reweights Levy's linear fit by
 #: the previous denominator; three settle to the fourth digit).
 FIT_ITERATIONS = 5
@@ -248,7 +254,8 @@ def modes_from_peaks(estimate: FrequencyResponse, fine: FrequencyResponse, count
     :data:`PEAK_PROMINENCE`, :data:`EDGE_MARGIN` inside the band).  Each is fitted on the
     full-record response ``fine`` (:func:`full_record_response`) within
     :data:`FIT_HALF_WIDTH` of its frequency, with one mode plus the neighbours' share,
-    ``H(s) = N(s) / (s^2 + a1 s + a0)`` with a cubic ``N``, by linear least squares
+    ``H(s) = N(s) / (s^2 + a1 s + a0)`` with ``N`` of degree :data:`NUMERATOR_DEGREE` (the
+    mode and a cubic in ``s``), by linear least squares
     (Levy) reweighted by the last denominator (Sanathanan-Koerner): ``f_n = sqrt(a0) /
     2 pi``, ``zeta = a1 / (2 sqrt(a0))``.
 
@@ -322,9 +329,10 @@ def _fit_mode(freq: np.ndarray, h: np.ndarray) -> tuple[float, float]:
     z = s / scale
     a0 = a1 = math.nan
     for _ in range(FIT_ITERATIONS):
-        # the mode plus a line is N(z) / (z^2 + a1 z + a0) with a cubic N = n0 + ... + n3
-        # z^3: h z^2 = -a1 z h - a0 h + n0 + n1 z + n2 z^2 + n3 z^3, linear in a and n
-        columns = np.column_stack([-z * h, -h, np.ones_like(z), z, z ** 2, z ** 3])
+        # the mode plus a cubic is N(z) / (z^2 + a1 z + a0) with N = n0 + ... + n5 z^5:
+        # h z^2 = -a1 z h - a0 h + n0 + n1 z + ... + n5 z^5, linear in a and n
+        columns = np.column_stack([-z * h, -h,
+                                   *(z ** k for k in range(NUMERATOR_DEGREE + 1))])
         rhs = h * z ** 2
         w = 1.0 / np.abs(denominator)
         rows = np.vstack([(columns * w[:, None]).real, (columns * w[:, None]).imag])
