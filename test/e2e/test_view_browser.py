@@ -4,8 +4,8 @@ headless Chromium (test/browser.py) on the page, its screenshots checked by thei
 Assertions by pixels, stamps and draw counts (never by wall-clock time): the link's colour
 lies along the ray of the hub angle the page reports, the manual voltage turns the hub and
 the picture changes where the link is, pause freezes the drawn stamp and the plots while the
-page keeps redrawing, reset brings the hub back to 0, a reload picks up again, and a bag is
-played back.  docs/view.md, "Tests".
+page keeps redrawing, reset brings the hub back to 0, the reference control turns a
+controlled hub, a reload picks up again, and a bag is played back.  docs/view.md, "Tests".
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import browser  # noqa: E402 - test/browser.py, beside the test tiers
 from recordings import write_run  # noqa: E402
 
-from viscobeam_ros.viz.page import LINK_FILL, PLOTS  # noqa: E402
+from viscobeam_ros.viz.page import LINK_FILL, PLOTS, REFERENCE_STEP  # noqa: E402
 
 BIN = Path(sys.executable).parent
 #: A link pixel is bluer than red by this many units of 255 (the link's colour is
@@ -43,6 +43,11 @@ MOVE = 0.3
 PAUSED_DRAWS = 20
 #: |theta| after reset: the encoder's resolution (docs/simulator.md) is far below this.
 RESET_TOLERANCE = 1e-3
+#: Presses of the reference's ``]`` (each REFERENCE_STEP) and how near the controlled hub
+#: must come to the reference: a PD hold settles to within the encoder's resolution, far
+#: inside this (the link then lies on a ray 0.5 rad from its start).
+REFERENCE_STEPS = 5
+REFERENCE_TOLERANCE = 0.02
 #: ``--speed`` of the playback test: its 2 s recording plays in 20 s.
 PLAYBACK_SPEED = 0.1
 
@@ -235,6 +240,30 @@ def test_reset_brings_the_hub_back_to_zero(live):
     press(driver, "r")
     assert browser.wait_for(lambda: abs(browser.drawn(driver)[0]) < RESET_TOLERANCE)
     assert browser.wait_for(lambda: link_drawn_at(driver, 0.0))
+
+
+def test_the_reference_control_moves_a_controlled_hub(live):
+    """A PD controller joins the graph: the page's reference control (``Enter`` sends the
+    number, ``]`` adds 0.1 rad and sends) reaches it, and the hub, and the picture, turn
+    to the reference."""
+    driver = live["driver"]
+    controller = start([str(BIN / "viscobeam-pd-controller")], live["tmp"] / "pd.log")
+    try:
+        # until the view has found the controller's reference topic, Enter sends nothing
+        found = browser.wait_for(lambda: press(driver, "Enter") or (
+            "sent on /pd_controller/reference" in browser.page_text(driver)))
+        assert found, browser.page_text(driver)
+        press(driver, *"]" * REFERENCE_STEPS)
+        target = REFERENCE_STEPS * REFERENCE_STEP
+        assert browser.wait_for(lambda: f"reference {target:g} rad sent"
+                                in browser.page_text(driver)), browser.page_text(driver)
+        assert browser.wait_for(
+            lambda: abs(browser.drawn(driver)[0] - target) < REFERENCE_TOLERANCE), \
+            (browser.page_text(driver), (live["tmp"] / "pd.log").read_text())
+        assert browser.wait_for(lambda: link_drawn_at(driver, browser.drawn(driver)[0]))
+        assert not link_drawn_at(driver, 0.0)
+    finally:
+        assert stop(controller) == 0
 
 
 def test_reload_picks_up_again(live):
