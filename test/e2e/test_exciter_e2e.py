@@ -46,9 +46,11 @@ def test_exciter_exits_0_at_its_end_and_1_past_its_angle_limit(ros_domain, tmp_p
     sim = start(SIM_ARGS, environment, tmp_path / "simulator.log")
     try:
         status, err = _excite(environment, tmp_path / "prbs.err", "signal:=prbs",
-                              "amplitude:=2.0", "bit_period:=0.005", "duration:=0.3")
+                              "amplitude:=2.0", "bit_period:=0.005", "duration:=0.3",
+                              "rest:=0.1")
         assert status == 0, err
-        assert "0.3 s of excitation done after 300 samples: 0 V" in err
+        # one sample per tick over the duration and the rest, then 0 V
+        assert "0.3 s of excitation and 0.1 s of rest done after 400 samples: 0 V" in err
         assert "Traceback" not in err
         # the simulator waits (lock-step) at the next tick: a second exciter starts there
         status, err = _excite(environment, tmp_path / "square.err", "signal:=square",

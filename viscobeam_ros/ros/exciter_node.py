@@ -138,8 +138,9 @@ class ExciterNode(ControllerNode):
         self._send(0.0)
         if reason is None:
             d = self.controller.design
-            self.get_logger().info(f"exciter: {d.duration:g} s of excitation and {d.rest:g} s "
-                                   f"of rest done after {self.samples} samples: 0 V")
+            rest = f" and {d.rest:g} s of rest" if d.rest else ""
+            self.get_logger().info(f"exciter: {d.duration:g} s of excitation{rest} done after "
+                                   f"{self.samples} samples: 0 V")
         else:
             self.get_logger().error(f"exciter: {reason}: 0 V, stopping")
             self.fatal_error = f"stopped: {reason} (0 V commanded)"
