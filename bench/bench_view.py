@@ -14,6 +14,7 @@ at ``real_time_factor`` 1 without ``/clock``) to the frame that shows it.
 
 from __future__ import annotations
 
+import math
 import os
 import socket
 import subprocess
@@ -39,6 +40,10 @@ ORDER = (ALONE, VIEW, PAGE, PAGE, VIEW, ALONE)
 SETTLE = 3.0
 #: Allowed change of p99 and overruns with the view (the issue's 5 %).
 ALLOWED = 0.05
+#: Level of the interval of the overrun rates' ratio.  Overruns are rare (a few per
+#: thousand ticks at most) and come in bursts of scheduling delay on a shared machine, so
+#: their counts carry Poisson noise and more: a 5 % difference needs thousands of them.
+INTERVAL_LEVEL = 0.95
 #: The simulator's status on /diagnostics.
 STATUS = "/viscobeam_simulator: simulation loop"
 #: The script that records (performance time ms, Date.now() ms, drawn stamp text) per frame.
@@ -179,10 +184,29 @@ def run(quick: bool = False) -> str:
     return _report(runs, seconds, load)
 
 
+def rate_ratio_interval(events: int, baseline: int,
+                        level: float = INTERVAL_LEVEL) -> tuple[float, float]:
+    """The ``level`` interval of the ratio of two Poisson rates over equal times, from
+    ``events`` and ``baseline`` counts (Clopper-Pearson on ``events`` of the total, which
+    is binomial given the total: ``ratio = p / (1 - p)``); ``(0, inf)`` with no events."""
+    from scipy import stats
+    total = events + baseline
+    if total == 0:
+        return 0.0, math.inf
+    tail = (1 - level) / 2
+    low = stats.beta.ppf(tail, events, baseline + 1) if events else 0.0
+    high = stats.beta.ppf(1 - tail, events + 1, baseline) if baseline else 1.0
+    return (low / (1 - low), high / (1 - high) if high < 1 else math.inf)
+
+
+def _ratio(events: int, baseline: int) -> str:
+    return f"{events / baseline:.2f}" if baseline else "-"
+
+
 def _report(runs: list, seconds: float, load: list[float]) -> str:
     def mean(mode: str, key: str) -> float:
         return float(np.mean([r[key] for m, r in runs if m == mode]))
-    p99_alone, over_alone = mean(ALONE, "p99_ms"), mean(ALONE, "overruns")
+    p99_alone = mean(ALONE, "p99_ms")
     rows = ["| run | with | p99 tick period | overruns | page fps | redraws/s | "
             "stamp → draw p50 / p95 |", "|---|---|---|---|---|---|---|"]
     for k, (mode, r) in enumerate(runs, 1):
@@ -190,22 +214,34 @@ def _report(runs: list, seconds: float, load: list[float]) -> str:
                 f"{r['delay_p95_ms']:.0f} ms" if "fps" in r else "- | - | -")
         rows.append(f"| {k} | {mode} | {r['p99_ms']:.3f} ms | {r['overruns']} | {page} |")
     verdicts = []
+    total_alone = sum(r["overruns"] for m, r in runs if m == ALONE)
     for mode in (VIEW, PAGE):
-        p99, over = mean(mode, "p99_ms"), mean(mode, "overruns")
+        p99 = mean(mode, "p99_ms")
         ratio = p99 / p99_alone if p99_alone > 0 else float("nan")
-        ok = abs(ratio - 1) <= ALLOWED and over <= over_alone * (1 + ALLOWED)
+        total = sum(r["overruns"] for m, r in runs if m == mode)
+        low, high = rate_ratio_interval(total, total_alone)
+        p99_ok = abs(ratio - 1) <= ALLOWED
+        overruns = ("more overruns with it" if low > 1 else
+                    "fewer overruns with it" if high < 1 else
+                    "within 5 %" if low >= 1 - ALLOWED and high <= 1 + ALLOWED else
+                    "no difference the runs can resolve: the interval holds 1 but is wider "
+                    "than 5 %")
         verdicts.append(f"{mode}: p99 {p99:.3f} ms vs {p99_alone:.3f} ms alone (ratio "
-                        f"{ratio:.3f}), overruns {over:.0f} vs {over_alone:.0f} per run, "
-                        f"{'within' if ok else 'NOT within'} the 5 % of issue 25.")
+                        f"{ratio:.3f}, {'within' if p99_ok else 'NOT within'} the 5 % of "
+                        f"issue 25); overruns {total} vs {total_alone} alone over the same "
+                        f"time, rate ratio {_ratio(total, total_alone)} (95 % interval "
+                        f"{low:.2f}-{high:.2f}): {overruns}.")
     how = (f"The simulator at 1 kHz (its own process), {seconds:g} s per run, beginning "
            f"{SETTLE:g} s after every process of the run has started (its steady state): "
            f"alone, with the `viscobeam view` process, and with the view plus a headless "
            f"Chromium (software WebGL: no GPU) on its page, in the order {', '.join(ORDER)} "
            f"(one run of this script: both orders). p99: "
            f"median over the runs' 1 s diagnostics windows of `period_p99_ms`; overruns: "
-           f"`overruns_in_window` summed. Page: animation frames per second in the browser, "
-           f"redraws per second (the drawn stamp changed), and the delay from a "
-           f"`beam/joint_states` stamp (the drawn one) to the first frame showing it. Load "
+           f"`overruns_in_window` summed (a tick begun a period or more late), compared as "
+           f"the ratio of two Poisson rates with its {INTERVAL_LEVEL:.0%} interval. Page: "
+           f"animation frames per second in the browser, redraws per second (the drawn "
+           f"stamp changed), and the delay from a `beam/joint_states` stamp (the drawn "
+           f"one) to the first frame showing it. Load "
            f"average {load[0]:.1f} before, {load[1]:.1f} after (2 cores, shared).")
     summary = " ".join(verdicts)
     return "\n".join(["## The live view (`bench/bench_view.py`)", "", how, "", *rows, "",
