@@ -289,6 +289,52 @@ def test_a_set_the_simulator_re_sent_is_dropped_and_a_changed_one_is_refused():
         fit_data(table(t=t, voltage=np.ones(100), theta=changed))
 
 
+#: Ticks between the bursts in which the recorder of lockstep_bag takes its unstamped topics.
+BURST = 40
+
+
+def lockstep_bag(path, n: int, lag, lost: int = 0) -> None:
+    """A lock-step bag of ``n`` ticks: per tick ``joint_states``, ``motor/current`` (value
+    k) and the command answering it (value k, then 0 V), the unstamped topics received
+    ``lag(k)`` ticks after their set (a recorder that takes them late, in bursts); the
+    first ``lost`` commands not recorded."""
+    from recordings import float_cdr, joint_cdr
+    from viscobeam_ros.io.rosbag2.writer import BagWriter, qos
+    from viscobeam_ros.io.topics import RECORDED_TYPES
+    tick = 1_000_000
+    with BagWriter(path) as bag:
+        ids = {name: bag.add_topic(f"/{name}", RECORDED_TYPES[name], [qos()])
+               for name in ("joint_states", "motor/current", "motor/voltage")}
+        for k in range(n):
+            recv = 5 * 10 ** 9 + k * tick
+            bag.write(ids["joint_states"], recv, joint_cdr(k, k * tick))
+            late = recv + lag(k) * tick + 1000 * (k % BURST)  # a burst, in order
+            bag.write(ids["motor/current"], late, float_cdr(float(k)))
+            if lost <= k < n - 1:  # the last set is not answered yet
+                bag.write(ids["motor/voltage"], late + 1000, float_cdr(float(k % 7)))
+
+
+def test_a_lockstep_bag_is_placed_by_order_whatever_its_receive_times(tmp_path):
+    """The unstamped current and the commands taken late, in bursts every 40 ticks (in
+    order within a topic, as a DDS reader delivers them): by receive time most rows would
+    hold another tick's; by order, every one is its own.
+    With two commands lost at the start, order alone does not say where they belong, and
+    receive times that agree this little place nothing."""
+    from viscobeam_ros.io.runs import read_run
+    n = 300
+    lag = lambda k: BURST - k % BURST  # noqa: E731 - taken at the next multiple of BURST
+    lockstep_bag(tmp_path / "bag", n, lag)
+    data = fit_data(read_run(tmp_path / "bag"))
+    assert data.period == 1
+    assert np.array_equal(data.channels["current"], np.arange(float(n)))
+    assert np.array_equal(data.command[:-1], np.arange(n - 1) % 7.0)
+    assert data.command[-1] == data.command[-2]  # not answered yet: held
+    by_receive_time = read_run(tmp_path / "bag")["current"]
+    assert np.mean(by_receive_time != np.arange(n)) > 0.5
+    lockstep_bag(tmp_path / "short", n, lag, lost=2)
+    assert fit_data(read_run(tmp_path / "short")).period is None
+
+
 @pytest.mark.parametrize("period, applied, shift", [(1, False, 2), (None, False, 1),
                                                     (None, True, 0)])
 def test_commands_act_when_the_simulator_latched_them(lab, period, applied, shift):

@@ -39,6 +39,9 @@ GAP_TICKS = 1.5
 TICK_TOLERANCE = 1e-6
 #: The command topic (relative name; a namespace may stand in front).
 VOLTAGE_TOPIC = "motor/voltage"
+#: The unstamped measurement topics of a bag by column, and the stamped tip's topic.
+UNSTAMPED_TOPICS = {"current": "motor/current", "tip_deflection": "tip_deflection"}
+TIP_POSITION_TOPIC = "tip/position"
 #: Least share of command instants whose row after holds the command placed by order
 #: (receive times misplace about 1 in 10 at load average 15): below, the bag lost commands
 #: within the run and is placed by receive time.
@@ -46,6 +49,9 @@ MIN_ORDER_AGREEMENT = 0.7
 #: Most commands missing at the start of a lock-step bag (its first 0.1 s at 1 kHz: those
 #: sent before the recorder matched the exciter's writer, 24 measured at load average 12).
 MAX_LOST_COMMANDS = 100
+#: Sets minus commands of a lock-step bag that lost no command: every set answered, or all
+#: but the last (the recording stopped before its answer).
+COMPLETE_COUNTS = (0, 1)
 #: The counts of missing commands :func:`_commands_lost` considers (-1: one more).
 LOST_SEARCH = tuple(range(0, MAX_LOST_COMMANDS + 1)) + (-1,)
 #: Fewest samples of a run that can be fitted.
@@ -154,13 +160,8 @@ def tick_of(t: np.ndarray, source: str) -> float:
     return dt
 
 
-def _without_resent_sets(run: RunTable) -> RunTable:
-    """``run`` without the rows that repeat the previous row's stamp and its stamped
-    measurements (:data:`STAMPED_COLUMNS`, from ``joint_states``): a lock-step simulator
-    re-sends the set it waits with to a reader that joins (docs/simulator.md, "Lock-step"),
-    and a recorder may hear both.  The unstamped channels are not compared: a bag places
-    them by receive time, so the first copy of a set may hold the previous tick's current
-    where a later copy holds its own (io/runs.py, :func:`~viscobeam_ros.io.runs.read_run`)."""
+def _resent(run: RunTable) -> np.ndarray:
+    """Per row of ``run``, whether it repeats the previous row's stamp and stamped values."""
     t = np.asarray(run.t, dtype=float)
     same = np.zeros(t.size, dtype=bool)
     same[1:] = t[1:] == t[:-1]
@@ -170,6 +171,17 @@ def _without_resent_sets(run: RunTable) -> RunTable:
             equal = (values[1:] == values[:-1]) | (np.isnan(values[1:])
                                                    & np.isnan(values[:-1]))
             same[1:] &= equal
+    return same
+
+
+def _without_resent_sets(run: RunTable) -> RunTable:
+    """``run`` without the rows that repeat the previous row's stamp and its stamped
+    measurements (:data:`STAMPED_COLUMNS`, from ``joint_states``): a lock-step simulator
+    re-sends the set it waits with to a reader that joins (docs/simulator.md, "Lock-step"),
+    and a recorder may hear both.  The unstamped channels are not compared: a bag places
+    them by receive time, so the first copy of a set may hold the previous tick's current
+    where a later copy holds its own (io/runs.py, :func:`~viscobeam_ros.io.runs.read_run`)."""
+    same = _resent(run)
     if not same.any():
         return run
     keep = ~same
@@ -186,26 +198,56 @@ def _lockstep_commands(run: RunTable, rows: int) -> tuple[int, np.ndarray] | Non
     In lock-step each command answers one measurement set, in order (docs/simulator.md,
     "Lock-step"), so their order places them exactly where receive times, which another
     process's load reorders across topics, may not."""
-    from rosbags.highlevel import AnyReader
-    from rosbags.typesys import Stores, get_typestore
-
-    names = [n for n in run.topics if n.lstrip("/") == VOLTAGE_TOPIC
-             or n.endswith("/" + VOLTAGE_TOPIC)]
-    if not names:
-        return None
-    count = run.topics[min(names, key=lambda n: n.count("/"))][1]
+    count = _topic_count(run, VOLTAGE_TOPIC)
     if count < 2:
         return None
     period = max(1, round(rows / count))
     if not -1 <= -(-rows // period) - count <= MAX_LOST_COMMANDS + 1:
         return None
+    return period, _topic_values(run, VOLTAGE_TOPIC)
+
+
+def _topic_name(run: RunTable, topic: str) -> str | None:
+    """The bag's topic ``topic`` (a relative name; the least nested if namespaced)."""
+    names = [n for n in run.topics if n.lstrip("/") == topic or n.endswith("/" + topic)]
+    return min(names, key=lambda n: (n.count("/"), len(n))) if names else None
+
+
+def _topic_count(run: RunTable, topic: str) -> int:
+    """Messages of ``topic`` in the bag (0 without it)."""
+    name = _topic_name(run, topic)
+    return 0 if name is None else int(run.topics[name][1])
+
+
+def _topic_values(run: RunTable, topic: str) -> np.ndarray:
+    """The ``std_msgs/Float64`` values of ``topic`` in the order recorded."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    name = _topic_name(run, topic)
     values = []
     with AnyReader([Path(run.source)], default_typestore=get_typestore(Stores.ROS2_JAZZY)) \
             as reader:
-        conns = [c for c in reader.connections if c.topic == min(names, key=len)]
+        conns = [c for c in reader.connections if c.topic == name]
         for conn, _, data in reader.messages(connections=conns):
             values.append(float(reader.deserialize(data, conn.msgtype).data))
-    return period, np.array(values)
+    return np.array(values)
+
+
+def _unstamped_in_order(run: RunTable) -> dict[str, np.ndarray]:
+    """The unstamped measurement columns of a bag that can be placed by order: a topic with
+    one message per row (per ``joint_states`` message, re-sent sets included), as a
+    lock-step simulator publishes them, each tick and each re-send one of each, in order.
+    Receive times place them only near their row: the recorder takes each topic on its
+    own, and under load one lags the others by ticks.  The tip only without the stamped
+    ``tip/position`` (which the bag reader pairs by stamp)."""
+    out = {}
+    for column, topic in UNSTAMPED_TOPICS.items():
+        if column == "tip_deflection" and _topic_count(run, TIP_POSITION_TOPIC):
+            continue
+        if _topic_count(run, topic) == len(run):
+            out[column] = _topic_values(run, topic)
+    return out
 
 
 def _commands_lost(values: np.ndarray, placed: np.ndarray, period: int) -> int | None:
@@ -226,6 +268,19 @@ def _commands_lost(values: np.ndarray, placed: np.ndarray, period: int) -> int |
     if score < MIN_ORDER_AGREEMENT * instants.size:
         return None         # commands lost within the run too: their order places nothing
     return best
+
+
+def _lost_at_start(values: np.ndarray, placed: np.ndarray, period: int) -> int | None:
+    """How many commands of the start the recording lacks: :func:`_commands_lost`, or 0
+    when that finds no placement but the count is complete (a command for every set, but
+    perhaps the last, not answered yet when the recording stopped).  Receive times agree
+    with the order only "mostly": under load the recorder takes the command topic late, in
+    bursts, and a PRBS of few levels matches by chance as often as not, so the agreement
+    can fall below :data:`MIN_ORDER_AGREEMENT` where nothing was lost."""
+    lost = _commands_lost(values, placed, period)
+    if lost is None and -(-placed.size // period) - values.size in COMPLETE_COUNTS:
+        return 0
+    return lost
 
 
 def fit_data(run: RunTable) -> FitData:
@@ -250,7 +305,11 @@ def fit_data(run: RunTable) -> FitData:
     if not run.has("voltage"):
         raise DataError(f"{source}: no voltage command (topic motor/voltage or column "
                         f"voltage); identification re-simulates the commands as applied")
+    in_order: dict[str, np.ndarray] = {}
     if run.kind != "csv":
+        in_order = _unstamped_in_order(run)
+        kept = ~_resent(run)
+        in_order = {column: values[kept] for column, values in in_order.items()}
         run = _without_resent_sets(run)
     t = np.asarray(run.t, dtype=float)
     dt = tick_of(t, source)
@@ -271,7 +330,7 @@ def fit_data(run: RunTable) -> FitData:
     period = None
     if run.kind != "csv":
         ordered = _lockstep_commands(run, len(t))
-        lost = None if ordered is None else _commands_lost(ordered[1], command, ordered[0])
+        lost = None if ordered is None else _lost_at_start(ordered[1], command, ordered[0])
         if ordered is not None and lost is not None:
             period, values = ordered
             answers = -(-len(t) // period)
@@ -281,10 +340,12 @@ def fit_data(run: RunTable) -> FitData:
             values = np.concatenate([values, np.full(max(answers - values.size, 0),
                                                      values[-1])])
             command = np.repeat(values, period)[:len(t)]
+        else:
+            in_order = {}       # not lock-step: one message per row is no proof of order
     if sensed_csv is not None:
         raw = sensed_csv
     else:
-        raw = {channel: np.asarray(run[column], dtype=float)
+        raw = {channel: np.asarray(in_order.get(column, run[column]), dtype=float)
                for channel, column in TABLE_COLUMNS.items() if column in run.columns}
     channels = {}
     for channel in CHANNELS:
