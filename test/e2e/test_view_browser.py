@@ -244,8 +244,8 @@ def test_reset_brings_the_hub_back_to_zero(live):
 
 def test_the_reference_control_moves_a_controlled_hub(live):
     """A PD controller joins the graph: the page's reference control (``Enter`` sends the
-    number, ``]`` adds 0.1 rad and sends) reaches it, and the hub, and the picture, turn
-    to the reference."""
+    number, ``]`` steps 0.1 rad from the reference sent and sends) reaches it, and the hub,
+    and the picture, turn to the reference."""
     driver = live["driver"]
     controller = start([str(BIN / "viscobeam-pd-controller")], live["tmp"] / "pd.log")
     try:
@@ -253,10 +253,14 @@ def test_the_reference_control_moves_a_controlled_hub(live):
         found = browser.wait_for(lambda: press(driver, "Enter") or (
             "sent on /pd_controller/reference" in browser.page_text(driver)))
         assert found, browser.page_text(driver)
-        press(driver, *"]" * REFERENCE_STEPS)
+        # one press at a time, each awaited by what it sent: viser's client merges updates
+        # of one control made before its next send, and a loaded browser sends late
+        for k in range(1, REFERENCE_STEPS + 1):
+            press(driver, "]")
+            sent = f"reference {round(k * REFERENCE_STEP, 6):g} rad sent"
+            assert browser.wait_for(lambda: sent in browser.page_text(driver)), \
+                browser.page_text(driver)
         target = REFERENCE_STEPS * REFERENCE_STEP
-        assert browser.wait_for(lambda: f"reference {target:g} rad sent"
-                                in browser.page_text(driver)), browser.page_text(driver)
         assert browser.wait_for(
             lambda: abs(browser.drawn(driver)[0] - target) < REFERENCE_TOLERANCE), \
             (browser.page_text(driver), (live["tmp"] / "pd.log").read_text())

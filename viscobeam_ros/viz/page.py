@@ -119,6 +119,7 @@ class ViewPage:
         self.draws = 0
         self._pending: PlotData | None = None  # plots not sent yet
         self._shortcuts = _Shortcuts()
+        self._actions = threading.Lock()
         self._scale = deflection_scale
         self._link_length = link_length
         self._build_scene(link_length)
@@ -169,9 +170,16 @@ class ViewPage:
     # -- controls -------------------------------------------------------------------------
     def _button(self, label: str, key: str, what: str, action: Callable[[], None]):
         button = self.server.gui.add_button(label)
-        button.on_click(lambda event: action())
+        button.on_click(lambda event: self._act(action))
         self._shortcuts.keys.append((key, what, button._impl.uuid))
         return button
+
+    def _act(self, action: Callable[[], None]) -> None:
+        """Run a button's ``action``, one at a time: viser calls each click in a thread of
+        its pool, so five quick presses of a nudge would otherwise read and write the
+        same value at once."""
+        with self._actions:
+            action()
 
     def _say(self, text: str) -> None:
         self._message.content = html.escape(text)
@@ -192,13 +200,21 @@ class ViewPage:
                          lambda: self._say(live.reset()))
         with gui.add_folder("Controller reference"):
             ref = gui.add_number("hub reference [rad]", 0.0, min=-10.0, max=10.0, step=0.01)
+            # the nudges step from the reference last sent, not from the field: the field
+            # is the browser's too, and under load its echo of an older value may come back
+            sent = {"value": 0.0}
+
+            def send(value: float) -> None:
+                sent["value"] = value
+                self._say(live.reference(value))
 
             def send_reference() -> None:
-                self._say(live.reference(float(ref.value)))
+                send(float(ref.value))
 
             def nudge_reference(delta: float) -> None:
-                ref.value = round(float(ref.value) + delta, 6)
-                send_reference()
+                value = round(sent["value"] + delta, 6)
+                ref.value = value
+                send(value)
             self._button("send reference", "Enter", "send the hub reference", send_reference)
             self._button(f"reference +{REFERENCE_STEP:g} rad", "]",
                          f"reference +{REFERENCE_STEP:g} rad",
