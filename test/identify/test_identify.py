@@ -295,9 +295,9 @@ BURST = 40
 
 def lockstep_bag(path, n: int, lag, lost: int = 0) -> None:
     """A lock-step bag of ``n`` ticks: per tick ``joint_states``, ``motor/current`` (value
-    k) and the command answering it (value k, then 0 V), the unstamped topics received
-    ``lag(k)`` ticks after their set (a recorder that takes them late, in bursts); the
-    first ``lost`` commands not recorded."""
+    k) and the command answering it (k mod 7), the unstamped topics received ``lag(k)``
+    ticks after their set (a recorder that takes them late, in bursts); the first ``lost``
+    commands not recorded (-1: the first answered twice)."""
     from recordings import float_cdr, joint_cdr
     from viscobeam_ros.io.rosbag2.writer import BagWriter, qos
     from viscobeam_ros.io.topics import RECORDED_TYPES
@@ -310,8 +310,9 @@ def lockstep_bag(path, n: int, lag, lost: int = 0) -> None:
             bag.write(ids["joint_states"], recv, joint_cdr(k, k * tick))
             late = recv + lag(k) * tick + 1000 * (k % BURST)  # a burst, in order
             bag.write(ids["motor/current"], late, float_cdr(float(k)))
-            if lost <= k < n - 1:  # the last set is not answered yet
-                bag.write(ids["motor/voltage"], late + 1000, float_cdr(float(k % 7)))
+            for _ in range(2 if k == 0 and lost < 0 else 1):
+                if lost <= k < n - 1:  # the last set is not answered yet
+                    bag.write(ids["motor/voltage"], late + 1000, float_cdr(float(k % 7)))
 
 
 def test_a_lockstep_bag_is_placed_by_order_whatever_its_receive_times(tmp_path):
@@ -333,6 +334,18 @@ def test_a_lockstep_bag_is_placed_by_order_whatever_its_receive_times(tmp_path):
     assert np.mean(by_receive_time != np.arange(n)) > 0.5
     lockstep_bag(tmp_path / "short", n, lag, lost=2)
     assert fit_data(read_run(tmp_path / "short")).period is None
+
+
+def test_a_first_set_answered_twice_is_placed_once(tmp_path):
+    """The simulator re-sent its first set and the exciter answered both copies: one
+    command more than the sets.  Receive times that agree place them (the repeat left
+    out), rather than failing."""
+    from viscobeam_ros.io.runs import read_run
+    n = 300
+    lockstep_bag(tmp_path / "bag", n, lambda k: 0, lost=-1)
+    data = fit_data(read_run(tmp_path / "bag"))
+    assert data.period == 1
+    assert np.array_equal(data.command[:-1], np.arange(n - 1) % 7.0)
 
 
 @pytest.mark.parametrize("period, applied, shift", [(1, False, 2), (None, False, 1),

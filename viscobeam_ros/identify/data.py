@@ -335,8 +335,11 @@ def fit_data(run: RunTable) -> FitData:
             period, values = ordered
             answers = -(-len(t) // period)
             # commands the recorder did not hear before its match: 0 V (one tick each);
-            # the last rows' may act after the run (not answered yet): held
-            values = np.concatenate([np.zeros(lost), values[max(-lost, 0):answers - lost]])
+            # one more than the sets (-1): the first set answered twice (the simulator
+            # re-sent it, the sender heard both copies), the repeat left out; the last
+            # rows' may act after the run (not answered yet): held
+            values = np.concatenate([np.zeros(max(lost, 0)),
+                                     values[max(-lost, 0):answers - lost]])
             values = np.concatenate([values, np.full(max(answers - values.size, 0),
                                                      values[-1])])
             command = np.repeat(values, period)[:len(t)]
