@@ -25,7 +25,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import browser  # noqa: E402 - test/browser.py, beside the test tiers
 from recordings import write_run  # noqa: E402
 
-from viscobeam_ros.viz.page import LINK_FILL, PLOTS, REFERENCE_STEP  # noqa: E402
+from viscobeam_ros.viz.page import (LINK_FILL, PLOTS, REFERENCE_STEP,  # noqa: E402
+                                    VOLTAGE_STEP)
 
 BIN = Path(sys.executable).parent
 #: A link pixel is bluer than red by this many units of 255 (the link's colour is
@@ -173,6 +174,14 @@ def press(driver, *keys: str) -> None:
             "{key: arguments[0], bubbles: true}));", key)
 
 
+def press_and_see(driver, key: str, text: str) -> None:
+    """Press ``key`` and wait for ``text`` on the page (what its action said).  One press at
+    a time: viser's page sends at most one control update per 50 ms, the latest."""
+    press(driver, key)
+    assert browser.wait_for(lambda: text in browser.page_text(driver)), \
+        browser.page_text(driver)
+
+
 def wait_draws(driver, draws: int):
     """The page's (theta, draws, stamp) once it has drawn ``draws`` times."""
     return browser.wait_for(lambda: (lambda s: s if s and s[1] >= draws else None)(
@@ -201,11 +210,12 @@ def test_manual_voltage_turns_the_hub_and_the_picture(live):
     driver = live["driver"]
     theta0 = browser.drawn(driver)[0]
     before = canvas_pixels(driver)
-    press(driver, "v", "=", "=", "=", "=")  # on, then 4 x 0.5 V (keyboard shortcuts)
+    press_and_see(driver, "v", "manual voltage 0 V on")  # on (keyboard shortcuts)
+    for k in range(1, 5):  # 4 x 0.5 V
+        press_and_see(driver, "=", f"manual voltage {k * VOLTAGE_STEP:g} V on")
     moved = browser.wait_for(lambda: abs(browser.drawn(driver)[0] - theta0) > MOVE)
     assert moved, browser.page_text(driver)
-    press(driver, "v")  # off: 0 V once, then nothing more published
-    assert browser.wait_for(lambda: "manual voltage off" in browser.page_text(driver))
+    press_and_see(driver, "v", "manual voltage off")  # 0 V once, then nothing published
     theta = browser.drawn(driver)[0]
     assert browser.wait_for(lambda: link_drawn_at(driver, browser.drawn(driver)[0]))
     after = canvas_pixels(driver)
@@ -253,13 +263,8 @@ def test_the_reference_control_moves_a_controlled_hub(live):
         found = browser.wait_for(lambda: press(driver, "Enter") or (
             "sent on /pd_controller/reference" in browser.page_text(driver)))
         assert found, browser.page_text(driver)
-        # one press at a time, each awaited by what it sent: viser's client merges updates
-        # of one control made before its next send, and a loaded browser sends late
         for k in range(1, REFERENCE_STEPS + 1):
-            press(driver, "]")
-            sent = f"reference {round(k * REFERENCE_STEP, 6):g} rad sent"
-            assert browser.wait_for(lambda: sent in browser.page_text(driver)), \
-                browser.page_text(driver)
+            press_and_see(driver, "]", f"reference {round(k * REFERENCE_STEP, 6):g} rad sent")
         target = REFERENCE_STEPS * REFERENCE_STEP
         assert browser.wait_for(
             lambda: abs(browser.drawn(driver)[0] - target) < REFERENCE_TOLERANCE), \

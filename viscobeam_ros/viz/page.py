@@ -119,7 +119,6 @@ class ViewPage:
         self.draws = 0
         self._pending: PlotData | None = None  # plots not sent yet
         self._shortcuts = _Shortcuts()
-        self._actions = threading.Lock()
         self._scale = deflection_scale
         self._link_length = link_length
         self._build_scene(link_length)
@@ -170,16 +169,9 @@ class ViewPage:
     # -- controls -------------------------------------------------------------------------
     def _button(self, label: str, key: str, what: str, action: Callable[[], None]):
         button = self.server.gui.add_button(label)
-        button.on_click(lambda event: self._act(action))
+        button.on_click(lambda event: action())
         self._shortcuts.keys.append((key, what, button._impl.uuid))
         return button
-
-    def _act(self, action: Callable[[], None]) -> None:
-        """Run a button's ``action``, one at a time: viser calls each click in a thread of
-        its pool, so five quick presses of a nudge would otherwise read and write the
-        same value at once."""
-        with self._actions:
-            action()
 
     def _say(self, text: str) -> None:
         self._message.content = html.escape(text)
@@ -200,8 +192,8 @@ class ViewPage:
                          lambda: self._say(live.reset()))
         with gui.add_folder("Controller reference"):
             ref = gui.add_number("hub reference [rad]", 0.0, min=-10.0, max=10.0, step=0.01)
-            # the nudges step from the reference last sent, not from the field: the field
-            # is the browser's too, and under load its echo of an older value may come back
+            # the nudges step from the reference last sent, not from the field, which the
+            # browser's number input may send back with an older value
             sent = {"value": 0.0}
 
             def send(value: float) -> None:
