@@ -174,14 +174,15 @@ def _resent(run: RunTable) -> np.ndarray:
     return same
 
 
-def _without_resent_sets(run: RunTable) -> RunTable:
+def _without_resent_sets(run: RunTable, same: np.ndarray | None = None) -> RunTable:
     """``run`` without the rows that repeat the previous row's stamp and its stamped
     measurements (:data:`STAMPED_COLUMNS`, from ``joint_states``): a lock-step simulator
     re-sends the set it waits with to a reader that joins (docs/simulator.md, "Lock-step"),
     and a recorder may hear both.  The unstamped channels are not compared: a bag places
     them by receive time, so the first copy of a set may hold the previous tick's current
-    where a later copy holds its own (io/runs.py, :func:`~viscobeam_ros.io.runs.read_run`)."""
-    same = _resent(run)
+    where a later copy holds its own (io/runs.py, :func:`~viscobeam_ros.io.runs.read_run`).
+    ``same``: :func:`_resent` of ``run``, if known."""
+    same = _resent(run) if same is None else same
     if not same.any():
         return run
     keep = ~same
@@ -204,7 +205,7 @@ def _lockstep_commands(run: RunTable, rows: int) -> tuple[int, np.ndarray] | Non
     period = max(1, round(rows / count))
     if not -1 <= -(-rows // period) - count <= MAX_LOST_COMMANDS + 1:
         return None
-    return period, _topic_values(run, VOLTAGE_TOPIC)
+    return period, _topic_values(run, [VOLTAGE_TOPIC])[VOLTAGE_TOPIC]
 
 
 def _topic_name(run: RunTable, topic: str) -> str | None:
@@ -219,19 +220,21 @@ def _topic_count(run: RunTable, topic: str) -> int:
     return 0 if name is None else int(run.topics[name][1])
 
 
-def _topic_values(run: RunTable, topic: str) -> np.ndarray:
-    """The ``std_msgs/Float64`` values of ``topic`` in the order recorded."""
+def _topic_values(run: RunTable, topics: list[str]) -> dict[str, np.ndarray]:
+    """The ``std_msgs/Float64`` values of each of ``topics`` in the order recorded (one pass
+    over the bag)."""
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
-    name = _topic_name(run, topic)
-    values = []
+    names = {_topic_name(run, topic): topic for topic in topics}
+    values: dict[str, list[float]] = {topic: [] for topic in topics}
     with AnyReader([Path(run.source)], default_typestore=get_typestore(Stores.ROS2_JAZZY)) \
             as reader:
-        conns = [c for c in reader.connections if c.topic == name]
+        conns = [c for c in reader.connections if c.topic in names]
         for conn, _, data in reader.messages(connections=conns):
-            values.append(float(reader.deserialize(data, conn.msgtype).data))
-    return np.array(values)
+            values[names[conn.topic]].append(
+                float(reader.deserialize(data, conn.msgtype).data))
+    return {topic: np.array(v) for topic, v in values.items()}
 
 
 def _unstamped_in_order(run: RunTable) -> dict[str, np.ndarray]:
@@ -241,13 +244,11 @@ def _unstamped_in_order(run: RunTable) -> dict[str, np.ndarray]:
     Receive times place them only near their row: the recorder takes each topic on its
     own, and under load one lags the others by ticks.  The tip only without the stamped
     ``tip/position`` (which the bag reader pairs by stamp)."""
-    out = {}
-    for column, topic in UNSTAMPED_TOPICS.items():
-        if column == "tip_deflection" and _topic_count(run, TIP_POSITION_TOPIC):
-            continue
-        if _topic_count(run, topic) == len(run):
-            out[column] = _topic_values(run, topic)
-    return out
+    wanted = {column: topic for column, topic in UNSTAMPED_TOPICS.items()
+              if _topic_count(run, topic) == len(run)
+              and not (column == "tip_deflection" and _topic_count(run, TIP_POSITION_TOPIC))}
+    values = _topic_values(run, list(wanted.values())) if wanted else {}
+    return {column: values[topic] for column, topic in wanted.items()}
 
 
 def _commands_lost(values: np.ndarray, placed: np.ndarray, period: int) -> int | None:
@@ -306,11 +307,10 @@ def fit_data(run: RunTable) -> FitData:
         raise DataError(f"{source}: no voltage command (topic motor/voltage or column "
                         f"voltage); identification re-simulates the commands as applied")
     in_order: dict[str, np.ndarray] = {}
+    recorded = run  # a bag's rows as recorded, re-sent sets included
     if run.kind != "csv":
-        in_order = _unstamped_in_order(run)
-        kept = ~_resent(run)
-        in_order = {column: values[kept] for column, values in in_order.items()}
-        run = _without_resent_sets(run)
+        resent = _resent(run)
+        run = _without_resent_sets(run, resent)
     t = np.asarray(run.t, dtype=float)
     dt = tick_of(t, source)
     sensed_csv = None
@@ -343,8 +343,10 @@ def fit_data(run: RunTable) -> FitData:
             values = np.concatenate([values, np.full(max(answers - values.size, 0),
                                                      values[-1])])
             command = np.repeat(values, period)[:len(t)]
-        else:
-            in_order = {}       # not lock-step: one message per row is no proof of order
+            # lock-step: one message of each topic per set (elsewhere equal counts prove
+            # nothing of the order)
+            in_order = {column: series[~resent] for column, series in
+                        _unstamped_in_order(recorded).items()}
     if sensed_csv is not None:
         raw = sensed_csv
     else:
